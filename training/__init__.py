@@ -1,0 +1,1 @@
+"""Learning layer of warp_boxloco: PPO, mixture-of-experts policies, motion diffusion, evaluation."""
