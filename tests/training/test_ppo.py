@@ -1,0 +1,118 @@
+"""PPO maths against hand-computed values: GAE, Monte-Carlo returns, surrogate, normaliser, bootstrap."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from training.moe import ActorCritic, MoEConfig
+from training.ppo import (
+    PPO,
+    EmpiricalNormalizer,
+    PPOConfig,
+    clipped_surrogate,
+    compute_gae,
+    compute_mc_returns,
+    value_loss,
+)
+
+# One world, three steps, the episode fails after step 1 (worked by hand below).
+R = torch.tensor([[1.0], [2.0], [3.0]])
+V = torch.tensor([[0.5], [1.0], [1.5]])
+D = torch.tensor([[0.0], [1.0], [0.0]])
+LAST = torch.tensor([2.0])
+
+
+def test_gae_hand_computed():
+    """GAE on a 3-step rollout with a failure equals the values worked out by hand."""
+    # t=2: delta = 3 + 0.9*2 - 1.5 = 3.3, A = 3.3
+    # t=1: failure, delta = 2 - 1 = 1.0, A = 1.0
+    # t=0: delta = 1 + 0.9*1.0 - 0.5 = 1.4, A = 1.4 + 0.9*0.8*1.0 = 2.12
+    adv, ret = compute_gae(R, V, D, LAST, gamma=0.9, lam=0.8)
+    torch.testing.assert_close(adv[:, 0], torch.tensor([2.12, 1.0, 3.3]))
+    torch.testing.assert_close(ret[:, 0], torch.tensor([2.62, 2.0, 4.8]))
+
+
+def test_mc_returns_hand_computed_and_equal_to_gae_lambda_one():
+    """MC returns (zero after failure, V(s_T) at the end) match hand values and GAE with lambda = 1."""
+    ret = compute_mc_returns(R, D, LAST, gamma=0.9)
+    # G2 = 3 + 0.9*2 = 4.8; G1 = 2 (failure); G0 = 1 + 0.9*2 = 2.8
+    torch.testing.assert_close(ret[:, 0], torch.tensor([2.8, 2.0, 4.8]))
+    g = torch.Generator().manual_seed(0)
+    r, v = torch.rand(7, 5, generator=g), torch.rand(7, 5, generator=g)
+    d, last = (torch.rand(7, 5, generator=g) < 0.3).float(), torch.rand(5, generator=g)
+    _, ret_gae = compute_gae(r, v, d, last, gamma=0.97, lam=1.0)
+    torch.testing.assert_close(compute_mc_returns(r, d, last, 0.97), ret_gae)
+
+
+def test_gae_lambda_zero_is_one_step_td():
+    """With lambda = 0 the advantage is the one-step TD error r + gamma V' (1 - d) - V."""
+    g = torch.Generator().manual_seed(1)
+    r, v = torch.rand(6, 3, generator=g), torch.rand(6, 3, generator=g)
+    d, last = (torch.rand(6, 3, generator=g) < 0.3).float(), torch.rand(3, generator=g)
+    nxt = torch.cat([v[1:], last[None]])
+    adv, _ = compute_gae(r, v, d, last, gamma=0.9, lam=0.0)
+    torch.testing.assert_close(adv, r + 0.9 * nxt * (1 - d) - v)
+
+
+def test_clipped_surrogate_and_value_loss_hand_computed():
+    """Clipped surrogate picks the pessimistic term; value loss is 0.5 * MSE (and its clipped max)."""
+    old = torch.zeros(3)
+    logp = torch.log(torch.tensor([1.5, 0.5, 1.1]))  # ratios 1.5, 0.5, 1.1
+    adv = torch.tensor([1.0, -1.0, 2.0])
+    # min(1.5*1, 1.2*1) = 1.2; min(0.5*-1, 0.8*-1) = -0.8; min(2.2, 2.2) = 2.2 -> mean 0.8667
+    torch.testing.assert_close(clipped_surrogate(logp, old, adv, 0.2), torch.tensor(-(1.2 - 0.8 + 2.2) / 3))
+    v, v_old, ret = torch.tensor([1.0, 3.0]), torch.tensor([0.0, 2.9]), torch.tensor([2.0, 2.0])
+    torch.testing.assert_close(value_loss(v, v_old, ret, None), torch.tensor(0.5 * (1.0 + 1.0) / 2))
+    # clipped: v_clip = [0.2, 3.0] -> errors max(1, 3.24) and max(1, 1) -> 0.5 * (3.24 + 1) / 2
+    torch.testing.assert_close(value_loss(v, v_old, ret, 0.2), torch.tensor(0.5 * (3.24 + 1.0) / 2))
+
+
+def test_normalizer_matches_numpy_over_batches():
+    """Running mean/var merged over uneven batches equals numpy's over the concatenation."""
+    rng = np.random.default_rng(0)
+    batches = [rng.normal(3.0, 2.0, size=(n, 4)) for n in (5, 17, 1, 40)]
+    norm = EmpiricalNormalizer(4, clip=100.0, eps=0.0)
+    for b in batches:
+        norm.update(torch.tensor(b, dtype=torch.float32))
+    allx = np.concatenate(batches).astype(np.float32).astype(np.float64)
+    np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0), rtol=1e-9)
+    np.testing.assert_allclose(norm.var.numpy(), allx.var(0), rtol=1e-7)
+    x = torch.tensor(allx[:3], dtype=torch.float32)
+    want = (allx[:3] - allx.mean(0)) / allx.std(0)
+    np.testing.assert_allclose(norm(x).numpy(), want, rtol=1e-4, atol=1e-5)
+
+
+def test_time_limit_bootstrap_folds_value_into_reward():
+    """process_env_step adds gamma * V(final obs) where truncated, nothing where failed or running."""
+    torch.manual_seed(0)
+    ac = ActorCritic(4, 2, MoEConfig(kind="mlp", mlp_hidden=(8,)))
+    ppo = PPO(ac, PPOConfig(num_steps=1, gamma=0.9), nworld=3, device="cpu")
+    obs, final = torch.randn(3, 4), torch.randn(3, 4)
+    ppo.act(obs)
+    dones = torch.tensor([True, True, False])
+    trunc = torch.tensor([True, False, False])
+    ppo.process_env_step(torch.ones(3), dones, trunc, final)
+    with torch.no_grad():
+        vf = ac.value(final)
+    torch.testing.assert_close(ppo.storage.rewards[0], torch.tensor([1 + 0.9 * vf[0].item(), 1.0, 1.0]))
+    torch.testing.assert_close(ppo.storage.dones[0], torch.tensor([1.0, 1.0, 0.0]))
+
+
+def test_update_improves_a_bandit():
+    """A few PPO updates raise the mean action toward the rewarded direction of a one-step bandit."""
+    torch.manual_seed(0)
+    ac = ActorCritic(2, 1, MoEConfig(kind="moe", num_experts=2, expert_hidden=(16,), gate_hidden=(16,),
+                                     init_log_std=-1.0))
+    cfg = PPOConfig(num_steps=4, num_epochs=4, num_minibatches=2, lr=3e-3, mean_penalty=0.0)
+    ppo = PPO(ac, cfg, nworld=64, device="cpu")
+    ppo.generator.manual_seed(0)
+    obs = torch.zeros(64, 2)
+    start = ac.actor(obs[:1]).item()
+    for _ in range(15):
+        for _ in range(cfg.num_steps):
+            a = ppo.act(obs)
+            ppo.process_env_step(a[:, 0], torch.ones(64, dtype=torch.bool), torch.zeros(64, dtype=torch.bool), obs)
+        ppo.compute_returns(obs)
+        ppo.update()
+    assert ac.actor(obs[:1]).item() > start + 0.3

@@ -1,0 +1,287 @@
+"""PPO with a clipped surrogate (Schulman et al. 2017), GAE or the released Monte-Carlo returns.
+
+The four verbs follow rsl_rl's shape: `act`, `process_env_step`, `compute_returns`, `update`.
+Returns and advantages are pure functions (`compute_gae`, `compute_mc_returns`) with the equations
+as comments. Time limits are bootstrapped by folding ``gamma * V(s_final)`` into the reward of the
+truncated step, so both estimators only need one `dones` mask (failure = zero future, as released).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import torch
+from torch import nn
+
+from training.moe import ActorCritic
+from training.storage import RolloutStorage
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters (released values in REFERENCE.md 1.10 where they exist)."""
+
+    num_steps: int = 32
+    """Control steps per environment per iteration (rollout length)."""
+    num_epochs: int = 4
+    """Passes over each rollout."""
+    num_minibatches: int = 4
+    """Minibatches per pass."""
+    gamma: float = 0.99
+    """Discount factor (released 0.99)."""
+    lam: float = 0.95
+    """GAE lambda (unused by ``returns='mc'``)."""
+    returns: str = "gae"
+    """``gae`` or ``mc`` (the released Monte-Carlo return; advantage = return - V_old)."""
+    normalize_advantages: bool = True
+    """Normalise advantages per minibatch (released: no)."""
+    clip: float = 0.2
+    """Surrogate clipping epsilon (released 0.2)."""
+    value_coef: float = 0.5
+    """Weight of the value loss 0.5 * MSE (released 0.5)."""
+    clip_value: bool = False
+    """Clip the value update around V_old like the surrogate."""
+    entropy_coef: float = 0.0
+    """Entropy bonus weight (only matters with a learned std)."""
+    mean_penalty: float = 0.01
+    """Weight of mean(mu^2), the released action-mean regulariser."""
+    lr: float = 3e-4
+    """AdamW learning rate of actor and critic (released 1e-4)."""
+    weight_decay: float = 0.0
+    """AdamW weight decay."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip, applied to actor and critic separately (released 1.0)."""
+
+    def __post_init__(self) -> None:
+        if self.returns not in ("gae", "mc"):
+            raise ValueError(f"PPOConfig.returns must be 'gae' or 'mc', got {self.returns!r}")
+        for name in ("num_steps", "num_epochs", "num_minibatches"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
+
+
+def compute_gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    dones: torch.Tensor,
+    last_values: torch.Tensor,
+    gamma: float,
+    lam: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimation over a (T, N) rollout.
+
+    Args:
+        rewards: r_t, shape (T, N) (time-limit bootstrap already folded in).
+        values: V(s_t), shape (T, N).
+        dones: d_t = 1 where the episode ended after step t, shape (T, N).
+        last_values: V(s_T) of the observation after the last step, shape (N,).
+        gamma: discount.
+        lam: GAE lambda.
+
+    Returns:
+        (advantages, returns), each (T, N); returns = advantages + values.
+    """
+    num_steps = rewards.shape[0]
+    adv = torch.zeros_like(rewards)
+    next_adv = torch.zeros_like(last_values)  # A_{T} = 0
+    next_value = last_values
+    for t in reversed(range(num_steps)):
+        notdone = 1.0 - dones[t]
+        # delta_t = r_t + gamma * V(s_{t+1}) * (1 - d_t) - V(s_t)
+        delta = rewards[t] + gamma * next_value * notdone - values[t]
+        # A_t = delta_t + gamma * lambda * (1 - d_t) * A_{t+1}
+        next_adv = delta + gamma * lam * notdone * next_adv
+        adv[t] = next_adv
+        next_value = values[t]
+    return adv, adv + values
+
+
+def compute_mc_returns(
+    rewards: torch.Tensor, dones: torch.Tensor, last_values: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """Discounted Monte-Carlo returns (the released estimator), bootstrapped at the rollout end.
+
+    Args:
+        rewards: r_t, shape (T, N) (time-limit bootstrap already folded in).
+        dones: d_t, shape (T, N).
+        last_values: V(s_T), shape (N,), the bootstrap of unfinished episodes.
+        gamma: discount.
+
+    Returns:
+        G_t, shape (T, N).
+    """
+    ret = torch.zeros_like(rewards)
+    g = last_values  # G_T = V(s_T)
+    for t in reversed(range(rewards.shape[0])):
+        # G_t = r_t + gamma * (1 - d_t) * G_{t+1}: zero future after a failure
+        g = rewards[t] + gamma * (1.0 - dones[t]) * g
+        ret[t] = g
+    return ret
+
+
+def clipped_surrogate(
+    log_prob: torch.Tensor, old_log_prob: torch.Tensor, advantages: torch.Tensor, clip: float
+) -> torch.Tensor:
+    """PPO's clipped surrogate loss (to minimise) from (B,) log densities and advantages."""
+    ratio = torch.exp(log_prob - old_log_prob)  # pi / pi_old
+    # L = -E[min(ratio * A, clip(ratio, 1 - eps, 1 + eps) * A)]
+    return -torch.min(ratio * advantages, ratio.clamp(1.0 - clip, 1.0 + clip) * advantages).mean()
+
+
+def value_loss(
+    value: torch.Tensor, old_value: torch.Tensor, returns: torch.Tensor, clip: float | None
+) -> torch.Tensor:
+    """0.5 * MSE of values (B,) against returns (B,), optionally clipped around old values."""
+    err = (value - returns).square()
+    if clip is not None:
+        v_clip = old_value + (value - old_value).clamp(-clip, clip)
+        err = torch.max(err, (v_clip - returns).square())
+    return 0.5 * err.mean()
+
+
+class EmpiricalNormalizer(nn.Module):
+    """Running mean / variance of observations (Chan et al. parallel merge), clipped output."""
+
+    def __init__(self, size: int, clip: float = 5.0, eps: float = 1e-2) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))  # (nobs,)
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))  # (nobs,)
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.clip, self.eps = clip, eps
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor, reduce: Callable[[torch.Tensor], torch.Tensor] | None = None) -> None:
+        """Merge a batch (B, nobs) into the running statistics.
+
+        Args:
+            x: observations (B, nobs).
+            reduce: optional sum over processes (torch.distributed) of a stacked [count, sum, sumsq]
+                tensor, so all ranks keep identical statistics.
+        """
+        x = x.double()
+        stats = torch.cat([x.new_full((1,), x.shape[0]), x.sum(0), x.square().sum(0)])  # (1 + 2 nobs,)
+        if reduce is not None:
+            stats = reduce(stats)
+        n = stats[0]
+        size = self.mean.shape[0]
+        b_mean = stats[1 : 1 + size] / n
+        b_var = (stats[1 + size :] / n - b_mean.square()).clamp_min(0.0)
+        total = self.count + n
+        delta = b_mean - self.mean
+        self.mean += delta * n / total
+        # M2 = M2_a + M2_b + delta^2 * n_a * n_b / n
+        self.var.copy_((self.var * self.count + b_var * n + delta.square() * self.count * n / total) / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised, clipped observations (B, nobs), float32."""
+        std = (self.var + self.eps**2).sqrt()
+        return ((x - self.mean.float()) / std.float()).clamp(-self.clip, self.clip)
+
+
+class PPO:
+    """PPO learner around an `ActorCritic`, with separate AdamW optimisers for actor and critic."""
+
+    def __init__(self, policy: ActorCritic, cfg: PPOConfig, nworld: int, device: torch.device | str) -> None:
+        self.policy, self.cfg, self.device = policy, cfg, torch.device(device)
+        actor_params = list(policy.actor.parameters())
+        if isinstance(policy.log_std, nn.Parameter):
+            actor_params.append(policy.log_std)
+        self.actor_params = actor_params
+        self.critic_params = list(policy.critic.parameters())
+        self.actor_opt = torch.optim.AdamW(actor_params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.critic_opt = torch.optim.AdamW(self.critic_params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
+        self.generator = torch.Generator(device=self.device)
+        self.grad_reduce: Callable[[list[torch.Tensor]], None] | None = None  # set by distributed runs
+        self._pending: dict[str, torch.Tensor] = {}
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """Sample actions (N, nact) in [-1, 1] for normalised observations (N, nobs), remembering them."""
+        mean, value = self.policy(obs)  # (N, nact), (N,)
+        noise = torch.randn(mean.shape, generator=self.generator, device=mean.device)
+        actions = (mean + noise * self.policy.log_std.exp()).clamp(-1.0, 1.0)
+        self._pending = {
+            "obs": obs,
+            "actions": actions,
+            "log_probs": self.policy.log_prob(mean, actions),
+            "values": value,
+        }
+        return actions
+
+    @torch.no_grad()
+    def process_env_step(
+        self, rewards: torch.Tensor, dones: torch.Tensor, truncated: torch.Tensor, final_obs: torch.Tensor
+    ) -> None:
+        """Store the step; at time limits add gamma * V(s_final) so the return is bootstrapped there.
+
+        Args:
+            rewards: (N,) step rewards.
+            dones: (N,) bool, episode ended (failure or time limit).
+            truncated: (N,) bool, ended by the time limit only.
+            final_obs: (N, nobs) normalised observation before the reset (used where truncated).
+        """
+        bootstrap = self.cfg.gamma * self.policy.value(final_obs) * truncated.float()  # (N,)
+        p = self._pending
+        self.storage.add(p["obs"], p["actions"], p["log_probs"], p["values"], rewards + bootstrap, dones.float())
+
+    @torch.no_grad()
+    def compute_returns(self, last_obs: torch.Tensor) -> None:
+        """Fill advantages and returns of the full storage; last_obs (N, nobs) normalised."""
+        s, c = self.storage, self.cfg
+        last_values = self.policy.value(last_obs)  # (N,)
+        if c.returns == "gae":
+            s.advantages, s.returns = compute_gae(s.rewards, s.values, s.dones, last_values, c.gamma, c.lam)
+        else:
+            s.returns = compute_mc_returns(s.rewards, s.dones, last_values, c.gamma)
+            s.advantages = s.returns - s.values  # released: A = G - V_old, not normalised
+
+    def update(self) -> dict[str, float]:
+        """Clipped-surrogate and value updates over minibatches; returns mean losses."""
+        c, pol = self.cfg, self.policy
+        sums = {"loss/surrogate": 0.0, "loss/value": 0.0, "loss/mean_penalty": 0.0, "approx_kl": 0.0}
+        stats = []
+        nmb = 0
+        for mb in self.storage.minibatches(c.num_minibatches, c.num_epochs, self.generator):
+            mean, value = pol(mb["obs"])  # (B, nact), (B,)
+            log_prob = pol.log_prob(mean, mb["actions"])  # (B,)
+            adv = mb["advantages"]
+            if c.normalize_advantages:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            surrogate = clipped_surrogate(log_prob, mb["log_probs"], adv, c.clip)
+            v_loss = value_loss(value, mb["values"], mb["returns"], c.clip if c.clip_value else None)
+            mean_penalty = mean.square().mean()
+            loss = surrogate + c.value_coef * v_loss + c.mean_penalty * mean_penalty - c.entropy_coef * pol.entropy()
+            self.actor_opt.zero_grad(set_to_none=False)
+            self.critic_opt.zero_grad(set_to_none=False)
+            loss.backward()
+            if self.grad_reduce is not None:
+                self.grad_reduce(self.actor_params + self.critic_params)
+            nn.utils.clip_grad_norm_(self.actor_params, c.max_grad_norm)
+            nn.utils.clip_grad_norm_(self.critic_params, c.max_grad_norm)
+            self.actor_opt.step()
+            self.critic_opt.step()
+            with torch.no_grad():
+                stats.append(
+                    torch.stack([surrogate, v_loss, mean_penalty, (mb["log_probs"] - log_prob).mean()]).detach()
+                )
+            nmb += 1
+        self.storage.clear()
+        means = torch.stack(stats).mean(0).tolist()  # one host sync per update
+        return dict(zip(sums, means))
+
+    def state_dict(self) -> dict:
+        """Optimiser and generator state (the policy is saved separately)."""
+        return {
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore what `state_dict` saved."""
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.generator.set_state(state["generator"])

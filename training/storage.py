@@ -1,0 +1,86 @@
+"""Rollout storage: fixed-size (T, N, ...) tensors on the training device, filled step by step."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import torch
+
+
+class RolloutStorage:
+    """One PPO rollout of `num_steps` control steps for `nworld` environments.
+
+    Observations are stored already normalised (the normaliser is frozen during the update), so
+    the update sees exactly what the policy saw when acting.
+    """
+
+    def __init__(self, num_steps: int, nworld: int, nobs: int, nact: int, device: torch.device | str) -> None:
+        self.num_steps, self.nworld = num_steps, nworld
+        t, n = num_steps, nworld
+        self.obs = torch.zeros(t, n, nobs, device=device)  # (T, N, nobs) normalised
+        self.actions = torch.zeros(t, n, nact, device=device)  # (T, N, nact) sampled, clipped to [-1, 1]
+        self.log_probs = torch.zeros(t, n, device=device)  # (T, N) log pi_old(a|s)
+        self.values = torch.zeros(t, n, device=device)  # (T, N) V_old(s)
+        self.rewards = torch.zeros(t, n, device=device)  # (T, N) incl. time-limit bootstrap
+        self.dones = torch.zeros(t, n, device=device)  # (T, N) 1 where the episode ended after step t
+        self.advantages = torch.zeros(t, n, device=device)  # (T, N)
+        self.returns = torch.zeros(t, n, device=device)  # (T, N)
+        self.step = 0
+
+    def add(
+        self,
+        obs: torch.Tensor,
+        actions: torch.Tensor,
+        log_probs: torch.Tensor,
+        values: torch.Tensor,
+        rewards: torch.Tensor,
+        dones: torch.Tensor,
+    ) -> None:
+        """Store one control step: obs (N, nobs), actions (N, nact), the rest (N,)."""
+        if self.step >= self.num_steps:
+            raise RuntimeError("RolloutStorage is full; call clear() after the update")
+        t = self.step
+        self.obs[t].copy_(obs)
+        self.actions[t].copy_(actions)
+        self.log_probs[t].copy_(log_probs)
+        self.values[t].copy_(values)
+        self.rewards[t].copy_(rewards)
+        self.dones[t].copy_(dones)
+        self.step += 1
+
+    def clear(self) -> None:
+        """Start a new rollout (tensors are overwritten, not reallocated)."""
+        self.step = 0
+
+    def minibatches(
+        self, num_minibatches: int, num_epochs: int, generator: torch.Generator
+    ) -> Iterator[dict[str, torch.Tensor]]:
+        """Shuffled minibatches over all T*N samples, `num_epochs` passes.
+
+        Args:
+            num_minibatches: minibatches per epoch (the last may be larger by the remainder).
+            num_epochs: passes over the rollout.
+            generator: torch generator (on the storage device) for the permutations, so a resumed
+                run draws the same minibatches.
+
+        Yields:
+            Dicts of flattened tensors: obs (B, nobs), actions (B, nact), log_probs, values,
+            advantages, returns (B,).
+        """
+        total = self.num_steps * self.nworld
+        flat = {
+            "obs": self.obs.reshape(total, -1),
+            "actions": self.actions.reshape(total, -1),
+            "log_probs": self.log_probs.reshape(total),
+            "values": self.values.reshape(total),
+            "advantages": self.advantages.reshape(total),
+            "returns": self.returns.reshape(total),
+        }
+        size = total // num_minibatches
+        if size < 1:
+            raise ValueError(f"{num_minibatches} minibatches for only {total} samples")
+        for _ in range(num_epochs):
+            perm = torch.randperm(total, generator=generator, device=generator.device)
+            for i in range(num_minibatches):
+                idx = perm[i * size : total if i == num_minibatches - 1 else (i + 1) * size]
+                yield {k: v[idx] for k, v in flat.items()}
