@@ -29,6 +29,7 @@ class GeomType(enum.IntEnum):
     PLANE = 0
     SPHERE = 2
     CAPSULE = 3
+    ELLIPSOID = 4  # exact inertia; collides as a sphere of its mean radius (documented approximation)
     CYLINDER = 5
     BOX = 6
 
