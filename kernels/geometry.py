@@ -1,0 +1,304 @@
+"""Collision narrow phase: one ``@wp.func`` per geom-type pair, writing contacts into per-world buffers.
+
+Conventions shared by every ``collide_*`` function (see docs/collision.md for the algorithms and every
+approximation):
+
+* Geom 1 is the geom of lower MuJoCo type (plane 0 < sphere 2 < capsule 3 < cylinder 5 < box 6), so
+  ``collide_plane_box`` takes the plane as geom 1 and the box as geom 2, exactly MuJoCo's pair order.
+* Poses are a world position ``wp.vec3`` and a Warp quaternion ``wp.quat`` (x, y, z, w). Sizes follow
+  MuJoCo's geom ``size``: sphere (r), capsule (r, half-length along local z), cylinder (r, half-height
+  along local z), box (half-extents). A plane is infinite, its normal is its local +z, its size is unused.
+* ``con_normal`` points from geom 1 to geom 2 (geom 2 is pushed along +normal), ``con_pos`` lies midway
+  between the two surfaces, ``con_depth > 0`` is penetration; pairs closer than ``margin`` are reported
+  with ``-margin < con_depth <= 0``. ``con_pair`` receives ``pairid``.
+* Each contact reserves a slot with ``wp.atomic_add(ncon, worldid, 1)``. A slot at or past the capacity
+  ``con_pos.shape[1]`` is given back and counted in ``overflow[worldid]`` instead of being written, so
+  after a launch ``ncon[w] <= capacity`` and ``ncon[w] + overflow[w]`` is the number of contacts found.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+# MuJoCo geom type ids (mjtGeom), used by collide_geoms and the SDF dispatch.
+GEOM_PLANE = wp.constant(0)
+GEOM_SPHERE = wp.constant(2)
+GEOM_CAPSULE = wp.constant(3)
+GEOM_CYLINDER = wp.constant(5)
+GEOM_BOX = wp.constant(6)
+
+# Golden-section iterations for segment-vs-convex minimisation: 0.618^40 * 1 m < 1e-8 m.
+_GOLDEN_ITERS = wp.constant(40)
+_INVPHI = wp.constant(0.6180339887)
+# Slope [m/m] of the tilt used to find both ends of a flat (parallel) contact region of a segment.
+_FLAT_SLOPE = wp.constant(1.0e-3)
+# Two segment contacts closer than this [m] are merged into one.
+_MERGE_DIST = wp.constant(1.0e-3)
+# Box-box SAT: a B face axis replaces an A face axis, and an edge axis a face axis, only when its
+# overlap is smaller by this much [m] (+ a relative part), so resting contacts keep one reference face.
+_SAT_FACE_TOL = wp.constant(1.0e-5)
+_SAT_EDGE_TOL = wp.constant(1.0e-4)
+_SAT_EDGE_REL = wp.constant(0.05)
+
+# up to 8 polygon vertices (x, y, z) in a reference-face frame, for Sutherland-Hodgman clipping
+_poly8 = wp.types.matrix(shape=(8, 3), dtype=wp.float32)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# private helpers
+# ----------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _emit(
+    worldid: int,
+    pos: wp.vec3,
+    normal: wp.vec3,
+    depth: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Reserve a slot and write one contact; count it in ``overflow`` when the buffer is full."""
+    idx = wp.atomic_add(ncon, worldid, 1)
+    if idx >= con_pos.shape[1]:
+        # give the slot back: ncon only ever drops to >= capacity here, so no valid slot is handed twice
+        wp.atomic_sub(ncon, worldid, 1)
+        wp.atomic_add(overflow, worldid, 1)
+        return 0
+    con_pos[worldid, idx] = pos
+    con_normal[worldid, idx] = normal
+    con_depth[worldid, idx] = depth
+    con_pair[worldid, idx] = pairid
+    return 1
+
+
+@wp.func
+def _perp(a: wp.vec3):
+    """A unit vector perpendicular to the unit vector ``a`` (deterministic)."""
+    if wp.abs(a[0]) < 0.6:
+        return wp.normalize(wp.cross(a, wp.vec3(1.0, 0.0, 0.0)))
+    return wp.normalize(wp.cross(a, wp.vec3(0.0, 1.0, 0.0)))
+
+
+@wp.func
+def _tangent_toward(a: wp.vec3, w: wp.vec3):
+    """Unit vector of ``w`` projected on the plane normal to unit ``a``; any perpendicular if degenerate."""
+    u = w - a * wp.dot(w, a)
+    n = wp.length(u)
+    if n < 1.0e-6:
+        return _perp(a)
+    return u / n
+
+
+# ----------------------------------------------------------------------------------------------------------
+# plane pairs (plane = geom 1)
+# ----------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _plane_point(
+    worldid: int,
+    ppos: wp.vec3,
+    n: wp.vec3,
+    p: wp.vec3,
+    radius: float,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Contact of a sphere of ``radius`` (0 for a point) centred at ``p`` with the plane (ppos, n)."""
+    dist = wp.dot(p - ppos, n) - radius
+    if dist < margin:
+        return _emit(
+            worldid, p - n * (radius + 0.5 * dist), n, -dist, pairid,
+            ncon, overflow, con_pos, con_normal, con_depth, con_pair,
+        )  # fmt: skip
+    return 0
+
+
+@wp.func
+def collide_plane_sphere(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Plane (geom 1) vs sphere (geom 2): one contact, exact."""
+    n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
+    _plane_point(worldid, pos1, n, pos2, size2[0], margin, pairid,
+                 ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
+
+@wp.func
+def collide_plane_capsule(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Plane (geom 1) vs capsule (geom 2): up to 2 contacts, one per end sphere, exact."""
+    n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
+    axis = wp.quat_rotate(rot2, wp.vec3(0.0, 0.0, size2[1]))
+    _plane_point(worldid, pos1, n, pos2 + axis, size2[0], margin, pairid,
+                 ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+    _plane_point(worldid, pos1, n, pos2 - axis, size2[0], margin, pairid,
+                 ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
+
+@wp.func
+def collide_plane_box(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Plane (geom 1) vs box (geom 2): every corner closer than margin, up to 8 contacts, exact."""
+    n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
+    for i in range(8):
+        corner = wp.vec3(
+            size2[0] * float((i & 1) * 2 - 1),
+            size2[1] * float(((i >> 1) & 1) * 2 - 1),
+            size2[2] * float(((i >> 2) & 1) * 2 - 1),
+        )
+        _plane_point(worldid, pos1, n, pos2 + wp.quat_rotate(rot2, corner), 0.0, margin, pairid,
+                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
+
+@wp.func
+def collide_plane_cylinder(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Plane (geom 1) vs cylinder (geom 2): 4 rim points per cap, up to 8 contacts.
+
+    The rim square of each cap is turned so that one corner is the rim point deepest below the plane, so
+    the deepest point (and the line contact of a lying cylinder) is exact; an upright cylinder is supported
+    by the inscribed square of its rim (area 2 r^2 instead of pi r^2).
+    """
+    n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
+    a = wp.quat_rotate(rot2, wp.vec3(0.0, 0.0, 1.0))
+    u = _tangent_toward(a, -n)
+    v = wp.cross(a, u)
+    r = size2[0]
+    for s in range(2):
+        cap = pos2 + a * (size2[1] * float(2 * s - 1))
+        _plane_point(worldid, pos1, n, cap + u * r, 0.0, margin, pairid,
+                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+        _plane_point(worldid, pos1, n, cap + v * r, 0.0, margin, pairid,
+                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+        _plane_point(worldid, pos1, n, cap - v * r, 0.0, margin, pairid,
+                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+        _plane_point(worldid, pos1, n, cap - u * r, 0.0, margin, pairid,
+                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------------------
+# dispatch by MuJoCo geom type
+# ----------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def collide_geoms(
+    worldid: int,
+    type1: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    type2: int,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Call the ``collide_*`` function of a pair given by MuJoCo geom types, ``type1 <= type2``.
+
+    Returns 1 when the pair is supported and 0 otherwise (nothing written).
+    """
+    if type1 == GEOM_PLANE:
+        if type2 == GEOM_SPHERE:
+            collide_plane_sphere(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                 ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+        if type2 == GEOM_CAPSULE:
+            collide_plane_capsule(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                  ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+        if type2 == GEOM_CYLINDER:
+            collide_plane_cylinder(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                   ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+        if type2 == GEOM_BOX:
+            collide_plane_box(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                              ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+    return 0
