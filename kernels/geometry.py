@@ -254,6 +254,212 @@ def collide_plane_cylinder(
                      ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
 
 
+
+# ----------------------------------------------------------------------------------------------------------
+# box-box: separating-axis test + reference-face clipping
+# ----------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _col(m: wp.mat33, k: int):
+    return wp.vec3(m[0, k], m[1, k], m[2, k])
+
+
+@wp.func
+def _clip_poly(poly: _poly8, n: int, axis: int, sgn: float, lim: float):
+    """Sutherland-Hodgman: keep the part of polygon ``poly[:n]`` with ``sgn * x[axis] <= lim``."""
+    out = _poly8()
+    m = int(0)
+    for i in range(n):
+        p = poly[i]
+        j = i + 1
+        if j == n:
+            j = 0
+        q = poly[j]
+        dp = sgn * p[axis] - lim
+        dq = sgn * q[axis] - lim
+        if dp <= 0.0 and m < 8:
+            out[m] = p
+            m += 1
+        if ((dp <= 0.0 and dq > 0.0) or (dp > 0.0 and dq <= 0.0)) and m < 8:
+            out[m] = p + (q - p) * (dp / (dp - dq))
+            m += 1
+    return out, m
+
+
+@wp.func
+def _box_face_contacts(
+    worldid: int,
+    pref: wp.vec3,
+    rref: wp.mat33,
+    href: wp.vec3,
+    iref: int,
+    pinc: wp.vec3,
+    rinc: wp.mat33,
+    hinc: wp.vec3,
+    flip: float,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Clip the incident face of box ``inc`` against face ``iref`` of box ``ref``; emit up to 8 points."""
+    n = _col(rref, iref)
+    if wp.dot(pinc - pref, n) < 0.0:
+        n = -n
+    # incident face: the face of inc whose outward normal is most anti-parallel to n
+    dots = wp.transpose(rinc) @ n
+    k = int(0)
+    if wp.abs(dots[1]) > wp.abs(dots[k]):
+        k = 1
+    if wp.abs(dots[2]) > wp.abs(dots[k]):
+        k = 2
+    side = -wp.sign(dots[k])
+    if side == 0.0:
+        side = -1.0
+    fc = pinc + _col(rinc, k) * (side * hinc[k])
+    k1 = (k + 1) % 3
+    k2 = (k + 2) % 3
+    e1 = _col(rinc, k1) * hinc[k1]
+    e2 = _col(rinc, k2) * hinc[k2]
+    # reference face frame: origin at the face centre, (u, v) in the face, n out of it
+    i1 = (iref + 1) % 3
+    i2 = (iref + 2) % 3
+    u = _col(rref, i1)
+    v = _col(rref, i2)
+    rc = pref + n * href[iref]
+    poly = _poly8()
+    for c in range(4):
+        # corners in cyclic order (+,+), (-,+), (-,-), (+,-)
+        s1 = 1.0
+        if c == 1 or c == 2:
+            s1 = -1.0
+        s2 = 1.0
+        if c >= 2:
+            s2 = -1.0
+        p = fc + e1 * s1 + e2 * s2 - rc
+        poly[c] = wp.vec3(wp.dot(p, u), wp.dot(p, v), wp.dot(p, n))
+    npoly = int(4)
+    poly, npoly = _clip_poly(poly, npoly, 0, 1.0, href[i1])
+    poly, npoly = _clip_poly(poly, npoly, 0, -1.0, href[i1])
+    poly, npoly = _clip_poly(poly, npoly, 1, 1.0, href[i2])
+    poly, npoly = _clip_poly(poly, npoly, 1, -1.0, href[i2])
+    for c in range(npoly):
+        q = poly[c]
+        if q[2] < margin:
+            _emit(worldid, rc + u * q[0] + v * q[1] + n * (0.5 * q[2]), n * flip, -q[2], pairid,
+                  ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
+
+@wp.func
+def collide_box_box(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Box (geom 1) vs box (geom 2): SAT over 15 axes, then a face manifold (up to 8) or one edge-edge point.
+
+    Face axes are preferred over edge axes, and box 1's faces over box 2's, unless the other overlap is
+    smaller by a tolerance, so a resting box keeps one reference face from step to step.
+    """
+    r1 = wp.quat_to_matrix(rot1)
+    r2 = wp.quat_to_matrix(rot2)
+    d = pos2 - pos1
+    c = wp.transpose(r1) @ r2  # c[i, j] = a_i . b_j
+    da = wp.transpose(r1) @ d
+    db = wp.transpose(r2) @ d
+    best_a = float(1.0e30)
+    ia = int(0)
+    best_b = float(1.0e30)
+    ib = int(0)
+    for i in range(3):
+        ov = size1[i] + wp.abs(c[i, 0]) * size2[0] + wp.abs(c[i, 1]) * size2[1] + wp.abs(c[i, 2]) * size2[2]
+        ov = ov - wp.abs(da[i])
+        if ov < best_a:
+            best_a = ov
+            ia = i
+        ov = size2[i] + wp.abs(c[0, i]) * size1[0] + wp.abs(c[1, i]) * size1[1] + wp.abs(c[2, i]) * size1[2]
+        ov = ov - wp.abs(db[i])
+        if ov < best_b:
+            best_b = ov
+            ib = i
+    use_b = best_b < best_a - _SAT_FACE_TOL
+    best = best_a
+    if use_b:
+        best = best_b
+    # edge axes a_i x b_j, expressed in box 1's frame
+    best_e = float(1.0e30)
+    ei = int(-1)
+    ej = int(-1)
+    for i in range(3):
+        for j in range(3):
+            bj = wp.vec3(c[0, j], c[1, j], c[2, j])
+            ax = wp.cross(wp.vec3(float(i == 0), float(i == 1), float(i == 2)), bj)
+            ln = wp.length(ax)
+            if ln > 1.0e-2:  # near-parallel edges: their contact is a face contact
+                ax = ax / ln
+                axb = wp.transpose(c) @ ax
+                ra = wp.abs(ax[0]) * size1[0] + wp.abs(ax[1]) * size1[1] + wp.abs(ax[2]) * size1[2]
+                rb = wp.abs(axb[0]) * size2[0] + wp.abs(axb[1]) * size2[1] + wp.abs(axb[2]) * size2[2]
+                ov = ra + rb - wp.abs(wp.dot(da, ax))
+                if ov < best_e:
+                    best_e = ov
+                    ei = i
+                    ej = j
+    use_edge = ei >= 0 and best_e < best - (_SAT_EDGE_TOL + _SAT_EDGE_REL * wp.abs(best))
+    if use_edge:
+        best = best_e
+    if best < -margin:
+        return
+    if not use_edge:
+        if use_b:
+            _box_face_contacts(worldid, pos2, r2, size2, ib, pos1, r1, size1, -1.0, margin, pairid,
+                               ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+        else:
+            _box_face_contacts(worldid, pos1, r1, size1, ia, pos2, r2, size2, 1.0, margin, pairid,
+                               ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+        return
+    # edge-edge: closest points of the two supporting edges
+    ua = _col(r1, ei)
+    ub = _col(r2, ej)
+    n = wp.normalize(wp.cross(ua, ub))
+    if wp.dot(n, d) < 0.0:
+        n = -n
+    pa = pos1
+    pb = pos2
+    for k in range(3):
+        if k != ei:
+            ak = _col(r1, k)
+            pa = pa + ak * (size1[k] * wp.sign(wp.dot(ak, n)))
+        if k != ej:
+            bk = _col(r2, k)
+            pb = pb - bk * (size2[k] * wp.sign(wp.dot(bk, n)))
+    w = pa - pb
+    b = wp.dot(ua, ub)
+    s = (b * wp.dot(ub, w) - wp.dot(ua, w)) / wp.max(1.0 - b * b, 1.0e-12)
+    s = wp.clamp(s, -size1[ei], size1[ei])
+    t = wp.clamp(wp.dot(ub, w) + s * b, -size2[ej], size2[ej])
+    _emit(worldid, 0.5 * (pa + ua * s + pb + ub * t), n, best, pairid,
+          ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
 # ----------------------------------------------------------------------------------------------------------
 # dispatch by MuJoCo geom type
 # ----------------------------------------------------------------------------------------------------------
@@ -301,4 +507,8 @@ def collide_geoms(
             collide_plane_box(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
                               ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
             return 1
+    if type1 == GEOM_BOX and type2 == GEOM_BOX:
+        collide_box_box(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                        ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+        return 1
     return 0

@@ -259,3 +259,142 @@ def test_overflow_is_counted_not_written():
     res, nc, ovf = collide([box_on_ground], capacity=8, repeat=2)  # exactly full: no overflow
     np.testing.assert_array_equal(nc, [8])
     np.testing.assert_array_equal(ovf, [0])
+
+
+# ----------------------------------------------------------------------------------------------------------
+# box-box
+# ----------------------------------------------------------------------------------------------------------
+
+
+def hull_area(points, normal):
+    """Area of the convex hull of ``points`` projected on the plane normal to ``normal`` (monotone chain)."""
+    t1, t2 = _perp_pair(np.asarray(normal, float) / np.linalg.norm(normal))
+    pts = sorted({(round(float(p @ t1), 9), round(float(p @ t2), 9)) for p in points})
+    if len(pts) < 3:
+        return 0.0
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    hull = []
+    for seq in (pts, pts[::-1]):
+        half = []
+        for p in seq:
+            while len(half) >= 2 and cross(half[-2], half[-1], p) <= 0:
+                half.pop()
+            half.append(p)
+        hull += half[:-1]
+    x, y = np.array(hull).T
+    return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def sat_separation(p1, r1, s1, p2, r2, s2):
+    """Largest separation of two boxes over the 15 SAT axes (numpy, float64); < 0 means overlap."""
+    axes = [r1[:, i] for i in range(3)] + [r2[:, i] for i in range(3)]
+    for i in range(3):
+        for j in range(3):
+            a = np.cross(r1[:, i], r2[:, j])
+            if np.linalg.norm(a) > 1e-6:
+                axes.append(a / np.linalg.norm(a))
+    d = np.asarray(p2) - p1
+    return max(abs(d @ ax) - np.abs(r1.T @ ax) @ s1 - np.abs(r2.T @ ax) @ s2 for ax in axes)
+
+
+def place_box(p1, q1, s1, q2, s2, direction, sep):
+    """Centre of box 2 along ``direction`` from box 1 at which the SAT separation is ``sep`` (bisection)."""
+    r1, r2 = quat_mat(q1), quat_mat(q2)
+    lo, hi = 0.0, 2.0 * (np.linalg.norm(s1) + np.linalg.norm(s2))
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if sat_separation(p1, r1, s1, p1 + direction * mid, r2, s2) < sep:
+            lo = mid
+        else:
+            hi = mid
+    return p1 + direction * lo
+
+
+def test_box_stack_on_platform():
+    """Stack 0.4/0.3/0.2 m on a 1 m platform, 1 mm deep: 4 corners of each upper box, +z normals, both orders."""
+    plat = ([0.0, 0.0, 0.25], ID, [0.5, 0.5, 0.25])
+    cases, tops = [], []
+    z, below = 0.5, plat
+    for k, (half, yaw) in enumerate([(0.2, 0.3), (0.15, 0.45), (0.1, 0.25)]):  # each fits on the one below
+        box = ([0.02 * k, -0.01 * k, z + half - 0.001], quat_axis_angle([0, 0, 1], yaw), [half] * 3)
+        cases.append(case(BOX, *below, BOX, *box))
+        tops.append(box)
+        below, z = box, z + 2 * half - 0.001
+    cases.append(case(BOX, *tops[0], BOX, *plat))  # platform as geom 2: normals flip to -z
+    res, _, ovf = collide(cases)
+    assert not ovf.any()
+    for (p, n, d), (bp, bq, bs) in zip(res[:3], tops):
+        np.testing.assert_allclose(d, [0.001] * 4, atol=DEPTH_TOL)
+        assert_normals(n, [0, 0, 1])
+        local = (p - bp) @ quat_mat(bq)  # contact points in the upper box's frame: its bottom corners
+        np.testing.assert_allclose(np.abs(local[:, :2]), [[bs[0], bs[1]]] * 4, atol=DEPTH_TOL)
+        np.testing.assert_allclose(local[:, 2], [-bs[2] + 0.0005] * 4, atol=DEPTH_TOL)
+        assert len({tuple(np.sign(x[:2])) for x in local}) == 4
+    assert_normals(res[3][1], [0, 0, -1])
+    np.testing.assert_allclose(hull_area(res[3][0], [0, 0, 1]), 0.16, rtol=1e-5)
+
+
+@pytest.mark.parametrize("overhang, com_inside", [(0.4, True), (0.6, False)])
+def test_box_overhanging_platform_edge(overhang, com_inside):
+    """A 0.4 m box overhanging a platform edge: the support polygon stops at the edge, COM in it iff < 50 %."""
+    x = 0.5 - 0.2 + 0.4 * overhang  # platform top spans x in [-0.5, 0.5]; box centre
+    c = case(BOX, [0, 0, 0.25], ID, [0.5, 0.5, 0.25], BOX, [x, 0.1, 0.699], ID, [0.2, 0.2, 0.2])
+    (p, n, d), = collide([c])[0]
+    np.testing.assert_allclose(d, 0.001, atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, 1])
+    np.testing.assert_allclose([p[:, 0].min(), p[:, 0].max()], [x - 0.2, 0.5], atol=DEPTH_TOL)
+    np.testing.assert_allclose([p[:, 1].min(), p[:, 1].max()], [-0.1, 0.3], atol=DEPTH_TOL)
+    np.testing.assert_allclose(hull_area(p, n[0]), 0.4 * 0.4 * (1 - overhang), rtol=1e-4)
+    assert (p[:, 0].min() < x < p[:, 0].max()) == com_inside
+
+
+def test_box_tilted_and_edge_edge():
+    """A box balanced on an edge gives 2 points; crossed edges give 1 point at the crossing; margin rules."""
+    q45x, q45y = quat_axis_angle([1, 0, 0], np.pi / 4), quat_axis_angle([0, 1, 0], np.pi / 4)
+    e = 0.2 * np.sqrt(2)  # centre-to-edge distance of a 0.4 m cube turned 45 deg
+    ground = ([0, 0, -0.5], ID, [2, 2, 0.5])
+    cases = [
+        case(BOX, *ground, BOX, [0.1, 0.2, e - 0.002], q45x, [0.3, 0.2, 0.2]),  # on its edge along x
+        case(BOX, [0, 0, 0], q45x, [0.2] * 3, BOX, [0.01, -0.02, 2 * e - 0.01], q45y, [0.2] * 3),  # crossed edges
+        case(BOX, [0, 0, 0], q45x, [0.2] * 3, BOX, [0.0, 0.0, 2 * e + 0.004], q45y, [0.2] * 3, margin=0.005),
+        case(BOX, [0, 0, 0], q45x, [0.2] * 3, BOX, [0.0, 0.0, 2 * e + 0.006], q45y, [0.2] * 3, margin=0.005),
+    ]
+    res, _, _ = collide(cases)
+    p, n, d = res[0]
+    np.testing.assert_allclose(d, [0.002] * 2, atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, 1])
+    np.testing.assert_allclose(np.sort(p[:, 0]), [-0.2, 0.4], atol=DEPTH_TOL)
+    np.testing.assert_allclose(p[:, 1:], [[0.2, -0.001]] * 2, atol=DEPTH_TOL)
+    p, n, d = res[1]
+    np.testing.assert_allclose(d, [0.01], atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, 1])
+    np.testing.assert_allclose(p[0], [0.01, 0.0, e - 0.005], atol=DEPTH_TOL)  # A's edge along x meets B's along y
+    np.testing.assert_allclose(res[2][2], [-0.004], atol=DEPTH_TOL)
+    assert len(res[3][2]) == 0
+
+
+def test_box_box_vs_mujoco():
+    """Random box pairs up to 2 cm deep: deepest depth, normal and support-polygon area agree with MuJoCo."""
+    rng = np.random.default_rng(3)
+    cases = []
+    for i in range(120):
+        s1, s2 = rng.uniform(0.05, 0.5, 3), rng.uniform(0.05, 0.5, 3)
+        q1 = random_quat(rng)
+        # half the pairs share a face direction (stacking-like), half are generic
+        q2 = quat_mul(q1, quat_axis_angle([0, 0, 1], rng.uniform(0, 2 * np.pi))) if i % 2 else random_quat(rng)
+        u = rng.normal(size=3)
+        p1 = rng.uniform(-1, 1, 3)
+        margin = 0.01 if i % 3 == 0 else 0.0  # with a margin, also pairs up to 8 mm apart
+        p2 = place_box(p1, q1, s1, q2, s2, u / np.linalg.norm(u), rng.uniform(-0.02, 0.8 * margin))
+        cases.append(case(BOX, p1, q1, s1, BOX, p2, q2, s2, margin))
+    res, nc, ovf = collide(cases)
+    assert not ovf.any() and nc.max() <= 8
+    for c, (p, n, d) in zip(cases, res):
+        mp, mn, md = mujoco_contacts(c)
+        assert len(d) > 0 and len(md) > 0, c
+        np.testing.assert_allclose(d.max(), md.max(), atol=DEPTH_TOL, err_msg=str(c))
+        assert_normals(n, mn[0])
+        np.testing.assert_allclose(hull_area(p, n[0]), hull_area(mp, mn[0]), atol=1e-4, err_msg=str(c))
