@@ -1,0 +1,340 @@
+"""Walk-only tracking environment on the batched Warp simulator (paper section 4.2, walk policy).
+
+Every world tracks a reference clip of the motion corpus. Per control step (30 Hz by default, 4
+physics substeps at 120 Hz):
+
+1. action a in [-1, 1]^nact (nact = nv - 6) is low-pass filtered, ``f <- 0.3 f + 0.7 a``, scaled by
+   the per-dof residual-torque limits of the MJCF (hip 375, knee 225, ankle 100, spine 150,
+   arms 100 N m) and written to ``control.tau_residual``; ``control.pd_target`` holds the reference
+   pose of the next frame, so the simulator applies stable PD toward it plus the residual;
+2. the simulator steps; Warp kernels compute reward terms and done codes (kernels/reward.py);
+3. finished worlds restart on the device at frames drawn ∝ 1 / count, where count accumulates the
+   episode lengths started at each frame (the released adaptive reference-state initialisation);
+4. Warp kernels build the next reference frame and the observation (kernels/observation.py).
+
+Observations, rewards and done codes live in Warp arrays that torch reads through views created
+once (`wp.to_torch`), so nothing goes through the host in the loop. Only `warp_boxloco`'s public
+simulator API is used (`load_model`, `state`, `control`, `step`, `kinematics`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+import warp as wp
+
+from kernels.observation import observation_walk, reference_frames
+from kernels.reset import reset_worlds
+from kernels.reward import reward_walk
+from training.envs.reference import ReferenceLibrary, Topology
+
+
+@dataclasses.dataclass(frozen=True)
+class WalkEnvConfig:
+    """Task settings of the walk-only tracking environment."""
+
+    policy_hz: float = 30.0
+    """Control rate [Hz]; the physics rate comes from the MJCF timestep (120 Hz), substeps = ratio."""
+    episode_seconds: float = 10.0
+    """Longest episode [s]; clips also end an episode (as a time limit, bootstrapped)."""
+    action_filter: float = 0.3
+    """Weight of the previous residual in the filter f <- c f + (1 - c) a (paper: 0.3)."""
+    k_joint: float = 3.0
+    """Joint-tracking reward sharpness (paper: 3)."""
+    k_trans: float = 1.0
+    """Root-translation reward sharpness (paper: 1)."""
+    k_orient: float = 2.0
+    """Root-orientation reward sharpness (paper: 2)."""
+    w_smooth: float = 1.0
+    """Weight of r_smooth added to the multiplicative tracking reward (paper: 1)."""
+    max_root_err: float = 0.6
+    """Terminate when the root is this far from the reference [m]."""
+    min_root_cos: float = 0.94
+    """Terminate when cos(half the root orientation error) drops below this (0.94: ~40 deg)."""
+    min_root_height: float = 0.45
+    """Terminate when the root falls below this height [m] (a fall)."""
+    max_joint_err: float = 3.0
+    """Terminate when the summed joint error sum sin^2(angle/2) exceeds this."""
+    qvel_max: float = 200.0
+    """A |qvel| entry above this counts as a diverged (non-finite) world."""
+    adaptive_sampling: bool = True
+    """Start frames ∝ 1/count (released); False: uniform over the training frames."""
+
+    def __post_init__(self) -> None:
+        if self.policy_hz <= 0 or self.episode_seconds <= 0:
+            raise ValueError("WalkEnvConfig: policy_hz and episode_seconds must be positive")
+        if not 0.0 <= self.action_filter < 1.0:
+            raise ValueError(f"WalkEnvConfig.action_filter must be in [0, 1), got {self.action_filter}")
+
+
+def _wp(a: np.ndarray, dtype: type, device: str) -> wp.array:
+    return wp.array(np.ascontiguousarray(a), dtype=dtype, device=device)
+
+
+class WalkEnv:
+    """Batched walk-tracking environment; VecEnv-like `reset` / `step` on torch tensors.
+
+    Attributes:
+        nworld, nobs, nact: batch size, observation width, action width.
+        obs: (nworld, nobs) torch view of the observation array (updated in place by `step`).
+    """
+
+    def __init__(
+        self,
+        cfg: WalkEnvConfig,
+        library: ReferenceLibrary,
+        nworld: int,
+        device: str = "cpu",
+        seed: int = 0,
+        model_path: str | None = None,
+        train: bool = True,
+    ) -> None:
+        import warp_boxloco as wb
+        from warp_boxloco.mjcf import load_spec
+
+        self.cfg, self.library, self.nworld, self.device = cfg, library, nworld, device
+        self.wb = wb
+        spec = load_spec(model_path)
+        self.topo = topo = Topology.from_spec(spec)
+        self.model = wb.load_model(model_path, nworld=nworld, device=device)
+        self.state = self.model.state()
+        self.control = self.model.control()
+        ratio = 1.0 / (cfg.policy_hz * float(self.model.dt))
+        self.substeps = int(round(ratio))
+        if self.substeps < 1 or abs(ratio - self.substeps) > 1e-3:
+            raise ValueError(f"policy rate {cfg.policy_hz} Hz is not a whole fraction of the physics rate "
+                             f"{1.0 / float(self.model.dt):.3f} Hz")
+        self.frames_per_step = library.fps / cfg.policy_hz
+        self.max_steps = int(round(cfg.episode_seconds * cfg.policy_hz))
+        nq, nv = topo.nq, topo.nv
+        self.nact = nv - 6
+        self.nobs = 23 + 2 * (nq - 7) + self.nact
+        taumax = np.asarray(spec.dof_taumax[6:], np.float64)
+        # dofs without a finite limit get the arm group's 100 N m (none in the shipped humanoid)
+        self.tau_scale = torch.tensor(np.where(np.isfinite(taumax), taumax, 100.0), dtype=torch.float32, device=device)
+
+        f32, i32 = wp.float32, wp.int32
+        n = nworld
+        self.ref_qpos = _wp(library.qpos, f32, device)  # (F, nq)
+        self.ref_qvel = _wp(library.qvel, f32, device)  # (F, nv)
+        self.frame_clip_end = _wp(library.frame_clip_end.astype(np.int32), i32, device)  # (F,)
+        self.quat_qadr = _wp(topo.quat_qadr, i32, device)
+        self.ball_qadr = _wp(topo.ball_qadr.astype(np.int32), i32, device)
+        self.hinge_qadr = _wp(topo.hinge_qadr.astype(np.int32), i32, device)
+        self.ref_next = wp.zeros((n, nq), dtype=f32, device=device)  # reference at the next control step
+        self.ref_next_qvel = wp.zeros((n, nv), dtype=f32, device=device)
+        self.obs_wp = wp.zeros((n, self.nobs), dtype=f32, device=device)
+        self.reward_wp = wp.zeros(n, dtype=f32, device=device)
+        self.terms_wp = wp.zeros((n, 4), dtype=f32, device=device)  # r_joint, r_trans, r_orient, r_smooth
+        self.done_wp = wp.zeros(n, dtype=i32, device=device)  # codes of kernels/reward.py
+        self.ref_time_wp = wp.zeros(n, dtype=f32, device=device)  # frame position in the stacked table
+        self.clip_end_wp = wp.zeros(n, dtype=i32, device=device)
+        self.ep_step_wp = wp.zeros(n, dtype=i32, device=device)
+        self.ep_start_wp = wp.zeros(n, dtype=i32, device=device)
+        self.start_wp = wp.zeros(n, dtype=i32, device=device)
+        self.act_wp = wp.zeros((n, self.nact), dtype=f32, device=device)  # filtered residual in [-1, 1]
+        self.act_prev_wp = wp.zeros((n, self.nact), dtype=f32, device=device)
+
+        # zero-copy torch views, created once
+        tt = wp.to_torch
+        self.obs = tt(self.obs_wp)  # (N, nobs)
+        self.reward = tt(self.reward_wp)  # (N,)
+        self.terms = tt(self.terms_wp)  # (N, 4)
+        self.done = tt(self.done_wp)  # (N,)
+        self.ref_time = tt(self.ref_time_wp)
+        self.ep_step = tt(self.ep_step_wp)
+        self.ep_start = tt(self.ep_start_wp)
+        self.start = tt(self.start_wp)
+        self.act = tt(self.act_wp)
+        self.act_prev = tt(self.act_prev_wp)
+        self.ref_next_t = tt(self.ref_next)
+        self.tau = tt(self.control.tau_residual)  # (N, nv)
+        self.pd_target = tt(self.control.pd_target)  # (N, nq)
+        self.final_obs = torch.zeros_like(self.obs)
+
+        # adaptive start-frame sampler
+        self.train = train
+        mask = library.start_mask(min_frames=self.frames_per_step, heldout=not train)
+        if not mask.any():
+            raise ValueError("reference library has no valid start frame for " + ("training" if train else "evaluation"))
+        self.start_valid = torch.tensor(mask, device=device)  # (F,) bool
+        self.last_valid = int(np.nonzero(mask)[0][-1])
+        self.counts = torch.ones(library.nframe, dtype=torch.float64, device=device)  # (F,)
+        self.generator = torch.Generator(device=device)
+        self.generator.manual_seed(seed)
+        self.update_sampler()
+
+        # statistics, summed on the device, read once per iteration
+        self.stat_keys = ("episodes", "failures", "timeouts", "nonfinite", "reward")
+        self.stats = torch.zeros(len(self.stat_keys), dtype=torch.float64, device=device)
+        self._steps = 0
+        self._graph = None
+        self._use_graph = wp.get_device(device).is_cuda
+
+    # ------------------------------------------------------------------ sampling
+    def update_sampler(self) -> None:
+        """Rebuild the start-frame distribution from the episode-length counts (call once per iteration)."""
+        if self.cfg.adaptive_sampling:
+            w = torch.where(self.start_valid, 1.0 / self.counts, 0.0)  # (F,)
+        else:
+            w = self.start_valid.double()
+        self.cdf = torch.cumsum(w, 0)  # (F,)
+
+    def start_probabilities(self) -> torch.Tensor:
+        """Current start-frame probabilities (F,)."""
+        p = torch.diff(self.cdf, prepend=self.cdf.new_zeros(1))
+        return p / self.cdf[-1]
+
+    def _sample_starts(self) -> None:
+        u = torch.rand(self.nworld, generator=self.generator, device=self.cdf.device, dtype=torch.float64)
+        idx = torch.searchsorted(self.cdf, u * self.cdf[-1], right=True).clamp_(max=self.last_valid)
+        self.start.copy_(idx.to(torch.int32))
+
+    # ------------------------------------------------------------------ stages
+    def _observe(self) -> None:
+        wp.launch(reference_frames, dim=self.nworld, device=self.device,
+                  inputs=[self.ref_qpos, self.ref_qvel, self.quat_qadr, self.ref_time_wp, self.clip_end_wp,
+                          float(self.frames_per_step)],
+                  outputs=[self.ref_next, self.ref_next_qvel])
+        self.pd_target.copy_(self.ref_next_t)
+        wp.launch(observation_walk, dim=self.nworld, device=self.device,
+                  inputs=[self.ball_qadr, self.hinge_qadr, self.state.qpos, self.state.qvel, self.ref_next,
+                          self.ref_next_qvel],
+                  outputs=[self.obs_wp])
+
+    def _reset_done(self) -> None:
+        wp.launch(reset_worlds, dim=self.nworld, device=self.device,
+                  inputs=[self.ref_qpos, self.ref_qvel, self.frame_clip_end, self.done_wp, self.start_wp],
+                  outputs=[self.state.qpos, self.state.qvel, self.ref_time_wp, self.clip_end_wp, self.ep_step_wp,
+                           self.ep_start_wp, self.act_wp, self.act_prev_wp])
+
+    def _physics(self) -> None:
+        for _ in range(self.substeps):
+            self.wb.step(self.model, self.state, self.control)
+
+    def _physics_maybe_graph(self) -> None:
+        if not self._use_graph:
+            self._physics()
+            return
+        if self._graph is None:
+            try:
+                with wp.ScopedCapture(device=self.device) as cap:
+                    self._physics()
+                self._graph = cap.graph
+            except Exception:  # noqa: BLE001 - a simulator that cannot be captured still runs eagerly
+                self._use_graph = False
+                self._physics()
+                return
+        wp.capture_launch(self._graph)
+
+    def _reward(self) -> None:
+        c = self.cfg
+        wp.launch(reward_walk, dim=self.nworld, device=self.device,
+                  inputs=[self.ball_qadr, self.hinge_qadr, c.k_joint, c.k_trans, c.k_orient, c.w_smooth,
+                          c.max_root_err, c.min_root_cos, c.min_root_height, c.max_joint_err, c.qvel_max,
+                          self.max_steps, float(self.frames_per_step), self.state.qpos, self.state.qvel,
+                          self.ref_next, self.act_wp, self.act_prev_wp, self.ep_step_wp, self.ref_time_wp,
+                          self.clip_end_wp],
+                  outputs=[self.reward_wp, self.terms_wp, self.done_wp])
+
+    # ------------------------------------------------------------------ API
+    def reset(self, start_frames: torch.Tensor | None = None) -> torch.Tensor:
+        """Restart every world (at `start_frames` (N,) if given, else sampled); returns obs (N, nobs)."""
+        if start_frames is None:
+            self._sample_starts()
+        else:
+            self.start.copy_(start_frames.to(torch.int32))
+        self.done.fill_(1)
+        self._reset_done()
+        self.done.zero_()
+        self.tau.zero_()
+        self._observe()
+        return self.obs
+
+    def step(self, actions: torch.Tensor, auto_reset: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+        """Advance one control step.
+
+        Args:
+            actions: (N, nact) policy actions in [-1, 1].
+            auto_reset: restart finished worlds (training); False leaves them as they ended (evaluation).
+
+        Returns:
+            obs (N, nobs) after resets, reward (N,), done (N,) bool, and extras with ``truncated`` (N,)
+            bool, ``final_obs`` (N, nobs) before resets, ``terms`` (N, 4) and ``code`` (N,) int.
+            The returned tensors are views that the next call overwrites.
+        """
+        a = 1.0 - self.cfg.action_filter
+        self.act_prev.copy_(self.act)
+        self.act.mul_(self.cfg.action_filter).add_(actions.clamp(-1.0, 1.0), alpha=a)
+        self.tau[:, 6:].copy_(self.act * self.tau_scale)
+        self._physics_maybe_graph()
+        self.ep_step.add_(1)
+        self.ref_time.add_(self.frames_per_step)
+        self._reward()
+        code = self.done
+        done = code != 0
+        truncated = code == 2
+        # accumulate statistics and sampler counts without host sync
+        self.stats += torch.stack([done.sum(), (code == 1).sum(), truncated.sum(), (code == 3).sum(),
+                                   self.reward.sum()]).double()
+        self._steps += self.nworld
+        if self.train:
+            self.counts.index_add_(0, self.ep_start.long(), torch.where(done, self.ep_step, 0).double())
+        if auto_reset:
+            self._observe()
+            self.final_obs.copy_(self.obs)
+            self._sample_starts()
+            self._reset_done()
+        self._observe()
+        extras = {"truncated": truncated, "final_obs": self.final_obs, "terms": self.terms, "code": code}
+        return self.obs, self.reward, done, extras
+
+    def pop_stats(self) -> dict[str, float]:
+        """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, steps."""
+        out = dict(zip(self.stat_keys, self.stats.tolist()))
+        out["steps"] = float(self._steps)
+        self.stats.zero_()
+        self._steps = 0
+        return out
+
+    # ------------------------------------------------------------------ checkpointing
+    def _state_arrays(self) -> dict[str, wp.array]:
+        arrays = {f"state.{k}": v for k, v in vars(self.state).items() if isinstance(v, wp.array)}
+        arrays.update({f"control.{k}": v for k, v in vars(self.control).items() if isinstance(v, wp.array)})
+        for k in ("ref_time_wp", "clip_end_wp", "ep_step_wp", "ep_start_wp", "act_wp", "act_prev_wp"):
+            arrays[k] = getattr(self, k)
+        return arrays
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue the same episodes: simulator state, task counters, sampler."""
+        return {
+            "nworld": self.nworld,
+            "nframe": self.library.nframe,
+            "arrays": {k: torch.from_numpy(v.numpy().copy()) for k, v in self._state_arrays().items()},
+            "counts": self.counts.cpu(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore `state_dict()` output of an environment of the same size and reference library.
+
+        Raises:
+            ValueError: if the world count or the reference library differ.
+        """
+        if state["nframe"] != self.library.nframe:
+            raise ValueError(f"checkpoint was made on a reference library of {state['nframe']} frames, "
+                             f"this one has {self.library.nframe} (different corpus?)")
+        self.counts.copy_(state["counts"].to(self.counts.device))
+        self.update_sampler()
+        if state["nworld"] != self.nworld:
+            # a different batch size (e.g. another number of ranks) starts fresh episodes
+            self.reset()
+            return
+        self.generator.set_state(state["generator"])
+        arrays = self._state_arrays()
+        for k, v in state["arrays"].items():
+            if k in arrays:
+                arrays[k].assign(wp.array(v.numpy(), dtype=arrays[k].dtype, device=self.device))
+        self._observe()
