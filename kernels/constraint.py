@@ -1,0 +1,235 @@
+"""Contacts and joint limits as one velocity-level system per world, solved by projected Gauss-Seidel.
+
+All constraint rows of a world (3 per contact: normal + two tangents, 1 per active joint limit) act
+through the same stable-PD system matrix M~ = M + h(Kd + D) + h^2 Kp whose factor the smooth step
+already holds, so contact impulses see the PD terms (Tan et al. 2011, with contacts in the solve).
+Rows:  J qdot_new >= bias (normal, limit)  and  |lambda_t| <= mu lambda_n  (Coulomb, circular cone).
+"""
+
+import warp as wp
+
+from kernels.geometry import collide_geoms
+from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
+from kernels.math import orthonormal_tangents, point_velocity_column, quat_angle, quat_from_qpos, quat_log
+from kernels.smooth import solve_vec
+
+wp.set_module_options({"enable_backward": False})
+
+EFC_NORMAL = wp.constant(0)
+EFC_FRICTION = wp.constant(1)
+EFC_LIMIT = wp.constant(2)
+
+
+@wp.func
+def collide_world(m: ModelArrays, s: StateArrays, w: int):
+    """Narrow phase over the model's explicit pair list, with a bounding-sphere pre-test."""
+    s.ncon[w] = 0
+    s.con_overflow[w] = 0
+    pg = w % m.geom_size.shape[0]
+    for p in range(m.npair):
+        g1 = m.pair_geom1[p]
+        g2 = m.pair_geom2[p]
+        if m.geom_active[w % m.geom_active.shape[0], g1] == 0 or m.geom_active[w % m.geom_active.shape[0], g2] == 0:
+            continue
+        b1 = m.geom_bodyid[g1]
+        b2 = m.geom_bodyid[g2]
+        pos1 = s.bxpos[w, b1] + wp.quat_rotate(s.bxquat[w, b1], m.geom_pos[pg, g1])
+        pos2 = s.bxpos[w, b2] + wp.quat_rotate(s.bxquat[w, b2], m.geom_pos[pg, g2])
+        r1 = m.geom_rbound[pg, g1]
+        r2 = m.geom_rbound[pg, g2]
+        if r1 > 0.0 and r2 > 0.0:
+            if wp.length(pos2 - pos1) > r1 + r2 + m.contact_margin:
+                continue
+        rot1 = s.bxquat[w, b1] * m.geom_quat[g1]
+        rot2 = s.bxquat[w, b2] * m.geom_quat[g2]
+        collide_geoms(w, m.geom_type[g1], pos1, rot1, m.geom_size[pg, g1], m.geom_type[g2], pos2, rot2,
+                      m.geom_size[pg, g2], m.contact_margin, p, s.ncon, s.con_overflow, s.con_pos, s.con_normal,
+                      s.con_depth, s.con_pair)
+    if s.con_overflow[w] > 0:
+        s.flags[w] = s.flags[w] | FLAG_CONTACT_OVERFLOW
+
+
+@wp.func
+def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec3, u: wp.vec3, sign: float, row: int):
+    """efc_j[row] += sign * u . d(velocity of the point p fixed to body b)/d(qdot)."""
+    if b == 0:
+        return
+    ref = s.subtree_com[w, m.body_rootid[b]]
+    i = m.body_lastdof[b]
+    while i >= 0:
+        s.efc_j[w, row, i] = s.efc_j[w, row, i] + sign * wp.dot(u, point_velocity_column(s.cdof[w, i], p, ref))
+        i = m.dof_parentid[i]
+
+
+@wp.func
+def new_row(m: ModelArrays, s: StateArrays, w: int) -> int:
+    r = s.nefc[w]
+    if r >= s.efc_j.shape[1]:
+        s.efc_overflow[w] = s.efc_overflow[w] + 1
+        s.flags[w] = s.flags[w] | FLAG_EFC_OVERFLOW
+        return -1
+    for i in range(m.nv):
+        s.efc_j[w, r, i] = 0.0
+    s.nefc[w] = r + 1
+    return r
+
+
+@wp.func
+def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
+    """Constraint rows of the contacts and the violated (or nearly violated) joint limits."""
+    s.nefc[w] = 0
+    s.efc_overflow[w] = 0
+    h = m.dt
+    pg = w % m.geom_friction.shape[0]
+    for c in range(s.ncon[w]):
+        if s.nefc[w] + 3 > s.efc_j.shape[1]:
+            s.efc_overflow[w] = s.efc_overflow[w] + 3
+            s.flags[w] = s.flags[w] | FLAG_EFC_OVERFLOW
+            continue
+        p = s.con_pair[w, c]
+        g1 = m.pair_geom1[p]
+        g2 = m.pair_geom2[p]
+        b1 = m.geom_bodyid[g1]
+        b2 = m.geom_bodyid[g2]
+        frame = orthonormal_tangents(s.con_normal[w, c])
+        pos = s.con_pos[w, c]
+        depth = s.con_depth[w, c]
+        mu = wp.max(m.geom_friction[pg, g1], m.geom_friction[pg, g2])
+        for k in range(3):
+            r = new_row(m, s, w)
+            u = wp.vec3(frame[k, 0], frame[k, 1], frame[k, 2])
+            add_point_jacobian(m, s, w, b2, pos, u, 1.0, r)
+            add_point_jacobian(m, s, w, b1, pos, u, -1.0, r)
+            s.efc_id[w, r] = c
+            s.efc_mu[w, r] = mu
+            if k == 0:
+                s.efc_type[w, r] = EFC_NORMAL
+                # separated contacts may close their gap this step; penetration beyond the slop is pushed out
+                bias = depth / h
+                if depth > 0.0:
+                    bias = m.contact_erp * wp.max(depth - m.contact_slop, 0.0) / h
+                s.efc_bias[w, r] = bias
+            else:
+                s.efc_type[w, r] = EFC_FRICTION
+                s.efc_bias[w, r] = 0.0
+    # joint limits
+    limit_margin = 0.01
+    for j in range(m.njnt):
+        if m.jnt_limited[j] == 0:
+            continue
+        jt = m.jnt_type[j]
+        qa = m.jnt_qposadr[j]
+        da = m.jnt_dofadr[j]
+        rng = m.jnt_range[j]
+        if jt == JNT_HINGE or jt == JNT_SLIDE:
+            q = s.qpos[w, qa]
+            for side in range(2):
+                dist = q - rng[0]
+                sign = 1.0
+                if side == 1:
+                    dist = rng[1] - q
+                    sign = -1.0
+                if dist < limit_margin:
+                    r = new_row(m, s, w)
+                    if r >= 0:
+                        s.efc_j[w, r, da] = sign
+                        s.efc_type[w, r] = EFC_LIMIT
+                        s.efc_id[w, r] = j
+                        s.efc_mu[w, r] = 0.0
+                        s.efc_bias[w, r] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
+        elif jt == JNT_BALL:
+            qb = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+            ang = quat_angle(qb)
+            dist = rng[1] - ang
+            if dist < limit_margin and ang > 1.0e-6:
+                axis = quat_log(qb) / ang
+                r = new_row(m, s, w)
+                if r >= 0:
+                    for k in range(3):
+                        s.efc_j[w, r, da + k] = -axis[k]
+                    s.efc_type[w, r] = EFC_LIMIT
+                    s.efc_id[w, r] = j
+                    s.efc_mu[w, r] = 0.0
+                    s.efc_bias[w, r] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
+
+
+@wp.func
+def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
+    """Delassus matrix in the stable-PD metric, PGS on impulses, then qvel += M~^-1 J^T lambda.
+
+    On entry qvel holds the unconstrained new velocity; on exit the constrained one.
+    """
+    n = s.nefc[w]
+    if n == 0:
+        return
+    y = s.efc_y[w]
+    for r in range(n):
+        for i in range(m.nv):
+            y[r, i] = s.efc_j[w, r, i]
+        solve_vec(m, s.qLD, w, y, r)
+    for r in range(n):
+        for c in range(r, n):
+            a = float(0.0)
+            for i in range(m.nv):
+                a += s.efc_j[w, r, i] * y[c, i]
+            s.efc_a[w, r, c] = a
+            s.efc_a[w, c, r] = a
+        v = float(0.0)
+        for i in range(m.nv):
+            v += s.efc_j[w, r, i] * s.qvel[w, i]
+        s.efc_v[w, r] = v
+        s.efc_lambda[w, r] = 0.0
+    for it in range(m.solver_iterations):
+        r = int(0)
+        while r < n:
+            t = s.efc_type[w, r]
+            if t == EFC_FRICTION:
+                r += 1
+                continue
+            # unilateral row (contact normal or joint limit)
+            arr = s.efc_a[w, r, r] + 1.0e-9
+            lam = s.efc_lambda[w, r]
+            new = wp.max(0.0, lam - (s.efc_v[w, r] - s.efc_bias[w, r]) / arr)
+            d = new - lam
+            if d != 0.0:
+                s.efc_lambda[w, r] = new
+                for k in range(n):
+                    s.efc_v[w, k] = s.efc_v[w, k] + s.efc_a[w, k, r] * d
+            if t == EFC_NORMAL:
+                # the two friction rows that follow: 2x2 block solve, then project onto the cone
+                r1 = r + 1
+                r2 = r + 2
+                a11 = s.efc_a[w, r1, r1] + 1.0e-9
+                a12 = s.efc_a[w, r1, r2]
+                a22 = s.efc_a[w, r2, r2] + 1.0e-9
+                det = a11 * a22 - a12 * a12
+                v1 = s.efc_v[w, r1]
+                v2 = s.efc_v[w, r2]
+                l1 = s.efc_lambda[w, r1]
+                l2 = s.efc_lambda[w, r2]
+                n1 = l1 - (a22 * v1 - a12 * v2) / det
+                n2 = l2 - (a11 * v2 - a12 * v1) / det
+                lim = s.efc_mu[w, r1] * s.efc_lambda[w, r]
+                norm = wp.sqrt(n1 * n1 + n2 * n2)
+                if norm > lim:
+                    sc = lim / wp.max(norm, 1.0e-12)
+                    n1 *= sc
+                    n2 *= sc
+                d1 = n1 - l1
+                d2 = n2 - l2
+                s.efc_lambda[w, r1] = n1
+                s.efc_lambda[w, r2] = n2
+                for k in range(n):
+                    s.efc_v[w, k] = s.efc_v[w, k] + s.efc_a[w, k, r1] * d1 + s.efc_a[w, k, r2] * d2
+                r += 3
+            else:
+                r += 1
+    for i in range(m.nv):
+        dv = float(0.0)
+        for r in range(n):
+            dv += s.efc_lambda[w, r] * y[r, i]
+        s.qvel[w, i] = s.qvel[w, i] + dv
+    for r in range(n):
+        if s.efc_type[w, r] == EFC_NORMAL:
+            c = s.efc_id[w, r]
+            s.con_force[w, c] = wp.vec3(s.efc_lambda[w, r], s.efc_lambda[w, r + 1], s.efc_lambda[w, r + 2]) / m.dt

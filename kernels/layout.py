@@ -1,0 +1,151 @@
+"""Device-side layout of the batched model and state: Warp structs of arrays passed to every kernel.
+
+Per-world randomisable model fields have a leading axis of 1 or nworld and are read with
+`arr[worldid % arr.shape[0], i]`. State arrays have the world axis first. Body index 0 is MuJoCo's
+world body in the internal arrays (`bx*`, `cinert_*`, `cvel`, ...); the public `xpos`/`xquat` drop it.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+JNT_FREE = wp.constant(0)
+JNT_BALL = wp.constant(1)
+JNT_SLIDE = wp.constant(2)
+JNT_HINGE = wp.constant(3)
+
+# status flags per world (bit field)
+FLAG_NAN = wp.constant(1)
+FLAG_CONTACT_OVERFLOW = wp.constant(2)
+FLAG_EFC_OVERFLOW = wp.constant(4)
+FLAG_FELL_THROUGH = wp.constant(8)
+
+
+@wp.struct
+class ModelArrays:
+    nbody: int  # including the world body
+    nv: int
+    nq: int
+    njnt: int
+    npair: int
+    nu: int
+    dt: float
+    gravity: wp.vec3
+    spd_kp_implicit: int  # 1: add dt^2 kp to the diagonal (fully implicit stable PD)
+    solver_iterations: int
+    contact_erp: float  # fraction of penetration removed per step
+    contact_slop: float  # penetration [m] left uncorrected (avoids jitter)
+    contact_margin: float  # [m] contacts are made up to this distance apart
+    fall_height: float  # [m] a body origin below this height flags the world
+    # bodies
+    body_parentid: wp.array(dtype=int)
+    body_rootid: wp.array(dtype=int)
+    body_jntadr: wp.array(dtype=int)
+    body_jntnum: wp.array(dtype=int)
+    body_dofadr: wp.array(dtype=int)
+    body_dofnum: wp.array(dtype=int)
+    body_lastdof: wp.array(dtype=int)  # last dof of the body or of its nearest ancestor with dofs, -1: none
+    body_pos: wp.array(dtype=wp.vec3)
+    body_quat: wp.array(dtype=wp.quat)
+    body_mass: wp.array2d(dtype=float)  # (1 | nworld, nbody)
+    body_ipos: wp.array2d(dtype=wp.vec3)
+    body_inertia: wp.array2d(dtype=wp.mat33)  # about the COM, body frame
+    # joints
+    jnt_type: wp.array(dtype=int)
+    jnt_qposadr: wp.array(dtype=int)
+    jnt_dofadr: wp.array(dtype=int)
+    jnt_bodyid: wp.array(dtype=int)
+    jnt_pos: wp.array(dtype=wp.vec3)
+    jnt_axis: wp.array(dtype=wp.vec3)
+    jnt_limited: wp.array(dtype=int)
+    jnt_range: wp.array(dtype=wp.vec2)
+    jnt_stiffness: wp.array(dtype=float)
+    # dofs
+    dof_bodyid: wp.array(dtype=int)
+    dof_jntid: wp.array(dtype=int)
+    dof_parentid: wp.array(dtype=int)
+    dof_madr: wp.array(dtype=int)  # start of the dof's row in the tree-sparse mass matrix
+    dof_armature: wp.array(dtype=float)
+    dof_damping: wp.array(dtype=float)
+    dof_kp: wp.array2d(dtype=float)  # (1 | nworld, nv)
+    dof_kd: wp.array2d(dtype=float)
+    dof_taumax: wp.array2d(dtype=float)
+    qpos0: wp.array(dtype=float)
+    # geoms and the explicit contact pair list (type1 <= type2)
+    geom_type: wp.array(dtype=int)  # collision type (ellipsoids collide as spheres)
+    geom_bodyid: wp.array(dtype=int)
+    geom_size: wp.array2d(dtype=wp.vec3)  # (1 | nworld, ngeom)
+    geom_pos: wp.array2d(dtype=wp.vec3)  # (1 | nworld, ngeom), body frame
+    geom_quat: wp.array(dtype=wp.quat)
+    geom_friction: wp.array2d(dtype=float)  # (1 | nworld, ngeom) sliding friction
+    geom_active: wp.array2d(dtype=int)  # (1 | nworld, ngeom) 0: excluded from contact
+    geom_rbound: wp.array2d(dtype=float)  # (1 | nworld, ngeom) bounding-sphere radius, 0 for planes
+    pair_geom1: wp.array(dtype=int)
+    pair_geom2: wp.array(dtype=int)
+    # motors
+    actuator_dofadr: wp.array(dtype=int)
+    actuator_gear: wp.array(dtype=float)
+    actuator_ctrlrange: wp.array(dtype=wp.vec2)
+
+
+@wp.struct
+class StateArrays:
+    qpos: wp.array2d(dtype=float)  # (nworld, nq)
+    qvel: wp.array2d(dtype=float)  # (nworld, nv)
+    qacc: wp.array2d(dtype=float)  # (nworld, nv) acceleration of the last step [incl. constraints]
+    xpos: wp.array2d(dtype=wp.vec3)  # (nworld, nbody - 1) public, world body dropped
+    xquat: wp.array2d(dtype=wp.vec4)  # (nworld, nbody - 1) public, (w, x, y, z)
+    flags: wp.array(dtype=int)  # (nworld,) FLAG_* bits, sticky until reset
+    # internal, world body at index 0
+    bxpos: wp.array2d(dtype=wp.vec3)
+    bxquat: wp.array2d(dtype=wp.quat)
+    xipos: wp.array2d(dtype=wp.vec3)
+    subtree_com: wp.array2d(dtype=wp.vec3)
+    subtree_mass: wp.array2d(dtype=float)
+    xanchor: wp.array2d(dtype=wp.vec3)  # (nworld, njnt)
+    xaxis: wp.array2d(dtype=wp.vec3)
+    cinert_m: wp.array2d(dtype=float)
+    cinert_h: wp.array2d(dtype=wp.vec3)
+    cinert_i: wp.array2d(dtype=wp.mat33)
+    crb_m: wp.array2d(dtype=float)
+    crb_h: wp.array2d(dtype=wp.vec3)
+    crb_i: wp.array2d(dtype=wp.mat33)
+    cdof: wp.array2d(dtype=wp.spatial_vector)  # (nworld, nv)
+    cdof_dot: wp.array2d(dtype=wp.spatial_vector)
+    cvel: wp.array2d(dtype=wp.spatial_vector)  # (nworld, nbody)
+    cacc: wp.array2d(dtype=wp.spatial_vector)
+    cfrc: wp.array2d(dtype=wp.spatial_vector)
+    qM: wp.array2d(dtype=float)  # (nworld, nM) tree-sparse joint-space inertia (armature included)
+    qLD: wp.array2d(dtype=float)  # (nworld, nM) LTDL factor of the stable-PD system matrix
+    qfrc_bias: wp.array2d(dtype=float)
+    qfrc_smooth: wp.array2d(dtype=float)  # total generalised force of the smooth dynamics
+    qacc_smooth: wp.array2d(dtype=float)
+    tmp_v: wp.array2d(dtype=float)  # (nworld, nv) scratch
+    # contacts
+    ncon: wp.array(dtype=int)
+    con_overflow: wp.array(dtype=int)
+    con_pos: wp.array2d(dtype=wp.vec3)  # (nworld, ncon_max)
+    con_normal: wp.array2d(dtype=wp.vec3)
+    con_depth: wp.array2d(dtype=float)
+    con_pair: wp.array2d(dtype=int)
+    con_force: wp.array2d(dtype=wp.vec3)  # (nworld, ncon_max) normal, tangent1, tangent2 impulse / dt [N]
+    # constraint rows (contacts: 3 rows each; joint limits: 1 row)
+    nefc: wp.array(dtype=int)
+    efc_overflow: wp.array(dtype=int)
+    efc_type: wp.array2d(dtype=int)  # 0 normal, 1 friction, 2 limit
+    efc_id: wp.array2d(dtype=int)  # contact index (or joint)
+    efc_bias: wp.array2d(dtype=float)  # velocity the row must reach [m/s | rad/s]
+    efc_mu: wp.array2d(dtype=float)  # friction coefficient of the row's contact
+    efc_j: wp.array3d(dtype=float)  # (nworld, nefc_max, nv)
+    efc_y: wp.array3d(dtype=float)  # (nworld, nefc_max, nv) M~^-1 J^T
+    efc_a: wp.array3d(dtype=float)  # (nworld, nefc_max, nefc_max) Delassus matrix
+    efc_v: wp.array2d(dtype=float)  # row velocities during PGS
+    efc_lambda: wp.array2d(dtype=float)  # impulses
+
+
+@wp.struct
+class ControlArrays:
+    qfrc_applied: wp.array2d(dtype=float)  # (nworld, nv) [N | N m]
+    pd_target: wp.array2d(dtype=float)  # (nworld, nq)
+    tau_residual: wp.array2d(dtype=float)  # (nworld, nv), clamped to the per-dof limit
+    ctrl: wp.array2d(dtype=float)  # (nworld, nu) motor controls

@@ -1,0 +1,145 @@
+"""Kernels of the public simulator stages and the fused physics step (one thread per world)."""
+
+import warp as wp
+
+from kernels.constraint import collide_world, make_rows_world, solve_rows_world
+from kernels.layout import FLAG_FELL_THROUGH, FLAG_NAN, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays
+from kernels.math import quat_exp, quat_from_qpos
+from kernels.smooth import (
+    bias_world,
+    kinematics_world,
+    mass_matrix_world,
+    passive_and_control_world,
+    solve_vec,
+    system_matrix_world,
+    velocity_world,
+)
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def kinematics_kernel(m: ModelArrays, s: StateArrays):
+    w = wp.tid()
+    kinematics_world(m, s, w)
+
+
+@wp.kernel
+def mass_matrix_kernel(m: ModelArrays, s: StateArrays, dense_out: wp.array3d(dtype=float)):
+    w = wp.tid()
+    kinematics_world(m, s, w)
+    mass_matrix_world(m, s, w)
+    for i in range(m.nv):
+        for j in range(m.nv):
+            dense_out[w, i, j] = 0.0
+    for i in range(m.nv):
+        adr = m.dof_madr[i]
+        j = i
+        k = int(0)
+        while j >= 0:
+            v = s.qM[w, adr + k]
+            dense_out[w, i, j] = v
+            dense_out[w, j, i] = v
+            j = m.dof_parentid[j]
+            k += 1
+
+
+@wp.kernel
+def bias_kernel(m: ModelArrays, s: StateArrays):
+    w = wp.tid()
+    kinematics_world(m, s, w)
+    velocity_world(m, s, w)
+    bias_world(m, s, w)
+
+
+@wp.kernel
+def forward_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
+    """Contact-free, PD-free forward dynamics: qacc = M^-1 (applied + motors + passive - bias)."""
+    w = wp.tid()
+    kinematics_world(m, s, w)
+    velocity_world(m, s, w)
+    bias_world(m, s, w)
+    mass_matrix_world(m, s, w)
+    passive_and_control_world(m, s, c, w, 0)
+    system_matrix_world(m, s, w, 0)
+    for i in range(m.nv):
+        s.tmp_v[w, i] = s.qfrc_smooth[w, i]
+    solve_vec(m, s.qLD, w, s.tmp_v, w)
+    for i in range(m.nv):
+        s.qacc[w, i] = s.tmp_v[w, i]
+
+
+@wp.func
+def integrate_world(m: ModelArrays, s: StateArrays, w: int):
+    """Semi-implicit Euler: qpos advances with the new qvel; free/ball quaternions integrate exactly."""
+    h = m.dt
+    for j in range(m.njnt):
+        jt = m.jnt_type[j]
+        qa = m.jnt_qposadr[j]
+        da = m.jnt_dofadr[j]
+        if jt == JNT_FREE:
+            for k in range(3):
+                s.qpos[w, qa + k] = s.qpos[w, qa + k] + h * s.qvel[w, da + k]
+            q = quat_from_qpos(s.qpos[w, qa + 3], s.qpos[w, qa + 4], s.qpos[w, qa + 5], s.qpos[w, qa + 6])
+            q = wp.normalize(q * quat_exp(wp.vec3(s.qvel[w, da + 3], s.qvel[w, da + 4], s.qvel[w, da + 5]), h))
+            s.qpos[w, qa + 3] = q[3]
+            s.qpos[w, qa + 4] = q[0]
+            s.qpos[w, qa + 5] = q[1]
+            s.qpos[w, qa + 6] = q[2]
+        elif jt == JNT_BALL:
+            q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+            q = wp.normalize(q * quat_exp(wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2]), h))
+            s.qpos[w, qa] = q[3]
+            s.qpos[w, qa + 1] = q[0]
+            s.qpos[w, qa + 2] = q[1]
+            s.qpos[w, qa + 3] = q[2]
+        else:
+            s.qpos[w, qa] = s.qpos[w, qa] + h * s.qvel[w, da]
+
+
+@wp.func
+def check_world(m: ModelArrays, s: StateArrays, w: int, qvel_old: wp.array2d(dtype=float)):
+    """Flag a world whose state went non-finite (and park it at qpos0 so it stays finite) or fell through."""
+    bad = int(0)
+    for i in range(m.nq):
+        if not wp.isfinite(s.qpos[w, i]):
+            bad = 1
+    for i in range(m.nv):
+        if not wp.isfinite(s.qvel[w, i]):
+            bad = 1
+    if bad != 0:
+        s.flags[w] = s.flags[w] | FLAG_NAN
+        for i in range(m.nq):
+            s.qpos[w, i] = m.qpos0[i]
+        for i in range(m.nv):
+            s.qvel[w, i] = 0.0
+            s.qacc[w, i] = 0.0
+    for b in range(1, m.nbody):
+        if s.bxpos[w, b][2] < m.fall_height:
+            s.flags[w] = s.flags[w] | FLAG_FELL_THROUGH
+
+
+@wp.kernel
+def step_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
+    w = wp.tid()
+    kinematics_world(m, s, w)
+    velocity_world(m, s, w)
+    bias_world(m, s, w)
+    mass_matrix_world(m, s, w)
+    passive_and_control_world(m, s, c, w, 1)
+    system_matrix_world(m, s, w, 1)
+    for i in range(m.nv):
+        s.tmp_v[w, i] = s.qfrc_smooth[w, i]
+    solve_vec(m, s.qLD, w, s.tmp_v, w)
+    # unconstrained new velocity, then the constraint impulses in the same (stable-PD) metric
+    for i in range(m.nv):
+        s.qacc_smooth[w, i] = s.tmp_v[w, i]
+        s.tmp_v[w, i] = s.qvel[w, i]  # keep the old velocity for qacc
+        s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[w, i]
+    collide_world(m, s, w)
+    make_rows_world(m, s, w)
+    solve_rows_world(m, s, w)
+    for i in range(m.nv):
+        s.qacc[w, i] = (s.qvel[w, i] - s.tmp_v[w, i]) / m.dt
+    integrate_world(m, s, w)
+    check_world(m, s, w, s.tmp_v)

@@ -1,0 +1,313 @@
+"""Smooth dynamics per world: kinematics, composite inertia, tree-sparse mass matrix, RNE bias forces,
+tree-sparse LTDL factorisation and solves, stable PD.
+
+Every function works on one world (`w`) and walks the kinematic tree serially; kernels launch one
+thread per world. The mass matrix is stored tree-sparse: row i holds M[i, i], M[i, parent(i)],
+M[i, parent(parent(i))], ... (dof ancestors only), which has no fill-in under LTDL (Featherstone,
+RBDA section 6.3): 839 entries for the 59-DoF humanoid instead of 3481.
+"""
+
+import warp as wp
+
+from kernels.layout import JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays, StateArrays
+from kernels.math import force_cross, inertia_mul, motion_cross, quat_exp, quat_from_qpos, quat_log, spatial_dot
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
+    """Body poses, joint anchors/axes, COMs, subtree COMs, cinert and cdof from qpos."""
+    pw = w % m.body_mass.shape[0]
+    s.bxpos[w, 0] = wp.vec3(0.0)
+    s.bxquat[w, 0] = wp.quat_identity()
+    s.xipos[w, 0] = wp.vec3(0.0)
+    for b in range(1, m.nbody):
+        p = m.body_parentid[b]
+        ppos = s.bxpos[w, p]
+        prot = s.bxquat[w, p]
+        pos = ppos + wp.quat_rotate(prot, m.body_pos[b])
+        rot = prot * m.body_quat[b]
+        for jj in range(m.body_jntnum[b]):
+            j = m.body_jntadr[b] + jj
+            jt = m.jnt_type[j]
+            qa = m.jnt_qposadr[j]
+            if jt == JNT_FREE:
+                pos = wp.vec3(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2])
+                rot = quat_from_qpos(s.qpos[w, qa + 3], s.qpos[w, qa + 4], s.qpos[w, qa + 5], s.qpos[w, qa + 6])
+                s.xanchor[w, j] = pos
+                s.xaxis[w, j] = wp.vec3(0.0, 0.0, 1.0)
+            else:
+                anchor = pos + wp.quat_rotate(rot, m.jnt_pos[j])
+                axis = wp.quat_rotate(rot, m.jnt_axis[j])
+                s.xanchor[w, j] = anchor
+                s.xaxis[w, j] = axis
+                if jt == JNT_SLIDE:
+                    pos = pos + axis * (s.qpos[w, qa] - m.qpos0[qa])
+                else:
+                    if jt == JNT_BALL:
+                        rot = rot * quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+                    else:
+                        rot = rot * wp.quat_from_axis_angle(m.jnt_axis[j], s.qpos[w, qa] - m.qpos0[qa])
+                    pos = anchor - wp.quat_rotate(rot, m.jnt_pos[j])
+        rot = wp.normalize(rot)
+        s.bxpos[w, b] = pos
+        s.bxquat[w, b] = rot
+        s.xpos[w, b - 1] = pos
+        s.xquat[w, b - 1] = wp.vec4(rot[3], rot[0], rot[1], rot[2])
+        s.xipos[w, b] = pos + wp.quat_rotate(rot, m.body_ipos[pw, b])
+    # subtree centres of mass (the reference point of each tree is its root's subtree COM)
+    for b in range(m.nbody):
+        mb = m.body_mass[pw, b]
+        s.subtree_mass[w, b] = mb
+        s.subtree_com[w, b] = mb * s.xipos[w, b]
+    for bb in range(m.nbody - 1):
+        b = m.nbody - 1 - bb
+        p = m.body_parentid[b]
+        if p > 0:
+            s.subtree_mass[w, p] = s.subtree_mass[w, p] + s.subtree_mass[w, b]
+            s.subtree_com[w, p] = s.subtree_com[w, p] + s.subtree_com[w, b]
+    for b in range(1, m.nbody):
+        ms = s.subtree_mass[w, b]
+        if ms > 1.0e-12:
+            s.subtree_com[w, b] = s.subtree_com[w, b] / ms
+        else:
+            s.subtree_com[w, b] = s.xipos[w, b]
+    # composite-ready body inertias in the world orientation about the tree reference point
+    for b in range(1, m.nbody):
+        ref = s.subtree_com[w, m.body_rootid[b]]
+        mb = m.body_mass[pw, b]
+        c = s.xipos[w, b] - ref
+        r = wp.quat_to_matrix(s.bxquat[w, b])
+        inertia = r * m.body_inertia[pw, b] * wp.transpose(r) + mb * (wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
+        s.cinert_m[w, b] = mb
+        s.cinert_h[w, b] = mb * c
+        s.cinert_i[w, b] = inertia
+    # motion axes of every dof at the tree reference point
+    for j in range(m.njnt):
+        b = m.jnt_bodyid[j]
+        ref = s.subtree_com[w, m.body_rootid[b]]
+        da = m.jnt_dofadr[j]
+        jt = m.jnt_type[j]
+        anchor = s.xanchor[w, j]
+        r = wp.quat_to_matrix(s.bxquat[w, b])
+        off = ref - anchor
+        if jt == JNT_FREE:
+            for k in range(3):
+                e = wp.vec3(0.0)
+                e[k] = 1.0
+                s.cdof[w, da + k] = wp.spatial_vector(wp.vec3(0.0), e)
+                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
+                s.cdof[w, da + 3 + k] = wp.spatial_vector(ax, wp.cross(ax, off))
+        elif jt == JNT_BALL:
+            for k in range(3):
+                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
+                s.cdof[w, da + k] = wp.spatial_vector(ax, wp.cross(ax, off))
+        elif jt == JNT_HINGE:
+            ax = s.xaxis[w, j]
+            s.cdof[w, da] = wp.spatial_vector(ax, wp.cross(ax, off))
+        else:
+            s.cdof[w, da] = wp.spatial_vector(wp.vec3(0.0), s.xaxis[w, j])
+
+
+@wp.func
+def velocity_world(m: ModelArrays, s: StateArrays, w: int):
+    """Body spatial velocities cvel and the dof axis derivatives cdof_dot (MuJoCo's comVel)."""
+    s.cvel[w, 0] = wp.spatial_vector()
+    for b in range(1, m.nbody):
+        v = s.cvel[w, m.body_parentid[b]]
+        for jj in range(m.body_jntnum[b]):
+            j = m.body_jntadr[b] + jj
+            da = m.jnt_dofadr[j]
+            jt = m.jnt_type[j]
+            if jt == JNT_FREE:
+                for k in range(3):
+                    s.cdof_dot[w, da + k] = wp.spatial_vector()
+                for k in range(3):
+                    v = v + s.cdof[w, da + k] * s.qvel[w, da + k]
+                for k in range(3):
+                    s.cdof_dot[w, da + 3 + k] = motion_cross(v, s.cdof[w, da + 3 + k])
+                for k in range(3):
+                    v = v + s.cdof[w, da + 3 + k] * s.qvel[w, da + 3 + k]
+            elif jt == JNT_BALL:
+                for k in range(3):
+                    s.cdof_dot[w, da + k] = motion_cross(v, s.cdof[w, da + k])
+                for k in range(3):
+                    v = v + s.cdof[w, da + k] * s.qvel[w, da + k]
+            else:
+                s.cdof_dot[w, da] = motion_cross(v, s.cdof[w, da])
+                v = v + s.cdof[w, da] * s.qvel[w, da]
+        s.cvel[w, b] = v
+
+
+@wp.func
+def bias_world(m: ModelArrays, s: StateArrays, w: int):
+    """qfrc_bias = C(q, qdot) + g(q) by recursive Newton-Euler with zero joint acceleration."""
+    s.cacc[w, 0] = wp.spatial_vector(wp.vec3(0.0), -m.gravity)
+    for b in range(1, m.nbody):
+        a = s.cacc[w, m.body_parentid[b]]
+        da = m.body_dofadr[b]
+        for k in range(m.body_dofnum[b]):
+            a = a + s.cdof_dot[w, da + k] * s.qvel[w, da + k]
+        s.cacc[w, b] = a
+        mb = s.cinert_m[w, b]
+        h = s.cinert_h[w, b]
+        inertia = s.cinert_i[w, b]
+        v = s.cvel[w, b]
+        s.cfrc[w, b] = inertia_mul(mb, h, inertia, a) + force_cross(v, inertia_mul(mb, h, inertia, v))
+    for bb in range(m.nbody - 1):
+        b = m.nbody - 1 - bb
+        p = m.body_parentid[b]
+        if p > 0:
+            s.cfrc[w, p] = s.cfrc[w, p] + s.cfrc[w, b]
+    for i in range(m.nv):
+        s.qfrc_bias[w, i] = spatial_dot(s.cdof[w, i], s.cfrc[w, m.dof_bodyid[i]])
+
+
+@wp.func
+def mass_matrix_world(m: ModelArrays, s: StateArrays, w: int):
+    """Tree-sparse joint-space inertia by composite rigid bodies (armature on the diagonal)."""
+    for b in range(1, m.nbody):
+        s.crb_m[w, b] = s.cinert_m[w, b]
+        s.crb_h[w, b] = s.cinert_h[w, b]
+        s.crb_i[w, b] = s.cinert_i[w, b]
+    for bb in range(m.nbody - 1):
+        b = m.nbody - 1 - bb
+        p = m.body_parentid[b]
+        if p > 0:
+            s.crb_m[w, p] = s.crb_m[w, p] + s.crb_m[w, b]
+            s.crb_h[w, p] = s.crb_h[w, p] + s.crb_h[w, b]
+            s.crb_i[w, p] = s.crb_i[w, p] + s.crb_i[w, b]
+    for i in range(m.nv):
+        b = m.dof_bodyid[i]
+        f = inertia_mul(s.crb_m[w, b], s.crb_h[w, b], s.crb_i[w, b], s.cdof[w, i])
+        adr = m.dof_madr[i]
+        j = i
+        k = int(0)
+        while j >= 0:
+            s.qM[w, adr + k] = spatial_dot(s.cdof[w, j], f)
+            j = m.dof_parentid[j]
+            k += 1
+        s.qM[w, adr] = s.qM[w, adr] + m.dof_armature[i]
+
+
+@wp.func
+def factor_world(m: ModelArrays, s: StateArrays, w: int):
+    """In-place LTDL of qLD (Featherstone's sparse factorisation: M = L^T D L, no fill-in)."""
+    for kk in range(m.nv):
+        k = m.nv - 1 - kk
+        adrk = m.dof_madr[k]
+        dk = s.qLD[w, adrk]
+        i = m.dof_parentid[k]
+        pk = int(1)
+        while i >= 0:
+            hki = s.qLD[w, adrk + pk]
+            a = hki / dk
+            adri = m.dof_madr[i]
+            j = i
+            q = int(0)
+            while j >= 0:
+                s.qLD[w, adri + q] = s.qLD[w, adri + q] - s.qLD[w, adrk + pk + q] * a
+                j = m.dof_parentid[j]
+                q += 1
+            s.qLD[w, adrk + pk] = a
+            i = m.dof_parentid[i]
+            pk += 1
+
+
+@wp.func
+def solve_vec(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), row: int):
+    """Solve (L^T D L) x = b in place for the vector stored in x[row, :nv] (x is (rows, nv) of world w)."""
+    # L^T z = b, from the leaves up
+    for kk in range(m.nv):
+        k = m.nv - 1 - kk
+        xk = x[row, k]
+        adr = m.dof_madr[k]
+        i = m.dof_parentid[k]
+        p = int(1)
+        while i >= 0:
+            x[row, i] = x[row, i] - ld[w, adr + p] * xk
+            i = m.dof_parentid[i]
+            p += 1
+    for k in range(m.nv):
+        x[row, k] = x[row, k] / ld[w, m.dof_madr[k]]
+    # L x = y, from the root down
+    for k in range(m.nv):
+        adr = m.dof_madr[k]
+        acc = x[row, k]
+        i = m.dof_parentid[k]
+        p = int(1)
+        while i >= 0:
+            acc -= ld[w, adr + p] * x[row, i]
+            i = m.dof_parentid[i]
+            p += 1
+        x[row, k] = acc
+
+
+@wp.func
+def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, with_pd: int):
+    """qfrc_smooth = applied + motors + passive springs/dampers + stable-PD + residual torques - bias.
+
+    With stable PD the position error is taken against the predicted pose q (+) h qdot, and the
+    dt Kd (+ dt^2 Kp) and dt damping terms are moved to the system matrix (see `system_matrix_world`).
+    Without PD (`with_pd` 0) this is MuJoCo's smooth force for mj_forward: damping stays explicit.
+    """
+    pw = w % m.dof_kp.shape[0]
+    h = m.dt
+    for i in range(m.nv):
+        f = c.qfrc_applied[w, i] - s.qfrc_bias[w, i] - m.dof_damping[i] * s.qvel[w, i]
+        if with_pd != 0:
+            tmax = m.dof_taumax[pw, i]
+            f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
+        s.qfrc_smooth[w, i] = f
+    for a in range(m.nu):
+        u = c.ctrl[w, a]
+        cr = m.actuator_ctrlrange[a]
+        u = wp.clamp(u, cr[0], cr[1])
+        d = m.actuator_dofadr[a]
+        s.qfrc_smooth[w, d] = s.qfrc_smooth[w, d] + m.actuator_gear[a] * u
+    for j in range(m.njnt):
+        jt = m.jnt_type[j]
+        qa = m.jnt_qposadr[j]
+        da = m.jnt_dofadr[j]
+        stiff = m.jnt_stiffness[j]
+        if jt == JNT_HINGE or jt == JNT_SLIDE:
+            if stiff != 0.0:
+                s.qfrc_smooth[w, da] = s.qfrc_smooth[w, da] - stiff * (s.qpos[w, qa] - m.qpos0[qa])
+            kp = m.dof_kp[pw, da]
+            if with_pd != 0 and kp > 0.0:
+                qd = s.qvel[w, da]
+                err = c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)
+                s.qfrc_smooth[w, da] = s.qfrc_smooth[w, da] + kp * err - m.dof_kd[pw, da] * qd
+        elif jt == JNT_BALL:
+            q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+            if stiff != 0.0:
+                espr = quat_log(q)  # spring toward the identity (MuJoCo's ball qpos_spring)
+                for k in range(3):
+                    s.qfrc_smooth[w, da + k] = s.qfrc_smooth[w, da + k] - stiff * espr[k]
+            if with_pd != 0 and m.dof_kp[pw, da] > 0.0:
+                om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
+                qpred = q * quat_exp(om, h)
+                tgt = quat_from_qpos(c.pd_target[w, qa], c.pd_target[w, qa + 1], c.pd_target[w, qa + 2],
+                                     c.pd_target[w, qa + 3])
+                berr = quat_log(wp.quat_inverse(qpred) * tgt)  # child frame, like the ball's qvel
+                for k in range(3):
+                    s.qfrc_smooth[w, da + k] = s.qfrc_smooth[w, da + k] + m.dof_kp[pw, da + k] * berr[k] - m.dof_kd[pw, da + k] * om[k]
+
+
+@wp.func
+def system_matrix_world(m: ModelArrays, s: StateArrays, w: int, implicit: int):
+    """qLD <- M (+ dt (Kd + D) + dt^2 Kp on the diagonal when `implicit`), then factorised."""
+    pw = w % m.dof_kp.shape[0]
+    for i in range(m.nv):
+        adr = m.dof_madr[i]
+        n = m.dof_madr[i + 1] - adr
+        for k in range(n):
+            s.qLD[w, adr + k] = s.qM[w, adr + k]
+        if implicit != 0:
+            kp = m.dof_kp[pw, i]
+            extra = m.dt * (m.dof_damping[i] + m.dof_kd[pw, i])
+            if m.spd_kp_implicit != 0:
+                extra += m.dt * m.dt * kp
+            s.qLD[w, adr] = s.qLD[w, adr] + extra
+    factor_world(m, s, w)

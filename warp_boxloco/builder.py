@@ -1,0 +1,261 @@
+"""Builds the batched device `Model` (and fresh States/Controls) from a host `ModelSpec`."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import warp as wp
+
+from kernels.layout import ControlArrays, ModelArrays, StateArrays
+from warp_boxloco.spec import GeomType, JointType, ModelSpec
+from warp_boxloco.types import Control, Model, State
+
+
+@dataclasses.dataclass(frozen=True)
+class SimOptions:
+    """Solver settings that MJCF does not carry."""
+
+    solver_iterations: int = 30
+    """Projected Gauss-Seidel sweeps per step."""
+    contact_erp: float = 0.2
+    """Fraction of penetration (beyond the slop) removed per step."""
+    contact_slop: float = 0.001
+    """Penetration [m] left uncorrected, so resting contacts do not jitter."""
+    contact_margin: float = 0.01
+    """Contacts are made while surfaces are closer than this [m] (speculative contacts)."""
+    ncon_max: int | None = None
+    """Contact capacity per world; None: estimated from the pair list (at most 64)."""
+    nefc_max: int | None = None
+    """Constraint-row capacity per world; None: 3 ncon_max + limited joints."""
+    spd_kp_implicit: bool = True
+    """Add dt^2 Kp to the system matrix (fully implicit stable PD) besides dt Kd."""
+    fall_height: float = -5.0
+    """[m] a body below this height flags its world as fallen through."""
+    self_collision: bool = False
+    """Collide the bodies of one articulation with each other (filtered by contype/conaffinity)."""
+
+
+# pairs (type1 <= type2) the narrow phase implements
+_SUPPORTED = {
+    (GeomType.PLANE, GeomType.SPHERE), (GeomType.PLANE, GeomType.CAPSULE), (GeomType.PLANE, GeomType.CYLINDER),
+    (GeomType.PLANE, GeomType.BOX), (GeomType.BOX, GeomType.BOX),
+}
+_MAX_CONTACTS = {GeomType.SPHERE: 1, GeomType.CAPSULE: 2, GeomType.CYLINDER: 8, GeomType.BOX: 8}
+
+
+def _collision_type(t: int) -> int:
+    return int(GeomType.SPHERE) if t == GeomType.ELLIPSOID else int(t)
+
+
+def geom_rbound(types: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """Bounding-sphere radius of each geom about its centre (0 for planes, which bound nothing)."""
+    out = np.zeros(len(types))
+    for g, (t, s) in enumerate(zip(types, sizes)):
+        if t == GeomType.SPHERE:
+            out[g] = s[0]
+        elif t == GeomType.ELLIPSOID:
+            out[g] = s.max()
+        elif t == GeomType.CAPSULE:
+            out[g] = s[0] + s[1]
+        elif t == GeomType.CYLINDER:
+            out[g] = np.hypot(s[0], s[1])
+        elif t == GeomType.BOX:
+            out[g] = np.linalg.norm(s)
+    return out
+
+
+def _static(spec: ModelSpec) -> np.ndarray:
+    """Bodies that cannot move (welded to the world through joint-less ancestors)."""
+    static = np.zeros(spec.nbody, dtype=bool)
+    static[0] = True
+    for b in range(1, spec.nbody):
+        static[b] = spec.body_jntnum[b] == 0 and static[spec.body_parentid[b]]
+    return static
+
+
+def contact_pairs(spec: ModelSpec, self_collision: bool = False) -> np.ndarray:
+    """The explicit contact pair list (MuJoCo's filters: contype/conaffinity, same body, parent-child,
+    static-static, <exclude>), ordered so that geom 1 has the lower collision type."""
+    static = _static(spec)
+    excl = {tuple(sorted(p)) for p in spec.exclude_pairs}
+    ctype = [_collision_type(t) for t in spec.geom_type]
+    pairs = []
+    for g1 in range(spec.ngeom):
+        for g2 in range(g1 + 1, spec.ngeom):
+            b1, b2 = spec.geom_bodyid[g1], spec.geom_bodyid[g2]
+            if b1 == b2 or (static[b1] and static[b2]):
+                continue
+            if not ((spec.geom_contype[g1] & spec.geom_conaffinity[g2]) or (spec.geom_contype[g2] & spec.geom_conaffinity[g1])):
+                continue
+            if tuple(sorted((b1, b2))) in excl:
+                continue
+            p1, p2 = spec.body_parentid[b1], spec.body_parentid[b2]
+            if (p1 == b2 and b2 != 0) or (p2 == b1 and b1 != 0):
+                continue
+            if not self_collision and not static[b1] and not static[b2] and spec.body_rootid[b1] == spec.body_rootid[b2]:
+                continue
+            a, b = (g1, g2) if ctype[g1] <= ctype[g2] else (g2, g1)
+            if (GeomType(ctype[a]), GeomType(ctype[b])) not in _SUPPORTED:
+                continue
+            pairs.append((a, b))
+    return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+
+
+def _dof_tree(spec: ModelSpec) -> tuple[np.ndarray, np.ndarray]:
+    depth = np.zeros(spec.nv, dtype=np.int64)
+    for i in range(spec.nv):
+        p = spec.dof_parentid[i]
+        depth[i] = 0 if p < 0 else depth[p] + 1
+    madr = np.concatenate([[0], np.cumsum(depth + 1)]).astype(np.int64)
+    lastdof = np.full(spec.nbody, -1, dtype=np.int64)
+    for b in range(1, spec.nbody):
+        lastdof[b] = spec.body_dofadr[b] + spec.body_dofnum[b] - 1 if spec.body_dofnum[b] > 0 else lastdof[spec.body_parentid[b]]
+    return madr, lastdof
+
+
+def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, options: SimOptions | None = None) -> Model:
+    """Copy a host spec to the device as a batch of `nworld` worlds."""
+    if nworld < 1:
+        raise ValueError(f"nworld must be >= 1, got {nworld}")
+    opt = options or SimOptions()
+    device = str(wp.get_device(device))
+    f32 = np.float32
+
+    def arr(x, dtype=float):
+        return wp.array(np.ascontiguousarray(x), dtype=dtype, device=device)
+
+    def iarr(x):
+        return wp.array(np.asarray(x, dtype=np.int32), dtype=int, device=device)
+
+    madr, lastdof = _dof_tree(spec)
+    pairs = contact_pairs(spec, opt.self_collision)
+    ctype = np.array([_collision_type(t) for t in spec.geom_type])
+    csize = spec.geom_size.copy()
+    ell = spec.geom_type == GeomType.ELLIPSOID
+    csize[ell, 0] = spec.geom_size[ell].mean(axis=1)
+    ncon_max = opt.ncon_max
+    if ncon_max is None:
+        est = sum(_MAX_CONTACTS.get(GeomType(ctype[b]), 1) if ctype[a] == GeomType.PLANE else 8 for a, b in pairs)
+        ncon_max = int(min(max(est, 8), 64))
+    nlimited = int(spec.jnt_limited.sum())
+    nefc_max = opt.nefc_max if opt.nefc_max is not None else 3 * ncon_max + min(2 * nlimited, 32)
+
+    m = ModelArrays()
+    m.nbody, m.nv, m.nq, m.njnt, m.npair, m.nu = spec.nbody, spec.nv, spec.nq, spec.njnt, len(pairs), len(spec.actuator_name)
+    m.dt = float(spec.timestep)
+    m.gravity = wp.vec3(*spec.gravity.astype(f32))
+    m.spd_kp_implicit = int(opt.spd_kp_implicit)
+    m.solver_iterations = int(opt.solver_iterations)
+    m.contact_erp, m.contact_slop, m.contact_margin = opt.contact_erp, opt.contact_slop, opt.contact_margin
+    m.fall_height = opt.fall_height
+    m.body_parentid = iarr(spec.body_parentid)
+    m.body_rootid = iarr(spec.body_rootid)
+    m.body_jntadr = iarr(spec.body_jntadr)
+    m.body_jntnum = iarr(spec.body_jntnum)
+    m.body_dofadr = iarr(spec.body_dofadr)
+    m.body_dofnum = iarr(spec.body_dofnum)
+    m.body_lastdof = iarr(lastdof)
+    m.body_pos = arr(spec.body_pos.astype(f32), wp.vec3)
+    m.body_quat = arr(_wxyz_to_xyzw(spec.body_quat).astype(f32), wp.quat)
+    m.body_mass = arr(spec.body_mass[None].astype(f32))
+    m.body_ipos = arr(spec.body_ipos[None].astype(f32), wp.vec3)
+    m.body_inertia = arr(spec.body_inertia[None].astype(f32), wp.mat33)
+    m.jnt_type = iarr(spec.jnt_type)
+    m.jnt_qposadr = iarr(spec.jnt_qposadr)
+    m.jnt_dofadr = iarr(spec.jnt_dofadr)
+    m.jnt_bodyid = iarr(spec.jnt_bodyid)
+    m.jnt_pos = arr(spec.jnt_pos.astype(f32).reshape(-1, 3), wp.vec3)
+    m.jnt_axis = arr(spec.jnt_axis.astype(f32).reshape(-1, 3), wp.vec3)
+    m.jnt_limited = iarr(spec.jnt_limited)
+    m.jnt_range = arr(spec.jnt_range.astype(f32).reshape(-1, 2), wp.vec2)
+    m.jnt_stiffness = arr(spec.jnt_stiffness.astype(f32))
+    m.dof_bodyid = iarr(spec.dof_bodyid)
+    m.dof_jntid = iarr(spec.dof_jntid)
+    m.dof_parentid = iarr(spec.dof_parentid)
+    m.dof_madr = iarr(madr)
+    m.dof_armature = arr(spec.dof_armature.astype(f32))
+    m.dof_damping = arr(spec.dof_damping.astype(f32))
+    m.dof_kp = arr(spec.dof_kp[None].astype(f32))
+    m.dof_kd = arr(spec.dof_kd[None].astype(f32))
+    m.dof_taumax = arr(np.minimum(spec.dof_taumax, 1e30)[None].astype(f32))
+    m.qpos0 = arr(spec.qpos0.astype(f32))
+    m.geom_type = iarr(ctype)
+    m.geom_bodyid = iarr(spec.geom_bodyid)
+    m.geom_size = arr(csize[None].astype(f32), wp.vec3)
+    m.geom_pos = arr(spec.geom_pos[None].astype(f32), wp.vec3)
+    m.geom_quat = arr(_wxyz_to_xyzw(spec.geom_quat).astype(f32), wp.quat)
+    m.geom_friction = arr(spec.geom_friction[None, :, 0].astype(f32))
+    m.geom_active = iarr(np.ones((1, spec.ngeom)))
+    m.geom_rbound = arr(geom_rbound(ctype, csize)[None].astype(f32))
+    m.pair_geom1 = iarr(pairs[:, 0] if len(pairs) else np.zeros(1))
+    m.pair_geom2 = iarr(pairs[:, 1] if len(pairs) else np.zeros(1))
+    nu = max(len(spec.actuator_name), 1)
+    m.actuator_dofadr = iarr(spec.actuator_dofadr if len(spec.actuator_name) else np.zeros(nu))
+    m.actuator_gear = arr((spec.actuator_gear if len(spec.actuator_name) else np.zeros(nu)).astype(f32))
+    cr = spec.actuator_ctrlrange if len(spec.actuator_name) else np.zeros((nu, 2))
+    m.actuator_ctrlrange = arr(np.clip(cr, -1e30, 1e30).astype(f32), wp.vec2)
+    return Model(spec=spec, nworld=nworld, device=device, nq=spec.nq, nv=spec.nv, nbody=spec.nbody - 1,
+                 njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
+                 nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs)
+
+
+def make_state(model: Model) -> State:
+    """A fresh state of `model`: qpos0 everywhere, zero velocity."""
+    nw, dev = model.nworld, model.device
+    nb = model.nbody + 1
+    nv = max(model.nv, 1)
+
+    def z(shape, dtype=float):
+        return wp.zeros(shape, dtype=dtype, device=dev)
+
+    s = StateArrays()
+    s.qpos = wp.array(np.tile(model.spec.qpos0.astype(np.float32), (nw, 1)), dtype=float, device=dev)
+    s.qvel = z((nw, nv))
+    s.qacc = z((nw, nv))
+    s.xpos = z((nw, max(model.nbody, 1)), wp.vec3)
+    s.xquat = z((nw, max(model.nbody, 1)), wp.vec4)
+    s.flags = z(nw, int)
+    s.bxpos = z((nw, nb), wp.vec3)
+    s.bxquat = z((nw, nb), wp.quat)
+    s.xipos = z((nw, nb), wp.vec3)
+    s.subtree_com = z((nw, nb), wp.vec3)
+    s.subtree_mass = z((nw, nb))
+    s.xanchor = z((nw, max(model.njnt, 1)), wp.vec3)
+    s.xaxis = z((nw, max(model.njnt, 1)), wp.vec3)
+    s.cinert_m, s.crb_m = z((nw, nb)), z((nw, nb))
+    s.cinert_h, s.crb_h = z((nw, nb), wp.vec3), z((nw, nb), wp.vec3)
+    s.cinert_i, s.crb_i = z((nw, nb), wp.mat33), z((nw, nb), wp.mat33)
+    s.cdof, s.cdof_dot = z((nw, nv), wp.spatial_vector), z((nw, nv), wp.spatial_vector)
+    s.cvel, s.cacc, s.cfrc = (z((nw, nb), wp.spatial_vector) for _ in range(3))
+    s.qM, s.qLD = z((nw, max(model.nM, 1))), z((nw, max(model.nM, 1)))
+    s.qfrc_bias, s.qfrc_smooth, s.qacc_smooth, s.tmp_v = (z((nw, nv)) for _ in range(4))
+    nc, ne = model.ncon_max, model.nefc_max
+    s.ncon, s.con_overflow = z(nw, int), z(nw, int)
+    s.con_pos, s.con_normal, s.con_force = (z((nw, nc), wp.vec3) for _ in range(3))
+    s.con_depth = z((nw, nc))
+    s.con_pair = z((nw, nc), int)
+    s.nefc, s.efc_overflow = z(nw, int), z(nw, int)
+    s.efc_type, s.efc_id = z((nw, ne), int), z((nw, ne), int)
+    s.efc_bias, s.efc_mu, s.efc_v, s.efc_lambda = (z((nw, ne)) for _ in range(4))
+    s.efc_j, s.efc_y = z((nw, ne, nv)), z((nw, ne, nv))
+    s.efc_a = z((nw, ne, ne))
+    return State(qpos=s.qpos, qvel=s.qvel, qacc=s.qacc, xpos=s.xpos, xquat=s.xquat, qfrc_bias=s.qfrc_bias,
+                 flags=s.flags, ncon=s.ncon, con_overflow=s.con_overflow, con_pos=s.con_pos, con_normal=s.con_normal,
+                 con_depth=s.con_depth, con_pair=s.con_pair, con_force=s.con_force, arrays=s)
+
+
+def make_control(model: Model) -> Control:
+    """A fresh control of `model`: zero forces, PD targets at qpos0."""
+    nw, dev = model.nworld, model.device
+    c = ControlArrays()
+    c.qfrc_applied = wp.zeros((nw, max(model.nv, 1)), dtype=float, device=dev)
+    c.pd_target = wp.array(np.tile(model.spec.qpos0.astype(np.float32), (nw, 1)), dtype=float, device=dev)
+    c.tau_residual = wp.zeros((nw, max(model.nv, 1)), dtype=float, device=dev)
+    c.ctrl = wp.zeros((nw, max(model.nu, 1)), dtype=float, device=dev)
+    return Control(qfrc_applied=c.qfrc_applied, pd_target=c.pd_target, tau_residual=c.tau_residual, ctrl=c.ctrl,
+                   arrays=c)

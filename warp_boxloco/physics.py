@@ -1,0 +1,102 @@
+"""Host launchers of the simulator stages: the public API of DESIGN.md.
+
+    model = load_model(path, nworld, device); state = model.state(); control = model.control()
+    kinematics(model, state); mass_matrix(model, state); bias_forces(model, state); step(model, state, control)
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import warp as wp
+
+from kernels import pipeline
+from warp_boxloco.builder import SimOptions, finalize
+from warp_boxloco.mjcf import load_spec
+from warp_boxloco.types import Control, Model, State
+
+
+class StateError(ValueError):
+    """A state that cannot be simulated (non-finite or malformed qpos/qvel)."""
+
+
+def load_model(path: str | os.PathLike | None = None, nworld: int = 1, device: str | None = "cpu",
+               options: SimOptions | None = None) -> Model:
+    """Load an MJCF file as a batch of `nworld` worlds on `device`.
+
+    Args:
+        path: MJCF file; None loads the shipped humanoid.
+        nworld: number of parallel worlds.
+        device: Warp device ("cpu", "cuda", "cuda:0", ...).
+        options: solver settings MJCF does not carry.
+
+    Raises:
+        MJCFError: malformed or unsupported MJCF (file and line named).
+        ValueError: a device that does not exist.
+    """
+    wp.init()
+    if device is not None and str(device).startswith("cuda") and not wp.is_cuda_available():
+        raise ValueError(f"device '{device}' requested but CUDA is not available on this machine")
+    return finalize(load_spec(path), nworld=nworld, device=device, options=options)
+
+
+def _check_shapes(model: Model, state: State) -> None:
+    if state.qpos.shape != (model.nworld, model.nq):
+        raise StateError(f"state.qpos has shape {state.qpos.shape}, the model needs ({model.nworld}, {model.nq})")
+
+
+def validate_state(model: Model, state: State) -> None:
+    """Raise StateError naming the worlds whose qpos or qvel is not finite (a host copy: not for hot loops)."""
+    _check_shapes(model, state)
+    q = state.qpos.numpy()
+    v = state.qvel.numpy()
+    bad = np.where(~np.isfinite(q).all(axis=1) | ~np.isfinite(v).all(axis=1))[0]
+    if bad.size:
+        w = int(bad[0])
+        col = int(np.where(~np.isfinite(q[w]))[0][0]) if not np.isfinite(q[w]).all() else None
+        what = f"qpos[{w}, {col}] = {q[w, col]}" if col is not None else f"qvel of world {w}"
+        raise StateError(f"non-finite state in {bad.size} world(s), first: {what}")
+
+
+def kinematics(model: Model, state: State) -> None:
+    """Fill state.xpos / state.xquat (and the internal COM frames) from state.qpos."""
+    _check_shapes(model, state)
+    wp.launch(pipeline.kinematics_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+
+
+def mass_matrix(model: Model, state: State, out: wp.array | None = None) -> wp.array:
+    """MuJoCo's full joint-space inertia (armature included), shape (nworld, nv, nv)."""
+    _check_shapes(model, state)
+    if out is None:
+        out = wp.zeros((model.nworld, model.nv, model.nv), dtype=float, device=model.device)
+    wp.launch(pipeline.mass_matrix_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, out],
+              device=model.device)
+    return out
+
+
+def bias_forces(model: Model, state: State) -> wp.array:
+    """MuJoCo's qfrc_bias (gravity, Coriolis, centrifugal), shape (nworld, nv); also kept in state.qfrc_bias."""
+    _check_shapes(model, state)
+    wp.launch(pipeline.bias_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+    return state.qfrc_bias
+
+
+def forward(model: Model, state: State, control: Control) -> wp.array:
+    """Contact-free, PD-free forward dynamics (MuJoCo's mj_forward qacc with contacts disabled):
+    qacc = M^-1 (qfrc_applied + motors + passive - bias). Returns state.qacc."""
+    _check_shapes(model, state)
+    wp.launch(pipeline.forward_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, control.arrays],
+              device=model.device)
+    return state.qacc
+
+
+def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
+    """Advance every world by `nstep` steps of model.dt: smooth dynamics, stable PD, contacts, limits.
+
+    Worlds that go non-finite are flagged (State.flags & FLAG_NAN) and parked at qpos0; they never
+    affect other worlds.
+    """
+    for _ in range(nstep):
+        wp.launch(pipeline.step_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, control.arrays],
+                  device=model.device)
