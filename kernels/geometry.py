@@ -121,10 +121,9 @@ def _plane_point(
     """Contact of a sphere of ``radius`` (0 for a point) centred at ``p`` with the plane (ppos, n)."""
     dist = wp.dot(p - ppos, n) - radius
     if dist < margin:
-        return _emit(
-            worldid, p - n * (radius + 0.5 * dist), n, -dist, pairid,
-            ncon, overflow, con_pos, con_normal, con_depth, con_pair,
-        )  # fmt: skip
+        _emit(worldid, p - n * (radius + 0.5 * dist), n, -dist, pairid,
+              ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+        return 1
     return 0
 
 
@@ -253,6 +252,443 @@ def collide_plane_cylinder(
         _plane_point(worldid, pos1, n, cap - u * r, 0.0, margin, pairid,
                      ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
 
+
+
+
+# ----------------------------------------------------------------------------------------------------------
+# signed distance functions in a geom's local frame: (distance, outward unit gradient)
+# ----------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _sgn(x: float):
+    if x < 0.0:
+        return -1.0
+    return 1.0
+
+
+@wp.func
+def _sdf_sphere(p: wp.vec3, r: float):
+    ln = wp.length(p)
+    if ln < 1.0e-12:
+        return -r, wp.vec3(0.0, 0.0, 1.0)
+    return ln - r, p / ln
+
+
+@wp.func
+def _sdf_capsule(p: wp.vec3, r: float, hl: float):
+    d = p - wp.vec3(0.0, 0.0, wp.clamp(p[2], -hl, hl))
+    ln = wp.length(d)
+    if ln < 1.0e-12:
+        return -r, wp.vec3(1.0, 0.0, 0.0)
+    return ln - r, d / ln
+
+
+@wp.func
+def _sdf_cylinder(p: wp.vec3, r: float, hh: float):
+    rho = wp.sqrt(p[0] * p[0] + p[1] * p[1])
+    radial = wp.vec3(1.0, 0.0, 0.0)
+    if rho > 1.0e-12:
+        radial = wp.vec3(p[0] / rho, p[1] / rho, 0.0)
+    axial = wp.vec3(0.0, 0.0, _sgn(p[2]))
+    dx = rho - r
+    dz = wp.abs(p[2]) - hh
+    if dx > 0.0 and dz > 0.0:
+        ln = wp.sqrt(dx * dx + dz * dz)
+        return ln, (radial * dx + axial * dz) / ln
+    if dx > dz:
+        return dx, radial
+    return dz, axial
+
+
+@wp.func
+def _sdf_box(p: wp.vec3, h: wp.vec3):
+    q = wp.vec3(wp.abs(p[0]) - h[0], wp.abs(p[1]) - h[1], wp.abs(p[2]) - h[2])
+    o = wp.vec3(wp.max(q[0], 0.0), wp.max(q[1], 0.0), wp.max(q[2], 0.0))
+    ln = wp.length(o)
+    if ln > 0.0:
+        return ln, wp.vec3(_sgn(p[0]) * o[0], _sgn(p[1]) * o[1], _sgn(p[2]) * o[2]) / ln
+    # inside: the face of least penetration
+    k = int(0)
+    if q[1] > q[k]:
+        k = 1
+    if q[2] > q[k]:
+        k = 2
+    g = wp.vec3(0.0)
+    g[k] = _sgn(p[k])
+    return q[k], g
+
+
+@wp.func
+def _sdf(gtype: int, p: wp.vec3, size: wp.vec3):
+    """Signed distance and outward gradient of a sphere, capsule, cylinder or box at local point ``p``."""
+    if gtype == GEOM_SPHERE:
+        return _sdf_sphere(p, size[0])
+    if gtype == GEOM_CAPSULE:
+        return _sdf_capsule(p, size[0], size[1])
+    if gtype == GEOM_CYLINDER:
+        return _sdf_cylinder(p, size[0], size[1])
+    return _sdf_box(p, size)
+
+
+@wp.func
+def _point_convex(
+    worldid: int,
+    p: wp.vec3,
+    radius: float,
+    gtype: int,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Sphere of ``radius`` (0: a point) at world ``p`` as geom 1 vs convex geom 2; 1 if in contact."""
+    d, g = _sdf(gtype, wp.quat_rotate_inv(rot2, p - pos2), size2)
+    dist = d - radius
+    if dist < margin:
+        gw = wp.quat_rotate(rot2, g)
+        _emit(worldid, p - gw * (0.5 * (radius + d)), -gw, -dist, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+        return 1
+    return 0
+
+
+@wp.func
+def _seg_sdf(gtype: int, size: wp.vec3, a: wp.vec3, b: wp.vec3, t: float, tilt: float):
+    d, g = _sdf(gtype, a + (b - a) * t, size)
+    return d + tilt * t
+
+
+@wp.func
+def _seg_argmin(gtype: int, size: wp.vec3, a: wp.vec3, b: wp.vec3, tilt: float):
+    """Golden-section minimum over t in [0, 1] of sdf(a + (b - a) t) + tilt t (convex in t)."""
+    lo = float(0.0)
+    hi = float(1.0)
+    x1 = float(1.0 - _INVPHI)
+    x2 = float(_INVPHI)
+    f1 = _seg_sdf(gtype, size, a, b, x1, tilt)
+    f2 = _seg_sdf(gtype, size, a, b, x2, tilt)
+    for _ in range(_GOLDEN_ITERS):
+        if f1 <= f2:
+            hi = x2
+            x2 = x1
+            f2 = f1
+            x1 = hi - _INVPHI * (hi - lo)
+            f1 = _seg_sdf(gtype, size, a, b, x1, tilt)
+        else:
+            lo = x1
+            x1 = x2
+            f1 = f2
+            x2 = lo + _INVPHI * (hi - lo)
+            f2 = _seg_sdf(gtype, size, a, b, x2, tilt)
+    t = 0.5 * (lo + hi)
+    # the search never samples the ends themselves: snap to an end that is at least as good
+    ft = _seg_sdf(gtype, size, a, b, t, tilt)
+    f0 = _seg_sdf(gtype, size, a, b, 0.0, tilt)
+    fe = _seg_sdf(gtype, size, a, b, 1.0, tilt)
+    if f0 <= ft and f0 <= fe:
+        return 0.0
+    if fe <= ft:
+        return 1.0
+    return t
+
+
+@wp.func
+def _segment_convex(
+    worldid: int,
+    p0: wp.vec3,
+    p1: wp.vec3,
+    radius: float,
+    gtype: int,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Swept sphere on the world segment p0-p1 (geom 1) vs convex geom 2: up to 2 contacts; returns the count.
+
+    The distance along the segment is convex, so its minimum is found by golden section. Minimising it
+    with a small added slope of either sign gives both ends of a flat (parallel) minimum region, e.g. a
+    capsule lying on a face, which become two contacts; otherwise the minimum and the far end (when
+    within margin) are the contacts, as for a capsule on a plane.
+    """
+    a = wp.quat_rotate_inv(rot2, p0 - pos2)
+    b = wp.quat_rotate_inv(rot2, p1 - pos2)
+    tilt = _FLAT_SLOPE * wp.length(b - a)
+    tl = _seg_argmin(gtype, size2, a, b, tilt)
+    tr = _seg_argmin(gtype, size2, a, b, -tilt)
+    seglen = wp.length(p1 - p0)
+    found = _point_convex(worldid, p0 + (p1 - p0) * tl, radius, gtype, pos2, rot2, size2, margin, pairid,
+                          ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+    t2 = tr
+    if (tr - tl) * seglen <= _MERGE_DIST:
+        t2 = 1.0
+        if tl > 0.5:
+            t2 = 0.0
+    if wp.abs(t2 - tl) * seglen > _MERGE_DIST:
+        found += _point_convex(worldid, p0 + (p1 - p0) * t2, radius, gtype, pos2, rot2, size2, margin, pairid,
+                               ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+    return found
+
+
+# ----------------------------------------------------------------------------------------------------------
+# sphere and capsule as geom 1 vs sphere, capsule, cylinder, box
+# ----------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def collide_sphere_sphere(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Sphere (geom 1) vs sphere (geom 2): one contact, exact (signed distance of the sphere at the centre)."""
+    _point_convex(worldid, pos1, size1[0], GEOM_SPHERE, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+
+
+@wp.func
+def collide_sphere_capsule(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Sphere (geom 1) vs capsule (geom 2): one contact, exact (signed distance of the capsule at the centre)."""
+    _point_convex(worldid, pos1, size1[0], GEOM_CAPSULE, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+
+
+@wp.func
+def collide_sphere_cylinder(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Sphere (geom 1) vs cylinder (geom 2): one contact, exact (signed distance of the cylinder at the centre)."""
+    _point_convex(worldid, pos1, size1[0], GEOM_CYLINDER, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+
+
+@wp.func
+def collide_sphere_box(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Sphere (geom 1) vs box (geom 2): one contact, exact (signed distance of the box at the centre)."""
+    _point_convex(worldid, pos1, size1[0], GEOM_BOX, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+
+
+@wp.func
+def collide_capsule_capsule(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Capsule (geom 1) vs capsule (geom 2): up to 2 contacts (exact distance; 2 points for parallel axes)."""
+    axis = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, size1[1]))
+    _segment_convex(worldid, pos1 - axis, pos1 + axis, size1[0], GEOM_CAPSULE, pos2, rot2, size2, margin, pairid,
+                    ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
+
+@wp.func
+def collide_capsule_cylinder(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Capsule (geom 1) vs cylinder (geom 2): up to 2 contacts (approximation: the capsule axis against the cylinder's signed distance)."""
+    axis = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, size1[1]))
+    _segment_convex(worldid, pos1 - axis, pos1 + axis, size1[0], GEOM_CYLINDER, pos2, rot2, size2, margin, pairid,
+                    ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
+
+@wp.func
+def collide_capsule_box(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Capsule (geom 1) vs box (geom 2): up to 2 contacts (exact distance; the 2 ends of the supported part of a capsule lying on a face)."""
+    axis = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, size1[1]))
+    _segment_convex(worldid, pos1 - axis, pos1 + axis, size1[0], GEOM_BOX, pos2, rot2, size2, margin, pairid,
+                    ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------------------
+# cylinder-box (sampled features; see docs/collision.md)
+# ----------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def collide_cylinder_box(
+    worldid: int,
+    pos1: wp.vec3,
+    rot1: wp.quat,
+    size1: wp.vec3,
+    pos2: wp.vec3,
+    rot2: wp.quat,
+    size2: wp.vec3,
+    margin: float,
+    pairid: int,
+    # out:
+    ncon: wp.array(dtype=int),
+    overflow: wp.array(dtype=int),
+    con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3),
+    con_depth: wp.array2d(dtype=float),
+    con_pair: wp.array2d(dtype=int),
+):
+    """Cylinder (geom 1) vs box (geom 2), approximate: up to 8 contacts from sampled features.
+
+    Candidates, in order, until 8 are found: the cylinder side line nearest the box face that faces the
+    cylinder (2 points when it lies flat on it), 3 more rim points per cap (a rim square turned toward that
+    face), then box corners inside the cylinder. Edge-against-rim crossings away from these samples are
+    missed.
+    """
+    r = size1[0]
+    hh = size1[1]
+    c = wp.quat_rotate_inv(rot2, pos1 - pos2)  # cylinder centre and axis in the box frame
+    a = wp.quat_rotate_inv(rot2, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0)))
+    k = int(0)
+    if wp.abs(c[1]) * size2[k] > wp.abs(c[k]) * size2[1]:
+        k = 1
+    if wp.abs(c[2]) * size2[k] > wp.abs(c[k]) * size2[2]:
+        k = 2
+    toward = wp.vec3(0.0)
+    toward[k] = -_sgn(c[k])  # from the cylinder toward the box face region it sits in
+    u = _tangent_toward(a, toward)
+    v = wp.cross(a, u)
+    uw = wp.quat_rotate(rot2, u)
+    vw = wp.quat_rotate(rot2, v)
+    aw = wp.quat_rotate(rot2, a)
+    found = _segment_convex(worldid, pos1 - aw * hh + uw * r, pos1 + aw * hh + uw * r, 0.0, GEOM_BOX,
+                            pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+    for s in range(2):
+        cap = pos1 + aw * (hh * float(2 * s - 1))
+        for j in range(3):
+            rim = cap - uw * r
+            if j == 1:
+                rim = cap + vw * r
+            if j == 2:
+                rim = cap - vw * r
+            if found < 8:
+                found += _point_convex(worldid, rim, 0.0, GEOM_BOX, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+    for i in range(8):
+        corner = pos2 + wp.quat_rotate(rot2, wp.vec3(
+            size2[0] * float((i & 1) * 2 - 1),
+            size2[1] * float(((i >> 1) & 1) * 2 - 1),
+            size2[2] * float(((i >> 2) & 1) * 2 - 1),
+        ))  # fmt: skip
+        if found < 8:
+            d, g = _sdf_cylinder(wp.quat_rotate_inv(rot1, corner - pos1), r, hh)
+            if d < margin:
+                gw = wp.quat_rotate(rot1, g)
+                _emit(worldid, corner - gw * (0.5 * d), gw, -d, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+                found += 1
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -506,6 +942,41 @@ def collide_geoms(
         if type2 == GEOM_BOX:
             collide_plane_box(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
                               ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+    if type1 == GEOM_SPHERE:
+        if type2 == GEOM_SPHERE:
+            collide_sphere_sphere(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                  ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+        if type2 == GEOM_CAPSULE:
+            collide_sphere_capsule(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                   ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+        if type2 == GEOM_CYLINDER:
+            collide_sphere_cylinder(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                    ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+        if type2 == GEOM_BOX:
+            collide_sphere_box(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                               ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+    if type1 == GEOM_CAPSULE:
+        if type2 == GEOM_CAPSULE:
+            collide_capsule_capsule(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                    ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+        if type2 == GEOM_CYLINDER:
+            collide_capsule_cylinder(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+        if type2 == GEOM_BOX:
+            collide_capsule_box(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            return 1
+    if type1 == GEOM_CYLINDER:
+        if type2 == GEOM_BOX:
+            collide_cylinder_box(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,
+                                 ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
             return 1
     if type1 == GEOM_BOX and type2 == GEOM_BOX:
         collide_box_box(worldid, pos1, rot1, size1, pos2, rot2, size2, margin, pairid,

@@ -102,24 +102,59 @@ def collide(cases, capacity=16, repeat=1):
     return out, nc, overflow.numpy()
 
 
-def mujoco_contacts(c):
-    """MuJoCo C contacts (pos, normal, depth = -dist) of one case: geom 1 static, geom 2 on a mocap body."""
+def _mujoco_model(c):
+    """MuJoCo model and data of one case: geom 1 static, geom 2 alone on a mocap body, an explicit pair."""
     import mujoco
 
-    def geom(name, t, p, q, s):
-        def f(v):
-            return " ".join(f"{float(x):.17g}" for x in v)
+    def f(v):
+        return " ".join(f"{float(x):.17g}" for x in v)
 
-        return f'<geom name="{name}" type="{MJ_NAME[t]}" pos="{f(p)}" quat="{f(q)}" size="{f(s)}"/>'
-
-    xml = (f"<mujoco><worldbody>{geom('a', *c[0:4])}<body mocap='true'>{geom('b', *c[4:8])}</body></worldbody>"
-           f"<contact><pair geom1='a' geom2='b' margin='{c[8]:.17g}'/></contact></mujoco>")  # fmt: skip
+    t1, p1, q1, s1, t2, p2, q2, s2, margin = c
+    xml = (f"<mujoco><worldbody><geom name='a' type='{MJ_NAME[t1]}' pos='{f(p1)}' quat='{f(q1)}' size='{f(s1)}'/>"
+           f"<body mocap='true' pos='{f(p2)}' quat='{f(q2)}'><geom name='b' type='{MJ_NAME[t2]}' size='{f(s2)}'/>"
+           f"</body></worldbody><contact><pair geom1='a' geom2='b' margin='{margin:.17g}'/></contact></mujoco>")  # fmt: skip
     m = mujoco.MjModel.from_xml_string(xml)
-    d = mujoco.MjData(m)
+    return m, mujoco.MjData(m)
+
+
+def mujoco_contacts(c):
+    """MuJoCo C contacts (pos, normal, depth = -dist) of one case."""
+    import mujoco
+
+    m, d = _mujoco_model(c)
     mujoco.mj_forward(m, d)
     con = d.contact[: d.ncon]
     return (np.array([x.pos for x in con]).reshape(-1, 3), np.array([x.frame[:3] for x in con]).reshape(-1, 3),
             -np.array([x.dist for x in con]))  # fmt: skip
+
+
+def place_by_mujoco(c, direction, dist):
+    """Bring geom 2 in along ``direction`` until MuJoCo's mj_geomDistance first drops to ``dist``; new case.
+
+    Marches in from 2 m in 5 mm steps, then bisects the last step: MuJoCo's distance is not monotone once
+    one geom's core is inside the other, so plain bisection from the centre could land there.
+    """
+    import mujoco
+
+    m, d = _mujoco_model(c)
+    start = np.array(c[5])
+
+    def distance(s):
+        d.mocap_pos[0] = start + direction * s
+        mujoco.mj_kinematics(m, d)
+        return mujoco.mj_geomDistance(m, d, 0, 1, 10.0, None)
+
+    hi = 2.0
+    while distance(hi - 0.005) >= dist:
+        hi -= 0.005
+    lo = hi - 0.005
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if distance(mid) < dist:
+            lo = mid
+        else:
+            hi = mid
+    return c[:5] + (start + direction * hi,) + c[6:]
 
 
 def random_quat(rng):
@@ -398,3 +433,119 @@ def test_box_box_vs_mujoco():
         np.testing.assert_allclose(d.max(), md.max(), atol=DEPTH_TOL, err_msg=str(c))
         assert_normals(n, mn[0])
         np.testing.assert_allclose(hull_area(p, n[0]), hull_area(mp, mn[0]), atol=1e-4, err_msg=str(c))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# sphere and capsule pairs
+# ----------------------------------------------------------------------------------------------------------
+
+
+def test_sphere_pairs_analytic():
+    """Sphere against sphere, box (face, edge, centre inside), capsule and cylinder (cap, side, rim) by hand."""
+    n = np.array([1.0, 2.0, 2.0]) / 3.0
+    c0 = np.array([0.1, 0.2, 0.3])
+    qb = quat_axis_angle([0, 0, 1], 0.4)
+    rb = quat_mat(qb)
+    cases = [
+        case(SPHERE, c0, ID, [0.1, 0, 0], SPHERE, c0 + 0.25 * n, ID, [0.2, 0, 0]),  # depth 0.05
+        case(SPHERE, c0 + rb @ [0.0, 0.0, 0.28], ID, [0.1, 0, 0], BOX, c0, qb, [0.3, 0.2, 0.2]),  # face
+        case(SPHERE, c0 + rb @ [0.35, 0.0, 0.25], ID, [0.1, 0, 0], BOX, c0, qb, [0.3, 0.2, 0.2]),  # edge
+        case(SPHERE, c0 + rb @ [0.25, 0.0, 0.0], ID, [0.1, 0, 0], BOX, c0, qb, [0.3, 0.2, 0.2]),  # inside
+        case(SPHERE, c0 + rb @ [0.12, 0.0, 0.0], ID, [0.05, 0, 0], CAPSULE, c0, qb, [0.1, 0.3, 0]),  # side
+        case(SPHERE, c0 + rb @ [0.0, 0.0, 0.34], ID, [0.05, 0, 0], CYLINDER, c0, qb, [0.1, 0.3, 0]),  # cap
+        case(SPHERE, c0 + rb @ [0.0, 0.14, 0.1], ID, [0.05, 0, 0], CYLINDER, c0, qb, [0.1, 0.3, 0]),  # side
+        case(SPHERE, c0 + rb @ [0.13, 0.0, 0.34], ID, [0.05, 0, 0], CYLINDER, c0, qb, [0.1, 0.3, 0]),  # rim
+    ]
+    res, _, _ = collide(cases)
+    expect = [  # (depth, normal from sphere to geom 2 in the box/cylinder frame or world, point)
+        (0.05, n, c0 + 0.075 * n),
+        (0.02, rb @ [0, 0, -1], c0 + rb @ [0, 0, 0.19]),
+        (0.1 - np.hypot(0.05, 0.05), rb @ -np.array([1, 0, 1]) / np.sqrt(2), None),
+        (0.15, rb @ [-1, 0, 0], c0 + rb @ [0.225, 0, 0]),  # between x = 0.15 (sphere) and 0.3 (face)
+        (0.03, rb @ [-1, 0, 0], c0 + rb @ [0.085, 0, 0]),
+        (0.01, rb @ [0, 0, -1], c0 + rb @ [0, 0, 0.295]),
+        (0.01, rb @ [0, -1, 0], c0 + rb @ [0, 0.095, 0.1]),
+        (0.05 - np.hypot(0.03, 0.04), rb @ -np.array([0.6, 0, 0.8]), None),
+    ]
+    for (p, nn, d), (de, ne, pe) in zip(res, expect):
+        np.testing.assert_allclose(d, [de], atol=DEPTH_TOL)
+        assert_normals(nn, ne)
+        if pe is not None:
+            np.testing.assert_allclose(p[0], pe, atol=DEPTH_TOL)
+
+
+def test_capsule_pairs_analytic():
+    """Capsules lying on, overhanging, tilted on a box; parallel and crossed capsules; a capsule on a cylinder."""
+    box = ([0, 0, 0], ID, [0.3, 0.2, 0.1])
+    qx = _quat_from_z([1, 0, 0])  # capsule axis along world x
+    tilt = _quat_from_z([np.cos(0.01), 0, np.sin(0.01)])  # raised 10 mrad: far end 4 mm up
+    cases = [
+        case(CAPSULE, [0.05, 0, 0.148], qx, [0.05, 0.2, 0], BOX, *box),  # lying on top: 2 ends, 2 mm
+        case(CAPSULE, [0.3, 0, 0.148], qx, [0.05, 0.2, 0], BOX, *box),  # half overhanging: end + box edge
+        case(CAPSULE, [0.0, 0, 0.148 + 0.2 * np.sin(0.01)], tilt, [0.05, 0.2, 0], BOX, *box, 0.005),
+        case(CAPSULE, [0.0, 0, 0.148 + 0.2 * np.sin(0.01)], tilt, [0.05, 0.2, 0], BOX, *box, 0.0015),
+        case(CAPSULE, [0.0, 0, 0], qx, [0.05, 0.2, 0], CAPSULE, [0.1, 0.09, 0], qx, [0.05, 0.2, 0]),  # parallel
+        case(CAPSULE, [0.0, 0, 0], qx, [0.05, 0.2, 0], CAPSULE, [0.1, 0.02, 0.09], _quat_from_z([0, 1, 0]),
+             [0.05, 0.2, 0]),  # crossed
+        case(CAPSULE, [0.0, 0, 0.148], qx, [0.05, 0.2, 0], CYLINDER, [0.05, 0, 0], ID, [0.2, 0.1, 0]),  # on a cap
+    ]
+    res, _, _ = collide(cases)
+    p, n, d = res[0]
+    np.testing.assert_allclose(d, [0.002] * 2, atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, -1])
+    np.testing.assert_allclose(np.sort(p[:, 0]), [-0.15, 0.25], atol=1e-4)
+    np.testing.assert_allclose(p[:, 2], [0.099] * 2, atol=DEPTH_TOL)
+    p, n, d = res[1]
+    np.testing.assert_allclose(d, [0.002] * 2, atol=DEPTH_TOL)
+    np.testing.assert_allclose(np.sort(p[:, 0]), [0.1, 0.3], atol=1e-3)  # the box edge at x = 0.3
+    # tilted: the low end 2 mm deep; the high end 2 mm apart is reported with a 5 mm margin, not with 1.5 mm
+    np.testing.assert_allclose(np.sort(res[2][2]), [-0.002, 0.002], atol=3e-5)
+    np.testing.assert_allclose(res[3][2], [0.002], atol=3e-5)
+    p, n, d = res[4]
+    np.testing.assert_allclose(d, [0.01] * 2, atol=DEPTH_TOL)
+    assert_normals(n, [0, 1, 0])
+    np.testing.assert_allclose(np.sort(p[:, 0]), [-0.1, 0.2], atol=1e-3)  # ends of the overlap
+    p, n, d = res[5]
+    np.testing.assert_allclose(d, [0.01], atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, 1])
+    np.testing.assert_allclose(p[0], [0.1, 0.0, 0.045], atol=1e-4)
+    p, n, d = res[6]
+    np.testing.assert_allclose(d, [0.002] * 2, atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, -1])
+    np.testing.assert_allclose(np.sort(p[:, 0]), [-0.15, 0.2], atol=1e-3)  # the cap ends at x = 0.25
+
+
+SIZES = {
+    SPHERE: lambda rng: [rng.uniform(0.03, 0.3), 0, 0],
+    CAPSULE: lambda rng: [rng.uniform(0.03, 0.1), rng.uniform(0.05, 0.3), 0],
+    CYLINDER: lambda rng: [rng.uniform(0.05, 0.3), rng.uniform(0.05, 0.3), 0],
+    BOX: lambda rng: rng.uniform(0.05, 0.4, 3),
+}
+
+
+def random_pair_cases(rng, t1, t2, n, deepest=0.02):
+    """Random poses and sizes of a pair, geom 2 moved until MuJoCo's distance is in [-deepest, 0.8 margin]."""
+    cases = []
+    for i in range(n):
+        c = case(t1, rng.uniform(-1, 1, 3), random_quat(rng), SIZES[t1](rng), t2, np.zeros(3), random_quat(rng),
+                 SIZES[t2](rng), 0.01 if i % 3 == 0 else 0.0)  # fmt: skip
+        c = c[:5] + (c[1],) + c[6:]  # start geom 2 at geom 1's centre
+        u = rng.normal(size=3)
+        cases.append(place_by_mujoco(c, u / np.linalg.norm(u), rng.uniform(-deepest, 0.8 * c[8])))
+    return cases
+
+
+@pytest.mark.parametrize("t1, t2", [(SPHERE, SPHERE), (SPHERE, CAPSULE), (SPHERE, CYLINDER), (SPHERE, BOX),
+                                    (CAPSULE, CAPSULE), (CAPSULE, CYLINDER), (CAPSULE, BOX)])  # fmt: skip
+def test_sphere_capsule_pairs_vs_mujoco(t1, t2):
+    """Random sphere/capsule pairs up to 2 cm deep or within margin: deepest depth and normal match MuJoCo."""
+    rng = np.random.default_rng(11 + 7 * t1 + t2)
+    cases = random_pair_cases(rng, t1, t2, 24)
+    res, _, _ = collide(cases)
+    for c, (p, n, d) in zip(cases, res):
+        mp, mn, md = mujoco_contacts(c)
+        assert len(d) > 0 and len(md) > 0, c
+        np.testing.assert_allclose(d.max(), md.max(), atol=DEPTH_TOL, err_msg=str(c))
+        assert_normals(n[[np.argmax(d)]], mn[np.argmax(md)])
+        i, j = np.argmax(d), np.argmax(md)
+        np.testing.assert_allclose(p[i], mp[j], atol=2e-3 if t1 == CAPSULE else 1e-4, err_msg=str(c))
