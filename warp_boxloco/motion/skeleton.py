@@ -46,6 +46,7 @@ class Skeleton:
     joint_range: np.ndarray  # (J, 2) rad: ball [0, max rotation angle]; hinge [lo, hi]; inf = unlimited
     end_sites: dict[int, np.ndarray] = dataclasses.field(default_factory=dict)  # body index -> leaf tip offset
     root_rest_height: float = 0.0  # root height in the rest pose (qpos0) [m]
+    boxes: dict[int, tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=dict)  # body -> (pos, half size)
 
     @property
     def njoint(self) -> int:
@@ -127,6 +128,7 @@ def _read_mjcf(path: str) -> Skeleton:
         raise SkeletonError(f"{path}: expected one top-level body, found {len(bodies)}")
     names, parents, offsets, rests, types, axes, ranges = [], [], [], [], [], [], []
     end_sites: dict[int, np.ndarray] = {}
+    boxes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     root_body = bodies[0]
     root_pos = _floats(root_body.get("pos", "0 0 0"), 3, f"{path}: body {root_body.get('name')}")
 
@@ -164,6 +166,10 @@ def _read_mjcf(path: str) -> Skeleton:
             axes.append(Q.normalize(_floats(attrs.get("axis", "0 0 1"), 3, f"{path}: joint {j.get('name')}")))
             ranges.append(r)
             me = len(names)
+            for g in child.findall("geom"):
+                if g.get("type") == "box" and "quat" not in g.attrib:  # the feet: contact and skate metrics
+                    boxes[me] = (_floats(g.get("pos", "0 0 0"), 3, f"{path}: geom {g.get('name')}"),
+                                 _floats(g.get("size", "0 0 0"), 3, f"{path}: geom {g.get('name')}"))
             visit(child, me, ccls)
 
     visit(root_body, 0, root_body.get("childclass", "main"))
@@ -178,6 +184,7 @@ def _read_mjcf(path: str) -> Skeleton:
         joint_range=np.array(ranges),
         end_sites=end_sites,
         root_rest_height=float(root_pos[2]),
+        boxes=boxes,
     )
     for body in range(1, skel.njoint + 1):
         if not skel.children(body):
@@ -199,6 +206,7 @@ def humanoid_skeleton(path: str | pathlib.Path | None = None) -> Skeleton:
         joint_names=list(skel.joint_names),
         joint_type=list(skel.joint_type),
         end_sites={k: v.copy() for k, v in skel.end_sites.items()},
+        boxes=dict(skel.boxes),
     )
 
 

@@ -1,0 +1,69 @@
+"""`python -m warp_boxloco.motion {corpus,stats,convert}`: build the gait corpus, summarise or convert clips.
+
+Each command prints a JSON object as its last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _corpus(args: argparse.Namespace) -> int:
+    from .corpus import build_corpus
+
+    summary = build_corpus(args.out, minutes=args.minutes, seed=args.seed, clip_seconds=args.clip_seconds,
+                           workers=args.workers, progress=not args.quiet)
+    print(json.dumps(summary))
+    return 0
+
+
+def _stats(args: argparse.Namespace) -> int:
+    from .io import read_clip
+    from .metrics import clip_stats
+
+    clip = read_clip(args.file, fps=args.fps)
+    print(json.dumps(clip_stats(clip)))
+    return 0
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from .io import read_clip, write_clip
+
+    clip = read_clip(args.input, fps=args.fps, retarget=args.retarget)
+    out = write_clip(clip, args.output)
+    print(json.dumps({"input": args.input, "output": str(out), "frames": clip.num_frames, "fps": clip.fps,
+                      "joints": clip.skeleton.njoint}))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    p = argparse.ArgumentParser(prog="python -m warp_boxloco.motion", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("corpus", help="synthesize the procedural locomotion corpus")
+    c.add_argument("--minutes", type=float, default=30.0)
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--out", required=True)
+    c.add_argument("--clip-seconds", type=float, default=60.0)
+    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    s = sub.add_parser("stats", help="summary statistics of a clip (.bvh, .json DeepMimic, .npz corpus/AMASS, .qpos.npy)")
+    s.add_argument("file")
+    s.add_argument("--fps", type=float, default=None, help="resample to this rate first")
+    v = sub.add_parser("convert", help="convert a clip between formats (by extension)")
+    v.add_argument("input")
+    v.add_argument("output")
+    v.add_argument("--fps", type=float, default=None)
+    v.add_argument("--retarget", action="store_true", help="retarget a foreign skeleton to the humanoid")
+    args = p.parse_args(argv)
+    try:
+        return {"corpus": _corpus, "stats": _stats, "convert": _convert}[args.cmd](args)
+    except ValueError as exc:  # our readers raise ValueError subclasses with file and line
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,265 @@
+"""Footstep planning and foot trajectories of the gait synthesizer (see `synth.py` for the pipeline).
+
+Feet are described by their *flat* pose: the ankle position when the sole lies flat on the ground and
+the foot's heading. Rolling on the heel (after landing) or the toe (before lift-off) pivots the foot
+about that edge of its sole box, so the edge touching the ground stays put.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Step:
+    """One swing of one foot: lift-off at `t_lift`, landing at `t_land` [s], flat poses before and after."""
+
+    side: int  # 0 left, 1 right
+    t_lift: float
+    t_land: float
+    start: np.ndarray  # (3,) x, y, yaw of the flat pose before the swing
+    end: np.ndarray  # (3,) after
+
+
+@dataclasses.dataclass(frozen=True)
+class FootGeometry:
+    """Sole box of a foot relative to its ankle body (from the MJCF), and the nominal stance layout."""
+
+    box_pos: np.ndarray  # (3,) centre of the sole box in the foot frame
+    box_half: np.ndarray  # (3,) half extents
+    ankle_x: float = -0.03  # nominal ankle x relative to the root in the heading frame [m]
+    toe_out: float = math.radians(4.0)  # foot heading relative to the body heading (outwards) [rad]
+
+    @property
+    def ankle_height(self) -> float:
+        """Ankle height when the sole is flat on the ground [m]."""
+        return float(self.box_half[2] - self.box_pos[2])
+
+    @property
+    def heel(self) -> np.ndarray:
+        """Bottom centre of the heel edge in the foot frame, (3,)."""
+        return np.array([self.box_pos[0] - self.box_half[0], 0.0, self.box_pos[2] - self.box_half[2]])
+
+    @property
+    def toe(self) -> np.ndarray:
+        """Bottom centre of the toe edge in the foot frame, (3,)."""
+        return np.array([self.box_pos[0] + self.box_half[0], 0.0, self.box_pos[2] - self.box_half[2]])
+
+    def corners(self) -> np.ndarray:
+        """The 4 bottom corners of the sole in the foot frame, (4, 3)."""
+        sx = np.array([1, 1, -1, -1])
+        sy = np.array([1, -1, 1, -1])
+        return np.stack([self.box_pos[0] + sx * self.box_half[0], self.box_pos[1] + sy * self.box_half[1],
+                         np.full(4, self.box_pos[2] - self.box_half[2])], axis=1)
+
+
+def rot_zy(yaw: np.ndarray, pitch: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rz(yaw) Ry(pitch) v for arrays yaw, pitch (N,) and v (N, 3) or (3,)."""
+    v = np.broadcast_to(v, (len(yaw), 3))
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    x = v[:, 0] * cp + v[:, 2] * sp
+    z = -v[:, 0] * sp + v[:, 2] * cp
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    return np.stack([cy * x - sy * v[:, 1], sy * x + cy * v[:, 1], z], axis=1)
+
+
+def rolled_ankle(flat: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, pivot: np.ndarray) -> np.ndarray:
+    """Ankle positions (N, 3) of feet whose flat ankle is `flat` (N, 3), pitched about `pivot` (N, 3) local."""
+    zero = np.zeros(len(yaw))
+    return flat + rot_zy(yaw, zero, pivot) - rot_zy(yaw, pitch, pivot)
+
+
+def _timing(cadence0: float, per_speed: float, swing_fraction: float, speed: float) -> tuple[float, float]:
+    ts = 1.0 / (cadence0 + per_speed * speed)
+    return ts, swing_fraction * ts
+
+
+def plan_footsteps(cfg, path: np.ndarray, heading: np.ndarray, cmd: dict[str, np.ndarray],  # noqa: ANN001
+                   geom: FootGeometry, rng: np.random.Generator) -> tuple[list[Step], np.ndarray]:
+    """Schedule the steps of a clip.
+
+    Args:
+        cfg: the `GaitConfig`.
+        path: (T, 2) root ground path; heading: (T,) body heading [rad]; cmd: the commands.
+        geom: foot geometry.
+        rng: random generator (only breaks ties of which foot starts).
+
+    Returns:
+        (steps in time order, initial flat poses (2, 3) of the left and right foot as x, y, yaw).
+    """
+    fps = cfg.fps
+    n = len(path)
+    dur = (n - 1) / fps
+    frames = np.arange(n) / fps
+    speed = np.linalg.norm(cmd["vel_local"], axis=1)
+    active = (speed > 0.03) | (np.abs(cmd["omega"]) > 0.1)
+    uw = np.unwrap(heading)
+
+    def at(arr: np.ndarray, t: float) -> np.ndarray:
+        t = min(max(t, 0.0), dur)
+        if arr.ndim == 1:
+            return np.interp(t, frames, arr)
+        return np.array([np.interp(t, frames, arr[:, k]) for k in range(arr.shape[1])])
+
+    def nominal(side: int, t: float) -> np.ndarray:
+        s = 1.0 if side == 0 else -1.0
+        h = float(at(uw, t))
+        p = at(path, t)
+        off = np.array([geom.ankle_x, s * 0.5 * cfg.step_width])
+        c, si = math.cos(h), math.sin(h)
+        return np.array([p[0] + c * off[0] - si * off[1], p[1] + si * off[0] + c * off[1], h + s * geom.toe_out])
+
+    planted = [nominal(0, 0.0), nominal(1, 0.0)]
+    initial = np.stack(planted)
+    steps: list[Step] = []
+    t = 0.0
+    last: int | None = None
+    dt = 1.0 / fps
+    while t < dur:
+        i = int(round(t * fps))
+        ts, tsw = _timing(cfg.cadence0, cfg.cadence_per_speed, cfg.swing_fraction, float(speed[min(i, n - 1)]))
+        j = min(n, int(round((t + ts) * fps)) + 1)
+        moving = bool(np.any(active[i:j]))
+        look = t + ts
+        off = [np.hypot(*(planted[s][:2] - nominal(s, look)[:2])) + 0.1 * abs(_wrap(planted[s][2] - nominal(s, look)[2]))
+               for s in (0, 1)]
+        if not moving and max(off) < 0.02:
+            last = None
+            t += dt
+            continue
+        if t + tsw > dur:
+            break
+        if last is None:
+            vy = float(np.mean(cmd["vel_local"][i:j, 1]))
+            om = float(np.mean(cmd["omega"][i:j]))
+            if abs(vy) > 0.05:
+                side = 0 if vy > 0 else 1  # lead with the foot on the side of travel
+            elif abs(om) > 0.1:
+                side = 0 if om > 0 else 1  # a left turn opens with the left foot
+            elif abs(off[0] - off[1]) > 1e-3:
+                side = int(np.argmax(off))
+            else:
+                side = int(rng.integers(2))
+        else:
+            side = 1 - last
+        t_land = t + tsw
+        # the foot lands on its nominal spot relative to the root at a fraction alpha of its coming stance:
+        # mid-stance when walking straight; later for the leading foot of a side step and earlier for the
+        # trailing one, so that side-stepping feet neither cross nor splay (see the module docstring)
+        vlat = float(np.mean(cmd["vel_local"][i:j, 1]))
+        lead = (1.0 if side == 0 else -1.0) * math.copysign(min(abs(vlat) / 0.3, 1.0), vlat)
+        t_st = tsw + 2.0 * (ts - tsw)
+        target = nominal(side, t_land + 0.5 * t_st)
+        h_mid = float(at(uw, t_land + 0.5 * t_st))
+        shift = 0.25 * lead * t_st * vlat  # only the lateral part of the motion is led / trailed
+        target[:2] += shift * np.array([-math.sin(h_mid), math.cos(h_mid)])
+        target = _constrain(cfg, target, planted[1 - side], side, float(at(uw, t_land)))
+        steps.append(Step(side, t, t_land, planted[side].copy(), target))
+        planted[side] = target
+        last = side
+        t = t_land + (ts - tsw)
+    return steps, initial
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _constrain(cfg, target: np.ndarray, other: np.ndarray, side: int, h: float) -> np.ndarray:  # noqa: ANN001
+    """Keep the landing foot on its own side of the other foot and within a step length of it."""
+    c, s = math.cos(h), math.sin(h)
+    d = target[:2] - other[:2]
+    fwd, lat = c * d[0] + s * d[1], -s * d[0] + c * d[1]
+    if side == 0:
+        lat = max(lat, cfg.min_foot_gap)
+    else:
+        lat = min(lat, -cfg.min_foot_gap)
+    norm = math.hypot(fwd, lat)
+    if norm > cfg.max_step:
+        k = cfg.max_step / norm
+        fwd, lat = fwd * k, lat * k
+        lat = max(lat, cfg.min_foot_gap) if side == 0 else min(lat, -cfg.min_foot_gap)
+    out = target.copy()
+    out[:2] = other[:2] + np.array([c * fwd - s * lat, s * fwd + c * lat])
+    return out
+
+
+def _minjerk(s: np.ndarray) -> np.ndarray:
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def foot_trajectories(cfg, steps: list[Step], initial: np.ndarray, n: int, geom: FootGeometry  # noqa: ANN001
+                      ) -> dict[str, np.ndarray]:
+    """Per-frame foot poses of both feet.
+
+    Returns:
+        dict with "ankle" (2, T, 3) ankle positions, "yaw" (2, T), "pitch" (2, T) [rad] (positive = toe
+        down), "stance" (2, T) bool.
+    """
+    fps = cfg.fps
+    frames = np.arange(n) / fps
+    ankle = np.zeros((2, n, 3))
+    yaw = np.zeros((2, n))
+    pitch = np.zeros((2, n))
+    stance = np.zeros((2, n), dtype=bool)
+    h0 = geom.ankle_height
+    corners = geom.corners()
+    heel_max = math.radians(12.0)
+    toe_max = math.radians(28.0)
+    for side in (0, 1):
+        mine = [s for s in steps if s.side == side]
+        # stance intervals: (t_start, t_end, flat pose, heel angle at start, toe angle at end)
+        bounds = [0.0] + [s.t_land for s in mine]
+        ends = [s.t_lift for s in mine] + [frames[-1] + 1.0]
+        poses = [initial[side]] + [s.end for s in mine]
+        lengths = [np.hypot(*(s.end[:2] - s.start[:2])) for s in mine]
+        for k, (ta, tb, pose) in enumerate(zip(bounds, ends, poses, strict=True)):
+            sel = (frames >= ta - 1e-9) & (frames <= tb + 1e-9)
+            if k < len(mine):  # strictly before lift-off of the next swing
+                sel &= frames < tb - 1e-9
+            if not np.any(sel):
+                continue
+            tt = frames[sel]
+            heel_a = heel_max * min(lengths[k - 1] / 0.6, 1.0) if k > 0 else 0.0
+            toe_a = toe_max * min(lengths[k] / 0.6, 1.0) if k < len(mine) else 0.0
+            ts = 1.0 / (cfg.cadence0 + cfg.cadence_per_speed * 1.0)
+            th_heel = -heel_a * (1.0 - _minjerk(np.clip((tt - ta) / (0.3 * ts), 0.0, 1.0)))
+            th_toe = toe_a * _minjerk(np.clip(1.0 - (tb - tt) / (0.4 * ts), 0.0, 1.0))
+            use_toe = th_toe > 0.0
+            th = np.where(use_toe, th_toe, th_heel)
+            piv = np.where(use_toe[:, None], geom.toe, geom.heel)
+            flat = np.broadcast_to(np.array([pose[0], pose[1], h0]), (len(tt), 3))
+            yw = np.full(len(tt), pose[2])
+            ankle[side, sel] = rolled_ankle(flat, yw, th, piv)
+            yaw[side, sel] = yw
+            pitch[side, sel] = th
+            stance[side, sel] = True
+        for k, s in enumerate(mine):
+            sel = (frames >= s.t_lift - 1e-9) & (frames < s.t_land - 1e-9)
+            if not np.any(sel):
+                continue
+            tt = frames[sel]
+            u = np.clip((tt - s.t_lift) / (s.t_land - s.t_lift), 0.0, 1.0)
+            m = _minjerk(u)
+            toe_a = toe_max * min(lengths[k] / 0.6, 1.0)
+            heel_a = heel_max * min(lengths[k] / 0.6, 1.0)
+            a0 = rolled_ankle(np.array([[s.start[0], s.start[1], h0]]), np.array([s.start[2]]), np.array([toe_a]),
+                              geom.toe[None])[0]
+            a1 = rolled_ankle(np.array([[s.end[0], s.end[1], h0]]), np.array([s.end[2]]), np.array([-heel_a]),
+                              geom.heel[None])[0]
+            pos = a0 + (a1 - a0) * m[:, None]
+            lift = cfg.swing_height * min(0.4 + lengths[k] / 0.5, 1.0)
+            pos[:, 2] += lift * np.sin(np.pi * u) ** 2 * 1.0
+            yw = s.start[2] + _wrap(s.end[2] - s.start[2]) * m
+            th = toe_a + (-heel_a - toe_a) * m
+            # never let a sole corner dip below the ground while swinging
+            low = np.min(pos[:, None, 2] + rot_zy(np.repeat(yw, 4), np.repeat(th, 4), np.tile(corners, (len(u), 1)))
+                         .reshape(len(u), 4, 3)[:, :, 2], axis=1)
+            pos[:, 2] += np.maximum(0.0, -low)
+            ankle[side, sel] = pos
+            yaw[side, sel] = yw
+            pitch[side, sel] = th
+    return {"ankle": ankle, "yaw": yaw, "pitch": pitch, "stance": stance}

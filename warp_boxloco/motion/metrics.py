@@ -1,0 +1,107 @@
+"""Quality metrics of motion clips: foot skate, ground penetration, joint limits, speed/turn coverage.
+
+Definitions (used by `motion corpus` and `motion stats`):
+
+* **foot skate** [cm/s]: mean horizontal speed of the sole-box corners of feet labelled in contact that
+  are within 1 cm of the ground, each corner followed as a material point between consecutive frames.
+  A foot rolling over its heel or toe edge keeps that edge still, so rolling does not count as skate.
+* **penetration** [cm]: deepest sole corner below z = 0 over all frames (0 if none).
+* **joint-limit violations**: number of (frame, joint) pairs whose ball rotation angle exceeds the MJCF
+  range maximum, or whose hinge angle leaves its range, by more than 1e-6 rad.
+* **speed / turn rate**: root ground velocity and yaw rate averaged over a 1 s window (a gait cycle),
+  so that sway and pelvis twist within a step do not count as travel or turning.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import quat as Q
+from .clip import MotionClip
+from .skeleton import BALL
+
+
+def _corners(half: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    sx = np.array([1, 1, -1, -1])
+    sy = np.array([1, -1, 1, -1])
+    return np.stack([pos[0] + sx * half[0], pos[1] + sy * half[1], np.full(4, pos[2] - half[2])], axis=1)
+
+
+def foot_metrics(clip: MotionClip, feet: tuple[str, ...] = ("lankle", "rankle"), near: float = 0.01
+                 ) -> dict[str, float]:
+    """Skate (sum of corner speeds and count, for pooling) and penetration of the feet of a clip."""
+    xpos, xquat = clip.fk()
+    skel = clip.skeleton
+    total, count, pen = 0.0, 0, 0.0
+    for ci, foot in enumerate(feet):
+        b = skel.index(foot) + 1
+        if b not in skel.boxes:
+            continue
+        pos, half = skel.boxes[b]
+        corners = _corners(half, pos)  # (4, 3)
+        pts = xpos[:, b, None, :] + Q.rotate(xquat[:, b, None, :], corners[None])  # (T, 4, 3)
+        pen = max(pen, float(-np.min(pts[..., 2])))
+        if clip.contacts is None or foot not in clip.contact_names:
+            continue
+        c = clip.contacts[:, clip.contact_names.index(foot)]
+        both = c[1:] & c[:-1]  # (T-1,) in contact at both ends of the interval
+        low = (pts[1:, :, 2] < near) & (pts[:-1, :, 2] < near) & both[:, None]
+        v = np.linalg.norm(pts[1:, :, :2] - pts[:-1, :, :2], axis=-1) * clip.fps  # (T-1, 4)
+        total += float(np.sum(v[low]))
+        count += int(np.sum(low))
+    return {"skate_sum_m_s": total, "skate_count": count, "penetration_m": max(pen, 0.0)}
+
+
+def joint_limit_violations(clip: MotionClip, tol: float = 1e-6) -> int:
+    """Number of (frame, joint) pairs outside the skeleton's joint ranges."""
+    skel = clip.skeleton
+    bad = 0
+    qpos = clip.to_qpos()
+    a = 7
+    for j, kind in enumerate(skel.joint_type):
+        lo, hi = skel.joint_range[j]
+        if kind == BALL:
+            ang = Q.angle(clip.joint_quat[:, j])
+            bad += int(np.sum(ang > hi + tol))
+            a += 4
+        else:
+            x = qpos[:, a]
+            bad += int(np.sum((x > hi + tol) | (x < lo - tol)))
+            a += 1
+    return bad
+
+
+def root_rates(clip: MotionClip, window_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Root ground speed (T',) [m/s] and yaw rate (T',) [rad/s] averaged over `window_s`."""
+    w = max(1, int(round(window_s * clip.fps)))
+    if clip.num_frames <= w:
+        w = clip.num_frames - 1
+    if w < 1:
+        return np.zeros(0), np.zeros(0)
+    xy = clip.root_pos[:, :2]
+    yaw = np.unwrap(Q.yaw(clip.root_quat))
+    dt = w / clip.fps
+    speed = np.linalg.norm(xy[w:] - xy[:-w], axis=1) / dt
+    turn = (yaw[w:] - yaw[:-w]) / dt
+    return speed, turn
+
+
+def clip_stats(clip: MotionClip) -> dict[str, object]:
+    """Summary statistics of one clip (the `motion stats` output)."""
+    fm = foot_metrics(clip)
+    speed, turn = root_rates(clip)
+    out: dict[str, object] = {
+        "name": clip.name,
+        "frames": clip.num_frames,
+        "fps": clip.fps,
+        "seconds": round(clip.duration, 3),
+        "joints": clip.skeleton.njoint,
+        "root_height_range_m": [round(float(clip.root_pos[:, 2].min()), 4), round(float(clip.root_pos[:, 2].max()), 4)],
+        "speed_range_m_s": [round(float(speed.min()), 3), round(float(speed.max()), 3)] if len(speed) else [0, 0],
+        "turn_rate_range_deg_s": ([round(float(np.degrees(turn.min())), 1), round(float(np.degrees(turn.max())), 1)]
+                                  if len(turn) else [0, 0]),
+        "foot_skate_cm_s": round(100 * fm["skate_sum_m_s"] / max(fm["skate_count"], 1), 3),
+        "penetration_cm_max": round(100 * fm["penetration_m"], 3),
+        "joint_limit_violations": joint_limit_violations(clip),
+    }
+    return out
