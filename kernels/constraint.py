@@ -11,7 +11,7 @@ import warp as wp
 from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
 from kernels.math import orthonormal_tangents, point_velocity_column, quat_angle, quat_from_qpos, quat_log
-from kernels.smooth import solve_vec
+from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
 
@@ -62,6 +62,25 @@ def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec
 
 
 @wp.func
+def set_row_bodies(m: ModelArrays, s: StateArrays, w: int, r: int, b1: int, b2: int):
+    """Record which dof chains a row lives on; rows inside one tree (self-contact) fall back to dense loops."""
+    if b1 != 0 and b2 != 0 and m.body_rootid[b1] == m.body_rootid[b2]:
+        s.efc_body[w, r] = wp.vec2i(-1, -1)
+    else:
+        s.efc_body[w, r] = wp.vec2i(b2, b1)
+
+
+@wp.func
+def chain_start(m: ModelArrays, body: int, pass_id: int) -> int:
+    """First (deepest) dof of the chain walked in pass `pass_id` of a row's bodies; dense rows walk all dofs."""
+    if body < 0:
+        return -1
+    if body == 0:
+        return -1
+    return m.body_lastdof[body]
+
+
+@wp.func
 def new_row(m: ModelArrays, s: StateArrays, w: int) -> int:
     r = s.nefc[w]
     if r >= s.efc_j.shape[1]:
@@ -100,6 +119,7 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
             u = wp.vec3(frame[k, 0], frame[k, 1], frame[k, 2])
             add_point_jacobian(m, s, w, b2, pos, u, 1.0, r)
             add_point_jacobian(m, s, w, b1, pos, u, -1.0, r)
+            set_row_bodies(m, s, w, r, b1, b2)
             s.efc_id[w, r] = c
             s.efc_mu[w, r] = mu
             if k == 0:
@@ -133,6 +153,7 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
                     r = new_row(m, s, w)
                     if r >= 0:
                         s.efc_j[w, r, da] = sign
+                        s.efc_body[w, r] = wp.vec2i(m.jnt_bodyid[j], 0)
                         s.efc_type[w, r] = EFC_LIMIT
                         s.efc_id[w, r] = j
                         s.efc_mu[w, r] = 0.0
@@ -147,6 +168,7 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
                 if r >= 0:
                     for k in range(3):
                         s.efc_j[w, r, da + k] = -axis[k]
+                    s.efc_body[w, r] = wp.vec2i(m.jnt_bodyid[j], 0)
                     s.efc_type[w, r] = EFC_LIMIT
                     s.efc_id[w, r] = j
                     s.efc_mu[w, r] = 0.0
@@ -162,24 +184,77 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
     n = s.nefc[w]
     if n == 0:
         return
-    y = s.efc_y[w]
+    x = s.efc_y[w]
+    # X = J L^-1: solve L^T x = j from the leaves up along the row's dof chains (X keeps J's sparsity)
     for r in range(n):
         for i in range(m.nv):
-            y[r, i] = s.efc_j[w, r, i]
-        solve_vec(m, s.qLD, w, y, r)
+            x[r, i] = 0.0
+        bodies = s.efc_body[w, r]
+        if bodies[0] < 0:
+            for i in range(m.nv):
+                x[r, i] = s.efc_j[w, r, i]
+            for kk in range(m.nv):
+                k = m.nv - 1 - kk
+                xk = x[r, k]
+                adr = m.dof_madr[k]
+                i = m.dof_parentid[k]
+                p = int(1)
+                while i >= 0:
+                    x[r, i] = x[r, i] - s.qLD[w, adr + p] * xk
+                    i = m.dof_parentid[i]
+                    p += 1
+        else:
+            for side in range(2):
+                k = chain_start(m, bodies[side], side)
+                while k >= 0:
+                    x[r, k] = s.efc_j[w, r, k]
+                    k = m.dof_parentid[k]
+            for side in range(2):
+                k = chain_start(m, bodies[side], side)
+                while k >= 0:
+                    xk = x[r, k]
+                    adr = m.dof_madr[k]
+                    i = m.dof_parentid[k]
+                    p = int(1)
+                    while i >= 0:
+                        x[r, i] = x[r, i] - s.qLD[w, adr + p] * xk
+                        i = m.dof_parentid[i]
+                        p += 1
+                    k = m.dof_parentid[k]
+    # A = X D^-1 X^T over the chains of the first row; v = J qdot_free
     for r in range(n):
+        bodies = s.efc_body[w, r]
         for c in range(r, n):
             a = float(0.0)
-            for i in range(m.nv):
-                a += s.efc_j[w, r, i] * y[c, i]
+            if bodies[0] < 0:
+                for i in range(m.nv):
+                    a += x[r, i] * x[c, i] / s.qLD[w, m.dof_madr[i]]
+            else:
+                for side in range(2):
+                    i = chain_start(m, bodies[side], side)
+                    while i >= 0:
+                        a += x[r, i] * x[c, i] / s.qLD[w, m.dof_madr[i]]
+                        i = m.dof_parentid[i]
             s.efc_a[w, r, c] = a
             s.efc_a[w, c, r] = a
         v = float(0.0)
-        for i in range(m.nv):
-            v += s.efc_j[w, r, i] * s.qvel[w, i]
+        if bodies[0] < 0:
+            for i in range(m.nv):
+                v += s.efc_j[w, r, i] * s.qvel[w, i]
+        else:
+            for side in range(2):
+                i = chain_start(m, bodies[side], side)
+                while i >= 0:
+                    v += s.efc_j[w, r, i] * s.qvel[w, i]
+                    i = m.dof_parentid[i]
         s.efc_v[w, r] = v
         s.efc_lambda[w, r] = 0.0
-    for it in range(m.solver_iterations):
+    it = int(0)
+    change = float(1.0e30)
+    # sweeps stop early once no impulse changes by more than 1e-6 N s (resting contact converges fast)
+    while it < m.solver_iterations and change > 1.0e-6:
+        it += 1
+        change = float(0.0)
         r = int(0)
         while r < n:
             t = s.efc_type[w, r]
@@ -191,6 +266,7 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
             lam = s.efc_lambda[w, r]
             new = wp.max(0.0, lam - (s.efc_v[w, r] - s.efc_bias[w, r]) / arr)
             d = new - lam
+            change = wp.max(change, wp.abs(d))
             if d != 0.0:
                 s.efc_lambda[w, r] = new
                 for k in range(n):
@@ -217,6 +293,7 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
                     n2 *= sc
                 d1 = n1 - l1
                 d2 = n2 - l2
+                change = wp.max(change, wp.max(wp.abs(d1), wp.abs(d2)))
                 s.efc_lambda[w, r1] = n1
                 s.efc_lambda[w, r2] = n2
                 for k in range(n):
@@ -224,11 +301,15 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
                 r += 3
             else:
                 r += 1
+    # qdot += M~^-1 J^T lambda = L^-1 D^-1 (X^T lambda)
     for i in range(m.nv):
-        dv = float(0.0)
+        u = float(0.0)
         for r in range(n):
-            dv += s.efc_lambda[w, r] * y[r, i]
-        s.qvel[w, i] = s.qvel[w, i] + dv
+            u += s.efc_lambda[w, r] * x[r, i]
+        s.tmp_v[w, i] = u / s.qLD[w, m.dof_madr[i]]
+    solve_root_down(m, s.qLD, w, s.tmp_v, w)
+    for i in range(m.nv):
+        s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[w, i]
     for r in range(n):
         if s.efc_type[w, r] == EFC_NORMAL:
             c = s.efc_id[w, r]

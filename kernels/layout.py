@@ -134,10 +134,11 @@ class StateArrays:
     efc_overflow: wp.array(dtype=int)
     efc_type: wp.array2d(dtype=int)  # 0 normal, 1 friction, 2 limit
     efc_id: wp.array2d(dtype=int)  # contact index (or joint)
+    efc_body: wp.array2d(dtype=wp.vec2i)  # bodies whose dof chains carry the row (0: none); -1 in x: dense row
     efc_bias: wp.array2d(dtype=float)  # velocity the row must reach [m/s | rad/s]
     efc_mu: wp.array2d(dtype=float)  # friction coefficient of the row's contact
     efc_j: wp.array3d(dtype=float)  # (nworld, nefc_max, nv)
-    efc_y: wp.array3d(dtype=float)  # (nworld, nefc_max, nv) M~^-1 J^T
+    efc_y: wp.array3d(dtype=float)  # (nworld, nefc_max, nv) X = J L^-1 (rows sparse like J)
     efc_a: wp.array3d(dtype=float)  # (nworld, nefc_max, nefc_max) Delassus matrix
     efc_v: wp.array2d(dtype=float)  # row velocities during PGS
     efc_lambda: wp.array2d(dtype=float)  # impulses

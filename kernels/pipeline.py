@@ -98,7 +98,7 @@ def integrate_world(m: ModelArrays, s: StateArrays, w: int):
 
 
 @wp.func
-def check_world(m: ModelArrays, s: StateArrays, w: int, qvel_old: wp.array2d(dtype=float)):
+def check_world(m: ModelArrays, s: StateArrays, w: int):
     """Flag a world whose state went non-finite (and park it at qpos0 so it stays finite) or fell through."""
     bad = int(0)
     for i in range(m.nq):
@@ -134,12 +134,12 @@ def step_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     # unconstrained new velocity, then the constraint impulses in the same (stable-PD) metric
     for i in range(m.nv):
         s.qacc_smooth[w, i] = s.tmp_v[w, i]
-        s.tmp_v[w, i] = s.qvel[w, i]  # keep the old velocity for qacc
+        s.qacc[w, i] = s.qvel[w, i]  # keep the old velocity for qacc
         s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[w, i]
     collide_world(m, s, w)
     make_rows_world(m, s, w)
     solve_rows_world(m, s, w)
     for i in range(m.nv):
-        s.qacc[w, i] = (s.qvel[w, i] - s.tmp_v[w, i]) / m.dt
+        s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt
     integrate_world(m, s, w)
-    check_world(m, s, w, s.tmp_v)
+    check_world(m, s, w)

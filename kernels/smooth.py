@@ -231,7 +231,12 @@ def solve_vec(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d
             p += 1
     for k in range(m.nv):
         x[row, k] = x[row, k] / ld[w, m.dof_madr[k]]
-    # L x = y, from the root down
+    solve_root_down(m, ld, w, x, row)
+
+
+@wp.func
+def solve_root_down(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), row: int):
+    """The last stage of the LTDL solve alone: L x = y in place, from the root down."""
     for k in range(m.nv):
         adr = m.dof_madr[k]
         acc = x[row, k]

@@ -241,6 +241,7 @@ def make_state(model: Model) -> State:
     s.con_pair = z((nw, nc), int)
     s.nefc, s.efc_overflow = z(nw, int), z(nw, int)
     s.efc_type, s.efc_id = z((nw, ne), int), z((nw, ne), int)
+    s.efc_body = z((nw, ne), wp.vec2i)
     s.efc_bias, s.efc_mu, s.efc_v, s.efc_lambda = (z((nw, ne)) for _ in range(4))
     s.efc_j, s.efc_y = z((nw, ne, nv)), z((nw, ne, nv))
     s.efc_a = z((nw, ne, ne))
