@@ -31,7 +31,7 @@ def _stats(args: argparse.Namespace) -> int:
 def _convert(args: argparse.Namespace) -> int:
     from .io import read_clip, write_clip
 
-    clip = read_clip(args.input, fps=args.fps, retarget=args.retarget)
+    clip = read_clip(args.input, fps=args.fps, retarget=args.retarget, map_file=args.map)
     out = write_clip(clip, args.output)
     print(json.dumps({"input": args.input, "output": str(out), "frames": clip.num_frames, "fps": clip.fps,
                       "joints": clip.skeleton.njoint}))
@@ -57,10 +57,11 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("output")
     v.add_argument("--fps", type=float, default=None)
     v.add_argument("--retarget", action="store_true", help="retarget a foreign skeleton to the humanoid")
+    v.add_argument("--map", default=None, help="retarget map file ('target ... <- source' lines)")
     args = p.parse_args(argv)
     try:
         return {"corpus": _corpus, "stats": _stats, "convert": _convert}[args.cmd](args)
-    except ValueError as exc:  # our readers raise ValueError subclasses with file and line
+    except (ValueError, FileNotFoundError) as exc:  # our readers raise ValueError subclasses with file and line
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -86,9 +86,32 @@ def root_rates(clip: MotionClip, window_s: float = 1.0) -> tuple[np.ndarray, np.
     return speed, turn
 
 
+def height_contacts(clip: MotionClip, feet: tuple[str, ...] = ("lankle", "rankle"), near: float = 0.01) -> np.ndarray:
+    """Contact labels (T, len(feet)) from geometry alone: some sole corner within `near` of the ground."""
+    xpos, xquat = clip.fk()
+    out = np.zeros((clip.num_frames, len(feet)), dtype=bool)
+    for k, foot in enumerate(feet):
+        b = clip.skeleton.index(foot) + 1
+        if b in clip.skeleton.boxes:
+            pos, half = clip.skeleton.boxes[b]
+            pts = xpos[:, b, None, :] + Q.rotate(xquat[:, b, None, :], _corners(half, pos)[None])
+            out[:, k] = pts[..., 2].min(axis=1) < near
+    return out
+
+
 def clip_stats(clip: MotionClip) -> dict[str, object]:
-    """Summary statistics of one clip (the `motion stats` output)."""
-    fm = foot_metrics(clip)
+    """Summary statistics of one clip (the `motion stats` output).
+
+    Clips without contact labels get labels from `height_contacts` (flagged by "contacts": "height").
+    """
+    source = "labels"
+    feet = tuple(n for n in ("lankle", "rankle") if n in clip.skeleton.joint_names)
+    if clip.contacts is None and feet:
+        clip = clip.copy()
+        clip.contacts = height_contacts(clip, feet)
+        clip.contact_names = list(feet)
+        source = "height"
+    fm = foot_metrics(clip, feet=feet)
     speed, turn = root_rates(clip)
     out: dict[str, object] = {
         "name": clip.name,
@@ -103,5 +126,6 @@ def clip_stats(clip: MotionClip) -> dict[str, object]:
         "foot_skate_cm_s": round(100 * fm["skate_sum_m_s"] / max(fm["skate_count"], 1), 3),
         "penetration_cm_max": round(100 * fm["penetration_m"], 3),
         "joint_limit_violations": joint_limit_violations(clip),
+        "contacts": source if feet else "none",
     }
     return out

@@ -139,13 +139,14 @@ def _rest_world(skel: Skeleton) -> tuple[np.ndarray, np.ndarray]:
     return fk(skel, np.zeros(3), Q.identity(), Q.identity((skel.njoint,)))
 
 
-def _lowest_rest_point(skel: Skeleton, xpos: np.ndarray, body: int) -> float:
-    """Height of a foot's lowest rest point: its sole box if known, else its end site, else the joint."""
+def _lowest_rest_point(skel: Skeleton, xpos: np.ndarray, body: int, frame: np.ndarray) -> float:
+    """Height of a foot's lowest rest point (sole box, else end site, else the joint); `frame` rotates local offsets."""
     if body in skel.boxes:
         pos, half = skel.boxes[body]
-        return float(xpos[body, 2] + pos[2] - half[2])
+        corners = pos + half * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        return float(xpos[body, 2] + np.min(Q.rotate(frame, corners)[:, 2]))
     if body in skel.end_sites:
-        return float(min(xpos[body, 2], xpos[body, 2] + skel.end_sites[body][2]))
+        return float(min(xpos[body, 2], xpos[body, 2] + Q.rotate(frame, skel.end_sites[body])[2]))
     return float(xpos[body, 2])
 
 
@@ -182,16 +183,19 @@ def retarget(clip: MotionClip, rmap: RetargetMap, target: Skeleton | None = None
             stack += [j + 1 for j in tgt.children(b)]
         return None
 
-    # constant offsets M_j
+    # constant offsets M_j: first turn the source's rest frame onto the target's (root alignment A_root),
+    # then per bone the shortest arc from the aligned source bone onto the target bone
+    a_root = _root_alignment(rmap, src, driver, t_rest_p, s_rest_p, sb) if 0 in driver else Q.identity()
+    s_al = Q.rotate(a_root, s_rest_p)  # (Bs, 3) source rest positions in the target's rest frame
     offs: dict[int, np.ndarray] = {}
     for b, s in driver.items():
-        a = Q.identity()
+        a = a_root
         d = next_driven(b)
-        if d is not None and b != 0:
+        if b != 0 and d is not None:
             vt = t_rest_p[d] - t_rest_p[b]
-            vs = s_rest_p[driver[d]] - s_rest_p[s]
+            vs = s_al[driver[d]] - s_al[s]
             if np.linalg.norm(vt) > 1e-6 and np.linalg.norm(vs) > 1e-6:
-                a = _shortest_arc(Q.normalize(vs), Q.normalize(vt))
+                a = Q.mul(_shortest_arc(Q.normalize(vs), Q.normalize(vt)), a_root)
         offs[b] = Q.mul(Q.mul(Q.conj(s_rest_q[s]), Q.conj(a)), t_rest_q[b])
     # world orientations of driven bodies, then locals down the tree
     world = np.empty((t, tgt.njoint + 1, 4))
@@ -226,9 +230,9 @@ def retarget(clip: MotionClip, rmap: RetargetMap, target: Skeleton | None = None
     t_feet = [tb[n] for n in target_feet]
     t_hips = [int(parent[int(parent[f])]) for f in t_feet]  # foot <- knee <- hip
     ratio = _leg_length(tgt, t_rest_p, t_hips[0]) / _leg_length(src, s_rest_p, sb[lh])
-    s_sole = _lowest_rest_point(src, s_rest_p, _foot_of(src, sb[lh]))
-    t_sole = _lowest_rest_point(tgt, t_rest_p, t_feet[0])
-    s_hip_rest = 0.5 * (s_rest_p[sb[lh]] + s_rest_p[sb[rh]])
+    s_sole = _lowest_rest_point(src, s_al, _foot_of(src, sb[lh]), a_root)
+    t_sole = _lowest_rest_point(tgt, t_rest_p, t_feet[0], Q.identity())
+    s_hip_rest = 0.5 * (s_al[sb[lh]] + s_al[sb[rh]])
     t_hip_rest = 0.5 * (t_rest_p[t_hips[0]] + t_rest_p[t_hips[1]])
     hip = s_hip * ratio
     # standing height: the rest hip height above the sole maps onto the target's
@@ -257,6 +261,39 @@ def _leg_length(skel: Skeleton, rest_p: np.ndarray, hip_body: int) -> float:
             break
         b = kids[0] + 1
     return float(np.linalg.norm(rest_p[b] - rest_p[hip_body]))
+
+
+def _root_alignment(rmap: RetargetMap, src: Skeleton, driver: dict[int, int], t_rest_p: np.ndarray,
+                    s_rest_p: np.ndarray, sb: dict[str, int]) -> np.ndarray:
+    """Rotation taking the source's rest body frame onto the target's, snapped to a multiple of 90 degrees.
+
+    Frames: x = left (left hip - right hip), z = up (hip centre -> highest driven target body's source),
+    y = z cross x. Snapping keeps the exact alignment of skeletons that share a convention (no tilt from
+    slightly different spine offsets) while fixing a different up/forward convention (SMPL's Y up).
+    """
+    lh, rh = rmap.source_hips
+    tl = next((b for b, s_ in driver.items() if s_ == sb.get(lh)), None)
+    tr = next((b for b, s_ in driver.items() if s_ == sb.get(rh)), None)
+    if not lh or tl is None or tr is None:
+        return Q.identity()
+    top = max(driver, key=lambda b: t_rest_p[b, 2])
+
+    def frame(p: np.ndarray, left: int, right: int, up_body: int) -> np.ndarray:
+        x = Q.normalize(p[left] - p[right])
+        u = p[up_body] - 0.5 * (p[left] + p[right])
+        z = Q.normalize(u - np.dot(u, x) * x)
+        return np.stack([x, np.cross(z, x), z], axis=1)
+
+    rt = frame(t_rest_p, tl, tr, top)
+    rs = frame(s_rest_p, sb[lh], sb[rh], driver[top])
+    a = rt @ rs.T
+    snapped = np.zeros((3, 3))
+    for i in range(3):  # nearest signed permutation, row by row
+        k = int(np.argmax(np.abs(a[i])))
+        snapped[i, k] = np.sign(a[i, k])
+    if abs(np.linalg.det(snapped) - 1.0) > 1e-9:
+        return Q.from_matrix(a)
+    return Q.from_matrix(snapped)
 
 
 def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
