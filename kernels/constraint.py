@@ -272,19 +272,18 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
                 for k in range(n):
                     s.efc_v[w, k] = s.efc_v[w, k] + s.efc_a[w, k, r] * d
             if t == EFC_NORMAL:
-                # the two friction rows that follow: 2x2 block solve, then project onto the cone
+                # the two friction rows that follow: an isotropic step, then projection onto the disk. The
+                # isotropic metric makes the fixed point of a sliding contact oppose its slip velocity
+                # (maximal dissipation); a full 2x2 block step would not.
                 r1 = r + 1
                 r2 = r + 2
-                a11 = s.efc_a[w, r1, r1] + 1.0e-9
-                a12 = s.efc_a[w, r1, r2]
-                a22 = s.efc_a[w, r2, r2] + 1.0e-9
-                det = a11 * a22 - a12 * a12
+                aiso = wp.max(s.efc_a[w, r1, r1], s.efc_a[w, r2, r2]) + 1.0e-9
                 v1 = s.efc_v[w, r1]
                 v2 = s.efc_v[w, r2]
                 l1 = s.efc_lambda[w, r1]
                 l2 = s.efc_lambda[w, r2]
-                n1 = l1 - (a22 * v1 - a12 * v2) / det
-                n2 = l2 - (a11 * v2 - a12 * v1) / det
+                n1 = l1 - v1 / aiso
+                n2 = l2 - v2 / aiso
                 lim = s.efc_mu[w, r1] * s.efc_lambda[w, r]
                 norm = wp.sqrt(n1 * n1 + n2 * n2)
                 if norm > lim:

@@ -19,9 +19,10 @@ import numpy as np
 import warp as wp
 
 import warp_boxloco as wb
+from warp_boxloco.spec import ModelSpec
 
 
-def standing_pose(spec: wb.types.ModelSpec | None = None) -> np.ndarray:
+def standing_pose(spec: ModelSpec | None = None) -> np.ndarray:
     """qpos of the humanoid standing upright, arms down by its sides (feet on the ground)."""
     spec = spec or wb.load_spec()
     q = spec.qpos0.copy()
