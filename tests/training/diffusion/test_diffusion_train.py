@@ -1,0 +1,67 @@
+"""Training run and evaluation entry points: checkpoints, resume, CSV log, metadata, report keys, plot."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import torch
+
+from training.diffusion import evaluate
+from training.diffusion.longform import MotionGenerator
+from training.diffusion.train import TrainConfig, parse_args, train
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+
+def test_train_checkpoint_resume_and_log(corpus, tmp_path):
+    """Training writes an atomic checkpoint with command/corpus metadata, resumes its step count and appends the log."""
+    cfg = TrainConfig(max_steps=12, minutes=2.0, batch_size=8, d_model=32, n_layer=1, n_head=2, out=str(tmp_path),
+                      log_every=4, corpus_seed=3, corpus_minutes=1.0)
+    s1 = train(cfg, corpus, "python -m training.run --task diffusion --max-steps 12")
+    assert s1["step"] == 12
+    ck = torch.load(tmp_path / "diffusion.pt", weights_only=False)
+    assert ck["meta"]["command"].endswith("--max-steps 12") and ck["meta"]["corpus_seed"] == 3
+    assert ck["meta"]["step"] == 12 and os.path.getsize(tmp_path / "diffusion.pt") < 16 * 2**20
+    assert not [f for f in os.listdir(tmp_path) if ".tmp" in f]  # temporaries were renamed away
+    cfg.resume, cfg.max_steps = True, 20
+    s2 = train(cfg, corpus, "resume")
+    assert s2["step"] == 20 and s2["steps_this_run"] == 8
+    with open(tmp_path / "train_log.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in rows] == [4, 8, 12, 16, 20]
+    gen = MotionGenerator.load(str(tmp_path / "diffusion.pt"))
+    assert gen.cfg.d_model == 32 and gen.limits.dx_max > 0.5  # limits come from the corpus, which walks > 1 m/s
+
+
+def test_parse_args_flags():
+    """Flags are the kebab-case field names, booleans get --no- forms."""
+    cfg = parse_args(["--device", "cpu", "--minutes", "0.5", "--no-mirror", "--resume", "--d-model", "64"])
+    assert cfg.minutes == 0.5 and not cfg.mirror and cfg.resume and cfg.d_model == 64 and cfg.bidirectional
+
+
+def test_cli_train_then_evaluate(tmp_path):
+    """`python -m training.diffusion.train` then the evaluation main write diffusion.json with exactly the issue's keys."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "training.diffusion.train", "--max-steps", "5", "--minutes", "1", "--batch-size", "8",
+           "--d-model", "32", "--n-layer", "1", "--n-head", "2", "--corpus-minutes", "0.5", "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=ROOT, OMP_NUM_THREADS="1")
+    res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.loads(res.stdout.strip().splitlines()[-1])["step"] == 5
+    rep_dir = tmp_path / "reports"
+    rc = evaluate.main(["--checkpoint", str(out / "diffusion.pt"), "--n", "3", "--steps", "2", "--no-extras",
+                        "--ref-minutes", "0.5", "--device", "cpu", "--out-dir", str(rep_dir), "--json"])
+    assert rc == 0
+    rep = json.loads((rep_dir / "diffusion.json").read_text())
+    assert set(rep) == {"waypoint_error_m", "heading_error_deg", "foot_skate_cm_s", "joint_limit_violations",
+                        "seconds_per_10s_motion", "command", "commit", "device"}
+    for key in ("waypoint_error_m", "heading_error_deg"):
+        assert set(rep[key]) == {"bidirectional", "egocentric"}
+        assert all(set(v) == {"mean", "p95"} for v in rep[key].values())
+    assert set(rep["seconds_per_10s_motion"]) == {"cpu", "cuda"} and rep["seconds_per_10s_motion"]["cpu"] > 0
+    assert (rep_dir / "diffusion_fig11.png").stat().st_size > 10_000
+    assert evaluate.main(["--checkpoint", str(tmp_path / "missing.pt")]) == 2

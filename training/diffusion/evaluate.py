@@ -1,0 +1,371 @@
+"""Evaluate a diffusion checkpoint: `python -m training.eval --task diffusion --checkpoint PATH [--n 297] [--json]`.
+
+Reference trajectories are cut from a held-out synthesized corpus (seed = the training corpus seed +
+1000): the ground-truth root's heading frames every 0.5 s give a start pose and K waypoints (10 s,
+K = 20, where clips are long enough). The model generates the whole trajectory in one long-form batch;
+the same generated features are decoded bidirectionally and egocentric-only (the paper's ablation
+through the same network; `--ego-checkpoint` evaluates a separately trained egocentric model instead).
+
+Writes `OUT_DIR/diffusion.json` with exactly the keys of issue 5, `OUT_DIR/diffusion_fig11.png` (the
+two error distributions, as the paper's Fig. 11) and `OUT_DIR/diffusion_extra.json` (seam continuity,
+guidance and sampler-step comparisons, the reference corpus's own foot skate, definitions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+import warnings
+
+import numpy as np
+import torch
+
+from .longform import Generated, MotionGenerator, WaypointWarning
+from .representation import Layout, decode_segments, matrix_yaw, quat_to_matrix, waypoint_pose, wrap_angle
+
+WAYPOINT_STRIDE = 15
+
+
+def reference_trajectories(clips: list, n: int, k: int = 20, seed: int = 0) -> tuple[np.ndarray, np.ndarray, list]:
+    """Start poses and waypoints of n random pieces of the clips.
+
+    Args:
+        clips: MotionClips at 30 fps.
+        n: number of trajectories.
+        k: waypoints per trajectory (frames k*15 + 1 are needed; clips too short are skipped, and k is
+            reduced to the longest clip when none is long enough).
+        seed: random source of clip and offset choice.
+
+    Returns:
+        start (n, 3), waypoints (n, k, 3) as (x, y, yaw), and the n (clip index, first frame) pairs.
+    """
+    longest = max(c.num_frames for c in clips)
+    k = min(k, (longest - 1) // WAYPOINT_STRIDE)
+    if k < 2:
+        raise ValueError(f"reference clips are too short: {longest} frames, a trajectory needs {2 * WAYPOINT_STRIDE + 1}")
+    need = k * WAYPOINT_STRIDE + 1
+    ok = [i for i, c in enumerate(clips) if c.num_frames >= need]
+    weights = np.array([clips[i].num_frames - need + 1 for i in ok], dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    starts, wps, picks = [], [], []
+    for ci in rng.choice(ok, size=n, p=weights / weights.sum()):
+        c = clips[ci]
+        f0 = int(rng.integers(0, c.num_frames - need + 1))
+        fr = f0 + WAYPOINT_STRIDE * np.arange(k + 1)
+        rot = quat_to_matrix(torch.as_tensor(c.root_quat[fr], dtype=torch.float64))
+        pose = np.column_stack([c.root_pos[fr, :2], matrix_yaw(rot).numpy()])  # (k+1, 3)
+        starts.append(pose[0])
+        wps.append(pose[1:])
+        picks.append((int(ci), f0))
+    return np.stack(starts), np.stack(wps), picks
+
+
+def waypoint_errors(gen: Generated, root_rot_mode: torch.Tensor, root_pos_mode: torch.Tensor) -> tuple[np.ndarray, ...]:
+    """Per-waypoint root position [m] and heading [deg] errors, (B, K) each, of one decoding."""
+    n = WAYPOINT_STRIDE
+    at = torch.arange(n - 1, root_pos_mode.shape[1], n)  # frames N, 2N, ... (0-based index N-1, ...)
+    wp = gen.waypoints.to(root_pos_mode)
+    pos_err = (root_pos_mode[:, at, :2] - wp[..., :2]).norm(dim=-1)
+    yaw_err = wrap_angle(matrix_yaw(root_rot_mode[:, at]) - wp[..., 2]).abs() * 180.0 / math.pi
+    return pos_err.cpu().numpy(), yaw_err.cpu().numpy()
+
+
+def foot_skate(clips: list, use_labels: bool = False) -> float:
+    """Pooled foot skate [cm/s] of clips with the project's metric (`warp_boxloco.motion.metrics.foot_metrics`).
+
+    That metric follows each sole-box corner within 1 cm of the ground in two consecutive frames while
+    the foot is labelled in contact. Generated clips carry no labels, so by default every frame counts
+    as labelled and the 1 cm corner height alone decides contact; `use_labels` keeps a clip's own labels.
+    """
+    from warp_boxloco.motion.metrics import foot_metrics
+
+    total, count = 0.0, 0
+    for c in clips:
+        if not use_labels or c.contacts is None:
+            c = dataclasses.replace(c, contacts=np.ones((c.num_frames, 2), bool), contact_names=["lankle", "rankle"])
+        m = foot_metrics(c)
+        total, count = total + m["skate_sum_m_s"], count + m["skate_count"]
+    return 100.0 * total / max(count, 1)
+
+
+def joint_limit_violations(clips: list, tol_deg: float = 1.0) -> dict[str, float]:
+    """Joint-frames beyond the MJCF ranges by more than `tol_deg` (the project's metric), count and fraction."""
+    from warp_boxloco.motion.metrics import joint_limit_violations as jlv
+
+    count = sum(jlv(c, tol=math.radians(tol_deg)) for c in clips)
+    total = sum(c.num_frames * c.skeleton.njoint for c in clips)
+    return {"count": int(count), "fraction": count / max(total, 1)}
+
+
+def foot_ground_fraction(clips: list, near: float = 0.01) -> float:
+    """Fraction of frames with some sole corner of either foot within `near` of the ground (feet not floating)."""
+    from warp_boxloco.motion import quat as Q
+
+    frames = hits = 0
+    for c in clips:
+        xpos, xquat = c.fk()
+        low = np.zeros(c.num_frames, bool)
+        for foot in ("lankle", "rankle"):
+            b = c.skeleton.index(foot) + 1
+            pos, half = c.skeleton.boxes[b]
+            sx, sy = np.array([1, 1, -1, -1]), np.array([1, -1, 1, -1])
+            corners = np.stack([pos[0] + sx * half[0], pos[1] + sy * half[1], np.full(4, pos[2] - half[2])], 1)
+            pts = xpos[:, b, None] + Q.rotate(xquat[:, b, None], corners[None])  # (T, 4, 3)
+            low |= (pts[..., 2] < near).any(-1)
+        frames, hits = frames + c.num_frames, hits + int(low.sum())
+    return hits / max(frames, 1)
+
+
+def seam_continuity(gen: Generated, n_seg: int = WAYPOINT_STRIDE) -> dict[str, float]:
+    """Frame-to-frame joint rotation change [deg] at segment seams versus inside segments.
+
+    Seams are the transitions between frame kN and kN + 1, where consecutive windows meet.
+    """
+    r = quat_to_matrix(gen.joint_quat.float())  # (B, F, M, 3, 3)
+    rel = r[:, 1:].transpose(-1, -2) @ r[:, :-1]
+    cos = ((rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1)
+    ang = torch.rad2deg(torch.acos(cos))  # (B, F-1, M)
+    is_seam = torch.zeros(ang.shape[1], dtype=torch.bool)
+    is_seam[n_seg - 1 :: n_seg] = True
+    inside, seam = ang[:, ~is_seam].flatten().cpu().numpy(), ang[:, is_seam].flatten().cpu().numpy()
+    return {"inside_p99_deg": float(np.percentile(inside, 99)), "seam_p99_deg": float(np.percentile(seam, 99)),
+            "inside_mean_deg": float(inside.mean()), "seam_mean_deg": float(seam.mean()),
+            "seam_max_deg": float(seam.max()), "inside_max_deg": float(inside.max())}
+
+
+def root_seam_jump(root_pos: torch.Tensor, n_seg: int = WAYPOINT_STRIDE) -> dict[str, float]:
+    """Root speed [m/s] across seams versus inside segments (a position jump shows as a speed spike)."""
+    v = (root_pos[:, 1:] - root_pos[:, :-1]).norm(dim=-1) * 30.0  # (B, F-1)
+    is_seam = torch.zeros(v.shape[1], dtype=torch.bool)
+    is_seam[n_seg - 1 :: n_seg] = True
+    acc = (v[:, 1:] - v[:, :-1]).abs()  # speed change between transitions
+    seam_acc = acc[:, is_seam[1:] | is_seam[:-1]]
+    in_acc = acc[:, ~(is_seam[1:] | is_seam[:-1])]
+    return {"speed_change_seam_p99": float(torch.quantile(seam_acc.flatten(), 0.99)),
+            "speed_change_inside_p99": float(torch.quantile(in_acc.flatten(), 0.99))}
+
+
+def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: int = 5) -> float:
+    """Median seconds to generate 10 s of motion (20 waypoints, one trajectory) on the generator's device."""
+    t = np.arange(1, 21) * 0.5
+    wps = np.column_stack([0.9 * t, 0.2 * np.sin(t), 0.1 * np.sin(t)])  # a gentle S-walk at 0.9 m/s
+    g = torch.Generator().manual_seed(0)
+    times = []
+    for i in range(repeats + 2):
+        if gen.device.type == "cuda":
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        out = gen.generate(np.zeros(3), wps, steps=steps, guidance=guidance, generator=g)
+        if gen.device.type == "cuda":
+            torch.cuda.synchronize()
+        _ = out.root_pos.sum().item()
+        if i >= 2:  # first calls warm up kernels and allocators
+            times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps: int, guidance: float,
+                 batch: int, seed: int, bidirectional: bool) -> tuple[Generated, int]:
+    """Generate every trajectory in batches; returns the concatenation and the number clamped."""
+    from tqdm import tqdm
+
+    outs, clamped = [], 0
+    g = torch.Generator().manual_seed(seed)
+    for i in tqdm(range(0, len(start), batch), desc="generate", disable=None):
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always", WaypointWarning)
+            outs.append(gen.generate(start[i : i + batch], wps[i : i + batch], steps=steps, guidance=guidance,
+                                     bidirectional=bidirectional, generator=g))
+        clamped += sum(str(x.message).count("waypoint ") for x in w if issubclass(x.category, WaypointWarning))
+    cat = {f: torch.cat([getattr(o, f).cpu() for o in outs]) for f in ("root_pos", "root_quat", "joint_quat",
+                                                                         "segments", "waypoints")}
+    return Generated(**cat), clamped
+
+
+def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 10, guidance: float = 1.0,
+             batch: int = 64, seed: int = 0, ego_gen: MotionGenerator | None = None,
+             extras: bool = True) -> tuple[dict, dict, dict]:
+    """All metrics of a generator on n reference trajectories.
+
+    Returns:
+        (report with the issue's keys except command/commit/device, extra metrics, per-trajectory errors).
+    """
+    from warp_boxloco.motion import MotionClip
+
+    start, wps, _ = reference_trajectories(ref_clips, n, seed=seed)
+    lay = gen.layout
+    path = torch.cat([torch.as_tensor(start, dtype=torch.float32)[:, None], torch.as_tensor(wps).float()], 1)
+
+    def decode(g: Generated, layout: Layout, bidirectional: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        # root trajectory of the same features under either decoding (clamped waypoints as anchors)
+        ap, ar = waypoint_pose(torch.cat([path[: len(g.waypoints), :1], g.waypoints.float()], 1))
+        p, r, _ = decode_segments(layout, g.segments.float(), ap, ar, bidirectional)
+        return p, r
+
+    out, clamped = generate_all(gen, start, wps, steps, guidance, batch, seed, lay.bidirectional)
+    bi_pos, bi_rot = decode(out, lay, True) if lay.bidirectional else (None, None)
+    if ego_gen is not None:
+        ego_out, _ = generate_all(ego_gen, start, wps, steps, guidance, batch, seed, False)
+        ego_pos, ego_rot = decode(ego_out, ego_gen.layout, False)
+    else:
+        ego_out = out
+        ego_pos, ego_rot = decode(out, lay, False)
+    per, errs = {}, {}
+    for name, (p, r, g) in {"bidirectional": (bi_pos, bi_rot, out), "egocentric": (ego_pos, ego_rot, ego_out)}.items():
+        if p is None:
+            continue
+        pe, ye = waypoint_errors(g, r, p)
+        per[name] = {"pos_m": pe.mean(1), "yaw_deg": ye.mean(1)}
+        errs[name] = (pe, ye)
+
+    def stats(v: np.ndarray) -> dict[str, float]:
+        return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95))}
+
+    main_gen = out if lay.bidirectional else ego_out
+    clips = [MotionClip(fps=30.0, root_pos=main_gen.root_pos[i].double().numpy(),
+                        root_quat=main_gen.root_quat[i].double().numpy(),
+                        joint_quat=main_gen.joint_quat[i].double().numpy()) for i in range(len(start))]
+    report = {
+        "waypoint_error_m": {k: stats(v["pos_m"]) for k, v in per.items()},
+        "heading_error_deg": {k: stats(v["yaw_deg"]) for k, v in per.items()},
+        "foot_skate_cm_s": foot_skate(clips),
+        "joint_limit_violations": joint_limit_violations(clips),
+    }
+    extra = {
+        "n_trajectories": len(start), "waypoints_per_trajectory": int(wps.shape[1]), "sampler_steps": steps,
+        "guidance": guidance, "waypoints_clamped": clamped,
+        "reference_foot_skate_cm_s": foot_skate(ref_clips),
+        "reference_foot_skate_labelled_cm_s": foot_skate(ref_clips, use_labels=True),
+        "foot_on_ground_fraction": foot_ground_fraction(clips),
+        "reference_foot_on_ground_fraction": foot_ground_fraction(ref_clips),
+        "reference_joint_limit_violations": joint_limit_violations(ref_clips),
+        "seams_joint": seam_continuity(main_gen),
+        "seams_root_bidirectional": root_seam_jump(bi_pos) if bi_pos is not None else None,
+        "seams_root_egocentric": root_seam_jump(ego_pos),
+        "pooled_waypoint_error_m": {k: stats(v[0].ravel()) for k, v in errs.items()},
+        "definitions": {
+            "waypoint_error_m": "per trajectory: mean over its waypoints of the horizontal distance between the "
+                                "generated root at the waypoint frame and the waypoint; mean and p95 over trajectories",
+            "heading_error_deg": "same for |yaw(root) - waypoint yaw|",
+            "foot_skate_cm_s": "warp_boxloco.motion.metrics.foot_metrics with every frame labelled: mean horizontal "
+                               "speed of sole corners within 1 cm of the ground in consecutive frames, pooled",
+            "joint_limit_violations": "joint-frames beyond the MJCF range by more than 1 deg, bidirectional output",
+        },
+    }
+    if extras and lay.bidirectional:
+        m = min(64, len(start))
+        for w in (2.0,):
+            o, _ = generate_all(gen, start[:m], wps[:m], steps, w, batch, seed, True)
+            pb, rb = decode(o, lay, True)
+            pe_, _ = waypoint_errors(o, rb, pb)
+            pg, rg = decode(o, lay, False)
+            pe2, _ = waypoint_errors(o, rg, pg)
+            extra[f"guidance_{w:g}_first{m}"] = {
+                "bidirectional_mean_m": float(pe_.mean()), "egocentric_mean_m": float(pe2.mean()),
+                "baseline_bidirectional_mean_m": float(errs["bidirectional"][0][:m].mean()),
+                "baseline_egocentric_mean_m": float(errs["egocentric"][0][:m].mean()),
+                "foot_skate_cm_s": foot_skate([MotionClip(fps=30.0, root_pos=o.root_pos[i].double().numpy(),
+                                                          root_quat=o.root_quat[i].double().numpy(),
+                                                          joint_quat=o.joint_quat[i].double().numpy())
+                                               for i in range(m)])}
+        for s in (5, 20):
+            o, _ = generate_all(gen, start[:m], wps[:m], s, guidance, batch, seed, True)
+            pb, rb = decode(o, lay, True)
+            pg, rg = decode(o, lay, False)
+            extra[f"steps_{s}_first{m}"] = {"bidirectional_mean_m": float(waypoint_errors(o, rb, pb)[0].mean()),
+                                            "egocentric_mean_m": float(waypoint_errors(o, rg, pg)[0].mean())}
+    return report, extra, per
+
+
+def plot_errors(per: dict, path: str) -> None:
+    """The paper's Fig. 11: per-trajectory waypoint error of both models, sorted, and their distributions."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    colors = {"bidirectional": "tab:blue", "egocentric": "tab:orange"}
+    order = np.argsort(per["egocentric"]["pos_m"]) if "egocentric" in per else None
+    for name, v in per.items():
+        e = v["pos_m"] * 100
+        ax[0].plot(e[order] if order is not None else e, ".", ms=3, color=colors[name], label=name)
+        ax[1].hist(e, bins=40, alpha=0.6, color=colors[name], label=f"{name} (mean {e.mean():.1f} cm)")
+    ax[0].set(xlabel="reference trajectory (sorted by egocentric error)", ylabel="mean waypoint error [cm]",
+              yscale="log", title=f"Waypoint error per trajectory (n = {len(next(iter(per.values()))['pos_m'])})")
+    ax[1].set(xlabel="mean waypoint error [cm]", ylabel="trajectories", title="Error distributions")
+    for a in ax:
+        a.legend()
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _reference_clips(gen_ckpt: dict, minutes: float) -> list:
+    from warp_boxloco.motion import corpus
+
+    seed = int(gen_ckpt.get("meta", {}).get("corpus_seed", 0)) + 1000
+    return corpus.synthesize_corpus(minutes, seed=seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; see the module docstring."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(prog="python -m training.eval --task diffusion", description=__doc__.split("\n")[0])
+    p.add_argument("--checkpoint", required=True, help="diffusion.pt written by training")
+    p.add_argument("--ego-checkpoint", default="", help="separately trained egocentric model (default: same network)")
+    p.add_argument("--n", type=int, default=297, help="reference trajectories")
+    p.add_argument("--steps", type=int, default=10, help="DDIM sampler steps")
+    p.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance weight (1 = none)")
+    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--batch", type=int, default=64, help="trajectories per generation batch")
+    p.add_argument("--ref-minutes", type=float, default=12.0, help="minutes of held-out reference corpus")
+    p.add_argument("--out-dir", default="reports", help="where diffusion.json and the plot go")
+    p.add_argument("--cpu-threads", type=int, default=2, help="torch threads for the CPU timing (the dev box has 2)")
+    p.add_argument("--no-extras", action="store_true", help="skip the guidance / step-count comparisons")
+    p.add_argument("--json", action="store_true", help="print the report JSON as the last line")
+    a = p.parse_args(argv)
+    if not os.path.exists(a.checkpoint):
+        print(f"error: checkpoint {a.checkpoint} not found", file=sys.stderr)
+        return 2
+    ckpt = torch.load(a.checkpoint, map_location="cpu", weights_only=False)
+    gen = MotionGenerator.load(a.checkpoint, a.device)
+    ego = MotionGenerator.load(a.ego_checkpoint, a.device) if a.ego_checkpoint else None
+    ref = _reference_clips(ckpt, a.ref_minutes)
+    report, extra, per = evaluate(gen, ref, a.n, a.steps, a.guidance, a.batch, ego_gen=ego, extras=not a.no_extras)
+    timing = {}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(min(a.cpu_threads, threads))
+    timing["cpu"] = time_generation(MotionGenerator.load(a.checkpoint, "cpu"), a.steps, a.guidance)
+    torch.set_num_threads(threads)
+    timing["cuda"] = time_generation(gen, a.steps, a.guidance) if gen.device.type == "cuda" else None
+    report["seconds_per_10s_motion"] = timing
+    from .train import git_commit
+
+    dev = a.device
+    if gen.device.type == "cuda":
+        dev += f" ({torch.cuda.get_device_name(gen.device)})"
+    report.update(command="python -m training.eval --task diffusion " + " ".join(argv), commit=git_commit(),
+                  device=dev)
+    extra.update(cpu_timing_threads=min(a.cpu_threads, threads), checkpoint_meta=ckpt.get("meta", {}))
+    os.makedirs(a.out_dir, exist_ok=True)
+    for name, obj in (("diffusion.json", report), ("diffusion_extra.json", extra)):
+        tmp = os.path.join(a.out_dir, name + ".tmp")
+        with open(tmp, "w") as f:
+            json.dump(obj, f, indent=2)
+        os.replace(tmp, os.path.join(a.out_dir, name))
+    plot_errors(per, os.path.join(a.out_dir, "diffusion_fig11.png"))
+    print(json.dumps(report) if a.json else json.dumps({"report": os.path.join(a.out_dir, "diffusion.json")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,337 @@
+"""Parallel long-form generation (paper 4.1.5) and the checked waypoint interface.
+
+A trajectory is a start pose and K waypoints (x, y, yaw), 0.5 s apart. Window j (j = 0..K-2) starts at
+waypoint j (the start pose is waypoint 0) and reaches waypoints j+1 and j+2, so window j's second
+segment and window j+1's first segment cover the same frames with the same anchors. The sampler's
+state is therefore kept per *segment*, (B, K, N, D): at every denoising step the K-1 windows are
+gathered from it, denoised as one batch, and their x0 estimates scattered back, averaging the two
+windows that share a segment. Each step's state is thus consistent on every overlap by construction.
+
+Waypoints that the model cannot follow (steps longer or more sideways than the corpus ever walks in
+0.5 s, stops more abrupt than the corpus decelerates, turns faster than it turns) are clamped with a
+`WaypointWarning` or rejected with a `WaypointError`, never passed on silently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from typing import Literal
+
+import numpy as np
+import torch
+
+from .model import DiffusionConfig, MotionDenoiser
+from .representation import (
+    Layout,
+    condition_from_waypoints,
+    decode_segments,
+    matrix_to_quat,
+    waypoint_pose,
+)
+from .schedule import CosineSchedule, ddim_sample, guided
+
+
+class WaypointError(ValueError):
+    """Waypoints are malformed or outside what the model can walk (see the message for which and why)."""
+
+
+class WaypointWarning(UserWarning):
+    """Waypoints were outside what the model can walk and have been clamped."""
+
+
+@dataclasses.dataclass(frozen=True)
+class WaypointLimits:
+    """Per-segment (0.5 s) motion the training corpus covers; waypoints outside are clamped or rejected.
+
+    Displacements are in the heading frame of the segment's start waypoint (x forward, y left).
+    """
+
+    dx_min: float = -0.3
+    """Most backward step [m]."""
+    dx_max: float = 1.0
+    """Longest forward step [m]."""
+    dy_max: float = 0.35
+    """Largest sideways step, either side [m]."""
+    dstep_max: float = 0.3
+    """Largest change of step length between consecutive segments [m] (how fast it starts and stops)."""
+    dyaw_max: float = 1.2
+    """Largest heading change in one segment [rad]."""
+
+    @staticmethod
+    def from_steps(steps: np.ndarray, dsteps: np.ndarray, dyaws: np.ndarray, margin: float = 1.1) -> WaypointLimits:
+        """Limits that cover everything the corpus does (its extremes, widened by `margin` and 2 cm / 1 deg).
+
+        Args:
+            steps: (S, 2) local (dx, dy) of every corpus segment.
+            dsteps: (S2,) changes of step length between consecutive segments.
+            dyaws: (S,) heading changes per segment [rad].
+            margin: factor applied to every bound.
+        """
+        lo, hi = steps.min(0), steps.max(0)
+        return WaypointLimits(
+            dx_min=float(min(lo[0], 0.0) * margin - 0.02), dx_max=float(hi[0] * margin + 0.02),
+            dy_max=float(max(abs(lo[1]), abs(hi[1])) * margin + 0.02),
+            dstep_max=float(np.abs(dsteps).max() * margin + 0.02),
+            dyaw_max=float(np.abs(dyaws).max() * margin + math.radians(1.0)),
+        )  # fmt: skip
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def check_waypoints(
+    start: np.ndarray, waypoints: np.ndarray, limits: WaypointLimits, on_bad: Literal["clamp", "raise"] = "clamp"
+) -> np.ndarray:
+    """Validate a waypoint path, clamping (with a warning) or rejecting what the model cannot walk.
+
+    Clamping walks the path in order and moves each offending waypoint to the nearest admissible pose
+    given the (already clamped) previous ones; later waypoints keep their requested positions.
+
+    Args:
+        start: (3,) start pose (x, y, yaw) [m, m, rad].
+        waypoints: (K, 3) waypoints (x, y, yaw), 0.5 s apart, K >= 2.
+        limits: what the model covers.
+        on_bad: "clamp" or "raise".
+
+    Returns:
+        (K, 3) admissible waypoints (a copy).
+
+    Raises:
+        WaypointError: malformed input (shape, non-finite values, K < 2), or any violation when on_bad="raise".
+    """
+    start = np.asarray(start, dtype=np.float64)
+    wps = np.array(waypoints, dtype=np.float64)
+    if start.shape != (3,) or wps.ndim != 2 or wps.shape[1] != 3:
+        raise WaypointError(f"start must be (3,) and waypoints (K, 3) of (x, y, yaw); got {start.shape}, {wps.shape}")
+    if wps.shape[0] < 2:
+        raise WaypointError(f"need at least 2 waypoints (one window), got {wps.shape[0]}")
+    if not (np.isfinite(start).all() and np.isfinite(wps).all()):
+        bad = sorted(set(np.nonzero(~np.isfinite(wps))[0].tolist()))
+        raise WaypointError(f"non-finite values in start or in waypoints {bad}")
+    path = np.vstack([start, wps])  # (K+1, 3)
+    problems: list[str] = []
+    prev_len = None
+    for k in range(1, path.shape[0]):
+        x0, y0, yaw0 = path[k - 1]
+        c, s = math.cos(yaw0), math.sin(yaw0)
+        dxw, dyw = path[k, 0] - x0, path[k, 1] - y0
+        dx, dy = c * dxw + s * dyw, -s * dxw + c * dyw  # step in the previous waypoint's heading frame
+        why = []
+        if not limits.dx_min <= dx <= limits.dx_max:
+            why.append(f"forward step {dx:.2f} m outside [{limits.dx_min:.2f}, {limits.dx_max:.2f}]")
+            dx = min(max(dx, limits.dx_min), limits.dx_max)
+        if abs(dy) > limits.dy_max:
+            why.append(f"sideways step {dy:.2f} m beyond +-{limits.dy_max:.2f}")
+            dy = math.copysign(limits.dy_max, dy)
+        length = math.hypot(dx, dy)
+        if prev_len is not None and abs(length - prev_len) > limits.dstep_max:
+            target = prev_len + math.copysign(limits.dstep_max, length - prev_len)
+            kind = "stops" if length < prev_len else "speeds up"
+            why.append(f"{kind} too abruptly (step {prev_len:.2f} -> {length:.2f} m, max change {limits.dstep_max:.2f})")
+            if length > 1e-9:
+                dx, dy = dx * target / length, dy * target / length
+            else:  # a full stop requested from a walk: keep walking forward, slower
+                dx, dy = target, 0.0
+            length = target
+        dyaw = float(_wrap(path[k, 2] - yaw0))
+        if abs(dyaw) > limits.dyaw_max:
+            why.append(f"turn {math.degrees(dyaw):.0f} deg beyond +-{math.degrees(limits.dyaw_max):.0f}")
+            dyaw = math.copysign(limits.dyaw_max, dyaw)
+        if why:
+            problems.append(f"waypoint {k - 1}: " + "; ".join(why))
+            path[k] = [x0 + c * dx - s * dy, y0 + s * dx + c * dy, yaw0 + dyaw]
+        prev_len = length
+    if problems:
+        text = "waypoints outside what the motion model can walk in 0.5 s:\n  " + "\n  ".join(problems)
+        if on_bad == "raise":
+            raise WaypointError(text)
+        warnings.warn(text + "\n(clamped)", WaypointWarning, stacklevel=2)
+    return path[1:]
+
+
+# ------------------------------------------------------------------------- windows <-> segments
+
+
+def segments_to_windows(seg: torch.Tensor) -> torch.Tensor:
+    """Windows of consecutive segment pairs: (B, K, N, D) -> (B, K-1, 2N, D)."""
+    return torch.cat([seg[:, :-1], seg[:, 1:]], dim=2)
+
+
+def windows_to_segments(win: torch.Tensor) -> torch.Tensor:
+    """Average the two windows that cover each segment: (B, K-1, 2N, D) -> (B, K, N, D)."""
+    b, w, n2, d = win.shape
+    n = n2 // 2
+    acc = win.new_zeros(b, w + 1, n, d)
+    acc[:, :-1] += win[:, :, :n]
+    acc[:, 1:] += win[:, :, n:]
+    count = torch.full((w + 1,), 2.0, device=win.device, dtype=win.dtype)
+    count[0] = count[-1] = 1.0  # first and last segments belong to one window only
+    return acc / count[:, None, None]
+
+
+# ------------------------------------------------------------------------------------ generator
+
+
+@dataclasses.dataclass
+class Normalizer:
+    """Per-feature mean and std of windows and conditions (computed on the training corpus)."""
+
+    x_mean: torch.Tensor  # (D,)
+    x_std: torch.Tensor  # (D,)
+    c_mean: torch.Tensor  # (18,)
+    c_std: torch.Tensor  # (18,)
+
+    def to(self, device: torch.device | str) -> Normalizer:
+        """Copy onto a device."""
+        return Normalizer(*(t.to(device) for t in (self.x_mean, self.x_std, self.c_mean, self.c_std)))
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Tensors for a checkpoint."""
+        return {k: v.cpu() for k, v in dataclasses.asdict(self).items()}
+
+
+@dataclasses.dataclass
+class Generated:
+    """A batch of generated trajectories in the world frame of the waypoints.
+
+    Attributes:
+        root_pos: (B, K*N, 3) root positions of frames 1..K*N after the start.
+        root_quat: (B, K*N, 4) root orientations, wxyz.
+        joint_quat: (B, K*N, M, 4) local joint rotations, wxyz, the humanoid's joint order.
+        segments: (B, K, N, D) the final un-normalised features per segment.
+        waypoints: (B, K, 3) the (possibly clamped) waypoints that were followed.
+    """
+
+    root_pos: torch.Tensor
+    root_quat: torch.Tensor
+    joint_quat: torch.Tensor
+    segments: torch.Tensor
+    waypoints: torch.Tensor
+
+    def clip(self, i: int = 0):  # noqa: ANN201 (MotionClip, imported lazily)
+        """Trajectory i as a `warp_boxloco.motion.MotionClip` (30 fps); `.to_qpos()` gives humanoid qpos."""
+        from warp_boxloco.motion import MotionClip
+
+        return MotionClip(
+            fps=30.0, root_pos=self.root_pos[i].double().cpu().numpy(), root_quat=self.root_quat[i].double().cpu().numpy(),
+            joint_quat=self.joint_quat[i].double().cpu().numpy(), name=f"diffusion_{i}",
+        )  # fmt: skip
+
+
+class MotionGenerator:
+    """A trained denoiser with its normaliser and waypoint limits; generates long-form walking."""
+
+    def __init__(
+        self,
+        model: MotionDenoiser,
+        norm: Normalizer,
+        limits: WaypointLimits | None = None,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        """Wrap a model.
+
+        Args:
+            model: the denoiser (set to eval mode here).
+            norm: its feature normaliser.
+            limits: admissible waypoint steps (None: `WaypointLimits()` defaults).
+            device: where to sample.
+        """
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.cfg: DiffusionConfig = model.cfg
+        self.layout: Layout = self.cfg.layout
+        self.norm = norm.to(self.device)
+        self.limits = limits or WaypointLimits()
+        self.sched = CosineSchedule(self.cfg.timesteps).to(self.device)
+
+    @classmethod
+    def load(cls, path: str, device: torch.device | str = "cpu") -> MotionGenerator:
+        """Load a checkpoint written by `training.diffusion.train` (EMA weights)."""
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        cfg = DiffusionConfig(**ckpt["config"])
+        model = MotionDenoiser(cfg)
+        model.load_state_dict(ckpt["model"])
+        limits = WaypointLimits(**ckpt["limits"]) if ckpt.get("limits") else None
+        return cls(model, Normalizer(**ckpt["norm"]), limits, device)
+
+    @torch.no_grad()
+    def sample_windows(
+        self, cond: torch.Tensor, steps: int = 10, guidance: float = 1.0, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Independent single windows (no long-form coupling).
+
+        Args:
+            cond: (B, 18) un-normalised conditions.
+            steps: DDIM steps.
+            guidance: classifier-free guidance weight (1 = none).
+            generator: noise source.
+
+        Returns:
+            (B, 2N, D) un-normalised features.
+        """
+        n = self.norm
+        c = (cond.to(self.device) - n.c_mean) / n.c_std
+        shape = (cond.shape[0], self.cfg.n_frames, self.layout.dim)
+        noise = torch.randn(shape, generator=generator).to(self.device)
+        x = ddim_sample(lambda z, t: guided(self.model, z, t, c, guidance), self.sched, shape, steps, noise=noise)
+        return x * n.x_std + n.x_mean
+
+    @torch.no_grad()
+    def generate(
+        self,
+        start: np.ndarray | torch.Tensor,
+        waypoints: np.ndarray | torch.Tensor,
+        steps: int = 10,
+        guidance: float = 1.0,
+        bidirectional: bool = True,
+        on_bad: Literal["clamp", "raise"] = "clamp",
+        generator: torch.Generator | None = None,
+        noise: torch.Tensor | None = None,
+    ) -> Generated:
+        """Generate walking through K waypoints, for one or a batch of trajectories.
+
+        Args:
+            start: (3,) or (B, 3) start poses (x, y, yaw).
+            waypoints: (K, 3) or (B, K, 3) waypoints, 0.5 s apart, K >= 2.
+            steps: DDIM steps (network evaluations; doubled in cost when guidance != 1).
+            guidance: classifier-free guidance weight.
+            bidirectional: blend egocentric and goal-centric roots (False: egocentric only, the ablation).
+            on_bad: clamp (with a `WaypointWarning`) or raise `WaypointError` on inadmissible waypoints.
+            generator: noise source (CPU generator; the noise is moved to the device).
+            noise: (B, K, N, D) initial noise instead of drawing it.
+
+        Returns:
+            `Generated` with K*N frames per trajectory.
+        """
+        start = np.asarray(start, dtype=np.float64)
+        wps = np.asarray(waypoints, dtype=np.float64)
+        if start.ndim == 1:
+            start, wps = start[None], wps[None]
+        if start.ndim != 2 or wps.ndim != 3 or start.shape[0] != wps.shape[0]:
+            raise WaypointError(f"start (B, 3) and waypoints (B, K, 3) expected, got {start.shape}, {wps.shape}")
+        wps = np.stack([check_waypoints(s, w, self.limits, on_bad) for s, w in zip(start, wps, strict=True)])
+        path = torch.as_tensor(np.concatenate([start[:, None], wps], 1), dtype=torch.float32, device=self.device)
+        b, k = wps.shape[:2]
+        n, nrm, nn_ = self.cfg.n_seg, self.norm, self.layout.dim
+        cond = (condition_from_waypoints(path) - nrm.c_mean) / nrm.c_std  # (B, K-1, 18)
+        cond_flat = cond.reshape(b * (k - 1), -1)
+
+        def predict_x0(z: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            win = segments_to_windows(z).reshape(b * (k - 1), 2 * n, nn_)  # (B(K-1), 2N, D)
+            x0 = guided(self.model, win, t, cond_flat, guidance)
+            return windows_to_segments(x0.reshape(b, k - 1, 2 * n, nn_))  # overlaps averaged
+
+        shape = (b, k, n, nn_)
+        if noise is None:
+            noise = torch.randn(shape, generator=generator)
+        elif tuple(noise.shape) != shape:
+            raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}")
+        noise = noise.to(self.device)
+        seg = ddim_sample(predict_x0, self.sched, shape, steps, noise=noise)
+        seg = seg * nrm.x_std + nrm.x_mean  # (B, K, N, D)
+        ap, ar = waypoint_pose(path)  # (B, K+1, 3), (B, K+1, 3, 3)
+        pos, rot, joints = decode_segments(self.layout, seg, ap, ar, bidirectional)
+        return Generated(pos, matrix_to_quat(rot), matrix_to_quat(joints), seg, torch.as_tensor(wps))

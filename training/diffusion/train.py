@@ -1,0 +1,257 @@
+"""Train the waypoint motion diffusion model: `python -m training.run --task diffusion [options]`.
+
+Also runnable as `python -m training.diffusion.train` (same options). A run trains for `--minutes` of
+wall-clock time (or `--max-steps`), shows a tqdm bar, appends to `OUT/train_log.csv`, and writes two
+files atomically (temporary file, then `os.replace`) every `--checkpoint-every-s` seconds and at the end:
+
+- `OUT/diffusion.pt`: the shippable checkpoint (EMA weights, config, normaliser, waypoint limits and
+  metadata: exact command, corpus seed, commit), well under 16 MiB for the default size;
+- `OUT/train_state.pt`: raw weights + optimiser for `--resume` (about 3x larger, not shipped).
+
+The corpus comes from `warp_boxloco.motion.corpus`: `load_corpus(--corpus-dir)` when given, else
+`synthesize_corpus(--corpus-minutes, --corpus-seed)` (numpy, seconds), so a fresh machine needs nothing
+but this repository. The last line printed is a JSON summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+import typing
+
+import torch
+
+from .data import WindowSampler
+from .longform import Normalizer
+from .model import DiffusionConfig, MotionDenoiser, count_parameters
+from .schedule import CosineSchedule, x0_loss
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    """Options of a diffusion training run (flags are the kebab-case field names)."""
+
+    device: str = "cpu"
+    """Torch device: cpu or cuda."""
+    minutes: float = 5.0
+    """Wall-clock budget of this invocation [min]."""
+    max_steps: int = 0
+    """Stop after this many optimiser steps in total (0 = no limit)."""
+    batch_size: int = 256
+    """Windows per step."""
+    lr: float = 4e-4
+    """Peak AdamW learning rate (linear warm-up, then cosine decay over the time budget to 10 %)."""
+    warmup_steps: int = 300
+    """Learning-rate warm-up steps."""
+    weight_decay: float = 0.01
+    """AdamW weight decay."""
+    ema: float = 0.999
+    """Decay of the exponential moving average whose weights are shipped."""
+    vel_weight: float = 0.0
+    """Weight of the frame-velocity loss term (0 = the plain x0 objective)."""
+    out: str = "runs/diffusion"
+    """Output folder for checkpoints and the CSV log."""
+    resume: bool = False
+    """Continue from OUT/train_state.pt."""
+    corpus_dir: str = ""
+    """Load the corpus from this folder (warp_boxloco.motion.corpus.load_corpus); empty: synthesize one."""
+    corpus_minutes: float = 20.0
+    """Minutes of synthesized motion."""
+    corpus_seed: int = 0
+    """Seed of the synthesized corpus (recorded in the checkpoint)."""
+    mirror: bool = True
+    """Add left/right mirrored clips."""
+    seed: int = 0
+    """Torch seed of initialisation and batches."""
+    checkpoint_every_s: float = 120.0
+    """Seconds between checkpoints."""
+    log_every: int = 50
+    """Steps between CSV log rows."""
+    # model (see DiffusionConfig)
+    d_model: int = 224
+    """Transformer width."""
+    n_layer: int = 4
+    """Transformer blocks."""
+    n_head: int = 4
+    """Attention heads."""
+    cond_drop: float = 0.1
+    """Waypoint drop probability for classifier-free guidance."""
+    bidirectional: bool = True
+    """Train the goal-centric root too (--no-bidirectional: egocentric-only model)."""
+
+
+def parse_args(argv: list[str]) -> TrainConfig:
+    """Flags from the dataclass fields (typed, documented), e.g. `--batch-size 512 --no-mirror`."""
+    p = argparse.ArgumentParser(prog="python -m training.run --task diffusion", description=__doc__.split("\n")[0])
+    hints = typing.get_type_hints(TrainConfig)
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        kind = hints[f.name]
+        if kind is bool:
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+        else:
+            p.add_argument(flag, type=kind, default=f.default)
+    return TrainConfig(**vars(p.parse_args(argv)))
+
+
+def atomic_save(obj: object, path: str) -> None:
+    """torch.save to a temporary file in the same folder, then rename over `path`."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def git_commit() -> str:
+    """HEAD of the repository this file is in, or "unknown"."""
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                              timeout=5).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def load_clips(cfg: TrainConfig) -> list:
+    """The training corpus as MotionClips (mirrored copies added when cfg.mirror)."""
+    from warp_boxloco.motion import corpus
+
+    clips = corpus.load_corpus(cfg.corpus_dir) if cfg.corpus_dir else corpus.synthesize_corpus(
+        cfg.corpus_minutes, seed=cfg.corpus_seed)
+    clips = [c if abs(c.fps - 30.0) < 1e-6 else c.resample(30.0) for c in clips]
+    return clips + [c.mirror() for c in clips] if cfg.mirror else clips
+
+
+def model_config(cfg: TrainConfig, n_joints: int) -> DiffusionConfig:
+    """The DiffusionConfig implied by the training options."""
+    return DiffusionConfig(n_joints=n_joints, bidirectional=cfg.bidirectional, d_model=cfg.d_model,
+                           n_layer=cfg.n_layer, n_head=cfg.n_head, cond_drop=cfg.cond_drop)
+
+
+def train(cfg: TrainConfig, clips: list, command: str) -> dict:
+    """Run one training invocation; returns the summary that `main` prints.
+
+    Args:
+        cfg: options.
+        clips: MotionClips at 30 fps.
+        command: the exact command line, stored in the checkpoint.
+    """
+    from tqdm import tqdm
+
+    dev = torch.device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    os.makedirs(cfg.out, exist_ok=True)
+    state_path, ckpt_path = os.path.join(cfg.out, "train_state.pt"), os.path.join(cfg.out, "diffusion.pt")
+    mcfg = model_config(cfg, clips[0].joint_quat.shape[1])
+    data = WindowSampler(clips, mcfg.layout, dev)
+    model = MotionDenoiser(mcfg).to(dev)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.99))
+    step, elapsed_before = 0, 0.0
+    if cfg.resume and os.path.exists(state_path):
+        st = torch.load(state_path, map_location=dev, weights_only=False)
+        if st["config"] != dataclasses.asdict(mcfg):
+            raise ValueError(f"{state_path}: model config {st['config']} differs from the requested {mcfg}")
+        model.load_state_dict(st["model"])
+        opt.load_state_dict(st["opt"])
+        ema = copy.deepcopy(model)
+        ema.load_state_dict(st["ema"])
+        norm, limits = Normalizer(**st["norm"]).to(dev), st["limits"]
+        step, elapsed_before = st["step"], st["elapsed_s"]
+    else:
+        ema = copy.deepcopy(model)
+        norm, limits = data.normalizer(), dataclasses.asdict(data.limits())
+    ema.eval().requires_grad_(False)
+    sched = CosineSchedule(mcfg.timesteps).to(dev)
+    gen = torch.Generator().manual_seed(cfg.seed + step)
+    meta = {"command": command, "corpus_seed": cfg.corpus_seed, "corpus_minutes": cfg.corpus_minutes,
+            "corpus_dir": cfg.corpus_dir, "mirror": cfg.mirror, "corpus_frames": data.n_frames,
+            "commit": git_commit(), "train_config": dataclasses.asdict(cfg)}
+
+    def save() -> None:
+        meta.update(step=step, elapsed_s=round(elapsed_before + time.time() - t0, 1))
+        common = {"config": dataclasses.asdict(mcfg), "norm": norm.state_dict(), "limits": limits, "meta": meta}
+        atomic_save({**common, "model": {k: v.cpu() for k, v in ema.state_dict().items()}}, ckpt_path)
+        atomic_save({**common, "model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
+                     "step": step, "elapsed_s": meta["elapsed_s"]}, state_path)
+
+    log_new = not os.path.exists(os.path.join(cfg.out, "train_log.csv"))
+    log_file = open(os.path.join(cfg.out, "train_log.csv"), "a", newline="")  # noqa: SIM115 (closed below)
+    log = csv.writer(log_file)
+    if log_new:
+        log.writerow(["step", "elapsed_s", "loss", "simple", "vel", "lr", "steps_per_s"])
+    budget = cfg.minutes * 60.0
+    t0 = last_ckpt = time.time()
+    autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu",
+                                                                                                   enabled=False)
+    bar = tqdm(total=int(budget), unit="s", desc="diffusion", disable=None)
+    run_loss, seen, first_step = 0.0, 0, step
+    try:
+        while time.time() - t0 < budget and (cfg.max_steps <= 0 or step < cfg.max_steps):
+            frac = min((time.time() - t0) / budget, 1.0)
+            # warm-up, then cosine from 1 to 0.1 over the time budget
+            lr = cfg.lr * min(1.0, (step + 1) / cfg.warmup_steps) * (0.55 + 0.45 * math.cos(math.pi * frac))
+            for g in opt.param_groups:
+                g["lr"] = lr
+            x, c = data.sample(cfg.batch_size, gen)
+            x, c = (x - norm.x_mean) / norm.x_std, (c - norm.c_mean) / norm.c_std
+            with autocast:
+                loss, parts = x0_loss(model, sched, x, c, mcfg.cond_drop, cfg.vel_weight, mcfg.n_seg)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            with torch.no_grad():
+                for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
+                    pe.lerp_(pm, 1.0 - cfg.ema)
+            step += 1
+            run_loss, seen = run_loss + float(loss.detach()), seen + 1
+            if step % cfg.log_every == 0:
+                el = time.time() - t0
+                log.writerow([step, round(elapsed_before + el, 1), run_loss / seen, parts["simple"],
+                              parts.get("vel", ""), lr, round((step - first_step) / max(el, 1e-9), 2)])
+                log_file.flush()
+                bar.set_postfix(loss=f"{run_loss / seen:.4f}", step=step)
+                run_loss, seen = 0.0, 0
+            if step % 20 == 0:
+                bar.n = min(int(time.time() - t0), int(budget))
+                bar.refresh()
+            if time.time() - last_ckpt > cfg.checkpoint_every_s:
+                save()
+                last_ckpt = time.time()
+    finally:
+        save()
+        bar.close()
+        log_file.close()
+    return {"checkpoint": ckpt_path, "step": step, "elapsed_s": meta["elapsed_s"],
+            "steps_this_run": step - first_step, "params": count_parameters(model),
+            "checkpoint_mib": round(os.path.getsize(ckpt_path) / 2**20, 2), "device": str(dev)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: parse flags, build the corpus, train, print a JSON summary line."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    cfg = parse_args(argv)
+    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        print("error: --device cuda but torch sees no CUDA device", file=sys.stderr)
+        return 2
+    if cfg.device.startswith("cuda"):
+        torch.backends.cuda.matmul.allow_tf32 = True
+    command = "python -m training.run --task diffusion " + " ".join(argv)
+    t = time.time()
+    clips = load_clips(cfg)
+    print(f"corpus: {len(clips)} clips, {sum(c.num_frames for c in clips)} frames in {time.time() - t:.1f} s",
+          file=sys.stderr)
+    summary = train(cfg, clips, command)
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
