@@ -1,0 +1,159 @@
+"""Simulator benchmarks: `python -m warp_boxloco.bench physics --device cpu|cuda --nworld N [--json]`.
+
+Scenario: the shipped humanoid dropped 2 cm onto the ground holding its rest pose under stable PD
+(the paper's gains), dt = 1/120 s. We time `nstep` steps after a warm-up (a CUDA graph of the whole
+loop on GPU). The baseline runs the same MJCF at the same dt in the same process: MuJoCo C on one
+thread (CPU; its per-world-step time times nworld), or MuJoCo Warp (GPU). MuJoCo has no stable PD
+for ball joints, so its copy of the model holds the pose with joint springs and dampers of the same
+gains (kp, kd); that is its closest equivalent and costs it nothing extra. The last output line is
+one JSON object: device, nworld, steps_per_second, baseline, baseline_steps_per_second, ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import time
+
+import numpy as np
+import warp as wp
+
+import warp_boxloco as wb
+
+DROP = 0.02
+
+
+def baseline_xml(path: str | None = None) -> str:
+    """The MJCF with each PD gain turned into joint stiffness/damping (MuJoCo's closest equivalent)."""
+    spec = wb.load_spec(path)
+    xml = open(spec.path).read()
+    for j, name in enumerate(spec.jnt_name):
+        d = spec.jnt_dofadr[j]
+        if spec.dof_kp[d] <= 0:
+            continue
+        xml = re.sub(rf'(<joint name="{name}")', rf'\1 stiffness="{spec.dof_kp[d]:g}" damping="{spec.dof_kd[d]:g}"', xml)
+    return xml
+
+
+def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None) -> dict:
+    """Steps/s of our simulator (CUDA graph on GPU)."""
+    model = wb.load_model(path, nworld=nworld, device=device)
+    state, control = model.state(), model.control()
+    q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
+    q0[:, 2] += DROP
+    start = wp.array(q0, dtype=float, device=model.device)
+
+    def reset():
+        wp.copy(state.qpos, start)
+        state.qvel.zero_()
+
+    reset()
+    wb.step(model, state, control, nstep=2)  # compile
+    wp.synchronize_device(model.device)
+    graph = None
+    if wp.get_device(model.device).is_cuda:
+        with wp.ScopedCapture(device=model.device) as cap:
+            wb.step(model, state, control, nstep=nstep)
+        graph = cap.graph
+    reset()
+    wp.synchronize_device(model.device)
+    t0 = time.perf_counter()
+    if graph is not None:
+        wp.capture_launch(graph)
+    else:
+        wb.step(model, state, control, nstep=nstep)
+    wp.synchronize_device(model.device)
+    wall = time.perf_counter() - t0
+    ncon = state.ncon.numpy()
+    return {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "contacts_mean": float(ncon.mean()),
+            "flags": int(state.flags.numpy().max()), "root_height_m": float(state.qpos.numpy()[:, 2].mean())}
+
+
+def bench_mujoco_c(nstep: int, path: str | None = None) -> dict:
+    """MuJoCo C, one thread, same scenario: world-steps/s of one world."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(baseline_xml(path))
+    d = mujoco.MjData(m)
+    d.qpos[2] += DROP
+    mujoco.mj_forward(m, d)
+    q0 = d.qpos.copy()
+    for _ in range(10):
+        mujoco.mj_step(m, d)
+    d.qpos[:] = q0
+    d.qvel[:] = 0
+    t0 = time.perf_counter()
+    for _ in range(nstep):
+        mujoco.mj_step(m, d)
+    wall = time.perf_counter() - t0
+    return {"steps_per_second": nstep / wall, "contacts_end": int(d.ncon), "root_height_m": float(d.qpos[2])}
+
+
+def bench_mujoco_warp(nworld: int, nstep: int, path: str | None = None) -> dict:
+    """MuJoCo Warp on the GPU, same MJCF and dt, CUDA graph of the loop."""
+    import mujoco
+    import mujoco_warp as mjw
+
+    mjm = mujoco.MjModel.from_xml_string(baseline_xml(path))
+    mjd = mujoco.MjData(mjm)
+    mjd.qpos[2] += DROP
+    mujoco.mj_forward(mjm, mjd)
+    m = mjw.put_model(mjm)
+    d = mjw.put_data(mjm, mjd, nworld=nworld, nconmax=48, njmax=192)
+    mjw.step(m, d)
+    wp.synchronize()
+    with wp.ScopedCapture() as cap:
+        for _ in range(nstep):
+            mjw.step(m, d)
+    d2 = mjw.put_data(mjm, mjd, nworld=nworld, nconmax=48, njmax=192)
+    with wp.ScopedCapture() as cap2:
+        for _ in range(nstep):
+            mjw.step(m, d2)
+    wp.synchronize()
+    t0 = time.perf_counter()
+    wp.capture_launch(cap2.graph)
+    wp.synchronize()
+    wall = time.perf_counter() - t0
+    del cap
+    return {"steps_per_second": nworld * nstep / wall, "wall_s": wall}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m warp_boxloco.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("what", choices=["physics"], help="benchmark to run")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--nworld", type=int, default=64)
+    parser.add_argument("--nstep", type=int, default=120)
+    parser.add_argument("--model", default=None, help="MJCF file (default: the shipped humanoid)")
+    parser.add_argument("--no-baseline", action="store_true")
+    parser.add_argument("--json", action="store_true", help="print only the JSON line")
+    args = parser.parse_args(argv)
+    wp.config.quiet = True
+    wp.init()
+    ours = bench_ours(args.device, args.nworld, args.nstep, args.model)
+    out = {"benchmark": args.what, "device": str(wp.get_device(args.device)), "device_name": wp.get_device(args.device).name,
+           "nworld": args.nworld, "nstep": args.nstep, "dt": 1.0 / 120.0, "steps_per_second": ours["steps_per_second"],
+           "ns_per_world_step": 1e9 / ours["steps_per_second"], "ours": ours}
+    if not args.no_baseline:
+        if wp.get_device(args.device).is_cuda:
+            base = bench_mujoco_warp(args.nworld, args.nstep, args.model)
+            out["baseline"] = "mujoco_warp"
+        else:
+            base = bench_mujoco_c(args.nstep, args.model)
+            out["baseline"] = "mujoco_c_1_thread"
+        out["baseline_steps_per_second"] = base["steps_per_second"]
+        out["baseline_detail"] = base
+        out["ratio"] = ours["steps_per_second"] / base["steps_per_second"]
+    else:
+        out.update(baseline=None, baseline_steps_per_second=None, ratio=None)
+    if not args.json:
+        print(f"ours: {ours['steps_per_second']:.0f} steps/s on {out['device']} ({args.nworld} worlds)")
+        if out.get("baseline"):
+            print(f"{out['baseline']}: {out['baseline_steps_per_second']:.0f} steps/s, ratio {out['ratio']:.2f}")
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
