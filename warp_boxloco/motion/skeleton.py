@@ -5,9 +5,9 @@ rotations of each joint's body in its parent frame, and per joint its kind (ball
 and range. Index conventions: body 0 is the root (the free-floating body, the pelvis of our humanoid);
 body j + 1 belongs to joint j. `joint_parent[j]` is a *body* index (0 = root).
 
-`humanoid_skeleton()` reads the shipped humanoid MJCF (or any MJCF with one free root and ball/hinge
-joints at body origins) with a small XML reader, so this module needs neither MuJoCo nor the lead's
-`mjcf.load_spec`.
+`humanoid_skeleton()` builds the skeleton of the shipped humanoid MJCF (or any MJCF with one free root and
+ball/hinge joints at body origins) from `warp_boxloco.mjcf.load_spec`, including body masses (for the
+centre of mass) and box geoms (the feet, for contact metrics).
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ import dataclasses
 import functools
 import pathlib
 import re
-import xml.etree.ElementTree as ET
 
 import numpy as np
 
@@ -47,6 +46,8 @@ class Skeleton:
     end_sites: dict[int, np.ndarray] = dataclasses.field(default_factory=dict)  # body index -> leaf tip offset
     root_rest_height: float = 0.0  # root height in the rest pose (qpos0) [m]
     boxes: dict[int, tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=dict)  # body -> (pos, half size)
+    masses: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))  # (J + 1,) body masses [kg] if known
+    coms: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))  # (J + 1, 3) body-frame COMs
 
     @property
     def njoint(self) -> int:
@@ -87,105 +88,56 @@ class Skeleton:
         return [j for j in range(self.njoint) if int(self.joint_parent[j]) == body]
 
 
-def _floats(text: str, n: int, where: str) -> np.ndarray:
-    vals = np.array([float(x) for x in text.split()])
-    if vals.shape != (n,):
-        raise SkeletonError(f"{where}: expected {n} numbers, got {text!r}")
-    return vals
-
-
 @functools.lru_cache(maxsize=8)
-def _read_mjcf(path: str) -> Skeleton:
-    try:
-        tree = ET.parse(path)
-    except (ET.ParseError, OSError) as exc:
-        raise SkeletonError(f"{path}: cannot parse MJCF: {exc}") from exc
-    root = tree.getroot()
-    compiler = root.find("compiler")
-    degree = compiler is None or compiler.get("angle", "degree") == "degree"
-    # joint defaults: class name -> dict of attributes, resolved through nesting
-    classes: dict[str, dict[str, str]] = {}
+def _from_spec(path: str | None) -> Skeleton:
+    """Build the skeleton from `warp_boxloco.mjcf.load_spec` (one free root, then ball/hinge joints)."""
+    from ..mjcf import load_spec
+    from ..spec import GeomType, JointType
 
-    def walk_defaults(node: ET.Element, inherited: dict[str, str], name: str) -> None:
-        attrs = dict(inherited)
-        j = node.find("joint")
-        if j is not None:
-            attrs.update(j.attrib)
-        classes[name] = attrs
-        for child in node.findall("default"):
-            walk_defaults(child, attrs, child.get("class", name))
-
-    top = root.find("default")
-    if top is not None:
-        walk_defaults(top, {}, "main")
-    else:
-        classes["main"] = {}
-    world = root.find("worldbody")
-    if world is None:
-        raise SkeletonError(f"{path}: no <worldbody>")
-    bodies = world.findall("body")
-    if len(bodies) != 1:
-        raise SkeletonError(f"{path}: expected one top-level body, found {len(bodies)}")
+    spec = load_spec(path)
+    where = spec.path or "humanoid.xml"
+    if spec.nbody < 2 or spec.body_jntnum[1] != 1 or spec.jnt_type[spec.body_jntadr[1]] != JointType.FREE:
+        raise SkeletonError(f"{where}: the first body must carry one free joint (the root)")
+    root = 1
     names, parents, offsets, rests, types, axes, ranges = [], [], [], [], [], [], []
-    end_sites: dict[int, np.ndarray] = {}
+    body_of: dict[int, int] = {root: 0}  # spec body id -> our body index
     boxes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    root_body = bodies[0]
-    root_pos = _floats(root_body.get("pos", "0 0 0"), 3, f"{path}: body {root_body.get('name')}")
-
-    def body_quat(b: ET.Element) -> np.ndarray:
-        for bad in ("euler", "axisangle", "xyaxes", "zaxis"):
-            if bad in b.attrib:
-                raise SkeletonError(f"{path}: body {b.get('name')}: attribute {bad!r} not supported by the motion reader")
-        return Q.normalize(_floats(b.get("quat", "1 0 0 0"), 4, f"{path}: body {b.get('name')}"))
-
-    def visit(b: ET.Element, parent_body: int, cls: str) -> None:
-        for child in b.findall("body"):
-            ccls = child.get("childclass", cls)
-            joints = child.findall("joint")
-            name = child.get("name")
-            if len(joints) != 1:
-                raise SkeletonError(f"{path}: body {name}: expected exactly one joint, found {len(joints)}")
-            j = joints[0]
-            attrs = dict(classes.get(j.get("class", ccls), classes["main"]))
-            attrs.update(j.attrib)
-            jtype = attrs.get("type", "hinge")
-            if jtype not in (BALL, HINGE):
-                raise SkeletonError(f"{path}: joint {j.get('name')}: type {jtype!r} not supported (ball, hinge)")
-            if np.any(_floats(attrs.get("pos", "0 0 0"), 3, f"{path}: joint {j.get('name')}") != 0):
-                raise SkeletonError(f"{path}: joint {j.get('name')}: joint anchors off the body origin are not supported")
-            rng = attrs.get("range")
-            scale = np.pi / 180.0 if degree else 1.0
-            r = _floats(rng, 2, f"{path}: joint {j.get('name')}") * scale if rng else np.array([-np.inf, np.inf])
-            if jtype == BALL and rng is None:
-                r = np.array([0.0, np.inf])
-            names.append(name)
-            parents.append(parent_body)
-            offsets.append(_floats(child.get("pos", "0 0 0"), 3, f"{path}: body {name}"))
-            rests.append(body_quat(child))
-            types.append(jtype)
-            axes.append(Q.normalize(_floats(attrs.get("axis", "0 0 1"), 3, f"{path}: joint {j.get('name')}")))
-            ranges.append(r)
-            me = len(names)
-            for g in child.findall("geom"):
-                if g.get("type") == "box" and "quat" not in g.attrib:  # the feet: contact and skate metrics
-                    boxes[me] = (_floats(g.get("pos", "0 0 0"), 3, f"{path}: geom {g.get('name')}"),
-                                 _floats(g.get("size", "0 0 0"), 3, f"{path}: geom {g.get('name')}"))
-            visit(child, me, ccls)
-
-    visit(root_body, 0, root_body.get("childclass", "main"))
+    for b in range(2, spec.nbody):
+        if spec.body_rootid[b] != root:
+            continue  # other free bodies (boxes of a scene) are not part of the character
+        if spec.body_jntnum[b] != 1:
+            raise SkeletonError(f"{where}: body {spec.body_name[b]}: expected one joint, found {spec.body_jntnum[b]}")
+        j = spec.body_jntadr[b]
+        kind = JointType(int(spec.jnt_type[j]))
+        if kind not in (JointType.BALL, JointType.HINGE):
+            raise SkeletonError(f"{where}: joint {spec.jnt_name[j]}: type {kind.name} not supported (ball, hinge)")
+        if np.any(np.abs(spec.jnt_pos[j]) > 1e-12):
+            raise SkeletonError(f"{where}: joint {spec.jnt_name[j]}: anchors off the body origin are not supported")
+        names.append(spec.body_name[b])
+        parents.append(body_of[int(spec.body_parentid[b])])
+        offsets.append(np.array(spec.body_pos[b], dtype=np.float64))
+        rests.append(Q.normalize(spec.body_quat[b]))
+        types.append(BALL if kind == JointType.BALL else HINGE)
+        axes.append(np.array(spec.jnt_axis[j], dtype=np.float64))
+        if spec.jnt_limited[j]:
+            ranges.append(np.array(spec.jnt_range[j], dtype=np.float64))
+        else:
+            ranges.append(np.array([0.0, np.inf]) if kind == JointType.BALL else np.array([-np.inf, np.inf]))
+        body_of[b] = len(names)
+    masses = np.zeros(len(names) + 1)
+    coms = np.zeros((len(names) + 1, 3))
+    for b, ours in body_of.items():
+        masses[ours] = spec.body_mass[b]
+        coms[ours] = spec.body_ipos[b]
+    for g in range(spec.ngeom):
+        b = int(spec.geom_bodyid[g])
+        if b in body_of and spec.geom_type[g] == GeomType.BOX and np.allclose(np.abs(spec.geom_quat[g]), [1, 0, 0, 0]):
+            boxes[body_of[b]] = (np.array(spec.geom_pos[g], dtype=np.float64), np.array(spec.geom_size[g], dtype=np.float64))
     skel = Skeleton(
-        root_name=root_body.get("name", "root"),
-        joint_names=names,
-        joint_parent=np.array(parents, dtype=int),
-        offsets=np.array(offsets),
-        rest_quat=np.array(rests),
-        joint_type=types,
-        joint_axis=np.array(axes),
-        joint_range=np.array(ranges),
-        end_sites=end_sites,
-        root_rest_height=float(root_pos[2]),
-        boxes=boxes,
-    )
+        root_name=spec.body_name[root], joint_names=names, joint_parent=np.array(parents, dtype=int),
+        offsets=np.array(offsets), rest_quat=np.array(rests), joint_type=types, joint_axis=np.array(axes),
+        joint_range=np.array(ranges), root_rest_height=float(spec.body_pos[root][2]), boxes=boxes,
+        masses=masses, coms=coms)
     for body in range(1, skel.njoint + 1):
         if not skel.children(body):
             # a leaf's tip for BVH "End Site": 10 cm along the direction from its parent, or down
@@ -200,13 +152,15 @@ def humanoid_skeleton(path: str | pathlib.Path | None = None) -> Skeleton:
 
     Returns a fresh copy each call, so callers may edit it.
     """
-    skel = _read_mjcf(str(path or HUMANOID_XML))
+    skel = _from_spec(None if path is None else str(path))
     return dataclasses.replace(
         skel,
         joint_names=list(skel.joint_names),
         joint_type=list(skel.joint_type),
         end_sites={k: v.copy() for k, v in skel.end_sites.items()},
         boxes=dict(skel.boxes),
+        masses=skel.masses.copy(),
+        coms=skel.coms.copy(),
     )
 
 
