@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from .longform import Generated, MotionGenerator, WaypointWarning
+from .motion_data import motion
 from .representation import Layout, decode_segments, matrix_yaw, quat_to_matrix, waypoint_pose, wrap_angle
 
 WAYPOINT_STRIDE = 15
@@ -82,7 +83,7 @@ def foot_skate(clips: list, use_labels: bool = False) -> float:
     the foot is labelled in contact. Generated clips carry no labels, so by default every frame counts
     as labelled and the 1 cm corner height alone decides contact; `use_labels` keeps a clip's own labels.
     """
-    from warp_boxloco.motion.metrics import foot_metrics
+    foot_metrics = motion("metrics").foot_metrics
 
     total, count = 0.0, 0
     for c in clips:
@@ -95,7 +96,7 @@ def foot_skate(clips: list, use_labels: bool = False) -> float:
 
 def joint_limit_violations(clips: list, tol_deg: float = 1.0) -> dict[str, float]:
     """Joint-frames beyond the MJCF ranges by more than `tol_deg` (the project's metric), count and fraction."""
-    from warp_boxloco.motion.metrics import joint_limit_violations as jlv
+    jlv = motion("metrics").joint_limit_violations
 
     count = sum(jlv(c, tol=math.radians(tol_deg)) for c in clips)
     total = sum(c.num_frames * c.skeleton.njoint for c in clips)
@@ -104,7 +105,7 @@ def joint_limit_violations(clips: list, tol_deg: float = 1.0) -> dict[str, float
 
 def foot_ground_fraction(clips: list, near: float = 0.01) -> float:
     """Fraction of frames with some sole corner of either foot within `near` of the ground (feet not floating)."""
-    from warp_boxloco.motion import quat as Q
+    Q = motion("quat")  # noqa: N806
 
     frames = hits = 0
     for c in clips:
@@ -195,7 +196,7 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
     Returns:
         (report with the issue's keys except command/commit/device, extra metrics, per-trajectory errors).
     """
-    from warp_boxloco.motion import MotionClip
+    MotionClip = motion().MotionClip  # noqa: N806
 
     start, wps, _ = reference_trajectories(ref_clips, n, seed=seed)
     lay = gen.layout
@@ -310,7 +311,7 @@ def plot_errors(per: dict, path: str) -> None:
 
 
 def _reference_clips(gen_ckpt: dict, minutes: float) -> list:
-    from warp_boxloco.motion import corpus
+    corpus = motion("corpus")
 
     seed = int(gen_ckpt.get("meta", {}).get("corpus_seed", 0)) + 1000
     return corpus.synthesize_corpus(minutes, seed=seed)

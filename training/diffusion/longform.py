@@ -213,9 +213,9 @@ class Generated:
 
     def clip(self, i: int = 0):  # noqa: ANN201 (MotionClip, imported lazily)
         """Trajectory i as a `warp_boxloco.motion.MotionClip` (30 fps); `.to_qpos()` gives humanoid qpos."""
-        from warp_boxloco.motion import MotionClip
+        from .motion_data import motion
 
-        return MotionClip(
+        return motion().MotionClip(
             fps=30.0, root_pos=self.root_pos[i].double().cpu().numpy(), root_quat=self.root_quat[i].double().cpu().numpy(),
             joint_quat=self.joint_quat[i].double().cpu().numpy(), name=f"diffusion_{i}",
         )  # fmt: skip

@@ -32,6 +32,7 @@ import torch
 from .data import WindowSampler
 from .longform import Normalizer
 from .model import DiffusionConfig, MotionDenoiser, count_parameters
+from .motion_data import motion
 from .schedule import CosineSchedule, x0_loss
 
 
@@ -121,7 +122,7 @@ def git_commit() -> str:
 
 def load_clips(cfg: TrainConfig) -> list:
     """The training corpus as MotionClips (mirrored copies added when cfg.mirror)."""
-    from warp_boxloco.motion import corpus
+    corpus = motion("corpus")
 
     clips = corpus.load_corpus(cfg.corpus_dir) if cfg.corpus_dir else corpus.synthesize_corpus(
         cfg.corpus_minutes, seed=cfg.corpus_seed)

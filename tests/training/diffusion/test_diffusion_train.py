@@ -43,19 +43,37 @@ def test_parse_args_flags():
     assert cfg.minutes == 0.5 and not cfg.mirror and cfg.resume and cfg.d_model == 64 and cfg.bidirectional
 
 
-def test_cli_train_then_evaluate(tmp_path):
-    """`python -m training.diffusion.train` then the evaluation main write diffusion.json with exactly the issue's keys."""
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "training.diffusion.train", "--max-steps", "5", "--minutes", "1", "--batch-size", "8",
-           "--d-model", "32", "--n-layer", "1", "--n-head", "2", "--corpus-minutes", "0.5", "--out", str(out)]
+NO_WARP = """
+import sys, importlib.abc
+class NoWarp(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name == "warp" or name.startswith("warp."):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+sys.meta_path.insert(0, NoWarp())
+from training.run import main as run_main
+from training.diffusion.evaluate import main as eval_main
+n = sys.argv.index("--eval")
+rc = run_main(sys.argv[1:n])
+print("EVAL", flush=True)
+sys.exit(rc or eval_main(sys.argv[n + 1:]))
+"""
+
+
+def test_cli_train_then_evaluate_without_warp(tmp_path):
+    """`training.run --task diffusion` then the evaluation run with warp unimportable (as on the GPU box) and
+    write diffusion.json with exactly the issue's keys plus the Fig. 11 plot."""
+    out, rep_dir = tmp_path / "run", tmp_path / "reports"
+    train_args = ["--task", "diffusion", "--max-steps", "5", "--minutes", "1", "--batch-size", "8", "--d-model", "32",
+                  "--n-layer", "1", "--n-head", "2", "--corpus-minutes", "0.5", "--out", str(out)]
+    eval_args = ["--checkpoint", str(out / "diffusion.pt"), "--n", "3", "--steps", "2", "--no-extras",
+                 "--ref-minutes", "0.5", "--device", "cpu", "--out-dir", str(rep_dir), "--json"]
     env = dict(os.environ, PYTHONPATH=ROOT, OMP_NUM_THREADS="1")
-    res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert json.loads(res.stdout.strip().splitlines()[-1])["step"] == 5
-    rep_dir = tmp_path / "reports"
-    rc = evaluate.main(["--checkpoint", str(out / "diffusion.pt"), "--n", "3", "--steps", "2", "--no-extras",
-                        "--ref-minutes", "0.5", "--device", "cpu", "--out-dir", str(rep_dir), "--json"])
-    assert rc == 0
+    res = subprocess.run([sys.executable, "-c", NO_WARP, *train_args, "--eval", *eval_args], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    lines = res.stdout.strip().splitlines()
+    assert json.loads(lines[lines.index("EVAL") - 1])["step"] == 5
+    assert "warp" not in json.loads(lines[-1])["device"]
     rep = json.loads((rep_dir / "diffusion.json").read_text())
     assert set(rep) == {"waypoint_error_m", "heading_error_deg", "foot_skate_cm_s", "joint_limit_violations",
                         "seconds_per_10s_motion", "command", "commit", "device"}
@@ -64,4 +82,5 @@ def test_cli_train_then_evaluate(tmp_path):
         assert all(set(v) == {"mean", "p95"} for v in rep[key].values())
     assert set(rep["seconds_per_10s_motion"]) == {"cpu", "cuda"} and rep["seconds_per_10s_motion"]["cpu"] > 0
     assert (rep_dir / "diffusion_fig11.png").stat().st_size > 10_000
+    assert (rep_dir / "diffusion_extra.json").exists()
     assert evaluate.main(["--checkpoint", str(tmp_path / "missing.pt")]) == 2
