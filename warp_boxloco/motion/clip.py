@@ -127,12 +127,22 @@ class MotionClip:
 
     # ------------------------------------------------------------------ editing
     def slice(self, start: int, stop: int | None = None, step: int = 1) -> MotionClip:
-        """Frames [start:stop:step] as a new clip (fps divided by step)."""
+        """Frames [start:stop:step] as a new clip (fps divided by step; step >= 1, see `reversed`)."""
+        if step < 1:
+            raise ValueError(f"slice step must be >= 1, got {step} (use reversed() to play backwards)")
         s = slice(start, stop, step)
         return dataclasses.replace(
             self, fps=self.fps / step, root_pos=self.root_pos[s].copy(), root_quat=self.root_quat[s].copy(),
             joint_quat=self.joint_quat[s].copy(), contacts=None if self.contacts is None else self.contacts[s].copy(),
             contact_names=list(self.contact_names), labels={k: v[s].copy() for k, v in self.labels.items()})
+
+    def reversed(self) -> MotionClip:
+        """The clip played backwards (same fps); contacts and labels reversed too."""
+        r = slice(None, None, -1)
+        return dataclasses.replace(
+            self, root_pos=self.root_pos[r].copy(), root_quat=self.root_quat[r].copy(),
+            joint_quat=self.joint_quat[r].copy(), contacts=None if self.contacts is None else self.contacts[r].copy(),
+            contact_names=list(self.contact_names), labels={k: v[r].copy() for k, v in self.labels.items()})
 
     def resample(self, fps: float) -> MotionClip:
         """The clip at another frame rate over the same duration: lerp positions, slerp rotations.

@@ -71,6 +71,19 @@ def joint_limit_violations(clip: MotionClip, tol: float = 1e-6) -> int:
     return bad
 
 
+def _ball_angles_ok(skel, jq: np.ndarray, frac: float = 1.0) -> np.ndarray:  # noqa: ANN001
+    """(N,) True where every joint of poses jq (N, J, 4) is within `frac` of its range (hinges: twist in range)."""
+    ok = np.ones(jq.shape[0], dtype=bool)
+    for j, kind in enumerate(skel.joint_type):
+        lo, hi = skel.joint_range[j]
+        if kind == BALL:
+            ok &= Q.angle(jq[:, j]) <= frac * hi
+        else:
+            tw = Q.swing_twist(jq[:, j], skel.joint_axis[j])[1]
+            ok &= (tw <= frac * hi) & (tw >= frac * lo)
+    return ok
+
+
 def root_rates(clip: MotionClip, window_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Root ground speed (T',) [m/s] and yaw rate (T',) [rad/s] averaged over `window_s`."""
     w = max(1, int(round(window_s * clip.fps)))
