@@ -40,6 +40,7 @@ _SAT_FACE_TOL = wp.constant(1.0e-5)
 _SAT_EDGE_TOL = wp.constant(1.0e-4)
 _SAT_EDGE_REL = wp.constant(0.05)
 
+_vec8 = wp.types.vector(length=8, dtype=wp.float32)
 # up to 8 polygon vertices (x, y, z) in a reference-face frame, for Sutherland-Hodgman clipping
 _poly8 = wp.types.matrix(shape=(8, 3), dtype=wp.float32)
 
@@ -401,6 +402,22 @@ def _seg_argmin(gtype: int, size: wp.vec3, a: wp.vec3, b: wp.vec3, tilt: float):
 
 
 @wp.func
+def _segment_params(gtype: int, size: wp.vec3, a: wp.vec3, b: wp.vec3):
+    """Segment parameters (t1, t2, use t2) of the contact points of segment a-b (local to the geom)."""
+    seglen = wp.length(b - a)
+    tilt = _FLAT_SLOPE * seglen
+    tl = _seg_argmin(gtype, size, a, b, tilt)
+    tr = _seg_argmin(gtype, size, a, b, -tilt)
+    t2 = tr
+    if (tr - tl) * seglen <= _MERGE_DIST:
+        # no flat region: the far end, which reports itself only when within margin
+        t2 = 1.0
+        if tl > 0.5:
+            t2 = 0.0
+    return tl, t2, wp.abs(t2 - tl) * seglen > _MERGE_DIST
+
+
+@wp.func
 def _segment_convex(
     worldid: int,
     p0: wp.vec3,
@@ -429,18 +446,10 @@ def _segment_convex(
     """
     a = wp.quat_rotate_inv(rot2, p0 - pos2)
     b = wp.quat_rotate_inv(rot2, p1 - pos2)
-    tilt = _FLAT_SLOPE * wp.length(b - a)
-    tl = _seg_argmin(gtype, size2, a, b, tilt)
-    tr = _seg_argmin(gtype, size2, a, b, -tilt)
-    seglen = wp.length(p1 - p0)
-    found = _point_convex(worldid, p0 + (p1 - p0) * tl, radius, gtype, pos2, rot2, size2, margin, pairid,
+    t1, t2, two = _segment_params(gtype, size2, a, b)
+    found = _point_convex(worldid, p0 + (p1 - p0) * t1, radius, gtype, pos2, rot2, size2, margin, pairid,
                           ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
-    t2 = tr
-    if (tr - tl) * seglen <= _MERGE_DIST:
-        t2 = 1.0
-        if tl > 0.5:
-            t2 = 0.0
-    if wp.abs(t2 - tl) * seglen > _MERGE_DIST:
+    if two:
         found += _point_convex(worldid, p0 + (p1 - p0) * t2, radius, gtype, pos2, rot2, size2, margin, pairid,
                                ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
     return found
@@ -619,8 +628,173 @@ def collide_capsule_box(
 
 
 # ----------------------------------------------------------------------------------------------------------
-# cylinder-box (sampled features; see docs/collision.md)
+# cylinder-box: overlap minimisation for the depth, sampled features for the manifold (docs/collision.md)
 # ----------------------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _cyl_box_overlap(n: wp.vec3, c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3):
+    """Overlap of cylinder (centre c, axis a) and box (origin, half-extents hb) along n, box frame."""
+    na = wp.dot(n, a)
+    # |n x a|, not sqrt(1 - na^2): the latter is 0 in fp32 for directions within ~3e-4 rad of the axis
+    hc = r * wp.length(wp.cross(n, a)) + hh * wp.abs(na)
+    return hc + hb[0] * wp.abs(n[0]) + hb[1] * wp.abs(n[1]) + hb[2] * wp.abs(n[2]) + wp.dot(n, c)
+
+
+@wp.func
+def _circle_min(e1: wp.vec3, e2: wp.vec3, c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3):
+    """Smallest overlap over unit directions in span(e1, e2): 24-sample scan, then golden section."""
+    best = float(1.0e30)
+    th = float(0.0)
+    step = 6.283185307 / 24.0
+    for i in range(24):
+        t = step * float(i)
+        o = _cyl_box_overlap(e1 * wp.cos(t) + e2 * wp.sin(t), c, a, r, hh, hb)
+        if o < best:
+            best = o
+            th = t
+    lo = th - step
+    hi = th + step
+    for _ in range(24):
+        m1 = hi - _INVPHI * (hi - lo)
+        m2 = lo + _INVPHI * (hi - lo)
+        if _cyl_box_overlap(e1 * wp.cos(m1) + e2 * wp.sin(m1), c, a, r, hh, hb) <= _cyl_box_overlap(
+            e1 * wp.cos(m2) + e2 * wp.sin(m2), c, a, r, hh, hb
+        ):
+            hi = m2
+        else:
+            lo = m1
+    t = 0.5 * (lo + hi)
+    n = e1 * wp.cos(t) + e2 * wp.sin(t)
+    return _cyl_box_overlap(n, c, a, r, hh, hb), n
+
+
+@wp.func
+def _cyl_box_axis(c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3):
+    """Direction (cylinder to box, box frame) of least overlap and that overlap: the penetration depth.
+
+    Minimises the support-function overlap over the sphere of directions: exact candidates (box faces,
+    cylinder axis, side line x box edge), the great circles normal to each box edge and to the cylinder
+    axis (rim or side against an edge or corner), then a shrinking pattern search (rim against corner).
+    """
+    best = float(1.0e30)
+    n = wp.vec3(0.0, 0.0, 1.0)
+    for k in range(3):
+        e = wp.vec3(0.0)
+        e[k] = 1.0
+        for sgn in range(2):
+            cand = e * float(2 * sgn - 1)
+            o = _cyl_box_overlap(cand, c, a, r, hh, hb)
+            if o < best:
+                best = o
+                n = cand
+            cand = a * float(2 * sgn - 1)
+            o = _cyl_box_overlap(cand, c, a, r, hh, hb)
+            if o < best:
+                best = o
+                n = cand
+            x = wp.cross(a, e)
+            if wp.length(x) > 1.0e-6:
+                cand = wp.normalize(x) * float(2 * sgn - 1)
+                o = _cyl_box_overlap(cand, c, a, r, hh, hb)
+                if o < best:
+                    best = o
+                    n = cand
+        e1 = wp.vec3(0.0)
+        e1[(k + 1) % 3] = 1.0
+        e2 = wp.vec3(0.0)
+        e2[(k + 2) % 3] = 1.0
+        o, cand = _circle_min(e1, e2, c, a, r, hh, hb)
+        if o < best:
+            best = o
+            n = cand
+    pa = _perp(a)
+    o, cand = _circle_min(pa, wp.cross(a, pa), c, a, r, hh, hb)
+    if o < best:
+        best = o
+        n = cand
+    # box corners: the cylinder's signed-distance gradient and the closest point of each rim circle
+    for i in range(8):
+        q = wp.vec3(
+            hb[0] * float((i & 1) * 2 - 1),
+            hb[1] * float(((i >> 1) & 1) * 2 - 1),
+            hb[2] * float(((i >> 2) & 1) * 2 - 1),
+        ) - c
+        z = wp.dot(q, a)
+        radial = _tangent_toward(a, q)
+        for j in range(3):
+            cand = wp.vec3(0.0)
+            if j == 0:
+                d, g = _sdf_cylinder(wp.vec3(wp.length(q - a * z), 0.0, z), r, hh)
+                cand = radial * g[0] + a * g[2]
+            else:
+                cand = q - a * (hh * float(2 * j - 3)) - radial * r
+                if wp.length(cand) < 1.0e-9:
+                    cand = radial
+                cand = wp.normalize(cand)
+            o = _cyl_box_overlap(cand, c, a, r, hh, hb)
+            if o < best:
+                best = o
+                n = cand
+    t1 = _perp(n)
+    t2 = wp.cross(n, t1)
+    delta = float(0.05)
+    for _ in range(32):
+        moved = int(0)
+        for j in range(8):
+            ang = 0.7853981634 * float(j)
+            cand = wp.normalize(n + (t1 * wp.cos(ang) + t2 * wp.sin(ang)) * delta)
+            o = _cyl_box_overlap(cand, c, a, r, hh, hb)
+            if o < best and moved == 0:
+                best = o
+                n = cand
+                moved = 1
+        if moved == 0:
+            delta = delta * 0.5
+        else:
+            t1 = _perp(n)
+            t2 = wp.cross(n, t1)
+    return best, n
+
+
+@wp.func
+def _cyl_box_point(n: wp.vec3, depth: float, c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3):
+    """Midway contact point (box frame) of the features that support the cylinder and box along n."""
+    sb = wp.vec3(0.0)
+    nflat = int(0)
+    kflat = int(0)
+    for k in range(3):
+        if wp.abs(n[k]) > 1.0e-4:
+            sb[k] = -_sgn(n[k]) * hb[k]
+        else:
+            nflat += 1
+            kflat = k
+    na = wp.dot(n, a)
+    side = wp.abs(na) < 1.0e-4
+    cap = wp.length(wp.cross(n, a)) < 1.0e-4
+    sc = c
+    if not side:
+        sc = sc + a * (hh * _sgn(na))
+    if not cap:
+        sc = sc + _tangent_toward(a, n) * r
+    if nflat == 0 and not side and not cap:
+        return 0.5 * (sb + sc)
+    if nflat == 0:
+        return sb + n * (0.5 * depth)
+    if not side and not cap:
+        return sc - n * (0.5 * depth)
+    if nflat == 1 and side:
+        # box edge (along axis kflat) against the cylinder side line: closest points of the two lines
+        e = wp.vec3(0.0)
+        e[kflat] = 1.0
+        w = sc - sb
+        b = wp.dot(a, e)
+        den = wp.max(1.0 - b * b, 1.0e-12)
+        s = (b * wp.dot(e, w) - wp.dot(a, w)) / den
+        s = wp.clamp(s, -hh, hh)
+        t = wp.clamp(wp.dot(e, w) + s * b, -hb[kflat], hb[kflat])
+        return 0.5 * (sc + a * s + sb + e * t)
+    return 0.5 * (sb + sc)
 
 
 @wp.func
@@ -642,53 +816,83 @@ def collide_cylinder_box(
     con_depth: wp.array2d(dtype=float),
     con_pair: wp.array2d(dtype=int),
 ):
-    """Cylinder (geom 1) vs box (geom 2), approximate: up to 8 contacts from sampled features.
+    """Cylinder (geom 1) vs box (geom 2), approximate manifold with an exact deepest point: up to 8 contacts.
 
-    Candidates, in order, until 8 are found: the cylinder side line nearest the box face that faces the
-    cylinder (2 points when it lies flat on it), 3 more rim points per cap (a rim square turned toward that
-    face), then box corners inside the cylinder. Edge-against-rim crossings away from these samples are
-    missed.
+    The penetration depth and normal come from minimising the support-function overlap over directions
+    (``_cyl_box_axis``); the first contact sits midway between the features supporting that overlap.
+    Further contacts, in order until 8 and skipping duplicates of the first: the cylinder side line
+    facing the box along that normal (2 points when it lies flat on a face), 3 more rim points per cap (a
+    rim square turned toward the box), box corners inside the cylinder; their normals are the signed-
+    distance gradients of the other geom.
     """
     r = size1[0]
     hh = size1[1]
     c = wp.quat_rotate_inv(rot2, pos1 - pos2)  # cylinder centre and axis in the box frame
     a = wp.quat_rotate_inv(rot2, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0)))
-    k = int(0)
-    if wp.abs(c[1]) * size2[k] > wp.abs(c[k]) * size2[1]:
-        k = 1
-    if wp.abs(c[2]) * size2[k] > wp.abs(c[k]) * size2[2]:
-        k = 2
-    toward = wp.vec3(0.0)
-    toward[k] = -_sgn(c[k])  # from the cylinder toward the box face region it sits in
-    u = _tangent_toward(a, toward)
+    depth, n = _cyl_box_axis(c, a, r, hh, size2)
+    if depth < -margin:
+        return
+    u = _tangent_toward(a, n)
     v = wp.cross(a, u)
-    uw = wp.quat_rotate(rot2, u)
-    vw = wp.quat_rotate(rot2, v)
-    aw = wp.quat_rotate(rot2, a)
-    found = _segment_convex(worldid, pos1 - aw * hh + uw * r, pos1 + aw * hh + uw * r, 0.0, GEOM_BOX,
-                            pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
-    for s in range(2):
-        cap = pos1 + aw * (hh * float(2 * s - 1))
-        for j in range(3):
-            rim = cap - uw * r
+    cpos = _poly8()
+    cnrm = _poly8()
+    cdep = _vec8()
+    # the overlap contact first: it carries the exact depth and normal
+    psat = _cyl_box_point(n, depth, c, a, r, hh, size2)
+    cpos[0] = psat
+    cnrm[0] = n
+    cdep[0] = depth
+    count = int(1)
+    # side line facing the box
+    pa = c - a * hh + u * r
+    pb = c + a * hh + u * r
+    t1, t2, two = _segment_params(GEOM_BOX, size2, pa, pb)
+    for j in range(2):
+        if j == 0 or two:
+            tj = t1
             if j == 1:
-                rim = cap + vw * r
+                tj = t2
+            p = pa + (pb - pa) * tj
+            d, g = _sdf_box(p, size2)
+            if d < margin and wp.length(p - g * (0.5 * d) - psat) > _MERGE_DIST:
+                cpos[count] = p - g * (0.5 * d)
+                cnrm[count] = -g
+                cdep[count] = -d
+                count += 1
+    # rim squares
+    for s in range(2):
+        capc = c + a * (hh * float(2 * s - 1))
+        for j in range(3):
+            p = capc - u * r
+            if j == 1:
+                p = capc + v * r
             if j == 2:
-                rim = cap - vw * r
-            if found < 8:
-                found += _point_convex(worldid, rim, 0.0, GEOM_BOX, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+                p = capc - v * r
+            d, g = _sdf_box(p, size2)
+            if d < margin and count < 8 and wp.length(p - g * (0.5 * d) - psat) > _MERGE_DIST:
+                cpos[count] = p - g * (0.5 * d)
+                cnrm[count] = -g
+                cdep[count] = -d
+                count += 1
+    # box corners inside the cylinder
     for i in range(8):
-        corner = pos2 + wp.quat_rotate(rot2, wp.vec3(
+        p = wp.vec3(
             size2[0] * float((i & 1) * 2 - 1),
             size2[1] * float(((i >> 1) & 1) * 2 - 1),
             size2[2] * float(((i >> 2) & 1) * 2 - 1),
-        ))  # fmt: skip
-        if found < 8:
-            d, g = _sdf_cylinder(wp.quat_rotate_inv(rot1, corner - pos1), r, hh)
-            if d < margin:
-                gw = wp.quat_rotate(rot1, g)
-                _emit(worldid, corner - gw * (0.5 * d), gw, -d, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
-                found += 1
+        )
+        q = p - c
+        z = wp.dot(q, a)
+        d, g = _sdf_cylinder(wp.vec3(wp.dot(q, u), wp.dot(q, v), z), r, hh)
+        gb = u * g[0] + v * g[1] + a * g[2]
+        if d < margin and count < 8 and wp.length(p - gb * (0.5 * d) - psat) > _MERGE_DIST:
+            cpos[count] = p - gb * (0.5 * d)
+            cnrm[count] = gb
+            cdep[count] = -d
+            count += 1
+    for i in range(count):
+        _emit(worldid, pos2 + wp.quat_rotate(rot2, cpos[i]), wp.quat_rotate(rot2, cnrm[i]), cdep[i], pairid,
+              ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -549,3 +549,56 @@ def test_sphere_capsule_pairs_vs_mujoco(t1, t2):
         assert_normals(n[[np.argmax(d)]], mn[np.argmax(md)])
         i, j = np.argmax(d), np.argmax(md)
         np.testing.assert_allclose(p[i], mp[j], atol=2e-3 if t1 == CAPSULE else 1e-4, err_msg=str(c))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# cylinder-box
+# ----------------------------------------------------------------------------------------------------------
+
+
+def cylinder_box_overlap(normals, c):
+    """Support-function overlap of a cylinder (geom 1) and a box (geom 2) along unit ``normals`` (k, 3)."""
+    _, p1, q1, s1, _, p2, q2, s2, _ = c
+    a = quat_mat(q1)[:, 2]
+    na = normals @ a
+    h_cyl = s1[0] * np.linalg.norm(np.cross(normals, a), axis=1) + s1[1] * np.abs(na)
+    return h_cyl + np.abs(normals @ quat_mat(q2)) @ s2 - normals @ (np.asarray(p2) - p1)
+
+
+def brute_penetration(c, rng):
+    """Penetration depth (negative: distance) and normal by float64 minimisation of the overlap over directions."""
+    from scipy.optimize import minimize
+
+    dirs = rng.normal(size=(20000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    vals = cylinder_box_overlap(dirs, c)
+
+    def f(x):
+        return cylinder_box_overlap((x / np.linalg.norm(x))[None], c)[0]
+
+    best = min((minimize(f, dirs[i], method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 1e-12})
+                for i in np.argsort(vals)[:3]), key=lambda r: r.fun)  # fmt: skip
+    return best.fun, best.x / np.linalg.norm(best.x)
+
+
+def test_cylinder_box_vs_brute_force_and_mujoco():
+    """Random cylinder-box pairs: depth and normal equal a float64 overlap minimisation, and MuJoCo where exact."""
+    rng = np.random.default_rng(5)
+    cases = random_pair_cases(rng, CYLINDER, BOX, 40, deepest=0.01)
+    res, nc, _ = collide(cases)
+    assert nc.max() <= 8
+    n_mj = 0
+    for c, (p, n, d) in zip(cases, res):
+        assert len(d) > 0, c
+        i = np.argmax(d)
+        depth, normal = brute_penetration(c, rng)
+        np.testing.assert_allclose(d[i], depth, atol=DEPTH_TOL, err_msg=str(c))
+        assert_normals(n[[i]], normal)
+        mp, mn, md = mujoco_contacts(c)
+        j = np.argmax(md)
+        # MuJoCo's convex solver is exact when its depth equals the overlap along its own normal
+        if abs(cylinder_box_overlap(mn[[j]], c)[0] - md[j]) < 1e-6:
+            n_mj += 1
+            np.testing.assert_allclose(d[i], md[j], atol=DEPTH_TOL, err_msg=str(c))
+            assert_normals(n[[i]], mn[j])
+    assert n_mj >= 30  # most MuJoCo results are exact; the comparison must not be vacuous
