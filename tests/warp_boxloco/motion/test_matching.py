@@ -1,0 +1,38 @@
+"""Motion-matching baseline: replays its own data exactly and follows unseen root paths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warp_boxloco.motion import quat as Q
+from warp_boxloco.motion.corpus import synthesize_corpus
+from warp_boxloco.motion.matching import MatchingDatabase, match_trajectory
+from warp_boxloco.motion.synth import synthesize_clip
+
+
+@pytest.fixture(scope="module")
+def db():
+    """A database of three minutes of synthesized motion."""
+    return MatchingDatabase.build(synthesize_corpus(3.0, seed=0, clip_seconds=60.0))
+
+
+def test_replays_database_path(db):
+    """Asked for the path of a database clip, it plays that clip back (root within 2 cm, few jumps)."""
+    clip = synthesize_corpus(3.0, seed=0, clip_seconds=60.0)[1].slice(200, 500)
+    out = match_trajectory(db, clip.root_pos[:, :2], Q.yaw(clip.root_quat))
+    err = np.linalg.norm(out.root_pos[:, :2] - clip.root_pos[:, :2], axis=1)
+    assert err.mean() < 0.02 and out.labels["jump"].sum() <= 3
+
+
+def test_follows_unseen_path(db):
+    """On the root path of a clip from another seed it stays close in position and heading."""
+    tgt = synthesize_clip(20.0, 123)
+    out = match_trajectory(db, tgt.root_pos[:, :2], Q.yaw(tgt.root_quat))
+    assert out.num_frames == tgt.num_frames
+    err = np.linalg.norm(out.root_pos[:, :2] - tgt.root_pos[:, :2], axis=1)
+    dyaw = np.abs((Q.yaw(out.root_quat) - Q.yaw(tgt.root_quat) + np.pi) % (2 * np.pi) - np.pi)
+    assert err.mean() < 0.2 and np.degrees(dyaw).mean() < 10.0
+    # standing still where the path stands still: a constant path gives almost no travel
+    still = match_trajectory(db, np.zeros((90, 2)), np.zeros(90))
+    assert np.linalg.norm(still.root_pos[-1, :2]) < 0.15
