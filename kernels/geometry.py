@@ -794,7 +794,31 @@ def _cyl_box_point(n: wp.vec3, depth: float, c: wp.vec3, a: wp.vec3, r: float, h
         s = wp.clamp(s, -hh, hh)
         t = wp.clamp(wp.dot(e, w) + s * b, -hb[kflat], hb[kflat])
         return 0.5 * (sc + a * s + sb + e * t)
-    return 0.5 * (sb + sc)
+    # face, cap or side line against a box face or edge: the cylinder feature's centre when it lies over
+    # the box feature, else the box feature's centre moved onto the cylinder feature, both then clamped
+    # into the box feature (a point of the overlap of the two features in the common cases)
+    inside = int(1)
+    for k in range(3):
+        if wp.abs(n[k]) <= 1.0e-4 and wp.abs(sc[k]) > hb[k]:
+            inside = 0
+    p = sc
+    if inside == 0:
+        q = sb - sc
+        z = wp.dot(q, a)
+        if cap:
+            rad = q - a * z
+            ln = wp.length(rad)
+            if ln > r:
+                rad = rad * (r / ln)
+            p = sc + rad
+        else:
+            p = sc + a * wp.clamp(z, -hh, hh)
+    for k in range(3):
+        if wp.abs(n[k]) <= 1.0e-4:
+            p[k] = wp.clamp(p[k], -hb[k], hb[k])
+        else:
+            p[k] = sb[k]
+    return p + n * (0.5 * depth)
 
 
 @wp.func

@@ -602,3 +602,46 @@ def test_cylinder_box_vs_brute_force_and_mujoco():
             np.testing.assert_allclose(d[i], md[j], atol=DEPTH_TOL, err_msg=str(c))
             assert_normals(n[[i]], mn[j])
     assert n_mj >= 30  # most MuJoCo results are exact; the comparison must not be vacuous
+
+
+def test_cylinder_box_resting_cases():
+    """Cylinder upright, lying and tilted on a platform, and a small box on a cylinder's cap, by hand."""
+    plat = ([0.0, 0.0, 0.25], ID, [0.5, 0.5, 0.25])  # top face at z = 0.5
+    r, hh, th = 0.1, 0.15, 0.3
+    qx = _quat_from_z([1, 0, 0])
+    tilt = quat_axis_angle([0, 1, 0], th)
+    low = hh * np.cos(th) + r * np.sin(th)  # centre height above the lowest rim point
+    cases = [
+        case(CYLINDER, [0.3, -0.2, 0.5 + hh - 0.002], ID, [r, hh, 0], BOX, *plat),
+        case(CYLINDER, [0.1, 0.2, 0.5 + r - 0.002], qx, [r, hh, 0], BOX, *plat),
+        case(CYLINDER, [0.0, 0.1, 0.5 + low - 0.002], tilt, [r, hh, 0], BOX, *plat),
+        case(CYLINDER, [0.0, 0.0, 0.0], ID, [0.2, hh, 0], BOX, [0.05, 0.02, hh + 0.05 - 0.002],
+             quat_axis_angle([0, 0, 1], 0.5), [0.05, 0.05, 0.05]),  # fmt: skip
+    ]
+    res, _, _ = collide(cases)
+    # upright: the overlap point at the cap centre plus the 4 rim points, all 2 mm deep, pushing the box down
+    p, n, d = res[0]
+    np.testing.assert_allclose(d, [0.002] * 5, atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, -1])
+    rim = np.linalg.norm(p[:, :2] - [0.3, -0.2], axis=1)
+    np.testing.assert_allclose(np.sort(rim), [0, r, r, r, r], atol=1e-5)
+    np.testing.assert_allclose(p[:, 2], [0.499] * 5, atol=DEPTH_TOL)
+    # lying along x: the side line's two ends and its middle
+    p, n, d = res[1]
+    np.testing.assert_allclose(d, [0.002] * 3, atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, -1])
+    np.testing.assert_allclose(np.sort(p[:, 0]), [0.1 - hh, 0.1, 0.1 + hh], atol=1e-4)
+    np.testing.assert_allclose(p[:, 1:], [[0.2, 0.499]] * 3, atol=DEPTH_TOL)
+    # tilted about y: one point, the lowest rim point
+    p, n, d = res[2]
+    np.testing.assert_allclose(d, [0.002], atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, -1])
+    lowest = np.array([0.0, 0.1, 0.5 + low - 0.002]) + quat_mat(tilt) @ [r, 0, -hh]
+    np.testing.assert_allclose(p[0], lowest + [0, 0, 0.001], atol=DEPTH_TOL)
+    # small box on the cap: the overlap point under the box centre and its 4 bottom corners, pushed up
+    p, n, d = res[3]
+    np.testing.assert_allclose(d, [0.002] * 5, atol=DEPTH_TOL)
+    assert_normals(n, [0, 0, 1])
+    local = (p - [0.05, 0.02, 0]) @ quat_mat(quat_axis_angle([0, 0, 1], 0.5))
+    np.testing.assert_allclose(np.sort(np.abs(local[:, 0])), [0, 0.05, 0.05, 0.05, 0.05], atol=1e-5)
+    np.testing.assert_allclose(p[:, 2], [hh - 0.001] * 5, atol=DEPTH_TOL)
