@@ -24,6 +24,7 @@ def reset_worlds(
     # State out:
     qpos_out: wp.array2d[float],
     qvel_out: wp.array2d[float],
+    flags_out: wp.array[int],
     # Task out:
     ref_time_out: wp.array[float],
     clip_end_out: wp.array[int],
@@ -44,6 +45,7 @@ def reset_worlds(
     for i in range(act_out.shape[1]):
         act_out[w, i] = 0.0
         act_prev_out[w, i] = 0.0
+    flags_out[w] = 0  # the simulator's sticky status bits start clean with the episode
     ref_time_out[w] = float(f)
     clip_end_out[w] = frame_clip_end[f]
     ep_step_out[w] = 0

@@ -10,7 +10,8 @@ term compares the filtered residual action (normalised units, the quantity the s
 between consecutive control steps.
 
 Done codes written per world: 0 running, 1 failure (fall / tracking lost), 2 time limit (episode
-length or end of the reference clip), 3 non-finite state (counted separately, treated as failure).
+length or end of the reference clip), 3 non-finite state (counted separately, treated as failure):
+a non-finite or exploding qpos/qvel, or the simulator's FLAG_NAN bit (it parks such worlds at qpos0).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ def reward_walk(
     # State in:
     qpos_in: wp.array2d[float],
     qvel_in: wp.array2d[float],
+    flags_in: wp.array[int],
     # Reference and task in:
     ref_qpos_in: wp.array2d[float],
     act_in: wp.array2d[float],
@@ -62,6 +64,8 @@ def reward_walk(
     """Reward terms (r_joint, r_translation, r_orientation, r_smooth) and done code of one world."""
     w = wp.tid()
     finite = int(1)
+    if flags_in[w] & 1 != 0:  # the simulator's FLAG_NAN: it parked a diverged world at qpos0
+        finite = 0
     for i in range(qpos_in.shape[1]):
         if not wp.isfinite(qpos_in[w, i]):
             finite = 0

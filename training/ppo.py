@@ -52,8 +52,14 @@ class PPOConfig:
     """AdamW weight decay."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip, applied to actor and critic separately (released 1.0)."""
+    schedule: str = "adaptive"
+    """``fixed`` learning rate (released) or ``adaptive``: scale it by 1.5 to keep the policy KL near desired_kl."""
+    desired_kl: float = 0.01
+    """Target KL divergence per minibatch of the adaptive schedule."""
 
     def __post_init__(self) -> None:
+        if self.schedule not in ("fixed", "adaptive"):
+            raise ValueError(f"PPOConfig.schedule must be 'fixed' or 'adaptive', got {self.schedule!r}")
         if self.returns not in ("gae", "mc"):
             raise ValueError(f"PPOConfig.returns must be 'gae' or 'mc', got {self.returns!r}")
         for name in ("num_steps", "num_epochs", "num_minibatches"):
@@ -195,6 +201,7 @@ class PPO:
         self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
         self.generator = torch.Generator(device=self.device)
         self.grad_reduce: Callable[[list[torch.Tensor]], None] | None = None  # set by distributed runs
+        self.mean_reduce: Callable[[torch.Tensor], torch.Tensor] | None = None  # mean over ranks (KL)
         self._pending: dict[str, torch.Tensor] = {}
 
     @torch.no_grad()
@@ -205,6 +212,7 @@ class PPO:
         actions = (mean + noise * self.policy.log_std.exp()).clamp(-1.0, 1.0)
         self._pending = {
             "obs": obs,
+            "means": mean,
             "actions": actions,
             "log_probs": self.policy.log_prob(mean, actions),
             "values": value,
@@ -225,7 +233,8 @@ class PPO:
         """
         bootstrap = self.cfg.gamma * self.policy.value(final_obs) * truncated.float()  # (N,)
         p = self._pending
-        self.storage.add(p["obs"], p["actions"], p["log_probs"], p["values"], rewards + bootstrap, dones.float())
+        self.storage.add(p["obs"], p["means"], p["actions"], p["log_probs"], p["values"], rewards + bootstrap,
+                         dones.float())
 
     @torch.no_grad()
     def compute_returns(self, last_obs: torch.Tensor) -> None:
@@ -253,6 +262,8 @@ class PPO:
             surrogate = clipped_surrogate(log_prob, mb["log_probs"], adv, c.clip)
             v_loss = value_loss(value, mb["values"], mb["returns"], c.clip if c.clip_value else None)
             mean_penalty = mean.square().mean()
+            if c.schedule == "adaptive":
+                self._adapt_lr(mb["means"], mean.detach())
             loss = surrogate + c.value_coef * v_loss + c.mean_penalty * mean_penalty - c.entropy_coef * pol.entropy()
             self.actor_opt.zero_grad(set_to_none=False)
             self.critic_opt.zero_grad(set_to_none=False)
@@ -270,7 +281,29 @@ class PPO:
             nmb += 1
         self.storage.clear()
         means = torch.stack(stats).mean(0).tolist()  # one host sync per update
-        return dict(zip(sums, means))
+        return {**dict(zip(sums, means)), "lr": self.lr}
+
+    @torch.no_grad()
+    def _adapt_lr(self, old_mean: torch.Tensor, new_mean: torch.Tensor) -> None:
+        """rsl_rl-style KL-adaptive step size; the KL of two diagonal Gaussians with the same std."""
+        var = (2.0 * self.policy.log_std).exp()  # (nact,)
+        kl = (0.5 * (new_mean - old_mean).square() / var).sum(-1).mean()
+        if self.mean_reduce is not None:
+            kl = self.mean_reduce(kl)
+        kl = float(kl)
+        lr = self.actor_opt.param_groups[0]["lr"]
+        if kl > 2.0 * self.cfg.desired_kl:
+            lr = max(1e-5, lr / 1.5)
+        elif kl < 0.5 * self.cfg.desired_kl:
+            lr = min(1e-2, lr * 1.5)
+        for opt in (self.actor_opt, self.critic_opt):
+            for g in opt.param_groups:
+                g["lr"] = lr
+
+    @property
+    def lr(self) -> float:
+        """Current learning rate."""
+        return float(self.actor_opt.param_groups[0]["lr"])
 
     def state_dict(self) -> dict:
         """Optimiser and generator state (the policy is saved separately)."""

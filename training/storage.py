@@ -18,6 +18,7 @@ class RolloutStorage:
         self.num_steps, self.nworld = num_steps, nworld
         t, n = num_steps, nworld
         self.obs = torch.zeros(t, n, nobs, device=device)  # (T, N, nobs) normalised
+        self.means = torch.zeros(t, n, nact, device=device)  # (T, N, nact) policy means when acting
         self.actions = torch.zeros(t, n, nact, device=device)  # (T, N, nact) sampled, clipped to [-1, 1]
         self.log_probs = torch.zeros(t, n, device=device)  # (T, N) log pi_old(a|s)
         self.values = torch.zeros(t, n, device=device)  # (T, N) V_old(s)
@@ -30,17 +31,19 @@ class RolloutStorage:
     def add(
         self,
         obs: torch.Tensor,
+        means: torch.Tensor,
         actions: torch.Tensor,
         log_probs: torch.Tensor,
         values: torch.Tensor,
         rewards: torch.Tensor,
         dones: torch.Tensor,
     ) -> None:
-        """Store one control step: obs (N, nobs), actions (N, nact), the rest (N,)."""
+        """Store one control step: obs (N, nobs), means and actions (N, nact), the rest (N,)."""
         if self.step >= self.num_steps:
             raise RuntimeError("RolloutStorage is full; call clear() after the update")
         t = self.step
         self.obs[t].copy_(obs)
+        self.means[t].copy_(means)
         self.actions[t].copy_(actions)
         self.log_probs[t].copy_(log_probs)
         self.values[t].copy_(values)
@@ -64,12 +67,13 @@ class RolloutStorage:
                 run draws the same minibatches.
 
         Yields:
-            Dicts of flattened tensors: obs (B, nobs), actions (B, nact), log_probs, values,
+            Dicts of flattened tensors: obs (B, nobs), means and actions (B, nact), log_probs, values,
             advantages, returns (B,).
         """
         total = self.num_steps * self.nworld
         flat = {
             "obs": self.obs.reshape(total, -1),
+            "means": self.means.reshape(total, -1),
             "actions": self.actions.reshape(total, -1),
             "log_probs": self.log_probs.reshape(total),
             "values": self.values.reshape(total),

@@ -116,7 +116,7 @@ def test_observation_of_diverged_world_is_zero_not_nan(topo):
     np.testing.assert_allclose(o[[0, 1, 3]], want[[0, 1, 3]], rtol=1e-4, atol=2e-5)
 
 
-def _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end, **kw):
+def _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end, flags=None, **kw):
     p = dict(k_joint=3.0, k_trans=1.0, k_orient=2.0, w_smooth=0.5, max_root_err=0.6, min_root_cos=0.94,
              min_root_height=0.45, max_joint_err=3.0, qvel_max=200.0, max_steps=300, frames_per_step=1.0)
     p.update(kw)
@@ -125,7 +125,7 @@ def _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip
     done = wp.full(NW, -1, dtype=wp.int32, device="cpu")
     wp.launch(reward_walk, dim=NW, device="cpu",
               inputs=[_arr(topo.ball_qadr, wp.int32), _arr(topo.hinge_qadr, wp.int32), *p.values(), _arr(qpos),
-                      _arr(qvel), _arr(ref), _arr(act), _arr(act_prev), _arr(ep_step, wp.int32),
+                      _arr(qvel), _arr(np.zeros(NW) if flags is None else flags, wp.int32), _arr(ref), _arr(act), _arr(act_prev), _arr(ep_step, wp.int32),
                       _arr(ref_time), _arr(clip_end, wp.int32)],
               outputs=[reward, terms, done])
     return reward.numpy(), terms.numpy(), done.numpy()
@@ -143,7 +143,10 @@ def test_reward_matches_numpy(topo):
     ref[0, 0:3] = qpos[0, 0:3] + [0.1, -0.2, 0.05]  # world 0 tracks the root well
     qvel[5, 7] = 500.0  # diverging
     ref[1, 0] = qpos[1, 0] + 1.0  # world 1 lost the reference
-    r, t, d = _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end)
+    flags = np.array([0, 0, 0, 0, 8, 0])  # FLAG_FELL_THROUGH alone is no NaN
+    r, t, d = _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end, flags)
+    assert _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end,
+                          np.array([0, 1, 0, 0, 0, 0]))[2][1] == 3  # the simulator's FLAG_NAN
 
     def sin2half(rot: Rotation) -> np.ndarray:
         return np.sin(0.5 * rot.magnitude()) ** 2
@@ -218,6 +221,7 @@ def test_reset_restarts_only_done_worlds(topo):
     lib = ReferenceLibrary.from_clips(clips, 30.0, topo)
     qpos0, qvel0 = rng.normal(size=(NW, topo.nq)), rng.normal(size=(NW, topo.nv))
     qpos, qvel = _arr(qpos0), _arr(qvel0)
+    flags = _arr(np.full(NW, 1), wp.int32)
     done = np.array([1, 0, 2, 0, 3, 1])
     start = np.array([0, 3, 6, 2, 11, 4])
     tt = _arr(np.full(NW, 7.0))
@@ -225,17 +229,17 @@ def test_reset_restarts_only_done_worlds(topo):
     act, actp = _arr(np.ones((NW, 53))), _arr(np.ones((NW, 53)))
     wp.launch(reset_worlds, dim=NW, device="cpu",
               inputs=[_arr(lib.qpos), _arr(lib.qvel), _arr(lib.frame_clip_end, wp.int32), _arr(done, wp.int32),
-                      _arr(start, wp.int32)], outputs=[qpos, qvel, tt, ce, es, st, act, actp])
+                      _arr(start, wp.int32)], outputs=[qpos, qvel, flags, tt, ce, es, st, act, actp])
     for w in range(NW):
         if done[w]:
             np.testing.assert_array_equal(qpos.numpy()[w], lib.qpos[start[w]])
             np.testing.assert_array_equal(qvel.numpy()[w], lib.qvel[start[w]])
             assert tt.numpy()[w] == start[w] and es.numpy()[w] == 0 and st.numpy()[w] == start[w]
             assert ce.numpy()[w] == (4 if start[w] < 5 else 11)
-            assert not act.numpy()[w].any()
+            assert not act.numpy()[w].any() and flags.numpy()[w] == 0
         else:
             np.testing.assert_array_equal(qpos.numpy()[w], qpos0[w].astype(np.float32))
-            assert es.numpy()[w] == 9 and act.numpy()[w].all()
+            assert es.numpy()[w] == 9 and act.numpy()[w].all() and flags.numpy()[w] == 1
 
 
 def test_finite_difference_velocity_of_constant_spin(topo):

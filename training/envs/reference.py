@@ -187,3 +187,37 @@ class ReferenceLibrary:
         """Duration [s] of the training (or held-out) clips."""
         sel = self.heldout == heldout
         return float((self.clip_end[sel] - self.clip_start[sel] + 1).sum() / self.fps)
+
+
+def load_library(topo: Topology, corpus: str | None = None, minutes: float = 6.0, seed: int = 0,
+                 heldout_every: int = 10, fps: float = 30.0) -> ReferenceLibrary:
+    """Reference library of the motion corpus (warp_boxloco.motion): a corpus folder or a synthesized one.
+
+    Args:
+        topo: joint layout of the character.
+        corpus: folder written by ``python -m warp_boxloco.motion corpus``; None synthesizes in memory.
+        minutes: length of the synthesized corpus.
+        seed: seed of the synthesized corpus.
+        heldout_every: hold out every k-th clip for evaluation.
+        fps: frame rate the clips are resampled to.
+    """
+    from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
+
+    clips = load_corpus(corpus) if corpus is not None else synthesize_corpus(minutes, seed=seed)
+    qpos, names = [], []
+    for c in clips:
+        if abs(c.fps - fps) > 1e-9:
+            c = c.resample(fps)
+        qpos.append(c.to_qpos())
+        names.append(c.name)
+    return ReferenceLibrary.from_clips(qpos, fps, topo, names=names, heldout_every=heldout_every)
+
+
+def fingerprint(lib: ReferenceLibrary) -> str:
+    """Short hash of a library's frames and split (a checkpoint records the corpus it was trained on)."""
+    import hashlib
+
+    h = hashlib.sha1(lib.qpos.tobytes())
+    h.update(lib.clip_end.tobytes())
+    h.update(lib.heldout.tobytes())
+    return h.hexdigest()[:16]

@@ -167,7 +167,8 @@ class WalkEnv:
         self.update_sampler()
 
         # statistics, summed on the device, read once per iteration
-        self.stat_keys = ("episodes", "failures", "timeouts", "nonfinite", "reward")
+        self.stat_keys = ("episodes", "failures", "timeouts", "nonfinite", "reward", "ep_len", "r_joint",
+                          "r_trans", "r_orient")
         self.stats = torch.zeros(len(self.stat_keys), dtype=torch.float64, device=device)
         self._steps = 0
         self._graph = None
@@ -207,7 +208,7 @@ class WalkEnv:
     def _reset_done(self) -> None:
         wp.launch(reset_worlds, dim=self.nworld, device=self.device,
                   inputs=[self.ref_qpos, self.ref_qvel, self.frame_clip_end, self.done_wp, self.start_wp],
-                  outputs=[self.state.qpos, self.state.qvel, self.ref_time_wp, self.clip_end_wp, self.ep_step_wp,
+                  outputs=[self.state.qpos, self.state.qvel, self.state.flags, self.ref_time_wp, self.clip_end_wp, self.ep_step_wp,
                            self.ep_start_wp, self.act_wp, self.act_prev_wp])
 
     def _physics(self) -> None:
@@ -234,7 +235,7 @@ class WalkEnv:
         wp.launch(reward_walk, dim=self.nworld, device=self.device,
                   inputs=[self.ball_qadr, self.hinge_qadr, c.k_joint, c.k_trans, c.k_orient, c.w_smooth,
                           c.max_root_err, c.min_root_cos, c.min_root_height, c.max_joint_err, c.qvel_max,
-                          self.max_steps, float(self.frames_per_step), self.state.qpos, self.state.qvel,
+                          self.max_steps, float(self.frames_per_step), self.state.qpos, self.state.qvel, self.state.flags,
                           self.ref_next, self.act_wp, self.act_prev_wp, self.ep_step_wp, self.ref_time_wp,
                           self.clip_end_wp],
                   outputs=[self.reward_wp, self.terms_wp, self.done_wp])
@@ -277,8 +278,9 @@ class WalkEnv:
         done = code != 0
         truncated = code == 2
         # accumulate statistics and sampler counts without host sync
-        self.stats += torch.stack([done.sum(), (code == 1).sum(), truncated.sum(), (code == 3).sum(),
-                                   self.reward.sum()]).double()
+        self.stats += torch.cat([torch.stack([done.sum(), (code == 1).sum(), truncated.sum(), (code == 3).sum(),
+                                              self.reward.sum(), torch.where(done, self.ep_step, 0).sum()]).double(),
+                                 self.terms[:, :3].sum(0).double()])
         self._steps += self.nworld
         if self.train:
             self.counts.index_add_(0, self.ep_start.long(), torch.where(done, self.ep_step, 0).double())
@@ -292,7 +294,8 @@ class WalkEnv:
         return self.obs, self.reward, done, extras
 
     def pop_stats(self) -> dict[str, float]:
-        """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, steps."""
+        """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, ep_len
+        (summed lengths of finished episodes), r_joint, r_trans, r_orient, steps (world-steps)."""
         out = dict(zip(self.stat_keys, self.stats.tolist()))
         out["steps"] = float(self._steps)
         self.stats.zero_()

@@ -1,0 +1,43 @@
+"""Walk evaluation: the straight-walk error decomposition and the report of a tiny trained policy."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from training.eval import main as eval_main
+from training.eval import straight_walk_error
+from training.run import main as run_main
+
+
+def test_straight_walk_error_hand_computed():
+    """Forward/lateral errors are measured along each reference's own travel direction."""
+    start = np.zeros((2, 3))
+    res = {
+        # reference 1 walks 8 m along +x, reference 2 walks 8 m along +y
+        "final_ref_root": np.array([[8.0, 0.0, 0.9], [0.0, 8.0, 0.9]]),
+        # character 1 is 0.5 m short and 0.1 m to the left; character 2 is 0.2 m long and 0.3 m to the right
+        "final_root": np.array([[7.5, 0.1, 0.9], [0.3, 8.2, 0.9]]),
+    }
+    e = straight_walk_error(res, start)
+    assert np.isclose(e["forward"], 0.5) and np.isclose(e["lateral"], 0.3)
+    assert np.isclose(e["forward_mean"], 0.35) and np.isclose(e["lateral_mean"], 0.2)
+
+
+def test_eval_report_of_tiny_policy(tmp_path):
+    """`training.eval --task walk` writes the issue's keys with tracking rewards in [0, 1]."""
+    out = tmp_path / "r"
+    assert run_main(["--nworld", "4", "--ppo.num-steps", "4", "--ppo.num-minibatches", "2", "--corpus-minutes", "1.0",
+                     "--heldout-every", "2", "--net.num-experts", "2", "--net.expert-hidden", "16",
+                     "--net.gate-hidden", "16", "--no-usd", "--no-progress", "--iterations", "1", "--out", str(out)]) == 0
+    report_path = tmp_path / "walk.json"
+    assert eval_main(["--task", "walk", "--checkpoint", str(out / "policy.pt"), "--nworld", "3", "--seconds", "1.0",
+                      "--falls-trajectories", "2", "--out", str(report_path), "--json"]) == 0
+    rep = json.loads(report_path.read_text())
+    for key in ("held_out_clips", "diffusion", "motion_matching", "falls", "straight_walk_error_m",
+                "env_steps_per_second", "command", "commit", "device"):
+        assert key in rep, key
+    for k in ("r_joint", "r_translation", "r_orientation"):
+        assert 0.0 <= rep["held_out_clips"][k] <= 1.0
+    assert rep["falls"]["trajectories"] == 2 and 0 <= rep["falls"]["falls"] <= 2

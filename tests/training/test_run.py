@@ -1,0 +1,91 @@
+"""Training entry point: resume reproduces the schedule, clear errors, subprocess smoke run."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from training import checkpoint as ckpt
+from training.run import main
+
+TINY = ["--nworld", "4", "--ppo.num-steps", "4", "--ppo.num-minibatches", "2", "--ppo.num-epochs", "2",
+        "--corpus-minutes", "0.5", "--heldout-every", "0", "--net.num-experts", "2", "--net.expert-hidden", "16",
+        "--net.gate-hidden", "16", "--no-usd", "--no-progress"]
+
+
+def _run(args: list[str]) -> None:
+    assert main(TINY + args) == 0
+
+
+def test_resume_continues_bit_for_bit(tmp_path):
+    """4 iterations equal 2 iterations plus a resumed 2: weights, optimiser, normaliser and env state."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    _run(["--iterations", "4", "--out", str(a)])
+    _run(["--iterations", "2", "--out", str(b)])
+    half = ckpt.load(b / "checkpoint.pt", "walk")
+    _run(["--iterations", "2", "--out", str(b), "--resume", str(b / "checkpoint.pt")])
+    sa, sb = ckpt.load(a / "checkpoint.pt", "walk"), ckpt.load(b / "checkpoint.pt", "walk")
+    assert sa["iteration"] == sb["iteration"] == 4 and half["iteration"] == 2
+    for k, v in sa["policy"].items():
+        assert torch.equal(v, sb["policy"][k]), k
+    assert not torch.equal(sa["policy"]["actor.layers.0.weight"], half["policy"]["actor.layers.0.weight"])
+    for k, v in sa["normalizer"].items():
+        assert torch.equal(v, sb["normalizer"][k]), k
+    for k, v in sa["env"]["arrays"].items():
+        assert torch.equal(v, sb["env"]["arrays"][k]), k
+    assert torch.equal(sa["env"]["counts"], sb["env"]["counts"])
+    ea, eb = sa["ppo"]["actor_opt"]["state"], sb["ppo"]["actor_opt"]["state"]
+    assert all(torch.equal(ea[i]["exp_avg"], eb[i]["exp_avg"]) for i in ea)
+    rows = (b / "log.csv").read_text().strip().splitlines()
+    assert len(rows) == 5 and rows[-1].startswith("4,")  # header + 4 iterations, appended on resume
+
+
+def test_bad_checkpoints_and_configs_give_clear_errors(tmp_path, capsys):
+    """Corrupt file, foreign task and a conflicting config each end with one clear error line (exit 2)."""
+    out = tmp_path / "r"
+    _run(["--iterations", "1", "--out", str(out)])
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(b"not a zip file at all")
+    assert main(TINY + ["--resume", str(bad)]) == 2
+    assert "corrupt.pt: not a readable checkpoint" in capsys.readouterr().err
+    with pytest.raises(ckpt.CheckpointError, match="task 'walk', expected 'diffusion'"):
+        ckpt.load(out / "checkpoint.pt", "diffusion")
+    assert main([*TINY, "--resume", str(out / "checkpoint.pt"), "--net.num-experts", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "net.num_experts: checkpoint 2, command line 3" in err
+    # a checkpoint whose tensors do not fit the network
+    state = ckpt.load(out / "checkpoint.pt", "walk")
+    state["policy"]["actor.layers.0.weight"] = state["policy"]["actor.layers.0.weight"][:, :5]
+    ckpt.save_atomic({k: v for k, v in state.items() if k != "format"}, tmp_path / "shrunk.pt")
+    assert main([*TINY, "--resume", str(tmp_path / "shrunk.pt"), "--iterations", "1", "--out", str(tmp_path / "s")]) == 2
+    assert "network does not match the config" in capsys.readouterr().err
+    assert not list(out.glob("*.tmp"))
+
+
+def test_unknown_task_and_missing_cuda(capsys):
+    """An unknown task and --device cuda without CUDA are reported as errors, not tracebacks."""
+    assert main(["--task", "dance"]) == 2
+    assert "unknown task 'dance'" in capsys.readouterr().err
+    if not torch.cuda.is_available():
+        assert main([*TINY, "--device", "cuda", "--iterations", "1"]) == 2
+        assert "CUDA is not available" in capsys.readouterr().err
+
+
+def test_smoke_subprocess(tmp_path):
+    """`python -m training.run` with a tiny budget exits 0, prints JSON last and writes its files."""
+    out = tmp_path / "smoke"
+    args = [a for a in TINY if a != "--no-usd"]
+    proc = subprocess.run([sys.executable, "-m", "training.run", *args, "--iterations", "2", "--out", str(out),
+                           "--usd-seconds", "0.5"], capture_output=True, text=True, timeout=300,
+                          cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["iterations"] == 2 and summary["env_steps"] == 2 * 4 * 4
+    for name in ("checkpoint.pt", "policy.pt", "log.csv", "config.json"):
+        assert (out / name).is_file(), name
+    assert summary["checkpoint_bytes"] == (out / "checkpoint.pt").stat().st_size

@@ -1,0 +1,272 @@
+"""Evaluate a policy: ``python -m training.eval --task walk --checkpoint PATH [--json]``.
+
+``--task diffusion`` hands the remaining arguments to `training.diffusion.evaluate`. For the walk
+policy it writes ``reports/walk.json`` with the paper's tracking metrics (Table 3: mean r_joint,
+r_translation, r_orientation) on
+
+* ``held_out_clips``: corpus clips never used for training, 10 s from evenly spaced start frames;
+* ``diffusion``: trajectories of the motion-diffusion model (``--diffusion-checkpoint``), walking
+  straight at 0.8 m/s for 10 s (first two waypoints equal, then 0.4 m apart, as paper 7.4);
+* ``motion_matching``: the motion-matching baseline, when `warp_boxloco.motion` provides one;
+
+then ``falls`` over 10 random 10-s trajectories (paper 7.3: diffusion trajectories from random
+waypoints when a diffusion model is given, else held-out corpus segments),
+``straight_walk_error_m`` (final root error after 10 s of straight walking, paper 7.6),
+``env_steps_per_second`` of the evaluation rollouts, and the command, commit and device.
+
+Tracking metrics average over each trajectory's full horizon; after a fall the remaining steps
+count as zero, so falls are not hidden by averaging only the steps that were still standing.
+A fall is a failure termination for root height (< 0.45 m), root tilt/heading away from the
+reference (> ~40 deg) or a diverged state; drifting away from the reference root is not a fall here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """Walk-policy evaluation settings."""
+
+    checkpoint: str
+    """policy.pt or checkpoint.pt of a walk run."""
+    device: str = "cpu"
+    """cpu, cuda or cuda:N."""
+    out: str = "reports/walk.json"
+    """Report file (JSON)."""
+    json: bool = False
+    """Print only the JSON line."""
+    nworld: int = 32
+    """Trajectories tracked in parallel per set."""
+    seconds: float = 10.0
+    """Horizon of every tracked trajectory [s]."""
+    diffusion_checkpoint: str | None = None
+    """Motion-diffusion checkpoint (training.diffusion) for the diffusion set, falls and straight walk."""
+    falls_trajectories: int = 10
+    """Random trajectories of the fall test (paper: 10)."""
+    seed: int = 0
+    """Seed of the random trajectory choices."""
+
+
+def load_policy(path: str, device: str) -> tuple[Any, Any, Any, dict]:
+    """Config, policy (eval mode), normaliser and the raw state of a walk checkpoint or policy file."""
+    from training import checkpoint as ckpt
+    from training.moe import ActorCritic
+    from training.ppo import EmpiricalNormalizer
+    from training.runner import config_from_dict
+
+    state = ckpt.load(path, task="walk", map_location=device)
+    cfg = config_from_dict(state["config"])
+    policy = ActorCritic(state["nobs"], state["nact"], cfg.net).to(device)
+    try:
+        policy.load_state_dict(state["policy"])
+    except RuntimeError as exc:
+        raise ckpt.CheckpointError(f"{path}: network does not match its config: {str(exc).splitlines()[0]}") from None
+    norm = EmpiricalNormalizer(state["nobs"]).to(device)
+    norm.load_state_dict(state["normalizer"])
+    return cfg, policy.eval(), norm, state
+
+
+@torch.no_grad()
+def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) -> dict[str, Any]:
+    """Track the references from `starts` (N,) frames with the policy mean for up to `seconds`.
+
+    Returns:
+        Mean r_joint, r_translation, r_orientation over the horizons, the fall count, final root
+        positions of character and reference (N, 3), and the env-steps/s of the rollout.
+    """
+    n = env.nworld
+    lib = env.library
+    left = (lib.frame_clip_end[starts] - starts) / env.frames_per_step  # control steps of reference left
+    horizon = torch.tensor(np.minimum(np.floor(left), round(seconds * env.cfg.policy_hz)), device=env.obs.device)
+    obs = env.reset(torch.tensor(starts, device=env.obs.device))
+    alive = torch.ones(n, dtype=torch.bool, device=obs.device)
+    fell = torch.zeros(n, dtype=torch.bool, device=obs.device)
+    sums = torch.zeros(3, dtype=torch.float64, device=obs.device)
+    final = torch.zeros(n, 3, device=obs.device)
+    final_ref = torch.zeros(n, 3, device=obs.device)
+    import warp as wp
+
+    qpos = wp.to_torch(env.state.qpos)  # (N, nq) view
+    steps = int(horizon.max().item())
+    t0 = time.perf_counter()
+    for t in range(steps):
+        obs, _, done, extras = env.step(policy.actor(norm(obs)), auto_reset=False)
+        active = alive & (t < horizon)
+        sums += (extras["terms"][:, :3] * active[:, None]).sum(0).double()
+        code = extras["code"]
+        fell |= active & ((code == 1) | (code == 3))
+        keep = active & ((t == horizon - 1) | done)
+        final = torch.where(keep[:, None], qpos[:, 0:3], final)
+        final_ref = torch.where(keep[:, None], env.ref_next_t[:, 0:3], final_ref)
+        alive &= ~done
+    if env.obs.is_cuda:
+        torch.cuda.synchronize()
+    fps = steps * n / max(time.perf_counter() - t0, 1e-9)
+    total = float(horizon.sum())
+    r = (sums / total).tolist()
+    return {"r_joint": r[0], "r_translation": r[1], "r_orientation": r[2], "falls": int(fell.sum()),
+            "trajectories": n, "final_root": final.cpu().numpy(), "final_ref_root": final_ref.cpu().numpy(),
+            "env_steps_per_second": fps}
+
+
+def _eval_env_config(cfg: Any) -> Any:
+    # drifting from the reference root is measured, not terminated; falls still end a trajectory
+    return dataclasses.replace(cfg.env, max_root_err=1e9, max_joint_err=1e9, episode_seconds=1e6)
+
+
+def _make_env(cfg: Any, library: Any, nworld: int, device: str) -> Any:
+    from training.envs.walk import WalkEnv
+
+    return WalkEnv(_eval_env_config(cfg), library, nworld, device, seed=cfg.seed, train=False)
+
+
+def _library_from_clips(clips: list, topo: Any) -> Any:
+    from training.envs.reference import ReferenceLibrary
+
+    lib = ReferenceLibrary.from_clips([c.to_qpos() for c in clips], 30.0, topo, names=[c.name for c in clips])
+    lib.heldout[:] = True  # every clip is an evaluation clip
+    return lib
+
+
+def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, float]:
+    """Forward/lateral final root error (max over trajectories) along each reference's travel direction."""
+    d = res["final_ref_root"][:, :2] - start[:, :2]  # (N, 2) travel of the reference
+    fwd = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    lat = np.stack([-fwd[:, 1], fwd[:, 0]], 1)
+    e = res["final_root"][:, :2] - res["final_ref_root"][:, :2]
+    ef, el = np.abs((e * fwd).sum(1)), np.abs((e * lat).sum(1))
+    return {"forward": float(ef.max()), "lateral": float(el.max()), "forward_mean": float(ef.mean()),
+            "lateral_mean": float(el.mean())}
+
+
+def _git_commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=pathlib.Path(__file__).resolve().parents[1]).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
+    """Compute the report of `e.checkpoint` (see the module docstring)."""
+    from training.checkpoint import write_json_atomic
+    from training.runner import make_library, resolve_device
+
+    device = resolve_device(e.device)
+    if device == "cpu":
+        torch.set_num_threads(1)
+    cfg, policy, norm, state = load_policy(e.checkpoint, device)
+    topo, lib = make_library(cfg)
+    rng = np.random.default_rng(e.seed)
+    keys = ("r_joint", "r_translation", "r_orientation")
+    report: dict[str, Any] = {}
+
+    # (a) held-out corpus clips: evenly spaced start frames with a full horizon where possible
+    if lib.heldout.any():
+        env = _make_env(cfg, lib, e.nworld, device)
+        valid = np.nonzero(lib.start_mask(heldout=True))[0]
+        need = e.seconds * lib.fps
+        full = valid[lib.frame_clip_end[valid] - valid >= need]
+        pool = full if len(full) >= e.nworld else valid
+        starts = pool[np.linspace(0, len(pool) - 1, e.nworld).round().astype(int)]
+        res = track(env, policy, norm, starts, e.seconds)
+        report["held_out_clips"] = {k: res[k] for k in keys} | {"falls": res["falls"], "trajectories": res["trajectories"]}
+        fps = res["env_steps_per_second"]
+        fall_starts = rng.choice(pool, size=e.falls_trajectories, replace=len(pool) < e.falls_trajectories)
+        fall_env = _make_env(cfg, lib, e.falls_trajectories, device)
+        falls = track(fall_env, policy, norm, fall_starts, e.seconds)
+        falls_source = "held-out corpus segments"
+    else:
+        report["held_out_clips"] = None
+        falls, fps, falls_source = None, None, None
+
+    # (b) diffusion trajectories; straight walk at 0.8 m/s and random-waypoint falls
+    report["diffusion"] = None
+    straight = None
+    if e.diffusion_checkpoint is not None:
+        from training.diffusion.evaluate import reference_trajectories
+        from training.diffusion.longform import MotionGenerator
+
+        gen = MotionGenerator.load(e.diffusion_checkpoint, device=device)
+        k = int(round(e.seconds / 0.5))
+        wps = np.zeros((e.nworld, k + 1, 3))
+        wps[:, 1:, 0] = 0.4 * np.arange(1, k + 1)  # first two waypoints equal, then 0.4 m apart
+        start = np.zeros((e.nworld, 3))
+        g = gen.generate(start, wps, generator=torch.Generator().manual_seed(e.seed))
+        clips = [g.clip(i) for i in range(e.nworld)]
+        env = _make_env(cfg, _library_from_clips(clips, topo), e.nworld, device)
+        res = track(env, policy, norm, env.library.clip_start.copy(), e.seconds)
+        report["diffusion"] = {k2: res[k2] for k2 in keys} | {"falls": res["falls"], "trajectories": res["trajectories"]}
+        straight = straight_walk_error(res, np.stack([c.root_pos[0] for c in clips]))
+        # falls on random waypoints taken from held-out (or all) corpus clips
+        from warp_boxloco.motion.corpus import synthesize_corpus
+
+        src = synthesize_corpus(cfg.corpus_minutes, seed=cfg.corpus_seed) if cfg.corpus is None else None
+        if src is None:
+            from warp_boxloco.motion.corpus import load_corpus
+
+            src = load_corpus(cfg.corpus)
+        st, wp_, _ = reference_trajectories(src, e.falls_trajectories, k=k, seed=e.seed)
+        g2 = gen.generate(st, wp_, generator=torch.Generator().manual_seed(e.seed + 1))
+        clips2 = [g2.clip(i) for i in range(e.falls_trajectories)]
+        env2 = _make_env(cfg, _library_from_clips(clips2, topo), e.falls_trajectories, device)
+        falls = track(env2, policy, norm, env2.library.clip_start.copy(), e.seconds)
+        falls_source = "diffusion trajectories from random waypoints"
+
+    # (c) motion matching (the baseline of paper Table 3), when the motion package provides it
+    report["motion_matching"] = None
+    report["falls"] = None if falls is None else {"falls": falls["falls"], "trajectories": falls["trajectories"],
+                                                  "source": falls_source}
+    report["straight_walk_error_m"] = straight
+    report["env_steps_per_second"] = fps
+    report["command"] = "python -m training.eval " + " ".join(sys.argv[1:])
+    report["commit"] = _git_commit()
+    report["device"] = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
+    report["checkpoint"] = {"path": e.checkpoint, "iteration": state["iteration"], "env_steps": state["env_steps"],
+                            "training_seconds": state["wall_seconds"], "trained_on": state.get("device"),
+                            "corpus": state.get("corpus")}
+    write_json_atomic(report, e.out)
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; the last printed line is the report as JSON."""
+    import tyro
+
+    from training.run import split_task
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    task, rest = split_task(argv)
+    if task == "diffusion":
+        from training.diffusion.evaluate import main as diffusion_main
+
+        return int(diffusion_main(rest) or 0)
+    if task != "walk":
+        print(f"error: unknown task {task!r}; choose from walk, diffusion", file=sys.stderr)
+        return 2
+    e = tyro.cli(EvalConfig, args=rest, prog="python -m training.eval --task walk")
+    try:
+        report = evaluate_walk(e)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not e.json:
+        for k, v in report.items():
+            print(f"{k}: {v}")
+    print(json.dumps(report, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,337 @@
+"""The training loop of the walk-only tracking policy: rollouts, PPO updates, logs, checkpoints.
+
+Reads top-down: `train` builds the corpus library, the environment, the networks and the learner,
+restores a checkpoint if asked, then alternates rollouts (`_rollout`) and updates until the budget
+of this call is spent, writing a checkpoint every few minutes and at the end. Everything random
+(simulator resets, action noise, minibatch order) draws from generators saved in the checkpoint,
+so ``K`` iterations equal ``K/2`` iterations plus a resumed ``K/2`` bit for bit on the same device.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import pathlib
+import time
+from typing import Any
+
+import torch
+
+from training import checkpoint as ckpt
+from training.config import RunConfig
+from training.envs.reference import ReferenceLibrary, Topology, fingerprint, load_library
+from training.envs.walk import WalkEnv
+from training.moe import ActorCritic, MoEConfig, parameter_count
+from training.ppo import PPO, EmpiricalNormalizer, PPOConfig
+
+LOG_FIELDS = ["iteration", "env_steps", "wall_s", "fps", "reward", "ep_len", "r_joint", "r_trans", "r_orient",
+              "failures", "timeouts", "nonfinite", "loss/surrogate", "loss/value", "loss/mean_penalty", "approx_kl",
+              "lr"]
+
+
+class DeviceError(ValueError):
+    """A requested device that this machine does not have."""
+
+
+def resolve_device(device: str) -> str:
+    """Check that `device` exists for both Warp and torch; returns its canonical name.
+
+    Raises:
+        DeviceError: e.g. ``--device cuda`` on a machine without CUDA.
+    """
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available() or not wp.is_cuda_available():
+            raise DeviceError(f"--device {device}: CUDA is not available on this machine (torch sees "
+                              f"{torch.cuda.device_count()} GPUs, Warp {'sees' if wp.is_cuda_available() else 'sees no'} CUDA)")
+        return "cuda:0" if device == "cuda" else device
+    if device != "cpu":
+        raise DeviceError(f"--device {device}: expected cpu, cuda or cuda:N")
+    return device
+
+
+@dataclasses.dataclass
+class Dist:
+    """Process group view of one rank; the identity for a single process."""
+
+    rank: int = 0
+    world_size: int = 1
+
+    def all_sum(self, x: torch.Tensor) -> torch.Tensor:
+        """Sum of `x` over ranks (a new tensor for one rank too)."""
+        if self.world_size == 1:
+            return x.clone()
+        import torch.distributed as dist
+
+        y = x.clone()
+        dist.all_reduce(y)
+        return y
+
+    def average_grads(self, params: list[torch.Tensor]) -> None:
+        """Replace each gradient by its mean over ranks (one flattened all-reduce)."""
+        if self.world_size == 1:
+            return
+        import torch.distributed as dist
+
+        grads = [p.grad for p in params if p.grad is not None]
+        flat = torch.cat([g.reshape(-1) for g in grads])
+        dist.all_reduce(flat)
+        flat /= self.world_size
+        off = 0
+        for g in grads:
+            g.copy_(flat[off : off + g.numel()].view_as(g))
+            off += g.numel()
+
+
+def config_from_dict(d: dict[str, Any]) -> RunConfig:
+    """Rebuild a RunConfig from `dataclasses.asdict` output (lists become tuples again)."""
+    def fix(cls: type, sub: dict[str, Any]) -> Any:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in sub.items() if k in names})
+
+    top = {k: v for k, v in d.items() if k not in ("env", "ppo", "net")}
+    from training.envs.walk import WalkEnvConfig
+
+    return RunConfig(**top, env=fix(WalkEnvConfig, d["env"]), ppo=fix(PPOConfig, d["ppo"]), net=fix(MoEConfig, d["net"]))
+
+
+def make_library(cfg: RunConfig) -> tuple[Topology, ReferenceLibrary]:
+    """Topology of the shipped humanoid and the reference library of the run's corpus."""
+    from warp_boxloco.mjcf import load_spec
+
+    topo = Topology.from_spec(load_spec())
+    lib = load_library(topo, cfg.corpus, cfg.corpus_minutes, cfg.corpus_seed, cfg.heldout_every)
+    return topo, lib
+
+
+class Trainer:
+    """State of one training process: environment, policy, normaliser, learner, counters."""
+
+    def __init__(self, cfg: RunConfig, device: str, dist: Dist | None = None) -> None:
+        self.cfg, self.device, self.dist = cfg, device, dist or Dist()
+        if cfg.nworld % self.dist.world_size:
+            raise ValueError(f"--nworld {cfg.nworld} is not divisible by --nproc {self.dist.world_size}")
+        self.nworld = cfg.nworld // self.dist.world_size
+        torch.manual_seed(cfg.seed)
+        _, self.library = make_library(cfg)
+        self.env = WalkEnv(cfg.env, self.library, self.nworld, device, seed=cfg.seed * 1009 + self.dist.rank)
+        self.policy = ActorCritic(self.env.nobs, self.env.nact, cfg.net).to(device)
+        self.normalizer = EmpiricalNormalizer(self.env.nobs).to(device)
+        self.ppo = PPO(self.policy, cfg.ppo, self.nworld, device)
+        self.ppo.generator.manual_seed(cfg.seed * 7919 + 17 + self.dist.rank)
+        if self.dist.world_size > 1:
+            self.ppo.grad_reduce = self.dist.average_grads
+            self.ppo.mean_reduce = lambda x: self.dist.all_sum(x) / self.dist.world_size
+        self.iteration, self.env_steps, self.wall = 0, 0, 0.0
+        self.env.reset()
+
+    # ------------------------------------------------------------------ one iteration
+    def _normalize_update(self, obs: torch.Tensor) -> None:
+        reduce = self.dist.all_sum if self.dist.world_size > 1 else None
+        self.normalizer.update(obs, reduce)
+
+    def iterate(self) -> dict[str, float]:
+        """One rollout of num_steps control steps and one PPO update; returns the log row."""
+        t0 = time.perf_counter()
+        env, ppo, norm = self.env, self.ppo, self.normalizer
+        obs = env.obs
+        for _ in range(self.cfg.ppo.num_steps):
+            self._normalize_update(obs)
+            actions = ppo.act(norm(obs))
+            obs, reward, done, extras = env.step(actions)
+            ppo.process_env_step(reward, done, extras["truncated"], norm(extras["final_obs"]))
+        ppo.compute_returns(norm(obs))
+        losses = ppo.update()
+        env.update_sampler()
+        stats = env.pop_stats()
+        if self.dist.world_size > 1:
+            keys = sorted(stats)
+            red = self.dist.all_sum(torch.tensor([stats[k] for k in keys], dtype=torch.float64, device=self.device))
+            stats = dict(zip(keys, red.tolist()))
+        self.iteration += 1
+        steps = int(stats["steps"])
+        self.env_steps += steps
+        dt = time.perf_counter() - t0
+        self.wall += dt
+        n = max(stats["steps"], 1.0)
+        return {
+            "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": round(self.wall, 3),
+            "fps": round(steps / dt, 1), "reward": stats["reward"] / n,
+            "ep_len": stats["ep_len"] / max(stats["episodes"], 1.0) / self.cfg.env.policy_hz,
+            "r_joint": stats["r_joint"] / n, "r_trans": stats["r_trans"] / n, "r_orient": stats["r_orient"] / n,
+            "failures": int(stats["failures"]), "timeouts": int(stats["timeouts"]),
+            "nonfinite": int(stats["nonfinite"]), **losses,
+        }
+
+    # ------------------------------------------------------------------ checkpoints
+    def policy_dict(self) -> dict[str, Any]:
+        """What inference needs: config, sizes, weights, normaliser, provenance."""
+        return {
+            "task": "walk", "config": ckpt.config_dict(self.cfg), "nobs": self.env.nobs, "nact": self.env.nact,
+            "policy": self.policy.state_dict(), "normalizer": self.normalizer.state_dict(),
+            "iteration": self.iteration, "env_steps": self.env_steps, "wall_seconds": self.wall,
+            "corpus": {"path": self.cfg.corpus, "minutes": self.cfg.corpus_minutes, "seed": self.cfg.corpus_seed,
+                       "fingerprint": fingerprint(self.library)},
+            "device": torch.cuda.get_device_name(0) if self.device.startswith("cuda") else "cpu",
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Full training state (policy_dict plus optimiser, generators and environment state)."""
+        out = self.policy_dict()
+        out.update({
+            "ppo": self.ppo.state_dict(), "env": self.env.state_dict(), "torch_rng": torch.get_rng_state(),
+            "world_size": self.dist.world_size,
+        })
+        return out
+
+    def load_state_dict(self, state: dict[str, Any], path: str) -> None:
+        """Continue from `state_dict()` output.
+
+        Raises:
+            CheckpointError: sizes or corpus that do not match this run.
+        """
+        if (state["nobs"], state["nact"]) != (self.env.nobs, self.env.nact):
+            raise ckpt.CheckpointError(f"{path}: made for observations/actions of size {state['nobs']}/{state['nact']}, "
+                                       f"this environment has {self.env.nobs}/{self.env.nact}")
+        if state["corpus"]["fingerprint"] != fingerprint(self.library):
+            raise ckpt.CheckpointError(f"{path}: trained on another motion corpus (fingerprint "
+                                       f"{state['corpus']['fingerprint']}, this run {fingerprint(self.library)})")
+        try:
+            self.policy.load_state_dict(state["policy"])
+        except RuntimeError as exc:
+            raise ckpt.CheckpointError(f"{path}: network does not match the config: {str(exc).splitlines()[0]}") from None
+        self.normalizer.load_state_dict(state["normalizer"])
+        self.iteration, self.env_steps, self.wall = state["iteration"], state["env_steps"], state["wall_seconds"]
+        if "ppo" in state:
+            self.ppo.load_state_dict(state["ppo"])
+            if state.get("world_size", 1) != self.dist.world_size:
+                # another rank count: same weights and optimiser, fresh per-rank noise streams
+                self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
+                self.env.generator.manual_seed(self.cfg.seed * 1009 + self.iteration * 131 + self.dist.rank)
+                env_state = dict(state["env"], nworld=-1)
+            else:
+                env_state = state["env"]
+            self.env.load_state_dict(env_state)
+            torch.set_rng_state(state["torch_rng"])
+
+
+def _log_writer(path: pathlib.Path) -> tuple[Any, csv.DictWriter]:
+    new = not path.exists()
+    f = open(path, "a", newline="")  # noqa: SIM115 - kept open for the run
+    w = csv.DictWriter(f, fieldnames=LOG_FIELDS, extrasaction="ignore")
+    if new:
+        w.writeheader()
+    return f, w
+
+
+def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist | None = None) -> dict[str, Any]:
+    """Run (or continue) training for this call's budget; returns a summary dict.
+
+    Args:
+        cfg: the run's config (for a resume: already merged with the checkpoint's).
+        resume_state: loaded checkpoint to continue from.
+        dist: process group of a data-parallel run (rank 0 writes files).
+    """
+    from tqdm import tqdm
+
+    dist = dist or Dist()
+    device = resolve_device(cfg.device)
+    if device == "cpu":
+        # Warp's CPU backend is single-threaded; a second torch thread only spins against it (and
+        # against other processes on small machines), measured 10-30x slower on 2 cores
+        torch.set_num_threads(1)
+    if device.startswith("cuda"):
+        import warp as wp
+
+        torch.cuda.set_device(torch.device(device))
+        # one stream for Warp kernels and torch ops: correct ordering without host syncs
+        torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(device)))
+    out = pathlib.Path(cfg.out)
+    lead = dist.rank == 0
+    if lead:
+        out.mkdir(parents=True, exist_ok=True)
+        ckpt.write_json_atomic(ckpt.config_dict(cfg), out / "config.json")
+    tr = Trainer(cfg, device, dist)
+    if resume_state is not None:
+        tr.load_state_dict(resume_state, cfg.resume or "checkpoint")
+    budget = cfg.budget_seconds()
+    if lead:
+        print(f"walk: {cfg.nworld} worlds on {device}, obs {tr.env.nobs}, act {tr.env.nact}, "
+              f"policy {parameter_count(tr.policy)} parameters ({cfg.net.kind}), corpus "
+              f"{tr.library.seconds() / 60:.1f} min train / {tr.library.seconds(True) / 60:.1f} min held out, "
+              f"starting at iteration {tr.iteration}", flush=True)
+    log_file, log = _log_writer(out / "log.csv") if lead else (None, None)
+    bar = tqdm(total=cfg.iterations if budget is None else int(budget), disable=not (cfg.progress and lead),
+               unit="it" if budget is None else "s", desc="walk", dynamic_ncols=True)
+    start = time.perf_counter()
+    last_ckpt = start
+    done_iters = 0
+    row: dict[str, Any] = {}
+    first_reward = None
+
+    def should_stop() -> bool:
+        elapsed = time.perf_counter() - start
+        if cfg.iterations is not None and done_iters >= cfg.iterations:
+            return True
+        if budget is not None:
+            # stop when the next iteration would overrun the budget (same decision on every rank)
+            per_iter = elapsed / max(done_iters, 1)
+            flag = torch.tensor([float(elapsed + per_iter > budget and done_iters > 0 or elapsed > budget)])
+            return bool(dist.all_sum(flag).item() > 0)
+        return False
+
+    def save() -> int:
+        size = ckpt.save_atomic(tr.state_dict(), out / "checkpoint.pt")
+        ckpt.save_atomic(tr.policy_dict(), out / "policy.pt")
+        return size
+
+    size = 0
+    try:
+        while not should_stop():
+            row = tr.iterate()
+            done_iters += 1
+            first_reward = row["reward"] if first_reward is None else first_reward
+            if lead:
+                log.writerow(row)
+                log_file.flush()
+                bar.set_postfix(it=row["iteration"], reward=f"{row['reward']:.3f}", ep=f"{row['ep_len']:.2f}s",
+                                fps=f"{row['fps']:.0f}")
+                bar.n = done_iters if budget is None else min(int(time.perf_counter() - start), int(budget))
+                bar.refresh()
+                if time.perf_counter() - last_ckpt > 60.0 * cfg.checkpoint_minutes:
+                    size = save()
+                    last_ckpt = time.perf_counter()
+    finally:
+        bar.close()
+        if lead:
+            log_file.close()
+    if lead:
+        size = save()
+    summary = {
+        "task": "walk", "iterations": tr.iteration, "env_steps": tr.env_steps, "wall_seconds": round(tr.wall, 1),
+        "this_call_seconds": round(time.perf_counter() - start, 1), "device": device, "nworld": cfg.nworld,
+        "first_reward": first_reward, "last_reward": row.get("reward"), "last_ep_len_s": row.get("ep_len"),
+        "last_r_joint": row.get("r_joint"), "checkpoint": str(out / "checkpoint.pt"), "checkpoint_bytes": size,
+    }
+    if lead and cfg.usd:
+        summary["usd"] = write_rollout_usd(tr, out / "rollout.usd", cfg.usd_seconds)
+    return summary
+
+
+@torch.no_grad()
+def write_rollout_usd(tr: Trainer, path: pathlib.Path, seconds: float) -> dict[str, Any]:
+    """Record a deterministic rollout (policy mean) of world 0; write it as USD (and the Recording as npz)."""
+    from training.envs.record import record_rollout
+
+    rec, info = record_rollout(tr.env, tr.policy, tr.normalizer, seconds)
+    rec.save(os.fspath(path.with_suffix(".npz")))
+    try:
+        from usd.animation import write_animation
+    except ImportError as exc:  # usd-core missing: keep the npz, say why
+        return {**info, "usd": None, "reason": str(exc)}
+    write_animation(rec, os.fspath(path))
+    return {**info, "usd": os.fspath(path)}
