@@ -10,8 +10,8 @@ wp.set_module_options({"enable_backward": False})
 
 PLANE, SPHERE, CAPSULE, CYLINDER, BOX = 0, 2, 3, 5, 6
 MJ_NAME = {PLANE: "plane", SPHERE: "sphere", CAPSULE: "capsule", CYLINDER: "cylinder", BOX: "box"}
-DEPTH_TOL = 2e-5  # [m] fp32 kernel vs float64 analytic / MuJoCo on metre-sized geoms
-NORMAL_TOL = 1e-4  # 1 - cos(angle) between normals
+DEPTH_TOL = 2e-6  # [m] fp32 kernel vs float64 analytic / MuJoCo on metre-sized geoms (measured max 4e-7)
+NORMAL_TOL = 1e-5  # 1 - cos(angle) between normals: 0.26 deg (measured max 0.12 deg)
 
 
 @wp.kernel
@@ -325,14 +325,11 @@ def hull_area(points, normal):
 
 def sat_separation(p1, r1, s1, p2, r2, s2):
     """Largest separation of two boxes over the 15 SAT axes (numpy, float64); < 0 means overlap."""
-    axes = [r1[:, i] for i in range(3)] + [r2[:, i] for i in range(3)]
-    for i in range(3):
-        for j in range(3):
-            a = np.cross(r1[:, i], r2[:, j])
-            if np.linalg.norm(a) > 1e-6:
-                axes.append(a / np.linalg.norm(a))
+    cross = np.cross(r1.T[:, None, :], r2.T[None, :, :]).reshape(9, 3)
+    cross = cross[np.linalg.norm(cross, axis=1) > 1e-6]
+    axes = np.concatenate([r1.T, r2.T, cross / np.linalg.norm(cross, axis=1)[:, None]])  # (k, 3)
     d = np.asarray(p2) - p1
-    return max(abs(d @ ax) - np.abs(r1.T @ ax) @ s1 - np.abs(r2.T @ ax) @ s2 for ax in axes)
+    return np.max(np.abs(axes @ d) - np.abs(axes @ r1) @ s1 - np.abs(axes @ r2) @ s2)
 
 
 def place_box(p1, q1, s1, q2, s2, direction, sep):
@@ -576,8 +573,8 @@ def brute_penetration(c, rng):
     def f(x):
         return cylinder_box_overlap((x / np.linalg.norm(x))[None], c)[0]
 
-    best = min((minimize(f, dirs[i], method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 1e-12})
-                for i in np.argsort(vals)[:3]), key=lambda r: r.fun)  # fmt: skip
+    best = min((minimize(f, dirs[i], method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-11})
+                for i in np.argsort(vals)[:2]), key=lambda r: r.fun)  # fmt: skip
     return best.fun, best.x / np.linalg.norm(best.x)
 
 
