@@ -151,7 +151,7 @@ def root_seam_jump(root_pos: torch.Tensor, n_seg: int = WAYPOINT_STRIDE) -> dict
             "speed_change_inside_p99": float(torch.quantile(in_acc.flatten(), 0.99))}
 
 
-def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: int = 5) -> float:
+def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: int = 5, bf16: bool = False) -> float:
     """Median seconds to generate 10 s of motion (20 waypoints, one trajectory) on the generator's device."""
     t = np.arange(1, 21) * 0.5
     wps = np.column_stack([0.9 * t, 0.2 * np.sin(t), 0.1 * np.sin(t)])  # a gentle S-walk at 0.9 m/s
@@ -161,7 +161,7 @@ def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: 
         if gen.device.type == "cuda":
             torch.cuda.synchronize()
         t0 = time.perf_counter()
-        out = gen.generate(np.zeros(3), wps, steps=steps, guidance=guidance, generator=g)
+        out = gen.generate(np.zeros(3), wps, steps=steps, guidance=guidance, generator=g, bf16=bf16)
         if gen.device.type == "cuda":
             torch.cuda.synchronize()
         _ = out.root_pos.sum().item()
@@ -171,7 +171,7 @@ def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: 
 
 
 def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps: int, guidance: float,
-                 batch: int, seed: int, bidirectional: bool) -> tuple[Generated, int]:
+                 batch: int, seed: int, bidirectional: bool, bf16: bool = False) -> tuple[Generated, int]:
     """Generate every trajectory in batches; returns the concatenation and the number clamped."""
     from tqdm import tqdm
 
@@ -181,7 +181,7 @@ def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always", WaypointWarning)
             outs.append(gen.generate(start[i : i + batch], wps[i : i + batch], steps=steps, guidance=guidance,
-                                     bidirectional=bidirectional, generator=g))
+                                     bidirectional=bidirectional, generator=g, bf16=bf16))
         clamped += sum(str(x.message).count("waypoint ") for x in w if issubclass(x.category, WaypointWarning))
     cat = {f: torch.cat([getattr(o, f).cpu() for o in outs]) for f in ("root_pos", "root_quat", "joint_quat",
                                                                          "segments", "waypoints")}
@@ -274,6 +274,11 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
                                                           root_quat=o.root_quat[i].double().numpy(),
                                                           joint_quat=o.joint_quat[i].double().numpy())
                                                for i in range(m)])}
+        o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, bf16=True)
+        pb, rb = decode(o, lay, True)
+        pg, rg = decode(o, lay, False)
+        extra[f"bf16_first{m}"] = {"bidirectional_mean_m": float(waypoint_errors(o, rb, pb)[0].mean()),
+                                   "egocentric_mean_m": float(waypoint_errors(o, rg, pg)[0].mean())}
         for s in (5, 20):
             o, _ = generate_all(gen, start[:m], wps[:m], s, guidance, batch, seed, True)
             pb, rb = decode(o, lay, True)
@@ -308,6 +313,15 @@ def plot_errors(per: dict, path: str) -> None:
     fig.savefig(tmp, dpi=120)
     plt.close(fig)
     os.replace(tmp, path)
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
+        return f"{names[0]} x{len(names)}" if names else "unknown"
+    except OSError:
+        return "unknown"
 
 
 def _reference_clips(gen_ckpt: dict, minutes: float) -> list:
@@ -345,7 +359,9 @@ def main(argv: list[str] | None = None) -> int:
     timing = {}
     threads = torch.get_num_threads()
     torch.set_num_threads(min(a.cpu_threads, threads))
-    timing["cpu"] = time_generation(MotionGenerator.load(a.checkpoint, "cpu"), a.steps, a.guidance)
+    cpu_gen = MotionGenerator.load(a.checkpoint, "cpu")
+    timing["cpu"] = time_generation(cpu_gen, a.steps, a.guidance)
+    extra["cpu_seconds_bf16"] = time_generation(cpu_gen, a.steps, a.guidance, bf16=True)
     torch.set_num_threads(threads)
     timing["cuda"] = time_generation(gen, a.steps, a.guidance) if gen.device.type == "cuda" else None
     report["seconds_per_10s_motion"] = timing
@@ -356,7 +372,8 @@ def main(argv: list[str] | None = None) -> int:
         dev += f" ({torch.cuda.get_device_name(gen.device)})"
     report.update(command="python -m training.eval --task diffusion " + " ".join(argv), commit=git_commit(),
                   device=dev)
-    extra.update(cpu_timing_threads=min(a.cpu_threads, threads), checkpoint_meta=ckpt.get("meta", {}))
+    extra.update(cpu_timing_threads=min(a.cpu_threads, threads), cpu_model=_cpu_model(),
+                 checkpoint_meta=ckpt.get("meta", {}))
     os.makedirs(a.out_dir, exist_ok=True)
     for name, obj in (("diffusion.json", report), ("diffusion_extra.json", extra)):
         tmp = os.path.join(a.out_dir, name + ".tmp")

@@ -290,6 +290,7 @@ class MotionGenerator:
         on_bad: Literal["clamp", "raise"] = "clamp",
         generator: torch.Generator | None = None,
         noise: torch.Tensor | None = None,
+        bf16: bool = False,
     ) -> Generated:
         """Generate walking through K waypoints, for one or a batch of trajectories.
 
@@ -302,6 +303,8 @@ class MotionGenerator:
             on_bad: clamp (with a `WaypointWarning`) or raise `WaypointError` on inadmissible waypoints.
             generator: noise source (CPU generator; the noise is moved to the device).
             noise: (B, K, N, D) initial noise instead of drawing it.
+            bf16: run the network under bfloat16 autocast (about 2x faster on CPUs with AMX/AVX-512 bf16);
+                the sampler state and decoding stay float32.
 
         Returns:
             `Generated` with K*N frames per trajectory.
@@ -321,7 +324,8 @@ class MotionGenerator:
 
         def predict_x0(z: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
             win = segments_to_windows(z).reshape(b * (k - 1), 2 * n, nn_)  # (B(K-1), 2N, D)
-            x0 = guided(self.model, win, t, cond_flat, guidance)
+            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
+                x0 = guided(self.model, win, t, cond_flat, guidance).float()
             return windows_to_segments(x0.reshape(b, k - 1, 2 * n, nn_))  # overlaps averaged
 
         shape = (b, k, n, nn_)

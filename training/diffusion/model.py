@@ -28,7 +28,7 @@ class DiffusionConfig:
     """Predict the goal-centric root as well (False: the egocentric-only ablation model)."""
     n_seg: int = N_SEG
     """N: frames per segment; windows are 2N frames."""
-    d_model: int = 224
+    d_model: int = 192
     """Transformer width."""
     n_layer: int = 4
     """Transformer blocks."""

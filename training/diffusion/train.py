@@ -6,7 +6,7 @@ files atomically (temporary file, then `os.replace`) every `--checkpoint-every-s
 
 - `OUT/diffusion.pt`: the shippable checkpoint (EMA weights, config, normaliser, waypoint limits and
   metadata: exact command, corpus seed, commit), well under 16 MiB for the default size;
-- `OUT/train_state.pt`: raw weights + optimiser for `--resume` (about 3x larger, not shipped).
+- `STATE_DIR/train_state.pt` (default OUT): raw weights + optimiser for `--resume` (about 3x larger, not shipped).
 
 The corpus comes from `warp_boxloco.motion.corpus`: `load_corpus(--corpus-dir)` when given, else
 `synthesize_corpus(--corpus-minutes, --corpus-seed)` (numpy, seconds), so a fresh machine needs nothing
@@ -60,6 +60,8 @@ class TrainConfig:
     """Weight of the frame-velocity loss term (0 = the plain x0 objective)."""
     out: str = "runs/diffusion"
     """Output folder for checkpoints and the CSV log."""
+    state_dir: str = ""
+    """Folder of train_state.pt (the resume state, ~3x the checkpoint); empty: OUT."""
     resume: bool = False
     """Continue from OUT/train_state.pt."""
     corpus_dir: str = ""
@@ -77,13 +79,13 @@ class TrainConfig:
     log_every: int = 50
     """Steps between CSV log rows."""
     # model (see DiffusionConfig)
-    d_model: int = 224
+    d_model: int = DiffusionConfig.d_model
     """Transformer width."""
-    n_layer: int = 4
+    n_layer: int = DiffusionConfig.n_layer
     """Transformer blocks."""
-    n_head: int = 4
+    n_head: int = DiffusionConfig.n_head
     """Attention heads."""
-    cond_drop: float = 0.1
+    cond_drop: float = DiffusionConfig.cond_drop
     """Waypoint drop probability for classifier-free guidance."""
     bidirectional: bool = True
     """Train the goal-centric root too (--no-bidirectional: egocentric-only model)."""
@@ -149,7 +151,9 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
     dev = torch.device(cfg.device)
     torch.manual_seed(cfg.seed)
     os.makedirs(cfg.out, exist_ok=True)
-    state_path, ckpt_path = os.path.join(cfg.out, "train_state.pt"), os.path.join(cfg.out, "diffusion.pt")
+    os.makedirs(cfg.state_dir or cfg.out, exist_ok=True)
+    state_path = os.path.join(cfg.state_dir or cfg.out, "train_state.pt")
+    ckpt_path = os.path.join(cfg.out, "diffusion.pt")
     mcfg = model_config(cfg, clips[0].joint_quat.shape[1])
     data = WindowSampler(clips, mcfg.layout, dev)
     model = MotionDenoiser(mcfg).to(dev)
