@@ -642,3 +642,48 @@ def test_cylinder_box_resting_cases():
     local = (p - [0.05, 0.02, 0]) @ quat_mat(quat_axis_angle([0, 0, 1], 0.5))
     np.testing.assert_allclose(np.sort(np.abs(local[:, 0])), [0, 0.05, 0.05, 0.05, 0.05], atol=1e-5)
     np.testing.assert_allclose(p[:, 2], [hh - 0.001] * 5, atol=DEPTH_TOL)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# robustness
+# ----------------------------------------------------------------------------------------------------------
+
+ALL_PAIRS = [(PLANE, SPHERE), (PLANE, CAPSULE), (PLANE, CYLINDER), (PLANE, BOX), (SPHERE, SPHERE), (SPHERE, CAPSULE),
+             (SPHERE, CYLINDER), (SPHERE, BOX), (CAPSULE, CAPSULE), (CAPSULE, CYLINDER), (CAPSULE, BOX),
+             (CYLINDER, BOX), (BOX, BOX)]  # fmt: skip
+
+
+def test_degenerate_configurations_stay_finite():
+    """Coincident centres, identical aligned geoms and exactly axis-aligned poses give finite unit normals."""
+    size = {PLANE: [1, 1, 1], SPHERE: [0.1, 0, 0], CAPSULE: [0.1, 0.2, 0], CYLINDER: [0.1, 0.2, 0], BOX: [0.1, 0.2, 0.3]}
+    cases = []
+    for t1, t2 in ALL_PAIRS:
+        for offset in ([0, 0, 0], [0, 0, 0.2], [0, 0, 0.4], [0.2, 0, 0]):  # inside, half, touching, sideways
+            for q2 in (ID, quat_axis_angle([1, 0, 0], np.pi / 2)):
+                cases.append(case(t1, [0, 0, 0], ID, size[t1], t2, offset, q2, size[t1 if t1 == t2 else t2], 0.01))
+    res, nc, ovf = collide(cases)
+    assert not ovf.any() and nc.max() <= 8
+    assert (nc[0::8] > 0).all() and (nc[1::8] > 0).all()  # coincident centres always overlap
+    for c, (p, n, d) in zip(cases, res):
+        assert np.isfinite(p).all() and np.isfinite(d).all(), c
+        np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5, err_msg=str(c))
+
+
+def test_resting_box_keeps_reference_face_under_small_tilts():
+    """A 0.4 m box tilted up to 2 mrad on a platform keeps the platform normal and 4 corners (5 mm margin)."""
+    rng = np.random.default_rng(2)
+    plat = ([0.0, 0.0, 0.25], ID, [0.5, 0.5, 0.25])
+    cases, tilts = [], []
+    for _ in range(32):
+        axis = np.array([*rng.normal(size=2), 0.0])
+        tilt = rng.uniform(0, 2e-3)
+        q = quat_mul(quat_axis_angle(axis, tilt), quat_axis_angle([0, 0, 1], rng.uniform(0, np.pi)))
+        low = np.abs(quat_mat(q)[2]) @ [0.2, 0.2, 0.2]  # centre height above the lowest corner
+        cases.append(case(BOX, *plat, BOX, [*rng.uniform(-0.2, 0.2, 2), 0.5 + low - 0.001], q, [0.2] * 3, 0.005))
+        tilts.append(tilt)
+    res, _, _ = collide(cases)
+    for (p, n, d), tilt in zip(res, tilts):
+        assert len(d) == 4
+        assert_normals(n, [0, 0, 1])
+        np.testing.assert_allclose(d.max(), 0.001, atol=DEPTH_TOL)
+        assert d.min() >= 0.001 - 0.4 * np.sqrt(2) * tilt - DEPTH_TOL  # the highest corner, a diagonal away
