@@ -173,6 +173,7 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
         ema = copy.deepcopy(model)
         norm, limits = data.normalizer(), dataclasses.asdict(data.limits())
     ema.eval().requires_grad_(False)
+    ema_params, model_params = list(ema.parameters()), list(model.parameters())
     sched = CosineSchedule(mcfg.timesteps).to(dev)
     gen = torch.Generator().manual_seed(cfg.seed + step)
     meta = {"command": command, "corpus_seed": cfg.corpus_seed, "corpus_minutes": cfg.corpus_minutes,
@@ -213,8 +214,7 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
             opt.step()
             with torch.no_grad():
-                for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
-                    pe.lerp_(pm, 1.0 - cfg.ema)
+                torch._foreach_lerp_(ema_params, model_params, 1.0 - cfg.ema)  # ema += (1 - decay) (model - ema)
             step += 1
             run_loss, seen = run_loss + float(loss.detach()), seen + 1
             if step % cfg.log_every == 0:

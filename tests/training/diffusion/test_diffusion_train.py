@@ -84,3 +84,15 @@ def test_cli_train_then_evaluate_without_warp(tmp_path):
     assert (rep_dir / "diffusion_fig11.png").stat().st_size > 10_000
     assert (rep_dir / "diffusion_extra.json").exists()
     assert evaluate.main(["--checkpoint", str(tmp_path / "missing.pt")]) == 2
+
+
+def test_egocentric_only_model_evaluates_against_bidirectional(corpus, tmp_path):
+    """An egocentric-only model (--no-bidirectional) has no goal-centric features and is evaluated as the ablation."""
+    common = dict(max_steps=3, minutes=1.0, batch_size=8, d_model=32, n_layer=1, n_head=2, log_every=100)
+    train(TrainConfig(out=str(tmp_path / "bi"), **common), corpus, "bi")
+    train(TrainConfig(out=str(tmp_path / "ego"), bidirectional=False, **common), corpus, "ego")
+    bi, ego = (MotionGenerator.load(str(tmp_path / n / "diffusion.pt")) for n in ("bi", "ego"))
+    assert ego.layout.dim == bi.layout.dim - 9
+    rep, extra, per = evaluate.evaluate(bi, corpus, n=2, steps=2, ego_gen=ego, extras=False)
+    assert set(per) == {"bidirectional", "egocentric"} and len(per["egocentric"]["pos_m"]) == 2
+    assert extra["waypoints_per_trajectory"] == 20
