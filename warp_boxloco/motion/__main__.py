@@ -1,4 +1,4 @@
-"""`python -m warp_boxloco.motion {corpus,stats,convert}`: build the gait corpus, summarise or convert clips.
+"""`python -m warp_boxloco.motion {corpus,stats,convert,fit-style}`: gait corpus, clip summaries, conversion.
 
 Each command prints a JSON object as its last line.
 """
@@ -38,6 +38,21 @@ def _convert(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fit_style(args: argparse.Namespace) -> int:
+    from .deepmimic import pybullet_motion_dir
+    from .style import fit_style, write_style
+    from .synth import STYLE_JSON
+
+    folder = args.motions or pybullet_motion_dir()
+    if folder is None:
+        print("error: pybullet is not installed and no --motions folder was given", file=sys.stderr)
+        return 2
+    doc = fit_style(folder)
+    out = write_style(doc, args.out or STYLE_JSON)
+    print(json.dumps({"output": str(out), **doc["fitted"]}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
     p = argparse.ArgumentParser(prog="python -m warp_boxloco.motion", description=__doc__)
@@ -58,9 +73,12 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("--fps", type=float, default=None)
     v.add_argument("--retarget", action="store_true", help="retarget a foreign skeleton to the humanoid")
     v.add_argument("--map", default=None, help="retarget map file ('target ... <- source' lines)")
+    f = sub.add_parser("fit-style", help="fit the synthesizer's style to the DeepMimic walk/turn clips")
+    f.add_argument("--motions", default=None, help="DeepMimic motions folder (default: pybullet_data's)")
+    f.add_argument("--out", default=None, help="output JSON (default: the shipped assets/motion/gait_style.json)")
     args = p.parse_args(argv)
     try:
-        return {"corpus": _corpus, "stats": _stats, "convert": _convert}[args.cmd](args)
+        return {"corpus": _corpus, "stats": _stats, "convert": _convert, "fit-style": _fit_style}[args.cmd](args)
     except (ValueError, FileNotFoundError) as exc:  # our readers raise ValueError subclasses with file and line
         print(f"error: {exc}", file=sys.stderr)
         return 2

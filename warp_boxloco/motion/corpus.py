@@ -26,7 +26,7 @@ import numpy as np
 from .clip import MotionClip
 from .metrics import foot_metrics, joint_limit_violations, root_rates
 from .skeleton import humanoid_skeleton
-from .synth import MODES, GaitConfig, synthesize_clip
+from .synth import MODES, SYNTH_VERSION, GaitConfig, synthesize_clip
 
 FORMAT = "warp_boxloco.motion.corpus/1"
 
@@ -143,7 +143,7 @@ def build_corpus(out: str | pathlib.Path, minutes: float = 30.0, seed: int = 0, 
     lengths = [min(clip_seconds, minutes * 60.0 - i * clip_seconds) for i in range(n)]
     meta_path = out / "chunks.json"  # per-chunk summaries so far (resume state)
     done: dict[str, dict] = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    key = json.dumps([seed, clip_seconds, dataclasses.asdict(cfg)], sort_keys=True, default=str)
+    key = json.dumps([SYNTH_VERSION, seed, clip_seconds, dataclasses.asdict(cfg)], sort_keys=True, default=str)
     if done.get("_key") != key:
         done = {"_key": key}
     todo = [i for i in range(n) if f"clip_{i:04d}" not in done or not (out / f"clip_{i:04d}.npz").exists()]

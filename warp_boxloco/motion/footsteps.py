@@ -72,9 +72,9 @@ def rolled_ankle(flat: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, pivot: np
     return flat + rot_zy(yaw, zero, pivot) - rot_zy(yaw, pitch, pivot)
 
 
-def _timing(cadence0: float, per_speed: float, swing_fraction: float, speed: float) -> tuple[float, float]:
-    ts = 1.0 / (cadence0 + per_speed * speed)
-    return ts, swing_fraction * ts
+def _timing(cfg, speed: float, lateral: float = 0.0, turn: float = 0.0) -> tuple[float, float]:  # noqa: ANN001
+    ts = 1.0 / cfg.cadence(speed, lateral, turn)
+    return ts, cfg.swing_fraction * ts
 
 
 def plan_footsteps(cfg, path: np.ndarray, heading: np.ndarray, cmd: dict[str, np.ndarray],  # noqa: ANN001
@@ -120,7 +120,8 @@ def plan_footsteps(cfg, path: np.ndarray, heading: np.ndarray, cmd: dict[str, np
     dt = 1.0 / fps
     while t < dur:
         i = int(round(t * fps))
-        ts, tsw = _timing(cfg.cadence0, cfg.cadence_per_speed, cfg.swing_fraction, float(speed[min(i, n - 1)]))
+        k = min(i, n - 1)
+        ts, tsw = _timing(cfg, float(speed[k]), float(cmd["vel_local"][k, 1]), float(cmd["omega"][k]))
         j = min(n, int(round((t + ts) * fps)) + 1)
         moving = bool(np.any(active[i:j]))
         look = t + ts
@@ -207,8 +208,8 @@ def foot_trajectories(cfg, steps: list[Step], initial: np.ndarray, n: int, geom:
     stance = np.zeros((2, n), dtype=bool)
     h0 = geom.ankle_height
     corners = geom.corners()
-    heel_max = math.radians(12.0)
-    toe_max = math.radians(28.0)
+    heel_max = math.radians(15.0)
+    toe_max = math.radians(40.0)
     for side in (0, 1):
         mine = [s for s in steps if s.side == side]
         # stance intervals: (t_start, t_end, flat pose, heel angle at start, toe angle at end)
@@ -225,7 +226,7 @@ def foot_trajectories(cfg, steps: list[Step], initial: np.ndarray, n: int, geom:
             tt = frames[sel]
             heel_a = heel_max * min(lengths[k - 1] / 0.6, 1.0) if k > 0 else 0.0
             toe_a = toe_max * min(lengths[k] / 0.6, 1.0) if k < len(mine) else 0.0
-            ts = 1.0 / (cfg.cadence0 + cfg.cadence_per_speed * 1.0)
+            ts = 1.0 / cfg.cadence(1.0)
             th_heel = -heel_a * (1.0 - _minjerk(np.clip((tt - ta) / (0.3 * ts), 0.0, 1.0)))
             th_toe = toe_a * _minjerk(np.clip(1.0 - (tb - tt) / (0.4 * ts), 0.0, 1.0))
             use_toe = th_toe > 0.0
@@ -252,7 +253,9 @@ def foot_trajectories(cfg, steps: list[Step], initial: np.ndarray, n: int, geom:
                               geom.heel[None])[0]
             pos = a0 + (a1 - a0) * m[:, None]
             lift = cfg.swing_height * min(0.4 + lengths[k] / 0.5, 1.0)
-            pos[:, 2] += lift * np.sin(np.pi * u) ** 2 * 1.0
+            # clearance bump peaking at a third of the swing: the foot clears early and comes down slowly,
+            # as in human swing (lower hip flexion at the end of swing than a symmetric bump)
+            pos[:, 2] += lift * 6.75 * u * (1.0 - u) ** 2
             yw = s.start[2] + _wrap(s.end[2] - s.start[2]) * m
             th = toe_a + (-heel_a - toe_a) * m
             # never let a sole corner dip below the ground while swinging

@@ -142,7 +142,7 @@ def _clip_features(clip: MotionClip) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def match_trajectory(db: MatchingDatabase, path_xy: np.ndarray, heading: np.ndarray, cfg: MatchConfig | None = None,
-                     name: str = "motion_matching") -> MotionClip:
+                     name: str = "motion_matching", start_index: int | None = None) -> MotionClip:
     """Follow a desired root path by motion matching.
 
     Args:
@@ -150,6 +150,9 @@ def match_trajectory(db: MatchingDatabase, path_xy: np.ndarray, heading: np.ndar
         path_xy: (T, 2) desired root ground positions [m].
         heading: (T,) desired facing yaw [rad].
         cfg: matcher settings.
+        name: clip name.
+        start_index: database frame of the character's current pose (None: chosen by the first search
+            with the database's mean foot features).
 
     Returns:
         A humanoid clip of T frames; labels "db_index" (T,) and "jump" (T,) bool.
@@ -165,7 +168,7 @@ def match_trajectory(db: MatchingDatabase, path_xy: np.ndarray, heading: np.ndar
     out_j = np.zeros((t_total, nj, 4))
     index = np.zeros(t_total, dtype=np.int64)
     jump = np.zeros(t_total, dtype=bool)
-    cur: int | None = None
+    cur: int | None = start_index
     prev: int | None = None  # index of the stream being faded out
     fade = 0
     for t in range(t_total):

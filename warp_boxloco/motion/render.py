@@ -83,9 +83,14 @@ def render_strip(clip: MotionClip, path: str | pathlib.Path, frames: int = 8, ti
         if clip.contacts is not None and name in clip.contact_names:
             c = clip.contacts[:, clip.contact_names.index(name)]
             ax.plot(xpos[c, b, 0], xpos[c, b, 1], ".", color=col, ms=3, label=f"{name} stance")
-    for i in idx:
-        fwd = Q.rotate(clip.root_quat[i], np.array([0.15, 0, 0]))
-        ax.arrow(clip.root_pos[i, 0], clip.root_pos[i, 1], fwd[0], fwd[1], width=0.01, color="0.4")
+    fwd = Q.rotate(clip.root_quat[idx], np.array([0.15, 0.0, 0.0]))  # (frames, 3) facing, 15 cm long
+    ax.quiver(clip.root_pos[idx, 0], clip.root_pos[idx, 1], fwd[:, 0], fwd[:, 1], angles="xy", scale_units="xy",
+              scale=1.0, width=0.006, color="0.4")
+    span = np.ptp(np.concatenate([clip.root_pos[:, :2], clip.root_pos[idx, :2] + fwd[:, :2]]), axis=0).max()
+    c = clip.root_pos[:, :2].mean(axis=0)
+    half = 0.5 * max(span, 0.5) + 0.2
+    ax.set_xlim(c[0] - half, c[0] + half)
+    ax.set_ylim(c[1] - half, c[1] + half)
     ax.set_aspect("equal")
     ax.set_title("top view (arrows: facing)", fontsize=9)
     ax.legend(fontsize=7, loc="best")

@@ -29,7 +29,10 @@ installed and `assets/motion/gait_style.json` holds the shipped fit.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import math
+import pathlib
 
 import numpy as np
 
@@ -38,23 +41,41 @@ from .clip import MotionClip
 from .skeleton import Skeleton, humanoid_skeleton
 
 MODES = ("idle", "forward", "side", "back", "turn")
+SYNTH_VERSION = 4  # bump when the synthesizer's output changes: corpus builds do not resume across versions
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])
 _Y = np.array([0.0, 1.0, 0.0])
 
 
+STYLE_JSON = pathlib.Path(__file__).resolve().parents[1] / "assets" / "motion" / "gait_style.json"
+
+
+@functools.lru_cache(maxsize=1)
+def _style_file() -> dict[str, float]:
+    try:
+        return json.loads(STYLE_JSON.read_text())["fitted"]
+    except (OSError, KeyError, json.JSONDecodeError):
+        return {}
+
+
+def _fitted(key: str, default: float) -> float:
+    return float(_style_file().get(key, default))
+
+
 @dataclasses.dataclass(frozen=True)
 class GaitStyle:
-    """Style amplitudes of the upper body and pelvis (fit to DeepMimic where available)."""
+    """Style amplitudes of the upper body and pelvis; defaults from `assets/motion/gait_style.json` (`style.py`)."""
 
-    arm_swing_per_m: float = 0.55
+    arm_swing_per_m: float = 0.5
     """Shoulder flexion [rad] per metre of forward offset between the feet."""
     arm_down: float = 1.36
     """Shoulder adduction from the T-pose [rad] (about 78 degrees)."""
     elbow_base: float = 0.25
-    """Elbow flexion at rest [rad]."""
-    elbow_per_speed: float = 0.25
-    """Extra elbow flexion per m/s [rad s/m]."""
+    """Elbow flexion standing [rad]."""
+    elbow_walk: float = 0.6
+    """Elbow flexion when walking at `style_speed` or faster [rad]."""
+    style_speed: float = 0.85
+    """Walking speed of the fitted clips [m/s]."""
     trunk_lean_base: float = 0.03
     """Forward trunk lean when walking [rad]."""
     trunk_lean_per_speed: float = 0.06
@@ -65,6 +86,12 @@ class GaitStyle:
     """Pelvis roll toward the stance side in single support [rad]."""
     sway_gain: float = 0.45
     """Fraction of the support foot's lateral offset the pelvis sways towards (at zero speed)."""
+
+
+def load_style() -> GaitStyle:
+    """The shipped fitted style (hand-set defaults where the file lacks a field)."""
+    fields = {f.name for f in dataclasses.fields(GaitStyle)}
+    return GaitStyle(**{k: float(v) for k, v in _style_file().items() if k in fields})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,15 +126,32 @@ class GaitConfig:
     """Largest distance between the two feet at landing [m]."""
     swing_height: float = 0.07
     """Swing-foot clearance at mid swing [m]."""
-    cadence0: float = 1.65
-    """Steps per second at zero speed (steps in place, turning)."""
-    cadence_per_speed: float = 0.5
-    """Extra steps per second per m/s."""
+    walk_ratio: float = dataclasses.field(default_factory=lambda: _fitted("walk_ratio", 0.0064))
+    """Step length / cadence [m per step/min] (fit to DeepMimic; humans: about 0.0065)."""
+    min_cadence: float = 1.4
+    """Slowest stepping [steps/s] (slow walks, steps in place)."""
+    max_side_step: float = 0.3
+    """Largest sideways travel per step [m]; side steps raise the cadence beyond it."""
+    max_turn_step: float = math.radians(45.0)
+    """Largest turn per step [rad]; fast turns raise the cadence beyond it."""
+    max_step_length: float = 0.66
+    """Longest step [m]: the legs' reach (0.81 m) limits it; faster walking raises the cadence instead."""
     swing_fraction: float = 0.8
     """Swing time / step period (the rest is double support)."""
     pelvis_height_drop: float = 0.02
     """Nominal pelvis lowering per m/s [m s/m], before the legs' reach limit."""
-    style: GaitStyle = GaitStyle()
+    style: GaitStyle = dataclasses.field(default_factory=lambda: load_style())
+
+    def cadence(self, speed: float, lateral: float = 0.0, turn: float = 0.0) -> float:
+        """Steps per second at `speed` [m/s] (lateral part `lateral`, turn rate `turn` [rad/s]).
+
+        Step length sqrt(60 * walk_ratio * speed) capped at `max_step_length`; side steps and turns step
+        at least as often as `max_side_step` and `max_turn_step` require.
+        """
+        v = max(speed, 0.0)
+        step = min(math.sqrt(60.0 * self.walk_ratio * v), self.max_step_length)
+        return max(self.min_cadence, v / step if step > 1e-9 else 0.0, abs(lateral) / self.max_side_step,
+                   abs(turn) / self.max_turn_step)
 
 
 # ---------------------------------------------------------------------------------------------- commands
@@ -187,6 +231,24 @@ def sample_commands(cfg: GaitConfig, seconds: float, rng: np.random.Generator) -
     vel = _smooth(_rate_limit(vel, cfg.accel * dt), cfg.smooth_seconds * cfg.fps)
     omega = _smooth(_rate_limit(omega[:, None], cfg.turn_accel * dt)[:, 0], cfg.smooth_seconds * cfg.fps)
     return {"vel_local": vel, "omega": omega}
+
+
+def scripted_commands(cfg: GaitConfig, seconds: float, vx: float = 0.0, vy: float = 0.0, omega: float = 0.0,
+                      idle: float = 0.7) -> dict[str, np.ndarray]:
+    """Commands that stand `idle` s, move with local velocity (vx, vy) and turn rate omega, then stop.
+
+    The same acceleration limit and smoothing as `sample_commands` apply (starts and stops are smooth).
+    """
+    n = int(round(seconds * cfg.fps))
+    a, b = int(idle * cfg.fps), n - int(max(idle, 1.5) * cfg.fps)
+    vel = np.zeros((n, 2))
+    om = np.zeros(n)
+    vel[a:b] = [vx, vy]
+    om[a:b] = omega
+    dt = 1.0 / cfg.fps
+    vel = _smooth(_rate_limit(vel, cfg.accel * dt), cfg.smooth_seconds * cfg.fps)
+    om = _smooth(_rate_limit(om[:, None], cfg.turn_accel * dt)[:, 0], cfg.smooth_seconds * cfg.fps)
+    return {"vel_local": vel, "omega": om}
 
 
 def integrate_path(cfg: GaitConfig, cmd: dict[str, np.ndarray], yaw0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -280,8 +342,11 @@ def clamp_to_limits(skel: Skeleton, jq: np.ndarray) -> np.ndarray:
 
 
 def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: GaitConfig | None = None,
-                    skeleton: Skeleton | None = None, name: str = "") -> MotionClip:
+                    skeleton: Skeleton | None = None, name: str = "", commands: dict[str, np.ndarray] | None = None
+                    ) -> MotionClip:
     """Synthesize one clip of about `seconds` seconds, deterministic from `seed`.
+
+    `commands` (e.g. from `scripted_commands`) replaces the random command sampler.
 
     Returns:
         A `MotionClip` of the humanoid with contacts ["lankle", "rankle"] and labels "mode" (index into
@@ -293,9 +358,10 @@ def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: Gai
     st = cfg.style
     skel = skeleton or humanoid_skeleton()
     rng = np.random.default_rng(seed)
-    cmd = sample_commands(cfg, seconds, rng)
-    path, heading = integrate_path(cfg, cmd, yaw0=float(rng.uniform(-np.pi, np.pi)))
-    path = path + rng.uniform(-2.0, 2.0, size=2)
+    cmd = sample_commands(cfg, seconds, rng) if commands is None else commands
+    path, heading = integrate_path(cfg, cmd, yaw0=float(rng.uniform(-np.pi, np.pi)) if commands is None else 0.0)
+    if commands is None:
+        path = path + rng.uniform(-2.0, 2.0, size=2)
     n = len(path)
     la = skel.index("lankle") + 1
     box_pos, box_half = skel.boxes[la]
@@ -329,13 +395,13 @@ def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: Gai
     # --- pelvis height: nominal, capped by the reach of both legs
     hips = [skel.offsets[skel.index("lhip")], skel.offsets[skel.index("rhip")]]
     lmax = float(np.linalg.norm(skel.offsets[skel.index("lknee")]) + np.linalg.norm(skel.offsets[skel.index("lankle")]))
-    h_nom = skel.root_rest_height - 0.012 - cfg.pelvis_height_drop * speed
+    h_nom = skel.root_rest_height - 0.003 - cfg.pelvis_height_drop * speed
     cap = np.full(n, np.inf)
     flat_q = _yaw_q(heading + twist)
     for side in (0, 1):
         hip_xy = root_xy + Q.rotate(flat_q, hips[side])[:, :2]
         dxy = np.linalg.norm(feet["ankle"][side, :, :2] - hip_xy, axis=1)
-        lim = 0.985 * lmax
+        lim = 0.995 * lmax
         dz = np.sqrt(np.maximum(lim * lim - dxy * dxy, 0.05))
         cap = np.minimum(cap, feet["ankle"][side, :, 2] + dz - hips[side][2])
     height = _erode_box(np.minimum(h_nom, cap), int(0.08 * fps) + 1)
@@ -369,7 +435,7 @@ def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: Gai
     jq[:, skel.index("upperneck")] = half
     # --- arms: swing against the legs (left arm forward when the right foot is forward)
     sw = st.arm_swing_per_m * fwd_lr  # left arm: -(x_R - x_L) = x_L - x_R  -> forward is negative about y
-    elbow = st.elbow_base + st.elbow_per_speed * speed
+    elbow = st.elbow_base + (st.elbow_walk - st.elbow_base) * np.clip(speed / st.style_speed, 0.0, 1.0)
     flip = np.array([1.0, -1.0, 1.0, -1.0])  # sagittal mirror of a quaternion
     for side in (0, 1):
         # computed for a left arm, mirrored for the right: each swings forward (negative about y) when the

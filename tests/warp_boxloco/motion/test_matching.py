@@ -18,11 +18,13 @@ def db():
 
 
 def test_replays_database_path(db):
-    """Asked for the path of a database clip, it plays that clip back (root within 2 cm, few jumps)."""
+    """Started on a database frame and asked for that clip's own path, it replays the clip exactly."""
     clip = synthesize_corpus(3.0, seed=0, clip_seconds=60.0)[1].slice(200, 500)
-    out = match_trajectory(db, clip.root_pos[:, :2], Q.yaw(clip.root_quat))
-    err = np.linalg.norm(out.root_pos[:, :2] - clip.root_pos[:, :2], axis=1)
-    assert err.mean() < 0.02 and out.labels["jump"].sum() <= 3
+    start = int(np.flatnonzero((db.clip_id == 1) & (db.frame_id == 200))[0])
+    out = match_trajectory(db, clip.root_pos[:, :2], Q.yaw(clip.root_quat), start_index=start)
+    assert out.labels["jump"].sum() == 0
+    np.testing.assert_allclose(out.root_pos, clip.root_pos, atol=1e-9)
+    np.testing.assert_allclose(out.joint_quat, clip.joint_quat, atol=1e-12)
 
 
 def test_follows_unseen_path(db):

@@ -1,0 +1,97 @@
+"""Fitting the gait synthesizer's style to the DeepMimic walk and turn cycles (pybullet's motion clips).
+
+How (`fit_style`): each clip is retargeted onto the humanoid (`retarget.DEEPMIMIC_MAP`), so every angle
+below is measured on our own skeleton, exactly as the synthesizer sets it:
+
+* walk ratio = step length / cadence [m per step/min], from the straight walks (each clip is one loop:
+  cadence = 2 steps / loop duration, step length = distance / 2);
+* arm swing per metre = least-squares slope of the upper arm's forward angle in the chest frame against
+  the forward offset between the feet (all six clips; the sign is the synthesizer's convention);
+* elbow flexion when walking (`elbow_walk`, reached at the clips' mean speed `style_speed`), trunk lean
+  (chest pitch against the heading, less the synthesizer's per-speed term) and arm adduction = means
+  over the clips;
+* pelvis twist per metre = slope of pelvis yaw (against the straight path heading) on the foot offset,
+  from the straight walks.
+
+`python -m warp_boxloco.motion fit-style` rewrites `assets/motion/gait_style.json` ("fitted" is what
+`synth.GaitStyle`/`GaitConfig` load, "clips" the per-clip measurements). Without pybullet the shipped
+file is used as is.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+
+import numpy as np
+
+from . import quat as Q
+from .clip import MotionClip
+
+CLIPS = ["humanoid3d_walk.txt", "walker/0walk_forward.txt", "walker/turn_left0.txt", "walker/turn_left1.txt",
+         "walker/turn_right0.txt", "walker/turn_right1.txt"]
+STRAIGHT = CLIPS[:2]
+
+
+def measure(clip: MotionClip, loop: bool = True) -> dict[str, float]:
+    """Gait measures of a humanoid clip (one gait cycle if `loop`): see the module docstring."""
+    sk = clip.skeleton
+    xp, xq = clip.fk()
+    dur = clip.num_frames / clip.fps
+    yaw = np.unwrap(Q.yaw(clip.root_quat))
+    h = np.linspace(yaw[0], yaw[-1], clip.num_frames)  # heading of the (curved) path
+    hq = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), h)
+    la, ra = sk.index("lankle") + 1, sk.index("rankle") + 1
+    fwd = Q.rotate(Q.conj(hq), xp[:, la] - xp[:, ra])[:, 0]  # left minus right, forward
+    ch = sk.index("chest") + 1
+    ua = Q.rotate(Q.conj(xq[:, ch]), xp[:, sk.index("lelbow") + 1] - xp[:, sk.index("lshoulder") + 1])
+    swing_fwd = np.arctan2(ua[:, 0], -ua[:, 2])
+    abduction = np.arctan2(ua[:, 1], -ua[:, 2])
+    up = Q.rotate(Q.conj(hq), Q.rotate(xq[:, ch], np.array([0.0, 0.0, 1.0])))
+    dist = float(np.linalg.norm(clip.root_pos[-1, :2] - clip.root_pos[0, :2]))
+    return {
+        "speed": dist / dur,
+        "cadence": 2.0 / dur if loop else float("nan"),
+        "step_length": dist / 2.0,
+        "arm_swing_per_m": float(-np.polyfit(fwd, swing_fwd, 1)[0]),
+        "elbow": float(np.mean(Q.angle(clip.joint_quat[:, sk.index("lelbow")]))),
+        "trunk_lean": float(np.mean(np.arcsin(np.clip(up[:, 0], -1, 1)))),
+        "pelvis_twist_per_m": float(-np.polyfit(fwd, yaw - h, 1)[0]),
+        "arm_down": float(np.pi / 2 - np.mean(abduction)),
+        "pelvis_height_mean": float(np.mean(clip.root_pos[:, 2])),
+    }
+
+
+def fit_style(motion_dir: str | pathlib.Path) -> dict[str, object]:
+    """Fit the style to the DeepMimic clips in `motion_dir`; returns {"fitted": {...}, "clips": {...}}."""
+    from .deepmimic import read_deepmimic
+    from .retarget import DEEPMIMIC_MAP, retarget
+    from .synth import GaitStyle
+
+    motion_dir = pathlib.Path(motion_dir)
+    per = {name: measure(retarget(read_deepmimic(motion_dir / name), DEEPMIMIC_MAP)) for name in CLIPS}
+    base = GaitStyle()
+    v = float(np.mean([m["speed"] for m in per.values()]))
+    straight = [per[n] for n in STRAIGHT]
+    fitted = {
+        "walk_ratio": float(np.mean([m["step_length"] / (60.0 * m["cadence"]) for m in straight])),
+        "arm_swing_per_m": float(np.mean([m["arm_swing_per_m"] for m in per.values()])),
+        "elbow_walk": float(np.mean([m["elbow"] for m in per.values()])),
+        "style_speed": v,
+        "trunk_lean_base": float(np.mean([m["trunk_lean"] for m in per.values()]) - base.trunk_lean_per_speed * v),
+        "pelvis_twist_per_m": float(np.mean([m["pelvis_twist_per_m"] for m in straight])),
+        "arm_down": float(np.mean([m["arm_down"] for m in per.values()])),
+    }
+    return {"source": "DeepMimic clips in pybullet_data/data/motions (zlib; DeepMimic / Bullet)",
+            "fitted": fitted, "clips": per}
+
+
+def write_style(doc: dict[str, object], path: str | pathlib.Path) -> pathlib.Path:
+    """Write the fit atomically."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+    return path
