@@ -27,8 +27,8 @@ GEOM_CAPSULE = wp.constant(3)
 GEOM_CYLINDER = wp.constant(5)
 GEOM_BOX = wp.constant(6)
 
-# Golden-section iterations for segment-vs-convex minimisation: 0.618^40 * 1 m < 1e-8 m.
-_GOLDEN_ITERS = wp.constant(40)
+# Golden-section iterations for segment-vs-convex minimisation: 0.618^32 * 1 m = 2e-7 m.
+_GOLDEN_ITERS = wp.constant(32)
 _INVPHI = wp.constant(0.6180339887)
 # Slope [m/m] of the tilt used to find both ends of a flat (parallel) contact region of a segment.
 _FLAT_SLOPE = wp.constant(1.0e-3)
@@ -97,6 +97,24 @@ def _tangent_toward(a: wp.vec3, w: wp.vec3):
     return u / n
 
 
+@wp.func
+def _rbound(gtype: int, size: wp.vec3):
+    """Radius of the bounding sphere about the geom origin."""
+    if gtype == GEOM_SPHERE:
+        return size[0]
+    if gtype == GEOM_CAPSULE:
+        return size[0] + size[1]
+    if gtype == GEOM_CYLINDER:
+        return wp.sqrt(size[0] * size[0] + size[1] * size[1])
+    return wp.length(size)
+
+
+@wp.func
+def _far(type1: int, pos1: wp.vec3, size1: wp.vec3, type2: int, pos2: wp.vec3, size2: wp.vec3, margin: float):
+    """Bounding spheres farther apart than margin: nothing to do (the cheap early-out of every pair)."""
+    return wp.length(pos2 - pos1) > _rbound(type1, size1) + _rbound(type2, size2) + margin
+
+
 # ----------------------------------------------------------------------------------------------------------
 # plane pairs (plane = geom 1)
 # ----------------------------------------------------------------------------------------------------------
@@ -148,6 +166,8 @@ def collide_plane_sphere(
     con_pair: wp.array2d(dtype=int),
 ):
     """Plane (geom 1) vs sphere (geom 2): one contact, exact."""
+    if wp.dot(pos2 - pos1, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))) > _rbound(GEOM_SPHERE, size2) + margin:
+        return
     n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
     _plane_point(worldid, pos1, n, pos2, size2[0], margin, pairid,
                  ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
@@ -173,6 +193,8 @@ def collide_plane_capsule(
     con_pair: wp.array2d(dtype=int),
 ):
     """Plane (geom 1) vs capsule (geom 2): up to 2 contacts, one per end sphere, exact."""
+    if wp.dot(pos2 - pos1, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))) > _rbound(GEOM_CAPSULE, size2) + margin:
+        return
     n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
     axis = wp.quat_rotate(rot2, wp.vec3(0.0, 0.0, size2[1]))
     _plane_point(worldid, pos1, n, pos2 + axis, size2[0], margin, pairid,
@@ -201,6 +223,8 @@ def collide_plane_box(
     con_pair: wp.array2d(dtype=int),
 ):
     """Plane (geom 1) vs box (geom 2): every corner closer than margin, up to 8 contacts, exact."""
+    if wp.dot(pos2 - pos1, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))) > _rbound(GEOM_BOX, size2) + margin:
+        return
     n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
     for i in range(8):
         corner = wp.vec3(
@@ -237,6 +261,8 @@ def collide_plane_cylinder(
     the deepest point (and the line contact of a lying cylinder) is exact; an upright cylinder is supported
     by the inscribed square of its rim (area 2 r^2 instead of pi r^2).
     """
+    if wp.dot(pos2 - pos1, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))) > _rbound(GEOM_CYLINDER, size2) + margin:
+        return
     n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
     a = wp.quat_rotate(rot2, wp.vec3(0.0, 0.0, 1.0))
     u = _tangent_toward(a, -n)
@@ -480,6 +506,8 @@ def collide_sphere_sphere(
     con_pair: wp.array2d(dtype=int),
 ):
     """Sphere (geom 1) vs sphere (geom 2): one contact, exact (signed distance of the sphere at the centre)."""
+    if _far(GEOM_SPHERE, pos1, size1, GEOM_SPHERE, pos2, size2, margin):
+        return
     _point_convex(worldid, pos1, size1[0], GEOM_SPHERE, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
 
 
@@ -503,6 +531,8 @@ def collide_sphere_capsule(
     con_pair: wp.array2d(dtype=int),
 ):
     """Sphere (geom 1) vs capsule (geom 2): one contact, exact (signed distance of the capsule at the centre)."""
+    if _far(GEOM_SPHERE, pos1, size1, GEOM_CAPSULE, pos2, size2, margin):
+        return
     _point_convex(worldid, pos1, size1[0], GEOM_CAPSULE, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
 
 
@@ -526,6 +556,8 @@ def collide_sphere_cylinder(
     con_pair: wp.array2d(dtype=int),
 ):
     """Sphere (geom 1) vs cylinder (geom 2): one contact, exact (signed distance of the cylinder at the centre)."""
+    if _far(GEOM_SPHERE, pos1, size1, GEOM_CYLINDER, pos2, size2, margin):
+        return
     _point_convex(worldid, pos1, size1[0], GEOM_CYLINDER, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
 
 
@@ -549,6 +581,8 @@ def collide_sphere_box(
     con_pair: wp.array2d(dtype=int),
 ):
     """Sphere (geom 1) vs box (geom 2): one contact, exact (signed distance of the box at the centre)."""
+    if _far(GEOM_SPHERE, pos1, size1, GEOM_BOX, pos2, size2, margin):
+        return
     _point_convex(worldid, pos1, size1[0], GEOM_BOX, pos2, rot2, size2, margin, pairid, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
 
 
@@ -572,6 +606,8 @@ def collide_capsule_capsule(
     con_pair: wp.array2d(dtype=int),
 ):
     """Capsule (geom 1) vs capsule (geom 2): up to 2 contacts (exact distance; 2 points for parallel axes)."""
+    if _far(GEOM_CAPSULE, pos1, size1, GEOM_CAPSULE, pos2, size2, margin):
+        return
     axis = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, size1[1]))
     _segment_convex(worldid, pos1 - axis, pos1 + axis, size1[0], GEOM_CAPSULE, pos2, rot2, size2, margin, pairid,
                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
@@ -597,6 +633,8 @@ def collide_capsule_cylinder(
     con_pair: wp.array2d(dtype=int),
 ):
     """Capsule (geom 1) vs cylinder (geom 2): up to 2 contacts (approximation: the capsule axis against the cylinder's signed distance)."""
+    if _far(GEOM_CAPSULE, pos1, size1, GEOM_CYLINDER, pos2, size2, margin):
+        return
     axis = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, size1[1]))
     _segment_convex(worldid, pos1 - axis, pos1 + axis, size1[0], GEOM_CYLINDER, pos2, rot2, size2, margin, pairid,
                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
@@ -622,6 +660,8 @@ def collide_capsule_box(
     con_pair: wp.array2d(dtype=int),
 ):
     """Capsule (geom 1) vs box (geom 2): up to 2 contacts (exact distance; the 2 ends of the supported part of a capsule lying on a face)."""
+    if _far(GEOM_CAPSULE, pos1, size1, GEOM_BOX, pos2, size2, margin):
+        return
     axis = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, size1[1]))
     _segment_convex(worldid, pos1 - axis, pos1 + axis, size1[0], GEOM_BOX, pos2, rot2, size2, margin, pairid,
                     ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
@@ -642,40 +682,62 @@ def _cyl_box_overlap(n: wp.vec3, c: wp.vec3, a: wp.vec3, r: float, hh: float, hb
 
 
 @wp.func
+def _circle_dir(e1: wp.vec3, e2: wp.vec3, t: float):
+    return e1 * wp.cos(t) + e2 * wp.sin(t)
+
+
+@wp.func
 def _circle_min(e1: wp.vec3, e2: wp.vec3, c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3):
     """Smallest overlap over unit directions in span(e1, e2): 24-sample scan, then golden section."""
     best = float(1.0e30)
     th = float(0.0)
     step = 6.283185307 / 24.0
+    cs = wp.cos(step)
+    sn = wp.sin(step)
+    cur = e1
+    ort = e2
     for i in range(24):
-        t = step * float(i)
-        o = _cyl_box_overlap(e1 * wp.cos(t) + e2 * wp.sin(t), c, a, r, hh, hb)
+        o = _cyl_box_overlap(cur, c, a, r, hh, hb)
         if o < best:
             best = o
-            th = t
+            th = step * float(i)
+        # rotate (cur, ort) by one step without trigonometry
+        nxt = cur * cs + ort * sn
+        ort = ort * cs - cur * sn
+        cur = nxt
     lo = th - step
     hi = th + step
-    for _ in range(24):
-        m1 = hi - _INVPHI * (hi - lo)
-        m2 = lo + _INVPHI * (hi - lo)
-        if _cyl_box_overlap(e1 * wp.cos(m1) + e2 * wp.sin(m1), c, a, r, hh, hb) <= _cyl_box_overlap(
-            e1 * wp.cos(m2) + e2 * wp.sin(m2), c, a, r, hh, hb
-        ):
+    m1 = float(hi - _INVPHI * (hi - lo))
+    m2 = float(lo + _INVPHI * (hi - lo))
+    f1 = _cyl_box_overlap(_circle_dir(e1, e2, m1), c, a, r, hh, hb)
+    f2 = _cyl_box_overlap(_circle_dir(e1, e2, m2), c, a, r, hh, hb)
+    for _ in range(20):
+        if f1 <= f2:
             hi = m2
+            m2 = m1
+            f2 = f1
+            m1 = hi - _INVPHI * (hi - lo)
+            f1 = _cyl_box_overlap(_circle_dir(e1, e2, m1), c, a, r, hh, hb)
         else:
             lo = m1
-    t = 0.5 * (lo + hi)
-    n = e1 * wp.cos(t) + e2 * wp.sin(t)
-    return _cyl_box_overlap(n, c, a, r, hh, hb), n
+            m1 = m2
+            f1 = f2
+            m2 = lo + _INVPHI * (hi - lo)
+            f2 = _cyl_box_overlap(_circle_dir(e1, e2, m2), c, a, r, hh, hb)
+    if f1 <= f2:
+        return f1, _circle_dir(e1, e2, m1)
+    return f2, _circle_dir(e1, e2, m2)
 
 
 @wp.func
-def _cyl_box_axis(c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3):
+def _cyl_box_axis(c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3, margin: float):
     """Direction (cylinder to box, box frame) of least overlap and that overlap: the penetration depth.
 
     Minimises the support-function overlap over the sphere of directions: exact candidates (box faces,
     cylinder axis, side line x box edge), the great circles normal to each box edge and to the cylinder
-    axis (rim or side against an edge or corner), then a shrinking pattern search (rim against corner).
+    axis (rim or side against an edge or corner), box-corner directions, then a shrinking pattern search
+    (rim against corner). Any direction's overlap bounds the depth from above, so the search stops early
+    once the pair is provably farther apart than ``margin``.
     """
     best = float(1.0e30)
     n = wp.vec3(0.0, 0.0, 1.0)
@@ -700,6 +762,9 @@ def _cyl_box_axis(c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3):
                 if o < best:
                     best = o
                     n = cand
+    if best < -margin:
+        return best, n
+    for k in range(3):
         e1 = wp.vec3(0.0)
         e1[(k + 1) % 3] = 1.0
         e2 = wp.vec3(0.0)
@@ -739,7 +804,7 @@ def _cyl_box_axis(c: wp.vec3, a: wp.vec3, r: float, hh: float, hb: wp.vec3):
     t1 = _perp(n)
     t2 = wp.cross(n, t1)
     delta = float(0.05)
-    for _ in range(32):
+    for _ in range(16):  # 0.05 rad / 2^16 < 1e-6 rad when it only shrinks
         moved = int(0)
         for j in range(8):
             ang = 0.7853981634 * float(j)
@@ -849,11 +914,13 @@ def collide_cylinder_box(
     rim square turned toward the box), box corners inside the cylinder; their normals are the signed-
     distance gradients of the other geom.
     """
+    if _far(GEOM_CYLINDER, pos1, size1, GEOM_BOX, pos2, size2, margin):
+        return
     r = size1[0]
     hh = size1[1]
     c = wp.quat_rotate_inv(rot2, pos1 - pos2)  # cylinder centre and axis in the box frame
     a = wp.quat_rotate_inv(rot2, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0)))
-    depth, n = _cyl_box_axis(c, a, r, hh, size2)
+    depth, n = _cyl_box_axis(c, a, r, hh, size2, margin)
     if depth < -margin:
         return
     u = _tangent_toward(a, n)
@@ -1044,6 +1111,8 @@ def collide_box_box(
     Face axes are preferred over edge axes, and box 1's faces over box 2's, unless the other overlap is
     smaller by a tolerance, so a resting box keeps one reference face from step to step.
     """
+    if _far(GEOM_BOX, pos1, size1, GEOM_BOX, pos2, size2, margin):
+        return
     r1 = wp.quat_to_matrix(rot1)
     r2 = wp.quat_to_matrix(rot2)
     d = pos2 - pos1
