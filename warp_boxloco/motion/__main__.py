@@ -13,8 +13,9 @@ import sys
 def _corpus(args: argparse.Namespace) -> int:
     from .corpus import build_corpus
 
+    widths = tuple(float(w) for w in args.carry_widths.split(",") if w.strip()) if args.carry_widths else ()
     summary = build_corpus(args.out, minutes=args.minutes, seed=args.seed, clip_seconds=args.clip_seconds,
-                           workers=args.workers, progress=not args.quiet)
+                           workers=args.workers, progress=not args.quiet, carry_widths=widths)
     print(json.dumps(summary))
     return 0
 
@@ -64,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--clip-seconds", type=float, default=60.0)
     c.add_argument("--workers", type=int, default=2)
     c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument("--carry-widths", default="", help="also write walk-and-carry copies, e.g. 0.3,0.4,0.5 [m]")
     s = sub.add_parser("stats", help="summary statistics of a clip (.bvh, .json DeepMimic, .npz corpus/AMASS, .qpos.npy)")
     s.add_argument("file")
     s.add_argument("--fps", type=float, default=None, help="resample to this rate first")

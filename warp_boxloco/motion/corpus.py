@@ -3,7 +3,8 @@
 On-disk format (version "warp_boxloco.motion.corpus/1"), one folder:
 
 * `index.json`: {"format", "fps", "seed", "minutes", "joint_names", "contact_names", "modes",
-  "clips": [{"file", "name", "frames", "seconds", "stats"}...], "stats"} — written last, atomically.
+  "clips": [{"file", "name", "frames", "seconds"[, "box_width"]}...], "stats", "config"} — written last,
+  atomically. Entries with "box_width" are walk-and-carry copies (`--carry-widths`).
 * `clip_XXXX.npz`, one per chunk (default 60 s): float32 `root_pos` (T, 3), `root_quat` (T, 4),
   `joint_quat` (T, J, 4) in the humanoid's joint order, bool `contacts` (T, 2) for [lankle, rankle],
   labels `mode` (T,) int8 (index into "modes"), `speed_cmd` (T,), `turn_cmd` (T,), scalar `fps`.
@@ -122,7 +123,8 @@ def pool_summaries(items: list[dict[str, object]]) -> dict[str, object]:
 
 
 def build_corpus(out: str | pathlib.Path, minutes: float = 30.0, seed: int = 0, clip_seconds: float = 60.0,
-                 workers: int = 2, cfg: GaitConfig | None = None, progress: bool = True) -> dict[str, object]:
+                 workers: int = 2, cfg: GaitConfig | None = None, progress: bool = True,
+                 carry_widths: tuple[float, ...] = ()) -> dict[str, object]:
     """Synthesize a corpus into `out` (resuming from chunks already there) and return its summary.
 
     Args:
@@ -133,7 +135,11 @@ def build_corpus(out: str | pathlib.Path, minutes: float = 30.0, seed: int = 0, 
         workers: processes (1 = in-process).
         cfg: gait configuration.
         progress: show a tqdm bar.
+        carry_widths: box widths [m]; each chunk is also written with the arms in the carry pose for each
+            (`clip_XXXX_carryWW.npz`, index entries with "box_width"), the walk-and-carry data.
     """
+    from .carry import carry_augment
+
     from tqdm import tqdm
 
     cfg = cfg or GaitConfig()
@@ -143,7 +149,8 @@ def build_corpus(out: str | pathlib.Path, minutes: float = 30.0, seed: int = 0, 
     lengths = [min(clip_seconds, minutes * 60.0 - i * clip_seconds) for i in range(n)]
     meta_path = out / "chunks.json"  # per-chunk summaries so far (resume state)
     done: dict[str, dict] = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    key = json.dumps([SYNTH_VERSION, seed, clip_seconds, dataclasses.asdict(cfg)], sort_keys=True, default=str)
+    widths = tuple(float(w) for w in carry_widths)
+    key = json.dumps([SYNTH_VERSION, seed, clip_seconds, dataclasses.asdict(cfg), widths], sort_keys=True, default=str)
     if done.get("_key") != key:
         done = {"_key": key}
     todo = [i for i in range(n) if f"clip_{i:04d}" not in done or not (out / f"clip_{i:04d}.npz").exists()]
@@ -152,6 +159,11 @@ def build_corpus(out: str | pathlib.Path, minutes: float = 30.0, seed: int = 0, 
     args = [(seed, i, lengths[i], cfg) for i in todo]
 
     def store(clip: MotionClip) -> None:
+        for w in widths:
+            carry = carry_augment(clip, w)
+            save_clip_npz(carry, out / f"{carry.name}.npz")
+            done[carry.name] = {"carry_of": clip.name, "box_width": w,
+                                "joint_limit_violations": joint_limit_violations(carry)}
         save_clip_npz(clip, out / f"{clip.name}.npz")
         done[clip.name] = clip_summary(clip)
         _atomic_write_bytes(meta_path, json.dumps(done).encode())
@@ -169,12 +181,19 @@ def build_corpus(out: str | pathlib.Path, minutes: float = 30.0, seed: int = 0, 
     bar.close()
     names = [f"clip_{i:04d}" for i in range(n)]
     summary = pool_summaries([done[k] for k in names])
+    carry_entries = [(k, w, f"{k}_carry{int(round(w * 100))}") for k in names for w in widths]
+    if widths:
+        summary["carry_widths_m"] = list(widths)
+        summary["carry_clips"] = len(carry_entries)
+        summary["joint_limit_violations"] += int(sum(done[c]["joint_limit_violations"] for _, _, c in carry_entries))
     skel = humanoid_skeleton()
     index = {
         "format": FORMAT, "fps": cfg.fps, "seed": seed, "minutes": summary["minutes"],
         "joint_names": skel.joint_names, "contact_names": ["lankle", "rankle"], "modes": list(MODES),
         "clips": [{"file": f"{k}.npz", "name": k, "frames": done[k]["frames"], "seconds": done[k]["seconds"]}
-                  for k in names],
+                  for k in names]
+        + [{"file": f"{c}.npz", "name": c, "frames": done[k]["frames"], "seconds": done[k]["seconds"], "box_width": w}
+           for k, w, c in carry_entries],
         "stats": summary, "config": dataclasses.asdict(cfg),
     }
     _atomic_write_bytes(out / "index.json", json.dumps(index, indent=1, default=str).encode())
@@ -195,17 +214,33 @@ def _index(path: pathlib.Path) -> dict:
     return index
 
 
-def load_corpus(path: str | pathlib.Path) -> list[MotionClip]:
-    """All clips of a corpus folder, in index order (float64 humanoid clips with contacts and labels)."""
+def _select(entry: dict, box_width: float | str | None) -> bool:
+    w = entry.get("box_width")
+    if box_width == "all":
+        return True
+    if box_width is None:
+        return w is None
+    return w is not None and abs(float(w) - float(box_width)) < 1e-9
+
+
+def load_corpus(path: str | pathlib.Path, box_width: float | str | None = None) -> list[MotionClip]:
+    """Clips of a corpus folder, in index order (float64 humanoid clips with contacts and labels).
+
+    Args:
+        path: corpus folder.
+        box_width: None = the walking clips; a width [m] = the walk-and-carry clips of that box width;
+            "all" = every clip.
+    """
     path = pathlib.Path(path)
     index = _index(path)
-    return [load_clip_npz(path / c["file"], c["name"]) for c in index["clips"]]
+    return [load_clip_npz(path / c["file"], c["name"]) for c in index["clips"] if _select(c, box_width)]
 
 
-def load_corpus_qpos(path: str | pathlib.Path, fps: float = 30.0) -> list[np.ndarray]:
-    """MuJoCo qpos arrays (T, 77) of every corpus clip, resampled to `fps`."""
+def load_corpus_qpos(path: str | pathlib.Path, fps: float = 30.0, box_width: float | str | None = None
+                     ) -> list[np.ndarray]:
+    """MuJoCo qpos arrays (T, 77) of the selected corpus clips (see `load_corpus`), resampled to `fps`."""
     out = []
-    for clip in load_corpus(path):
+    for clip in load_corpus(path, box_width):
         if abs(clip.fps - fps) > 1e-9:
             clip = clip.resample(fps)
         out.append(clip.to_qpos())

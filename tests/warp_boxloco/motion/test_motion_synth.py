@@ -104,3 +104,22 @@ def test_cli_corpus_prints_json(tmp_path):
     for key in ("minutes", "clips", "speed_range_m_s", "turn_rate_range_deg_s", "foot_skate_cm_s",
                 "penetration_cm_max", "joint_limit_violations"):
         assert key in res
+
+
+def test_carry_corpus_variants(tmp_path):
+    """--carry-widths writes walk-and-carry copies: same legs and root as the walk, arms in the carry pose."""
+    from warp_boxloco.motion.carry import carry_arm_pose
+
+    s = build_corpus(tmp_path, minutes=0.25, seed=3, clip_seconds=15.0, workers=1, progress=False,
+                     carry_widths=(0.3, 0.5))
+    assert s["carry_clips"] == 2 and s["joint_limit_violations"] == 0
+    walk = load_corpus(tmp_path)
+    carry = load_corpus(tmp_path, box_width=0.5)
+    assert len(walk) == 1 and len(carry) == 1 and len(load_corpus(tmp_path, box_width="all")) == 3
+    skel = walk[0].skeleton
+    legs = [skel.index(n) for n in ("lhip", "lknee", "lankle", "rhip", "rknee", "rankle")]
+    np.testing.assert_array_equal(carry[0].joint_quat[:, legs], walk[0].joint_quat[:, legs])
+    np.testing.assert_array_equal(carry[0].root_pos, walk[0].root_pos)
+    pose = carry_arm_pose(0.5)
+    np.testing.assert_allclose(carry[0].joint_quat[:, skel.index("lshoulder")],
+                               np.broadcast_to(pose["lshoulder"], (carry[0].num_frames, 4)), atol=1e-6)
