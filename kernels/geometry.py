@@ -1080,11 +1080,14 @@ def _box_face_contacts(
     poly, npoly = _clip_poly(poly, npoly, 0, -1.0, href[i1])
     poly, npoly = _clip_poly(poly, npoly, 1, 1.0, href[i2])
     poly, npoly = _clip_poly(poly, npoly, 1, -1.0, href[i2])
+    found = int(0)
     for c in range(npoly):
         q = poly[c]
         if q[2] < margin:
             _emit(worldid, rc + u * q[0] + v * q[1] + n * (0.5 * q[2]), n * flip, -q[2], pairid,
                   ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            found += 1
+    return found
 
 
 @wp.func
@@ -1163,13 +1166,18 @@ def collide_box_box(
     if best < -margin:
         return
     if not use_edge:
+        found = int(0)
         if use_b:
-            _box_face_contacts(worldid, pos2, r2, size2, ib, pos1, r1, size1, -1.0, margin, pairid,
-                               ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+            found = _box_face_contacts(worldid, pos2, r2, size2, ib, pos1, r1, size1, -1.0, margin, pairid,
+                                       ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
         else:
-            _box_face_contacts(worldid, pos1, r1, size1, ia, pos2, r2, size2, 1.0, margin, pairid,
-                               ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
-        return
+            found = _box_face_contacts(worldid, pos1, r1, size1, ia, pos2, r2, size2, 1.0, margin, pairid,
+                                       ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
+        # a face axis preferred over a slightly smaller edge axis can leave an edge crossing outside the
+        # reference face with no clipped point: fall back to the edge-edge contact then
+        if found > 0 or ei < 0 or best_e < -margin:
+            return
+        best = best_e
     # edge-edge: closest points of the two supporting edges
     ua = _col(r1, ei)
     ub = _col(r2, ej)

@@ -687,3 +687,21 @@ def test_resting_box_keeps_reference_face_under_small_tilts():
         assert_normals(n, [0, 0, 1])
         np.testing.assert_allclose(d.max(), 0.001, atol=DEPTH_TOL)
         assert d.min() >= 0.001 - 0.4 * np.sqrt(2) * tilt - DEPTH_TOL  # the highest corner, a diagonal away
+
+
+def test_overlapping_boxes_always_give_a_contact():
+    """Every random box pair that SAT says overlaps (0-5 cm) gets a contact, no deeper than the face bias allows."""
+    rng = np.random.default_rng(13)
+    cases, seps = [], []
+    for _ in range(200):
+        s1, s2 = rng.uniform(0.02, 0.5, 3), rng.uniform(0.02, 0.5, 3)
+        q1, q2 = random_quat(rng), random_quat(rng)
+        u = rng.normal(size=3)
+        seps.append(-rng.uniform(0.0, 0.05))
+        cases.append(case(BOX, [0, 0, 0], q1, s1, BOX, place_box(np.zeros(3), q1, s1, q2, s2, u / np.linalg.norm(u),
+                                                                 seps[-1]), q2, s2))  # fmt: skip
+    res, nc, _ = collide(cases)
+    assert (nc > 0).all()
+    for (p, n, d), sep in zip(res, seps):
+        # a face axis is kept over an edge axis up to 1e-4 m + 5 % smaller (collide_box_box's hysteresis)
+        assert d.max() <= -sep * 1.05 + 1e-4 + DEPTH_TOL
