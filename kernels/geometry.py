@@ -58,12 +58,8 @@ def _emit(
     depth: float,
     pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Reserve a slot and write one contact; count it in ``overflow`` when the buffer is full."""
     idx = wp.atomic_add(ncon, worldid, 1)
@@ -130,12 +126,8 @@ def _plane_point(
     margin: float,
     pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Contact of a sphere of ``radius`` (0 for a point) centred at ``p`` with the plane (ppos, n)."""
     dist = wp.dot(p - ppos, n) - radius
@@ -148,54 +140,32 @@ def _plane_point(
 
 @wp.func
 def collide_plane_sphere(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Plane (geom 1) vs sphere (geom 2): one contact, exact."""
-    if wp.dot(pos2 - pos1, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))) > _rbound(GEOM_SPHERE, size2) + margin:
-        return
     n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
+    if wp.dot(pos2 - pos1, n) > _rbound(GEOM_SPHERE, size2) + margin:
+        return
     _plane_point(worldid, pos1, n, pos2, size2[0], margin, pairid,
                  ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
 
 
 @wp.func
 def collide_plane_capsule(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Plane (geom 1) vs capsule (geom 2): up to 2 contacts, one per end sphere, exact."""
-    if wp.dot(pos2 - pos1, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))) > _rbound(GEOM_CAPSULE, size2) + margin:
-        return
     n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
+    if wp.dot(pos2 - pos1, n) > _rbound(GEOM_CAPSULE, size2) + margin:
+        return
     axis = wp.quat_rotate(rot2, wp.vec3(0.0, 0.0, size2[1]))
     _plane_point(worldid, pos1, n, pos2 + axis, size2[0], margin, pairid,
                  ncon, overflow, con_pos, con_normal, con_depth, con_pair)  # fmt: skip
@@ -205,27 +175,16 @@ def collide_plane_capsule(
 
 @wp.func
 def collide_plane_box(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Plane (geom 1) vs box (geom 2): every corner closer than margin, up to 8 contacts, exact."""
-    if wp.dot(pos2 - pos1, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))) > _rbound(GEOM_BOX, size2) + margin:
-        return
     n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
+    if wp.dot(pos2 - pos1, n) > _rbound(GEOM_BOX, size2) + margin:
+        return
     for i in range(8):
         corner = wp.vec3(
             size2[0] * float((i & 1) * 2 - 1),
@@ -238,22 +197,11 @@ def collide_plane_box(
 
 @wp.func
 def collide_plane_cylinder(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Plane (geom 1) vs cylinder (geom 2): 4 rim points per cap, up to 8 contacts.
 
@@ -261,9 +209,9 @@ def collide_plane_cylinder(
     the deepest point (and the line contact of a lying cylinder) is exact; an upright cylinder is supported
     by the inscribed square of its rim (area 2 r^2 instead of pi r^2).
     """
-    if wp.dot(pos2 - pos1, wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))) > _rbound(GEOM_CYLINDER, size2) + margin:
-        return
     n = wp.quat_rotate(rot1, wp.vec3(0.0, 0.0, 1.0))
+    if wp.dot(pos2 - pos1, n) > _rbound(GEOM_CYLINDER, size2) + margin:
+        return
     a = wp.quat_rotate(rot2, wp.vec3(0.0, 0.0, 1.0))
     u = _tangent_toward(a, -n)
     v = wp.cross(a, u)
@@ -370,12 +318,8 @@ def _point_convex(
     margin: float,
     pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Sphere of ``radius`` (0: a point) at world ``p`` as geom 1 vs convex geom 2; 1 if in contact."""
     d, g = _sdf(gtype, wp.quat_rotate_inv(rot2, p - pos2), size2)
@@ -456,12 +400,8 @@ def _segment_convex(
     margin: float,
     pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Swept sphere on the world segment p0-p1 (geom 1) vs convex geom 2: up to 2 contacts; returns the count.
 
@@ -488,22 +428,11 @@ def _segment_convex(
 
 @wp.func
 def collide_sphere_sphere(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Sphere (geom 1) vs sphere (geom 2): one contact, exact (signed distance of the sphere at the centre)."""
     if _far(GEOM_SPHERE, pos1, size1, GEOM_SPHERE, pos2, size2, margin):
@@ -513,22 +442,11 @@ def collide_sphere_sphere(
 
 @wp.func
 def collide_sphere_capsule(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Sphere (geom 1) vs capsule (geom 2): one contact, exact (signed distance of the capsule at the centre)."""
     if _far(GEOM_SPHERE, pos1, size1, GEOM_CAPSULE, pos2, size2, margin):
@@ -538,22 +456,11 @@ def collide_sphere_capsule(
 
 @wp.func
 def collide_sphere_cylinder(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Sphere (geom 1) vs cylinder (geom 2): one contact, exact (signed distance of the cylinder at the centre)."""
     if _far(GEOM_SPHERE, pos1, size1, GEOM_CYLINDER, pos2, size2, margin):
@@ -563,22 +470,11 @@ def collide_sphere_cylinder(
 
 @wp.func
 def collide_sphere_box(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Sphere (geom 1) vs box (geom 2): one contact, exact (signed distance of the box at the centre)."""
     if _far(GEOM_SPHERE, pos1, size1, GEOM_BOX, pos2, size2, margin):
@@ -588,22 +484,11 @@ def collide_sphere_box(
 
 @wp.func
 def collide_capsule_capsule(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Capsule (geom 1) vs capsule (geom 2): up to 2 contacts (exact distance; 2 points for parallel axes)."""
     if _far(GEOM_CAPSULE, pos1, size1, GEOM_CAPSULE, pos2, size2, margin):
@@ -615,22 +500,11 @@ def collide_capsule_capsule(
 
 @wp.func
 def collide_capsule_cylinder(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Capsule (geom 1) vs cylinder (geom 2): up to 2 contacts (approximation: the capsule axis against the cylinder's signed distance)."""
     if _far(GEOM_CAPSULE, pos1, size1, GEOM_CYLINDER, pos2, size2, margin):
@@ -642,22 +516,11 @@ def collide_capsule_cylinder(
 
 @wp.func
 def collide_capsule_box(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Capsule (geom 1) vs box (geom 2): up to 2 contacts (exact distance; the 2 ends of the supported part of a capsule lying on a face)."""
     if _far(GEOM_CAPSULE, pos1, size1, GEOM_BOX, pos2, size2, margin):
@@ -888,22 +751,11 @@ def _cyl_box_point(n: wp.vec3, depth: float, c: wp.vec3, a: wp.vec3, r: float, h
 
 @wp.func
 def collide_cylinder_box(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Cylinder (geom 1) vs box (geom 2), approximate manifold with an exact deepest point: up to 8 contacts.
 
@@ -1032,12 +884,8 @@ def _box_face_contacts(
     margin: float,
     pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Clip the incident face of box ``inc`` against face ``iref`` of box ``ref``; emit up to 8 points."""
     n = _col(rref, iref)
@@ -1092,22 +940,11 @@ def _box_face_contacts(
 
 @wp.func
 def collide_box_box(
-    worldid: int,
-    pos1: wp.vec3,
-    rot1: wp.quat,
-    size1: wp.vec3,
-    pos2: wp.vec3,
-    rot2: wp.quat,
-    size2: wp.vec3,
-    margin: float,
-    pairid: int,
+    worldid: int, pos1: wp.vec3, rot1: wp.quat, size1: wp.vec3, pos2: wp.vec3, rot2: wp.quat, size2: wp.vec3,
+    margin: float, pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Box (geom 1) vs box (geom 2): SAT over 15 axes, then a face manifold (up to 8) or one edge-edge point.
 
@@ -1220,12 +1057,8 @@ def collide_geoms(
     margin: float,
     pairid: int,
     # out:
-    ncon: wp.array(dtype=int),
-    overflow: wp.array(dtype=int),
-    con_pos: wp.array2d(dtype=wp.vec3),
-    con_normal: wp.array2d(dtype=wp.vec3),
-    con_depth: wp.array2d(dtype=float),
-    con_pair: wp.array2d(dtype=int),
+    ncon: wp.array(dtype=int), overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+    con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float), con_pair: wp.array2d(dtype=int),
 ):
     """Call the ``collide_*`` function of a pair given by MuJoCo geom types, ``type1 <= type2``.
 
