@@ -12,6 +12,13 @@ PLANE, SPHERE, CAPSULE, CYLINDER, BOX = 0, 2, 3, 5, 6
 MJ_NAME = {PLANE: "plane", SPHERE: "sphere", CAPSULE: "capsule", CYLINDER: "cylinder", BOX: "box"}
 DEPTH_TOL = 2e-6  # [m] fp32 kernel vs float64 analytic / MuJoCo on metre-sized geoms (measured max 4e-7)
 NORMAL_TOL = 1e-5  # 1 - cos(angle) between normals: 0.26 deg (measured max 0.12 deg)
+_DEVICE = ["cpu"]  # set from conftest's --device by the autouse fixture below
+
+
+@pytest.fixture(autouse=True)
+def _warp_device(device):
+    """Run every kernel of this module on the --device given to pytest (default cpu)."""
+    _DEVICE[0] = device
 
 
 @wp.kernel
@@ -77,7 +84,7 @@ def collide(cases, capacity=16, repeat=1):
     pos = np.array([[c[1], c[5]] for c in cases], np.float32)
     rot = np.array([[np.roll(c[2], -1), np.roll(c[6], -1)] for c in cases], np.float32)  # wxyz -> xyzw
     size = np.array([[c[3], c[7]] for c in cases], np.float32)
-    dev = "cpu"
+    dev = _DEVICE[0]
     ncon = wp.zeros(n, dtype=int, device=dev)
     overflow = wp.zeros(n, dtype=int, device=dev)
     con_pos = wp.full((n, capacity), wp.vec3(np.inf), dtype=wp.vec3, device=dev)
