@@ -27,6 +27,14 @@ GEOM_CAPSULE = wp.constant(3)
 GEOM_CYLINDER = wp.constant(5)
 GEOM_BOX = wp.constant(6)
 
+# Most contacts one call of each supported pair (MuJoCo type ids, type1 <= type2) can write, for sizing buffers.
+PAIR_MAX_CONTACTS = {
+    (0, 2): 1, (0, 3): 2, (0, 5): 8, (0, 6): 8,
+    (2, 2): 1, (2, 3): 1, (2, 5): 1, (2, 6): 1,
+    (3, 3): 2, (3, 5): 2, (3, 6): 2,
+    (5, 6): 8, (6, 6): 8,
+}  # fmt: skip
+
 # Golden-section iterations for segment-vs-convex minimisation: 0.618^32 * 1 m = 2e-7 m.
 _GOLDEN_ITERS = wp.constant(32)
 _INVPHI = wp.constant(0.6180339887)

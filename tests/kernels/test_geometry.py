@@ -655,13 +655,11 @@ def test_cylinder_box_resting_cases():
 # robustness
 # ----------------------------------------------------------------------------------------------------------
 
-ALL_PAIRS = [(PLANE, SPHERE), (PLANE, CAPSULE), (PLANE, CYLINDER), (PLANE, BOX), (SPHERE, SPHERE), (SPHERE, CAPSULE),
-             (SPHERE, CYLINDER), (SPHERE, BOX), (CAPSULE, CAPSULE), (CAPSULE, CYLINDER), (CAPSULE, BOX),
-             (CYLINDER, BOX), (BOX, BOX)]  # fmt: skip
+ALL_PAIRS = sorted(geo.PAIR_MAX_CONTACTS)
 
 
 def test_degenerate_configurations_stay_finite():
-    """Coincident centres, identical aligned geoms and exactly axis-aligned poses give finite unit normals."""
+    """Coincident, half-overlapping and touching axis-aligned geoms: finite unit normals, at most the declared count."""
     size = {PLANE: [1, 1, 1], SPHERE: [0.1, 0, 0], CAPSULE: [0.1, 0.2, 0], CYLINDER: [0.1, 0.2, 0], BOX: [0.1, 0.2, 0.3]}
     cases = []
     for t1, t2 in ALL_PAIRS:
@@ -669,7 +667,8 @@ def test_degenerate_configurations_stay_finite():
             for q2 in (ID, quat_axis_angle([1, 0, 0], np.pi / 2)):
                 cases.append(case(t1, [0, 0, 0], ID, size[t1], t2, offset, q2, size[t1 if t1 == t2 else t2], 0.01))
     res, nc, ovf = collide(cases)
-    assert not ovf.any() and nc.max() <= 8
+    assert not ovf.any()
+    assert all(k <= geo.PAIR_MAX_CONTACTS[(c[0], c[4])] for k, c in zip(nc, cases))
     assert (nc[0::8] > 0).all() and (nc[1::8] > 0).all()  # coincident centres always overlap
     for c, (p, n, d) in zip(cases, res):
         assert np.isfinite(p).all() and np.isfinite(d).all(), c
