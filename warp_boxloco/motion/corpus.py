@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from .clip import MotionClip
-from .metrics import foot_metrics, joint_limit_violations, root_rates
+from .metrics import feet_overlap_frames, foot_metrics, joint_limit_violations, root_rates
 from .skeleton import humanoid_skeleton
 from .synth import MODES, SYNTH_VERSION, GaitConfig, synthesize_clip
 
@@ -98,6 +98,7 @@ def clip_summary(clip: MotionClip) -> dict[str, object]:
         "mode_frames": np.bincount(mode.astype(int), minlength=len(MODES)).tolist(),
         "starts": int(np.sum(~moving[:-1] & moving[1:])), "stops": int(np.sum(moving[:-1] & ~moving[1:])),
         "reach_error_max_m": float(np.max(clip.labels.get("reach_error", np.zeros(1)))),
+        "feet_overlap_frames": feet_overlap_frames(clip),
     }
 
 
@@ -119,6 +120,7 @@ def pool_summaries(items: list[dict[str, object]]) -> dict[str, object]:
         "starts": int(sum(it["starts"] for it in items)),
         "stops": int(sum(it["stops"] for it in items)),
         "reach_error_max_cm": round(100.0 * max(it["reach_error_max_m"] for it in items), 4),
+        "feet_overlap_frames": int(sum(it.get("feet_overlap_frames", 0) for it in items)),
     }
 
 

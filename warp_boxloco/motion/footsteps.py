@@ -157,7 +157,7 @@ def plan_footsteps(cfg, path: np.ndarray, heading: np.ndarray, cmd: dict[str, np
         h_mid = float(at(uw, t_land + 0.5 * t_st))
         shift = 0.25 * lead * t_st * vlat  # only the lateral part of the motion is led / trailed
         target[:2] += shift * np.array([-math.sin(h_mid), math.cos(h_mid)])
-        target = _constrain(cfg, target, planted[1 - side], side, float(at(uw, t_land)))
+        target = _constrain(cfg, target, planted[1 - side], side, float(at(uw, t_land)), geom)
         steps.append(Step(side, t, t_land, planted[side].copy(), target))
         planted[side] = target
         last = side
@@ -169,8 +169,30 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _constrain(cfg, target: np.ndarray, other: np.ndarray, side: int, h: float) -> np.ndarray:  # noqa: ANN001
-    """Keep the landing foot on its own side of the other foot and within a step length of it."""
+def footprint_overlap(geom: FootGeometry, a: np.ndarray, b: np.ndarray, margin: float = 0.01) -> np.ndarray:
+    """Overlap depth [m] of two flat sole rectangles grown by `margin`, poses a, b (..., 3) = x, y, yaw.
+
+    Separating-axis test over the 4 edge normals; positive means the footprints intersect.
+    """
+    out = np.full(np.broadcast_shapes(a.shape, b.shape)[:-1], np.inf)
+    ca, sa, cb, sb = np.cos(a[..., 2]), np.sin(a[..., 2]), np.cos(b[..., 2]), np.sin(b[..., 2])
+    # box centres: the sole box sits box_pos[0] ahead of the ankle
+    pa = a[..., :2] + geom.box_pos[0] * np.stack([ca, sa], -1)
+    pb = b[..., :2] + geom.box_pos[0] * np.stack([cb, sb], -1)
+    hx, hy = geom.box_half[0] + margin, geom.box_half[1] + margin
+    axes_a = (np.stack([ca, sa], -1), np.stack([-sa, ca], -1))
+    axes_b = (np.stack([cb, sb], -1), np.stack([-sb, cb], -1))
+    d = pb - pa
+    for ax in (*axes_a, *axes_b):
+        ra = hx * np.abs(np.sum(axes_a[0] * ax, -1)) + hy * np.abs(np.sum(axes_a[1] * ax, -1))
+        rb = hx * np.abs(np.sum(axes_b[0] * ax, -1)) + hy * np.abs(np.sum(axes_b[1] * ax, -1))
+        out = np.minimum(out, ra + rb - np.abs(np.sum(d * ax, -1)))
+    return out
+
+
+def _constrain(cfg, target: np.ndarray, other: np.ndarray, side: int, h: float,  # noqa: ANN001
+               geom: FootGeometry | None = None) -> np.ndarray:
+    """Keep the landing foot on its own side of the other foot, within a step length, footprints apart."""
     c, s = math.cos(h), math.sin(h)
     d = target[:2] - other[:2]
     fwd, lat = c * d[0] + s * d[1], -s * d[0] + c * d[1]
@@ -185,6 +207,15 @@ def _constrain(cfg, target: np.ndarray, other: np.ndarray, side: int, h: float) 
         lat = max(lat, cfg.min_foot_gap) if side == 0 else min(lat, -cfg.min_foot_gap)
     out = target.copy()
     out[:2] = other[:2] + np.array([c * fwd - s * lat, s * fwd + c * lat])
+    if geom is not None:
+        # turning steps can yaw the feet into each other although the ankles are apart: step outwards
+        # (in the standing foot's frame) until the footprints clear each other
+        co, so = math.cos(other[2]), math.sin(other[2])
+        out_dir = np.array([-so, co]) * (1.0 if side == 0 else -1.0)
+        for _ in range(30):
+            if footprint_overlap(geom, out, other) <= 0.0:
+                break
+            out[:2] += 0.01 * out_dir
     return out
 
 
@@ -265,4 +296,36 @@ def foot_trajectories(cfg, steps: list[Step], initial: np.ndarray, n: int, geom:
             ankle[side, sel] = pos
             yaw[side, sel] = yw
             pitch[side, sel] = th
+    _keep_feet_apart(cfg, ankle, yaw, stance, geom)
     return {"ankle": ankle, "yaw": yaw, "pitch": pitch, "stance": stance}
+
+
+def _keep_feet_apart(cfg, ankle: np.ndarray, yaw: np.ndarray, stance: np.ndarray,  # noqa: ANN001
+                     geom: FootGeometry | None = None) -> None:
+    """Push a swinging foot sideways, in place, so it passes the standing foot on its own side.
+
+    Landing spots never cross (`_constrain`), but the straight swing path between two spots can cut
+    through the standing foot when turning; the lateral deficit (in the standing foot's heading frame,
+    where the feet overlap lengthwise) is added outwards, scaled down smoothly as they separate lengthwise.
+    """
+    gap = cfg.min_foot_gap
+    for side in (0, 1):
+        other = 1 - side
+        sel = ~stance[side] & stance[other]
+        if not np.any(sel):
+            continue
+        h = yaw[other, sel]
+        c, s = np.cos(h), np.sin(h)
+        d = ankle[side, sel, :2] - ankle[other, sel, :2]
+        fwd = c * d[:, 0] + s * d[:, 1]
+        lat = -s * d[:, 0] + c * d[:, 1]
+        sign = 1.0 if side == 0 else -1.0
+        deficit = np.maximum(0.0, gap - sign * lat) * np.clip(1.0 - (np.abs(fwd) - 0.2) / 0.1, 0.0, 1.0)
+        if geom is not None:
+            # low over the ground the yawed footprints must clear too (the foot may pass above the other)
+            low = ankle[side, sel, 2] < geom.ankle_height + 2.0 * geom.box_half[2]
+            ov = footprint_overlap(geom, np.concatenate([ankle[side, sel, :2], yaw[side, sel, None]], 1),
+                                   np.concatenate([ankle[other, sel, :2], yaw[other, sel, None]], 1))
+            deficit = np.maximum(deficit, np.where(low, np.maximum(ov, 0.0), 0.0))
+        ankle[side, sel, 0] += -s * sign * deficit
+        ankle[side, sel, 1] += c * sign * deficit

@@ -8,6 +8,8 @@ Definitions (used by `motion corpus` and `motion stats`):
 * **penetration** [cm]: deepest sole corner below z = 0 over all frames (0 if none).
 * **joint-limit violations**: number of (frame, joint) pairs whose ball rotation angle exceeds the MJCF
   range maximum, or whose hinge angle leaves its range, by more than 1e-6 rad.
+* **feet overlap**: frames whose two foot boxes interpenetrate by more than 5 mm (top-view rectangles
+  and height ranges).
 * **speed / turn rate**: root ground velocity and yaw rate averaged over a 1 s window (a gait cycle),
   so that sway and pelvis twist within a step do not count as travel or turning.
 """
@@ -50,6 +52,42 @@ def foot_metrics(clip: MotionClip, feet: tuple[str, ...] = ("lankle", "rankle"),
         total += float(np.sum(v[low]))
         count += int(np.sum(low))
     return {"skate_sum_m_s": total, "skate_count": count, "penetration_m": max(pen, 0.0)}
+
+
+def feet_overlap_frames(clip: MotionClip, feet: tuple[str, str] = ("lankle", "rankle"), depth: float = 0.005) -> int:
+    """Frames where the two foot boxes interpenetrate by more than `depth` [m].
+
+    Separating-axis test of the two oriented rectangles (the sole boxes seen from above, each rotated by
+    its foot's heading) combined with their height ranges; the overlap depth is the smallest projection
+    overlap over the 4 ground-plane axes and z (exact for level feet, conservative for pitched ones).
+    """
+    skel = clip.skeleton
+    b = [skel.index(f) + 1 for f in feet]
+    if not all(x in skel.boxes for x in b):
+        return 0
+    xpos, xquat = clip.fk()
+    rects = []
+    zr = []
+    for body in b:
+        pos, half = skel.boxes[body]
+        c = xpos[:, body] + Q.rotate(xquat[:, body], pos)  # (T, 3) box centre
+        corners = pos + half * np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        z = (xpos[:, body, None] + Q.rotate(xquat[:, body, None], corners[None]))[..., 2]  # (T, 8)
+        zr.append((z.min(axis=1), z.max(axis=1)))
+        ax = Q.rotate(xquat[:, body], np.array([1.0, 0.0, 0.0]))[:, :2]
+        ax /= np.maximum(np.linalg.norm(ax, axis=1, keepdims=True), 1e-9)
+        ay = np.stack([-ax[:, 1], ax[:, 0]], axis=1)
+        rects.append((c[:, :2], ax, ay, half[0], half[1]))
+    (c0, x0, y0, a0, b0), (c1, x1, y1, a1, b1) = rects
+    d = c1 - c0
+    overlap = np.full(clip.num_frames, np.inf)
+    for axis in (x0, y0, x1, y1):
+        r0 = a0 * np.abs(np.sum(x0 * axis, 1)) + b0 * np.abs(np.sum(y0 * axis, 1))
+        r1 = a1 * np.abs(np.sum(x1 * axis, 1)) + b1 * np.abs(np.sum(y1 * axis, 1))
+        overlap = np.minimum(overlap, r0 + r1 - np.abs(np.sum(d * axis, 1)))
+    # a foot swinging above the other one is no collision: the boxes' height ranges must overlap too
+    overlap = np.minimum(overlap, np.minimum(zr[0][1], zr[1][1]) - np.maximum(zr[0][0], zr[1][0]))
+    return int(np.sum(overlap > depth))
 
 
 def joint_limit_violations(clip: MotionClip, tol: float = 1e-6) -> int:

@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 
 from warp_boxloco.motion.corpus import (CorpusError, build_corpus, load_corpus, load_corpus_qpos, synthesize_corpus)
-from warp_boxloco.motion.metrics import foot_metrics, joint_limit_violations
+from warp_boxloco.motion import MotionClip
+from warp_boxloco.motion import quat as Q
+from warp_boxloco.motion.footsteps import FootGeometry, footprint_overlap
+from warp_boxloco.motion.metrics import feet_overlap_frames, foot_metrics, joint_limit_violations
 from warp_boxloco.motion.skeleton import HUMANOID_XML
 from warp_boxloco.motion.synth import MODES, synthesize_clip
 
@@ -38,6 +41,24 @@ def test_quality_targets(clips):
     assert 100 * tot / cnt <= 2.0
     assert max(foot_metrics(c)["penetration_m"] for c in clips) <= 0.01
     assert sum(joint_limit_violations(c) for c in clips) == 0
+    assert sum(feet_overlap_frames(c) for c in clips) == 0
+
+
+def test_feet_overlap_detection():
+    """Overlap checks are exact on hand-placed footprints and catch a leg swung into the other foot."""
+    g = FootGeometry(box_pos=np.array([0.045, 0.0, -0.045]), box_half=np.array([0.10, 0.045, 0.03]))
+    a = np.array([0.0, 0.0, 0.0])
+    # side by side with centre lines 0.11 m apart, the 0.09 m wide soles grown by 1 cm each just touch
+    assert footprint_overlap(g, a, np.array([0.0, 0.11, 0.0])) == pytest.approx(0.09 + 0.02 - 0.11)
+    assert footprint_overlap(g, a, np.array([0.0, 0.05, 0.0])) == pytest.approx(0.06)
+    assert footprint_overlap(g, a, np.array([0.30, 0.0, 0.0]), margin=0.0) < 0  # one behind the other
+    # a standing pose has its feet 0.18 m apart; adducting the right hip by asin(0.18 / 0.81) puts them together
+    skel = synthesize_clip(1.0, 0).skeleton
+    jq = Q.identity((2, skel.njoint))
+    jq[1, skel.index("rhip")] = Q.from_axis_angle(np.array([1.0, 0, 0]), np.arcsin(0.18 / 0.81))
+    clip = MotionClip(fps=30.0, root_pos=np.tile([0, 0, 0.955], (2, 1)), root_quat=Q.identity((2,)), joint_quat=jq,
+                      skeleton=skel)
+    assert feet_overlap_frames(clip) == 1
 
 
 def test_contact_labels_match_geometry(clips):
