@@ -44,7 +44,8 @@ class WindowSampler:
         for c in clips:
             name = getattr(c, "name", "") or "<unnamed>"
             if c.joint_quat.shape[1] != layout.n_joints:
-                raise WindowDataError(f"clip {name}: {c.joint_quat.shape[1]} joints, the model expects {layout.n_joints}")
+                raise WindowDataError(
+                    f"clip {name}: {c.joint_quat.shape[1]} joints, the model expects {layout.n_joints}")
             if abs(c.fps - fps) > 1e-6:
                 raise WindowDataError(f"clip {name}: {c.fps} fps, the representation needs {fps} (resample it first)")
             t = c.root_pos.shape[0]
@@ -84,7 +85,8 @@ class WindowSampler:
             xs.append(x.reshape(-1, x.shape[-1]))
             cs.append(c)
         x, c = torch.cat(xs), torch.cat(cs)
-        return Normalizer(x.mean(0), x.std(0, correction=0).clamp_min(1e-2), c.mean(0), c.std(0, correction=0).clamp_min(1e-2))
+        x_std, c_std = x.std(0, correction=0).clamp_min(1e-2), c.std(0, correction=0).clamp_min(1e-2)
+        return Normalizer(x.mean(0), x_std, c.mean(0), c_std)
 
     def limits(self) -> WaypointLimits:
         """Per-segment step statistics of the corpus as waypoint limits."""

@@ -48,7 +48,8 @@ def reference_trajectories(clips: list, n: int, k: int = 20, seed: int = 0) -> t
     longest = max(c.num_frames for c in clips)
     k = min(k, (longest - 1) // WAYPOINT_STRIDE)
     if k < 2:
-        raise ValueError(f"reference clips are too short: {longest} frames, a trajectory needs {2 * WAYPOINT_STRIDE + 1}")
+        raise ValueError(f"reference clips are too short: {longest} frames, a trajectory needs "
+                         f"{2 * WAYPOINT_STRIDE + 1}")
     need = k * WAYPOINT_STRIDE + 1
     ok = [i for i, c in enumerate(clips) if c.num_frames >= need]
     weights = np.array([clips[i].num_frames - need + 1 for i in ok], dtype=np.float64)

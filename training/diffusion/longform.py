@@ -130,7 +130,8 @@ def check_waypoints(
         if prev_len is not None and abs(length - prev_len) > limits.dstep_max:
             target = prev_len + math.copysign(limits.dstep_max, length - prev_len)
             kind = "stops" if length < prev_len else "speeds up"
-            why.append(f"{kind} too abruptly (step {prev_len:.2f} -> {length:.2f} m, max change {limits.dstep_max:.2f})")
+            why.append(f"{kind} too abruptly (step {prev_len:.2f} -> {length:.2f} m, "
+                       f"max change {limits.dstep_max:.2f})")
             if length > 1e-9:
                 dx, dy = dx * target / length, dy * target / length
             else:  # a full stop requested from a walk: keep walking forward, slower
@@ -215,10 +216,11 @@ class Generated:
         """Trajectory i as a `warp_boxloco.motion.MotionClip` (30 fps); `.to_qpos()` gives humanoid qpos."""
         from .motion_data import motion
 
-        return motion().MotionClip(
-            fps=30.0, root_pos=self.root_pos[i].double().cpu().numpy(), root_quat=self.root_quat[i].double().cpu().numpy(),
-            joint_quat=self.joint_quat[i].double().cpu().numpy(), name=f"diffusion_{i}",
-        )  # fmt: skip
+        def np64(t: torch.Tensor) -> np.ndarray:
+            return t.double().cpu().numpy()
+
+        return motion().MotionClip(fps=30.0, root_pos=np64(self.root_pos[i]), root_quat=np64(self.root_quat[i]),
+                                   joint_quat=np64(self.joint_quat[i]), name=f"diffusion_{i}")
 
 
 class MotionGenerator:

@@ -147,9 +147,7 @@ def guided(
     tt = t.expand(b) if t.dim() == 0 else t
     if scale == 1.0:
         return model(z, tt, cond)
-    both = model(
-        torch.cat([z, z]), torch.cat([tt, tt]), torch.cat([cond, cond]),
-        torch.cat([torch.zeros(b, dtype=torch.bool, device=z.device), torch.ones(b, dtype=torch.bool, device=z.device)]),
-    )  # fmt: skip
+    drop = torch.arange(2 * b, device=z.device) >= b  # second half: waypoints replaced by the null token
+    both = model(torch.cat([z, z]), torch.cat([tt, tt]), torch.cat([cond, cond]), drop)
     xc, xu = both[:b], both[b:]
     return xu + scale * (xc - xu)

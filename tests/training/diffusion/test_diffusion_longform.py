@@ -83,7 +83,8 @@ def test_longform_batch_matches_single_and_is_frame_invariant():
     gen = _generator(2)
     c, s_ = math.cos(0.7), math.sin(0.7)
     wp0 = np.column_stack([0.4 * np.arange(1, 5), 0.1 * np.arange(1, 5) ** 1.5, 0.1 * np.arange(1, 5)])
-    moved = np.column_stack([1.0 + c * wp0[:, 0] - s_ * wp0[:, 1], -2.0 + s_ * wp0[:, 0] + c * wp0[:, 1], wp0[:, 2] + 0.7])
+    moved = np.column_stack([1.0 + c * wp0[:, 0] - s_ * wp0[:, 1], -2.0 + s_ * wp0[:, 0] + c * wp0[:, 1],
+                             wp0[:, 2] + 0.7])  # wp0 rotated by 0.7 rad about z, then moved by (1, -2)
     starts = np.array([[0.0, 0, 0], [1.0, -2.0, 0.7]])
     noise = torch.randn((2, 4, 15, CFG.layout.dim), generator=torch.Generator().manual_seed(3))
     both = gen.generate(starts, np.stack([wp0, moved]), steps=3, noise=noise)
@@ -99,7 +100,7 @@ def test_longform_batch_matches_single_and_is_frame_invariant():
 
 
 def test_output_converts_to_humanoid_qpos():
-    """A generated trajectory becomes a MotionClip whose qpos has the humanoid's 77 coordinates with unit quaternions."""
+    """A generated trajectory becomes a MotionClip whose qpos has the humanoid's 77 coordinates, unit quaternions."""
     gen = _generator()
     out = gen.generate(np.zeros(3), _straight(3), steps=2)
     assert isinstance(out, Generated)

@@ -83,7 +83,7 @@ def test_guidance_combines_conditional_and_unconditional():
 
 
 def test_overfit_one_clip_reproduces_it(corpus, tmp_path):
-    """A tiny model trained on one 31-frame clip samples it back (10 DDIM steps): root within 2 cm, joints within 5 deg."""
+    """A tiny model trained on one 31-frame clip samples it back (10 DDIM steps): root within 2 cm, joints 5 deg."""
     clip = corpus[0].slice(200, 231)
     cfg = TrainConfig(max_steps=300, minutes=3.0, batch_size=16, d_model=64, n_layer=2, out=str(tmp_path),
                       cond_drop=0.0, mirror=False, lr=2e-3, warmup_steps=20, ema=0.9, log_every=1000)

@@ -90,7 +90,7 @@ def test_condition_from_waypoints_matches_encoding(corpus):
 
 
 def test_lambda_blend_hand_computed():
-    """The decoded root is lambda*ego + (1-lambda)*goal with lambda = 1 - k/15 in each segment, pure goal at waypoints."""
+    """The decoded root is lambda*ego + (1-lambda)*goal, lambda = 1 - k/15 in each segment (pure goal at waypoints)."""
     layout = Layout(2)
     lam = blend_weights(15)
     np.testing.assert_allclose(lam.numpy(), [1 - k / 15 for k in range(1, 16)], atol=1e-7)
