@@ -47,6 +47,8 @@ _MERGE_DIST = wp.constant(1.0e-3)
 _SAT_FACE_TOL = wp.constant(1.0e-5)
 _SAT_EDGE_TOL = wp.constant(1.0e-4)
 _SAT_EDGE_REL = wp.constant(0.05)
+# [m] tolerance of the reference-face side planes in box-box clipping
+_CLIP_TOL = wp.constant(1.0e-6)
 
 _vec8 = wp.types.vector(length=8, dtype=wp.float32)
 # up to 8 polygon vertices (x, y, z) in a reference-face frame, for Sutherland-Hodgman clipping
@@ -932,10 +934,12 @@ def _box_face_contacts(
         p = fc + e1 * s1 + e2 * s2 - rc
         poly[c] = wp.vec3(wp.dot(p, u), wp.dot(p, v), wp.dot(p, n))
     npoly = int(4)
-    poly, npoly = _clip_poly(poly, npoly, 0, 1.0, href[i1])
-    poly, npoly = _clip_poly(poly, npoly, 0, -1.0, href[i1])
-    poly, npoly = _clip_poly(poly, npoly, 1, 1.0, href[i2])
-    poly, npoly = _clip_poly(poly, npoly, 1, -1.0, href[i2])
+    # clip slightly outside the face: an incident vertex on the face boundary up to fp32 noise stays one
+    # vertex instead of spawning an ill-conditioned intersection somewhere along its edge
+    poly, npoly = _clip_poly(poly, npoly, 0, 1.0, href[i1] + _CLIP_TOL)
+    poly, npoly = _clip_poly(poly, npoly, 0, -1.0, href[i1] + _CLIP_TOL)
+    poly, npoly = _clip_poly(poly, npoly, 1, 1.0, href[i2] + _CLIP_TOL)
+    poly, npoly = _clip_poly(poly, npoly, 1, -1.0, href[i2] + _CLIP_TOL)
     found = int(0)
     for c in range(npoly):
         q = poly[c]

@@ -711,3 +711,18 @@ def test_overlapping_boxes_always_give_a_contact():
     for (p, n, d), sep in zip(res, seps):
         # a face axis is kept over an edge axis up to 1e-4 m + 5 % smaller (collide_box_box's hysteresis)
         assert d.max() <= -sep * 1.05 + 1e-4 + DEPTH_TOL
+
+
+def test_identical_boxes_stacked_give_their_four_corners():
+    """Equal boxes stacked face to face, any common yaw: exactly the 4 shared corners, no edge duplicates."""
+    rng = np.random.default_rng(4)
+    cases = []
+    for yaw in rng.uniform(0, 2 * np.pi, 16):
+        q = quat_axis_angle([0, 0, 1], yaw)
+        s = rng.uniform(0.1, 0.4, 3)
+        cases.append(case(BOX, [0.1, 0.2, s[2]], q, s, BOX, [0.1, 0.2, 3 * s[2] - 0.001], q, s))
+    res, _, _ = collide(cases)
+    for c, (p, n, d) in zip(cases, res):
+        assert len(d) == 4, (c, p)
+        np.testing.assert_allclose(d, [0.001] * 4, atol=DEPTH_TOL)
+        np.testing.assert_allclose(hull_area(p, [0, 0, 1]), 4 * c[3][0] * c[3][1], rtol=1e-5)
