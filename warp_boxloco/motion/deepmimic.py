@@ -149,3 +149,40 @@ def pybullet_motion_dir() -> pathlib.Path | None:
         return None
     p = pathlib.Path(pybullet_data.getDataPath()) / "data" / "motions"
     return p if p.is_dir() else None
+
+
+LOCOMOTION_CLIPS = ("humanoid3d_walk.txt", "walker/0walk_forward.txt", "walker/turn_left0.txt",
+                    "walker/turn_left1.txt", "walker/turn_right0.txt", "walker/turn_right1.txt")
+
+
+def deepmimic_locomotion(mirror: bool = True, fps: float | None = 30.0, cycles: int = 1) -> list[MotionClip]:
+    """The DeepMimic walk and turn cycles retargeted onto the humanoid: a small real-motion evaluation set.
+
+    Args:
+        mirror: also return each clip's mirror image (turn left <-> right), 12 clips instead of 6.
+        fps: resample to this rate (None keeps the files' 30 Hz).
+        cycles: loop each cycle this many times (the clips are loops; later cycles continue the root).
+
+    Returns:
+        Humanoid clips (empty when pybullet is not installed), named after the files.
+    """
+    from .clip import concatenate
+    from .retarget import DEEPMIMIC_MAP, retarget
+
+    folder = pybullet_motion_dir()
+    if folder is None:
+        return []
+    out = []
+    for name in LOCOMOTION_CLIPS:
+        clip = retarget(read_deepmimic(folder / name), DEEPMIMIC_MAP)
+        clip.name = pathlib.Path(name).stem
+        if cycles > 1:
+            # a loop's last frame is the next cycle's first: overlap the cycles by that one frame
+            clip = concatenate([clip] * cycles, blend_frames=1, align=True)
+            clip.name = pathlib.Path(name).stem
+        if fps is not None and abs(fps - clip.fps) > 1e-9:
+            clip = clip.resample(fps)
+        out.append(clip)
+        if mirror:
+            out.append(clip.mirror())
+    return out

@@ -115,3 +115,22 @@ def test_bad_frame_size(tmp_path):
     f.write_text(json.dumps({"Loop": "wrap", "Frames": [[0.033] + [0.0] * 43, [0.033] * 40]}))
     with pytest.raises(DeepMimicError, match="bad.txt: frame 1 has 40 values, expected 44"):
         read_deepmimic(f)
+
+
+@needs_pybullet
+def test_locomotion_eval_set():
+    """The retargeted walk/turn set: mirrors turn the other way, looped cycles join without a jump."""
+    from warp_boxloco.motion.deepmimic import deepmimic_locomotion
+    from warp_boxloco.motion.metrics import root_rates
+
+    clips = deepmimic_locomotion(mirror=True, cycles=3)
+    assert len(clips) == 12
+    by = {c.name: c for c in clips}
+    _, turn = root_rates(by["turn_left1"])
+    _, turn_m = root_rates(by["turn_left1_mirror"])
+    assert turn.mean() > np.radians(30) and turn_m.mean() < -np.radians(30)
+    walk = by["humanoid3d_walk"]
+    step = np.linalg.norm(np.diff(walk.root_pos, axis=0), axis=1)
+    one = deepmimic_locomotion(mirror=False, cycles=1)[0]
+    assert step.max() <= 1.01 * np.linalg.norm(np.diff(one.root_pos, axis=0), axis=1).max()
+    assert walk.duration == pytest.approx(3 * one.duration, abs=1.5 / walk.fps)
