@@ -133,4 +133,5 @@ def test_locomotion_eval_set():
     step = np.linalg.norm(np.diff(walk.root_pos, axis=0), axis=1)
     one = deepmimic_locomotion(mirror=False, cycles=1)[0]
     assert step.max() <= 1.01 * np.linalg.norm(np.diff(one.root_pos, axis=0), axis=1).max()
-    assert walk.duration == pytest.approx(3 * one.duration, abs=1.5 / walk.fps)
+    raw = read_deepmimic(MOTIONS / "humanoid3d_walk.txt")  # 39 frames at 30.0012 Hz, resampled to 30 Hz above
+    assert walk.duration == pytest.approx(3 * raw.duration, abs=1.0 / walk.fps)
