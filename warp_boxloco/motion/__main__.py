@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--out", required=True)
     c.add_argument("--clip-seconds", type=float, default=60.0)
-    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--workers", type=int, default=1, help="processes (1 is fastest for <= 1 h: a chunk takes ~0.3 s)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.add_argument("--carry-widths", default="", help="also write walk-and-carry copies, e.g. 0.3,0.4,0.5 [m]")
     s = sub.add_parser("stats", help="summary statistics of a clip (.bvh, .json DeepMimic, .npz corpus/AMASS, .qpos.npy)")
