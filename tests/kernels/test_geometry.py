@@ -726,3 +726,21 @@ def test_identical_boxes_stacked_give_their_four_corners():
         assert len(d) == 4, (c, p)
         np.testing.assert_allclose(d, [0.001] * 4, atol=DEPTH_TOL)
         np.testing.assert_allclose(hull_area(p, [0, 0, 1]), 4 * c[3][0] * c[3][1], rtol=1e-5)
+
+
+def test_capsule_cylinder_vs_dense_sampling():
+    """Capsule-cylinder up to 3 cm deep: depth = r - (float64 SDF minimum over 200001 axis points)."""
+
+    def cyl_sdf(p, r, hh):
+        dx, dz = np.hypot(p[:, 0], p[:, 1]) - r, np.abs(p[:, 2]) - hh
+        outside = np.hypot(np.maximum(dx, 0), np.maximum(dz, 0))
+        return np.where((dx > 0) | (dz > 0), outside, np.maximum(dx, dz))
+
+    rng = np.random.default_rng(1287)
+    cases = random_pair_cases(rng, CAPSULE, CYLINDER, 40, deepest=0.03)
+    res, _, _ = collide(cases)
+    t = np.linspace(-1.0, 1.0, 200001)[:, None]
+    for c, (_, _, d) in zip(cases, res):
+        axis = c[1] + t * quat_mat(c[2])[:, 2] * c[3][1]  # (200001, 3) world points on the capsule axis
+        depth = c[3][0] - cyl_sdf((axis - c[5]) @ quat_mat(c[6]), c[7][0], c[7][1]).min()
+        np.testing.assert_allclose(d.max(), depth, atol=DEPTH_TOL, err_msg=str(c))
