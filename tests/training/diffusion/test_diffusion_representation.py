@@ -111,3 +111,21 @@ def test_lambda_blend_hand_computed():
         np.testing.assert_allclose(pos[0, i].numpy(), want, atol=1e-6, err_msg=f"frame {i + 1}")
     ego_only, _, _ = decode_window(layout, x, c, False)
     np.testing.assert_allclose(ego_only[0, 14].numpy(), ego1, atol=1e-6)
+
+
+def test_consecutive_windows_share_overlap_features_and_decode_long_form(corpus):
+    """Windows 15 frames apart have identical features on their overlap; their segments decode to the whole motion."""
+    from training.diffusion.representation import decode_segments, waypoint_pose
+
+    layout = Layout(19)
+    clip, f0, k = corpus[0], 100, 6
+    x, _ = WindowSampler(corpus, layout).windows(torch.tensor([f0 + 15 * j for j in range(k - 1)]))  # (K-1, 30, D)
+    torch.testing.assert_close(x[1:, :15], x[:-1, 15:], rtol=0, atol=0)
+    seg = torch.cat([x[:, :15], x[-1:, 15:]], 0)[None]  # (1, K, 15, D)
+    fr = f0 + 15 * np.arange(k + 1)
+    wps = torch.as_tensor(np.column_stack([clip.root_pos[fr, :2], Q.yaw(clip.root_quat[fr])]), dtype=torch.float32)
+    ap, ar = waypoint_pose(wps[None])
+    for bidirectional in (True, False):
+        pos, rot, _ = decode_segments(layout, seg, ap, ar, bidirectional)
+        np.testing.assert_allclose(pos[0].numpy(), clip.root_pos[f0 + 1 : f0 + 1 + 15 * k], atol=2e-5)
+        np.testing.assert_allclose(rot[0].numpy(), Q.to_matrix(clip.root_quat[f0 + 1 : f0 + 1 + 15 * k]), atol=2e-5)
