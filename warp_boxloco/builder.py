@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import warp as wp
 
+from kernels.geometry import PAIR_MAX_CONTACTS
 from kernels.layout import ControlArrays, ModelArrays, StateArrays
 from warp_boxloco.spec import GeomType, JointType, ModelSpec
 from warp_boxloco.types import Control, Model, State
@@ -36,12 +37,8 @@ class SimOptions:
     """Collide the bodies of one articulation with each other (filtered by contype/conaffinity)."""
 
 
-# pairs (type1 <= type2) the narrow phase implements
-_SUPPORTED = {
-    (GeomType.PLANE, GeomType.SPHERE), (GeomType.PLANE, GeomType.CAPSULE), (GeomType.PLANE, GeomType.CYLINDER),
-    (GeomType.PLANE, GeomType.BOX), (GeomType.BOX, GeomType.BOX),
-}
-_MAX_CONTACTS = {GeomType.SPHERE: 1, GeomType.CAPSULE: 2, GeomType.CYLINDER: 8, GeomType.BOX: 8}
+# pairs (type1 <= type2) the narrow phase implements, with their most contacts
+_SUPPORTED = {(GeomType(a), GeomType(b)): n for (a, b), n in PAIR_MAX_CONTACTS.items()}
 
 
 def _collision_type(t: int) -> int:
@@ -140,7 +137,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     csize[ell, 0] = spec.geom_size[ell].mean(axis=1)
     ncon_max = opt.ncon_max
     if ncon_max is None:
-        est = sum(_MAX_CONTACTS.get(GeomType(ctype[b]), 1) if ctype[a] == GeomType.PLANE else 8 for a, b in pairs)
+        est = sum(_SUPPORTED[(GeomType(ctype[a]), GeomType(ctype[b]))] for a, b in pairs)
         ncon_max = int(min(max(est, 8), 64))
     nlimited = int(spec.jnt_limited.sum())
     nefc_max = opt.nefc_max if opt.nefc_max is not None else 3 * ncon_max + min(2 * nlimited, 32)
