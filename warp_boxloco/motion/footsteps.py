@@ -284,9 +284,9 @@ def foot_trajectories(cfg, steps: list[Step], initial: np.ndarray, n: int, geom:
                               geom.heel[None])[0]
             pos = a0 + (a1 - a0) * m[:, None]
             lift = cfg.swing_height * min(0.4 + lengths[k] / 0.5, 1.0)
-            # clearance bump peaking at a third of the swing: the foot clears early and comes down slowly,
-            # as in human swing (lower hip flexion at the end of swing than a symmetric bump)
-            pos[:, 2] += lift * 6.75 * u * (1.0 - u) ** 2
+            # clearance bump u^2 (1 - u)^3, peaking at 40 % of the swing: the foot clears early and comes
+            # down slowly as in human swing, and leaves and lands with zero vertical velocity
+            pos[:, 2] += lift * (u * u * (1.0 - u) ** 3) / (0.4**2 * 0.6**3)
             yw = s.start[2] + _wrap(s.end[2] - s.start[2]) * m
             th = toe_a + (-heel_a - toe_a) * m
             # never let a sole corner dip below the ground while swinging

@@ -7,6 +7,7 @@ below is measured on our own skeleton, exactly as the synthesizer sets it:
   cadence = 2 steps / loop duration, step length = distance / 2);
 * arm swing per metre = least-squares slope of the upper arm's forward angle in the chest frame against
   the forward offset between the feet (all six clips; the sign is the synthesizer's convention);
+* elbow flexion per radian of forward arm swing = slope of elbow angle on the swing angle (all clips);
 * elbow flexion when walking (`elbow_walk`, reached at the clips' mean speed `style_speed`), trunk lean
   (chest pitch against the heading, less the synthesizer's per-speed term) and arm adduction = means
   over the clips;
@@ -56,6 +57,7 @@ def measure(clip: MotionClip, loop: bool = True) -> dict[str, float]:
         "step_length": dist / 2.0,
         "arm_swing_per_m": float(-np.polyfit(fwd, swing_fwd, 1)[0]),
         "elbow": float(np.mean(Q.angle(clip.joint_quat[:, sk.index("lelbow")]))),
+        "elbow_per_swing": float(np.polyfit(swing_fwd, Q.angle(clip.joint_quat[:, sk.index("lelbow")]), 1)[0]),
         "trunk_lean": float(np.mean(np.arcsin(np.clip(up[:, 0], -1, 1)))),
         "pelvis_twist_per_m": float(-np.polyfit(fwd, yaw - h, 1)[0]),
         "arm_down": float(np.pi / 2 - np.mean(abduction)),
@@ -78,6 +80,7 @@ def fit_style(motion_dir: str | pathlib.Path) -> dict[str, object]:
         "walk_ratio": float(np.mean([m["step_length"] / (60.0 * m["cadence"]) for m in straight])),
         "arm_swing_per_m": float(np.mean([m["arm_swing_per_m"] for m in per.values()])),
         "elbow_walk": float(np.mean([m["elbow"] for m in per.values()])),
+        "elbow_per_swing": float(np.mean([m["elbow_per_swing"] for m in per.values()])),
         "style_speed": v,
         "trunk_lean_base": float(np.mean([m["trunk_lean"] for m in per.values()]) - base.trunk_lean_per_speed * v),
         "pelvis_twist_per_m": float(np.mean([m["pelvis_twist_per_m"] for m in straight])),

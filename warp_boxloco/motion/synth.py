@@ -41,7 +41,7 @@ from .clip import MotionClip
 from .skeleton import Skeleton, humanoid_skeleton
 
 MODES = ("idle", "forward", "side", "back", "turn")
-SYNTH_VERSION = 6  # bump when the synthesizer's output changes: corpus builds do not resume across versions
+SYNTH_VERSION = 8  # bump when the synthesizer's output changes: corpus builds do not resume across versions
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])
 _Y = np.array([0.0, 1.0, 0.0])
@@ -76,6 +76,8 @@ class GaitStyle:
     """Elbow flexion when walking at `style_speed` or faster [rad]."""
     style_speed: float = 0.85
     """Walking speed of the fitted clips [m/s]."""
+    elbow_per_swing: float = 0.2
+    """Extra elbow flexion per radian of forward arm swing."""
     trunk_lean_base: float = 0.03
     """Forward trunk lean when walking [rad]."""
     trunk_lean_per_speed: float = 0.06
@@ -442,7 +444,8 @@ def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: Gai
         # opposite foot is ahead
         swing = sw if side == 0 else -sw
         sh = Q.mul(Q.from_axis_angle(_Y, swing), Q.from_axis_angle(_X, -np.full(n, st.arm_down)))
-        el = Q.from_axis_angle(_Z, -(elbow + (0.2 * np.clip(-swing, 0, None))))
+        # the elbow bends further as the arm swings forward (negative swing is forward)
+        el = Q.from_axis_angle(_Z, -np.clip(elbow - st.elbow_per_swing * swing, 0.0, None))
         if side == 1:
             sh, el = sh * flip, el * flip
         pre = "l" if side == 0 else "r"

@@ -32,6 +32,7 @@ def test_synthesized_walk_shows_fitted_style():
     fitted = json.loads(STYLE_JSON.read_text())["fitted"]
     assert m["arm_swing_per_m"] == pytest.approx(fitted["arm_swing_per_m"], rel=0.15)
     assert m["elbow"] == pytest.approx(fitted["elbow_walk"], rel=0.1)
+    assert m["elbow_per_swing"] == pytest.approx(fitted["elbow_per_swing"], rel=0.15)
     assert m["trunk_lean"] == pytest.approx(fitted["trunk_lean_base"] + st.trunk_lean_per_speed * v, rel=0.15)
     assert m["pelvis_twist_per_m"] == pytest.approx(fitted["pelvis_twist_per_m"], rel=0.2)
     # walk ratio (step length per step/min) over one gait cycle at the speed of the straight walk it came from
