@@ -5,6 +5,8 @@
 * `read_bvh(path, units="auto", up="auto") -> MotionClip`
 * `write_bvh(clip, path, units="cm", up="y", order="ZXY", precision=6) -> pathlib.Path`
 
+A simulator recording exports as `write_bvh(MotionClip.from_qpos(qpos, fps), path)` (qpos (T, 77)).
+
 Conventions. A BVH rotation channel list such as `Zrotation Xrotation Yrotation` means the intrinsic
 product R = Rz(a) Rx(b) Ry(c) (degrees); any order, and position channels anywhere in the list, are
 accepted. Clips are always Z-up metres inside the library: a Y-up file is rotated by +90 degrees about

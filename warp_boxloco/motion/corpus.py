@@ -125,7 +125,7 @@ def pool_summaries(items: list[dict[str, object]]) -> dict[str, object]:
 
 
 def build_corpus(out: str | pathlib.Path, minutes: float = 30.0, seed: int = 0, clip_seconds: float = 60.0,
-                 workers: int = 2, cfg: GaitConfig | None = None, progress: bool = True,
+                 workers: int = 1, cfg: GaitConfig | None = None, progress: bool = True,
                  carry_widths: tuple[float, ...] = ()) -> dict[str, object]:
     """Synthesize a corpus into `out` (resuming from chunks already there) and return its summary.
 
