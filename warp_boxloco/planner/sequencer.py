@@ -59,6 +59,8 @@ class Step:
     site: str = ""
     duration: float = 0.0
     trajectory: object | None = None
+    targets: np.ndarray | None = None
+    """(k, 3) where a put leaves the objects' centres [m] (None for other steps)."""
 
     @property
     def object(self) -> str:
@@ -74,6 +76,7 @@ class Step:
             "site": self.site,
             "duration": round(float(self.duration), 6),
             "waypoints": np.round(self.waypoints, 6).tolist(),
+            **({} if self.targets is None else {"targets": np.round(self.targets, 6).tolist()}),
         }
 
 
@@ -258,6 +261,7 @@ def plan_task(scene: Scene, cfg: PlannerConfig | None = None) -> list[Step]:
                 obj.quat = goal_of[obj.name].goal_quat.copy()
             obj.support = below
             below, z = obj.name, z + obj.height
+        steps[-1].targets = np.array([o.position for o in carried])
         state[mv.dst] = state[mv.dst] + mv.objects
         pose = carry.stance
     return steps
