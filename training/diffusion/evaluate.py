@@ -371,8 +371,9 @@ def main(argv: list[str] | None = None) -> int:
     dev = a.device
     if gen.device.type == "cuda":
         dev += f" ({torch.cuda.get_device_name(gen.device)})"
-    report.update(command="python -m training.eval --task diffusion " + " ".join(argv), commit=git_commit(),
-                  device=dev)
+    direct = sys.argv[0].endswith(os.path.join("diffusion", "evaluate.py"))
+    prefix = "python -m training.diffusion.evaluate " if direct else "python -m training.eval --task diffusion "
+    report.update(command=prefix + " ".join(argv), commit=git_commit(), device=dev)
     extra.update(cpu_timing_threads=min(a.cpu_threads, threads), cpu_model=_cpu_model(),
                  checkpoint_meta=ckpt.get("meta", {}))
     os.makedirs(a.out_dir, exist_ok=True)

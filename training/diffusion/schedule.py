@@ -49,6 +49,7 @@ def x0_loss(
     cond_drop: float = 0.0,
     vel_weight: float = 0.0,
     n_seg: int = 15,
+    feat_weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """The "simple" x0 objective, optionally with a velocity term.
 
@@ -60,6 +61,7 @@ def x0_loss(
         cond_drop: probability of dropping the condition (classifier-free guidance training).
         vel_weight: weight of the frame-difference loss inside each segment (0 = off).
         n_seg: N, so that differences never straddle the anchor change at frame N.
+        feat_weight: (D,) per-feature weights of both terms (None = all 1), e.g. to stress the root.
 
     Returns:
         The scalar loss and its parts as floats.
@@ -69,7 +71,9 @@ def x0_loss(
     noise = torch.randn_like(x0)
     drop = torch.rand(b, device=x0.device) < cond_drop if cond_drop > 0 else None
     pred = model(sched.q_sample(x0, t, noise), t, cond, drop)
-    simple = ((pred - x0) ** 2).mean()
+    w = feat_weight if feat_weight is not None else torch.ones(x0.shape[-1], device=x0.device)
+    w = w / w.mean()  # keeps the loss scale comparable across weightings
+    simple = (((pred - x0) ** 2) * w).mean()
     parts = {"simple": float(simple.detach())}
     loss = simple
     if vel_weight > 0:
@@ -78,7 +82,7 @@ def x0_loss(
         xv = x0[:, 1:] - x0[:, :-1]
         keep = torch.ones(x0.shape[1] - 1, dtype=torch.bool, device=x0.device)
         keep[n_seg - 1 :: n_seg] = False
-        vel = ((pv[:, keep] - xv[:, keep]) ** 2).mean()
+        vel = (((pv[:, keep] - xv[:, keep]) ** 2) * w).mean()
         loss = loss + vel_weight * vel
         parts["vel"] = float(vel.detach())
     return loss, parts

@@ -58,6 +58,8 @@ class TrainConfig:
     """Decay of the exponential moving average whose weights are shipped."""
     vel_weight: float = 0.0
     """Weight of the frame-velocity loss term (0 = the plain x0 objective)."""
+    root_weight: float = 1.0
+    """Loss weight of the root features (egocentric and goal-centric) relative to the joint rotations."""
     out: str = "runs/diffusion"
     """Output folder for checkpoints and the CSV log."""
     state_dir: str = ""
@@ -175,6 +177,9 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
     ema.eval().requires_grad_(False)
     ema_params, model_params = list(ema.parameters()), list(model.parameters())
     sched = CosineSchedule(mcfg.timesteps).to(dev)
+    lay = mcfg.layout
+    feat_w = torch.ones(lay.dim, device=dev)
+    feat_w[: lay.joints.start] = cfg.root_weight  # root parts come first in the layout
     gen = torch.Generator().manual_seed(cfg.seed + step)
     meta = {"command": command, "corpus_seed": cfg.corpus_seed, "corpus_minutes": cfg.corpus_minutes,
             "corpus_dir": cfg.corpus_dir, "mirror": cfg.mirror, "corpus_frames": data.n_frames,
@@ -208,7 +213,7 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
             x, c = data.sample(cfg.batch_size, gen)
             x, c = (x - norm.x_mean) / norm.x_std, (c - norm.c_mean) / norm.c_std
             with autocast:
-                loss, parts = x0_loss(model, sched, x, c, mcfg.cond_drop, cfg.vel_weight, mcfg.n_seg)
+                loss, parts = x0_loss(model, sched, x, c, mcfg.cond_drop, cfg.vel_weight, mcfg.n_seg, feat_w)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -248,7 +253,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if cfg.device.startswith("cuda"):
         torch.backends.cuda.matmul.allow_tf32 = True
-    command = "python -m training.run --task diffusion " + " ".join(argv)
+    direct = sys.argv[0].endswith(os.path.join("diffusion", "train.py"))  # run as python -m training.diffusion.train
+    prefix = "python -m training.diffusion.train " if direct else "python -m training.run --task diffusion "
+    command = prefix + " ".join(argv)
     t = time.time()
     clips = load_clips(cfg)
     print(f"corpus: {len(clips)} clips, {sum(c.num_frames for c in clips)} frames in {time.time() - t:.1f} s",
