@@ -72,8 +72,9 @@ def rolled_ankle(flat: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, pivot: np
     return flat + rot_zy(yaw, zero, pivot) - rot_zy(yaw, pitch, pivot)
 
 
-def _timing(cfg, speed: float, lateral: float = 0.0, turn: float = 0.0) -> tuple[float, float]:  # noqa: ANN001
-    ts = 1.0 / cfg.cadence(speed, lateral, turn)
+def _timing(cfg, speed: float, lateral: float = 0.0, turn: float = 0.0, backward: float = 0.0  # noqa: ANN001
+            ) -> tuple[float, float]:
+    ts = 1.0 / cfg.cadence(speed, lateral, turn, backward)
     return ts, cfg.swing_fraction * ts
 
 
@@ -122,6 +123,11 @@ def plan_footsteps(cfg, path: np.ndarray, heading: np.ndarray, cmd: dict[str, np
         i = int(round(t * fps))
         k = min(i, n - 1)
         ts, tsw = _timing(cfg, float(speed[k]), float(cmd["vel_local"][k, 1]), float(cmd["omega"][k]))
+        # time the step for the fastest command during it (a step from rest into a fast walk must be short)
+        for _ in range(2):
+            w = slice(k, min(n, k + int(round(ts * fps)) + 1))
+            ts, tsw = _timing(cfg, float(speed[w].max()), float(np.abs(cmd["vel_local"][w, 1]).max()),
+                              float(np.abs(cmd["omega"][w]).max()), float(np.max(-cmd["vel_local"][w, 0])))
         j = min(n, int(round((t + ts) * fps)) + 1)
         moving = bool(np.any(active[i:j]))
         look = t + ts

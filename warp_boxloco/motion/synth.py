@@ -41,7 +41,7 @@ from .clip import MotionClip
 from .skeleton import Skeleton, humanoid_skeleton
 
 MODES = ("idle", "forward", "side", "back", "turn")
-SYNTH_VERSION = 8  # bump when the synthesizer's output changes: corpus builds do not resume across versions
+SYNTH_VERSION = 11  # bump when the synthesizer's output changes: corpus builds do not resume across versions
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])
 _Y = np.array([0.0, 1.0, 0.0])
@@ -134,6 +134,8 @@ class GaitConfig:
     """Slowest stepping [steps/s] (slow walks, steps in place)."""
     max_side_step: float = 0.3
     """Largest sideways travel per step [m]; side steps raise the cadence beyond it."""
+    max_back_step: float = 0.4
+    """Largest backward travel per step [m] (backward steps are short); faster backing raises the cadence."""
     max_turn_step: float = math.radians(45.0)
     """Largest turn per step [rad]; fast turns raise the cadence beyond it."""
     max_step_length: float = 0.66
@@ -144,16 +146,17 @@ class GaitConfig:
     """Nominal pelvis lowering per m/s [m s/m], before the legs' reach limit."""
     style: GaitStyle = dataclasses.field(default_factory=lambda: load_style())
 
-    def cadence(self, speed: float, lateral: float = 0.0, turn: float = 0.0) -> float:
-        """Steps per second at `speed` [m/s] (lateral part `lateral`, turn rate `turn` [rad/s]).
+    def cadence(self, speed: float, lateral: float = 0.0, turn: float = 0.0, backward: float = 0.0) -> float:
+        """Steps per second at `speed` [m/s] (lateral part `lateral`, backward part `backward` >= 0 [m/s],
+        turn rate `turn` [rad/s]).
 
-        Step length sqrt(60 * walk_ratio * speed) capped at `max_step_length`; side steps and turns step
-        at least as often as `max_side_step` and `max_turn_step` require.
+        Step length sqrt(60 * walk_ratio * speed) capped at `max_step_length`; side steps, backward steps
+        and turns step at least as often as `max_side_step`, `max_back_step` and `max_turn_step` require.
         """
         v = max(speed, 0.0)
         step = min(math.sqrt(60.0 * self.walk_ratio * v), self.max_step_length)
         return max(self.min_cadence, v / step if step > 1e-9 else 0.0, abs(lateral) / self.max_side_step,
-                   abs(turn) / self.max_turn_step)
+                   max(backward, 0.0) / self.max_back_step, abs(turn) / self.max_turn_step)
 
 
 # ---------------------------------------------------------------------------------------------- commands
@@ -213,7 +216,7 @@ def sample_commands(cfg: GaitConfig, seconds: float, rng: np.random.Generator) -
             w = 0.0 if rng.uniform() < 0.7 else rng.uniform(-0.4, 0.4) * cfg.max_turn_rate
         elif MODES[mode] == "back":
             speed = rng.uniform(0.1, cfg.max_back_speed)
-            off = math.pi + (0.0 if rng.uniform() < 0.8 else rng.uniform(-0.6, 0.6))
+            off = math.pi + (0.0 if rng.uniform() < 0.8 else rng.uniform(-0.4, 0.4))
             v = speed * np.array([math.cos(off), math.sin(off)])
             w = 0.0 if rng.uniform() < 0.7 else rng.uniform(-0.4, 0.4) * cfg.max_turn_rate
         elif MODES[mode] == "turn":
