@@ -234,3 +234,37 @@ def read_animation(path: str, prefix: str = "/World/Character") -> tuple[list[st
 
             quat[f - start, i] = _mat_to_quat(m[:3, :3])
     return names, pos, quat
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m usd.animation REC.npz --out anim.usd [--skel] [--bvh]`; prints JSON on the last line."""
+    from warp_boxloco.recording import Recording
+
+    ap = argparse.ArgumentParser(prog="python -m usd.animation", description="export a recording (.npz) to USD/BVH")
+    ap.add_argument("recording", help=".npz written by Recording.save")
+    ap.add_argument("--out", required=True, help="anim.usd (crate) or anim.usda (text)")
+    ap.add_argument("--skel", action="store_true", help="also write <stem>.skel.usd (UsdSkel)")
+    ap.add_argument("--bvh", action="store_true", help="also write <stem>.bvh (Y-up cm)")
+    args = ap.parse_args(argv)
+    try:
+        rec = Recording.load(args.recording)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    stem, ext = os.path.splitext(args.out)
+    write_animation(rec, args.out)
+    files = [args.out]
+    if args.skel:
+        write_skel_animation(rec, f"{stem}.skel{ext}")
+        files.append(f"{stem}.skel{ext}")
+    if args.bvh:
+        from usd.bvh import write_recording_bvh
+
+        write_recording_bvh(rec, f"{stem}.bvh")
+        files.append(f"{stem}.bvh")
+    print(json.dumps({"frames": rec.num_frames, "fps": rec.fps, "files": files}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

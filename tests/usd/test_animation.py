@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -144,3 +146,52 @@ def test_recording_npz_round_trip(rec, tmp_path):
     assert [[s.kind for s in ss] for ss in back.body_shapes] == [[s.kind for s in ss] for ss in rec.body_shapes]
     assert np.array_equal(back.body_shapes[4][0].size, rec.body_shapes[4][0].size)
     assert back.static_shapes[0][0] == "platform_0" and np.array_equal(back.paths[0], rec.paths[0])
+
+
+class _State:
+    """Stand-in for the simulator's State: (nworld, nbody, 3/4) arrays with a .numpy() like wp.array."""
+
+    class _A:
+        def __init__(self, a):
+            self.a = a
+
+        def numpy(self):
+            return self.a
+
+    def __init__(self, xpos, xquat):
+        self.xpos, self.xquat = self._A(xpos), self._A(xquat)
+
+
+def test_usd_recorder_protocol_writes_all_files(rec, tmp_path):
+    """UsdRecorder fed through begin_frame/log_state/end_frame/close writes USD, UsdSkel and BVH that read back."""
+    from usd.animation import read_animation
+    from usd.recorder import UsdRecorder
+
+    path = str(tmp_path / "run.usd")
+    r = UsdRecorder(path, skel=True, bvh=True, fps=rec.fps, body_names=rec.body_names, body_parent=rec.body_parent,
+                    body_shapes=rec.body_shapes, world=1)  # fmt: skip
+    for f in range(rec.num_frames):
+        r.begin_frame(f / rec.fps)
+        other = np.zeros_like(rec.body_pos[f])  # world 0 is someone else's: world=1 must be recorded
+        r.log_state(None, _State(np.stack([other, rec.body_pos[f]]), np.stack([rec.body_quat[f], rec.body_quat[f]])))
+        r.end_frame()
+    r.close()
+    assert os.path.exists(str(tmp_path / "run.skel.usd")) and os.path.exists(str(tmp_path / "run.bvh"))
+    assert np.abs(read_animation(path)[1] - rec.body_pos).max() < 1e-6
+
+
+def test_animation_command(rec, tmp_path):
+    """`python -m usd.animation REC.npz --out x.usda --skel --bvh` writes three files and reports them."""
+    import json
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    npz = str(tmp_path / "r.npz")
+    rec.save(npz)
+    res = subprocess.run([sys.executable, "-m", "usd.animation", npz, "--out", str(tmp_path / "x.usda"), "--skel",
+                          "--bvh"], cwd=root, env={**os.environ, "PYTHONPATH": root}, capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout.splitlines()[-1])
+    assert out["frames"] == rec.num_frames and all(os.path.exists(f) for f in out["files"]) and len(out["files"]) == 3

@@ -1,0 +1,62 @@
+"""Recorders that write files on close(): `UsdRecorder` (USD animation + optional UsdSkel and BVH) and
+`PyvistaPreview` (a rendered movie or image), both following the Recorder protocol of
+`warp_boxloco.recording` (begin_frame, log_state, end_frame, close)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+from warp_boxloco.recording import RecordingRecorder
+
+
+class UsdRecorder(RecordingRecorder):
+    """Collects frames and writes `path` (Xform animation) on close, plus `.skel.usd` and `.bvh` if asked.
+
+    Args:
+        path: output stage (.usd crate for long recordings, .usda for small fixtures).
+        skel: also write the UsdSkel variant beside it (`<stem>.skel<ext>`).
+        bvh: also write `<stem>.bvh` (Y-up centimetres).
+        **kwargs: as RecordingRecorder (fps, body_names, body_parent, body_shapes, objects, statics).
+    """
+
+    def __init__(self, path: str, *, skel: bool = False, bvh: bool = False, **kwargs) -> None:  # noqa: ANN003
+        super().__init__(**kwargs)
+        self.path, self.skel, self.bvh = path, skel, bvh
+
+    def close(self) -> None:
+        """Write the files (each atomically)."""
+        from usd.animation import write_animation, write_skel_animation
+        from usd.bvh import write_recording_bvh
+
+        rec = self.recording
+        stem, ext = os.path.splitext(self.path)
+        write_animation(rec, self.path)
+        if self.skel:
+            write_skel_animation(rec, f"{stem}.skel{ext}")
+        if self.bvh:
+            write_recording_bvh(rec, f"{stem}.bvh")
+
+
+class PyvistaPreview(RecordingRecorder):
+    """Collects frames and renders `out` (.mp4, .gif or .png) on close, through a temporary USD stage.
+
+    Args:
+        out: the preview file.
+        **kwargs: as RecordingRecorder.
+    """
+
+    def __init__(self, out: str, **kwargs) -> None:  # noqa: ANN003
+        super().__init__(**kwargs)
+        self.out = out
+        self.info: dict | None = None
+
+    def close(self) -> None:
+        """Render the preview."""
+        from usd.animation import write_animation
+        from usd.preview import render
+
+        with tempfile.TemporaryDirectory() as tmp:
+            anim = os.path.join(tmp, "anim.usd")
+            write_animation(self.recording, anim)
+            self.info = render(anim, self.out, progress=False)
