@@ -160,7 +160,7 @@ class Previewer:
 
 
 def render(path: str, out: str, frame: int | None = None, every: int = 1, size: tuple[int, int] = (800, 608),
-           shadows: bool = False, progress: bool = True) -> dict:  # fmt: skip
+           shadows: bool = False, progress: bool = True, max_frames: int | None = None) -> dict:  # fmt: skip
     """Render a preview of an animation stage.
 
     Args:
@@ -171,6 +171,7 @@ def render(path: str, out: str, frame: int | None = None, every: int = 1, size: 
         size: window (width, height); keep multiples of 16 for H.264.
         shadows: VTK shadow maps (slow on software OpenGL).
         progress: show a tqdm bar.
+        max_frames: render at most this many frames of a movie (from the start).
 
     Returns:
         {"out", "frames", "seconds", "ms_per_frame"}.
@@ -194,7 +195,7 @@ def render(path: str, out: str, frame: int | None = None, every: int = 1, size: 
         else:
             from tqdm import tqdm
 
-            frames = list(range(pv_.start, pv_.end + 1, every))
+            frames = list(range(pv_.start, pv_.end + 1, every))[:max_frames]
             tmp = f"{out}.tmp{ext}"
             fps = max(1, round(pv_.fps / every))
             if ext == ".gif":
@@ -227,9 +228,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=int, default=1, help="render every k-th frame")
     ap.add_argument("--size", type=int, nargs=2, default=[800, 608], metavar=("W", "H"))
     ap.add_argument("--shadows", action="store_true", help="shadow maps (slow without a GPU)")
+    ap.add_argument("--frames", type=int, default=None, help="render at most this many frames (movies)")
     args = ap.parse_args(argv)
     try:
-        info = render(args.anim, args.out, args.frame, args.every, tuple(args.size), args.shadows)
+        info = render(args.anim, args.out, args.frame, args.every, tuple(args.size), args.shadows,
+                      max_frames=args.frames)
     except PreviewError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

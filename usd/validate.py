@@ -48,9 +48,13 @@ def goal_reachability_problems(scene: Scene) -> list[str]:
     for o in scene.objects:
         if not o.has_goal:
             continue
+        base = o.goal_support  # walk down the goal stack to its platform (or the ground)
+        while any(x.name == base for x in scene.objects):
+            below = scene.object(base)
+            base = below.goal_support if below.has_goal else below.support
         fps = [box_footprint(b) for b in [*scene.platforms, *scene.obstacles]]
         for fp in fps:  # the goal's own platform is reached over, not around
-            if fp.name == o.goal_support:
+            if fp.name == base:
                 fp.top = 0.0
         grid = build_grid(scene.bounds, fps, carry_inflation(cfg, []), cfg.resolution)
         if not stance_goals(grid, o.goal_position[:2], cfg.standoff):

@@ -191,3 +191,21 @@ def test_new_command_writes_each_kind(tmp_path):
                          text=True, timeout=120)  # fmt: skip
     assert json.loads(res.stdout.splitlines()[-1])["valid"] is True
     assert read_scene(out).task == "hanoi" and len(read_scene(out).objects) == 3
+
+
+def test_goal_without_a_free_stance_is_reported(tmp_path):
+    """A goal platform boxed in by tall walls fails the project check, naming the object."""
+    from usd.validate import check_scene_file
+    from warp_boxloco.scene import StaticBox
+
+    scene = example_scene("rearrange")
+    goal = scene.object("box_0").goal_position
+    x, y = goal[:2]
+    walls = [StaticBox(f"cage_{i}", [x + dx, y + dy, 1.0], [sx, sy, 2.0])
+             for i, (dx, dy, sx, sy) in enumerate([(0.4, 0, 0.05, 0.85), (-0.4, 0, 0.05, 0.85),
+                                                   (0, 0.4, 0.85, 0.05), (0, -0.4, 0.85, 0.05)])]  # fmt: skip
+    caged = dataclasses.replace(scene, obstacles=scene.obstacles + walls)
+    path = str(tmp_path / "caged.usda")
+    write_scene(caged, path)
+    problems = check_scene_file(path)
+    assert problems == ["planner: goal of object 'box_0' at " + str(np.round(goal, 3).tolist()) + " has no free stance"]

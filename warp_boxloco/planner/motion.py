@@ -31,6 +31,10 @@ class Motion:
 def stance_goals(grid: Grid, target_xy: np.ndarray, standoff: float) -> list[Goal]:
     """Free stance poses facing `target_xy` on the smallest ring (>= standoff) that has any.
 
+    A stance must be free in the grid and reach the target in a straight line: the segment from the
+    stance to the target may cross only colliders whose top is at ground level in `grid.footprints`
+    (the target's own stack and platform, which the caller lowers), never a wall between the two.
+
     Args:
         grid: the inflated grid the stance must be free in.
         target_xy: (2,) where the object is (or will be put) [m].
@@ -40,13 +44,19 @@ def stance_goals(grid: Grid, target_xy: np.ndarray, standoff: float) -> list[Goa
         Candidate goals (possibly empty).
     """
     angles = np.arange(_RING_ANGLES) * (2 * np.pi / _RING_ANGLES)
+    blockers = [fp for fp in grid.footprints if fp.top > 0.0]
+    s = np.linspace(0.0, 1.0, 41)[:, None]  # (41, 1) samples along the reach
     for extra in _RING_STEPS:
         d = standoff + extra
         goals = []
         for a in angles:
             xy = target_xy - d * np.array([np.cos(a), np.sin(a)])
-            if grid.is_free(xy):
-                goals.append(Goal(xy, float(a)))
+            if not grid.is_free(xy):
+                continue
+            reach = xy + s * (target_xy - xy)  # (41, 2)
+            if any(np.min(fp.distance(reach)) <= 0.0 for fp in blockers):
+                continue
+            goals.append(Goal(xy, float(a)))
         if goals:
             return goals
     return []
