@@ -10,7 +10,9 @@
   drop, hip shift, trunk pitch) is the cheapest pose found by a grid search whose hands reach the box
   with the feet flat, every joint within range and the centre of mass over the feet. The hands follow
   IK targets in the chest frame every frame, so the box keeps its width between the palms. Labels
-  "box_pos" (T, 3), "box_quat" (T, 4) give the box pose; `put_down=True` returns the time reverse.
+  "box_pos" (T, 3), "box_quat" (T, 4) give the box pose, "box_size" (T, 3) its full size (depth, width,
+  height), "platform_height" (T,) and "phase" (T,) 0 stand, 1 crouch, 2 grasp, 3 lift, 4 hold;
+  `put_down=True` returns the time reverse.
 """
 
 from __future__ import annotations
@@ -249,7 +251,9 @@ def pickup_reference(platform_height: float, box_width: float = 0.4, box_depth: 
     centre_rel = rel + (CARRY_BOX_CENTRE - rel) * u3
     box_pos = np.where(held[:, None], cp + Q.rotate(cq, centre_rel), box_centre)
     box_q = np.where(held[:, None], Q.mul(cq, Q.conj(cq[i_c])), Q.identity((n,)))
-    labels = {"box_pos": box_pos, "box_quat": box_q, "phase": np.searchsorted(edges[1:-1], t, side="right").astype(np.int8)}
+    labels = {"box_pos": box_pos, "box_quat": box_q, "phase": np.searchsorted(edges[1:-1], t, side="right").astype(np.int8),
+              "box_size": np.tile([box_depth, box_width, box_height], (n, 1)),
+              "platform_height": np.full(n, platform_height)}
     clip = MotionClip(fps=fps, root_pos=root_pos, root_quat=root_q, joint_quat=jq, skeleton=skel,
                       contacts=np.ones((n, 2), dtype=bool), contact_names=["lankle", "rankle"], labels=labels,
                       name=f"pickup_h{int(round(platform_height * 100))}_w{int(round(box_width * 100))}")

@@ -75,3 +75,16 @@ def test_pickup_unreachable_height():
     """A box too low for any feasible crouch gives a clear error naming the height."""
     with pytest.raises(ValueError, match="height 0.15 m"):
         pickup_reference(0.0)
+
+
+def test_pyvista_strip(tmp_path):
+    """The pyvista strip of the pick-up reference renders one panel per frame, not a blank image."""
+    pytest.importorskip("pyvista")
+    pytest.importorskip("pxr")
+    import imageio.v3 as iio
+
+    from warp_boxloco.motion.__main__ import pyvista_strip
+
+    out = pyvista_strip(pickup_reference(0.5).slice(0, 60, 20), str(tmp_path / "s.png"), frames=2, size=(320, 384))
+    img = iio.imread(out["out"])
+    assert img.shape[:2] == (384, 640) and img.std() > 5
