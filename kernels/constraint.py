@@ -33,10 +33,10 @@ def collide_world(m: ModelArrays, s: StateArrays, w: int):
             continue
         b1 = m.geom_bodyid[g1]
         b2 = m.geom_bodyid[g2]
-        pos1 = s.bxpos[w, b1] + wp.quat_rotate(s.bxquat[w, b1], m.geom_pos[pg, g1])
-        pos2 = s.bxpos[w, b2] + wp.quat_rotate(s.bxquat[w, b2], m.geom_pos[pg, g2])
-        r1 = m.geom_rbound[pg, g1]
-        r2 = m.geom_rbound[pg, g2]
+        pos1 = s.bxpos[w, b1] + wp.quat_rotate(s.bxquat[w, b1], m.geom_pos[w % m.geom_pos.shape[0], g1])
+        pos2 = s.bxpos[w, b2] + wp.quat_rotate(s.bxquat[w, b2], m.geom_pos[w % m.geom_pos.shape[0], g2])
+        r1 = m.geom_rbound[w % m.geom_rbound.shape[0], g1]
+        r2 = m.geom_rbound[w % m.geom_rbound.shape[0], g2]
         if r1 > 0.0 and r2 > 0.0:
             if wp.length(pos2 - pos1) > r1 + r2 + m.contact_margin:
                 continue

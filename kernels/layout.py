@@ -50,6 +50,7 @@ class ModelArrays:
     body_mass: wp.array2d(dtype=float)  # (1 | nworld, nbody)
     body_ipos: wp.array2d(dtype=wp.vec3)
     body_inertia: wp.array2d(dtype=wp.mat33)  # about the COM, body frame
+    body_frozen: wp.array2d(dtype=int)  # (1 | nworld, nbody) 1: parked object, its free joint does not move
     # joints
     jnt_type: wp.array(dtype=int)
     jnt_qposadr: wp.array(dtype=int)

@@ -45,6 +45,14 @@ def mass_matrix_kernel(m: ModelArrays, s: StateArrays, dense_out: wp.array3d(dty
 
 
 @wp.kernel
+def collide_kernel(m: ModelArrays, s: StateArrays):
+    """Kinematics and narrow phase only (contacts of the current pose, for overlap reports)."""
+    w = wp.tid()
+    kinematics_world(m, s, w)
+    collide_world(m, s, w)
+
+
+@wp.kernel
 def bias_kernel(m: ModelArrays, s: StateArrays):
     w = wp.tid()
     kinematics_world(m, s, w)
@@ -98,6 +106,23 @@ def integrate_world(m: ModelArrays, s: StateArrays, w: int):
 
 
 @wp.func
+def freeze_world(m: ModelArrays, s: StateArrays, w: int):
+    """Parked (inactive) objects keep their pose: their dofs get zero velocity."""
+    pw = w % m.body_frozen.shape[0]
+    for j in range(m.njnt):
+        b = m.jnt_bodyid[j]
+        if m.body_frozen[pw, b] != 0:
+            da = m.jnt_dofadr[j]
+            n = 1
+            if m.jnt_type[j] == JNT_FREE:
+                n = 6
+            elif m.jnt_type[j] == JNT_BALL:
+                n = 3
+            for k in range(n):
+                s.qvel[w, da + k] = 0.0
+
+
+@wp.func
 def check_world(m: ModelArrays, s: StateArrays, w: int):
     """Flag a world whose state went non-finite (and park it at qpos0 so it stays finite) or fell through."""
     bad = int(0)
@@ -115,7 +140,7 @@ def check_world(m: ModelArrays, s: StateArrays, w: int):
             s.qvel[w, i] = 0.0
             s.qacc[w, i] = 0.0
     for b in range(1, m.nbody):
-        if s.bxpos[w, b][2] < m.fall_height:
+        if s.bxpos[w, b][2] < m.fall_height and m.body_frozen[w % m.body_frozen.shape[0], b] == 0:
             s.flags[w] = s.flags[w] | FLAG_FELL_THROUGH
 
 
@@ -139,6 +164,7 @@ def step_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     collide_world(m, s, w)
     make_rows_world(m, s, w)
     solve_rows_world(m, s, w)
+    freeze_world(m, s, w)
     for i in range(m.nv):
         s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt
     integrate_world(m, s, w)

@@ -55,7 +55,7 @@ def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
         s.bxquat[w, b] = rot
         s.xpos[w, b - 1] = pos
         s.xquat[w, b - 1] = wp.vec4(rot[3], rot[0], rot[1], rot[2])
-        s.xipos[w, b] = pos + wp.quat_rotate(rot, m.body_ipos[pw, b])
+        s.xipos[w, b] = pos + wp.quat_rotate(rot, m.body_ipos[w % m.body_ipos.shape[0], b])
     # subtree centres of mass (the reference point of each tree is its root's subtree COM)
     for b in range(m.nbody):
         mb = m.body_mass[pw, b]
@@ -79,7 +79,7 @@ def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
         mb = m.body_mass[pw, b]
         c = s.xipos[w, b] - ref
         r = wp.quat_to_matrix(s.bxquat[w, b])
-        inertia = r * m.body_inertia[pw, b] * wp.transpose(r) + mb * (wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
+        inertia = r * m.body_inertia[w % m.body_inertia.shape[0], b] * wp.transpose(r) + mb * (wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
         s.cinert_m[w, b] = mb
         s.cinert_h[w, b] = mb * c
         s.cinert_i[w, b] = inertia
@@ -262,7 +262,7 @@ def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, 
     for i in range(m.nv):
         f = c.qfrc_applied[w, i] - s.qfrc_bias[w, i] - m.dof_damping[i] * s.qvel[w, i]
         if with_pd != 0:
-            tmax = m.dof_taumax[pw, i]
+            tmax = m.dof_taumax[w % m.dof_taumax.shape[0], i]
             f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
         s.qfrc_smooth[w, i] = f
     for a in range(m.nu):
@@ -283,7 +283,7 @@ def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, 
             if with_pd != 0 and kp > 0.0:
                 qd = s.qvel[w, da]
                 err = c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)
-                s.qfrc_smooth[w, da] = s.qfrc_smooth[w, da] + kp * err - m.dof_kd[pw, da] * qd
+                s.qfrc_smooth[w, da] = s.qfrc_smooth[w, da] + kp * err - m.dof_kd[w % m.dof_kd.shape[0], da] * qd
         elif jt == JNT_BALL:
             q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
             if stiff != 0.0:
@@ -297,7 +297,7 @@ def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, 
                                      c.pd_target[w, qa + 3])
                 berr = quat_log(wp.quat_inverse(qpred) * tgt)  # child frame, like the ball's qvel
                 for k in range(3):
-                    s.qfrc_smooth[w, da + k] = s.qfrc_smooth[w, da + k] + m.dof_kp[pw, da + k] * berr[k] - m.dof_kd[pw, da + k] * om[k]
+                    s.qfrc_smooth[w, da + k] = s.qfrc_smooth[w, da + k] + m.dof_kp[pw, da + k] * berr[k] - m.dof_kd[w % m.dof_kd.shape[0], da + k] * om[k]
 
 
 @wp.func
@@ -311,7 +311,7 @@ def system_matrix_world(m: ModelArrays, s: StateArrays, w: int, implicit: int):
             s.qLD[w, adr + k] = s.qM[w, adr + k]
         if implicit != 0:
             kp = m.dof_kp[pw, i]
-            extra = m.dt * (m.dof_damping[i] + m.dof_kd[pw, i])
+            extra = m.dt * (m.dof_damping[i] + m.dof_kd[w % m.dof_kd.shape[0], i])
             if m.spd_kp_implicit != 0:
                 extra += m.dt * m.dt * kp
             s.qLD[w, adr] = s.qLD[w, adr] + extra

@@ -16,6 +16,8 @@ from warp_boxloco.mjcf import HUMANOID_PATH, MJCFError, load_spec
 from warp_boxloco.physics import (
     StateError,
     bias_forces,
+    check_overlaps,
+    find_overlaps,
     forward,
     kinematics,
     load_model,
@@ -46,6 +48,8 @@ __all__ = [
     "State",
     "StateError",
     "bias_forces",
+    "check_overlaps",
+    "find_overlaps",
     "forward",
     "kinematics",
     "load_model",

@@ -162,6 +162,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.body_mass = arr(spec.body_mass[None].astype(f32))
     m.body_ipos = arr(spec.body_ipos[None].astype(f32), wp.vec3)
     m.body_inertia = arr(spec.body_inertia[None].astype(f32), wp.mat33)
+    m.body_frozen = iarr(np.zeros((1, spec.nbody)))
     m.jnt_type = iarr(spec.jnt_type)
     m.jnt_qposadr = iarr(spec.jnt_qposadr)
     m.jnt_dofadr = iarr(spec.jnt_dofadr)

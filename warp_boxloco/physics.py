@@ -75,6 +75,37 @@ def mass_matrix(model: Model, state: State, out: wp.array | None = None) -> wp.a
     return out
 
 
+def find_overlaps(model: Model, state: State, tolerance: float = 0.005) -> list[tuple[int, str, str, float]]:
+    """Pairs of geoms that interpenetrate by more than `tolerance` [m] in the current pose.
+
+    Returns (world, body 1, body 2, depth) per overlapping pair (deepest contact), so that a scene with
+    overlapping initial geometry can be reported with the bodies named before it is simulated.
+    """
+    _check_shapes(model, state)
+    wp.launch(pipeline.collide_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+    ncon, depth, pair = state.ncon.numpy(), state.con_depth.numpy(), state.con_pair.numpy()
+    names = model.spec.body_name
+    found: dict[tuple[int, int], float] = {}
+    for w in range(model.nworld):
+        for c in range(ncon[w]):
+            if depth[w, c] > tolerance:
+                key = (w, int(pair[w, c]))
+                found[key] = max(found.get(key, 0.0), float(depth[w, c]))
+    out = []
+    for (w, p), d in sorted(found.items()):
+        g1, g2 = model.pair_geom[p]
+        out.append((w, names[model.spec.geom_bodyid[g1]], names[model.spec.geom_bodyid[g2]], d))
+    return out
+
+
+def check_overlaps(model: Model, state: State, tolerance: float = 0.005) -> None:
+    """Raise StateError naming the bodies of every overlap deeper than `tolerance` [m]."""
+    bad = find_overlaps(model, state, tolerance)
+    if bad:
+        text = "; ".join(f"world {w}: '{a}' and '{b}' overlap by {100 * d:.1f} cm" for w, a, b, d in bad[:5])
+        raise StateError(f"overlapping initial geometry ({len(bad)} pair(s)): {text}")
+
+
 def bias_forces(model: Model, state: State) -> wp.array:
     """MuJoCo's qfrc_bias (gravity, Coriolis, centrifugal), shape (nworld, nv); also kept in state.qfrc_bias."""
     _check_shapes(model, state)

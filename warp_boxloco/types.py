@@ -22,7 +22,7 @@ FLAG_CONTACT_OVERFLOW = 2  # more contacts than ncon_max: the extra ones were co
 FLAG_CONSTRAINT_OVERFLOW = 4  # more constraint rows than nefc_max
 FLAG_FELL_THROUGH = 8  # a body fell below Model.fall_height
 
-PER_WORLD_FIELDS = ("body_mass", "body_ipos", "body_inertia", "dof_kp", "dof_kd", "dof_taumax", "geom_size",
+PER_WORLD_FIELDS = ("body_mass", "body_ipos", "body_inertia", "body_frozen", "dof_kp", "dof_kd", "dof_taumax", "geom_size",
                     "geom_pos", "geom_friction", "geom_active", "geom_rbound")
 
 
@@ -83,7 +83,7 @@ class Model:
             values = values[None]
         if values.shape[0] not in (1, self.nworld) or values.shape[1] != old.shape[1]:
             raise ValueError(f"{name}: expected shape (1 or {self.nworld}, {old.shape[1]}, ...), got {values.shape}")
-        arr = wp.array(values.astype(np.int32 if name == "geom_active" else np.float32), dtype=old.dtype,
+        arr = wp.array(values.astype(np.int32 if name in ("geom_active", "body_frozen") else np.float32), dtype=old.dtype,
                        device=self.device)
         setattr(self.arrays, name, arr)
         if name == "geom_size":
@@ -91,6 +91,20 @@ class Model:
 
             rb = np.stack([geom_rbound(self.spec.geom_type, s) for s in values.reshape(values.shape[0], -1, 3)])
             self.arrays.geom_rbound = wp.array(rb.astype(np.float32), dtype=float, device=self.device)
+
+    def set_objects_active(self, bodies: list[str], active: np.ndarray) -> None:
+        """Per-world object mask: `active` (nworld, len(bodies)) of bool. Inactive objects are excluded
+        from contact and parked where they are (park them away from the scene by setting their qpos)."""
+        active = np.asarray(active, dtype=bool).reshape(self.nworld, len(bodies))
+        ids = [self.spec.body_id(b) for b in bodies]
+        gact = np.broadcast_to(self.arrays.geom_active.numpy(), (self.nworld, self.ngeom)).copy()
+        frozen = np.broadcast_to(self.arrays.body_frozen.numpy(), (self.nworld, self.spec.nbody)).copy()
+        for k, b in enumerate(ids):
+            geoms = np.where(self.spec.geom_bodyid == b)[0]
+            gact[:, geoms] = active[:, k : k + 1]
+            frozen[:, b] = ~active[:, k]
+        self.set_per_world("geom_active", gact)
+        self.set_per_world("body_frozen", frozen)
 
     def state(self) -> State:
         """A fresh state: every world at qpos0, at rest."""
