@@ -125,8 +125,9 @@ def write_animation(rec: Recording, path: str) -> None:
     _world_setup(stage, rec)
     _animated_xforms(stage, "/World/Character", rec.body_names, rec.body_pos, rec.body_quat, rec.body_shapes)
     if rec.object_names:
-        _animated_xforms(stage, "/World/Objects", rec.object_names, rec.object_pos, rec.object_quat,
-                         [[s] for s in rec.object_shapes])  # fmt: skip
+        _animated_xforms(
+            stage, "/World/Objects", rec.object_names, rec.object_pos, rec.object_quat, [[s] for s in rec.object_shapes]
+        )
     _save(stage, path)
 
 
@@ -206,8 +207,9 @@ def write_skel_animation(rec: Recording, path: str) -> None:
             b.CreateJointWeightsPrimvar(constant=True, elementSize=1).Set(Vt.FloatArray([1.0]))
             b.CreateGeomBindTransformAttr(Gf.Matrix4d(*bind[i].ravel().tolist()))
     if rec.object_names:
-        _animated_xforms(stage, "/World/Objects", rec.object_names, rec.object_pos, rec.object_quat,
-                         [[s] for s in rec.object_shapes])  # fmt: skip
+        _animated_xforms(
+            stage, "/World/Objects", rec.object_names, rec.object_pos, rec.object_quat, [[s] for s in rec.object_shapes]
+        )
     _save(stage, path)
 
 

@@ -42,7 +42,9 @@ def recording_to_clip(rec: Recording) -> MotionClip:
     from usd.animation import local_transforms
 
     _, lq = local_transforms(rec)
-    return MotionClip(rec.fps, rec.body_pos[:, 0], rec.body_quat[:, 0], lq[:, 1:], recording_skeleton(rec), name=rec.name)
+    return MotionClip(
+        rec.fps, rec.body_pos[:, 0], rec.body_quat[:, 0], lq[:, 1:], recording_skeleton(rec), name=rec.name
+    )
 
 
 def write_recording_bvh(rec: Recording, path: str, units: str = "cm", up: str = "y") -> None:

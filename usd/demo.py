@@ -41,8 +41,12 @@ def plan_recording(scene: Scene, fps: float = 30.0, cfg=None) -> tuple[Recording
     steps = plan_task(scene, cfg)
     names, parents, shapes = shapes_from_spec(load_spec())
     skel = humanoid_skeleton()
-    rest_pos, rest_quat = fk(skel, np.array([0, 0, skel.root_rest_height]), np.array([1.0, 0, 0, 0]),
-                             np.tile(np.array([1.0, 0, 0, 0]), (skel.njoint, 1)))  # fmt: skip
+    rest_pos, rest_quat = fk(
+        skel,
+        np.array([0, 0, skel.root_rest_height]),
+        np.array([1.0, 0, 0, 0]),
+        np.tile(np.array([1.0, 0, 0, 0]), (skel.njoint, 1)),
+    )
     onames, oshapes, statics = scene_shapes(scene)
     obj_pos = {o.name: o.position.copy() for o in scene.objects}
     obj_quat = {o.name: o.quat.copy() for o in scene.objects}
@@ -55,7 +59,9 @@ def plan_recording(scene: Scene, fps: float = 30.0, cfg=None) -> tuple[Recording
     def carry_pose(root: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         z = cfg.carry_bottom + sum(heights[n] for n in carried[:k]) + 0.5 * heights[carried[k]]
         c, s = np.cos(root[2]), np.sin(root[2])
-        return np.array([root[0] + cfg.carry_offset * c, root[1] + cfg.carry_offset * s, z]), _yaw_quat(np.array(root[2]))
+        return np.array([root[0] + cfg.carry_offset * c, root[1] + cfg.carry_offset * s, z]), _yaw_quat(
+            np.array(root[2])
+        )
 
     def emit(root: np.ndarray, moving: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
         cur = {n: (obj_pos[n], obj_quat[n]) for n in onames}
@@ -69,8 +75,9 @@ def plan_recording(scene: Scene, fps: float = 30.0, cfg=None) -> tuple[Recording
         if st.type in ("walk", "carry"):
             tr = st.trajectory
             for t in np.arange(0.0, tr.duration, dt):
-                pose = np.array([np.interp(t, tr.t, tr.xy[:, 0]), np.interp(t, tr.t, tr.xy[:, 1]),
-                                 np.interp(t, tr.t, tr.heading)])  # fmt: skip
+                pose = np.array(
+                    [np.interp(t, tr.t, tr.xy[:, 0]), np.interp(t, tr.t, tr.xy[:, 1]), np.interp(t, tr.t, tr.heading)]
+                )
                 emit(pose)
             pose = np.array([*tr.xy[-1], tr.heading[-1]])
         else:  # pick / put: the objects glide between the platform and the arms
@@ -100,8 +107,9 @@ def plan_recording(scene: Scene, fps: float = 30.0, cfg=None) -> tuple[Recording
         if s.type in ("walk", "carry"):
             xy = s.trajectory.xy[::5]
             paths.append(np.column_stack([xy, np.full(len(xy), 0.01)]))
-    rec = Recording(fps, names, parents, body_pos, body_quat, shapes, onames, opos, oquat, oshapes, statics, paths,
-                    scene.name)  # fmt: skip
+    rec = Recording(
+        fps, names, parents, body_pos, body_quat, shapes, onames, opos, oquat, oshapes, statics, paths, scene.name
+    )
     return rec, steps
 
 

@@ -18,8 +18,10 @@ def pedestal(name: str, x: float, y: float, height: float = 0.5, width: float = 
     return StaticBox(name, [x, y, 0.5 * height], [width, width, height])
 
 
-def on(obj: SceneObject, support: StaticBox | SceneObject | None, xy=None, yaw: float = 0.0, goal: bool = False) -> None:
-    """Place `obj` (or its goal when goal=True) on top of a platform, another object's goal/current pose or the ground."""
+def on(
+    obj: SceneObject, support: StaticBox | SceneObject | None, xy=None, yaw: float = 0.0, goal: bool = False
+) -> None:
+    """Place `obj` (or its goal when goal=True) on a platform, on another object (its goal or pose) or the ground."""
     if support is None:
         top, name, xy = 0.0, GROUND, xy
     elif isinstance(support, StaticBox):
@@ -63,21 +65,26 @@ def example_scene(kind: str = "rearrange") -> Scene:
     start = CharacterStart([-3.0, 0.0, 0.955], heading=0.0)
     bounds = np.array([[-4.0, -4.0], [4.0, 4.0]])
     if kind in ("rearrange", "cylinders"):
-        plats = [pedestal(f"platform_{i}", x, y) for i, (x, y) in enumerate(
-            [(-1.5, 2.5), (-1.8, -0.5), (0.8, -0.2), (3.0, 2.8), (3.0, -0.4), (-0.2, -3.0)]
-        )]  # fmt: skip
+        plats = [
+            pedestal(f"platform_{i}", x, y)
+            for i, (x, y) in enumerate([(-1.5, 2.5), (-1.8, -0.5), (0.8, -0.2), (3.0, 2.8), (3.0, -0.4), (-0.2, -3.0)])
+        ]
         shape = "box" if kind == "rearrange" else "cylinder"
         objs = [
-            _box(f"{shape}_{i}", (0.4, 0.4, h), m, shape) for i, (h, m) in enumerate([(0.4, 2.0), (0.3, 1.5), (0.35, 1.0)])
+            _box(f"{shape}_{i}", (0.4, 0.4, h), m, shape)
+            for i, (h, m) in enumerate([(0.4, 2.0), (0.3, 1.5), (0.35, 1.0)])
         ]
-        for o, src, dst in zip(objs, plats[:3], plats[3:]):
+        for o, src, dst in zip(objs, plats[:3], plats[3:], strict=False):
             on(o, src)
             on(o, dst, goal=True, yaw=0.0)
         return Scene(kind, objs, plats, _walls(), start, bounds, "rearrange")
     if kind == "stack":
-        plats = [pedestal(f"platform_{i}", x, y) for i, (x, y) in enumerate([(-1.5, 2.5), (-1.8, -0.5), (0.8, -0.2), (3.0, 2.8)])]
+        plats = [
+            pedestal(f"platform_{i}", x, y)
+            for i, (x, y) in enumerate([(-1.5, 2.5), (-1.8, -0.5), (0.8, -0.2), (3.0, 2.8)])
+        ]
         objs = [_box(f"box_{i}", (0.4, 0.4, 0.3), 1.0 + 0.5 * i) for i in range(3)]
-        for o, src in zip(objs, plats[:3]):
+        for o, src in zip(objs, plats[:3], strict=False):
             on(o, src)
         on(objs[0], plats[3], goal=True)
         on(objs[1], objs[0], goal=True)

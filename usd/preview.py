@@ -52,13 +52,16 @@ def _load(path: str):
             pts = np.array(m.GetPointsAttr().Get(), dtype=np.float64)
             counts = np.array(m.GetFaceVertexCountsAttr().Get())
             idx = np.array(m.GetFaceVertexIndicesAttr().Get())
-            faces = np.concatenate([np.concatenate([[c], idx[o : o + c]]) for c, o in zip(counts, np.cumsum(counts) - counts)])
+            faces = np.concatenate(
+                [
+                    np.concatenate([[c], idx[o : o + c]])
+                    for c, o in zip(counts, np.cumsum(counts) - counts, strict=False)
+                ]
+            )
             color = m.GetDisplayColorAttr().Get()
             rgb = tuple(map(float, color[0])) if color else (0.7, 0.7, 0.7)
             animated = any(
-                UsdGeom.Xformable(p).TransformMightBeTimeVarying()
-                for p in _ancestors(prim)
-                if p.IsA(UsdGeom.Xformable)
+                UsdGeom.Xformable(p).TransformMightBeTimeVarying() for p in _ancestors(prim) if p.IsA(UsdGeom.Xformable)
             )
             meshes.append((pv.PolyData(pts, faces.astype(np.int64)), rgb, prim, animated))
         elif prim.IsA(UsdGeom.BasisCurves):
@@ -159,8 +162,16 @@ class Previewer:
         self.pl.close()
 
 
-def render(path: str, out: str, frame: int | None = None, every: int = 1, size: tuple[int, int] = (800, 608),
-           shadows: bool = False, progress: bool = True, max_frames: int | None = None) -> dict:  # fmt: skip
+def render(
+    path: str,
+    out: str,
+    frame: int | None = None,
+    every: int = 1,
+    size: tuple[int, int] = (800, 608),
+    shadows: bool = False,
+    progress: bool = True,
+    max_frames: int | None = None,
+) -> dict:
     """Render a preview of an animation stage.
 
     Args:
@@ -216,7 +227,12 @@ def render(path: str, out: str, frame: int | None = None, every: int = 1, size: 
     finally:
         pv_.close()
     sec = time.perf_counter() - t0
-    return {"out": out, "frames": len(frames), "seconds": round(sec, 3), "ms_per_frame": round(1e3 * sec / len(frames), 1)}
+    return {
+        "out": out,
+        "frames": len(frames),
+        "seconds": round(sec, 3),
+        "ms_per_frame": round(1e3 * sec / len(frames), 1),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -231,8 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=None, help="render at most this many frames (movies)")
     args = ap.parse_args(argv)
     try:
-        info = render(args.anim, args.out, args.frame, args.every, tuple(args.size), args.shadows,
-                      max_frames=args.frames)
+        info = render(
+            args.anim, args.out, args.frame, args.every, tuple(args.size), args.shadows, max_frames=args.frames
+        )
     except PreviewError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,6 +1,7 @@
-"""Recorders that write files on close(): `UsdRecorder` (USD animation + optional UsdSkel and BVH) and
-`PyvistaPreview` (a rendered movie or image), both following the Recorder protocol of
-`warp_boxloco.recording` (begin_frame, log_state, end_frame, close)."""
+"""Recorders that write files on close(): `UsdRecorder` (USD, UsdSkel, BVH) and `PyvistaPreview` (a movie).
+
+Both follow the Recorder protocol of `warp_boxloco.recording` (begin_frame, log_state, end_frame, close).
+"""
 
 from __future__ import annotations
 

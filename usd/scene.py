@@ -153,9 +153,13 @@ def write_scene(scene: Scene, path: str) -> None:
         prim.CreateAttribute(NS + "mass", Sdf.ValueTypeNames.Double).Set(o.mass)  # physics:mass is float32
         prim.CreateAttribute(NS + "support", Sdf.ValueTypeNames.String).Set(o.support)
         if o.has_goal:
-            prim.CreateAttribute(NS + "goalPosition", Sdf.ValueTypeNames.Double3).Set(Gf.Vec3d(*map(float, o.goal_position)))
+            prim.CreateAttribute(NS + "goalPosition", Sdf.ValueTypeNames.Double3).Set(
+                Gf.Vec3d(*map(float, o.goal_position))
+            )
             q = o.goal_quat
-            prim.CreateAttribute(NS + "goalOrientation", Sdf.ValueTypeNames.Quatd).Set(Gf.Quatd(float(q[0]), *map(float, q[1:])))
+            prim.CreateAttribute(NS + "goalOrientation", Sdf.ValueTypeNames.Quatd).Set(
+                Gf.Quatd(float(q[0]), *map(float, q[1:]))
+            )
             prim.CreateAttribute(NS + "goalSupport", Sdf.ValueTypeNames.String).Set(o.goal_support)
         if o.shape == "box":
             col = UsdGeom.Cube.Define(stage, f"/World/Objects/{o.name}/collision")
@@ -215,7 +219,13 @@ def _canonical_ops(prim) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     ops = UsdGeom.Xformable(prim).GetOrderedXformOps()
     kinds = [op.GetOpType() for op in ops]
     T = UsdGeom.XformOp
-    allowed = ([T.TypeTranslate], [T.TypeTranslate, T.TypeOrient], [T.TypeTranslate, T.TypeOrient, T.TypeScale], [T.TypeScale], [])
+    allowed = (
+        [T.TypeTranslate],
+        [T.TypeTranslate, T.TypeOrient],
+        [T.TypeTranslate, T.TypeOrient, T.TypeScale],
+        [T.TypeScale],
+        [],
+    )
     if kinds not in allowed or any(op.GetOpName().count(":") > 1 for op in ops):
         return None
     pos, quat, scale = np.zeros(3), np.array([1.0, 0, 0, 0]), np.ones(3)
@@ -317,8 +327,9 @@ def read_scene(path: str, convert: bool = True) -> Scene:
             pos, quat, _ = _pose(cache, prim, frame)
             qpos = _attr(prim, "qpos")
             heading = _attr(prim, "heading")
-            character = CharacterStart(pos, quat_yaw(quat) if heading is None else float(heading),
-                                       None if qpos is None else np.array(qpos))  # fmt: skip
+            character = CharacterStart(
+                pos, quat_yaw(quat) if heading is None else float(heading), None if qpos is None else np.array(qpos)
+            )
     if character is None:
         raise UsdSceneError(f"{path}: no character start (an Xform with boxloco:role = 'character')")
     wp = stage.GetDefaultPrim()
@@ -326,11 +337,20 @@ def read_scene(path: str, convert: bool = True) -> Scene:
     if bounds is not None and frame.identity:
         bounds = np.array([list(b) for b in bounds], dtype=np.float64)
     else:  # bounds are authored in Z-up metres only; otherwise take the contents plus a 2 m margin
-        pts = [o.position[:2] for o in objects] + [b.center[:2] for b in platforms + obstacles] + [character.position[:2]]
+        pts = (
+            [o.position[:2] for o in objects] + [b.center[:2] for b in platforms + obstacles] + [character.position[:2]]
+        )
         pts = np.array(pts)
         bounds = np.array([pts.min(0) - 2.0, pts.max(0) + 2.0])
-    scene = Scene(str(_attr(wp, "sceneName", root.identifier)) if wp else path, objects, platforms, obstacles,
-                  character, bounds, str(_attr(wp, "task", "rearrange")) if wp else "rearrange")  # fmt: skip
+    scene = Scene(
+        str(_attr(wp, "sceneName", root.identifier)) if wp else path,
+        objects,
+        platforms,
+        obstacles,
+        character,
+        bounds,
+        str(_attr(wp, "task", "rearrange")) if wp else "rearrange",
+    )
     try:
         check_scene(scene)
     except SceneError as e:
@@ -389,9 +409,17 @@ def _read_object(stage, cache, prim, frame: _Frame, kpu: float, where: str) -> S
         if not frame.identity:
             goal_pos, goal_quat = frame.point(goal_pos), frame.quat(goal_quat)
     return SceneObject(
-        _name(prim), str(_attr(prim, "shape", shape)), size, mass, pos, quat, str(_attr(prim, "support", "ground")),
-        goal_pos, goal_quat, _attr(prim, "goalSupport"),
-    )  # fmt: skip
+        _name(prim),
+        str(_attr(prim, "shape", shape)),
+        size,
+        mass,
+        pos,
+        quat,
+        str(_attr(prim, "support", "ground")),
+        goal_pos,
+        goal_quat,
+        _attr(prim, "goalSupport"),
+    )
 
 
 # ----------------------------------------------------------------------------------------------------- command
@@ -424,14 +452,29 @@ def main(argv: list[str] | None = None) -> int:
     except SceneError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(json.dumps({
-        "name": scene.name, "task": scene.task,
-        "objects": [{"name": o.name, "shape": o.shape, "size": o.size.tolist(), "mass": o.mass,
-                     "position": o.position.tolist(), "support": o.support,
-                     "goal_position": None if o.goal_position is None else o.goal_position.tolist(),
-                     "goal_support": o.goal_support} for o in scene.objects],
-        "platforms": [b.name for b in scene.platforms], "obstacles": [b.name for b in scene.obstacles],
-    }))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "name": scene.name,
+                "task": scene.task,
+                "objects": [
+                    {
+                        "name": o.name,
+                        "shape": o.shape,
+                        "size": o.size.tolist(),
+                        "mass": o.mass,
+                        "position": o.position.tolist(),
+                        "support": o.support,
+                        "goal_position": None if o.goal_position is None else o.goal_position.tolist(),
+                        "goal_support": o.goal_support,
+                    }
+                    for o in scene.objects
+                ],
+                "platforms": [b.name for b in scene.platforms],
+                "obstacles": [b.name for b in scene.obstacles],
+            }
+        )
+    )
     return 0
 
 

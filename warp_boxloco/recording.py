@@ -27,7 +27,7 @@ class Shape:
     kind: str
     """"box", "sphere", "capsule" or "cylinder" (capsule/cylinder axis = local z)."""
     size: np.ndarray
-    """(3,) box: half extents; sphere: (r, 0, 0); capsule: (r, half length of the segment, 0); cylinder: (r, half height, 0)."""
+    """(3,) box: half extents; sphere: (r, 0, 0); capsule: (r, half segment, 0); cylinder: (r, half height, 0)."""
     pos: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     """(3,) centre in the body frame [m]."""
     quat: np.ndarray = dataclasses.field(default_factory=lambda: np.array([1.0, 0, 0, 0]))
@@ -90,8 +90,10 @@ class Recording:
             if tuple(got) != want:
                 raise ValueError(f"Recording {self.name!r}: {key} has shape {tuple(got)}, expected {want}")
         if len(self.body_names) != b or len(self.body_parent) != b or len(self.body_shapes) != b:
-            raise ValueError(f"Recording {self.name!r}: {b} bodies but {len(self.body_names)} names, "
-                             f"{len(self.body_parent)} parents, {len(self.body_shapes)} shape lists")  # fmt: skip
+            raise ValueError(
+                f"Recording {self.name!r}: {b} bodies but {len(self.body_names)} names, "
+                f"{len(self.body_parent)} parents, {len(self.body_shapes)} shape lists"
+            )
         if len(self.object_shapes) != o:
             raise ValueError(f"Recording {self.name!r}: {o} objects but {len(self.object_shapes)} shapes")
         if any(p >= i for i, p in enumerate(self.body_parent)) or (b and self.body_parent[0] != -1):
@@ -108,18 +110,26 @@ class Recording:
         """Write to an .npz file (atomically: a temporary file is moved into place)."""
         shapes = [(i, s) for i, ss in enumerate(self.body_shapes) for s in ss]
         arrays = {
-            "fps": np.array(self.fps), "name": np.array(self.name),
-            "body_names": np.array(self.body_names), "body_parent": self.body_parent,
-            "body_pos": self.body_pos, "body_quat": self.body_quat,
-            "object_names": np.array(self.object_names, dtype=str), "object_pos": self.object_pos,
+            "fps": np.array(self.fps),
+            "name": np.array(self.name),
+            "body_names": np.array(self.body_names),
+            "body_parent": self.body_parent,
+            "body_pos": self.body_pos,
+            "body_quat": self.body_quat,
+            "object_names": np.array(self.object_names, dtype=str),
+            "object_pos": self.object_pos,
             "object_quat": self.object_quat,
-        }  # fmt: skip
-        for key, items in (("body", shapes), ("object", list(enumerate(self.object_shapes))),
-                           ("static", [(n, s) for n, s in self.static_shapes])):  # fmt: skip
+        }
+        for key, items in (
+            ("body", shapes),
+            ("object", list(enumerate(self.object_shapes))),
+            ("static", [(n, s) for n, s in self.static_shapes]),
+        ):
             arrays[f"{key}_shape_owner"] = np.array([str(i) for i, _ in items], dtype=str)
             arrays[f"{key}_shape_kind"] = np.array([s.kind for _, s in items], dtype=str)
             arrays[f"{key}_shape_data"] = np.array(
-                [np.concatenate([s.size, s.pos, s.quat, s.rgba]) for _, s in items]).reshape(-1, 14)  # fmt: skip
+                [np.concatenate([s.size, s.pos, s.quat, s.rgba]) for _, s in items]
+            ).reshape(-1, 14)
         for k, p in enumerate(self.paths):
             arrays[f"path_{k}"] = np.asarray(p, np.float64)
         tmp = f"{path}.tmp.npz"
@@ -136,8 +146,10 @@ class Recording:
 
         def shapes(key: str) -> list[tuple[str, Shape]]:
             d = z[f"{key}_shape_data"]
-            return [(o, Shape(k, r[:3], r[3:6], r[6:10], r[10:14]))
-                    for o, k, r in zip(z[f"{key}_shape_owner"], z[f"{key}_shape_kind"], d)]  # fmt: skip
+            return [
+                (o, Shape(k, r[:3], r[3:6], r[6:10], r[10:14]))
+                for o, k, r in zip(z[f"{key}_shape_owner"], z[f"{key}_shape_kind"], d, strict=False)
+            ]
 
         names = [str(n) for n in z["body_names"]]
         body_shapes: list[list[Shape]] = [[] for _ in names]
@@ -145,10 +157,20 @@ class Recording:
             body_shapes[int(owner)].append(s)
         paths = [z[f"path_{k}"] for k in range(len(z.files)) if f"path_{k}" in z.files]
         return Recording(
-            float(z["fps"]), names, z["body_parent"], z["body_pos"], z["body_quat"], body_shapes,
-            [str(n) for n in z["object_names"]], z["object_pos"], z["object_quat"], [s for _, s in shapes("object")],
-            [(str(o), s) for o, s in shapes("static")], paths, str(z["name"]),
-        )  # fmt: skip
+            float(z["fps"]),
+            names,
+            z["body_parent"],
+            z["body_pos"],
+            z["body_quat"],
+            body_shapes,
+            [str(n) for n in z["object_names"]],
+            z["object_pos"],
+            z["object_quat"],
+            [s for _, s in shapes("object")],
+            [(str(o), s) for o, s in shapes("static")],
+            paths,
+            str(z["name"]),
+        )
 
 
 _GEOM_KIND = {2: "sphere", 3: "capsule", 5: "cylinder", 6: "box"}
@@ -234,12 +256,26 @@ class RecordingRecorder:
         world: which world of a batched state to record.
     """
 
-    def __init__(self, fps: float, body_names: list[str], body_parent: np.ndarray, body_shapes: list[list[Shape]],
-                 object_names: list[str] | None = None, object_shapes: list[Shape] | None = None,
-                 static_shapes: list[tuple[str, Shape]] | None = None, world: int = 0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        fps: float,
+        body_names: list[str],
+        body_parent: np.ndarray,
+        body_shapes: list[list[Shape]],
+        object_names: list[str] | None = None,
+        object_shapes: list[Shape] | None = None,
+        static_shapes: list[tuple[str, Shape]] | None = None,
+        world: int = 0,
+    ) -> None:
         self.fps, self.world = fps, world
-        self.meta = (list(body_names), np.asarray(body_parent), body_shapes, list(object_names or []),
-                     list(object_shapes or []), list(static_shapes or []))  # fmt: skip
+        self.meta = (
+            list(body_names),
+            np.asarray(body_parent),
+            body_shapes,
+            list(object_names or []),
+            list(object_shapes or []),
+            list(static_shapes or []),
+        )
         self.frames: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._cur: dict[str, np.ndarray] | None = None
         self.paths: list[np.ndarray] = []
@@ -254,8 +290,13 @@ class RecordingRecorder:
         xquat = state.xquat.numpy() if hasattr(state.xquat, "numpy") else np.asarray(state.xquat)
         self.log_poses(xpos[self.world], xquat[self.world])
 
-    def log_poses(self, body_pos: np.ndarray, body_quat: np.ndarray, object_pos: np.ndarray | None = None,
-                  object_quat: np.ndarray | None = None) -> None:  # fmt: skip
+    def log_poses(
+        self,
+        body_pos: np.ndarray,
+        body_quat: np.ndarray,
+        object_pos: np.ndarray | None = None,
+        object_quat: np.ndarray | None = None,
+    ) -> None:
         """Record plain arrays: bodies (B, 3)/(B, 4) and objects (O, 3)/(O, 4) in world coordinates."""
         if self._cur is None:
             raise RuntimeError("log_poses outside begin_frame/end_frame")
@@ -279,7 +320,7 @@ class RecordingRecorder:
         names, parent, shapes, onames, oshapes, statics = self.meta
         if not self.frames:
             raise ValueError("no frames recorded")
-        bp, bq, op, oq = (np.stack(x) for x in zip(*self.frames))
+        bp, bq, op, oq = (np.stack(x) for x in zip(*self.frames, strict=False))
         return Recording(self.fps, names, parent, bp, bq, shapes, onames, op, oq, oshapes, statics, list(self.paths))
 
     def close(self) -> None:

@@ -98,7 +98,9 @@ class SceneObject:
         if self.goal_position is not None:
             self.goal_position = np.asarray(self.goal_position, dtype=np.float64).reshape(3)
             self.goal_quat = (
-                np.array([1.0, 0, 0, 0]) if self.goal_quat is None else np.asarray(self.goal_quat, np.float64).reshape(4)
+                np.array([1.0, 0, 0, 0])
+                if self.goal_quat is None
+                else np.asarray(self.goal_quat, np.float64).reshape(4)
             )
             if self.goal_support is None:
                 self.goal_support = GROUND
@@ -191,7 +193,9 @@ def _check_support(scene: Scene, obj: SceneObject, pos: np.ndarray, support: str
         below = scene.object(support)
         below_pos = below.goal_position if goal else below.position
         if below_pos is None:
-            raise SceneError(f"scene {scene.name!r}: object {obj.name!r} {which} rests on {support!r}, which has no goal")
+            raise SceneError(
+                f"scene {scene.name!r}: object {obj.name!r} {which} rests on {support!r}, which has no goal"
+            )
         top = below_pos[2] + 0.5 * below.height
         inside = bool(np.linalg.norm(pos[:2] - below_pos[:2]) <= 0.5 * min(below.size[0], below.size[1]))
     else:
@@ -254,9 +258,7 @@ def check_scene(scene: Scene) -> None:
             pos = o.goal_position if goal and o.has_goal else o.position
             sup = o.goal_support if goal and o.has_goal else o.support
             which = "goal" if goal and o.has_goal else "start"
-            if goal and not o.has_goal and any(
-                x.has_goal and x.goal_support == o.name for x in scene.objects
-            ):
+            if goal and not o.has_goal and any(x.has_goal and x.goal_support == o.name for x in scene.objects):
                 raise SceneError(f"scene {scene.name!r}: a goal rests on {o.name!r}, which has no goal of its own")
             _check_support(scene, o, pos, sup, which, goal and o.has_goal)
             if sup in below_count and any(sup == x.name for x in scene.objects):
@@ -266,7 +268,9 @@ def check_scene(scene: Scene) -> None:
             if goal and o.has_goal:
                 for obs in scene.obstacles:
                     if _footprint_inside(pos[:2], obs, margin=0.0) and pos[2] - 0.5 * o.height < obs.top:
-                        raise SceneError(f"scene {scene.name!r}: goal of object {o.name!r} lies inside obstacle {obs.name!r}")
+                        raise SceneError(
+                            f"scene {scene.name!r}: goal of object {o.name!r} lies inside obstacle {obs.name!r}"
+                        )
                 if chain[-1] != GROUND and not any(p.name == chain[-1] for p in scene.platforms):
                     raise SceneError(f"scene {scene.name!r}: goal of {o.name!r} is not on a platform or the ground")
     lo, hi = scene.bounds

@@ -14,8 +14,14 @@ FPS = 30.0
 def _qmul(a, b):
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])  # fmt: skip
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
 
 
 def _rotate(q, v):
@@ -45,14 +51,28 @@ def rec() -> Recording:
         quat.append(d.xquat[1:].copy())
     names, parents, shapes = shapes_from_spec(spec)
     t = np.linspace(0, 1, T)[:, None]
-    opos = np.stack([np.column_stack([1 + t[:, 0], 0 * t[:, 0], 0.2 + 0 * t[:, 0]]),
-                     np.column_stack([-1 + 0 * t[:, 0], t[:, 0], 0.7 + 0.1 * t[:, 0]])], axis=1)  # fmt: skip
+    opos = np.stack(
+        [
+            np.column_stack([1 + t[:, 0], 0 * t[:, 0], 0.2 + 0 * t[:, 0]]),
+            np.column_stack([-1 + 0 * t[:, 0], t[:, 0], 0.7 + 0.1 * t[:, 0]]),
+        ],
+        axis=1,
+    )
     oq = np.zeros((T, 2, 4))
     oq[:, :, 0] = np.cos(0.5 * t)
     oq[:, :, 3] = np.sin(0.5 * t)
     return Recording(
-        FPS, names, parents, np.array(pos), np.array(quat), shapes, ["box_a", "cyl_b"], opos, oq,
+        FPS,
+        names,
+        parents,
+        np.array(pos),
+        np.array(quat),
+        shapes,
+        ["box_a", "cyl_b"],
+        opos,
+        oq,
         [Shape("box", [0.2, 0.2, 0.2]), Shape("cylinder", [0.2, 0.1, 0])],
         [("platform_0", Shape("box", [0.25, 0.25, 0.25], [-1.0, 0.0, 0.25]))],
-        [np.array([[0, 0, 0.01], [1, 0.5, 0.01], [2, 0, 0.01]])], "test",
-    )  # fmt: skip
+        [np.array([[0, 0, 0.01], [1, 0.5, 0.01], [2, 0, 0.01]])],
+        "test",
+    )

@@ -168,8 +168,16 @@ def test_usd_recorder_protocol_writes_all_files(rec, tmp_path):
     from usd.recorder import UsdRecorder
 
     path = str(tmp_path / "run.usd")
-    r = UsdRecorder(path, skel=True, bvh=True, fps=rec.fps, body_names=rec.body_names, body_parent=rec.body_parent,
-                    body_shapes=rec.body_shapes, world=1)  # fmt: skip
+    r = UsdRecorder(
+        path,
+        skel=True,
+        bvh=True,
+        fps=rec.fps,
+        body_names=rec.body_names,
+        body_parent=rec.body_parent,
+        body_shapes=rec.body_shapes,
+        world=1,
+    )
     for f in range(rec.num_frames):
         r.begin_frame(f / rec.fps)
         other = np.zeros_like(rec.body_pos[f])  # world 0 is someone else's: world=1 must be recorded
@@ -189,9 +197,14 @@ def test_animation_command(rec, tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     npz = str(tmp_path / "r.npz")
     rec.save(npz)
-    res = subprocess.run([sys.executable, "-m", "usd.animation", npz, "--out", str(tmp_path / "x.usda"), "--skel",
-                          "--bvh"], cwd=root, env={**os.environ, "PYTHONPATH": root}, capture_output=True, text=True,
-                         timeout=120)  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "-m", "usd.animation", npz, "--out", str(tmp_path / "x.usda"), "--skel", "--bvh"],
+        cwd=root,
+        env={**os.environ, "PYTHONPATH": root},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout.splitlines()[-1])
     assert out["frames"] == rec.num_frames and all(os.path.exists(f) for f in out["files"]) and len(out["files"]) == 3

@@ -11,6 +11,7 @@ pytest.importorskip("pxr")
 
 @pytest.fixture(scope="module")
 def anim(rec, tmp_path_factory) -> str:
+    """The `rec` fixture exported as an Xform animation stage."""
     from usd.animation import write_animation
 
     path = str(tmp_path_factory.mktemp("preview") / "anim.usd")

@@ -22,7 +22,7 @@ def _equal(a, b) -> bool:
     if dataclasses.is_dataclass(a):
         return type(a) is type(b) and all(_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))
     if isinstance(a, list):
-        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
+        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b, strict=False))
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return a is not None and b is not None and np.shape(a) == np.shape(b) and np.array_equal(a, b)
     return a == b
@@ -31,7 +31,7 @@ def _equal(a, b) -> bool:
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("ext", [".usda", ".usd"])
 def test_scene_round_trip_is_exact(kind, ext, tmp_path):
-    """write -> read gives back the identical scene (every float bit-equal), text and crate files."""
+    """Writing then reading gives back the identical scene (every float bit-equal), text and crate files."""
     scene = example_scene(kind)
     scene.character.qpos = np.linspace(-1.0, 1.0, 77) / 3.0  # an arbitrary start pose survives too
     path = str(tmp_path / f"s{ext}")
@@ -69,13 +69,19 @@ def test_rigid_bodies_masses_and_colliders_as_usdphysics_sees_them(tmp_path):
     for p in bodies:
         m = UsdPhysics.MassAPI(p).GetMassAttr().Get()
         assert m == pytest.approx(scene.object(p.GetName()).mass, rel=1e-7)
-    statics = [p for p in stage.Traverse() if p.HasAPI(UsdPhysics.CollisionAPI) and p.IsA(UsdGeom.Cube)
-               and not p.GetParent().HasAPI(UsdPhysics.RigidBodyAPI)]  # fmt: skip
+    statics = [
+        p
+        for p in stage.Traverse()
+        if p.HasAPI(UsdPhysics.CollisionAPI)
+        and p.IsA(UsdGeom.Cube)
+        and not p.GetParent().HasAPI(UsdPhysics.RigidBodyAPI)
+    ]
     assert len(statics) == len(scene.platforms) + len(scene.obstacles)
     # World-space size of a platform from USD's own bounding-box computation.
     plat = scene.platforms[0]
     bbox = UsdGeom.BBoxCache(Usd.TimeCode.Default(), ["default"]).ComputeWorldBound(
-        stage.GetPrimAtPath(f"/World/Platforms/{plat.name}"))
+        stage.GetPrimAtPath(f"/World/Platforms/{plat.name}")
+    )
     rng = bbox.ComputeAlignedRange()
     assert np.allclose(np.array(rng.GetMax()) - np.array(rng.GetMin()), plat.size)
     assert float(UsdPhysics.GetStageKilogramsPerUnit(stage)) == 1.0
@@ -184,11 +190,23 @@ def test_new_command_writes_each_kind(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = {**os.environ, "PYTHONPATH": root}
     out = str(tmp_path / "h.usda")
-    res = subprocess.run([sys.executable, "-m", "usd.scene", "new", "--out", out, "--kind", "hanoi"], cwd=root,
-                         env=env, capture_output=True, text=True, timeout=120)  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "-m", "usd.scene", "new", "--out", out, "--kind", "hanoi"],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
-    res = subprocess.run([sys.executable, "-m", "usd.scene", "check", out], cwd=root, env=env, capture_output=True,
-                         text=True, timeout=120)  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "-m", "usd.scene", "check", out],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert json.loads(res.stdout.splitlines()[-1])["valid"] is True
     assert read_scene(out).task == "hanoi" and len(read_scene(out).objects) == 3
 
@@ -201,9 +219,12 @@ def test_goal_without_a_free_stance_is_reported(tmp_path):
     scene = example_scene("rearrange")
     goal = scene.object("box_0").goal_position
     x, y = goal[:2]
-    walls = [StaticBox(f"cage_{i}", [x + dx, y + dy, 1.0], [sx, sy, 2.0])
-             for i, (dx, dy, sx, sy) in enumerate([(0.4, 0, 0.05, 0.85), (-0.4, 0, 0.05, 0.85),
-                                                   (0, 0.4, 0.85, 0.05), (0, -0.4, 0.85, 0.05)])]  # fmt: skip
+    walls = [
+        StaticBox(f"cage_{i}", [x + dx, y + dy, 1.0], [sx, sy, 2.0])
+        for i, (dx, dy, sx, sy) in enumerate(
+            [(0.4, 0, 0.05, 0.85), (-0.4, 0, 0.05, 0.85), (0, 0.4, 0.85, 0.05), (0, -0.4, 0.85, 0.05)]
+        )
+    ]
     caged = dataclasses.replace(scene, obstacles=scene.obstacles + walls)
     path = str(tmp_path / "caged.usda")
     write_scene(caged, path)

@@ -14,7 +14,25 @@ from warp_boxloco.planner.sequencer import Move, Step, hanoi, plan_task, sequenc
 from warp_boxloco.planner.smooth import Trajectory, smooth
 
 __all__ = [
-    "Footprint", "Goal", "Grid", "Inflation", "LatticePath", "Motion", "Move", "PlannerConfig", "PlanningError",
-    "Step", "Trajectory", "build_grid", "clearance", "hanoi", "make_primitives", "plan_motion", "plan_task",
-    "search", "sequence_moves", "smooth", "stance_goals",
-]  # fmt: skip
+    "Footprint",
+    "Goal",
+    "Grid",
+    "Inflation",
+    "LatticePath",
+    "Motion",
+    "Move",
+    "PlannerConfig",
+    "PlanningError",
+    "Step",
+    "Trajectory",
+    "build_grid",
+    "clearance",
+    "hanoi",
+    "make_primitives",
+    "plan_motion",
+    "plan_task",
+    "search",
+    "sequence_moves",
+    "smooth",
+    "stance_goals",
+]

@@ -19,9 +19,25 @@ import numpy as np
 from warp_boxloco.planner.grid import Grid, PlanningError
 
 DIRS = np.array(
-    [(1, 0), (2, 1), (1, 1), (1, 2), (0, 1), (-1, 2), (-1, 1), (-2, 1),
-     (-1, 0), (-2, -1), (-1, -1), (-1, -2), (0, -1), (1, -2), (1, -1), (2, -1)]
-)  # fmt: skip
+    [
+        (1, 0),
+        (2, 1),
+        (1, 1),
+        (1, 2),
+        (0, 1),
+        (-1, 2),
+        (-1, 1),
+        (-2, 1),
+        (-1, 0),
+        (-2, -1),
+        (-1, -1),
+        (-1, -2),
+        (0, -1),
+        (1, -2),
+        (1, -1),
+        (2, -1),
+    ]
+)
 """(16, 2) lattice direction of each heading index, counter-clockwise from +x."""
 NH = len(DIRS)
 HEADINGS = np.arctan2(DIRS[:, 1], DIRS[:, 0])
@@ -31,9 +47,11 @@ _SQRT2_OCTILE = 1.0 / (math.cos(math.pi / 8) + (math.sqrt(2) - 1) * math.sin(mat
 
 def wrap(a: np.ndarray | float) -> np.ndarray | float:
     """Angle(s) wrapped to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi if isinstance(a, np.ndarray) else (a + math.pi) % (
-        2 * math.pi
-    ) - math.pi
+    return (
+        (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+        if isinstance(a, np.ndarray)
+        else (a + math.pi) % (2 * math.pi) - math.pi
+    )
 
 
 def nearest_heading(theta: float) -> int:
@@ -62,7 +80,7 @@ class Primitive:
 def _cells_along(points: np.ndarray, res: float) -> np.ndarray:
     """Cell offsets (m, 2) of samples spaced <= half a cell along a polyline of cell offsets (k, 2)."""
     out = []
-    for a, b in zip(points[:-1], points[1:]):
+    for a, b in zip(points[:-1], points[1:], strict=False):
         n = max(1, int(np.ceil(2.0 * np.linalg.norm(b - a))))
         t = np.linspace(0.0, 1.0, n + 1)[:, None]
         out.append(np.rint(a + t * (b - a)).astype(int))
@@ -71,7 +89,9 @@ def _cells_along(points: np.ndarray, res: float) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def make_primitives(res: float, step_length: float, speed: float, turn_rate: float, turn_penalty: float) -> list[list[Primitive]]:
+def make_primitives(
+    res: float, step_length: float, speed: float, turn_rate: float, turn_penalty: float
+) -> list[list[Primitive]]:
     """Motion primitives per start heading (a list of NH lists).
 
     Args:
@@ -200,7 +220,9 @@ def search(
     ny, nx = grid.shape
     sx, sy = grid.cell(start_xy)
     if not grid.is_free(start_xy):
-        raise PlanningError(f"start {np.round(start_xy, 3).tolist()} is inside an inflated obstacle (planning to {what})")
+        raise PlanningError(
+            f"start {np.round(start_xy, 3).tolist()} is inside an inflated obstacle (planning to {what})"
+        )
     goal_cost: dict[int, list[tuple[float, int]]] = {}  # cell -> [(terminal cost, goal index)]
     goal_cells = []
     for gi, g in enumerate(goals):
@@ -247,7 +269,17 @@ def search(
             hi = p.cells.max(axis=0) if len(p.cells) else np.zeros(2, int)
             end = p.corners[-1] if len(p.corners) else np.zeros(2, int)
             trow.append(
-                (req, flat, int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]), int(end[1]) * nx + int(end[0]), p.h1, p.cost)
+                (
+                    req,
+                    flat,
+                    int(lo[0]),
+                    int(lo[1]),
+                    int(hi[0]),
+                    int(hi[1]),
+                    int(end[1]) * nx + int(end[0]),
+                    p.h1,
+                    p.cost,
+                )
             )
         table.append(trow)
 

@@ -32,7 +32,9 @@ def cluttered_room(seed: int, n: int = 30, size: float = 10.0) -> list[Footprint
         if min(np.linalg.norm(c - (-half + 0.6)), np.linalg.norm(c - (half - 0.6))) < 1.5:
             continue
         if rng.random() < 0.8:
-            fps.append(Footprint(f"box_{len(fps)}", c, rng.uniform(0.1, 0.6, 2), float(rng.uniform(0, np.pi)), 0.0, 1.0))
+            fps.append(
+                Footprint(f"box_{len(fps)}", c, rng.uniform(0.1, 0.6, 2), float(rng.uniform(0, np.pi)), 0.0, 1.0)
+            )
         else:
             fps.append(Footprint(f"disc_{len(fps)}", c, np.zeros(2), 0.0, float(rng.uniform(0.1, 0.4)), 1.0))
     return fps
@@ -48,15 +50,35 @@ def run_once(seed: int, n: int, cfg: PlannerConfig) -> dict:
     t0 = time.perf_counter()
     grid = build_grid(bounds, fps, inflation, cfg.resolution)
     t1 = time.perf_counter()
-    path = search(grid, start[:2], start[2], [goal], prims, cfg.max_speed, cfg.max_turn_rate, cfg.turn_penalty,
-                  heuristic=cfg.heuristic, weight=cfg.heuristic_weight)  # fmt: skip
+    path = search(
+        grid,
+        start[:2],
+        start[2],
+        [goal],
+        prims,
+        cfg.max_speed,
+        cfg.max_turn_rate,
+        cfg.turn_penalty,
+        heuristic=cfg.heuristic,
+        weight=cfg.heuristic_weight,
+    )
     t2 = time.perf_counter()
     pts = path.points.copy()
     pts[0], pts[-1] = start[:2], goal.xy
     traj = smooth(pts, start[2], goal.heading, fps, inflation, cfg)
     t3 = time.perf_counter()
-    opt = search(grid, start[:2], start[2], [goal], prims, cfg.max_speed, cfg.max_turn_rate, cfg.turn_penalty,
-                 heuristic="euclidean", weight=1.0)  # fmt: skip
+    opt = search(
+        grid,
+        start[:2],
+        start[2],
+        [goal],
+        prims,
+        cfg.max_speed,
+        cfg.max_turn_rate,
+        cfg.turn_penalty,
+        heuristic="euclidean",
+        weight=1.0,
+    )
     return {
         "seed": seed,
         "grid_ms": 1e3 * (t1 - t0),
@@ -70,6 +92,7 @@ def run_once(seed: int, n: int, cfg: PlannerConfig) -> dict:
         "length_m": traj.length,
         "max_speed": traj.max_speed,
         "max_turn_rate_deg": float(np.degrees(traj.max_turn_rate)),
+        "max_curvature": traj.max_curvature,
         "min_clearance_m": traj.min_clearance,
         "free_fraction": float(grid.free.mean()),
     }
@@ -91,8 +114,10 @@ def main(argv: list[str] | None = None) -> int:
         runs.append(min(reps, key=lambda r: r["total_ms"]))
         if not args.json:
             r = runs[-1]
-            print(f"seed {seed}: total {r['total_ms']:.1f} ms (grid {r['grid_ms']:.1f}, A* {r['search_ms']:.1f}, "
-                  f"spline {r['smooth_ms']:.1f}), cost {r['cost_s']:.2f} s vs optimal {r['optimal_cost_s']:.2f} s")  # fmt: skip
+            print(
+                f"seed {seed}: total {r['total_ms']:.1f} ms (grid {r['grid_ms']:.1f}, A* {r['search_ms']:.1f}, "
+                f"spline {r['smooth_ms']:.1f}), cost {r['cost_s']:.2f} s vs optimal {r['optimal_cost_s']:.2f} s"
+            )
     tot = np.array([r["total_ms"] for r in runs])
     out = {
         "bench": "planner_astar_10x10m_5cm",
@@ -109,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         "max_speed": float(max(r["max_speed"] for r in runs)),
         "max_turn_rate_deg": float(max(r["max_turn_rate_deg"] for r in runs)),
         "min_clearance_m": float(min(r["min_clearance_m"] for r in runs)),
+        "max_curvature": float(max(r["max_curvature"] for r in runs)),
+        "p90_total_ms": float(np.percentile(tot, 90)),
         "cpu": platform.processor() or platform.machine(),
         "runs": runs,
     }

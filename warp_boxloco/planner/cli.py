@@ -40,8 +40,10 @@ def main(argv: list[str] | None = None) -> int:
     if not args.json:
         for i, s in enumerate(steps):
             wp = s.waypoints
-            print(f"{i:3d} {s.type:5s} {'+'.join(s.objects):24s} {s.site:24s} {s.duration:6.1f} s  "
-                  f"{len(wp):3d} waypoints  ({wp[0, 0]:.2f}, {wp[0, 1]:.2f}) -> ({wp[-1, 0]:.2f}, {wp[-1, 1]:.2f})")  # fmt: skip
+            print(
+                f"{i:3d} {s.type:5s} {'+'.join(s.objects):24s} {s.site:24s} {s.duration:6.1f} s  "
+                f"{len(wp):3d} waypoints  ({wp[0, 0]:.2f}, {wp[0, 1]:.2f}) -> ({wp[-1, 0]:.2f}, {wp[-1, 1]:.2f})"
+            )
     out = {
         "scene": args.scene,
         "task": scene.task,
@@ -50,7 +52,11 @@ def main(argv: list[str] | None = None) -> int:
         "planning_s": round(seconds, 3),
         "primitives": [s.to_json() for s in steps],
     }
-    print(json.dumps(out) if args.json else f"{out['moves']} moves, {out['duration_s']} s of walking, planned in {seconds:.2f} s")
+    print(
+        json.dumps(out)
+        if args.json
+        else f"{out['moves']} moves, {out['duration_s']} s of walking, planned in {seconds:.2f} s"
+    )
     return 0
 
 

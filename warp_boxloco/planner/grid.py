@@ -111,7 +111,7 @@ class Grid:
 
     @property
     def shape(self) -> tuple[int, int]:
-        """(ny, nx)"""
+        """(ny, nx) of the grid."""
         return self.free.shape
 
     def cell(self, xy: np.ndarray) -> tuple[int, int]:
@@ -130,9 +130,7 @@ class Grid:
         return 0 <= ix < nx and 0 <= iy < ny and bool(self.free[iy, ix])
 
 
-def build_grid(
-    bounds: np.ndarray, footprints: list[Footprint], inflation: Inflation, resolution: float
-) -> Grid:
+def build_grid(bounds: np.ndarray, footprints: list[Footprint], inflation: Inflation, resolution: float) -> Grid:
     """Rasterize inflated footprints into a free-space grid over `bounds` [[xmin, ymin], [xmax, ymax]].
 
     A cell is free if the exact clearance at its centre exceeds the guard 1.5 * resolution. Motion

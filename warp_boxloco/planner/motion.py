@@ -99,9 +99,19 @@ def plan_motion(
         raise PlanningError(f"{what} is unreachable: no free stance around {np.round(target_xy, 2).tolist()}")
     prims = make_primitives(cfg.resolution, cfg.step_length, speed, cfg.max_turn_rate, cfg.turn_penalty)
     path = search(
-        grid, start[:2], float(start[2]), goals, prims, speed, cfg.max_turn_rate, cfg.turn_penalty,
-        heuristic=cfg.heuristic, max_expansions=cfg.max_expansions, what=what, weight=cfg.heuristic_weight,
-    )  # fmt: skip
+        grid,
+        start[:2],
+        float(start[2]),
+        goals,
+        prims,
+        speed,
+        cfg.max_turn_rate,
+        cfg.turn_penalty,
+        heuristic=cfg.heuristic,
+        max_expansions=cfg.max_expansions,
+        what=what,
+        weight=cfg.heuristic_weight,
+    )
     goal = goals[path.goal_index]
     points = path.points.copy()
     points[0] = start[:2]

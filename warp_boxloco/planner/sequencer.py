@@ -125,7 +125,7 @@ def sequence_moves(scene: Scene, cfg: PlannerConfig) -> tuple[list[Site], list[M
     mass = {o.name: o.mass for o in scene.objects}
     height = {o.name: o.height for o in scene.objects}
     goal_stack: dict[int, list[str]] = {}
-    for n, (i, lvl) in sorted(goal.items(), key=lambda kv: kv[1][1]):
+    for n, (i, _lvl) in sorted(goal.items(), key=lambda kv: kv[1][1]):
         goal_stack.setdefault(i, []).append(n)
     goal_sites = {i for i, _ in goal.values()}
 
@@ -162,9 +162,10 @@ def sequence_moves(scene: Scene, cfg: PlannerConfig) -> tuple[list[Site], list[M
                     continue
                 i = where[n]
                 free = [
-                    j for j, s in enumerate(sites)
+                    j
+                    for j, s in enumerate(sites)
                     if j != i and s.base != GROUND and not state[j] and j not in goal_sites
-                ]  # fmt: skip
+                ]
                 if not free:  # borrow an empty goal site whose object is still buried
                     free = [j for j, s in enumerate(sites) if j != i and s.base != GROUND and not state[j]]
                 if free:
@@ -196,7 +197,7 @@ def hanoi_site_moves(scene: Scene, sites: list[Site], goal: dict[str, tuple[int,
         raise PlanningError(f"hanoi scene {scene.name!r}: all disks must start in one stack")
     disks = sites[src[0]].names
     width = [scene.object(n).size[0] for n in disks]
-    if any(a <= b for a, b in zip(width[:-1], width[1:])):
+    if any(a <= b for a, b in zip(width[:-1], width[1:], strict=False)):
         raise PlanningError(f"hanoi scene {scene.name!r}: disks must get narrower towards the top")
     dst = {goal[n][0] for n in disks}
     if len(dst) != 1 or any(goal[n][1] != lvl for lvl, n in enumerate(disks)):
@@ -240,7 +241,9 @@ def plan_task(scene: Scene, cfg: PlannerConfig | None = None) -> list[Step]:
         low = set(state[mv.src]) | {src.base}
         fps = scene_footprints(work, low=low)
         walk = plan_motion(work.bounds, fps, carry_inflation(cfg, []), pose, src.xy, cfg, cfg.max_speed, what)
-        steps.append(Step("walk", mv.objects, walk.trajectory.waypoints, src.label, walk.trajectory.duration, walk.trajectory))
+        steps.append(
+            Step("walk", mv.objects, walk.trajectory.waypoints, src.label, walk.trajectory.duration, walk.trajectory)
+        )
         steps.append(Step("pick", mv.objects, walk.stance[None, :], src.label))
         state[mv.src] = state[mv.src][: -len(mv.objects)]
         low = set(state[mv.dst]) | {dst.base}
@@ -250,7 +253,11 @@ def plan_task(scene: Scene, cfg: PlannerConfig | None = None) -> list[Step]:
         carry = plan_motion(
             work.bounds, fps, carry_inflation(cfg, carried), walk.stance, dst.xy, cfg, cfg.carry_speed, what
         )
-        steps.append(Step("carry", mv.objects, carry.trajectory.waypoints, dst.label, carry.trajectory.duration, carry.trajectory))
+        steps.append(
+            Step(
+                "carry", mv.objects, carry.trajectory.waypoints, dst.label, carry.trajectory.duration, carry.trajectory
+            )
+        )
         steps.append(Step("put", mv.objects, carry.stance[None, :], dst.label))
         # Put the objects down: z from the top of the destination stack, goal orientation when final.
         z = _top(work, dst, state[mv.dst])

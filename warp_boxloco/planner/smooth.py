@@ -59,7 +59,7 @@ def _dense(points: np.ndarray, knots: np.ndarray | None) -> tuple[np.ndarray, np
         src = points if knots is None else points[knots]
         seg = np.linalg.norm(np.diff(src, axis=0), axis=1)  # (k-1,)
         xy, th = [src[:1]], []
-        for a, b, L in zip(src[:-1], src[1:], seg):
+        for a, b, L in zip(src[:-1], src[1:], seg, strict=False):
             n = max(1, int(np.ceil(L / _DS)))
             xy.append(a + np.linspace(0, 1, n + 1)[1:, None] * (b - a))
             th.append(np.full(n, np.arctan2(b[1] - a[1], b[0] - a[0])))

@@ -42,9 +42,11 @@ def _dijkstra_cost(grid, prims, start_xy, start_h, goal: Goal) -> float:
                 for p in prims[h]:
                     cells = p.cells + np.array([ix, iy])
                     if len(cells) and (
-                        cells.min() < 0 or np.any(cells[:, 0] >= nx) or np.any(cells[:, 1] >= ny)
+                        cells.min() < 0
+                        or np.any(cells[:, 0] >= nx)
+                        or np.any(cells[:, 1] >= ny)
                         or not grid.free[cells[:, 1], cells[:, 0]].all()
-                    ):  # fmt: skip
+                    ):
                         continue
                     end = p.corners[-1] if len(p.corners) else np.zeros(2, int)
                     rows.append(sid(ix, iy, h))
@@ -63,13 +65,12 @@ def _dijkstra_cost(grid, prims, start_xy, start_h, goal: Goal) -> float:
     cols.append(sid(sx, sy, h0))
     w.append(abs(wrap(HEADINGS[h0] - start_h)) * term + 1e-12)
     best: dict[tuple[int, int], float] = {}  # coo -> csr would sum parallel edges; keep the cheapest
-    for r, c, x in zip(rows, cols, w):
+    for r, c, x in zip(rows, cols, w, strict=False):
         best[(r, c)] = min(x, best.get((r, c), math.inf))
-    (rows, cols), w = zip(*best.keys()), list(best.values())
+    (rows, cols), w = zip(*best.keys(), strict=False), list(best.values())
     g = sp.coo_matrix((w, (rows, cols)), shape=(nstate + 2, nstate + 2)).tocsr()
     dist = dijkstra(g, directed=True, indices=nstate + 1)
     return float(dist[nstate]) - 2e-12
-
 
 
 @pytest.mark.parametrize("seed", [0, 5, 6])
@@ -83,11 +84,22 @@ def test_astar_cost_equals_bruteforce_dijkstra(seed):
     start, goal = np.array([-half + 0.3, -half + 0.3]), Goal(np.array([half - 0.3, half - 0.3]), 2.0)
     ref = _dijkstra_cost(grid, prims, start, start_h, goal)
     assert np.isfinite(ref)
-    path = search(grid, start, start_h, [goal], prims, 1.4, CFG.max_turn_rate, CFG.turn_penalty,
-                  heuristic="euclidean", weight=1.0)  # fmt: skip
+    path = search(
+        grid, start, start_h, [goal], prims, 1.4, CFG.max_turn_rate, CFG.turn_penalty, heuristic="euclidean", weight=1.0
+    )
     assert path.cost == pytest.approx(ref, abs=1e-9)
-    fast = search(grid, start, start_h, [goal], prims, 1.4, CFG.max_turn_rate, CFG.turn_penalty,
-                  heuristic="geodesic", weight=CFG.heuristic_weight)  # fmt: skip
+    fast = search(
+        grid,
+        start,
+        start_h,
+        [goal],
+        prims,
+        1.4,
+        CFG.max_turn_rate,
+        CFG.turn_penalty,
+        heuristic="geodesic",
+        weight=CFG.heuristic_weight,
+    )
     assert ref - 1e-9 <= fast.cost <= CFG.heuristic_weight * ref
 
 
@@ -95,10 +107,11 @@ def _rect_distance(p: np.ndarray, fp: Footprint) -> np.ndarray:
     """Independent point-to-rotated-rectangle distance: 0 inside, else the nearest of the 4 edges."""
     c, s = math.cos(fp.yaw), math.sin(fp.yaw)
     ax, ay = np.array([c, s]), np.array([-s, c])
-    corners = np.array([fp.center + sx * fp.half[0] * ax + sy * fp.half[1] * ay
-                        for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))])  # fmt: skip
+    corners = np.array(
+        [fp.center + sx * fp.half[0] * ax + sy * fp.half[1] * ay for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
+    )
     d = np.full(len(p), np.inf)
-    for a, b in zip(corners, np.roll(corners, -1, axis=0)):
+    for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=False):
         t = np.clip(((p - a) @ (b - a)) / ((b - a) @ (b - a)), 0, 1)
         d = np.minimum(d, np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1))
     local = np.stack([(p - fp.center) @ ax, (p - fp.center) @ ay], axis=1)
@@ -123,8 +136,17 @@ def test_smoothed_path_keeps_inflation_radius(room):
 
     fps = _slalom() if room == "slalom" else _random_room(int(room[4:]), 16, 3.0)
     inflation = Inflation(CFG.body_radius, CFG.body_radius)
-    m = plan_motion(np.array([[-3.0, -3.0], [3.0, 3.0]]), fps, inflation, np.array([-2.6, -2.6, 0.0]),
-                    None, CFG, CFG.max_speed, "test", goals=[Goal(np.array([2.6, 2.6]), 1.0)])  # fmt: skip
+    m = plan_motion(
+        np.array([[-3.0, -3.0], [3.0, 3.0]]),
+        fps,
+        inflation,
+        np.array([-2.6, -2.6, 0.0]),
+        None,
+        CFG,
+        CFG.max_speed,
+        "test",
+        goals=[Goal(np.array([2.6, 2.6]), 1.0)],
+    )
     xy = m.trajectory.xy
     gaps = np.linalg.norm(np.diff(xy, axis=0), axis=1)
     assert gaps.max() <= 0.011  # dense enough for the check below to bound the whole curve
@@ -135,18 +157,37 @@ def test_smoothed_path_keeps_inflation_radius(room):
 
 def test_start_inside_obstacle_and_walled_goal_raise():
     """A start inside an inflated obstacle and a goal enclosed by walls are clear PlanningErrors."""
-    walls = [Footprint("w0", np.array([1.0, 0.0]), np.array([0.05, 1.0])),
-             Footprint("w1", np.array([-1.0, 0.0]), np.array([0.05, 1.0])),
-             Footprint("w2", np.array([0.0, 1.0]), np.array([1.0, 0.05])),
-             Footprint("w3", np.array([0.0, -1.0]), np.array([1.0, 0.05]))]  # fmt: skip
+    walls = [
+        Footprint("w0", np.array([1.0, 0.0]), np.array([0.05, 1.0])),
+        Footprint("w1", np.array([-1.0, 0.0]), np.array([0.05, 1.0])),
+        Footprint("w2", np.array([0.0, 1.0]), np.array([1.0, 0.05])),
+        Footprint("w3", np.array([0.0, -1.0]), np.array([1.0, 0.05])),
+    ]
     grid = build_grid(np.array([[-3.0, -3.0], [3.0, 3.0]]), walls, Inflation(0.2, 0.2), 0.05)
     prims = make_primitives(0.05, 0.2, 1.4, CFG.max_turn_rate, CFG.turn_penalty)
     with pytest.raises(PlanningError, match="object 'box_7' is unreachable"):
-        search(grid, np.array([-2.5, -2.5]), 0.0, [Goal(np.zeros(2), 0.0)], prims, 1.4, CFG.max_turn_rate,
-               what="object 'box_7'")  # fmt: skip
+        search(
+            grid,
+            np.array([-2.5, -2.5]),
+            0.0,
+            [Goal(np.zeros(2), 0.0)],
+            prims,
+            1.4,
+            CFG.max_turn_rate,
+            what="object 'box_7'",
+        )
     for heuristic in ("euclidean", "geodesic"):
         with pytest.raises(PlanningError, match="unreachable"):
-            search(grid, np.array([-2.5, -2.5]), 0.0, [Goal(np.zeros(2), 0.0)], prims, 1.4, CFG.max_turn_rate,
-                   heuristic=heuristic, what="object 'box_7'")  # fmt: skip
+            search(
+                grid,
+                np.array([-2.5, -2.5]),
+                0.0,
+                [Goal(np.zeros(2), 0.0)],
+                prims,
+                1.4,
+                CFG.max_turn_rate,
+                heuristic=heuristic,
+                what="object 'box_7'",
+            )
     with pytest.raises(PlanningError, match="inside an inflated obstacle"):
         search(grid, np.array([1.05, 0.0]), 0.0, [Goal(np.array([2.5, 2.5]), 0.0)], prims, 1.4, CFG.max_turn_rate)

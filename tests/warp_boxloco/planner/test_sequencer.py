@@ -26,17 +26,34 @@ def _scene(start: dict[str, list[str]], goal: dict[str, list[str]], widths=None,
         z, below = top[base], base
         for n in names:
             w = 0.4 if widths is None else widths[n]
-            o = SceneObject(n, "box" if widths is None else "cylinder", [w, w, 0.25], 1.0,
-                            [*PLATFORM_XY[base], z + 0.125], [1, 0, 0, 0], below)  # fmt: skip
+            o = SceneObject(
+                n,
+                "box" if widths is None else "cylinder",
+                [w, w, 0.25],
+                1.0,
+                [*PLATFORM_XY[base], z + 0.125],
+                [1, 0, 0, 0],
+                below,
+            )
             objs[n], z, below = o, z + 0.25, n
     for base, names in goal.items():
         z, below = top[base], base
         for n in names:
             objs[n].goal_position, objs[n].goal_quat, objs[n].goal_support = (
-                np.array([*PLATFORM_XY[base], z + 0.125]), np.array([1.0, 0, 0, 0]), below)  # fmt: skip
+                np.array([*PLATFORM_XY[base], z + 0.125]),
+                np.array([1.0, 0, 0, 0]),
+                below,
+            )
             z, below = z + 0.25, n
-    return Scene("test", list(objs.values()), plats, list(obstacles), CharacterStart([0, 0, 0.95]),
-                 np.array([[-3.0, -3.0], [3.0, 3.0]]), task)  # fmt: skip
+    return Scene(
+        "test",
+        list(objs.values()),
+        plats,
+        list(obstacles),
+        CharacterStart([0, 0, 0.95]),
+        np.array([[-3.0, -3.0], [3.0, 3.0]]),
+        task,
+    )
 
 
 def _simulate(scene: Scene, cfg: PlannerConfig = CFG, hanoi_rule: bool = False) -> tuple[list, dict]:
@@ -137,15 +154,18 @@ def test_primitive_path_of_a_swap():
                 where[st.object] = target
     assert json.loads(json.dumps([st.to_json() for st in steps]))[0]["type"] == "walk"
     # Consecutive primitives chain: each starts where the previous one ended.
-    for a, b in zip(steps[:-1], steps[1:]):
+    for a, b in zip(steps[:-1], steps[1:], strict=False):
         assert np.allclose(a.waypoints[-1][:2], b.waypoints[0][:2])
 
 
 def test_unreachable_object_error_names_it():
     """A box walled in by tall obstacles gives a PlanningError naming the box."""
-    walls = [StaticBox(f"wall{i}", [-1.5 + dx, 1.5 + dy, 1.0], [sx, sy, 2.0])
-             for i, (dx, dy, sx, sy) in enumerate([(0.8, 0, 0.1, 1.7), (-0.8, 0, 0.1, 1.7),
-                                                   (0, 0.8, 1.7, 0.1), (0, -0.8, 1.7, 0.1)])]  # fmt: skip
+    walls = [
+        StaticBox(f"wall{i}", [-1.5 + dx, 1.5 + dy, 1.0], [sx, sy, 2.0])
+        for i, (dx, dy, sx, sy) in enumerate(
+            [(0.8, 0, 0.1, 1.7), (-0.8, 0, 0.1, 1.7), (0, 0.8, 1.7, 0.1), (0, -0.8, 1.7, 0.1)]
+        )
+    ]
     s = _scene({"P1": ["boxA"]}, {"P2": ["boxA"]}, obstacles=walls)
     with pytest.raises(PlanningError, match="object 'boxA' is unreachable"):
         plan_task(s)

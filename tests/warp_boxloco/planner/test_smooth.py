@@ -30,8 +30,17 @@ def test_trajectory_respects_human_limits(max_speed):
     """Speed <= the limit (<= 1.6 m/s), heading rate <= 120 deg/s, and waypoints every 0.5 s on the path."""
     cfg = dataclasses.replace(PlannerConfig(), max_speed=max_speed)
     start = np.array([-2.5, -2.5, math.pi])  # facing away: the plan must turn first
-    m = plan_motion(np.array([[-3.0, -3.0], [3.0, 3.0]]), _room(), Inflation(0.2, 0.2), start, None, cfg,
-                    max_speed, "test", goals=[Goal(np.array([2.4, 2.4]), -math.pi / 2)])  # fmt: skip
+    m = plan_motion(
+        np.array([[-3.0, -3.0], [3.0, 3.0]]),
+        _room(),
+        Inflation(0.2, 0.2),
+        start,
+        None,
+        cfg,
+        max_speed,
+        "test",
+        goals=[Goal(np.array([2.4, 2.4]), -math.pi / 2)],
+    )
     tr = m.trajectory
     dt = np.diff(tr.t)
     ds = np.linalg.norm(np.diff(tr.xy, axis=0), axis=1)
@@ -56,8 +65,17 @@ def test_trajectory_respects_human_limits(max_speed):
 def test_speed_profile_obeys_acceleration_limit():
     """Along a straight walk from rest to rest the speed ramps at no more than max_accel."""
     cfg = PlannerConfig()
-    m = plan_motion(np.array([[-3.0, -3.0], [3.0, 3.0]]), [], Inflation(0.2, 0.2), np.array([-2.475, 0.025, 0.0]), None,
-                    cfg, cfg.max_speed, "test", goals=[Goal(np.array([2.475, 0.025]), 0.0)])  # fmt: skip
+    m = plan_motion(
+        np.array([[-3.0, -3.0], [3.0, 3.0]]),
+        [],
+        Inflation(0.2, 0.2),
+        np.array([-2.475, 0.025, 0.0]),
+        None,
+        cfg,
+        cfg.max_speed,
+        "test",
+        goals=[Goal(np.array([2.475, 0.025]), 0.0)],
+    )
     tr = m.trajectory
     ds = np.linalg.norm(np.diff(tr.xy, axis=0), axis=1)
     dt = np.diff(tr.t)
