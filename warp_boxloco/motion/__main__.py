@@ -144,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--workers", type=int, default=1, help="processes (1 is fastest for <= 1 h: a chunk takes ~0.3 s)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.add_argument("--carry-widths", default="", help="also write walk-and-carry copies, e.g. 0.3,0.4,0.5 [m]")
-    s = sub.add_parser("stats", help="summary statistics of a clip (.bvh, .json DeepMimic, .npz corpus/AMASS, .qpos.npy)")
+    s = sub.add_parser("stats", help="summary statistics of a clip (.bvh, .txt/.json DeepMimic, .npz corpus or AMASS, "
+                                     ".npy qpos)")
     s.add_argument("file")
     s.add_argument("--fps", type=float, default=None, help="resample to this rate first")
     v = sub.add_parser("convert", help="convert a clip between formats (by extension)")

@@ -251,7 +251,8 @@ def pickup_reference(platform_height: float, box_width: float = 0.4, box_depth: 
     centre_rel = rel + (CARRY_BOX_CENTRE - rel) * u3
     box_pos = np.where(held[:, None], cp + Q.rotate(cq, centre_rel), box_centre)
     box_q = np.where(held[:, None], Q.mul(cq, Q.conj(cq[i_c])), Q.identity((n,)))
-    labels = {"box_pos": box_pos, "box_quat": box_q, "phase": np.searchsorted(edges[1:-1], t, side="right").astype(np.int8),
+    phase = np.searchsorted(edges[1:-1], t, side="right").astype(np.int8)
+    labels = {"box_pos": box_pos, "box_quat": box_q, "phase": phase,
               "box_size": np.tile([box_depth, box_width, box_height], (n, 1)),
               "platform_height": np.full(n, platform_height)}
     clip = MotionClip(fps=fps, root_pos=root_pos, root_quat=root_q, joint_quat=jq, skeleton=skel,

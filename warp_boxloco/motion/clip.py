@@ -266,7 +266,8 @@ def concatenate(clips: list[MotionClip], blend_frames: int = 0, align: bool = Tr
             bl = b.slice(0, k)
             bl.root_pos = a_tail.root_pos * (1 - w[:, None]) + bl.root_pos * w[:, None]
             bl.root_quat = Q.slerp(a_tail.root_quat, bl.root_quat, w)
-            bl.joint_quat = Q.slerp(a_tail.joint_quat, bl.joint_quat, np.broadcast_to(w[:, None], bl.joint_quat.shape[:2]))
+            wj = np.broadcast_to(w[:, None], bl.joint_quat.shape[:2])  # (k, J)
+            bl.joint_quat = Q.slerp(a_tail.joint_quat, bl.joint_quat, wj)
             parts = [head, bl, b.slice(k)]
         else:
             parts = [head, b]

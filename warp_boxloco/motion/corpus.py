@@ -111,7 +111,8 @@ def pool_summaries(items: list[dict[str, object]]) -> dict[str, object]:
     return {
         "minutes": round(sum(it["seconds"] for it in items) / 60.0, 3),
         "clips": len(items),
-        "speed_range_m_s": [round(min(it["speed_min"] for it in items), 3), round(max(it["speed_max"] for it in items), 3)],
+        "speed_range_m_s": [round(min(it["speed_min"] for it in items), 3),
+                            round(max(it["speed_max"] for it in items), 3)],
         "turn_rate_range_deg_s": [round(float(np.degrees(min(it["turn_min"] for it in items))), 1),
                                   round(float(np.degrees(max(it["turn_max"] for it in items))), 1)],
         "foot_skate_cm_s": round(100.0 * skate, 4),

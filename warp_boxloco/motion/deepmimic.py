@@ -80,10 +80,11 @@ def deepmimic_skeleton() -> Skeleton:
         skel.end_sites[body[f"{side}_elbow"]] = _cv(np.array(_WRIST) * s)
         skel.end_sites[body[f"{side}_ankle"]] = _cv(np.array([0.18, -0.2, 0.0]) * s)
         # the foot box axes stay axis-aligned after the +90 degree x rotation (y/z swap sign only)
-        skel.boxes[body[f"{side}_ankle"]] = (_cv(np.array(_FOOT_BOX[0]) * s), np.abs(_cv(np.array(_FOOT_BOX[1]))) * s / 2)
+        half = np.abs(_cv(np.array(_FOOT_BOX[1]))) * s / 2
+        skel.boxes[body[f"{side}_ankle"]] = (_cv(np.array(_FOOT_BOX[0]) * s), half)
     skel.end_sites[body["neck"]] = _cv(np.array([0.0, 1.4, 0.0]) * s)
     # rest: soles on the ground
-    ankle = np.linalg.norm(skel.offsets[names.index("right_knee")]) + np.linalg.norm(skel.offsets[names.index("right_ankle")])
+    ankle = sum(np.linalg.norm(skel.offsets[names.index(n)]) for n in ("right_knee", "right_ankle"))
     pos, half = skel.boxes[body["right_ankle"]]
     skel.root_rest_height = float(ankle - pos[2] + half[2])
     return skel
@@ -125,7 +126,8 @@ def write_deepmimic(clip: MotionClip, path: str | pathlib.Path, loop: str = "wra
     """Write a clip of `deepmimic_skeleton()` (same joint names) as DeepMimic JSON."""
     names = [t[0] for t in _TABLE]
     if clip.skeleton.joint_names != names:
-        raise DeepMimicError(f"{path}: clip skeleton is not the DeepMimic humanoid (joints {clip.skeleton.joint_names})")
+        raise DeepMimicError(f"{path}: clip skeleton is not the DeepMimic humanoid "
+                             f"(joints {clip.skeleton.joint_names})")
     cols = [np.full((clip.num_frames, 1), 1.0 / clip.fps), Q.rotate(Q.conj(_YUP_TO_ZUP), clip.root_pos),
             _cq_inv(clip.root_quat)]
     for j, (_, _, _, kind) in enumerate(_TABLE):

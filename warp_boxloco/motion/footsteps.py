@@ -131,8 +131,10 @@ def plan_footsteps(cfg, path: np.ndarray, heading: np.ndarray, cmd: dict[str, np
         j = min(n, int(round((t + ts) * fps)) + 1)
         moving = bool(np.any(active[i:j]))
         look = t + ts
-        off = [np.hypot(*(planted[s][:2] - nominal(s, look)[:2])) + 0.1 * abs(_wrap(planted[s][2] - nominal(s, look)[2]))
-               for s in (0, 1)]
+        off = []  # how far each foot is from its nominal spot (m, plus 0.1 m per radian of heading)
+        for s_ in (0, 1):
+            nom = nominal(s_, look)
+            off.append(np.hypot(*(planted[s_][:2] - nom[:2])) + 0.1 * abs(_wrap(planted[s_][2] - nom[2])))
         if not moving and max(off) < 0.02:
             last = None
             t += dt

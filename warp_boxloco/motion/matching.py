@@ -93,7 +93,8 @@ class MatchingDatabase:
         for name, sl in groups.items():
             sd = float(np.std(raw[okm, sl])) or 1.0
             scale[sl] = sd / w[name.split("_")[0]]
-        return cls(fps=fps, features=raw / scale, scale=scale, clip_id=np.concatenate(cid), frame_id=np.concatenate(fid),
+        return cls(fps=fps, features=raw / scale, scale=scale, clip_id=np.concatenate(cid),
+                   frame_id=np.concatenate(fid),
                    joint_quat=np.concatenate(jq), root_height=np.concatenate(rh), root_tilt=np.concatenate(tilt),
                    delta=np.concatenate(delta), last_ok=okm, skeleton=clips[0].skeleton)
 

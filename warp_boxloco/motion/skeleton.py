@@ -45,7 +45,8 @@ class Skeleton:
     joint_range: np.ndarray  # (J, 2) rad: ball [0, max rotation angle]; hinge [lo, hi]; inf = unlimited
     end_sites: dict[int, np.ndarray] = dataclasses.field(default_factory=dict)  # body index -> leaf tip offset
     root_rest_height: float = 0.0  # root height in the rest pose (qpos0) [m]
-    boxes: dict[int, tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=dict)  # body -> (pos, half size)
+    # body index -> (centre, half size) of its box geom (the feet: contact and skate metrics)
+    boxes: dict[int, tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=dict)
     masses: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))  # (J + 1,) body masses [kg] if known
     coms: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3)))  # (J + 1, 3) body-frame COMs
 
@@ -132,7 +133,8 @@ def _from_spec(path: str | None) -> Skeleton:
     for g in range(spec.ngeom):
         b = int(spec.geom_bodyid[g])
         if b in body_of and spec.geom_type[g] == GeomType.BOX and np.allclose(np.abs(spec.geom_quat[g]), [1, 0, 0, 0]):
-            boxes[body_of[b]] = (np.array(spec.geom_pos[g], dtype=np.float64), np.array(spec.geom_size[g], dtype=np.float64))
+            boxes[body_of[b]] = (np.array(spec.geom_pos[g], dtype=np.float64),
+                                 np.array(spec.geom_size[g], dtype=np.float64))
     skel = Skeleton(
         root_name=spec.body_name[root], joint_names=names, joint_parent=np.array(parents, dtype=int),
         offsets=np.array(offsets), rest_quat=np.array(rests), joint_type=types, joint_axis=np.array(axes),

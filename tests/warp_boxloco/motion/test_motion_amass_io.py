@@ -60,7 +60,8 @@ def test_amass_retarget_upright_and_bone_directions(tmp_path):
     sp, tp = src.fk()[0], out.fk()[0]
     s = {n: i for i, n in enumerate(src.skeleton.body_names)}
     tb = {n: i for i, n in enumerate(out.skeleton.body_names)}
-    for (a, b), (c, d) in [(("lhip", "lknee"), ("left_hip", "left_knee")), (("rknee", "rankle"), ("right_knee", "right_ankle"))]:
+    pairs = [(("lhip", "lknee"), ("left_hip", "left_knee")), (("rknee", "rankle"), ("right_knee", "right_ankle"))]
+    for (a, b), (c, d) in pairs:
         vt, vs = tp[:, tb[b]] - tp[:, tb[a]], sp[:, s[d]] - sp[:, s[c]]
         cos = np.sum(vt * vs, 1) / np.linalg.norm(vt, axis=1) / np.linalg.norm(vs, axis=1)
         np.testing.assert_allclose(cos, 1.0, atol=1e-9)

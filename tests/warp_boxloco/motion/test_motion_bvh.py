@@ -20,7 +20,8 @@ def clip():
     return synthesize_clip(4.0, 11)
 
 
-@pytest.mark.parametrize("units,up,order", [("cm", "y", "ZXY"), ("m", "z", "XYZ"), ("cm", "z", "YZX"), ("m", "y", "ZYX")])
+@pytest.mark.parametrize("units,up,order",
+                         [("cm", "y", "ZXY"), ("m", "z", "XYZ"), ("cm", "z", "YZX"), ("m", "y", "ZYX")])
 def test_round_trip_exact(tmp_path, clip, units, up, order):
     """Writing then reading our BVH reproduces root, joint rotations and FK to 1e-5 for any units/up/order."""
     f = write_bvh(clip, tmp_path / "a.bvh", units=units, up=up, order=order)
@@ -161,7 +162,8 @@ def test_retarget_foreign_bvh_keeps_bone_directions(tmp_path):
     tp, _ = out.fk()
     s = {n: i for i, n in enumerate(clip.skeleton.body_names)}
     t = {n: i for i, n in enumerate(out.skeleton.body_names)}
-    for (ta, tb_), (sa, sb_) in [(("lhip", "lknee"), ("LeftUpLeg", "LeftLeg")), (("lknee", "lankle"), ("LeftLeg", "LeftFoot")),
+    for (ta, tb_), (sa, sb_) in [(("lhip", "lknee"), ("LeftUpLeg", "LeftLeg")),
+                                 (("lknee", "lankle"), ("LeftLeg", "LeftFoot")),
                                  (("rhip", "rknee"), ("RightUpLeg", "RightLeg"))]:
         vt = tp[:, t[tb_]] - tp[:, t[ta]]
         vs = sp[:, s[sb_]] - sp[:, s[sa]]

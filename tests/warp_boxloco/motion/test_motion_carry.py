@@ -57,7 +57,8 @@ def test_pickup_reference_reaches_and_holds_box(height):
     com = np.sum((xpos + Q.rotate(xquat, skel.coms)) * skel.masses[:, None], axis=1) / skel.masses.sum()
     la = skel.index("lankle") + 1
     pos, half = skel.boxes[la]
-    assert np.all(com[:, 0] > xpos[:, la, 0] + pos[0] - half[0]) and np.all(com[:, 0] < xpos[:, la, 0] + pos[0] + half[0])
+    heel, toe = xpos[:, la, 0] + pos[0] - half[0], xpos[:, la, 0] + pos[0] + half[0]
+    assert np.all(com[:, 0] > heel) and np.all(com[:, 0] < toe)
     palms, _ = _palms(clip)
     held = clip.labels["phase"] >= 3
     box = clip.labels["box_pos"]

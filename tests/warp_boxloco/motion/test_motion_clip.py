@@ -63,7 +63,8 @@ def test_fk_torch_agrees_with_numpy_and_has_gradients():
     clip = _random_clip(t=8)
     skel = clip.skeleton
     jq = torch.tensor(clip.joint_quat.reshape(2, 4, skel.njoint, 4), requires_grad=True)
-    xp, xq = fk_torch(skel, torch.tensor(clip.root_pos.reshape(2, 4, 3)), torch.tensor(clip.root_quat.reshape(2, 4, 4)), jq)
+    rp, rq = torch.tensor(clip.root_pos.reshape(2, 4, 3)), torch.tensor(clip.root_quat.reshape(2, 4, 4))
+    xp, xq = fk_torch(skel, rp, rq, jq)
     ref_p, ref_q = fk(skel, clip.root_pos, clip.root_quat, clip.joint_quat)
     np.testing.assert_allclose(xp.detach().numpy().reshape(ref_p.shape), ref_p, atol=1e-6)
     np.testing.assert_allclose(xq.detach().numpy().reshape(ref_q.shape), ref_q, atol=1e-6)
@@ -100,7 +101,8 @@ def test_qpos_round_trip_and_hinge_twist():
     j = skel.index("lwrist")
     c2 = clip.copy()
     # 0.3 rad about the hinge axis (x) after a 0.2 rad swing about y: the twist about x is 0.3
-    c2.joint_quat[:, j] = Q.mul(Q.from_axis_angle(np.array([0.0, 1, 0]), 0.2), Q.from_axis_angle(np.array([1.0, 0, 0]), 0.3))
+    swing, twist = Q.from_axis_angle(np.array([0.0, 1, 0]), 0.2), Q.from_axis_angle(np.array([1.0, 0, 0]), 0.3)
+    c2.joint_quat[:, j] = Q.mul(swing, twist)
     a = 7 + 4 * sum(1 for k in skel.joint_type[:j] if k == "ball") + sum(1 for k in skel.joint_type[:j] if k == "hinge")
     np.testing.assert_allclose(c2.to_qpos()[:, a], 0.3, atol=1e-12)
 

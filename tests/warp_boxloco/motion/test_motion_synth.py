@@ -120,7 +120,8 @@ def test_corpus_round_trip_and_resume(tmp_path):
 def test_cli_corpus_prints_json(tmp_path):
     """`python -m warp_boxloco.motion corpus` prints the issue's keys as JSON on its last line."""
     out = subprocess.run([sys.executable, "-m", "warp_boxloco.motion", "corpus", "--minutes", "0.25", "--seed", "2",
-                          "--out", str(tmp_path), "--quiet", "--workers", "1"], capture_output=True, text=True, check=True)
+                          "--out", str(tmp_path), "--quiet", "--workers", "1"],
+                         capture_output=True, text=True, check=True)
     res = json.loads(out.stdout.strip().splitlines()[-1])
     for key in ("minutes", "clips", "speed_range_m_s", "turn_rate_range_deg_s", "foot_skate_cm_s",
                 "penetration_cm_max", "joint_limit_violations"):
