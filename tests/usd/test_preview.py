@@ -77,3 +77,21 @@ def test_missing_file_is_a_clear_error(tmp_path):
 
     with pytest.raises(PreviewError, match="nope.usd"):
         render(str(tmp_path / "nope.usd"), str(tmp_path / "x.png"))
+
+
+def test_pyvista_preview_recorder_renders_on_close(rec, tmp_path):
+    """PyvistaPreview collects frames through the Recorder protocol and renders a PNG on close()."""
+    import imageio.v3 as iio
+
+    from usd.recorder import PyvistaPreview
+
+    out = str(tmp_path / "r.png")
+    r = PyvistaPreview(
+        out, fps=rec.fps, body_names=rec.body_names, body_parent=rec.body_parent, body_shapes=rec.body_shapes
+    )
+    for f in range(3):
+        r.begin_frame(f / rec.fps)
+        r.log_poses(rec.body_pos[f], rec.body_quat[f])
+        r.end_frame()
+    r.close()
+    assert r.info["frames"] == 1 and iio.imread(out).std() > 10

@@ -191,3 +191,38 @@ def test_start_inside_obstacle_and_walled_goal_raise():
             )
     with pytest.raises(PlanningError, match="inside an inflated obstacle"):
         search(grid, np.array([1.05, 0.0]), 0.0, [Goal(np.array([2.5, 2.5]), 0.0)], prims, 1.4, CFG.max_turn_rate)
+
+
+def test_carrying_inflates_tall_colliders_by_the_box():
+    """Carrying a box, the root keeps body radius + box reach from tall walls, but only the body radius
+    from low ones (the box passes over them); a door wide enough to walk through is too narrow to carry."""
+    from warp_boxloco.planner.grid import carry_inflation
+    from warp_boxloco.planner.motion import plan_motion
+    from warp_boxloco.scene import SceneObject
+
+    box = SceneObject("b", "box", [0.4, 0.4, 0.4], 1.0, [0, 0, 0.2], [1, 0, 0, 0])
+    carry = carry_inflation(CFG, [box])
+    reach = CFG.carry_offset + 0.5 * math.hypot(0.4, 0.4)
+    assert carry.high == pytest.approx(reach) and carry.low == CFG.body_radius
+    # A wall across the room with a 0.8 m door: first tall (2 m), then low (0.4 m, the box passes over it).
+    bounds = np.array([[-3.5, -3.5], [3.5, 3.5]])
+    start, goal = np.array([-2.0, 0.0, 0.0]), [Goal(np.array([2.0, 0.0]), 0.0)]
+    lengths = {}
+    for top in (2.0, 0.4):
+        wall = [
+            Footprint("wall_a", np.array([0.0, -1.2]), np.array([0.05, 0.8]), top=top),
+            Footprint("wall_b", np.array([0.0, 1.2]), np.array([0.05, 0.8]), top=top),
+        ]
+        walk = plan_motion(
+            bounds, wall, Inflation(CFG.body_radius, CFG.body_radius), start, None, CFG, 1.4, "w", goals=goal
+        )
+        carried = plan_motion(bounds, wall, carry, start, None, CFG, 1.0, "c", goals=goal)
+        d_walk = min(_rect_distance(walk.trajectory.xy, fp).min() for fp in wall)
+        d_carry = min(_rect_distance(carried.trajectory.xy, fp).min() for fp in wall)
+        assert CFG.body_radius <= d_walk < reach  # walking goes through the door
+        if top > CFG.carry_bottom:
+            assert d_carry >= reach  # carrying keeps the box off the tall wall: around its ends
+        else:
+            assert CFG.body_radius <= d_carry < reach  # the box clears the low wall: through the door
+        lengths[top] = (walk.trajectory.length, carried.trajectory.length)
+    assert lengths[2.0][1] > lengths[2.0][0] + 1.0 and lengths[0.4][1] < lengths[0.4][0] + 0.3

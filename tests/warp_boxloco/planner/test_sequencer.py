@@ -169,3 +169,29 @@ def test_unreachable_object_error_names_it():
     s = _scene({"P1": ["boxA"]}, {"P2": ["boxA"]}, obstacles=walls)
     with pytest.raises(PlanningError, match="object 'boxA' is unreachable"):
         plan_task(s)
+
+
+def test_hanoi_example_plan_stacks_disks_legally():
+    """The Hanoi example plans 7 pick/put pairs; every put lands on the peg top or on a wider disk."""
+    from usd.examples import example_scene
+
+    scene = example_scene("hanoi")
+    steps = plan_task(scene)
+    puts = [s for s in steps if s.type == "put"]
+    assert len(puts) == 7 and sum(s.type == "pick" for s in steps) == 7
+    pegs = {p.name: [] for p in scene.platforms}
+    where = {o.name: scene.platforms[0].name for o in scene.objects}
+    pegs[scene.platforms[0].name] = [o.name for o in scene.objects]  # widest at the bottom
+    for put in puts:
+        disk = put.object
+        pegs[where[disk]].remove(disk)
+        below = pegs[put.site]
+        obj = scene.object(disk)
+        if below:
+            assert scene.object(below[-1]).size[0] > obj.size[0]
+        expect_z = scene.platform(put.site).top + sum(scene.object(n).height for n in below) + 0.5 * obj.height
+        assert put.targets[0][2] == pytest.approx(expect_z)
+        assert np.allclose(put.targets[0][:2], scene.platform(put.site).center[:2])
+        below.append(disk)
+        where[disk] = put.site
+    assert pegs[scene.platforms[2].name] == [o.name for o in scene.objects]
