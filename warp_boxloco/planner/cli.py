@@ -8,6 +8,8 @@ import json
 import sys
 import time
 
+import numpy as np
+
 
 def main(argv: list[str] | None = None) -> int:
     """Plan a USD scene and print the primitive path; with --json the last line is one JSON object.
@@ -39,11 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     seconds = time.perf_counter() - t0
     if not args.json:
         for i, s in enumerate(steps):
-            wp = s.waypoints
-            print(
-                f"{i:3d} {s.type:5s} {'+'.join(s.objects):24s} {s.site:24s} {s.duration:6.1f} s  "
-                f"{len(wp):3d} waypoints  ({wp[0, 0]:.2f}, {wp[0, 1]:.2f}) -> ({wp[-1, 0]:.2f}, {wp[-1, 1]:.2f})"
-            )
+            print(f"{i:3d} {s.type:5s} {'+'.join(s.objects):24s} {s.site:24s} {s.duration:6.1f} s")
+            print("      " + " ".join(f"({x:.2f}, {y:.2f}, {np.degrees(h):.0f}deg)" for x, y, h in s.waypoints))
     out = {
         "scene": args.scene,
         "task": scene.task,
