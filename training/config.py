@@ -53,6 +53,8 @@ class RunConfig:
     """Show a tqdm progress bar."""
     nproc: int = 1
     """Processes (one per GPU, or CPU processes with gloo) for data-parallel training."""
+    strict_corpus: bool = True
+    """Refuse to resume on a motion corpus other than the checkpoint's (--no-strict-corpus: allow, fresh sampler)."""
     env: WalkEnvConfig = dataclasses.field(default_factory=WalkEnvConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
     net: MoEConfig = dataclasses.field(default_factory=MoEConfig)
@@ -75,6 +77,7 @@ class RunConfig:
 
 
 BUDGET_FIELDS = frozenset(
-    {"device", "minutes", "iterations", "resume", "out", "checkpoint_minutes", "usd", "usd_seconds", "progress", "nproc"}
+    {"device", "minutes", "iterations", "resume", "out", "checkpoint_minutes", "usd", "usd_seconds", "progress", "nproc",
+               "strict_corpus"}
 )
 """Fields a resumed run may change; all others must match the checkpoint (they define the schedule)."""

@@ -150,6 +150,27 @@ def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, flo
             "lateral_mean": float(el.mean())}
 
 
+def _corpus_clips(cfg: Any, heldout: bool) -> list:
+    """The run's corpus clips (MotionClips): the training ones or the held-out ones."""
+    from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
+
+    clips = load_corpus(cfg.corpus) if cfg.corpus is not None else synthesize_corpus(cfg.corpus_minutes,
+                                                                                      seed=cfg.corpus_seed)
+    k = cfg.heldout_every
+    held = [k > 1 and len(clips) >= k and i % k == k - 1 for i in range(len(clips))]
+    return [c for c, h in zip(clips, held) if h == heldout]
+
+
+def motion_matching_straight_walk(cfg: Any, seconds: float) -> Any:
+    """Motion-matching clip of paper 7.4: 1 s standing, then `seconds` at 0.8 m/s along +x (30 fps)."""
+    from warp_boxloco.motion.matching import MatchingDatabase, match_trajectory
+
+    db = MatchingDatabase.build(_corpus_clips(cfg, heldout=False))
+    t = np.arange(int(round((seconds + 1.0) * 30.0)) + 1) / 30.0
+    path = np.stack([0.8 * np.clip(t - 1.0, 0.0, None), np.zeros_like(t)], 1)  # (T, 2)
+    return match_trajectory(db, path, np.zeros(len(t)))
+
+
 def _git_commit() -> str | None:
     try:
         return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
@@ -208,7 +229,7 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         env = _make_env(cfg, _library_from_clips(clips, topo), e.nworld, device)
         res = track(env, policy, norm, env.library.clip_start.copy(), e.seconds)
         report["diffusion"] = {k2: res[k2] for k2 in keys} | {"falls": res["falls"], "trajectories": res["trajectories"]}
-        straight = straight_walk_error(res, np.stack([c.root_pos[0] for c in clips]))
+        straight = straight_walk_error(res, np.stack([c.root_pos[0] for c in clips])) | {"falls": res["falls"]}
         # falls on random waypoints taken from held-out (or all) corpus clips
         from warp_boxloco.motion.corpus import synthesize_corpus
 
@@ -224,8 +245,16 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         falls = track(env2, policy, norm, env2.library.clip_start.copy(), e.seconds)
         falls_source = "diffusion trajectories from random waypoints"
 
-    # (c) motion matching (the baseline of paper Table 3), when the motion package provides it
-    report["motion_matching"] = None
+    # (c) motion matching (the baseline of paper Table 3); its straight walk stands in without diffusion
+    mm = motion_matching_straight_walk(cfg, e.seconds)
+    env = _make_env(cfg, _library_from_clips([mm], topo), 1, device)
+    res = track(env, policy, norm, env.library.clip_start.copy(), e.seconds + 1.0)
+    report["motion_matching"] = {k: res[k] for k in keys} | {"falls": res["falls"], "trajectories": 1}
+    if straight is None:
+        straight = straight_walk_error(res, mm.root_pos[:1]) | {"source": "motion matching (no diffusion model given)",
+                                                                 "falls": res["falls"]}
+    else:
+        straight["source"] = "diffusion"
     report["falls"] = None if falls is None else {"falls": falls["falls"], "trajectories": falls["trajectories"],
                                                   "source": falls_source}
     report["straight_walk_error_m"] = straight

@@ -79,6 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # our errors (config, checkpoint, device, corpus, MJCF) are ValueErrors
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        from training.runner import RankError
+
+        if not isinstance(exc, RankError):
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
     print(json.dumps(summary))
     return 0
 

@@ -71,6 +71,31 @@ class Dist:
         dist.all_reduce(y)
         return y
 
+    def any(self, flag: bool) -> bool:
+        """True on every rank if `flag` is true on any rank (a collective decision)."""
+        if self.world_size == 1:
+            return flag
+        return bool(self.all_sum(torch.tensor([float(flag)])).item() > 0)
+
+    def gather(self, obj: Any) -> list[Any] | None:
+        """Objects of all ranks on rank 0 (None elsewhere)."""
+        if self.world_size == 1:
+            return [obj]
+        import torch.distributed as dist
+
+        out = [None] * self.world_size if self.rank == 0 else None
+        dist.gather_object(obj, out, dst=0)
+        return out
+
+    def broadcast_params(self, module: torch.nn.Module) -> None:
+        """Copy rank 0's parameters and buffers to every rank."""
+        if self.world_size == 1:
+            return
+        import torch.distributed as dist
+
+        for t in list(module.parameters()) + list(module.buffers()):
+            dist.broadcast(t.data, src=0)
+
     def average_grads(self, params: list[torch.Tensor]) -> None:
         """Replace each gradient by its mean over ranks (one flattened all-reduce)."""
         if self.world_size == 1:
@@ -116,7 +141,7 @@ class Trainer:
         if cfg.nworld % self.dist.world_size:
             raise ValueError(f"--nworld {cfg.nworld} is not divisible by --nproc {self.dist.world_size}")
         self.nworld = cfg.nworld // self.dist.world_size
-        torch.manual_seed(cfg.seed)
+        torch.manual_seed(cfg.seed)  # identical initial networks on every rank
         _, self.library = make_library(cfg)
         self.env = WalkEnv(cfg.env, self.library, self.nworld, device, seed=cfg.seed * 1009 + self.dist.rank)
         self.policy = ActorCritic(self.env.nobs, self.env.nact, cfg.net).to(device)
@@ -127,6 +152,7 @@ class Trainer:
             self.ppo.grad_reduce = self.dist.average_grads
             self.ppo.mean_reduce = lambda x: self.dist.all_sum(x) / self.dist.world_size
         self.iteration, self.env_steps, self.wall = 0, 0, 0.0
+        self.dist.broadcast_params(self.policy)
         self.env.reset()
 
     # ------------------------------------------------------------------ one iteration
@@ -179,13 +205,16 @@ class Trainer:
             "device": torch.cuda.get_device_name(0) if self.device.startswith("cuda") else "cpu",
         }
 
-    def state_dict(self) -> dict[str, Any]:
-        """Full training state (policy_dict plus optimiser, generators and environment state)."""
+    def rank_state(self) -> dict[str, Any]:
+        """This rank's own part of the training state: environment, noise generator, torch RNG."""
+        return {"env": self.env.state_dict(), "generator": self.ppo.generator.get_state(),
+                "torch_rng": torch.get_rng_state()}
+
+    def state_dict(self, ranks: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+        """Full training state: policy_dict, optimisers, and every rank's `rank_state` (default: this one)."""
         out = self.policy_dict()
-        out.update({
-            "ppo": self.ppo.state_dict(), "env": self.env.state_dict(), "torch_rng": torch.get_rng_state(),
-            "world_size": self.dist.world_size,
-        })
+        out.update({"ppo": self.ppo.state_dict(), "ranks": ranks or [self.rank_state()],
+                    "world_size": self.dist.world_size})
         return out
 
     def load_state_dict(self, state: dict[str, Any], path: str) -> None:
@@ -197,9 +226,11 @@ class Trainer:
         if (state["nobs"], state["nact"]) != (self.env.nobs, self.env.nact):
             raise ckpt.CheckpointError(f"{path}: made for observations/actions of size {state['nobs']}/{state['nact']}, "
                                        f"this environment has {self.env.nobs}/{self.env.nact}")
-        if state["corpus"]["fingerprint"] != fingerprint(self.library):
+        same_corpus = state["corpus"]["fingerprint"] == fingerprint(self.library)
+        if not same_corpus and self.cfg.strict_corpus:
             raise ckpt.CheckpointError(f"{path}: trained on another motion corpus (fingerprint "
-                                       f"{state['corpus']['fingerprint']}, this run {fingerprint(self.library)})")
+                                       f"{state['corpus']['fingerprint']}, this run {fingerprint(self.library)}); "
+                                       "pass --no-strict-corpus to continue on this one")
         try:
             self.policy.load_state_dict(state["policy"])
         except RuntimeError as exc:
@@ -208,15 +239,29 @@ class Trainer:
         self.iteration, self.env_steps, self.wall = state["iteration"], state["env_steps"], state["wall_seconds"]
         if "ppo" in state:
             self.ppo.load_state_dict(state["ppo"])
-            if state.get("world_size", 1) != self.dist.world_size:
-                # another rank count: same weights and optimiser, fresh per-rank noise streams
+            ranks = state["ranks"]
+            if not same_corpus:
+                # other reference frames: keep weights and optimiser, restart episodes and sampler counts
+                self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
+                self.env.reset()
+            elif len(ranks) == self.dist.world_size:
+                mine = ranks[self.dist.rank]
+                self.ppo.generator.set_state(mine["generator"])
+                self.env.load_state_dict(mine["env"])
+                torch.set_rng_state(mine["torch_rng"])
+            else:
+                # another number of ranks: same weights, optimiser and sampler counts, fresh episodes and
+                # per-rank noise streams (seeded from the iteration, so still reproducible)
                 self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
                 self.env.generator.manual_seed(self.cfg.seed * 1009 + self.iteration * 131 + self.dist.rank)
-                env_state = dict(state["env"], nworld=-1)
-            else:
-                env_state = state["env"]
-            self.env.load_state_dict(env_state)
-            torch.set_rng_state(state["torch_rng"])
+                self.env.load_state_dict(dict(ranks[0]["env"], nworld=-1))
+
+
+def _maybe_die(rank: int, iteration: int) -> None:
+    """Test hook: WARP_BOXLOCO_DIE_AT="RANK:ITER" makes that rank exit abruptly (a crashed process)."""
+    spec = os.environ.get("WARP_BOXLOCO_DIE_AT")
+    if spec and spec == f"{rank}:{iteration}":
+        os._exit(17)
 
 
 def _log_writer(path: pathlib.Path) -> tuple[Any, csv.DictWriter]:
@@ -278,14 +323,16 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         if cfg.iterations is not None and done_iters >= cfg.iterations:
             return True
         if budget is not None:
-            # stop when the next iteration would overrun the budget (same decision on every rank)
+            # stop when the next iteration would overrun the budget (one decision for all ranks)
             per_iter = elapsed / max(done_iters, 1)
-            flag = torch.tensor([float(elapsed + per_iter > budget and done_iters > 0 or elapsed > budget)])
-            return bool(dist.all_sum(flag).item() > 0)
+            return dist.any(elapsed + per_iter > budget and done_iters > 0 or elapsed > budget)
         return False
 
     def save() -> int:
-        size = ckpt.save_atomic(tr.state_dict(), out / "checkpoint.pt")
+        ranks = dist.gather(tr.rank_state())  # collective: every rank calls save()
+        if not lead:
+            return 0
+        size = ckpt.save_atomic(tr.state_dict(ranks), out / "checkpoint.pt")
         ckpt.save_atomic(tr.policy_dict(), out / "policy.pt")
         return size
 
@@ -294,6 +341,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         while not should_stop():
             row = tr.iterate()
             done_iters += 1
+            _maybe_die(dist.rank, done_iters)
             first_reward = row["reward"] if first_reward is None else first_reward
             if lead:
                 log.writerow(row)
@@ -302,15 +350,14 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
                                 fps=f"{row['fps']:.0f}")
                 bar.n = done_iters if budget is None else min(int(time.perf_counter() - start), int(budget))
                 bar.refresh()
-                if time.perf_counter() - last_ckpt > 60.0 * cfg.checkpoint_minutes:
-                    size = save()
-                    last_ckpt = time.perf_counter()
+            if dist.any(lead and time.perf_counter() - last_ckpt > 60.0 * cfg.checkpoint_minutes):
+                size = save() or size
+                last_ckpt = time.perf_counter()
     finally:
         bar.close()
         if lead:
             log_file.close()
-    if lead:
-        size = save()
+    size = save() or size
     summary = {
         "task": "walk", "iterations": tr.iteration, "env_steps": tr.env_steps, "wall_seconds": round(tr.wall, 1),
         "this_call_seconds": round(time.perf_counter() - start, 1), "device": device, "nworld": cfg.nworld,
@@ -335,3 +382,68 @@ def write_rollout_usd(tr: Trainer, path: pathlib.Path, seconds: float) -> dict[s
         return {**info, "usd": None, "reason": str(exc)}
     write_animation(rec, os.fspath(path))
     return {**info, "usd": os.fspath(path)}
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _worker(rank: int, cfg: RunConfig, port: int, results: Any) -> None:
+    """One rank of a data-parallel run: its own share of the worlds on its own device."""
+    import torch.distributed as tdist
+
+    os.environ.setdefault("NCCL_NVLS_ENABLE", "0")  # never NVLink multicast (device README)
+    cuda = cfg.device.startswith("cuda")
+    if cuda:
+        cfg = dataclasses.replace(cfg, device=f"cuda:{rank}")
+    import datetime
+
+    tdist.init_process_group("nccl" if cuda else "gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank,
+                             world_size=cfg.nproc, timeout=datetime.timedelta(minutes=10))
+    try:
+        state = ckpt.load(cfg.resume, task="walk") if cfg.resume else None
+        summary = train(cfg, state, Dist(rank, cfg.nproc))
+        if rank == 0:
+            results.put(summary)
+    finally:
+        tdist.destroy_process_group()
+
+
+class RankError(RuntimeError):
+    """A rank of a data-parallel run died; the whole job was stopped."""
+
+
+def launch_distributed(cfg: RunConfig, resume_state: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run `train` on cfg.nproc processes (torch.distributed: NCCL on GPUs, gloo on CPU).
+
+    Each rank steps nworld / nproc worlds; gradients, normaliser statistics, KL and logs are
+    reduced across ranks and rank 0 writes the files. If any rank dies the others are terminated
+    and `RankError` names it (no hang).
+
+    Raises:
+        ValueError: nworld not divisible by nproc, or more GPU ranks than GPUs.
+        RankError: a rank exited abnormally.
+    """
+    import torch.multiprocessing as mp
+
+    del resume_state  # every rank reads the checkpoint itself (cfg.resume)
+    if cfg.nworld % cfg.nproc:
+        raise ValueError(f"--nworld {cfg.nworld} is not divisible by --nproc {cfg.nproc}")
+    if cfg.device.startswith("cuda"):
+        resolve_device(cfg.device)
+        if torch.cuda.device_count() < cfg.nproc:
+            raise ValueError(f"--nproc {cfg.nproc} needs as many GPUs, this machine has {torch.cuda.device_count()}")
+    ctx = mp.get_context("spawn")
+    results = ctx.SimpleQueue()
+    try:
+        mp.spawn(_worker, args=(cfg, _free_port(), results), nprocs=cfg.nproc, join=True)
+    except mp.ProcessExitedException as exc:
+        raise RankError(f"rank {exc.error_index} of {cfg.nproc} died (exit code {exc.exit_code}); the job was "
+                        f"stopped, the last checkpoint in {cfg.out} is intact") from None
+    except mp.ProcessRaisedException as exc:
+        raise RankError(f"rank {exc.error_index} of {cfg.nproc} failed:\n{str(exc).strip().splitlines()[-1]}") from None
+    return results.get()

@@ -36,9 +36,10 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert not torch.equal(sa["policy"]["actor.layers.0.weight"], half["policy"]["actor.layers.0.weight"])
     for k, v in sa["normalizer"].items():
         assert torch.equal(v, sb["normalizer"][k]), k
-    for k, v in sa["env"]["arrays"].items():
-        assert torch.equal(v, sb["env"]["arrays"][k]), k
-    assert torch.equal(sa["env"]["counts"], sb["env"]["counts"])
+    ea_env, eb_env = sa["ranks"][0]["env"], sb["ranks"][0]["env"]
+    for k, v in ea_env["arrays"].items():
+        assert torch.equal(v, eb_env["arrays"][k]), k
+    assert torch.equal(ea_env["counts"], eb_env["counts"])
     ea, eb = sa["ppo"]["actor_opt"]["state"], sb["ppo"]["actor_opt"]["state"]
     assert all(torch.equal(ea[i]["exp_avg"], eb[i]["exp_avg"]) for i in ea)
     rows = (b / "log.csv").read_text().strip().splitlines()
