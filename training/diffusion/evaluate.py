@@ -172,7 +172,8 @@ def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: 
 
 
 def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps: int, guidance: float,
-                 batch: int, seed: int, bidirectional: bool, bf16: bool = False) -> tuple[Generated, int]:
+                 batch: int, seed: int, bidirectional: bool, bf16: bool = False, overlap: str = "ramp"
+                 ) -> tuple[Generated, int]:
     """Generate every trajectory in batches; returns the concatenation and the number clamped."""
     from tqdm import tqdm
 
@@ -182,7 +183,7 @@ def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always", WaypointWarning)
             outs.append(gen.generate(start[i : i + batch], wps[i : i + batch], steps=steps, guidance=guidance,
-                                     bidirectional=bidirectional, generator=g, bf16=bf16))
+                                     bidirectional=bidirectional, generator=g, bf16=bf16, overlap=overlap))
         clamped += sum(str(x.message).count("waypoint ") for x in w if issubclass(x.category, WaypointWarning))
     cat = {f: torch.cat([getattr(o, f).cpu() for o in outs]) for f in ("root_pos", "root_quat", "joint_quat",
                                                                          "segments", "waypoints")}
@@ -191,7 +192,7 @@ def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps
 
 def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 10, guidance: float = 1.0,
              batch: int = 64, seed: int = 0, ego_gen: MotionGenerator | None = None,
-             extras: bool = True) -> tuple[dict, dict, dict]:
+             extras: bool = True, overlap: str = "ramp") -> tuple[dict, dict, dict]:
     """All metrics of a generator on n reference trajectories.
 
     Returns:
@@ -209,10 +210,10 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         p, r, _ = decode_segments(layout, g.segments.float(), ap, ar, bidirectional)
         return p, r
 
-    out, clamped = generate_all(gen, start, wps, steps, guidance, batch, seed, lay.bidirectional)
+    out, clamped = generate_all(gen, start, wps, steps, guidance, batch, seed, lay.bidirectional, overlap=overlap)
     bi_pos, bi_rot = decode(out, lay, True) if lay.bidirectional else (None, None)
     if ego_gen is not None:
-        ego_out, _ = generate_all(ego_gen, start, wps, steps, guidance, batch, seed, False)
+        ego_out, _ = generate_all(ego_gen, start, wps, steps, guidance, batch, seed, False, overlap=overlap)
         ego_pos, ego_rot = decode(ego_out, ego_gen.layout, False)
     else:
         ego_out = out
@@ -240,7 +241,7 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
     }
     extra = {
         "n_trajectories": len(start), "waypoints_per_trajectory": int(wps.shape[1]), "sampler_steps": steps,
-        "guidance": guidance, "waypoints_clamped": clamped,
+        "guidance": guidance, "overlap": overlap, "waypoints_clamped": clamped,
         "reference_foot_skate_cm_s": foot_skate(ref_clips),
         "reference_foot_skate_labelled_cm_s": foot_skate(ref_clips, use_labels=True),
         "foot_on_ground_fraction": foot_ground_fraction(clips),
@@ -275,6 +276,9 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
                                                           root_quat=o.root_quat[i].double().numpy(),
                                                           joint_quat=o.joint_quat[i].double().numpy())
                                                for i in range(m)])}
+        o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, overlap="mean")
+        extra[f"overlap_mean_first{m}"] = {"seams_joint": seam_continuity(o), "seams_root": root_seam_jump(
+            decode(o, lay, True)[0])}
         o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, bf16=True)
         pb, rb = decode(o, lay, True)
         pg, rg = decode(o, lay, False)
@@ -346,6 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ref-minutes", type=float, default=12.0, help="minutes of held-out reference corpus")
     p.add_argument("--out-dir", default="reports", help="where diffusion.json and the plot go")
     p.add_argument("--cpu-threads", type=int, default=2, help="torch threads for the CPU timing (the dev box has 2)")
+    p.add_argument("--overlap", default="ramp", choices=["ramp", "mean"], help="merging of overlapping windows")
     p.add_argument("--no-extras", action="store_true", help="skip the guidance / step-count comparisons")
     p.add_argument("--json", action="store_true", help="print the report JSON as the last line")
     a = p.parse_args(argv)
@@ -356,7 +361,8 @@ def main(argv: list[str] | None = None) -> int:
     gen = MotionGenerator.load(a.checkpoint, a.device)
     ego = MotionGenerator.load(a.ego_checkpoint, a.device) if a.ego_checkpoint else None
     ref = _reference_clips(ckpt, a.ref_minutes)
-    report, extra, per = evaluate(gen, ref, a.n, a.steps, a.guidance, a.batch, ego_gen=ego, extras=not a.no_extras)
+    report, extra, per = evaluate(gen, ref, a.n, a.steps, a.guidance, a.batch, ego_gen=ego, extras=not a.no_extras,
+                                  overlap=a.overlap)
     timing = {}
     threads = torch.get_num_threads()
     torch.set_num_threads(min(a.cpu_threads, threads))

@@ -4,8 +4,9 @@ A trajectory is a start pose and K waypoints (x, y, yaw), 0.5 s apart. Window j 
 waypoint j (the start pose is waypoint 0) and reaches waypoints j+1 and j+2, so window j's second
 segment and window j+1's first segment cover the same frames with the same anchors. The sampler's
 state is therefore kept per *segment*, (B, K, N, D): at every denoising step the K-1 windows are
-gathered from it, denoised as one batch, and their x0 estimates scattered back, averaging the two
-windows that share a segment. Each step's state is thus consistent on every overlap by construction.
+gathered from it, denoised as one batch, and their x0 estimates scattered back, blending the two
+windows that share a segment (a linear cross-fade by default, see `overlap_weights`). Each step's
+state is thus consistent on every overlap by construction.
 
 Waypoints that the model cannot follow (steps longer or more sideways than the corpus ever walks in
 0.5 s, stops more abrupt than the corpus decelerates, turns faster than it turns) are clamped with a
@@ -161,16 +162,40 @@ def segments_to_windows(seg: torch.Tensor) -> torch.Tensor:
     return torch.cat([seg[:, :-1], seg[:, 1:]], dim=2)
 
 
-def windows_to_segments(win: torch.Tensor) -> torch.Tensor:
-    """Average the two windows that cover each segment: (B, K-1, 2N, D) -> (B, K, N, D)."""
+def overlap_weights(n_windows: int, n_seg: int, mode: str = "ramp", device: torch.device | str | None = None
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Weights of each window's first and second half when merging windows into segments.
+
+    Inner segments are covered by two windows (the earlier one's second half, the later one's first half);
+    the weights of the two sum to 1 on every frame. "mean" weighs both 1/2. "ramp" cross-fades linearly
+    from the earlier window to the later one across the segment, (i + 1/2) / N for the later window, so
+    that the two frames on either side of a segment seam both come (almost) entirely from the one window
+    that contains that seam in its middle: no window's own discontinuity at its ends reaches the output.
+
+    Returns:
+        first (W, N) and second (W, N): weights of window j's first and second half.
+    """
+    ramp = (torch.arange(n_seg, dtype=torch.float32, device=device) + 0.5) / n_seg  # (N,)
+    if mode == "mean":
+        ramp = torch.full_like(ramp, 0.5)
+    elif mode != "ramp":
+        raise ValueError(f"overlap mode must be 'ramp' or 'mean', got {mode!r}")
+    first = ramp.expand(n_windows, n_seg).clone()
+    second = (1 - ramp).expand(n_windows, n_seg).clone()
+    first[0] = 1.0  # segment 0 belongs to window 0 only
+    second[-1] = 1.0  # the last segment to the last window only
+    return first, second
+
+
+def windows_to_segments(win: torch.Tensor, mode: str = "ramp") -> torch.Tensor:
+    """Merge the windows that cover each segment (see `overlap_weights`): (B, K-1, 2N, D) -> (B, K, N, D)."""
     b, w, n2, d = win.shape
     n = n2 // 2
+    first, second = overlap_weights(w, n, mode, win.device)  # (W, N) each
     acc = win.new_zeros(b, w + 1, n, d)
-    acc[:, :-1] += win[:, :, :n]
-    acc[:, 1:] += win[:, :, n:]
-    count = torch.full((w + 1,), 2.0, device=win.device, dtype=win.dtype)
-    count[0] = count[-1] = 1.0  # first and last segments belong to one window only
-    return acc / count[:, None, None]
+    acc[:, :-1] += win[:, :, :n] * first[..., None]
+    acc[:, 1:] += win[:, :, n:] * second[..., None]
+    return acc
 
 
 # ------------------------------------------------------------------------------------ generator
@@ -293,6 +318,7 @@ class MotionGenerator:
         generator: torch.Generator | None = None,
         noise: torch.Tensor | None = None,
         bf16: bool = False,
+        overlap: str = "ramp",
     ) -> Generated:
         """Generate walking through K waypoints, for one or a batch of trajectories.
 
@@ -307,6 +333,8 @@ class MotionGenerator:
             noise: (B, K, N, D) initial noise instead of drawing it.
             bf16: run the network under bfloat16 autocast (about 2x faster on CPUs with AMX/AVX-512 bf16);
                 the sampler state and decoding stay float32.
+            overlap: how the two windows on each overlap are merged at every step, "ramp" or "mean"
+                (see `overlap_weights`).
 
         Returns:
             `Generated` with K*N frames per trajectory.
@@ -328,7 +356,7 @@ class MotionGenerator:
             win = segments_to_windows(z).reshape(b * (k - 1), 2 * n, nn_)  # (B(K-1), 2N, D)
             with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
                 x0 = guided(self.model, win, t, cond_flat, guidance).float()
-            return windows_to_segments(x0.reshape(b, k - 1, 2 * n, nn_))  # overlaps averaged
+            return windows_to_segments(x0.reshape(b, k - 1, 2 * n, nn_), overlap)  # one value per overlap frame
 
         shape = (b, k, n, nn_)
         if noise is None:

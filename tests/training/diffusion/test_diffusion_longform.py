@@ -41,7 +41,7 @@ def _straight(k: int, step: float = 0.5) -> np.ndarray:
 
 
 def test_windows_segments_hand_computed():
-    """Segments gather into overlapping windows; scattering back averages the two windows of each inner segment."""
+    """Segments gather into overlapping windows; merging back blends the two windows of each inner segment."""
     seg = torch.arange(4 * 2 * 1, dtype=torch.float32).reshape(1, 4, 2, 1)  # K = 4 segments of N = 2 frames
     win = segments_to_windows(seg)
     assert win.shape == (1, 3, 4, 1)
@@ -50,9 +50,14 @@ def test_windows_segments_hand_computed():
     w[0, 0, :, 0] = torch.tensor([1.0, 1, 3, 3])
     w[0, 1, :, 0] = torch.tensor([5.0, 5, 7, 7])
     w[0, 2, :, 0] = torch.tensor([9.0, 9, 11, 11])
-    back = windows_to_segments(w)[0, :, :, 0].numpy()
+    back = windows_to_segments(w, "mean")[0, :, :, 0].numpy()
     np.testing.assert_array_equal(back, [[1, 1], [4, 4], [8, 8], [11, 11]])
-    torch.testing.assert_close(windows_to_segments(segments_to_windows(seg)), seg)
+    # ramp: later window weighs (i + 1/2) / N = 1/4, 3/4 on the frames of an inner segment
+    back = windows_to_segments(w, "ramp")[0, :, :, 0].numpy()
+    np.testing.assert_allclose(back, [[1, 1], [0.75 * 3 + 0.25 * 5, 0.25 * 3 + 0.75 * 5],
+                                      [0.75 * 7 + 0.25 * 9, 0.25 * 7 + 0.75 * 9], [11, 11]])
+    for mode in ("mean", "ramp"):
+        torch.testing.assert_close(windows_to_segments(segments_to_windows(seg), mode), seg)
 
 
 def test_longform_overlaps_agree_at_every_step():
