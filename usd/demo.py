@@ -36,6 +36,7 @@ def plan_recording(scene: Scene, fps: float = 30.0, cfg=None) -> tuple[Recording
     from warp_boxloco.motion import quat as Q
     from warp_boxloco.motion.skeleton import fk, humanoid_skeleton
     from warp_boxloco.planner import PlannerConfig, plan_task
+    from warp_boxloco.planner.grid import carry_distance
 
     cfg = cfg or PlannerConfig()
     steps = plan_task(scene, cfg)
@@ -59,9 +60,8 @@ def plan_recording(scene: Scene, fps: float = 30.0, cfg=None) -> tuple[Recording
     def carry_pose(root: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         z = cfg.carry_bottom + sum(heights[n] for n in carried[:k]) + 0.5 * heights[carried[k]]
         c, s = np.cos(root[2]), np.sin(root[2])
-        return np.array([root[0] + cfg.carry_offset * c, root[1] + cfg.carry_offset * s, z]), _yaw_quat(
-            np.array(root[2])
-        )
+        d = max(carry_distance(cfg, scene.object(n)) for n in carried)  # the stack is held as one
+        return np.array([root[0] + d * c, root[1] + d * s, z]), _yaw_quat(np.array(root[2]))
 
     def emit(root: np.ndarray, moving: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
         cur = {n: (obj_pos[n], obj_quat[n]) for n in onames}

@@ -18,6 +18,8 @@ class PlannerConfig:
     """Radius of the character's ground footprint [m]: every collider is inflated by it."""
     carry_offset: float = 0.3
     """Horizontal distance of a carried box's centre in front of the root [m]."""
+    chest_depth: float = 0.12
+    """Torso half depth [m]: a carried object's centre is at least this plus its own half depth in front."""
     carry_bottom: float = 0.75
     """Height of a carried stack's bottom face [m]: colliders taller than this are inflated by the box too."""
     standoff: float = 0.5

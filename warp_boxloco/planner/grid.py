@@ -72,17 +72,22 @@ class Inflation:
         return self.high if fp.top > self.height else self.low
 
 
+def carry_distance(cfg, obj: SceneObject) -> float:
+    """How far in front of the root [m] a carried object's centre is held (big objects further out)."""
+    return max(cfg.carry_offset, cfg.chest_depth + 0.5 * float(obj.size[0]))
+
+
 def carry_inflation(cfg, carried: list[SceneObject]) -> Inflation:
     """Inflation while carrying `carried` (empty: just the body radius).
 
-    The carried stack sweeps a disc of radius carry_offset + its footprint radius around the root, at
+    The carried stack sweeps a disc of radius (holding distance + footprint radius) around the root, at
     heights above `cfg.carry_bottom`; colliders lower than that only meet the legs.
     """
     if not carried:
         return Inflation(cfg.body_radius, cfg.body_radius)
     from warp_boxloco.scene import footprint_radius
 
-    reach = cfg.carry_offset + max(footprint_radius(o) for o in carried)
+    reach = max(carry_distance(cfg, o) + footprint_radius(o) for o in carried)
     return Inflation(cfg.body_radius, max(cfg.body_radius, reach), cfg.carry_bottom)
 
 

@@ -202,7 +202,8 @@ def test_carrying_inflates_tall_colliders_by_the_box():
 
     box = SceneObject("b", "box", [0.4, 0.4, 0.4], 1.0, [0, 0, 0.2], [1, 0, 0, 0])
     carry = carry_inflation(CFG, [box])
-    reach = CFG.carry_offset + 0.5 * math.hypot(0.4, 0.4)
+    # A 0.4 m box is held at chest depth + half its depth (0.12 + 0.2 m, more than carry_offset 0.3 m) in front.
+    reach = max(CFG.carry_offset, CFG.chest_depth + 0.2) + 0.5 * math.hypot(0.4, 0.4)
     assert carry.high == pytest.approx(reach) and carry.low == CFG.body_radius
     # A wall across the room with a 0.8 m door: first tall (2 m), then low (0.4 m, the box passes over it).
     bounds = np.array([[-3.5, -3.5], [3.5, 3.5]])
