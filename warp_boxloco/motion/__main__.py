@@ -41,15 +41,20 @@ def _convert(args: argparse.Namespace) -> int:
 
 def _fit_style(args: argparse.Namespace) -> int:
     from .deepmimic import pybullet_motion_dir
-    from .style import fit_style, write_style
+    from .style import fit_style, validate_style, write_style
     from .synth import STYLE_JSON
 
     folder = args.motions or pybullet_motion_dir()
     if folder is None:
         print("error: pybullet is not installed and no --motions folder was given", file=sys.stderr)
         return 2
+    from .synth import _style_file
+
     doc = fit_style(folder)
     out = write_style(doc, args.out or STYLE_JSON)
+    _style_file.cache_clear()  # validate the synthesizer with the style just written
+    doc["validation_rms"] = validate_style(folder)
+    write_style(doc, out)
     print(json.dumps({"output": str(out), **doc["fitted"]}))
     return 0
 

@@ -161,8 +161,12 @@ def plan_footsteps(cfg, path: np.ndarray, heading: np.ndarray, cmd: dict[str, np
         vlat = float(np.mean(cmd["vel_local"][i:j, 1]))
         lead = (1.0 if side == 0 else -1.0) * math.copysign(min(abs(vlat) / 0.3, 1.0), vlat)
         t_st = tsw + 2.0 * (ts - tsw)
-        target = nominal(side, t_land + 0.5 * t_st)
-        h_mid = float(at(uw, t_land + 0.5 * t_st))
+        # the fitted stance centre is for straight walking; turning steps go back to mid-stance, which
+        # keeps the outer foot from trailing far behind and outside the turn
+        om = float(np.max(np.abs(cmd["omega"][i:j])))
+        centre = cfg.stance_centre + (0.5 - cfg.stance_centre) * min(om / cfg.max_turn_rate, 1.0)
+        target = nominal(side, t_land + centre * t_st)
+        h_mid = float(at(uw, t_land + centre * t_st))
         shift = 0.25 * lead * t_st * vlat  # only the lateral part of the motion is led / trailed
         target[:2] += shift * np.array([-math.sin(h_mid), math.cos(h_mid)])
         target = _constrain(cfg, target, planted[1 - side], side, float(at(uw, t_land)), geom)
@@ -304,12 +308,12 @@ def foot_trajectories(cfg, steps: list[Step], initial: np.ndarray, n: int, geom:
             ankle[side, sel] = pos
             yaw[side, sel] = yw
             pitch[side, sel] = th
-    _keep_feet_apart(cfg, ankle, yaw, stance, geom)
+    _keep_feet_apart(cfg, ankle, yaw, stance, geom, pitch)
     return {"ankle": ankle, "yaw": yaw, "pitch": pitch, "stance": stance}
 
 
 def _keep_feet_apart(cfg, ankle: np.ndarray, yaw: np.ndarray, stance: np.ndarray,  # noqa: ANN001
-                     geom: FootGeometry | None = None) -> None:
+                     geom: FootGeometry | None = None, pitch: np.ndarray | None = None) -> None:
     """Push a swinging foot sideways, in place, so it passes the standing foot on its own side.
 
     Landing spots never cross (`_constrain`), but the straight swing path between two spots can cut
@@ -331,7 +335,12 @@ def _keep_feet_apart(cfg, ankle: np.ndarray, yaw: np.ndarray, stance: np.ndarray
         deficit = np.maximum(0.0, gap - sign * lat) * np.clip(1.0 - (np.abs(fwd) - 0.2) / 0.1, 0.0, 1.0)
         if geom is not None:
             # low over the ground the yawed footprints must clear too (the foot may pass above the other)
-            low = ankle[side, sel, 2] < geom.ankle_height + 2.0 * geom.box_half[2]
+            # the swinging sole's lowest corner below the top of the standing foot's box
+            corners = geom.corners()
+            m = int(np.sum(sel))
+            cz = rot_zy(np.repeat(yaw[side, sel], 4), np.repeat(pitch[side, sel], 4), np.tile(corners, (m, 1)))
+            low_z = ankle[side, sel, 2] + cz[:, 2].reshape(m, 4).min(axis=1)
+            low = low_z < ankle[other, sel, 2] + geom.box_pos[2] + geom.box_half[2] + 0.01
             ov = footprint_overlap(geom, np.concatenate([ankle[side, sel, :2], yaw[side, sel, None]], 1),
                                    np.concatenate([ankle[other, sel, :2], yaw[other, sel, None]], 1))
             deficit = np.maximum(deficit, np.where(low, np.maximum(ov, 0.0), 0.0))

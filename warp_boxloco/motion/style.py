@@ -12,11 +12,16 @@ below is measured on our own skeleton, exactly as the synthesizer sets it:
   (chest pitch against the heading, less the synthesizer's per-speed term) and arm adduction = means
   over the clips;
 * pelvis twist per metre = slope of pelvis yaw (against the straight path heading) on the foot offset,
-  from the straight walks.
+  from the straight walks;
+* stance centre = how far ahead of the root a foot lands, as a fraction of its whole travel relative to
+  the root (ahead at landing + behind at lift-off), from the straight walks: the synthesizer places each
+  foot under the root at that fraction of its stance, so landing and push-off legs are as spread as
+  DeepMimic's.
 
 `python -m warp_boxloco.motion fit-style` rewrites `assets/motion/gait_style.json` ("fitted" is what
-`synth.GaitStyle`/`GaitConfig` load, "clips" the per-clip measurements). Without pybullet the shipped
-file is used as is.
+`synth.GaitStyle`/`GaitConfig` load, "clips" the per-clip measurements, "validation_rms" the RMS
+difference of phase-aligned joint curves (`joint_curves`) between the DeepMimic walk and a synthesized
+walk at its speed). Without pybullet the shipped file is used as is.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ def measure(clip: MotionClip, loop: bool = True) -> dict[str, float]:
     abduction = np.arctan2(ua[:, 1], -ua[:, 2])
     up = Q.rotate(Q.conj(hq), Q.rotate(xq[:, ch], np.array([0.0, 0.0, 1.0])))
     dist = float(np.linalg.norm(clip.root_pos[-1, :2] - clip.root_pos[0, :2]))
+    ahead = Q.rotate(Q.conj(hq), xp[:, la] - xp[:, 0])[:, 0]  # left ankle ahead of the root
     return {
         "speed": dist / dur,
         "cadence": 2.0 / dur if loop else float("nan"),
@@ -62,7 +68,60 @@ def measure(clip: MotionClip, loop: bool = True) -> dict[str, float]:
         "pelvis_twist_per_m": float(-np.polyfit(fwd, yaw - h, 1)[0]),
         "arm_down": float(np.pi / 2 - np.mean(abduction)),
         "pelvis_height_mean": float(np.mean(clip.root_pos[:, 2])),
+        "stance_centre": float(ahead.max() / (ahead.max() - ahead.min())),
     }
+
+
+CURVES = ("hip_flexion", "knee_flexion", "ankle_pitch", "shoulder_swing", "elbow_flexion", "pelvis_height")
+
+
+def joint_curves(clip: MotionClip, bins: int = 50) -> dict[str, np.ndarray]:
+    """Left-side sagittal joint curves [deg] (pelvis height [cm]) over one gait cycle, phase 0 = left foot ahead most.
+
+    The clip must hold (at least) one steady cycle; frames are binned by phase (t - t0) / cycle, where the
+    cycle length is the clip's (loops) and t0 the frame where the left ankle leads the right one most.
+    """
+    sk = clip.skeleton
+    xp, xq = clip.fk()
+    yaw = np.unwrap(Q.yaw(clip.root_quat))
+    h = np.linspace(yaw[0], yaw[-1], clip.num_frames)
+    hq = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), h)
+    la, ra = sk.index("lankle") + 1, sk.index("rankle") + 1
+    fwd = Q.rotate(Q.conj(hq), xp[:, la] - xp[:, ra])[:, 0]
+    n = clip.num_frames
+    phase = ((np.arange(n) - int(np.argmax(fwd))) % n) / n
+    thigh = Q.rotate(Q.conj(xq[:, 0]), xp[:, sk.index("lknee") + 1] - xp[:, sk.index("lhip") + 1])
+    ch = sk.index("chest") + 1
+    ua = Q.rotate(Q.conj(xq[:, ch]), xp[:, sk.index("lelbow") + 1] - xp[:, sk.index("lshoulder") + 1])
+    foot = Q.rotate(xq[:, la], np.array([1.0, 0.0, 0.0]))
+    raw = {
+        "hip_flexion": np.degrees(np.arctan2(thigh[:, 0], -thigh[:, 2])),
+        "knee_flexion": np.degrees(Q.angle(clip.joint_quat[:, sk.index("lknee")])),
+        "ankle_pitch": np.degrees(np.arcsin(np.clip(-foot[:, 2], -1, 1))),  # foot pitch, + = toe down
+        "shoulder_swing": np.degrees(np.arctan2(ua[:, 0], -ua[:, 2])),
+        "elbow_flexion": np.degrees(Q.angle(clip.joint_quat[:, sk.index("lelbow")])),
+        "pelvis_height": 100.0 * clip.root_pos[:, 2],
+    }
+    idx = np.minimum((phase * bins).astype(int), bins - 1)
+    out = {}
+    for k, v in raw.items():
+        sums = np.bincount(idx, v, bins)
+        cnt = np.bincount(idx, None, bins)
+        filled = cnt > 0
+        out[k] = np.interp(np.arange(bins), np.flatnonzero(filled), sums[filled] / cnt[filled], period=bins)
+    return out
+
+
+def compare_to_synth(reference: MotionClip, cfg=None) -> dict[str, float]:  # noqa: ANN001
+    """RMS difference [deg, cm] between a real cycle's curves and a synthesized steady walk at its speed."""
+    from .synth import GaitConfig, scripted_commands, synthesize_clip
+
+    cfg = cfg or GaitConfig()
+    v = measure(reference)["speed"]
+    clip = synthesize_clip(12.0, 0, cfg, commands=scripted_commands(cfg, 12.0, vx=v))
+    cycle = int(round(2.0 / cfg.cadence(v) * cfg.fps))
+    a, b = joint_curves(reference), joint_curves(clip.slice(150, 150 + cycle))
+    return {k: float(np.sqrt(np.mean((a[k] - b[k]) ** 2))) for k in CURVES}
 
 
 def fit_style(motion_dir: str | pathlib.Path) -> dict[str, object]:
@@ -85,9 +144,19 @@ def fit_style(motion_dir: str | pathlib.Path) -> dict[str, object]:
         "trunk_lean_base": float(np.mean([m["trunk_lean"] for m in per.values()]) - base.trunk_lean_per_speed * v),
         "pelvis_twist_per_m": float(np.mean([m["pelvis_twist_per_m"] for m in straight])),
         "arm_down": float(np.mean([m["arm_down"] for m in per.values()])),
+        "stance_centre": float(np.mean([m["stance_centre"] for m in straight])),
     }
     return {"source": "DeepMimic clips in pybullet_data/data/motions (zlib; DeepMimic / Bullet)",
             "fitted": fitted, "clips": per}
+
+
+def validate_style(motion_dir: str | pathlib.Path) -> dict[str, float]:
+    """Curve RMS differences between the DeepMimic walk and the synthesizer with the shipped style."""
+    from .deepmimic import read_deepmimic
+    from .retarget import DEEPMIMIC_MAP, retarget
+
+    ref = retarget(read_deepmimic(pathlib.Path(motion_dir) / "humanoid3d_walk.txt"), DEEPMIMIC_MAP)
+    return compare_to_synth(ref)
 
 
 def write_style(doc: dict[str, object], path: str | pathlib.Path) -> pathlib.Path:

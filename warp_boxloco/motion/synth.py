@@ -41,7 +41,7 @@ from .clip import MotionClip
 from .skeleton import Skeleton, humanoid_skeleton
 
 MODES = ("idle", "forward", "side", "back", "turn")
-SYNTH_VERSION = 11  # bump when the synthesizer's output changes: corpus builds do not resume across versions
+SYNTH_VERSION = 14  # bump when the synthesizer's output changes: corpus builds do not resume across versions
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])
 _Y = np.array([0.0, 1.0, 0.0])
@@ -130,6 +130,8 @@ class GaitConfig:
     """Swing-foot clearance at mid swing [m]."""
     walk_ratio: float = dataclasses.field(default_factory=lambda: _fitted("walk_ratio", 0.0064))
     """Step length / cadence [m per step/min] (fit to DeepMimic; humans: about 0.0065)."""
+    stance_centre: float = dataclasses.field(default_factory=lambda: _fitted("stance_centre", 0.5))
+    """Fraction of a stance at which the root passes over the foot (fit to DeepMimic; 0.5 = mid-stance)."""
     min_cadence: float = 1.4
     """Slowest stepping [steps/s] (slow walks, steps in place)."""
     max_side_step: float = 0.3
@@ -317,6 +319,18 @@ def _leg_ik(skel: Skeleton, hip_name: str, pelvis_q: np.ndarray, hip_w: np.ndarr
     return Q.canonical(hip_local), Q.canonical(knee_local), Q.canonical(ankle_local), err
 
 
+def _parabolic_erosion(x: np.ndarray, k: float, r: int) -> np.ndarray:
+    """min_j x[j] + k (i - j)^2 over |i - j| <= r: the highest curve below x whose dips open as parabolas.
+
+    With k = a / (2 fps^2) a dip of x is entered and left with at most vertical acceleration a, so the
+    pelvis only lowers around the moments the legs need it (double support), not for a whole window.
+    """
+    pad = np.concatenate([np.full(r, x[0]), x, np.full(r, x[-1])])
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * r + 1)  # (T, 2r + 1)
+    off = k * (np.arange(-r, r + 1) ** 2)
+    return np.min(win + off, axis=1)
+
+
 def _erode_box(x: np.ndarray, r: int) -> np.ndarray:
     """Erosion (min over +-r) then a box mean over +-r; the result never exceeds x."""
     pad = np.concatenate([np.full(r, x[0]), x, np.full(r, x[-1])])
@@ -409,7 +423,10 @@ def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: Gai
         lim = 0.995 * lmax
         dz = np.sqrt(np.maximum(lim * lim - dxy * dxy, 0.05))
         cap = np.minimum(cap, feet["ankle"][side, :, 2] + dz - hips[side][2])
-    height = _erode_box(np.minimum(h_nom, cap), int(0.08 * fps) + 1)
+    # pelvis height below the reach cap everywhere: parabolic dips (vertical acceleration <= 4 m/s^2),
+    # then a 3-frame erosion + box filter that removes the kinks and keeps it below the cap
+    height = _erode_box(_parabolic_erosion(np.minimum(h_nom, cap), 4.0 / (2 * fps * fps), int(0.5 * fps)),
+                        max(1, int(round(0.035 * fps))))
     root_pos = np.concatenate([root_xy, height[:, None]], axis=1)
     # --- legs
     jq = Q.identity((n, skel.njoint))

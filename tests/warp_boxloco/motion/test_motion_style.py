@@ -22,7 +22,7 @@ def test_shipped_fit_reproduces():
 
 
 def test_synthesized_walk_shows_fitted_style():
-    """A steady synthesized walk at the fit's speed has the fitted arm swing, elbow, lean, twist and step."""
+    """A steady synthesized walk at the fit's speed has the fitted arm swing, elbow, lean, twist, step, stance."""
     cfg = GaitConfig()
     st = cfg.style
     v = st.style_speed
@@ -41,3 +41,18 @@ def test_synthesized_walk_shows_fitted_style():
     cadence = cfg.cadence(v)
     m = measure(clip.slice(150, 150 + int(round(2.0 / cadence * cfg.fps))))
     assert m["step_length"] / (60.0 * cadence) == pytest.approx(fitted["walk_ratio"], rel=0.1)
+    assert m["stance_centre"] == pytest.approx(fitted["stance_centre"], rel=0.1)
+
+
+@pytest.mark.skipif(pybullet_motion_dir() is None, reason="pybullet (optional extra 'deepmimic') not installed")
+def test_curves_close_to_deepmimic_walk():
+    """Phase-aligned joint curves of the synthesized walk stay within the shipped validation RMS of DeepMimic's."""
+    from warp_boxloco.motion.style import validate_style
+
+    shipped = json.loads(STYLE_JSON.read_text())["validation_rms"]
+    got = validate_style(pybullet_motion_dir())
+    for k, v in got.items():
+        assert v == pytest.approx(shipped[k], abs=1e-6), k
+    # and they are close in absolute terms: pelvis height within 2 cm, elbow 5 deg, legs and arms 20 deg RMS
+    assert got["pelvis_height"] < 2.0 and got["elbow_flexion"] < 5.0
+    assert max(got["hip_flexion"], got["knee_flexion"], got["ankle_pitch"], got["shoulder_swing"]) < 20.0
