@@ -279,6 +279,34 @@ class RecordingRecorder:
         self.frames: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._cur: dict[str, np.ndarray] | None = None
         self.paths: list[np.ndarray] = []
+        # Which rows of state.xpos are character bodies and which are objects (None: all character).
+        self.character_rows: np.ndarray | None = None
+        self.object_rows: np.ndarray | None = None
+
+    @classmethod
+    def from_spec(cls, spec: Any, fps: float, world: int = 0, **kwargs: Any) -> RecordingRecorder:
+        """A recorder for a compiled model: the tree of its first body is the character, every other
+        top-level body (a free box or cylinder) an object, with the geoms of each as shapes.
+
+        Args:
+            spec: `ModelSpec` of the simulated model (humanoid plus scene objects).
+            fps: frame rate of the recording.
+            world: which world of a batched state to record.
+            **kwargs: passed on (e.g. static_shapes).
+        """
+        names, parents, shapes = shapes_from_spec(spec)
+        root = np.asarray(spec.body_rootid[1:], int)  # top-level ancestor of each body (MuJoCo ids)
+        char = np.flatnonzero(root == root[0])
+        objs = np.flatnonzero(root != root[0])
+        objs = objs[parents[objs] < 0]  # one object per top-level body
+        remap = {int(b): i for i, b in enumerate(char)}
+        rec = cls(
+            fps, [names[b] for b in char], np.array([remap.get(int(parents[b]), -1) for b in char]),
+            [shapes[b] for b in char], [names[b] for b in objs],
+            [shapes[b][0] if shapes[b] else Shape("box", [0.05, 0.05, 0.05]) for b in objs], world=world, **kwargs,
+        )  # fmt: skip
+        rec.character_rows, rec.object_rows = char, objs
+        return rec
 
     def begin_frame(self, t: float) -> None:
         """Start a frame (t is informational: frames are uniform at fps)."""
@@ -286,9 +314,13 @@ class RecordingRecorder:
 
     def log_state(self, model: Any, state: Any) -> None:
         """Take `state.xpos`/`state.xquat` (nworld, nbody, 3/4) of world `world`, as wp.arrays or numpy."""
-        xpos = state.xpos.numpy() if hasattr(state.xpos, "numpy") else np.asarray(state.xpos)
-        xquat = state.xquat.numpy() if hasattr(state.xquat, "numpy") else np.asarray(state.xquat)
-        self.log_poses(xpos[self.world], xquat[self.world])
+        xpos = (state.xpos.numpy() if hasattr(state.xpos, "numpy") else np.asarray(state.xpos))[self.world]
+        xquat = (state.xquat.numpy() if hasattr(state.xquat, "numpy") else np.asarray(state.xquat))[self.world]
+        if self.character_rows is None:
+            self.log_poses(xpos, xquat)
+        else:
+            c, o = self.character_rows, self.object_rows
+            self.log_poses(xpos[c], xquat[c], xpos[o], xquat[o])
 
     def log_poses(
         self,

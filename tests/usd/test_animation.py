@@ -208,3 +208,26 @@ def test_animation_command(rec, tmp_path):
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout.splitlines()[-1])
     assert out["frames"] == rec.num_frames and all(os.path.exists(f) for f in out["files"]) and len(out["files"]) == 3
+
+
+def test_recorder_from_spec_splits_character_and_objects(tmp_path):
+    """For a model of the humanoid plus a free box, the character gets the humanoid's bodies, the box its pose."""
+    from warp_boxloco.mjcf import load_spec
+    from warp_boxloco.recording import RecordingRecorder
+
+    xml = open(load_spec().path).read()
+    box = '<body name="crate" pos="1 0.5 0.2"><freejoint/><geom type="box" size="0.2 0.2 0.2" mass="1"/></body>'
+    path = tmp_path / "scene.xml"
+    path.write_text(xml.replace("</worldbody>", box + "</worldbody>"))
+    spec = load_spec(str(path))
+    m = mujoco.MjModel.from_xml_path(str(path))
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    r = RecordingRecorder.from_spec(spec, 30.0)
+    r.begin_frame(0.0)
+    r.log_state(None, _State(d.xpos[None, 1:], d.xquat[None, 1:]))
+    r.end_frame()
+    rec = r.recording
+    assert rec.body_names == load_spec().body_name[1:] and rec.object_names == ["crate"]
+    assert np.allclose(rec.object_pos[0, 0], [1, 0.5, 0.2]) and rec.object_shapes[0].kind == "box"
+    assert np.array_equal(rec.body_pos[0], d.xpos[1:21]) and rec.body_parent[0] == -1
