@@ -39,7 +39,7 @@ class WindowSampler:
         self.layout = layout
         self.device = torch.device(device)
         n2 = 2 * layout.n_seg
-        pos, rq, jq, starts = [], [], [], []
+        pos, rq, jq, starts, contacts = [], [], [], [], []
         offset = 0
         for c in clips:
             name = getattr(c, "name", "") or "<unnamed>"
@@ -51,6 +51,9 @@ class WindowSampler:
             t = c.root_pos.shape[0]
             if t >= n2 + 1:
                 starts.append(np.arange(offset, offset + t - n2))
+            names = list(getattr(c, "contact_names", []) or [])
+            if c.contacts is not None and all(f in names for f in ("lankle", "rankle")):
+                contacts.append(c.contacts[:, [names.index("lankle"), names.index("rankle")]])
             pos.append(c.root_pos)
             rq.append(c.root_quat)
             jq.append(c.joint_quat)
@@ -63,16 +66,29 @@ class WindowSampler:
         self.joint_rot = quat_to_matrix(torch.as_tensor(np.concatenate(jq), **f32))  # (F, M, 3, 3)
         self.starts = torch.as_tensor(np.concatenate(starts), dtype=torch.long, device=self.device)  # (S,)
         self.n_frames = offset
+        # (F, 2) foot contact labels [lankle, rankle], or None unless every clip has them
+        self.contacts = (torch.as_tensor(np.concatenate(contacts), device=self.device)
+                         if len(contacts) == len(pos) else None)
 
     def windows(self, start_idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Features (B, 2N, D) and conditions (B, 18) of the windows starting at frames `start_idx` (B,)."""
         idx = start_idx[:, None] + torch.arange(2 * self.layout.n_seg + 1, device=self.device)  # (B, 2N+1)
         return encode_windows(self.layout, self.root_pos[idx], self.root_rot[idx], self.joint_rot[idx])
 
+    def window_contacts(self, start_idx: torch.Tensor) -> torch.Tensor | None:
+        """Foot contacts (B, 2N, 2) of frames 1..2N of the windows at `start_idx`, or None without labels."""
+        if self.contacts is None:
+            return None
+        return self.contacts[start_idx[:, None] + torch.arange(1, 2 * self.layout.n_seg + 1, device=self.device)]
+
+    def sample_starts(self, batch: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Random valid window starts (B,) on the device."""
+        pick = torch.randint(0, self.starts.shape[0], (batch,), generator=generator).to(self.device)
+        return self.starts[pick]
+
     def sample(self, batch: int, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """A random batch of windows: (B, 2N, D), (B, 18)."""
-        pick = torch.randint(0, self.starts.shape[0], (batch,), generator=generator).to(self.device)
-        return self.windows(self.starts[pick])
+        return self.windows(self.sample_starts(batch, generator))
 
     def normalizer(self, max_windows: int = 20000, seed: int = 0) -> Normalizer:
         """Per-feature mean/std over (a random subset of) all windows; a std floor keeps constant features finite."""

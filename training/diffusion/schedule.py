@@ -50,7 +50,8 @@ def x0_loss(
     vel_weight: float = 0.0,
     n_seg: int = 15,
     feat_weight: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, dict[str, float]]:
+    root_dims: int = 18,
+) -> tuple[torch.Tensor, dict[str, float], torch.Tensor]:
     """The "simple" x0 objective, optionally with a velocity term.
 
     Args:
@@ -62,9 +63,10 @@ def x0_loss(
         vel_weight: weight of the frame-difference loss inside each segment (0 = off).
         n_seg: N, so that differences never straddle the anchor change at frame N.
         feat_weight: (D,) per-feature weights of both terms (None = all 1), e.g. to stress the root.
+        root_dims: how many leading features are root (egocentric + goal-centric).
 
     Returns:
-        The scalar loss and its parts as floats.
+        The scalar loss, its parts as floats, and the prediction (B, 2N, D) for further terms.
     """
     b = x0.shape[0]
     t = torch.randint(0, sched.timesteps, (b,), device=x0.device)
@@ -77,15 +79,16 @@ def x0_loss(
     parts = {"simple": float(simple.detach())}
     loss = simple
     if vel_weight > 0:
-        # Differences inside segments only: the egocentric anchor changes between frames N and N+1.
         pv = pred[:, 1:] - pred[:, :-1]  # (B, 2N-1, D)
         xv = x0[:, 1:] - x0[:, :-1]
-        keep = torch.ones(x0.shape[1] - 1, dtype=torch.bool, device=x0.device)
-        keep[n_seg - 1 :: n_seg] = False
-        vel = (((pv[:, keep] - xv[:, keep]) ** 2) * w).mean()
+        # The root features change anchors between frames N and N+1, so their difference there is no
+        # velocity; joint rotations are continuous everywhere and keep that transition.
+        keep = torch.ones(x0.shape[1] - 1, x0.shape[2], device=x0.device)
+        keep[n_seg - 1 :: n_seg, :root_dims] = 0.0
+        vel = (((pv - xv) ** 2) * w * keep).sum() / (keep.sum() * x0.shape[0])
         loss = loss + vel_weight * vel
         parts["vel"] = float(vel.detach())
-    return loss, parts
+    return loss, parts, pred
 
 
 def ddim_timesteps(timesteps: int, steps: int) -> list[int]:

@@ -31,6 +31,7 @@ import torch
 
 from .data import WindowSampler
 from .longform import Normalizer
+from .losses import FootContactLoss
 from .model import DiffusionConfig, MotionDenoiser, count_parameters
 from .motion_data import motion
 from .schedule import CosineSchedule, x0_loss
@@ -60,6 +61,8 @@ class TrainConfig:
     """Weight of the frame-velocity loss term (0 = the plain x0 objective)."""
     root_weight: float = 1.0
     """Loss weight of the root features (egocentric and goal-centric) relative to the joint rotations."""
+    contact_weight: float = 0.0
+    """Weight of the foot-contact loss (sole velocity error^2 [m^2/s^2] on labelled stance frames; 0 = off)."""
     out: str = "runs/diffusion"
     """Output folder for checkpoints and the CSV log."""
     state_dir: str = ""
@@ -176,6 +179,11 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
         norm, limits = data.normalizer(), dataclasses.asdict(data.limits())
     ema.eval().requires_grad_(False)
     ema_params, model_params = list(ema.parameters()), list(model.parameters())
+    contact_loss = None
+    if cfg.contact_weight > 0:
+        if data.contacts is None:
+            raise ValueError("--contact-weight needs clips with lankle/rankle contact labels")
+        contact_loss = FootContactLoss(mcfg.layout, norm, clips[0].skeleton, dev)
     sched = CosineSchedule(mcfg.timesteps).to(dev)
     lay = mcfg.layout
     feat_w = torch.ones(lay.dim, device=dev)
@@ -196,7 +204,7 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
     log_file = open(os.path.join(cfg.out, "train_log.csv"), "a", newline="")  # noqa: SIM115 (closed below)
     log = csv.writer(log_file)
     if log_new:
-        log.writerow(["step", "elapsed_s", "loss", "simple", "vel", "lr", "steps_per_s"])
+        log.writerow(["step", "elapsed_s", "loss", "simple", "vel", "contact", "lr", "steps_per_s"])
     budget = cfg.minutes * 60.0
     t0 = last_ckpt = time.time()
     autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu",
@@ -210,10 +218,16 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
             lr = cfg.lr * min(1.0, (step + 1) / cfg.warmup_steps) * (0.55 + 0.45 * math.cos(math.pi * frac))
             for g in opt.param_groups:
                 g["lr"] = lr
-            x, c = data.sample(cfg.batch_size, gen)
+            starts = data.sample_starts(cfg.batch_size, gen)
+            x, c = data.windows(starts)
             x, c = (x - norm.x_mean) / norm.x_std, (c - norm.c_mean) / norm.c_std
             with autocast:
-                loss, parts = x0_loss(model, sched, x, c, mcfg.cond_drop, cfg.vel_weight, mcfg.n_seg, feat_w)
+                loss, parts, pred = x0_loss(model, sched, x, c, mcfg.cond_drop, cfg.vel_weight, mcfg.n_seg, feat_w,
+                                            lay.joints.start)
+            if contact_loss is not None:
+                foot = contact_loss(pred, x, c, data.window_contacts(starts))
+                loss = loss + cfg.contact_weight * foot
+                parts["contact"] = float(foot.detach())
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -225,7 +239,8 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
             if step % cfg.log_every == 0:
                 el = time.time() - t0
                 log.writerow([step, round(elapsed_before + el, 1), run_loss / seen, parts["simple"],
-                              parts.get("vel", ""), lr, round((step - first_step) / max(el, 1e-9), 2)])
+                              parts.get("vel", ""), parts.get("contact", ""), lr,
+                              round((step - first_step) / max(el, 1e-9), 2)])
                 log_file.flush()
                 bar.set_postfix(loss=f"{run_loss / seen:.4f}", step=step)
                 run_loss, seen = 0.0, 0

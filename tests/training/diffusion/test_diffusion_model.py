@@ -101,3 +101,32 @@ def test_overfit_one_clip_reproduces_it(corpus, tmp_path):
     swing = torch.rad2deg(torch.acos(((( j0[:, :1].transpose(-1, -2) @ j0).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2)
                                      .clamp(-1, 1)))
     assert float(swing.max()) > 20.0  # the clip really moves, so the bound above is not trivial
+
+
+def test_foot_contact_loss_soles_match_numpy_fk_and_loss_is_zero_on_data(corpus):
+    """Sole points from the decoded features equal numpy FK of the clip; the loss is 0 on data, positive off it."""
+    from training.diffusion.losses import FootContactLoss
+    from training.diffusion.representation import Layout
+    from warp_boxloco.motion import quat as Q
+
+    layout = Layout(19)
+    data = WindowSampler(corpus, layout)
+    norm = data.normalizer()
+    loss = FootContactLoss(layout, norm, corpus[0].skeleton, "cpu")
+    starts = torch.tensor([0, 333])
+    x, c = data.windows(starts)
+    soles = loss.sole_points(x, c)  # (2, 30, 2, 3) in the start heading frame
+    clip = corpus[0]
+    xpos, xquat = clip.fk()
+    for b, s in enumerate(starts.tolist()):
+        qz = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), -Q.yaw(clip.root_quat[s]))
+        p0 = np.array([*clip.root_pos[s, :2], 0.0])
+        for k, foot in enumerate(("lankle", "rankle")):
+            body = clip.skeleton.index(foot) + 1
+            pos, half = clip.skeleton.boxes[body]
+            world = xpos[s + 1 : s + 31, body] + Q.rotate(xquat[s + 1 : s + 31, body], pos - np.array([0, 0, half[2]]))
+            np.testing.assert_allclose(soles[b, :, k].numpy(), Q.rotate(qz, world - p0), atol=1e-5)
+    xn, cn, contacts = (x - norm.x_mean) / norm.x_std, (c - norm.c_mean) / norm.c_std, data.window_contacts(starts)
+    assert contacts.shape == (2, 30, 2) and contacts.any()
+    assert float(loss(xn, xn, cn, contacts)) == 0.0
+    assert float(loss(xn + 0.05 * torch.randn_like(xn), xn, cn, contacts)) > 0.01
