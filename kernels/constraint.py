@@ -33,15 +33,15 @@ def collide_world(m: ModelArrays, s: StateArrays, w: int):
             continue
         b1 = m.geom_bodyid[g1]
         b2 = m.geom_bodyid[g2]
-        pos1 = s.bxpos[w, b1] + wp.quat_rotate(s.bxquat[w, b1], m.geom_pos[w % m.geom_pos.shape[0], g1])
-        pos2 = s.bxpos[w, b2] + wp.quat_rotate(s.bxquat[w, b2], m.geom_pos[w % m.geom_pos.shape[0], g2])
+        pos1 = s.bxpos[b1, w] + wp.quat_rotate(s.bxquat[b1, w], m.geom_pos[w % m.geom_pos.shape[0], g1])
+        pos2 = s.bxpos[b2, w] + wp.quat_rotate(s.bxquat[b2, w], m.geom_pos[w % m.geom_pos.shape[0], g2])
         r1 = m.geom_rbound[w % m.geom_rbound.shape[0], g1]
         r2 = m.geom_rbound[w % m.geom_rbound.shape[0], g2]
         if r1 > 0.0 and r2 > 0.0:
             if wp.length(pos2 - pos1) > r1 + r2 + m.contact_margin:
                 continue
-        rot1 = s.bxquat[w, b1] * m.geom_quat[g1]
-        rot2 = s.bxquat[w, b2] * m.geom_quat[g2]
+        rot1 = s.bxquat[b1, w] * m.geom_quat[g1]
+        rot2 = s.bxquat[b2, w] * m.geom_quat[g2]
         collide_geoms(w, m.geom_type[g1], pos1, rot1, m.geom_size[pg, g1], m.geom_type[g2], pos2, rot2,
                       m.geom_size[pg, g2], m.contact_margin, p, s.ncon, s.con_overflow, s.con_pos, s.con_normal,
                       s.con_depth, s.con_pair)
@@ -54,10 +54,10 @@ def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec
     """efc_j[row] += sign * u . d(velocity of the point p fixed to body b)/d(qdot)."""
     if b == 0:
         return
-    ref = s.subtree_com[w, m.body_rootid[b]]
+    ref = s.subtree_com[m.body_rootid[b], w]
     i = m.body_lastdof[b]
     while i >= 0:
-        s.efc_j[w, row, i] = s.efc_j[w, row, i] + sign * wp.dot(u, point_velocity_column(s.cdof[w, i], p, ref))
+        s.efc_j[row, i, w] = s.efc_j[row, i, w] + sign * wp.dot(u, point_velocity_column(s.cdof[i, w], p, ref))
         i = m.dof_parentid[i]
 
 
@@ -65,9 +65,23 @@ def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec
 def set_row_bodies(m: ModelArrays, s: StateArrays, w: int, r: int, b1: int, b2: int):
     """Record which dof chains a row lives on; rows inside one tree (self-contact) fall back to dense loops."""
     if b1 != 0 and b2 != 0 and m.body_rootid[b1] == m.body_rootid[b2]:
-        s.efc_body[w, r] = wp.vec2i(-1, -1)
+        s.efc_body[r, w] = wp.vec2i(-1, -1)
     else:
-        s.efc_body[w, r] = wp.vec2i(b2, b1)
+        s.efc_body[r, w] = wp.vec2i(b2, b1)
+
+
+@wp.func
+def rows_coupled(m: ModelArrays, a: wp.vec2i, b: wp.vec2i) -> bool:
+    """Whether two rows share a kinematic tree (else their Delassus entry is exactly zero)."""
+    if a[0] < 0 or b[0] < 0:
+        return True
+    for i in range(2):
+        if a[i] > 0:
+            ra = m.body_rootid[a[i]]
+            for k in range(2):
+                if b[k] > 0 and m.body_rootid[b[k]] == ra:
+                    return True
+    return False
 
 
 @wp.func
@@ -83,12 +97,12 @@ def chain_start(m: ModelArrays, body: int, pass_id: int) -> int:
 @wp.func
 def new_row(m: ModelArrays, s: StateArrays, w: int) -> int:
     r = s.nefc[w]
-    if r >= s.efc_j.shape[1]:
+    if r >= s.efc_j.shape[0]:
         s.efc_overflow[w] = s.efc_overflow[w] + 1
         s.flags[w] = s.flags[w] | FLAG_EFC_OVERFLOW
         return -1
     for i in range(m.nv):
-        s.efc_j[w, r, i] = 0.0
+        s.efc_j[r, i, w] = 0.0
     s.nefc[w] = r + 1
     return r
 
@@ -101,7 +115,7 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
     h = m.dt
     pg = w % m.geom_friction.shape[0]
     for c in range(s.ncon[w]):
-        if s.nefc[w] + 3 > s.efc_j.shape[1]:
+        if s.nefc[w] + 3 > s.efc_j.shape[0]:
             s.efc_overflow[w] = s.efc_overflow[w] + 3
             s.flags[w] = s.flags[w] | FLAG_EFC_OVERFLOW
             continue
@@ -120,18 +134,18 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
             add_point_jacobian(m, s, w, b2, pos, u, 1.0, r)
             add_point_jacobian(m, s, w, b1, pos, u, -1.0, r)
             set_row_bodies(m, s, w, r, b1, b2)
-            s.efc_id[w, r] = c
-            s.efc_mu[w, r] = mu
+            s.efc_id[r, w] = c
+            s.efc_mu[r, w] = mu
             if k == 0:
-                s.efc_type[w, r] = EFC_NORMAL
+                s.efc_type[r, w] = EFC_NORMAL
                 # separated contacts may close their gap this step; penetration beyond the slop is pushed out
                 bias = depth / h
                 if depth > 0.0:
                     bias = m.contact_erp * wp.max(depth - m.contact_slop, 0.0) / h
-                s.efc_bias[w, r] = bias
+                s.efc_bias[r, w] = bias
             else:
-                s.efc_type[w, r] = EFC_FRICTION
-                s.efc_bias[w, r] = 0.0
+                s.efc_type[r, w] = EFC_FRICTION
+                s.efc_bias[r, w] = 0.0
     # joint limits
     limit_margin = 0.01
     for j in range(m.njnt):
@@ -152,12 +166,12 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
                 if dist < limit_margin:
                     r = new_row(m, s, w)
                     if r >= 0:
-                        s.efc_j[w, r, da] = sign
-                        s.efc_body[w, r] = wp.vec2i(m.jnt_bodyid[j], 0)
-                        s.efc_type[w, r] = EFC_LIMIT
-                        s.efc_id[w, r] = j
-                        s.efc_mu[w, r] = 0.0
-                        s.efc_bias[w, r] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
+                        s.efc_j[r, da, w] = sign
+                        s.efc_body[r, w] = wp.vec2i(m.jnt_bodyid[j], 0)
+                        s.efc_type[r, w] = EFC_LIMIT
+                        s.efc_id[r, w] = j
+                        s.efc_mu[r, w] = 0.0
+                        s.efc_bias[r, w] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
         elif jt == JNT_BALL:
             qb = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
             ang = quat_angle(qb)
@@ -167,12 +181,12 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
                 r = new_row(m, s, w)
                 if r >= 0:
                     for k in range(3):
-                        s.efc_j[w, r, da + k] = -axis[k]
-                    s.efc_body[w, r] = wp.vec2i(m.jnt_bodyid[j], 0)
-                    s.efc_type[w, r] = EFC_LIMIT
-                    s.efc_id[w, r] = j
-                    s.efc_mu[w, r] = 0.0
-                    s.efc_bias[w, r] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
+                        s.efc_j[r, da + k, w] = -axis[k]
+                    s.efc_body[r, w] = wp.vec2i(m.jnt_bodyid[j], 0)
+                    s.efc_type[r, w] = EFC_LIMIT
+                    s.efc_id[r, w] = j
+                    s.efc_mu[r, w] = 0.0
+                    s.efc_bias[r, w] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
 
 
 @wp.func
@@ -184,71 +198,75 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
     n = s.nefc[w]
     if n == 0:
         return
-    x = s.efc_y[w]
+    x = s.efc_y  # (nefc_max, nv, nworld)
     # X = J L^-1: solve L^T x = j from the leaves up along the row's dof chains (X keeps J's sparsity)
     for r in range(n):
         for i in range(m.nv):
-            x[r, i] = 0.0
-        bodies = s.efc_body[w, r]
+            x[r, i, w] = 0.0
+        bodies = s.efc_body[r, w]
         if bodies[0] < 0:
             for i in range(m.nv):
-                x[r, i] = s.efc_j[w, r, i]
+                x[r, i, w] = s.efc_j[r, i, w]
             for kk in range(m.nv):
                 k = m.nv - 1 - kk
-                xk = x[r, k]
+                xk = x[r, k, w]
                 adr = m.dof_madr[k]
                 i = m.dof_parentid[k]
                 p = int(1)
                 while i >= 0:
-                    x[r, i] = x[r, i] - s.qLD[w, adr + p] * xk
+                    x[r, i, w] = x[r, i, w] - s.qLD[adr + p, w] * xk
                     i = m.dof_parentid[i]
                     p += 1
         else:
             for side in range(2):
                 k = chain_start(m, bodies[side], side)
                 while k >= 0:
-                    x[r, k] = s.efc_j[w, r, k]
+                    x[r, k, w] = s.efc_j[r, k, w]
                     k = m.dof_parentid[k]
             for side in range(2):
                 k = chain_start(m, bodies[side], side)
                 while k >= 0:
-                    xk = x[r, k]
+                    xk = x[r, k, w]
                     adr = m.dof_madr[k]
                     i = m.dof_parentid[k]
                     p = int(1)
                     while i >= 0:
-                        x[r, i] = x[r, i] - s.qLD[w, adr + p] * xk
+                        x[r, i, w] = x[r, i, w] - s.qLD[adr + p, w] * xk
                         i = m.dof_parentid[i]
                         p += 1
                     k = m.dof_parentid[k]
     # A = X D^-1 X^T over the chains of the first row; v = J qdot_free
     for r in range(n):
-        bodies = s.efc_body[w, r]
+        bodies = s.efc_body[r, w]
         for c in range(r, n):
             a = float(0.0)
+            if not rows_coupled(m, bodies, s.efc_body[c, w]):
+                s.efc_a[r, c, w] = 0.0
+                s.efc_a[c, r, w] = 0.0
+                continue
             if bodies[0] < 0:
                 for i in range(m.nv):
-                    a += x[r, i] * x[c, i] / s.qLD[w, m.dof_madr[i]]
+                    a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
             else:
                 for side in range(2):
                     i = chain_start(m, bodies[side], side)
                     while i >= 0:
-                        a += x[r, i] * x[c, i] / s.qLD[w, m.dof_madr[i]]
+                        a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
                         i = m.dof_parentid[i]
-            s.efc_a[w, r, c] = a
-            s.efc_a[w, c, r] = a
+            s.efc_a[r, c, w] = a
+            s.efc_a[c, r, w] = a
         v = float(0.0)
         if bodies[0] < 0:
             for i in range(m.nv):
-                v += s.efc_j[w, r, i] * s.qvel[w, i]
+                v += s.efc_j[r, i, w] * s.qvel[w, i]
         else:
             for side in range(2):
                 i = chain_start(m, bodies[side], side)
                 while i >= 0:
-                    v += s.efc_j[w, r, i] * s.qvel[w, i]
+                    v += s.efc_j[r, i, w] * s.qvel[w, i]
                     i = m.dof_parentid[i]
-        s.efc_v[w, r] = v
-        s.efc_lambda[w, r] = 0.0
+        s.efc_v[r, w] = v
+        s.efc_lambda[r, w] = 0.0
     it = int(0)
     change = float(1.0e30)
     # sweeps stop early once no impulse changes by more than 1e-6 N s (resting contact converges fast)
@@ -257,34 +275,36 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
         change = float(0.0)
         r = int(0)
         while r < n:
-            t = s.efc_type[w, r]
+            t = s.efc_type[r, w]
             if t == EFC_FRICTION:
                 r += 1
                 continue
             # unilateral row (contact normal or joint limit)
-            arr = s.efc_a[w, r, r] + 1.0e-9
-            lam = s.efc_lambda[w, r]
-            new = wp.max(0.0, lam - (s.efc_v[w, r] - s.efc_bias[w, r]) / arr)
+            arr = s.efc_a[r, r, w] + 1.0e-9
+            lam = s.efc_lambda[r, w]
+            new = wp.max(0.0, lam - (s.efc_v[r, w] - s.efc_bias[r, w]) / arr)
             d = new - lam
             change = wp.max(change, wp.abs(d))
             if d != 0.0:
-                s.efc_lambda[w, r] = new
+                s.efc_lambda[r, w] = new
                 for k in range(n):
-                    s.efc_v[w, k] = s.efc_v[w, k] + s.efc_a[w, k, r] * d
+                    akr = s.efc_a[k, r, w]
+                    if akr != 0.0:  # rows of other trees are uncoupled (exact zeros)
+                        s.efc_v[k, w] = s.efc_v[k, w] + akr * d
             if t == EFC_NORMAL:
                 # the two friction rows that follow: an isotropic step, then projection onto the disk. The
                 # isotropic metric makes the fixed point of a sliding contact oppose its slip velocity
                 # (maximal dissipation); a full 2x2 block step would not.
                 r1 = r + 1
                 r2 = r + 2
-                aiso = wp.max(s.efc_a[w, r1, r1], s.efc_a[w, r2, r2]) + 1.0e-9
-                v1 = s.efc_v[w, r1]
-                v2 = s.efc_v[w, r2]
-                l1 = s.efc_lambda[w, r1]
-                l2 = s.efc_lambda[w, r2]
+                aiso = wp.max(s.efc_a[r1, r1, w], s.efc_a[r2, r2, w]) + 1.0e-9
+                v1 = s.efc_v[r1, w]
+                v2 = s.efc_v[r2, w]
+                l1 = s.efc_lambda[r1, w]
+                l2 = s.efc_lambda[r2, w]
                 n1 = l1 - v1 / aiso
                 n2 = l2 - v2 / aiso
-                lim = s.efc_mu[w, r1] * s.efc_lambda[w, r]
+                lim = s.efc_mu[r1, w] * s.efc_lambda[r, w]
                 norm = wp.sqrt(n1 * n1 + n2 * n2)
                 if norm > lim:
                     sc = lim / wp.max(norm, 1.0e-12)
@@ -293,10 +313,14 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
                 d1 = n1 - l1
                 d2 = n2 - l2
                 change = wp.max(change, wp.max(wp.abs(d1), wp.abs(d2)))
-                s.efc_lambda[w, r1] = n1
-                s.efc_lambda[w, r2] = n2
-                for k in range(n):
-                    s.efc_v[w, k] = s.efc_v[w, k] + s.efc_a[w, k, r1] * d1 + s.efc_a[w, k, r2] * d2
+                s.efc_lambda[r1, w] = n1
+                s.efc_lambda[r2, w] = n2
+                if d1 != 0.0 or d2 != 0.0:
+                    for k in range(n):
+                        a1 = s.efc_a[k, r1, w]
+                        a2 = s.efc_a[k, r2, w]
+                        if a1 != 0.0 or a2 != 0.0:
+                            s.efc_v[k, w] = s.efc_v[k, w] + a1 * d1 + a2 * d2
                 r += 3
             else:
                 r += 1
@@ -304,12 +328,12 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
     for i in range(m.nv):
         u = float(0.0)
         for r in range(n):
-            u += s.efc_lambda[w, r] * x[r, i]
-        s.tmp_v[w, i] = u / s.qLD[w, m.dof_madr[i]]
+            u += s.efc_lambda[r, w] * x[r, i, w]
+        s.tmp_v[i, w] = u / s.qLD[m.dof_madr[i], w]
     solve_root_down(m, s.qLD, w, s.tmp_v, w)
     for i in range(m.nv):
-        s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[w, i]
+        s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[i, w]
     for r in range(n):
-        if s.efc_type[w, r] == EFC_NORMAL:
-            c = s.efc_id[w, r]
-            s.con_force[w, c] = wp.vec3(s.efc_lambda[w, r], s.efc_lambda[w, r + 1], s.efc_lambda[w, r + 2]) / m.dt
+        if s.efc_type[r, w] == EFC_NORMAL:
+            c = s.efc_id[r, w]
+            s.con_force[w, c] = wp.vec3(s.efc_lambda[r, w], s.efc_lambda[r + 1, w], s.efc_lambda[r + 2, w]) / m.dt

@@ -97,13 +97,13 @@ class StateArrays:
     xpos: wp.array2d(dtype=wp.vec3)  # (nworld, nbody - 1) public, world body dropped
     xquat: wp.array2d(dtype=wp.vec4)  # (nworld, nbody - 1) public, (w, x, y, z)
     flags: wp.array(dtype=int)  # (nworld,) FLAG_* bits, sticky until reset
-    # internal, world body at index 0
+    # internal scratch, world axis LAST ([k, w], coalesced across worlds on the GPU); world body at index 0
     bxpos: wp.array2d(dtype=wp.vec3)
     bxquat: wp.array2d(dtype=wp.quat)
     xipos: wp.array2d(dtype=wp.vec3)
     subtree_com: wp.array2d(dtype=wp.vec3)
     subtree_mass: wp.array2d(dtype=float)
-    xanchor: wp.array2d(dtype=wp.vec3)  # (nworld, njnt)
+    xanchor: wp.array2d(dtype=wp.vec3)  # (njnt, nworld)
     xaxis: wp.array2d(dtype=wp.vec3)
     cinert_m: wp.array2d(dtype=float)
     cinert_h: wp.array2d(dtype=wp.vec3)
@@ -111,17 +111,17 @@ class StateArrays:
     crb_m: wp.array2d(dtype=float)
     crb_h: wp.array2d(dtype=wp.vec3)
     crb_i: wp.array2d(dtype=wp.mat33)
-    cdof: wp.array2d(dtype=wp.spatial_vector)  # (nworld, nv)
+    cdof: wp.array2d(dtype=wp.spatial_vector)  # (nv, nworld)
     cdof_dot: wp.array2d(dtype=wp.spatial_vector)
-    cvel: wp.array2d(dtype=wp.spatial_vector)  # (nworld, nbody)
+    cvel: wp.array2d(dtype=wp.spatial_vector)  # (nbody, nworld)
     cacc: wp.array2d(dtype=wp.spatial_vector)
     cfrc: wp.array2d(dtype=wp.spatial_vector)
-    qM: wp.array2d(dtype=float)  # (nworld, nM) tree-sparse joint-space inertia (armature included)
-    qLD: wp.array2d(dtype=float)  # (nworld, nM) LTDL factor of the stable-PD system matrix
+    qM: wp.array2d(dtype=float)  # (nM, nworld) tree-sparse joint-space inertia (armature included)
+    qLD: wp.array2d(dtype=float)  # (nM, nworld) LTDL factor of the stable-PD system matrix
     qfrc_bias: wp.array2d(dtype=float)
     qfrc_smooth: wp.array2d(dtype=float)  # total generalised force of the smooth dynamics
     qacc_smooth: wp.array2d(dtype=float)
-    tmp_v: wp.array2d(dtype=float)  # (nworld, nv) scratch
+    tmp_v: wp.array2d(dtype=float)  # (nv, nworld) scratch
     # contacts
     ncon: wp.array(dtype=int)
     con_overflow: wp.array(dtype=int)
@@ -138,9 +138,9 @@ class StateArrays:
     efc_body: wp.array2d(dtype=wp.vec2i)  # bodies whose dof chains carry the row (0: none); -1 in x: dense row
     efc_bias: wp.array2d(dtype=float)  # velocity the row must reach [m/s | rad/s]
     efc_mu: wp.array2d(dtype=float)  # friction coefficient of the row's contact
-    efc_j: wp.array3d(dtype=float)  # (nworld, nefc_max, nv)
-    efc_y: wp.array3d(dtype=float)  # (nworld, nefc_max, nv) X = J L^-1 (rows sparse like J)
-    efc_a: wp.array3d(dtype=float)  # (nworld, nefc_max, nefc_max) Delassus matrix
+    efc_j: wp.array3d(dtype=float)  # (nefc_max, nv, nworld)
+    efc_y: wp.array3d(dtype=float)  # (nefc_max, nv, nworld) X = J L^-1 (rows sparse like J)
+    efc_a: wp.array3d(dtype=float)  # (nefc_max, nefc_max, nworld) Delassus matrix
     efc_v: wp.array2d(dtype=float)  # row velocities during PGS
     efc_lambda: wp.array2d(dtype=float)  # impulses
 

@@ -37,7 +37,7 @@ def mass_matrix_kernel(m: ModelArrays, s: StateArrays, dense_out: wp.array3d(dty
         j = i
         k = int(0)
         while j >= 0:
-            v = s.qM[w, adr + k]
+            v = s.qM[adr + k, w]
             dense_out[w, i, j] = v
             dense_out[w, j, i] = v
             j = m.dof_parentid[j]
@@ -71,10 +71,10 @@ def forward_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     passive_and_control_world(m, s, c, w, 0)
     system_matrix_world(m, s, w, 0)
     for i in range(m.nv):
-        s.tmp_v[w, i] = s.qfrc_smooth[w, i]
+        s.tmp_v[i, w] = s.qfrc_smooth[i, w]
     solve_vec(m, s.qLD, w, s.tmp_v, w)
     for i in range(m.nv):
-        s.qacc[w, i] = s.tmp_v[w, i]
+        s.qacc[w, i] = s.tmp_v[i, w]
 
 
 @wp.func
@@ -140,7 +140,7 @@ def check_world(m: ModelArrays, s: StateArrays, w: int):
             s.qvel[w, i] = 0.0
             s.qacc[w, i] = 0.0
     for b in range(1, m.nbody):
-        if s.bxpos[w, b][2] < m.fall_height and m.body_frozen[w % m.body_frozen.shape[0], b] == 0:
+        if s.bxpos[b, w][2] < m.fall_height and m.body_frozen[w % m.body_frozen.shape[0], b] == 0:
             s.flags[w] = s.flags[w] | FLAG_FELL_THROUGH
 
 
@@ -154,13 +154,13 @@ def step_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     passive_and_control_world(m, s, c, w, 1)
     system_matrix_world(m, s, w, 1)
     for i in range(m.nv):
-        s.tmp_v[w, i] = s.qfrc_smooth[w, i]
+        s.tmp_v[i, w] = s.qfrc_smooth[i, w]
     solve_vec(m, s.qLD, w, s.tmp_v, w)
     # unconstrained new velocity, then the constraint impulses in the same (stable-PD) metric
     for i in range(m.nv):
-        s.qacc_smooth[w, i] = s.tmp_v[w, i]
+        s.qacc_smooth[i, w] = s.tmp_v[i, w]
         s.qacc[w, i] = s.qvel[w, i]  # keep the old velocity for qacc
-        s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[w, i]
+        s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
     collide_world(m, s, w)
     make_rows_world(m, s, w)
     solve_rows_world(m, s, w)

@@ -19,13 +19,13 @@ wp.set_module_options({"enable_backward": False})
 def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
     """Body poses, joint anchors/axes, COMs, subtree COMs, cinert and cdof from qpos."""
     pw = w % m.body_mass.shape[0]
-    s.bxpos[w, 0] = wp.vec3(0.0)
-    s.bxquat[w, 0] = wp.quat_identity()
-    s.xipos[w, 0] = wp.vec3(0.0)
+    s.bxpos[0, w] = wp.vec3(0.0)
+    s.bxquat[0, w] = wp.quat_identity()
+    s.xipos[0, w] = wp.vec3(0.0)
     for b in range(1, m.nbody):
         p = m.body_parentid[b]
-        ppos = s.bxpos[w, p]
-        prot = s.bxquat[w, p]
+        ppos = s.bxpos[p, w]
+        prot = s.bxquat[p, w]
         pos = ppos + wp.quat_rotate(prot, m.body_pos[b])
         rot = prot * m.body_quat[b]
         for jj in range(m.body_jntnum[b]):
@@ -35,13 +35,13 @@ def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
             if jt == JNT_FREE:
                 pos = wp.vec3(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2])
                 rot = quat_from_qpos(s.qpos[w, qa + 3], s.qpos[w, qa + 4], s.qpos[w, qa + 5], s.qpos[w, qa + 6])
-                s.xanchor[w, j] = pos
-                s.xaxis[w, j] = wp.vec3(0.0, 0.0, 1.0)
+                s.xanchor[j, w] = pos
+                s.xaxis[j, w] = wp.vec3(0.0, 0.0, 1.0)
             else:
                 anchor = pos + wp.quat_rotate(rot, m.jnt_pos[j])
                 axis = wp.quat_rotate(rot, m.jnt_axis[j])
-                s.xanchor[w, j] = anchor
-                s.xaxis[w, j] = axis
+                s.xanchor[j, w] = anchor
+                s.xaxis[j, w] = axis
                 if jt == JNT_SLIDE:
                     pos = pos + axis * (s.qpos[w, qa] - m.qpos0[qa])
                 else:
@@ -51,144 +51,144 @@ def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
                         rot = rot * wp.quat_from_axis_angle(m.jnt_axis[j], s.qpos[w, qa] - m.qpos0[qa])
                     pos = anchor - wp.quat_rotate(rot, m.jnt_pos[j])
         rot = wp.normalize(rot)
-        s.bxpos[w, b] = pos
-        s.bxquat[w, b] = rot
+        s.bxpos[b, w] = pos
+        s.bxquat[b, w] = rot
         s.xpos[w, b - 1] = pos
         s.xquat[w, b - 1] = wp.vec4(rot[3], rot[0], rot[1], rot[2])
-        s.xipos[w, b] = pos + wp.quat_rotate(rot, m.body_ipos[w % m.body_ipos.shape[0], b])
+        s.xipos[b, w] = pos + wp.quat_rotate(rot, m.body_ipos[w % m.body_ipos.shape[0], b])
     # subtree centres of mass (the reference point of each tree is its root's subtree COM)
     for b in range(m.nbody):
         mb = m.body_mass[pw, b]
-        s.subtree_mass[w, b] = mb
-        s.subtree_com[w, b] = mb * s.xipos[w, b]
+        s.subtree_mass[b, w] = mb
+        s.subtree_com[b, w] = mb * s.xipos[b, w]
     for bb in range(m.nbody - 1):
         b = m.nbody - 1 - bb
         p = m.body_parentid[b]
         if p > 0:
-            s.subtree_mass[w, p] = s.subtree_mass[w, p] + s.subtree_mass[w, b]
-            s.subtree_com[w, p] = s.subtree_com[w, p] + s.subtree_com[w, b]
+            s.subtree_mass[p, w] = s.subtree_mass[p, w] + s.subtree_mass[b, w]
+            s.subtree_com[p, w] = s.subtree_com[p, w] + s.subtree_com[b, w]
     for b in range(1, m.nbody):
-        ms = s.subtree_mass[w, b]
+        ms = s.subtree_mass[b, w]
         if ms > 1.0e-12:
-            s.subtree_com[w, b] = s.subtree_com[w, b] / ms
+            s.subtree_com[b, w] = s.subtree_com[b, w] / ms
         else:
-            s.subtree_com[w, b] = s.xipos[w, b]
+            s.subtree_com[b, w] = s.xipos[b, w]
     # composite-ready body inertias in the world orientation about the tree reference point
     for b in range(1, m.nbody):
-        ref = s.subtree_com[w, m.body_rootid[b]]
+        ref = s.subtree_com[m.body_rootid[b], w]
         mb = m.body_mass[pw, b]
-        c = s.xipos[w, b] - ref
-        r = wp.quat_to_matrix(s.bxquat[w, b])
+        c = s.xipos[b, w] - ref
+        r = wp.quat_to_matrix(s.bxquat[b, w])
         inertia = r * m.body_inertia[w % m.body_inertia.shape[0], b] * wp.transpose(r) + mb * (wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
-        s.cinert_m[w, b] = mb
-        s.cinert_h[w, b] = mb * c
-        s.cinert_i[w, b] = inertia
+        s.cinert_m[b, w] = mb
+        s.cinert_h[b, w] = mb * c
+        s.cinert_i[b, w] = inertia
     # motion axes of every dof at the tree reference point
     for j in range(m.njnt):
         b = m.jnt_bodyid[j]
-        ref = s.subtree_com[w, m.body_rootid[b]]
+        ref = s.subtree_com[m.body_rootid[b], w]
         da = m.jnt_dofadr[j]
         jt = m.jnt_type[j]
-        anchor = s.xanchor[w, j]
-        r = wp.quat_to_matrix(s.bxquat[w, b])
+        anchor = s.xanchor[j, w]
+        r = wp.quat_to_matrix(s.bxquat[b, w])
         off = ref - anchor
         if jt == JNT_FREE:
             for k in range(3):
                 e = wp.vec3(0.0)
                 e[k] = 1.0
-                s.cdof[w, da + k] = wp.spatial_vector(wp.vec3(0.0), e)
+                s.cdof[da + k, w] = wp.spatial_vector(wp.vec3(0.0), e)
                 ax = wp.vec3(r[0, k], r[1, k], r[2, k])
-                s.cdof[w, da + 3 + k] = wp.spatial_vector(ax, wp.cross(ax, off))
+                s.cdof[da + 3 + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
         elif jt == JNT_BALL:
             for k in range(3):
                 ax = wp.vec3(r[0, k], r[1, k], r[2, k])
-                s.cdof[w, da + k] = wp.spatial_vector(ax, wp.cross(ax, off))
+                s.cdof[da + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
         elif jt == JNT_HINGE:
-            ax = s.xaxis[w, j]
-            s.cdof[w, da] = wp.spatial_vector(ax, wp.cross(ax, off))
+            ax = s.xaxis[j, w]
+            s.cdof[da, w] = wp.spatial_vector(ax, wp.cross(ax, off))
         else:
-            s.cdof[w, da] = wp.spatial_vector(wp.vec3(0.0), s.xaxis[w, j])
+            s.cdof[da, w] = wp.spatial_vector(wp.vec3(0.0), s.xaxis[j, w])
 
 
 @wp.func
 def velocity_world(m: ModelArrays, s: StateArrays, w: int):
     """Body spatial velocities cvel and the dof axis derivatives cdof_dot (MuJoCo's comVel)."""
-    s.cvel[w, 0] = wp.spatial_vector()
+    s.cvel[0, w] = wp.spatial_vector()
     for b in range(1, m.nbody):
-        v = s.cvel[w, m.body_parentid[b]]
+        v = s.cvel[m.body_parentid[b], w]
         for jj in range(m.body_jntnum[b]):
             j = m.body_jntadr[b] + jj
             da = m.jnt_dofadr[j]
             jt = m.jnt_type[j]
             if jt == JNT_FREE:
                 for k in range(3):
-                    s.cdof_dot[w, da + k] = wp.spatial_vector()
+                    s.cdof_dot[da + k, w] = wp.spatial_vector()
                 for k in range(3):
-                    v = v + s.cdof[w, da + k] * s.qvel[w, da + k]
+                    v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
                 for k in range(3):
-                    s.cdof_dot[w, da + 3 + k] = motion_cross(v, s.cdof[w, da + 3 + k])
+                    s.cdof_dot[da + 3 + k, w] = motion_cross(v, s.cdof[da + 3 + k, w])
                 for k in range(3):
-                    v = v + s.cdof[w, da + 3 + k] * s.qvel[w, da + 3 + k]
+                    v = v + s.cdof[da + 3 + k, w] * s.qvel[w, da + 3 + k]
             elif jt == JNT_BALL:
                 for k in range(3):
-                    s.cdof_dot[w, da + k] = motion_cross(v, s.cdof[w, da + k])
+                    s.cdof_dot[da + k, w] = motion_cross(v, s.cdof[da + k, w])
                 for k in range(3):
-                    v = v + s.cdof[w, da + k] * s.qvel[w, da + k]
+                    v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
             else:
-                s.cdof_dot[w, da] = motion_cross(v, s.cdof[w, da])
-                v = v + s.cdof[w, da] * s.qvel[w, da]
-        s.cvel[w, b] = v
+                s.cdof_dot[da, w] = motion_cross(v, s.cdof[da, w])
+                v = v + s.cdof[da, w] * s.qvel[w, da]
+        s.cvel[b, w] = v
 
 
 @wp.func
 def bias_world(m: ModelArrays, s: StateArrays, w: int):
     """qfrc_bias = C(q, qdot) + g(q) by recursive Newton-Euler with zero joint acceleration."""
-    s.cacc[w, 0] = wp.spatial_vector(wp.vec3(0.0), -m.gravity)
+    s.cacc[0, w] = wp.spatial_vector(wp.vec3(0.0), -m.gravity)
     for b in range(1, m.nbody):
-        a = s.cacc[w, m.body_parentid[b]]
+        a = s.cacc[m.body_parentid[b], w]
         da = m.body_dofadr[b]
         for k in range(m.body_dofnum[b]):
-            a = a + s.cdof_dot[w, da + k] * s.qvel[w, da + k]
-        s.cacc[w, b] = a
-        mb = s.cinert_m[w, b]
-        h = s.cinert_h[w, b]
-        inertia = s.cinert_i[w, b]
-        v = s.cvel[w, b]
-        s.cfrc[w, b] = inertia_mul(mb, h, inertia, a) + force_cross(v, inertia_mul(mb, h, inertia, v))
+            a = a + s.cdof_dot[da + k, w] * s.qvel[w, da + k]
+        s.cacc[b, w] = a
+        mb = s.cinert_m[b, w]
+        h = s.cinert_h[b, w]
+        inertia = s.cinert_i[b, w]
+        v = s.cvel[b, w]
+        s.cfrc[b, w] = inertia_mul(mb, h, inertia, a) + force_cross(v, inertia_mul(mb, h, inertia, v))
     for bb in range(m.nbody - 1):
         b = m.nbody - 1 - bb
         p = m.body_parentid[b]
         if p > 0:
-            s.cfrc[w, p] = s.cfrc[w, p] + s.cfrc[w, b]
+            s.cfrc[p, w] = s.cfrc[p, w] + s.cfrc[b, w]
     for i in range(m.nv):
-        s.qfrc_bias[w, i] = spatial_dot(s.cdof[w, i], s.cfrc[w, m.dof_bodyid[i]])
+        s.qfrc_bias[w, i] = spatial_dot(s.cdof[i, w], s.cfrc[m.dof_bodyid[i], w])
 
 
 @wp.func
 def mass_matrix_world(m: ModelArrays, s: StateArrays, w: int):
     """Tree-sparse joint-space inertia by composite rigid bodies (armature on the diagonal)."""
     for b in range(1, m.nbody):
-        s.crb_m[w, b] = s.cinert_m[w, b]
-        s.crb_h[w, b] = s.cinert_h[w, b]
-        s.crb_i[w, b] = s.cinert_i[w, b]
+        s.crb_m[b, w] = s.cinert_m[b, w]
+        s.crb_h[b, w] = s.cinert_h[b, w]
+        s.crb_i[b, w] = s.cinert_i[b, w]
     for bb in range(m.nbody - 1):
         b = m.nbody - 1 - bb
         p = m.body_parentid[b]
         if p > 0:
-            s.crb_m[w, p] = s.crb_m[w, p] + s.crb_m[w, b]
-            s.crb_h[w, p] = s.crb_h[w, p] + s.crb_h[w, b]
-            s.crb_i[w, p] = s.crb_i[w, p] + s.crb_i[w, b]
+            s.crb_m[p, w] = s.crb_m[p, w] + s.crb_m[b, w]
+            s.crb_h[p, w] = s.crb_h[p, w] + s.crb_h[b, w]
+            s.crb_i[p, w] = s.crb_i[p, w] + s.crb_i[b, w]
     for i in range(m.nv):
         b = m.dof_bodyid[i]
-        f = inertia_mul(s.crb_m[w, b], s.crb_h[w, b], s.crb_i[w, b], s.cdof[w, i])
+        f = inertia_mul(s.crb_m[b, w], s.crb_h[b, w], s.crb_i[b, w], s.cdof[i, w])
         adr = m.dof_madr[i]
         j = i
         k = int(0)
         while j >= 0:
-            s.qM[w, adr + k] = spatial_dot(s.cdof[w, j], f)
+            s.qM[adr + k, w] = spatial_dot(s.cdof[j, w], f)
             j = m.dof_parentid[j]
             k += 1
-        s.qM[w, adr] = s.qM[w, adr] + m.dof_armature[i]
+        s.qM[adr, w] = s.qM[adr, w] + m.dof_armature[i]
 
 
 @wp.func
@@ -197,56 +197,56 @@ def factor_world(m: ModelArrays, s: StateArrays, w: int):
     for kk in range(m.nv):
         k = m.nv - 1 - kk
         adrk = m.dof_madr[k]
-        dk = s.qLD[w, adrk]
+        dk = s.qLD[adrk, w]
         i = m.dof_parentid[k]
         pk = int(1)
         while i >= 0:
-            hki = s.qLD[w, adrk + pk]
+            hki = s.qLD[adrk + pk, w]
             a = hki / dk
             adri = m.dof_madr[i]
             j = i
             q = int(0)
             while j >= 0:
-                s.qLD[w, adri + q] = s.qLD[w, adri + q] - s.qLD[w, adrk + pk + q] * a
+                s.qLD[adri + q, w] = s.qLD[adri + q, w] - s.qLD[adrk + pk + q, w] * a
                 j = m.dof_parentid[j]
                 q += 1
-            s.qLD[w, adrk + pk] = a
+            s.qLD[adrk + pk, w] = a
             i = m.dof_parentid[i]
             pk += 1
 
 
 @wp.func
-def solve_vec(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), row: int):
-    """Solve (L^T D L) x = b in place for the vector stored in x[row, :nv] (x is (rows, nv) of world w)."""
+def solve_vec(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int):
+    """Solve (L^T D L) x = b in place for the vector x[:nv, col] (ld and x are dof-major, world last)."""
     # L^T z = b, from the leaves up
     for kk in range(m.nv):
         k = m.nv - 1 - kk
-        xk = x[row, k]
+        xk = x[k, col]
         adr = m.dof_madr[k]
         i = m.dof_parentid[k]
         p = int(1)
         while i >= 0:
-            x[row, i] = x[row, i] - ld[w, adr + p] * xk
+            x[i, col] = x[i, col] - ld[adr + p, w] * xk
             i = m.dof_parentid[i]
             p += 1
     for k in range(m.nv):
-        x[row, k] = x[row, k] / ld[w, m.dof_madr[k]]
-    solve_root_down(m, ld, w, x, row)
+        x[k, col] = x[k, col] / ld[m.dof_madr[k], w]
+    solve_root_down(m, ld, w, x, col)
 
 
 @wp.func
-def solve_root_down(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), row: int):
+def solve_root_down(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int):
     """The last stage of the LTDL solve alone: L x = y in place, from the root down."""
     for k in range(m.nv):
         adr = m.dof_madr[k]
-        acc = x[row, k]
+        acc = x[k, col]
         i = m.dof_parentid[k]
         p = int(1)
         while i >= 0:
-            acc -= ld[w, adr + p] * x[row, i]
+            acc -= ld[adr + p, w] * x[i, col]
             i = m.dof_parentid[i]
             p += 1
-        x[row, k] = acc
+        x[k, col] = acc
 
 
 @wp.func
@@ -264,13 +264,13 @@ def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, 
         if with_pd != 0:
             tmax = m.dof_taumax[w % m.dof_taumax.shape[0], i]
             f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
-        s.qfrc_smooth[w, i] = f
+        s.qfrc_smooth[i, w] = f
     for a in range(m.nu):
         u = c.ctrl[w, a]
         cr = m.actuator_ctrlrange[a]
         u = wp.clamp(u, cr[0], cr[1])
         d = m.actuator_dofadr[a]
-        s.qfrc_smooth[w, d] = s.qfrc_smooth[w, d] + m.actuator_gear[a] * u
+        s.qfrc_smooth[d, w] = s.qfrc_smooth[d, w] + m.actuator_gear[a] * u
     for j in range(m.njnt):
         jt = m.jnt_type[j]
         qa = m.jnt_qposadr[j]
@@ -278,18 +278,18 @@ def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, 
         stiff = m.jnt_stiffness[j]
         if jt == JNT_HINGE or jt == JNT_SLIDE:
             if stiff != 0.0:
-                s.qfrc_smooth[w, da] = s.qfrc_smooth[w, da] - stiff * (s.qpos[w, qa] - m.qpos0[qa])
+                s.qfrc_smooth[da, w] = s.qfrc_smooth[da, w] - stiff * (s.qpos[w, qa] - m.qpos0[qa])
             kp = m.dof_kp[pw, da]
             if with_pd != 0 and kp > 0.0:
                 qd = s.qvel[w, da]
                 err = c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)
-                s.qfrc_smooth[w, da] = s.qfrc_smooth[w, da] + kp * err - m.dof_kd[w % m.dof_kd.shape[0], da] * qd
+                s.qfrc_smooth[da, w] = s.qfrc_smooth[da, w] + kp * err - m.dof_kd[w % m.dof_kd.shape[0], da] * qd
         elif jt == JNT_BALL:
             q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
             if stiff != 0.0:
                 espr = quat_log(q)  # spring toward the identity (MuJoCo's ball qpos_spring)
                 for k in range(3):
-                    s.qfrc_smooth[w, da + k] = s.qfrc_smooth[w, da + k] - stiff * espr[k]
+                    s.qfrc_smooth[da + k, w] = s.qfrc_smooth[da + k, w] - stiff * espr[k]
             if with_pd != 0 and m.dof_kp[pw, da] > 0.0:
                 om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
                 qpred = q * quat_exp(om, h)
@@ -297,7 +297,7 @@ def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, 
                                      c.pd_target[w, qa + 3])
                 berr = quat_log(wp.quat_inverse(qpred) * tgt)  # child frame, like the ball's qvel
                 for k in range(3):
-                    s.qfrc_smooth[w, da + k] = s.qfrc_smooth[w, da + k] + m.dof_kp[pw, da + k] * berr[k] - m.dof_kd[w % m.dof_kd.shape[0], da + k] * om[k]
+                    s.qfrc_smooth[da + k, w] = s.qfrc_smooth[da + k, w] + m.dof_kp[pw, da + k] * berr[k] - m.dof_kd[w % m.dof_kd.shape[0], da + k] * om[k]
 
 
 @wp.func
@@ -308,11 +308,11 @@ def system_matrix_world(m: ModelArrays, s: StateArrays, w: int, implicit: int):
         adr = m.dof_madr[i]
         n = m.dof_madr[i + 1] - adr
         for k in range(n):
-            s.qLD[w, adr + k] = s.qM[w, adr + k]
+            s.qLD[adr + k, w] = s.qM[adr + k, w]
         if implicit != 0:
             kp = m.dof_kp[pw, i]
             extra = m.dt * (m.dof_damping[i] + m.dof_kd[w % m.dof_kd.shape[0], i])
             if m.spd_kp_implicit != 0:
                 extra += m.dt * m.dt * kp
-            s.qLD[w, adr] = s.qLD[w, adr] + extra
+            s.qLD[adr, w] = s.qLD[adr, w] + extra
     factor_world(m, s, w)

@@ -1,12 +1,14 @@
-"""Simulator benchmarks: `python -m warp_boxloco.bench physics --device cpu|cuda --nworld N [--json]`.
+"""Simulator benchmarks: `python -m warp_boxloco.bench physics|contact --device cpu|cuda --nworld N [--json]`.
 
-Scenario: the shipped humanoid dropped 2 cm onto the ground holding its rest pose under stable PD
+Scenario `physics`: the shipped humanoid dropped 2 cm onto the ground holding its rest pose under stable PD
 (the paper's gains), dt = 1/120 s. We time `nstep` steps after a warm-up (a CUDA graph of the whole
 loop on GPU). The baseline runs the same MJCF at the same dt in the same process: MuJoCo C on one
 thread (CPU; its per-world-step time times nworld), or MuJoCo Warp (GPU). MuJoCo has no stable PD
 for ball joints, so its copy of the model holds the pose with joint springs and dampers of the same
 gains (kp, kd); that is its closest equivalent and costs it nothing extra. The last output line is
 one JSON object: device, nworld, steps_per_second, baseline, baseline_steps_per_second, ratio.
+Scenario `contact`: the same humanoid plus 4 resting boxes (a stack of 3 on a 0.5 m platform and one
+on the ground), every object in the same contact solve; steps are physics steps of 1/120 s.
 """
 
 from __future__ import annotations
@@ -22,6 +24,27 @@ import warp as wp
 import warp_boxloco as wb
 
 DROP = 0.02
+
+
+def contact_scene_xml() -> str:
+    """Humanoid standing plus 4 resting boxes: a stack of 3 (0.4, 0.3, 0.2 m) on a 0.5 m platform, one on the ground."""
+    from warp_boxloco.objects import Box, Platform, scene_xml
+
+    boxes = [Box("b1", (0.4, 0.4, 0.4), (1.0, 0, 0.5 + 0.2005)), Box("b2", (0.3, 0.3, 0.3), (1.0, 0, 0.9 + 0.151)),
+             Box("b3", (0.2, 0.2, 0.2), (1.0, 0, 1.2 + 0.1015)), Box("g", (0.3, 0.3, 0.3), (0, 0.8, 0.1505))]
+    return scene_xml(boxes, [Platform("platform", (0.6, 0.6, 0.5), (1.0, 0, 0.25))])
+
+
+def _scene_path(what: str, path: str | None) -> str | None:
+    if what != "contact":
+        return path
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(suffix=".xml", prefix="boxloco_contact_")
+    with os.fdopen(fd, "w") as f:
+        f.write(contact_scene_xml())
+    return tmp
 
 
 def baseline_xml(path: str | None = None) -> str:
@@ -121,7 +144,8 @@ def bench_mujoco_warp(nworld: int, nstep: int, path: str | None = None) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m warp_boxloco.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["physics"], help="benchmark to run")
+    parser.add_argument("what", choices=["physics", "contact"],
+                        help="physics: humanoid standing; contact: humanoid + 4 resting boxes (stack of 3 on a platform)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--nworld", type=int, default=64)
     parser.add_argument("--nstep", type=int, default=120)
@@ -131,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     wp.config.quiet = True
     wp.init()
+    args.model = _scene_path(args.what, args.model)
     ours = bench_ours(args.device, args.nworld, args.nstep, args.model)
     out = {"benchmark": args.what, "device": str(wp.get_device(args.device)), "device_name": wp.get_device(args.device).name,
            "nworld": args.nworld, "nstep": args.nstep, "dt": 1.0 / 120.0, "steps_per_second": ours["steps_per_second"],

@@ -32,7 +32,7 @@ def _energy(model: wb.Model, state: wb.State) -> float:
     wb.kinematics(model, state)
     full = wb.mass_matrix(model, state).numpy()[0]
     v = state.qvel.numpy()[0]
-    com = state.arrays.xipos.numpy()[0]
+    com = state.arrays.xipos.numpy()[:, 0]
     return float(0.5 * v @ full @ v + 9.81 * np.sum(spec.body_mass * com[:, 2]))
 
 

@@ -90,7 +90,7 @@ def _chain_energy_error(dt: float, device: str) -> float:
 
     def energy() -> float:
         wb.kinematics(m, s)
-        com = s.arrays.xipos.numpy()[0, 1:]
+        com = s.arrays.xipos.numpy()[1:, 0]
         full = wb.mass_matrix(m, s).numpy()[0]
         v = s.qvel.numpy()[0]
         return float(0.5 * v @ full @ v + 9.81 * np.sum(mass * com[:, 2]))
