@@ -296,9 +296,10 @@ def foot_trajectories(cfg, steps: list[Step], initial: np.ndarray, n: int, geom:
                               geom.heel[None])[0]
             pos = a0 + (a1 - a0) * m[:, None]
             lift = cfg.swing_height * min(0.4 + lengths[k] / 0.5, 1.0)
-            # clearance bump u^2 (1 - u)^3, peaking at 40 % of the swing: the foot clears early and comes
-            # down slowly as in human swing, and leaves and lands with zero vertical velocity
-            pos[:, 2] += lift * (u * u * (1.0 - u) ** 3) / (0.4**2 * 0.6**3)
+            # clearance bump u^2 (1 - u)^6, peaking at a quarter of the swing: the foot clears early (the
+            # knee flexes most just after toe-off) and comes down slowly, leaving and landing with zero
+            # vertical velocity
+            pos[:, 2] += lift * (u * u * (1.0 - u) ** 6) / (0.25**2 * 0.75**6)
             yw = s.start[2] + _wrap(s.end[2] - s.start[2]) * m
             th = toe_a + (-heel_a - toe_a) * m
             # never let a sole corner dip below the ground while swinging

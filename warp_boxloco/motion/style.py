@@ -13,6 +13,8 @@ below is measured on our own skeleton, exactly as the synthesizer sets it:
   over the clips;
 * pelvis twist per metre = slope of pelvis yaw (against the straight path heading) on the foot offset,
   from the straight walks;
+* swing height = the clearance bump that makes a synthesized walk's ankle rise over the cycle equal to
+  the straight walks' (the rise grows one for one with the bump);
 * stance centre = how far ahead of the root a foot lands, as a fraction of its whole travel relative to
   the root (ahead at landing + behind at lift-off), from the straight walks: the synthesizer places each
   foot under the root at that fraction of its stance, so landing and push-off legs are as spread as
@@ -69,6 +71,7 @@ def measure(clip: MotionClip, loop: bool = True) -> dict[str, float]:
         "arm_down": float(np.pi / 2 - np.mean(abduction)),
         "pelvis_height_mean": float(np.mean(clip.root_pos[:, 2])),
         "stance_centre": float(ahead.max() / (ahead.max() - ahead.min())),
+        "ankle_rise": float(xp[:, la, 2].max() - xp[:, la, 2].min()),
     }
 
 
@@ -146,6 +149,15 @@ def fit_style(motion_dir: str | pathlib.Path) -> dict[str, object]:
         "arm_down": float(np.mean([m["arm_down"] for m in per.values()])),
         "stance_centre": float(np.mean([m["stance_centre"] for m in straight])),
     }
+    # swing clearance: the ankle's rise over a cycle grows one for one with `swing_height`, so one
+    # synthesized walk at the straight walks' speed gives the height that matches DeepMimic's rise
+    from .synth import GaitConfig, scripted_commands, synthesize_clip
+
+    cfg = GaitConfig(swing_height=0.07, walk_ratio=fitted["walk_ratio"], stance_centre=fitted["stance_centre"])
+    vs = float(np.mean([m["speed"] for m in straight]))
+    walk = synthesize_clip(12.0, 0, cfg, commands=scripted_commands(cfg, 12.0, vx=vs))
+    synth_rise = measure(walk.slice(150, 150 + int(round(2.0 / cfg.cadence(vs) * cfg.fps))))["ankle_rise"]
+    fitted["swing_height"] = float(0.07 + np.mean([m["ankle_rise"] for m in straight]) - synth_rise)
     return {"source": "DeepMimic clips in pybullet_data/data/motions (zlib; DeepMimic / Bullet)",
             "fitted": fitted, "clips": per}
 

@@ -41,7 +41,7 @@ from .clip import MotionClip
 from .skeleton import Skeleton, humanoid_skeleton
 
 MODES = ("idle", "forward", "side", "back", "turn")
-SYNTH_VERSION = 14  # bump when the synthesizer's output changes: corpus builds do not resume across versions
+SYNTH_VERSION = 15  # bump when the synthesizer's output changes: corpus builds do not resume across versions
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])
 _Y = np.array([0.0, 1.0, 0.0])
@@ -126,8 +126,8 @@ class GaitConfig:
     """Smallest lateral distance between the ankles [m] (the feet never cross)."""
     max_step: float = 0.85
     """Largest distance between the two feet at landing [m]."""
-    swing_height: float = 0.07
-    """Swing-foot clearance at mid swing [m]."""
+    swing_height: float = dataclasses.field(default_factory=lambda: _fitted("swing_height", 0.07))
+    """Swing-foot clearance bump [m] on top of the lift-off to landing path (fit to DeepMimic's ankle rise)."""
     walk_ratio: float = dataclasses.field(default_factory=lambda: _fitted("walk_ratio", 0.0064))
     """Step length / cadence [m per step/min] (fit to DeepMimic; humans: about 0.0065)."""
     stance_centre: float = dataclasses.field(default_factory=lambda: _fitted("stance_centre", 0.5))
