@@ -264,3 +264,22 @@ def test_humanoid_and_boxes_share_one_solve(device):
     for name in ("b1", "b2", "b3", "g"):
         _, da = free_joint_adr(m, name)
         assert np.linalg.norm(v[da : da + 3]) < 0.01
+
+
+@pytest.mark.parametrize("lying", [False, True])
+def test_cylinder_rests_on_ground_and_box(lying, device):
+    """A cylinder (r 0.1, h 0.3) rests upright at h/2 or on its side at r, on the floor and on a box, still after 1 s."""
+    roll = 'quat="0.7071068 0.7071068 0 0"' if lying else ""
+    xml = ('<mujoco><option timestep="0.008333333333333333"/><worldbody>'
+           '<geom type="plane" size="10 10 0.1"/><geom type="box" size="0.3 0.3 0.1" pos="2 0 0.1"/>'
+           f'<body name="c1" pos="0 0 0.4" {roll}><freejoint/><geom type="cylinder" size="0.1 0.15" mass="1"/></body>'
+           f'<body name="c2" pos="2 0 0.6" {roll}><freejoint/><geom type="cylinder" size="0.1 0.15" mass="1"/></body>'
+           "</worldbody></mujoco>")
+    m = _model(xml, device=device)
+    s, c = m.state(), m.control()
+    wb.step(m, s, c, nstep=2 * STEPS_PER_S)
+    rest = 0.1 if lying else 0.15
+    q, v = s.qpos.numpy()[0], s.qvel.numpy()[0]
+    assert q[2] == pytest.approx(rest, abs=0.005)
+    assert q[9] == pytest.approx(0.2 + rest, abs=0.005)
+    assert np.abs(v).max() < 0.01
