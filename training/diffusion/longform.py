@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import warnings
 from typing import Literal
 
@@ -32,6 +33,10 @@ from .representation import (
     waypoint_pose,
 )
 from .schedule import CosineSchedule, ddim_sample, guided
+
+
+DEFAULT_CHECKPOINT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "checkpoints", "diffusion.pt")
+"""The shipped checkpoint, loaded by `MotionGenerator.load()` without a path."""
 
 
 class WaypointError(ValueError):
@@ -275,9 +280,20 @@ class MotionGenerator:
         self.sched = CosineSchedule(self.cfg.timesteps).to(self.device)
 
     @classmethod
-    def load(cls, path: str, device: torch.device | str = "cpu") -> MotionGenerator:
-        """Load a checkpoint written by `training.diffusion.train` (EMA weights)."""
+    def load(cls, path: str | None = None, device: torch.device | str = "cpu") -> MotionGenerator:
+        """Load a checkpoint written by `training.diffusion.train` (EMA weights); None: the shipped one.
+
+        Raises:
+            FileNotFoundError: no checkpoint at `path`.
+            ValueError: the file is not a diffusion checkpoint (names the file and the missing entry).
+        """
+        path = path or DEFAULT_CHECKPOINT
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"diffusion checkpoint {path} not found")
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        missing = [k for k in ("config", "model", "norm") if not isinstance(ckpt, dict) or k not in ckpt]
+        if missing:
+            raise ValueError(f"{path}: not a diffusion checkpoint (missing {', '.join(missing)})")
         cfg = DiffusionConfig(**ckpt["config"])
         model = MotionDenoiser(cfg)
         model.load_state_dict(ckpt["model"])

@@ -96,3 +96,14 @@ def test_egocentric_only_model_evaluates_against_bidirectional(corpus, tmp_path)
     rep, extra, per = evaluate.evaluate(bi, corpus, n=2, steps=2, ego_gen=ego, extras=False)
     assert set(per) == {"bidirectional", "egocentric"} and len(per["egocentric"]["pos_m"]) == 2
     assert extra["waypoints_per_trajectory"] == 20
+
+
+def test_load_rejects_missing_and_foreign_checkpoints(tmp_path):
+    """Loading a missing file or a checkpoint of something else fails with an error naming the file."""
+    import pytest
+
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        MotionGenerator.load(str(tmp_path / "nope.pt"))
+    torch.save({"actor": {}}, tmp_path / "policy.pt")
+    with pytest.raises(ValueError, match="policy.pt: not a diffusion checkpoint"):
+        MotionGenerator.load(str(tmp_path / "policy.pt"))
