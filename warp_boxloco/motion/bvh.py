@@ -11,7 +11,7 @@ Conventions. A BVH rotation channel list such as `Zrotation Xrotation Yrotation`
 product R = Rz(a) Rx(b) Ry(c) (degrees); any order, and position channels anywhere in the list, are
 accepted. Clips are always Z-up metres inside the library: a Y-up file is rotated by +90 degrees about
 x on reading (every offset, position and rotation is conjugated by that rotation, so FK commutes with
-it exactly), and back on writing. `units="auto"` reads centimetres when the skeleton's rest span is
+it exactly), and back on writing. Frame times within 0.01 % of 1/n s read as n Hz. `units="auto"` reads centimetres when the skeleton's rest span is
 over 10 units. Non-root joints with position channels take their first frame's position as the fixed
 offset (a MotionClip has rigid bones). The humanoid's wrist hinges are written as three rotation
 channels like every joint; reading a file of the humanoid's own joint names gives back a clip whose
@@ -27,7 +27,7 @@ import pathlib
 import numpy as np
 
 from . import quat as Q
-from .clip import MotionClip
+from .clip import MotionClip, snap_fps
 from .skeleton import BALL, Skeleton
 
 # +90 degrees about x maps a Y-up frame onto Z-up (y -> z, z -> -y)
@@ -225,7 +225,7 @@ def read_bvh(path: str | pathlib.Path, units: str = "auto", up: str = "auto") ->
         joint_range=np.tile([0.0, np.inf], (len(names) - 1, 1)),
         end_sites={b: cv(e) for b, e in end_sites.items()},
         root_rest_height=float(cv(pos[0, 0])[2]))
-    return MotionClip(fps=1.0 / frame_time, root_pos=cv(pos[0]), root_quat=cq(rot[0]),
+    return MotionClip(fps=snap_fps(1.0 / frame_time), root_pos=cv(pos[0]), root_quat=cq(rot[0]),
                       joint_quat=np.stack([cq(rot[j]) for j in range(1, len(names))], axis=1).reshape(t, -1, 4),
                       skeleton=skel, name=path.stem)
 

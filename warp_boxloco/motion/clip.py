@@ -198,6 +198,12 @@ class MotionClip:
         return out
 
 
+def snap_fps(fps: float, rel: float = 1e-4) -> float:
+    """`fps` rounded to a whole number when within `rel` of it (files store 1/30 s as 0.033332 or 0.0333333)."""
+    r = round(fps)
+    return float(r) if r > 0 and abs(fps - r) <= rel * fps else float(fps)
+
+
 def qvel_from_qpos(skel: Skeleton, qpos: np.ndarray, fps: float, method: str = "central") -> np.ndarray:
     """Finite-difference MuJoCo qvel (T, nv) of qpos (T, nq); see `MotionClip.to_qvel`."""
     qpos = np.asarray(qpos, dtype=np.float64)

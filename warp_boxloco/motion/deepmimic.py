@@ -21,7 +21,7 @@ import pathlib
 import numpy as np
 
 from . import quat as Q
-from .clip import MotionClip
+from .clip import MotionClip, snap_fps
 from .skeleton import BALL, HINGE, Skeleton
 
 _YUP_TO_ZUP = Q.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.pi / 2)
@@ -118,7 +118,7 @@ def read_deepmimic(path: str | pathlib.Path) -> MotionClip:
         else:
             jq[:, j] = Q.from_axis_angle(skel.joint_axis[j], a[:, col])
             col += 1
-    return MotionClip(fps=1.0 / dt, root_pos=_cv(a[:, 1:4]), root_quat=_cq(Q.normalize(a[:, 4:8])), joint_quat=jq,
+    return MotionClip(fps=snap_fps(1.0 / dt), root_pos=_cv(a[:, 1:4]), root_quat=_cq(Q.normalize(a[:, 4:8])), joint_quat=jq,
                       skeleton=skel, name=path.stem)
 
 
