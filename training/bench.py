@@ -62,6 +62,7 @@ def run(b: BenchConfig) -> dict:
 
         torch.cuda.set_device(torch.device(device))
         torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(device)))
+        torch.set_float32_matmul_precision("high")
     cfg = RunConfig(device=device, nworld=b.nworld, corpus_minutes=2.0, heldout_every=0, usd=False,
                     ppo=PPOConfig(num_steps=b.num_steps), net=MoEConfig(kind=b.net))
     tr = Trainer(cfg, device)

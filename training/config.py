@@ -53,6 +53,9 @@ class RunConfig:
     """Show a tqdm progress bar."""
     nproc: int = 1
     """Processes (one per GPU, or CPU processes with gloo) for data-parallel training."""
+    checkpoint_env: bool = True
+    """Save the worlds' states in checkpoints (bit-for-bit resume); --no-checkpoint-env keeps large batches
+    under 16 MiB and resumes with fresh episodes."""
     strict_corpus: bool = True
     """Refuse to resume on a motion corpus other than the checkpoint's (--no-strict-corpus: allow, fresh sampler)."""
     env: WalkEnvConfig = dataclasses.field(default_factory=WalkEnvConfig)
@@ -78,6 +81,6 @@ class RunConfig:
 
 BUDGET_FIELDS = frozenset(
     {"device", "minutes", "iterations", "resume", "out", "checkpoint_minutes", "usd", "usd_seconds", "progress", "nproc",
-               "strict_corpus"}
+               "strict_corpus", "checkpoint_env"}
 )
 """Fields a resumed run may change; all others must match the checkpoint (they define the schedule)."""

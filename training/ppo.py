@@ -47,7 +47,9 @@ class PPOConfig:
     mean_penalty: float = 0.01
     """Weight of mean(mu^2), the released action-mean regulariser."""
     lr: float = 3e-4
-    """AdamW learning rate of actor and critic (released 1e-4)."""
+    """AdamW learning rate of the actor (released 1e-4)."""
+    value_lr: float | None = None
+    """Learning rate of the critic (None: the actor's; the adaptive schedule scales both by the same factor)."""
     weight_decay: float = 0.0
     """AdamW weight decay."""
     max_grad_norm: float = 1.0
@@ -197,7 +199,7 @@ class PPO:
         self.actor_params = actor_params
         self.critic_params = list(policy.critic.parameters())
         self.actor_opt = torch.optim.AdamW(actor_params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.critic_opt = torch.optim.AdamW(self.critic_params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.critic_opt = torch.optim.AdamW(self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay)
         self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
         self.generator = torch.Generator(device=self.device)
         self.grad_reduce: Callable[[list[torch.Tensor]], None] | None = None  # set by distributed runs
@@ -293,12 +295,14 @@ class PPO:
         kl = float(kl)
         lr = self.actor_opt.param_groups[0]["lr"]
         if kl > 2.0 * self.cfg.desired_kl:
-            lr = max(1e-5, lr / 1.5)
+            new = max(1e-5, lr / 1.5)
         elif kl < 0.5 * self.cfg.desired_kl:
-            lr = min(1e-2, lr * 1.5)
+            new = min(1e-2, lr * 1.5)
+        else:
+            return
         for opt in (self.actor_opt, self.critic_opt):
             for g in opt.param_groups:
-                g["lr"] = lr
+                g["lr"] = g["lr"] * new / lr
 
     @property
     def lr(self) -> float:

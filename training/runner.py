@@ -60,6 +60,8 @@ class Dist:
 
     rank: int = 0
     world_size: int = 1
+    device: str = "cpu"
+    """Device of the small collective tensors (NCCL needs CUDA tensors)."""
 
     def all_sum(self, x: torch.Tensor) -> torch.Tensor:
         """Sum of `x` over ranks (a new tensor for one rank too)."""
@@ -75,7 +77,7 @@ class Dist:
         """True on every rank if `flag` is true on any rank (a collective decision)."""
         if self.world_size == 1:
             return flag
-        return bool(self.all_sum(torch.tensor([float(flag)])).item() > 0)
+        return bool(self.all_sum(torch.tensor([float(flag)], device=self.device)).item() > 0)
 
     def gather(self, obj: Any) -> list[Any] | None:
         """Objects of all ranks on rank 0 (None elsewhere)."""
@@ -207,8 +209,10 @@ class Trainer:
 
     def rank_state(self) -> dict[str, Any]:
         """This rank's own part of the training state: environment, noise generator, torch RNG."""
-        return {"env": self.env.state_dict(), "generator": self.ppo.generator.get_state(),
-                "torch_rng": torch.get_rng_state()}
+        env = self.env.state_dict()
+        if not self.cfg.checkpoint_env:  # keep the sampler counts, drop the worlds (resume: fresh episodes)
+            env = dict(env, arrays={}, nworld=-1)
+        return {"env": env, "generator": self.ppo.generator.get_state(), "torch_rng": torch.get_rng_state()}
 
     def state_dict(self, ranks: list[dict[str, Any]] | None = None) -> dict[str, Any]:
         """Full training state: policy_dict, optimisers, and every rank's `rank_state` (default: this one)."""
@@ -244,7 +248,7 @@ class Trainer:
                 # other reference frames: keep weights and optimiser, restart episodes and sampler counts
                 self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
                 self.env.reset()
-            elif len(ranks) == self.dist.world_size:
+            elif len(ranks) == self.dist.world_size and ranks[self.dist.rank]["env"]["nworld"] == self.nworld:
                 mine = ranks[self.dist.rank]
                 self.ppo.generator.set_state(mine["generator"])
                 self.env.load_state_dict(mine["env"])
@@ -295,6 +299,8 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         torch.cuda.set_device(torch.device(device))
         # one stream for Warp kernels and torch ops: correct ordering without host syncs
         torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(device)))
+        torch.set_float32_matmul_precision("high")  # TF32 matmuls for the MoE einsums
+    dist.device = device
     out = pathlib.Path(cfg.out)
     lead = dist.rank == 0
     if lead:

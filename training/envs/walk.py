@@ -304,9 +304,11 @@ class WalkEnv:
 
     # ------------------------------------------------------------------ checkpointing
     def _state_arrays(self) -> dict[str, wp.array]:
-        arrays = {f"state.{k}": v for k, v in vars(self.state).items() if isinstance(v, wp.array)}
-        arrays.update({f"control.{k}": v for k, v in vars(self.control).items() if isinstance(v, wp.array)})
-        for k in ("ref_time_wp", "clip_end_wp", "ep_step_wp", "ep_start_wp", "act_wp", "act_prev_wp"):
+        # what the next step reads: the simulator advances from qpos/qvel alone (contacts, qacc and the
+        # controls are recomputed; act_prev is set from act), so the rest is left out to keep the
+        # checkpoint of 4096 worlds small
+        arrays = {"state.qpos": self.state.qpos, "state.qvel": self.state.qvel, "state.flags": self.state.flags}
+        for k in ("ref_time_wp", "clip_end_wp", "ep_step_wp", "ep_start_wp", "act_wp"):
             arrays[k] = getattr(self, k)
         return arrays
 
