@@ -145,3 +145,21 @@ def test_carry_corpus_variants(tmp_path):
     pose = carry_arm_pose(0.5)
     np.testing.assert_allclose(carry[0].joint_quat[:, skel.index("lshoulder")],
                                np.broadcast_to(pose["lshoulder"], (carry[0].num_frames, 4)), atol=1e-6)
+
+
+def test_motion_package_needs_no_warp():
+    """With warp unavailable, the motion subpackage (loaded without warp_boxloco's __init__) still works."""
+    code = """
+import importlib, pathlib, sys, types
+sys.modules["warp"] = None  # any import of warp fails
+root = pathlib.Path("warp_boxloco").resolve()
+pkg = types.ModuleType("warp_boxloco"); pkg.__path__ = [str(root)]; sys.modules["warp_boxloco"] = pkg
+corpus = importlib.import_module("warp_boxloco.motion.corpus")
+clip = corpus.synthesize_corpus(0.2, seed=0)[0]
+print(clip.to_qpos().shape)
+"""
+    import pathlib
+
+    repo = pathlib.Path(__file__).resolve().parents[3]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=repo, check=True)
+    assert out.stdout.strip().endswith("(360, 77)")
