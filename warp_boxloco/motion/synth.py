@@ -8,22 +8,25 @@ Pipeline (one clip):
    Integrating them gives the root path and heading.
 2. **Footsteps** (`plan_footsteps`): a step scheduler walks along time. It steps while the command
    moves or turns, or while a foot is off its nominal spot (so every stop ends with both feet planted
-   under the body). Each foot lands on its nominal spot relative to the root path at its *mid-stance*
-   time (the path is known in advance), with a no-crossing rule for side steps and a step-length cap.
-   Cadence grows with speed; swing is 80 % of the step period.
+   under the body). Each foot lands where the root path (known in advance) will pass over it at the
+   fraction `stance_centre` of its stance, shifted sideways for side steps, never crossing or
+   overlapping the other foot and within a step-length cap. The cadence follows the walk ratio (step
+   length capped by the leg), with floors for slow, side, backward and turning steps, timed for the
+   fastest command during the step; swing is 80 % of the step period.
 3. **Feet** (`foot_trajectories`): stance feet are fixed in the world, with heel-strike and toe-off
    roll (the foot pivots about its heel or toe edge, so the contact edge does not move); swing feet
-   follow a min-jerk path with a clearance bump and are lifted if any sole corner would dip below 0.
+   follow a min-jerk path with a clearance bump peaking early, are lifted if any sole corner would dip
+   below 0 and pushed sideways if they would cut through the standing foot.
 4. **Pelvis**: path + lateral sway towards the support foot, twist with the step, roll toward stance,
-   height = the lower of a nominal height and the legs' reach (an erosion then a box filter, which
-   keeps it below the reach limit), giving the vertical bob.
+   height = the lower of a nominal height and the legs' reach, entered and left along parabolas
+   (bounded vertical acceleration) and kept below the reach limit, giving the vertical bob.
 5. **Legs** by analytic two-link IK with the knee in the plane of the foot's heading, ankles set to
    the foot orientation; **spine** counter-twists the pelvis and leans with speed, acceleration and
-   turning; the **head** is stabilised; **arms** swing against the legs.
+   turning; the **head** is stabilised; **arms** swing against the legs, elbows bending with the swing.
 
-The style amplitudes (arm swing per metre of foot offset, elbow bend, trunk lean, pelvis twist) are
-`GaitStyle` fields; `style.fit_style` fits them to the DeepMimic walk/turn cycles when pybullet is
-installed and `assets/motion/gait_style.json` holds the shipped fit.
+The style (walk ratio, stance centre, swing height, arm swing, elbow bend, trunk lean, pelvis twist,
+arm adduction) comes from `assets/motion/gait_style.json`, which `style.fit_style` fits to the DeepMimic
+walk/turn cycles when pybullet is installed (`python -m warp_boxloco.motion fit-style`).
 """
 
 from __future__ import annotations
