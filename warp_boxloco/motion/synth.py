@@ -44,7 +44,7 @@ from .clip import MotionClip
 from .skeleton import Skeleton, humanoid_skeleton
 
 MODES = ("idle", "forward", "side", "back", "turn")
-SYNTH_VERSION = 15  # bump when the synthesizer's output changes: corpus builds do not resume across versions
+SYNTH_VERSION = 16  # bump when the synthesizer's output changes: corpus builds do not resume across versions
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])
 _Y = np.array([0.0, 1.0, 0.0])
@@ -405,9 +405,17 @@ def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: Gai
     lat = np.sum((centre - path) * lat_axis, axis=1)
     gain = st.sway_gain * (1.0 - 0.4 * np.clip(speed / cfg.max_speed, 0, 1))
     sway = np.clip(_smooth(gain * lat, 0.06 * fps), -0.05, 0.05)
-    root_xy = path + sway[:, None] * lat_axis
-    # --- pelvis orientation
     activity = np.clip(_smooth((speed > 0.05).astype(float), 0.2 * fps), 0, 1)
+    # standing still is never perfectly still: a slow weight shift (1.5 cm, ~0.2 Hz, random phase) and a
+    # slight fore-aft drift while both feet are down and the command is idle
+    both = _smooth((feet["stance"][0] & feet["stance"][1]).astype(float), 0.3 * fps)
+    tt = np.arange(n) / fps
+    f0, p0, p1 = rng.uniform(0.15, 0.25), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)
+    idle = both * (1.0 - activity)
+    sway = sway + 0.015 * idle * np.sin(2 * np.pi * f0 * tt + p0)
+    fore = 0.01 * idle * np.sin(2 * np.pi * 0.7 * f0 * tt + p1)
+    root_xy = path + sway[:, None] * lat_axis + fore[:, None] * np.stack([c, s], axis=1)
+    # --- pelvis orientation
     twist = -st.pelvis_twist_per_m * fwd_lr
     roll = st.pelvis_roll * (2 * w_l - 1) * activity
     acc = np.gradient(_smooth(cmd["vel_local"][:, 0], 0.1 * fps)) * fps
