@@ -190,25 +190,34 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
 
 
 @wp.func
-def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
-    """Delassus matrix in the stable-PD metric, PGS on impulses, then qvel += M~^-1 J^T lambda.
-
-    On entry qvel holds the unconstrained new velocity; on exit the constrained one.
-    """
-    n = s.nefc[w]
-    if n == 0:
-        return
+def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
+    """Row r of X = J L^-1: solve L^T x = j from the leaves up along the row's dof chains (X keeps J's sparsity)."""
     x = s.efc_y  # (nefc_max, nv, nworld)
-    # X = J L^-1: solve L^T x = j from the leaves up along the row's dof chains (X keeps J's sparsity)
-    for r in range(n):
+    for i in range(m.nv):
+        x[r, i, w] = 0.0
+    bodies = s.efc_body[r, w]
+    if bodies[0] < 0:
         for i in range(m.nv):
-            x[r, i, w] = 0.0
-        bodies = s.efc_body[r, w]
-        if bodies[0] < 0:
-            for i in range(m.nv):
-                x[r, i, w] = s.efc_j[r, i, w]
-            for kk in range(m.nv):
-                k = m.nv - 1 - kk
+            x[r, i, w] = s.efc_j[r, i, w]
+        for kk in range(m.nv):
+            k = m.nv - 1 - kk
+            xk = x[r, k, w]
+            adr = m.dof_madr[k]
+            i = m.dof_parentid[k]
+            p = int(1)
+            while i >= 0:
+                x[r, i, w] = x[r, i, w] - s.qLD[adr + p, w] * xk
+                i = m.dof_parentid[i]
+                p += 1
+    else:
+        for side in range(2):
+            k = chain_start(m, bodies[side], side)
+            while k >= 0:
+                x[r, k, w] = s.efc_j[r, k, w]
+                k = m.dof_parentid[k]
+        for side in range(2):
+            k = chain_start(m, bodies[side], side)
+            while k >= 0:
                 xk = x[r, k, w]
                 adr = m.dof_madr[k]
                 i = m.dof_parentid[k]
@@ -217,56 +226,56 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
                     x[r, i, w] = x[r, i, w] - s.qLD[adr + p, w] * xk
                     i = m.dof_parentid[i]
                     p += 1
-        else:
-            for side in range(2):
-                k = chain_start(m, bodies[side], side)
-                while k >= 0:
-                    x[r, k, w] = s.efc_j[r, k, w]
-                    k = m.dof_parentid[k]
-            for side in range(2):
-                k = chain_start(m, bodies[side], side)
-                while k >= 0:
-                    xk = x[r, k, w]
-                    adr = m.dof_madr[k]
-                    i = m.dof_parentid[k]
-                    p = int(1)
-                    while i >= 0:
-                        x[r, i, w] = x[r, i, w] - s.qLD[adr + p, w] * xk
-                        i = m.dof_parentid[i]
-                        p += 1
-                    k = m.dof_parentid[k]
-    # A = X D^-1 X^T over the chains of the first row; v = J qdot_free
-    for r in range(n):
-        bodies = s.efc_body[r, w]
-        for c in range(r, n):
-            a = float(0.0)
-            if not rows_coupled(m, bodies, s.efc_body[c, w]):
-                s.efc_a[r, c, w] = 0.0
-                s.efc_a[c, r, w] = 0.0
-                continue
-            if bodies[0] < 0:
-                for i in range(m.nv):
-                    a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
-            else:
-                for side in range(2):
-                    i = chain_start(m, bodies[side], side)
-                    while i >= 0:
-                        a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
-                        i = m.dof_parentid[i]
-            s.efc_a[r, c, w] = a
-            s.efc_a[c, r, w] = a
-        v = float(0.0)
+                k = m.dof_parentid[k]
+
+
+@wp.func
+def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
+    """Row r of the Delassus matrix A = X D^-1 X^T (entries c >= r, mirrored) and its free velocity J qdot."""
+    x = s.efc_y
+    n = s.nefc[w]
+    bodies = s.efc_body[r, w]
+    for c in range(r, n):
+        a = float(0.0)
+        if not rows_coupled(m, bodies, s.efc_body[c, w]):
+            s.efc_a[r, c, w] = 0.0
+            s.efc_a[c, r, w] = 0.0
+            continue
         if bodies[0] < 0:
             for i in range(m.nv):
-                v += s.efc_j[r, i, w] * s.qvel[w, i]
+                a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
         else:
             for side in range(2):
                 i = chain_start(m, bodies[side], side)
                 while i >= 0:
-                    v += s.efc_j[r, i, w] * s.qvel[w, i]
+                    a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
                     i = m.dof_parentid[i]
-        s.efc_v[r, w] = v
-        s.efc_lambda[r, w] = 0.0
+        s.efc_a[r, c, w] = a
+        s.efc_a[c, r, w] = a
+    v = float(0.0)
+    if bodies[0] < 0:
+        for i in range(m.nv):
+            v += s.efc_j[r, i, w] * s.qvel[w, i]
+    else:
+        for side in range(2):
+            i = chain_start(m, bodies[side], side)
+            while i >= 0:
+                v += s.efc_j[r, i, w] * s.qvel[w, i]
+                i = m.dof_parentid[i]
+    s.efc_v[r, w] = v
+    s.efc_lambda[r, w] = 0.0
+
+
+@wp.func
+def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
+    """PGS on impulses over the rows built by efc_x_row / efc_a_row, then qvel += M~^-1 J^T lambda.
+
+    On entry qvel holds the unconstrained new velocity; on exit the constrained one.
+    """
+    n = s.nefc[w]
+    if n == 0:
+        return
+    x = s.efc_y
     it = int(0)
     change = float(1.0e30)
     # sweeps stop early once no impulse changes by more than 1e-6 N s (resting contact converges fast)

@@ -2,7 +2,7 @@
 
 import warp as wp
 
-from kernels.constraint import collide_world, make_rows_world, solve_rows_world
+from kernels.constraint import collide_world, efc_a_row, efc_x_row, make_rows_world, solve_rows_world
 from kernels.layout import FLAG_FELL_THROUGH, FLAG_NAN, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays
 from kernels.math import quat_exp, quat_from_qpos
 from kernels.smooth import (
@@ -145,7 +145,8 @@ def check_world(m: ModelArrays, s: StateArrays, w: int):
 
 
 @wp.kernel
-def step_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
+def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
+    """Smooth dynamics with stable PD, the unconstrained new velocity, contacts and constraint rows."""
     w = wp.tid()
     kinematics_world(m, s, w)
     velocity_world(m, s, w)
@@ -156,13 +157,34 @@ def step_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     for i in range(m.nv):
         s.tmp_v[i, w] = s.qfrc_smooth[i, w]
     solve_vec(m, s.qLD, w, s.tmp_v, w)
-    # unconstrained new velocity, then the constraint impulses in the same (stable-PD) metric
     for i in range(m.nv):
         s.qacc_smooth[i, w] = s.tmp_v[i, w]
         s.qacc[w, i] = s.qvel[w, i]  # keep the old velocity for qacc
         s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
     collide_world(m, s, w)
     make_rows_world(m, s, w)
+
+
+@wp.kernel
+def efc_x_kernel(m: ModelArrays, s: StateArrays):
+    """One thread per (row, world): rows of X = J L^-1 are independent."""
+    r, w = wp.tid()
+    if r < s.nefc[w]:
+        efc_x_row(m, s, w, r)
+
+
+@wp.kernel
+def efc_a_kernel(m: ModelArrays, s: StateArrays):
+    """One thread per (row, world): Delassus entries (r, c >= r) and the row's free velocity."""
+    r, w = wp.tid()
+    if r < s.nefc[w]:
+        efc_a_row(m, s, w, r)
+
+
+@wp.kernel
+def step_end_kernel(m: ModelArrays, s: StateArrays):
+    """PGS, the constrained velocity, integration and the per-world health check."""
+    w = wp.tid()
     solve_rows_world(m, s, w)
     freeze_world(m, s, w)
     for i in range(m.nv):

@@ -128,6 +128,10 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     Worlds that go non-finite are flagged (State.flags & FLAG_NAN) and parked at qpos0; they never
     affect other worlds.
     """
+    rows = (model.nefc_max, model.nworld)  # row-parallel stages: one thread per (constraint row, world)
     for _ in range(nstep):
-        wp.launch(pipeline.step_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, control.arrays],
+        wp.launch(pipeline.step_begin_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, control.arrays],
                   device=model.device)
+        wp.launch(pipeline.efc_x_kernel, dim=rows, inputs=[model.arrays, state.arrays], device=model.device)
+        wp.launch(pipeline.efc_a_kernel, dim=rows, inputs=[model.arrays, state.arrays], device=model.device)
+        wp.launch(pipeline.step_end_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
