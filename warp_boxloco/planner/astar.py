@@ -5,6 +5,8 @@ States are grid cells times 16 headings. The headings are the directions of the 
 heading: a short and a long straight step, walking turns to the neighbouring headings (one lattice step
 along the old heading, one along the new), and turns on the spot. The cost of a primitive is its
 duration under the speed and turn-rate limits, max(length / v, |turn| / w), plus a small turn penalty.
+The heuristic is the larger of two lower bounds: distance / v (Euclidean, or the obstacle-aware 8-connected
+geodesic scaled by 1/1.0824) and the remaining heading change to the nearest goal heading / w.
 """
 
 from __future__ import annotations
@@ -253,6 +255,10 @@ def search(
         raise ValueError(f"unknown heuristic {heuristic!r}")
     # Cost-to-go lower bound [s] (times the weight), per cell; inf marks cells that cannot reach a goal.
     hflat = (hgrid.ravel() * (weight / speed)).tolist()
+    # Turning is a second lower bound: every primitive lasts at least |turn| / w, so reaching a goal heading
+    # takes at least the smallest remaining heading change over the turn rate (admissible; max with distance).
+    goal_headings = np.array([g.heading for g in goals])
+    hturn = [float(np.min(np.abs(wrap(goal_headings - HEADINGS[h])))) * weight / turn_rate for h in range(NH)]
 
     free = grid.free.ravel().tolist()
     # Per primitive: the earlier primitive whose cells are a subset of its own (checked first, -1 if none),
@@ -289,7 +295,7 @@ def search(
     start_cost = abs(wrap(HEADINGS[h_start] - start_heading)) * (1.0 / turn_rate + turn_penalty)
     g = {start: start_cost}
     parent: dict[int, tuple[int, int]] = {start: (-1, -1)}
-    heap = [(start_cost + hflat[start % ncell], -start_cost, start)]
+    heap = [(start_cost + max(hflat[start % ncell], hturn[h_start]), -start_cost, start)]
     closed = bytearray(NH * ncell)
     push, pop, inf = heapq.heappush, heapq.heappop, math.inf
     final = None  # (cost, state, goal index)
@@ -329,7 +335,8 @@ def search(
             if gt < g.get(t, inf):
                 g[t] = gt
                 parent[t] = (s, k)
-                push(heap, (gt + hflat[c + endoff], -gt, t))
+                hd, ht = hflat[c + endoff], hturn[h1]
+                push(heap, (gt + (hd if hd > ht else ht), -gt, t))
     if final is None:
         raise PlanningError(f"{what} is unreachable from {np.round(start_xy, 2).tolist()}: no collision-free path")
     cost, key = final
