@@ -5,8 +5,10 @@ below is measured on our own skeleton, exactly as the synthesizer sets it:
 
 * walk ratio = step length / cadence [m per step/min], from the straight walks (each clip is one loop:
   cadence = 2 steps / loop duration, step length = distance / 2);
-* arm swing per metre = least-squares slope of the upper arm's forward angle in the chest frame against
-  the forward offset between the feet (all six clips; the sign is the synthesizer's convention);
+* arm lead = the time shift of the forward offset between the feet that correlates best with the upper
+  arm's forward angle in the chest frame (the arms lead the legs by ~50 ms), and arm swing per metre =
+  the least-squares slope of that angle on the shifted offset (all six clips; the sign is the
+  synthesizer's convention);
 * elbow flexion per radian of forward arm swing = slope of elbow angle on the swing angle (all clips);
 * elbow flexion when walking (`elbow_walk`, reached at the clips' mean speed `style_speed`), trunk lean
   (chest pitch against the heading, less the synthesizer's per-speed term) and arm adduction = means
@@ -59,7 +61,14 @@ def measure(clip: MotionClip, loop: bool = True) -> dict[str, float]:
     up = Q.rotate(Q.conj(hq), Q.rotate(xq[:, ch], np.array([0.0, 0.0, 1.0])))
     dist = float(np.linalg.norm(clip.root_pos[-1, :2] - clip.root_pos[0, :2]))
     ahead = Q.rotate(Q.conj(hq), xp[:, la] - xp[:, 0])[:, 0]  # left ankle ahead of the root
+    # arms lead the legs a little: the circular shift of the foot offset that best explains the swing
+    m = clip.num_frames - 1 if loop else clip.num_frames  # a loop's last frame repeats its first
+    lags = range(-8, 9) if loop else range(1)
+    corr = [np.corrcoef(np.roll(fwd[:m], -k), swing_fwd[:m])[0, 1] for k in lags]
+    lead = list(lags)[int(np.argmin(corr))]  # swing is forward when the *other* foot leads: most negative
     return {
+        "arm_lead_s": lead / clip.fps,
+        "arm_swing_per_m_at_lead": float(-np.polyfit(np.roll(fwd[:m], -lead), swing_fwd[:m], 1)[0]),
         "speed": dist / dur,
         "cadence": 2.0 / dur if loop else float("nan"),
         "step_length": dist / 2.0,
@@ -140,7 +149,8 @@ def fit_style(motion_dir: str | pathlib.Path) -> dict[str, object]:
     straight = [per[n] for n in STRAIGHT]
     fitted = {
         "walk_ratio": float(np.mean([m["step_length"] / (60.0 * m["cadence"]) for m in straight])),
-        "arm_swing_per_m": float(np.mean([m["arm_swing_per_m"] for m in per.values()])),
+        "arm_swing_per_m": float(np.mean([m["arm_swing_per_m_at_lead"] for m in per.values()])),
+        "arm_lead": float(np.mean([m["arm_lead_s"] for m in per.values()])),
         "elbow_walk": float(np.mean([m["elbow"] for m in per.values()])),
         "elbow_per_swing": float(np.mean([m["elbow_per_swing"] for m in per.values()])),
         "style_speed": v,

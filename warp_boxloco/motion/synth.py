@@ -44,7 +44,7 @@ from .clip import MotionClip
 from .skeleton import Skeleton, humanoid_skeleton
 
 MODES = ("idle", "forward", "side", "back", "turn")
-SYNTH_VERSION = 16  # bump when the synthesizer's output changes: corpus builds do not resume across versions
+SYNTH_VERSION = 17  # bump when the synthesizer's output changes: corpus builds do not resume across versions
 _Z = np.array([0.0, 0.0, 1.0])
 _X = np.array([1.0, 0.0, 0.0])
 _Y = np.array([0.0, 1.0, 0.0])
@@ -71,6 +71,8 @@ class GaitStyle:
 
     arm_swing_per_m: float = 0.5
     """Shoulder flexion [rad] per metre of forward offset between the feet."""
+    arm_lead: float = 0.0
+    """How far ahead in time [s] the arm swing follows the feet's forward offset."""
     arm_down: float = 1.36
     """Shoulder adduction from the T-pose [rad] (about 78 degrees)."""
     elbow_base: float = 0.25
@@ -467,7 +469,8 @@ def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: Gai
     jq[:, skel.index("lowerneck")] = half
     jq[:, skel.index("upperneck")] = half
     # --- arms: swing against the legs (left arm forward when the right foot is forward)
-    sw = st.arm_swing_per_m * fwd_lr  # left arm: -(x_R - x_L) = x_L - x_R  -> forward is negative about y
+    tt_all = np.arange(n) / fps
+    sw = st.arm_swing_per_m * np.interp(tt_all + st.arm_lead, tt_all, fwd_lr)  # (T,) arms lead the legs
     elbow = st.elbow_base + (st.elbow_walk - st.elbow_base) * np.clip(speed / st.style_speed, 0.0, 1.0)
     flip = np.array([1.0, -1.0, 1.0, -1.0])  # sagittal mirror of a quaternion
     for side in (0, 1):

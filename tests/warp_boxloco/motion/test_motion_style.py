@@ -30,7 +30,8 @@ def test_synthesized_walk_shows_fitted_style():
     cycle = int(round(2.0 / cfg.cadence(v) * cfg.fps))
     m = measure(clip.slice(150, 150 + cycle))
     fitted = json.loads(STYLE_JSON.read_text())["fitted"]
-    assert m["arm_swing_per_m"] == pytest.approx(fitted["arm_swing_per_m"], rel=0.15)
+    assert m["arm_swing_per_m_at_lead"] == pytest.approx(fitted["arm_swing_per_m"], rel=0.15)
+    assert m["arm_lead_s"] == pytest.approx(fitted["arm_lead"], abs=1.0 / cfg.fps)
     assert m["elbow"] == pytest.approx(fitted["elbow_walk"], rel=0.1)
     assert m["elbow_per_swing"] == pytest.approx(fitted["elbow_per_swing"], rel=0.15)
     assert m["trunk_lean"] == pytest.approx(fitted["trunk_lean_base"] + st.trunk_lean_per_speed * v, rel=0.15)
