@@ -118,8 +118,8 @@ def read_deepmimic(path: str | pathlib.Path) -> MotionClip:
         else:
             jq[:, j] = Q.from_axis_angle(skel.joint_axis[j], a[:, col])
             col += 1
-    return MotionClip(fps=snap_fps(1.0 / dt), root_pos=_cv(a[:, 1:4]), root_quat=_cq(Q.normalize(a[:, 4:8])), joint_quat=jq,
-                      skeleton=skel, name=path.stem)
+    return MotionClip(fps=snap_fps(1.0 / dt), root_pos=_cv(a[:, 1:4]), root_quat=_cq(Q.normalize(a[:, 4:8])),
+                      joint_quat=jq, skeleton=skel, name=path.stem)
 
 
 def write_deepmimic(clip: MotionClip, path: str | pathlib.Path, loop: str = "wrap") -> pathlib.Path:
