@@ -12,8 +12,8 @@ product R = Rz(a) Rx(b) Ry(c) (degrees); any order, and position channels anywhe
 accepted. Clips are always Z-up metres inside the library: a Y-up file is rotated by +90 degrees about
 x on reading (every offset, position and rotation is conjugated by that rotation, so FK commutes with
 it exactly), and back on writing. Frame times within 0.01 % of 1/n s read as n Hz. `units="auto"` reads
-centimetres when the skeleton's rest span is over 10 units. Non-root joints with position channels take their first frame's position as the fixed
-offset (a MotionClip has rigid bones). The humanoid's wrist hinges are written as three rotation
+centimetres when the skeleton's rest span is over 10 units. Non-root joints with position channels take
+their first frame's position as the fixed offset (a MotionClip has rigid bones). The humanoid's wrist hinges are written as three rotation
 channels like every joint; reading a file of the humanoid's own joint names gives back a clip whose
 skeleton has the same names but all ball joints: use `retarget.to_humanoid` to re-attach the MJCF.
 
