@@ -13,9 +13,10 @@ accepted. Clips are always Z-up metres inside the library: a Y-up file is rotate
 x on reading (every offset, position and rotation is conjugated by that rotation, so FK commutes with
 it exactly), and back on writing. Frame times within 0.01 % of 1/n s read as n Hz. `units="auto"` reads
 centimetres when the skeleton's rest span is over 10 units. Non-root joints with position channels take
-their first frame's position as the fixed offset (a MotionClip has rigid bones). The humanoid's wrist hinges are written as three rotation
-channels like every joint; reading a file of the humanoid's own joint names gives back a clip whose
-skeleton has the same names but all ball joints: use `retarget.to_humanoid` to re-attach the MJCF.
+their first frame's position as the fixed offset (a MotionClip has rigid bones). The humanoid's wrist
+hinges are written as three rotation channels like every joint; reading a file of the humanoid's own
+joint names gives back a clip whose skeleton has the same names but all ball joints: use
+`retarget.to_humanoid` to re-attach the MJCF (`io.read_clip` does so automatically).
 
 Errors raise `BvhError` (a ValueError) naming the file and line.
 """
