@@ -24,7 +24,16 @@ import sys
 
 import numpy as np
 
-from warp_boxloco.scene import CharacterStart, Scene, SceneError, SceneObject, StaticBox, check_scene, quat_yaw
+from warp_boxloco.scene import (
+    CharacterStart,
+    Scene,
+    SceneError,
+    SceneObject,
+    StaticBox,
+    check_scene,
+    infer_supports,
+    quat_yaw,
+)
 
 NS = "boxloco:"
 _Y_TO_Z = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])  # (x, y, z)_Yup -> (x, -z, y)_Zup
@@ -352,6 +361,7 @@ def read_scene(path: str, convert: bool = True) -> Scene:
         str(_attr(wp, "task", "rearrange")) if wp else "rearrange",
     )
     try:
+        infer_supports(scene)  # where boxloco:support / goalSupport are not authored
         check_scene(scene)
     except SceneError as e:
         raise UsdSceneError(f"{path}: {e}") from None
@@ -415,7 +425,7 @@ def _read_object(stage, cache, prim, frame: _Frame, kpu: float, where: str) -> S
         mass,
         pos,
         quat,
-        str(_attr(prim, "support", "ground")),
+        _attr(prim, "support"),
         goal_pos,
         goal_quat,
         _attr(prim, "goalSupport"),

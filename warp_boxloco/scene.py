@@ -81,14 +81,14 @@ class SceneObject:
     """Centre in the world [m], (3,)."""
     quat: np.ndarray
     """Orientation (w, x, y, z), (4,)."""
-    support: str = GROUND
-    """What it rests on now: an object name, a platform name or GROUND."""
+    support: str | None = GROUND
+    """What it rests on now: an object name, a platform name or GROUND (None: `infer_supports` finds it)."""
     goal_position: np.ndarray | None = None
     """Goal centre [m], (3,), or None if the object may stay where it is."""
     goal_quat: np.ndarray | None = None
     """Goal orientation (w, x, y, z), (4,)."""
     goal_support: str | None = None
-    """What it rests on in the goal arrangement."""
+    """What it rests on in the goal arrangement (None: `infer_supports` finds it)."""
 
     def __post_init__(self) -> None:
         self.size = np.asarray(self.size, dtype=np.float64).reshape(3)
@@ -102,8 +102,6 @@ class SceneObject:
                 if self.goal_quat is None
                 else np.asarray(self.goal_quat, np.float64).reshape(4)
             )
-            if self.goal_support is None:
-                self.goal_support = GROUND
 
     @property
     def has_goal(self) -> bool:
@@ -223,6 +221,39 @@ def _support_chain(scene: Scene, name: str, goal: bool) -> list[str]:
         seen.add(nxt)
 
 
+def infer_supports(scene: Scene) -> None:
+    """Fill unset supports (`support`/`goal_support` = None) from the geometry, in place.
+
+    An object rests on the platform or object whose top is within 1 cm of its bottom and whose
+    footprint holds its centre, else on the ground if its bottom is at z = 0. Goals are matched against
+    platforms and other goals (and objects without a goal).
+    """
+    for goal in (False, True):
+        for o in scene.objects:
+            if (goal and (not o.has_goal or o.goal_support is not None)) or (not goal and o.support is not None):
+                continue
+            pos = o.goal_position if goal else o.position
+            bottom = pos[2] - 0.5 * o.height
+            found = GROUND if abs(bottom) <= _SUPPORT_TOL else None
+            for p in scene.platforms:
+                if abs(bottom - p.top) <= _SUPPORT_TOL and _footprint_inside(pos[:2], p):
+                    found = p.name
+            for b in scene.objects:
+                bpos = b.goal_position if goal and b.has_goal else b.position
+                if b is not o and abs(bottom - (bpos[2] + 0.5 * b.height)) <= _SUPPORT_TOL:
+                    if np.linalg.norm(pos[:2] - bpos[:2]) <= 0.5 * min(b.size[0], b.size[1]):
+                        found = b.name
+            if found is None:
+                where = "goal" if goal else "start"
+                raise SceneError(
+                    f"scene {scene.name!r}: object {o.name!r} {where} rests on nothing (bottom {bottom:.3f} m)"
+                )
+            if goal:
+                o.goal_support = found
+            else:
+                o.support = found
+
+
 def check_scene(scene: Scene) -> None:
     """Raise SceneError on the first physical inconsistency of a scene.
 
@@ -240,6 +271,9 @@ def check_scene(scene: Scene) -> None:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup or GROUND in names:
         raise SceneError(f"scene {scene.name!r}: duplicate or reserved names {dup or [GROUND]}")
+    for o in scene.objects:
+        if o.support is None or (o.has_goal and o.goal_support is None):
+            raise SceneError(f"scene {scene.name!r}: object {o.name!r} has no support; call infer_supports first")
     for box in [*scene.platforms, *scene.obstacles]:
         if not np.all(np.isfinite(box.size)) or np.any(box.size <= 0):
             raise SceneError(f"scene {scene.name!r}: collider {box.name!r} has non-positive size {box.size.tolist()}")

@@ -87,7 +87,9 @@ def test_rigid_bodies_masses_and_colliders_as_usdphysics_sees_them(tmp_path):
     assert float(UsdPhysics.GetStageKilogramsPerUnit(stage)) == 1.0
 
 
-def _foreign_stage(path: str, up: str, mpu: float, mass: float | None = 2.0, size: float = 40.0) -> None:
+def _foreign_stage(
+    path: str, up: str, mpu: float, mass: float | None = 2.0, size: float = 40.0, support: str | None = "table"
+) -> None:
     """A hand-made stage in another tool's convention: one box on a platform, centimetres, given up axis."""
     from pxr import Gf, Usd, UsdGeom, UsdPhysics
 
@@ -119,8 +121,8 @@ def _foreign_stage(path: str, up: str, mpu: float, mass: float | None = 2.0, siz
     ch = UsdGeom.Xform.Define(stage, "/World/Character")
     place(ch, -100, 0, 95)
     ch.GetPrim().CreateAttribute("boxloco:role", __import__("pxr").Sdf.ValueTypeNames.String).Set("character")
-    crate = box.GetPrim()
-    crate.CreateAttribute("boxloco:support", __import__("pxr").Sdf.ValueTypeNames.String).Set("table")
+    if support is not None:
+        box.GetPrim().CreateAttribute("boxloco:support", __import__("pxr").Sdf.ValueTypeNames.String).Set(support)
     stage.GetRootLayer().Save()
 
 
@@ -137,6 +139,21 @@ def test_y_up_and_centimetre_stages_are_converted_or_rejected(up, mpu, tmp_path)
     with pytest.raises(UsdSceneError, match="foreign.usda") as err:
         read_scene(path, convert=False)
     assert ("upAxis is 'Y'" in str(err.value)) == (up == "Y") and ("metersPerUnit" in str(err.value)) == (mpu != 1.0)
+
+
+def test_unauthored_support_is_inferred_from_geometry(tmp_path):
+    """Without boxloco:support the reader finds the platform under the box (and rejects a floating box)."""
+    path = str(tmp_path / "nosupport.usda")
+    _foreign_stage(path, "Y", 0.01, support=None)
+    assert read_scene(path).object("crate").support == "table"
+    from pxr import Gf, Usd, UsdGeom
+
+    stage = Usd.Stage.Open(path)
+    op = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Boxes/crate")).GetOrderedXformOps()[0]
+    op.Set(op.Get() + Gf.Vec3d(0, 30, 0))  # 30 cm up (Y is up): floating
+    stage.GetRootLayer().Save()
+    with pytest.raises(UsdSceneError, match="'crate' start rests on nothing"):
+        read_scene(path)
 
 
 def test_missing_mass_is_a_clear_error(tmp_path):
