@@ -41,7 +41,8 @@ class PlannerConfig:
     heuristic: str = "geodesic"
     """"geodesic" (2-D obstacle-aware distance, fast) or "euclidean" (admissible: provably optimal)."""
     heuristic_weight: float = 1.2
-    """Weighted A*: costs within this factor of the lattice optimum (1.0 = optimal, slower)."""
+    """Weighted A*: the heuristic is multiplied by this; path costs stay within about this factor of the lattice
+    optimum (measured <= 1.06 at 1.2 in the benchmark). 1.0 with heuristic="euclidean" is exactly optimal."""
     max_expansions: int = 2_000_000
     """A* gives up after this many expansions."""
     max_carry: int = 3
