@@ -100,6 +100,7 @@ def clip_summary(clip: MotionClip) -> dict[str, object]:
         "reach_error_max_m": float(np.max(clip.labels.get("reach_error", np.zeros(1)))),
         "feet_overlap_frames": feet_overlap_frames(clip),
         "root_height_min_m": float(clip.root_pos[:, 2].min()),
+        "clamped_joint_frames": int(np.sum(clip.labels.get("clamped_joints", np.zeros(1)))),
     }
 
 
@@ -124,6 +125,7 @@ def pool_summaries(items: list[dict[str, object]]) -> dict[str, object]:
         "reach_error_max_cm": round(100.0 * max(it["reach_error_max_m"] for it in items), 4),
         "feet_overlap_frames": int(sum(it.get("feet_overlap_frames", 0) for it in items)),
         "root_height_min_m": round(min(it.get("root_height_min_m", np.inf) for it in items), 4),
+        "clamped_joint_frames": int(sum(it.get("clamped_joint_frames", 0) for it in items)),
     }
 
 

@@ -485,11 +485,14 @@ def synthesize_clip(seconds: float, seed: int | np.random.SeedSequence, cfg: Gai
         pre = "l" if side == 0 else "r"
         jq[:, skel.index(pre + "shoulder")] = sh
         jq[:, skel.index(pre + "elbow")] = el
-    jq = clamp_to_limits(skel, jq)
+    clamped = clamp_to_limits(skel, jq)
+    n_clamped = np.any(np.abs(clamped - jq) > 1e-9, axis=2).sum(axis=1)  # (T,) joints moved into range
+    jq = clamped
     contacts = feet["stance"].T.copy()
     clip = MotionClip(fps=fps, root_pos=root_pos, root_quat=pel_q, joint_quat=jq, skeleton=skel,
                       contacts=contacts, contact_names=["lankle", "rankle"],
                       labels={"mode": mode_labels(cmd), "speed_cmd": speed.astype(np.float32),
                               "turn_cmd": cmd["omega"].astype(np.float32),
-                              "reach_error": reach_err.astype(np.float32)}, name=name)
+                              "reach_error": reach_err.astype(np.float32),
+                              "clamped_joints": n_clamped.astype(np.int8)}, name=name)
     return clip

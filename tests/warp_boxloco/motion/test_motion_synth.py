@@ -41,6 +41,7 @@ def test_quality_targets(clips):
     assert 100 * tot / cnt <= 2.0
     assert max(foot_metrics(c)["penetration_m"] for c in clips) <= 0.01
     assert sum(joint_limit_violations(c) for c in clips) == 0
+    assert sum(int(c.labels["clamped_joints"].sum()) for c in clips) == 0  # in range without the last-resort clamp
     assert sum(feet_overlap_frames(c) for c in clips) == 0
 
 
