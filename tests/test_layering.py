@@ -13,7 +13,7 @@ FORBIDDEN = {
     "usd": {"training"},
 }
 HEAVY = {"torch", "pxr", "pyvista", "mujoco"}
-ENTRY_POINTS = {"__main__.py", "run.py", "eval.py", "bench.py"}
+ENTRY_POINTS = {"__main__.py", "run.py", "eval.py", "bench.py", "cli.py", "demo.py"}
 
 
 def _module_level_imports(tree: ast.Module) -> list[str]:
