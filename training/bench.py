@@ -103,9 +103,10 @@ def run(b: BenchConfig) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; the last printed line is the JSON result."""
-    import tyro
+    from training.config import parse_cli
 
-    b = tyro.cli(BenchConfig, args=list(sys.argv[1:] if argv is None else argv), prog="python -m training.bench")
+    b = parse_cli(BenchConfig, list(sys.argv[1:] if argv is None else argv), "python -m training.bench",
+                  "Training-throughput benchmark (JSON on the last line).")
     try:
         res = run(b)
     except ValueError as exc:

@@ -271,8 +271,7 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; the last printed line is the report as JSON."""
-    import tyro
-
+    from training.config import parse_cli
     from training.run import split_task
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -284,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     if task != "walk":
         print(f"error: unknown task {task!r}; choose from walk, diffusion", file=sys.stderr)
         return 2
-    e = tyro.cli(EvalConfig, args=rest, prog="python -m training.eval --task walk")
+    e = parse_cli(EvalConfig, rest, "python -m training.eval --task walk", "Evaluate a walk-only tracking policy.")
     try:
         report = evaluate_walk(e)
     except ValueError as exc:

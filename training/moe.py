@@ -34,7 +34,7 @@ class MoEConfig:
     """Hidden widths of the gating network (input: the whole observation)."""
     mlp_hidden: tuple[int, ...] = (512, 512)
     """Hidden widths of the plain MLP option."""
-    init_log_std: float = -2.7
+    init_log_std: float = -2.3
     """Initial log standard deviation of the Gaussian exploration noise (released: fixed -2.7)."""
     learn_std: bool = False
     """Learn the log standard deviation (True) or keep it fixed (released behaviour)."""

@@ -48,15 +48,15 @@ class PPOConfig:
     """Weight of mean(mu^2), the released action-mean regulariser."""
     lr: float = 3e-4
     """AdamW learning rate of the actor (released 1e-4)."""
-    value_lr: float | None = None
-    """Learning rate of the critic (None: the actor's; the adaptive schedule scales both by the same factor)."""
+    value_lr: float | None = 1e-3
+    """Initial learning rate of the critic (None: the actor's); the adaptive schedule scales both by one factor."""
     weight_decay: float = 0.0
     """AdamW weight decay."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip, applied to actor and critic separately (released 1.0)."""
-    schedule: str = "adaptive"
+    schedule: str = "fixed"
     """``fixed`` learning rate (released) or ``adaptive``: scale it by 1.5 to keep the policy KL near desired_kl."""
-    desired_kl: float = 0.01
+    desired_kl: float = 0.02
     """Target KL divergence per minibatch of the adaptive schedule."""
 
     def __post_init__(self) -> None:

@@ -39,14 +39,12 @@ def parse_walk(argv: list[str]) -> tuple[object, dict | None]:
     """Parse the walk task's flags; for --resume, merge with (and check against) the checkpoint's config."""
     import dataclasses
 
-    import tyro
-
     from training import checkpoint as ckpt
-    from training.config import BUDGET_FIELDS, RunConfig
+    from training.config import BUDGET_FIELDS, RunConfig, parse_cli
     from training.runner import config_from_dict
 
-    cfg = tyro.cli(RunConfig, args=argv, prog="python -m training.run --task walk",
-                   description="Train the walk-only MoE tracking policy with PPO on the Warp simulator.")
+    cfg = parse_cli(RunConfig, argv, "python -m training.run --task walk",
+                    "Train the walk-only MoE tracking policy with PPO on the Warp simulator.")
     if cfg.resume is None:
         return cfg, None
     state = ckpt.load(cfg.resume, task="walk")
@@ -68,6 +66,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         cfg, state = parse_walk(rest)
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, nproc=cfg.resolved_nproc())
         if cfg.nproc > 1:
             from training.runner import launch_distributed
 

@@ -71,7 +71,7 @@ def test_averaged_update_equals_single_process_update(tmp_path):
 
 TINY = ["--ppo.num-steps", "4", "--ppo.num-minibatches", "2", "--ppo.num-epochs", "1", "--corpus-minutes", "0.5",
         "--heldout-every", "0", "--net.num-experts", "2", "--net.expert-hidden", "16", "--net.gate-hidden", "16",
-        "--no-usd", "--no-progress"]
+        "--no-usd", "--no-progress", "--nproc", "1"]
 
 
 def test_two_rank_checkpoint_resumes_on_one_rank(tmp_path):

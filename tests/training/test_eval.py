@@ -30,7 +30,7 @@ def test_eval_report_of_tiny_policy(tmp_path):
     out = tmp_path / "r"
     assert run_main(["--nworld", "4", "--ppo.num-steps", "4", "--ppo.num-minibatches", "2", "--corpus-minutes", "1.0",
                      "--heldout-every", "2", "--net.num-experts", "2", "--net.expert-hidden", "16",
-                     "--net.gate-hidden", "16", "--no-usd", "--no-progress", "--iterations", "1", "--out", str(out)]) == 0
+                     "--net.gate-hidden", "16", "--no-usd", "--no-progress", "--nproc", "1", "--iterations", "1", "--out", str(out)]) == 0
     report_path = tmp_path / "walk.json"
     assert eval_main(["--task", "walk", "--checkpoint", str(out / "policy.pt"), "--nworld", "3", "--seconds", "1.0",
                       "--falls-trajectories", "2", "--out", str(report_path), "--json"]) == 0

@@ -15,7 +15,7 @@ from training.run import main
 
 TINY = ["--nworld", "4", "--ppo.num-steps", "4", "--ppo.num-minibatches", "2", "--ppo.num-epochs", "2",
         "--corpus-minutes", "0.5", "--heldout-every", "0", "--net.num-experts", "2", "--net.expert-hidden", "16",
-        "--net.gate-hidden", "16", "--no-usd", "--no-progress"]
+        "--net.gate-hidden", "16", "--no-usd", "--no-progress", "--nproc", "1"]
 
 
 def _run(args: list[str]) -> None:
@@ -90,3 +90,16 @@ def test_smoke_subprocess(tmp_path):
     for name in ("checkpoint.pt", "policy.pt", "log.csv", "config.json"):
         assert (out / name).is_file(), name
     assert summary["checkpoint_bytes"] == (out / "checkpoint.pt").stat().st_size
+
+
+def test_argparse_fallback_parses_like_tyro():
+    """Without tyro (the GPU box) the argparse fallback builds the same config tyro does from the same flags."""
+    import tyro
+
+    from training.config import RunConfig, _argparse_cli
+
+    args = ["--device", "cuda", "--nworld", "4096", "--minutes", "7.5", "--no-usd", "--resume", "None",
+            "--ppo.num-steps", "16", "--ppo.value-lr", "None", "--net.expert-hidden", "64", "64", "--net.learn-std",
+            "--env.policy-hz", "60", "--corpus", "data/c"]
+    assert _argparse_cli(RunConfig, args, "p", "d") == tyro.cli(RunConfig, args=args)
+    assert _argparse_cli(RunConfig, [], "p", "d") == RunConfig()
