@@ -13,6 +13,8 @@ pulled back) and the pose part from the frame being played. Every `search_every`
 end) the nearest database frame is looked up by brute force; if it is not the frame that would play
 next anyway, playback jumps there with a `blend` -frame cross-fade (slerp of joints, lerp of root
 height and velocity). The root is integrated from the played frames' local root displacements.
+Finally `lock_feet` pins feet labelled in contact (the database frames' labels) to where they touched
+down and re-solves the legs by IK, which removes most of the sliding the cross-fades cause.
 """
 
 from __future__ import annotations
@@ -43,6 +45,10 @@ class MatchConfig:
     """Weight of foot positions and velocities."""
     min_gain: float = 0.02
     """A jump must lower the feature distance by this fraction over continuing."""
+    foot_lock: bool = True
+    """Post-process with foot-locking leg IK (feet labelled in contact keep their ground position)."""
+    lock_fade: int = 4
+    """Frames over which a released foot returns to the played pose."""
 
 
 def _heading_frame(q: np.ndarray) -> np.ndarray:
@@ -64,6 +70,7 @@ class MatchingDatabase:
     delta: np.ndarray  # (N, 3) local root displacement (dx, dy) and yaw change to the next frame
     last_ok: np.ndarray  # (N,) bool: frame i + max horizon exists in the same clip
     skeleton: object = None
+    contacts: np.ndarray | None = None  # (N, 2) bool foot contacts [lankle, rankle] of each frame
 
     @classmethod
     def build(cls, clips: list[MotionClip], cfg: MatchConfig | None = None) -> MatchingDatabase:
@@ -72,7 +79,7 @@ class MatchingDatabase:
         if not clips:
             raise ValueError("matching database needs at least one clip")
         fps = clips[0].fps
-        raw, cid, fid, jq, rh, tilt, delta, ok = [], [], [], [], [], [], [], []
+        raw, cid, fid, jq, rh, tilt, delta, ok, con = [], [], [], [], [], [], [], [], []
         for c, clip in enumerate(clips):
             if abs(clip.fps - fps) > 1e-9:
                 raise ValueError(f"clip {clip.name!r} has fps {clip.fps}, database uses {fps}")
@@ -85,6 +92,12 @@ class MatchingDatabase:
             fid.append(np.arange(clip.num_frames))
             jq.append(clip.joint_quat)
             rh.append(clip.root_pos[:, 2])
+            if clip.contacts is not None and clip.contact_names == ["lankle", "rankle"]:
+                con.append(clip.contacts)
+            else:
+                from .metrics import height_contacts
+
+                con.append(height_contacts(clip))
         raw = np.concatenate(raw)
         okm = np.concatenate(ok)
         groups = _groups()
@@ -96,7 +109,8 @@ class MatchingDatabase:
         return cls(fps=fps, features=raw / scale, scale=scale, clip_id=np.concatenate(cid),
                    frame_id=np.concatenate(fid),
                    joint_quat=np.concatenate(jq), root_height=np.concatenate(rh), root_tilt=np.concatenate(tilt),
-                   delta=np.concatenate(delta), last_ok=okm, skeleton=clips[0].skeleton)
+                   delta=np.concatenate(delta), last_ok=okm, skeleton=clips[0].skeleton,
+                   contacts=np.concatenate(con))
 
     def query(self, q: np.ndarray) -> tuple[int, float]:
         """Nearest valid database frame to raw feature vector q (F,): (index, squared distance)."""
@@ -206,8 +220,61 @@ def match_trajectory(db: MatchingDatabase, path_xy: np.ndarray, heading: np.ndar
         pos = pos + step
         yaw = yaw + float(d[2])
         cur = min(cur + 1, len(db.delta) - 1)
-    return MotionClip(fps=db.fps, root_pos=out_pos, root_quat=out_q, joint_quat=out_j, skeleton=db.skeleton,
+    clip = MotionClip(fps=db.fps, root_pos=out_pos, root_quat=out_q, joint_quat=out_j, skeleton=db.skeleton,
+                      contacts=db.contacts[index] if db.contacts is not None else None,
+                      contact_names=["lankle", "rankle"] if db.contacts is not None else [],
                       labels={"db_index": index, "jump": jump}, name=name)
+    if cfg.foot_lock and clip.contacts is not None:
+        clip = lock_feet(clip, cfg.lock_fade)
+    return clip
+
+
+def lock_feet(clip: MotionClip, fade: int = 4, near: float = 0.01) -> MotionClip:
+    """Foot-locking IK: the parts of a contact foot that touch the ground stop sliding.
+
+    For a foot labelled in contact, its sole corners within `near` of the ground are followed frame to
+    frame; their mean horizontal slide is subtracted, accumulated over the contact, from the foot's
+    position (heel/toe roll, which keeps the touching edge still, passes through unchanged). The legs are
+    re-solved with the synthesizer's two-link IK with the played foot orientation (then clamped to the
+    joint ranges); after lift-off the accumulated offset fades out over `fade` frames.
+    """
+    from .metrics import _corners
+    from .synth import _leg_ik, clamp_to_limits
+
+    skel = clip.skeleton
+    xpos, xquat = clip.fk()
+    out = clip.copy()
+    t_all = clip.num_frames
+    for hip, foot in (("lhip", "lankle"), ("rhip", "rankle")):
+        b = skel.index(foot) + 1
+        c = clip.contacts[:, clip.contact_names.index(foot)]
+        pos, half = skel.boxes[b]
+        pts = xpos[:, b, None, :] + Q.rotate(xquat[:, b, None, :], _corners(half, pos)[None])  # (T, 4, 3)
+        low = pts[..., 2] < near
+        offset = np.zeros((t_all, 3))
+        release, faded = None, 0
+        for t in range(1, t_all):
+            if c[t] and c[t - 1]:
+                both = low[t] & low[t - 1]
+                slide = (pts[t, both, :2] - pts[t - 1, both, :2]).mean(axis=0) if np.any(both) else np.zeros(2)
+                offset[t, :2] = offset[t - 1, :2] - slide
+                release, faded = offset[t].copy(), 0
+            elif c[t]:  # touch-down: start from the faded remainder
+                offset[t] = offset[t - 1]
+            elif release is not None and faded < fade:
+                faded += 1
+                offset[t] = release * (1.0 - faded / (fade + 1))
+            else:
+                release = None
+        target = xpos[:, b] + offset
+        fwd = Q.rotate(xquat[:, b], np.array([1.0, 0.0, 0.0]))
+        fwd[:, 2] = 0.0
+        hq, kq, aq, _ = _leg_ik(skel, hip, xquat[:, 0], xpos[:, skel.index(hip) + 1], target, xquat[:, b],
+                                Q.normalize(fwd))
+        h = skel.index(hip)
+        out.joint_quat[:, h], out.joint_quat[:, h + 1], out.joint_quat[:, h + 2] = hq, kq, aq
+    out.joint_quat = clamp_to_limits(skel, out.joint_quat)
+    return out
 
 
 def _query(db: MatchingDatabase, cur: int | None, pos: np.ndarray, yaw: float, path: np.ndarray, heading: np.ndarray,
