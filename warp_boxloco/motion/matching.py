@@ -234,7 +234,8 @@ def lock_feet(clip: MotionClip, fade: int = 4, near: float = 0.01) -> MotionClip
 
     For a foot labelled in contact, its sole corners within `near` of the ground are followed frame to
     frame; their mean horizontal slide is subtracted, accumulated over the contact, from the foot's
-    position (heel/toe roll, which keeps the touching edge still, passes through unchanged). The legs are
+    position (heel/toe roll, which keeps the touching edge still, passes through unchanged), and any foot
+    dipping into the ground is lifted onto it. The legs are
     re-solved with the synthesizer's two-link IK with the played foot orientation (then clamped to the
     joint ranges); after lift-off the accumulated offset fades out over `fade` frames.
     """
@@ -267,6 +268,8 @@ def lock_feet(clip: MotionClip, fade: int = 4, near: float = 0.01) -> MotionClip
             else:
                 release = None
         target = xpos[:, b] + offset
+        # and no sole corner below the ground (blended poses can dip a foot into it)
+        target[:, 2] += np.maximum(0.0, -pts[..., 2].min(axis=1))
         fwd = Q.rotate(xquat[:, b], np.array([1.0, 0.0, 0.0]))
         fwd[:, 2] = 0.0
         hq, kq, aq, _ = _leg_ik(skel, hip, xquat[:, 0], xpos[:, skel.index(hip) + 1], target, xquat[:, b],

@@ -46,6 +46,7 @@ def test_follows_unseen_path(db):
     fm, fl = foot_metrics(out), foot_metrics(loose)
     skate, skate_loose = (100 * m["skate_sum_m_s"] / m["skate_count"] for m in (fm, fl))
     assert skate < 1.0 < skate_loose and joint_limit_violations(out) == 0
+    assert fm["penetration_m"] < 1e-3  # feet dipped by blended poses are lifted onto the ground
     np.testing.assert_array_equal(out.root_pos, loose.root_pos)  # the IK only moves the legs
     # standing still where the path stands still: a constant path gives almost no travel
     still = match_trajectory(db, np.zeros((90, 2)), np.zeros(90))
