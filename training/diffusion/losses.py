@@ -5,7 +5,9 @@ soles are placed by forward kinematics along the leg chains (rotation matrices, 
 the difference of their sole velocities is penalised on frames where the clip labels that foot in
 contact. Matching the data's velocity rather than driving it to zero keeps heel/toe roll (the sole
 centre moves a little while the foot rolls) unbiased. Computed in float32 outside autocast: bf16
-positions would be too coarse for millimetre foot motion.
+positions would be too coarse for millimetre foot motion. A bidirectional model is decoded both ways
+(blended and egocentric-only) and the two losses averaged, so that the network is trained alike for
+both decodings and the ablation of evaluate.py compares them fairly.
 """
 
 from __future__ import annotations
@@ -49,9 +51,16 @@ class FootContactLoss:
             pos, half = skeleton.boxes[b]
             self.sole.append(torch.as_tensor([pos[0], pos[1], pos[2] - half[2]], **f32))
 
-    def sole_points(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """Sole centres (B, 2N, 2, 3) in the window's start frame of un-normalised features x and conditions."""
-        pos, rot, joints = decode_window(self.layout, x, cond, self.layout.bidirectional)
+    def sole_points(self, x: torch.Tensor, cond: torch.Tensor, bidirectional: bool | None = None) -> torch.Tensor:
+        """Sole centres (B, 2N, 2, 3) in the window's start frame of un-normalised features x and conditions.
+
+        Args:
+            x: (B, 2N, D) features.
+            cond: (B, 18) conditions.
+            bidirectional: root decoding (None: the layout's own, blended when it has the goal-centric root).
+        """
+        bi = self.layout.bidirectional if bidirectional is None else bidirectional
+        pos, rot, joints = decode_window(self.layout, x, cond, bi)
         xb, rb = {0: pos}, {0: rot}
         for b in self.chain:
             p = self.parent[b]
@@ -59,10 +68,10 @@ class FootContactLoss:
             rb[b] = rb[p] @ self.rest[b] @ joints[:, :, b - 1]
         return torch.stack([xb[b] + (rb[b] @ s[:, None])[..., 0] for b, s in zip(self.feet, self.sole, strict=True)], 2)
 
-    def velocity(self, x_norm: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+    def velocity(self, x_norm: torch.Tensor, c: torch.Tensor, bidirectional: bool | None = None) -> torch.Tensor:
         """Sole velocities (B, 2N-1, 2, 3) [m/s] of normalised features and un-normalised conditions."""
         n = self.norm
-        soles = self.sole_points(x_norm.float() * n.x_std + n.x_mean, c)  # (B, 2N, 2, 3)
+        soles = self.sole_points(x_norm.float() * n.x_std + n.x_mean, c, bidirectional)  # (B, 2N, 2, 3)
         return (soles[:, 1:] - soles[:, :-1]) * FPS
 
     def __call__(
@@ -76,10 +85,14 @@ class FootContactLoss:
             cond: (B, 18) normalised conditions.
             contacts: (B, 2N, 2) bool stance labels of frames 1..2N.
         """
+        modes = (True, False) if self.layout.bidirectional else (False,)
+        m = (contacts[:, 1:] & contacts[:, :-1]).float()  # (B, 2N-1, 2) stance at both ends
+        total = pred.new_zeros((), dtype=torch.float32)
         with torch.autocast(pred.device.type, enabled=False):
             c = cond.float() * self.norm.c_std + self.norm.c_mean
-            with torch.no_grad():
-                v_data = self.velocity(x0, c)
-            dv = self.velocity(pred, c) - v_data  # (B, 2N-1, 2, 3)
-            m = (contacts[:, 1:] & contacts[:, :-1]).float()  # (B, 2N-1, 2) stance at both ends
-            return (dv.pow(2).sum(-1) * m).sum() / m.sum().clamp_min(1.0)
+            for bi in modes:
+                with torch.no_grad():
+                    v_data = self.velocity(x0, c, bi)
+                dv = self.velocity(pred, c, bi) - v_data  # (B, 2N-1, 2, 3)
+                total = total + (dv.pow(2).sum(-1) * m).sum() / m.sum().clamp_min(1.0)
+        return total / len(modes)
