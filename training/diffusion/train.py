@@ -16,14 +16,17 @@ but this repository. The last line printed is a JSON summary.
 from __future__ import annotations
 
 import argparse
+import ast
 import copy
 import csv
 import dataclasses
+import inspect
 import json
 import math
 import os
 import subprocess
 import sys
+import textwrap
 import time
 import typing
 
@@ -96,17 +99,28 @@ class TrainConfig:
     """Train the goal-centric root too (--no-bidirectional: egocentric-only model)."""
 
 
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings (string right after a field) of a dataclass, read from its source."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body, docs = tree.body[0].body, {}
+    for a, b in zip(body, body[1:]):
+        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
+            docs[a.target.id] = str(b.value.value).replace("%", "%%")  # argparse formats help with %
+    return docs
+
+
 def parse_args(argv: list[str]) -> TrainConfig:
     """Flags from the dataclass fields (typed, documented), e.g. `--batch-size 512 --no-mirror`."""
-    p = argparse.ArgumentParser(prog="python -m training.run --task diffusion", description=__doc__.split("\n")[0])
-    hints = typing.get_type_hints(TrainConfig)
+    p = argparse.ArgumentParser(prog="python -m training.run --task diffusion", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    hints, docs = typing.get_type_hints(TrainConfig), field_docs(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         kind = hints[f.name]
         if kind is bool:
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=docs.get(f.name))
         else:
-            p.add_argument(flag, type=kind, default=f.default)
+            p.add_argument(flag, type=kind, default=f.default, help=docs.get(f.name))
     return TrainConfig(**vars(p.parse_args(argv)))
 
 
@@ -272,10 +286,14 @@ def main(argv: list[str] | None = None) -> int:
     prefix = "python -m training.diffusion.train " if direct else "python -m training.run --task diffusion "
     command = prefix + " ".join(argv)
     t = time.time()
-    clips = load_clips(cfg)
-    print(f"corpus: {len(clips)} clips, {sum(c.num_frames for c in clips)} frames in {time.time() - t:.1f} s",
-          file=sys.stderr)
-    summary = train(cfg, clips, command)
+    try:
+        clips = load_clips(cfg)
+        print(f"corpus: {len(clips)} clips, {sum(c.num_frames for c in clips)} frames in {time.time() - t:.1f} s",
+              file=sys.stderr)
+        summary = train(cfg, clips, command)
+    except ValueError as exc:  # corpus, checkpoint and config errors name the file and the problem
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(json.dumps(summary))
     return 0
 

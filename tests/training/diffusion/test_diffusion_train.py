@@ -107,3 +107,16 @@ def test_load_rejects_missing_and_foreign_checkpoints(tmp_path):
     torch.save({"actor": {}}, tmp_path / "policy.pt")
     with pytest.raises(ValueError, match="policy.pt: not a diffusion checkpoint"):
         MotionGenerator.load(str(tmp_path / "policy.pt"))
+
+
+def test_cli_reports_bad_corpus_and_documents_flags(tmp_path, capsys):
+    """A missing corpus folder gives exit code 2 and a one-line error naming it; --help shows the field docs."""
+    import pytest
+
+    from training.diffusion.train import main
+
+    assert main(["--corpus-dir", str(tmp_path / "none"), "--max-steps", "1", "--out", str(tmp_path)]) == 2
+    assert str(tmp_path / "none") in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "Weight of the foot-contact loss" in capsys.readouterr().out
