@@ -34,10 +34,11 @@ class MoEConfig:
     """Hidden widths of the gating network (input: the whole observation)."""
     mlp_hidden: tuple[int, ...] = (512, 512)
     """Hidden widths of the plain MLP option."""
-    init_log_std: float = -2.3
-    """Initial log standard deviation of the Gaussian exploration noise (released: fixed -2.7)."""
-    learn_std: bool = False
-    """Learn the log standard deviation (True) or keep it fixed (released behaviour)."""
+    init_log_std: float = -1.6
+    """Initial log standard deviation of the Gaussian exploration noise (released: fixed -2.7; with that
+    little noise PPO learns far more slowly, measured on the walk task and a drift-cancelling toy)."""
+    learn_std: bool = True
+    """Learn the log standard deviation (default) or keep it fixed (--net.no-learn-std, released behaviour)."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("moe", "mlp"):

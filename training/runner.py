@@ -25,7 +25,7 @@ from training.envs.walk import WalkEnv
 from training.moe import ActorCritic, MoEConfig, parameter_count
 from training.ppo import PPO, EmpiricalNormalizer, PPOConfig
 
-LOG_FIELDS = ["iteration", "env_steps", "wall_s", "fps", "reward", "ep_len", "r_joint", "r_trans", "r_orient",
+LOG_FIELDS = ["iteration", "env_steps", "wall_s", "fps", "reward", "ep_return", "ep_len", "r_joint", "r_trans", "r_orient",
               "failures", "timeouts", "nonfinite", "loss/surrogate", "loss/value", "loss/mean_penalty", "approx_kl",
               "lr"]
 
@@ -190,6 +190,7 @@ class Trainer:
             "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": round(self.wall, 3),
             "fps": round(steps / dt, 1), "reward": stats["reward"] / n,
             "ep_len": stats["ep_len"] / max(stats["episodes"], 1.0) / self.cfg.env.policy_hz,
+            "ep_return": stats["ep_return"] / max(stats["episodes"], 1.0),
             "r_joint": stats["r_joint"] / n, "r_trans": stats["r_trans"] / n, "r_orient": stats["r_orient"] / n,
             "failures": int(stats["failures"]), "timeouts": int(stats["timeouts"]),
             "nonfinite": int(stats["nonfinite"]), **losses,
@@ -376,7 +377,8 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
             if lead:
                 log.writerow(row)
                 log_file.flush()
-                bar.set_postfix(it=row["iteration"], reward=f"{row['reward']:.3f}", ep=f"{row['ep_len']:.2f}s",
+                bar.set_postfix(it=row["iteration"], reward=f"{row['reward']:.3f}", ret=f"{row['ep_return']:.1f}",
+                                ep=f"{row['ep_len']:.2f}s",
                                 fps=f"{row['fps']:.0f}")
                 bar.n = done_iters if budget is None else min(int(time.perf_counter() - start), int(budget))
                 bar.refresh()
@@ -392,6 +394,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         "task": "walk", "iterations": tr.iteration, "env_steps": tr.env_steps, "wall_seconds": round(tr.wall, 1),
         "this_call_seconds": round(time.perf_counter() - start, 1), "device": device, "nworld": cfg.nworld,
         "first_reward": first_reward, "last_reward": row.get("reward"), "last_ep_len_s": row.get("ep_len"),
+        "last_ep_return": row.get("ep_return"),
         "last_r_joint": row.get("r_joint"), "checkpoint": str(out / "checkpoint.pt"), "checkpoint_bytes": size,
     }
     if lead and cfg.usd:

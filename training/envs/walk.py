@@ -168,7 +168,8 @@ class WalkEnv:
 
         # statistics, summed on the device, read once per iteration
         self.stat_keys = ("episodes", "failures", "timeouts", "nonfinite", "reward", "ep_len", "r_joint",
-                          "r_trans", "r_orient")
+                          "r_trans", "r_orient", "ep_return")
+        self.ep_return = torch.zeros(n, dtype=torch.float64, device=device)  # (N,) reward summed this episode
         self.stats = torch.zeros(len(self.stat_keys), dtype=torch.float64, device=device)
         self._steps = 0
         self._graph = None
@@ -251,6 +252,7 @@ class WalkEnv:
         self._reset_done()
         self.done.zero_()
         self.tau.zero_()
+        self.ep_return.zero_()
         self._observe()
         return self.obs
 
@@ -278,9 +280,11 @@ class WalkEnv:
         done = code != 0
         truncated = code == 2
         # accumulate statistics and sampler counts without host sync
+        self.ep_return += self.reward
         self.stats += torch.cat([torch.stack([done.sum(), (code == 1).sum(), truncated.sum(), (code == 3).sum(),
                                               self.reward.sum(), torch.where(done, self.ep_step, 0).sum()]).double(),
-                                 self.terms[:, :3].sum(0).double()])
+                                 self.terms[:, :3].sum(0).double(), torch.where(done, self.ep_return, 0.0).sum()[None]])
+        self.ep_return.masked_fill_(done, 0.0)
         self._steps += self.nworld
         if self.train:
             self.counts.index_add_(0, self.ep_start.long(), torch.where(done, self.ep_step, 0).double())
@@ -294,8 +298,8 @@ class WalkEnv:
         return self.obs, self.reward, done, extras
 
     def pop_stats(self) -> dict[str, float]:
-        """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, ep_len
-        (summed lengths of finished episodes), r_joint, r_trans, r_orient, steps (world-steps)."""
+        """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, ep_len and
+        ep_return (summed lengths and returns of finished episodes), r_joint, r_trans, r_orient, steps."""
         out = dict(zip(self.stat_keys, self.stats.tolist()))
         out["steps"] = float(self._steps)
         self.stats.zero_()
