@@ -50,6 +50,26 @@ def collide_world(m: ModelArrays, s: StateArrays, w: int):
 
 
 @wp.func
+def warm_start_impulse(s: StateArrays, w: int, c: int, pair: int, pos: wp.vec3) -> wp.vec3:
+    """Impulse of the same contact in the previous step, or zero: the k-th contact of a pair matches the
+    previous step's k-th contact of that pair if it moved less than 2 cm. Resting contacts then start PGS
+    converged and its sweeps stop after one or two."""
+    k = int(0)
+    for i in range(c):
+        if s.con_pair[w, i] == pair:
+            k += 1
+    seen = int(0)
+    for j in range(s.con_prev_n[w]):
+        if s.con_prev_pair[w, j] == pair:
+            if seen == k:
+                if wp.length(s.con_prev_pos[w, j] - pos) < 0.02:
+                    return s.con_prev_lambda[w, j]
+                return wp.vec3(0.0)
+            seen += 1
+    return wp.vec3(0.0)
+
+
+@wp.func
 def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec3, u: wp.vec3, sign: float, row: int):
     """efc_j[row] += sign * u . d(velocity of the point p fixed to body b)/d(qdot)."""
     if b == 0:
@@ -128,8 +148,10 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
         pos = s.con_pos[w, c]
         depth = s.con_depth[w, c]
         mu = wp.max(m.geom_friction[pg, g1], m.geom_friction[pg, g2])
+        warm = warm_start_impulse(s, w, c, p, pos)
         for k in range(3):
             r = new_row(m, s, w)
+            s.efc_lambda[r, w] = warm[k]
             u = wp.vec3(frame[k, 0], frame[k, 1], frame[k, 2])
             add_point_jacobian(m, s, w, b2, pos, u, 1.0, r)
             add_point_jacobian(m, s, w, b1, pos, u, -1.0, r)
@@ -171,6 +193,7 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
                         s.efc_type[r, w] = EFC_LIMIT
                         s.efc_id[r, w] = j
                         s.efc_mu[r, w] = 0.0
+                        s.efc_lambda[r, w] = 0.0
                         s.efc_bias[r, w] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
         elif jt == JNT_BALL:
             qb = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
@@ -186,6 +209,7 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
                     s.efc_type[r, w] = EFC_LIMIT
                     s.efc_id[r, w] = j
                     s.efc_mu[r, w] = 0.0
+                    s.efc_lambda[r, w] = 0.0
                     s.efc_bias[r, w] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
 
 
@@ -263,7 +287,6 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
                 v += s.efc_j[r, i, w] * s.qvel[w, i]
                 i = m.dof_parentid[i]
     s.efc_v[r, w] = v
-    s.efc_lambda[r, w] = 0.0
 
 
 @wp.func
@@ -276,6 +299,13 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
     if n == 0:
         return
     x = s.efc_y
+    for r in range(n):
+        acc = float(0.0)
+        for c in range(n):
+            lc = s.efc_lambda[c, w]
+            if lc != 0.0:
+                acc += s.efc_a[r, c, w] * lc
+        s.efc_v[r, w] = s.efc_v[r, w] + acc
     it = int(0)
     change = float(1.0e30)
     # sweeps stop early once no impulse changes by more than 1e-6 N s (resting contact converges fast)
@@ -345,4 +375,10 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
     for r in range(n):
         if s.efc_type[r, w] == EFC_NORMAL:
             c = s.efc_id[r, w]
-            s.con_force[w, c] = wp.vec3(s.efc_lambda[r, w], s.efc_lambda[r + 1, w], s.efc_lambda[r + 2, w]) / m.dt
+            impulse = wp.vec3(s.efc_lambda[r, w], s.efc_lambda[r + 1, w], s.efc_lambda[r + 2, w])
+            s.con_force[w, c] = impulse / m.dt
+            s.con_prev_lambda[w, c] = impulse
+    for c in range(s.ncon[w]):
+        s.con_prev_pair[w, c] = s.con_pair[w, c]
+        s.con_prev_pos[w, c] = s.con_pos[w, c]
+    s.con_prev_n[w] = s.ncon[w]

@@ -130,6 +130,11 @@ class StateArrays:
     con_depth: wp.array2d(dtype=float)
     con_pair: wp.array2d(dtype=int)
     con_force: wp.array2d(dtype=wp.vec3)  # (nworld, ncon_max) normal, tangent1, tangent2 impulse / dt [N]
+    # the previous step's contacts and impulses, for warm-starting PGS
+    con_prev_n: wp.array(dtype=int)
+    con_prev_pair: wp.array2d(dtype=int)
+    con_prev_pos: wp.array2d(dtype=wp.vec3)
+    con_prev_lambda: wp.array2d(dtype=wp.vec3)
     # constraint rows (contacts: 3 rows each; joint limits: 1 row)
     nefc: wp.array(dtype=int)
     efc_overflow: wp.array(dtype=int)

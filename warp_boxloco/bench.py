@@ -81,15 +81,17 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None) ->
         graph = cap.graph
     reset()
     wp.synchronize_device(model.device)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if graph is not None:
         wp.capture_launch(graph)
     else:
         wb.step(model, state, control, nstep=nstep)
     wp.synchronize_device(model.device)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     ncon = state.ncon.numpy()
-    return {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "contacts_mean": float(ncon.mean()),
+    return {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "cpu_s": cpu,
+            "steps_per_cpu_second": nworld * nstep / max(cpu, 1e-9), "contacts_mean": float(ncon.mean()),
             "flags": int(state.flags.numpy().max()), "root_height_m": float(state.qpos.numpy()[:, 2].mean())}
 
 
@@ -106,11 +108,13 @@ def bench_mujoco_c(nstep: int, path: str | None = None) -> dict:
         mujoco.mj_step(m, d)
     d.qpos[:] = q0
     d.qvel[:] = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(nstep):
         mujoco.mj_step(m, d)
     wall = time.perf_counter() - t0
-    return {"steps_per_second": nstep / wall, "contacts_end": int(d.ncon), "root_height_m": float(d.qpos[2])}
+    cpu = time.process_time() - c0
+    return {"steps_per_second": nstep / wall, "steps_per_cpu_second": nstep / max(cpu, 1e-9),
+            "contacts_end": int(d.ncon), "root_height_m": float(d.qpos[2])}
 
 
 def bench_mujoco_warp(nworld: int, nstep: int, path: str | None = None) -> dict:
@@ -170,12 +174,16 @@ def main(argv: list[str] | None = None) -> int:
         out["baseline_steps_per_second"] = base["steps_per_second"]
         out["baseline_detail"] = base
         out["ratio"] = ours["steps_per_second"] / base["steps_per_second"]
+        if "steps_per_cpu_second" in base:
+            # process CPU time: robust to other jobs sharing the cores, since both sides run on one thread
+            out["ratio_cpu_time"] = ours["steps_per_cpu_second"] / base["steps_per_cpu_second"]
     else:
         out.update(baseline=None, baseline_steps_per_second=None, ratio=None)
     if not args.json:
         print(f"ours: {ours['steps_per_second']:.0f} steps/s on {out['device']} ({args.nworld} worlds)")
         if out.get("baseline"):
-            print(f"{out['baseline']}: {out['baseline_steps_per_second']:.0f} steps/s, ratio {out['ratio']:.2f}")
+            print(f"{out['baseline']}: {out['baseline_steps_per_second']:.0f} steps/s, ratio {out['ratio']:.2f}"
+                  + (f" (by CPU time {out['ratio_cpu_time']:.2f})" if "ratio_cpu_time" in out else ""))
     print(json.dumps(out))
     return 0
 
