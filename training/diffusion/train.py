@@ -177,7 +177,7 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
     data = WindowSampler(clips, mcfg.layout, dev)
     model = MotionDenoiser(mcfg).to(dev)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, betas=(0.9, 0.99))
-    step, elapsed_before = 0, 0.0
+    step, elapsed_before, history = 0, 0.0, []
     if cfg.resume and os.path.exists(state_path):
         st = torch.load(state_path, map_location=dev, weights_only=False)
         if st["config"] != dataclasses.asdict(mcfg):
@@ -188,6 +188,7 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
         ema.load_state_dict(st["ema"])
         norm, limits = Normalizer(**st["norm"]).to(dev), st["limits"]
         step, elapsed_before = st["step"], st["elapsed_s"]
+        history = list(st["meta"].get("history", [st["meta"].get("command", "?")]))
     else:
         ema = copy.deepcopy(model)
         norm, limits = data.normalizer(), dataclasses.asdict(data.limits())
@@ -205,7 +206,7 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
     gen = torch.Generator().manual_seed(cfg.seed + step)
     meta = {"command": command, "corpus_seed": cfg.corpus_seed, "corpus_minutes": cfg.corpus_minutes,
             "corpus_dir": cfg.corpus_dir, "mirror": cfg.mirror, "corpus_frames": data.n_frames,
-            "commit": git_commit(), "train_config": dataclasses.asdict(cfg)}
+            "commit": git_commit(), "train_config": dataclasses.asdict(cfg), "history": [*history, command]}
 
     def save() -> None:
         meta.update(step=step, elapsed_s=round(elapsed_before + time.time() - t0, 1))

@@ -30,6 +30,8 @@ def test_train_checkpoint_resume_and_log(corpus, tmp_path):
     cfg.resume, cfg.max_steps = True, 20
     s2 = train(cfg, corpus, "resume")
     assert s2["step"] == 20 and s2["steps_this_run"] == 8
+    hist = torch.load(tmp_path / "diffusion.pt", weights_only=False)["meta"]["history"]
+    assert hist == ["python -m training.run --task diffusion --max-steps 12", "resume"]  # every invocation kept
     with open(tmp_path / "train_log.csv") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["step"]) for r in rows] == [4, 8, 12, 16, 20]
