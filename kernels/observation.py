@@ -89,8 +89,14 @@ def reference_frames(
         q1 = qget(ref_qpos, f1, adr)
         if wp.dot(q0, q1) < 0.0:
             q1 = wp.quat(-q1[0], -q1[1], -q1[2], -q1[3])
-        q = wp.normalize(wp.quat((1.0 - a) * q0[0] + a * q1[0], (1.0 - a) * q0[1] + a * q1[1],
-                                 (1.0 - a) * q0[2] + a * q1[2], (1.0 - a) * q0[3] + a * q1[3]))
+        q = wp.normalize(
+            wp.quat(
+                (1.0 - a) * q0[0] + a * q1[0],
+                (1.0 - a) * q0[1] + a * q1[1],
+                (1.0 - a) * q0[2] + a * q1[2],
+                (1.0 - a) * q0[3] + a * q1[3],
+            )
+        )
         qpos_out[w, adr] = q[3]
         qpos_out[w, adr + 1] = q[0]
         qpos_out[w, adr + 2] = q[1]
@@ -122,7 +128,7 @@ def observation_walk(
     up = wp.quat_rotate_inv(q_root, wp.vec3(0.0, 0.0, 1.0))
     vh = wp.quat_rotate(h_inv, v)
     omh = wp.quat_rotate(h_inv, om)
-    k = int(0)
+    k = int(0)  # noqa: UP018 - Warp: a dynamic (mutable) loop variable
     obs_out[w, k] = p[2]
     k += 1
     for c in range(3):
@@ -169,7 +175,9 @@ def observation_walk(
     # reference root velocity in the reference's heading frame
     hr_inv = wp.quat_inverse(heading(q_ref))
     vr = wp.quat_rotate(hr_inv, wp.vec3(ref_qvel_in[w, 0], ref_qvel_in[w, 1], ref_qvel_in[w, 2]))
-    omr = wp.quat_rotate(hr_inv, wp.quat_rotate(q_ref, wp.vec3(ref_qvel_in[w, 3], ref_qvel_in[w, 4], ref_qvel_in[w, 5])))
+    omr = wp.quat_rotate(
+        hr_inv, wp.quat_rotate(q_ref, wp.vec3(ref_qvel_in[w, 3], ref_qvel_in[w, 4], ref_qvel_in[w, 5]))
+    )
     for c in range(3):
         obs_out[w, k + c] = vr[c]
         obs_out[w, k + 3 + c] = omr[c]

@@ -63,7 +63,7 @@ def reward_walk(
 ):
     """Reward terms (r_joint, r_translation, r_orientation, r_smooth) and done code of one world."""
     w = wp.tid()
-    finite = int(1)
+    finite = int(1)  # noqa: UP018 - Warp: a dynamic (mutable) variable
     if flags_in[w] & 1 != 0:  # the simulator's FLAG_NAN: it parked a diverged world at qpos0
         finite = 0
     for i in range(qpos_in.shape[1]):
@@ -80,7 +80,7 @@ def reward_walk(
         return
 
     # joint term: sum over joints of sin^2(angle / 2) of the local difference
-    err_joint = float(0.0)
+    err_joint = float(0.0)  # noqa: UP018 - Warp: a dynamic (mutable) variable
     for j in range(ball_qadr.shape[0]):
         adr = ball_qadr[j]
         e = qdiff(wp.normalize(qget(qpos_in, w, adr)), wp.normalize(qget(ref_qpos_in, w, adr)))
@@ -89,12 +89,14 @@ def reward_walk(
         s = wp.sin(0.5 * (ref_qpos_in[w, hinge_qadr[j]] - qpos_in[w, hinge_qadr[j]]))
         err_joint += s * s
     # root translation (3-D, metres) and orientation
-    dp = wp.vec3(ref_qpos_in[w, 0] - qpos_in[w, 0], ref_qpos_in[w, 1] - qpos_in[w, 1], ref_qpos_in[w, 2] - qpos_in[w, 2])
+    dp = wp.vec3(
+        ref_qpos_in[w, 0] - qpos_in[w, 0], ref_qpos_in[w, 1] - qpos_in[w, 1], ref_qpos_in[w, 2] - qpos_in[w, 2]
+    )
     err_trans = wp.dot(dp, dp)
     dq = qdiff(wp.normalize(qget(qpos_in, w, 3)), wp.normalize(qget(ref_qpos_in, w, 3)))
     err_orient = dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]
     # smoothness of the applied (filtered) residual action
-    err_smooth = float(0.0)
+    err_smooth = float(0.0)  # noqa: UP018 - Warp: a dynamic (mutable) variable
     for i in range(act_in.shape[1]):
         d = act_in[w, i] - act_prev_in[w, i]
         err_smooth += d * d

@@ -63,8 +63,15 @@ def run(b: BenchConfig) -> dict:
         torch.cuda.set_device(torch.device(device))
         torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(device)))
         torch.set_float32_matmul_precision("high")
-    cfg = RunConfig(device=device, nworld=b.nworld, corpus_minutes=2.0, heldout_every=0, usd=False,
-                    ppo=PPOConfig(num_steps=b.num_steps), net=MoEConfig(kind=b.net))
+    cfg = RunConfig(
+        device=device,
+        nworld=b.nworld,
+        corpus_minutes=2.0,
+        heldout_every=0,
+        usd=False,
+        ppo=PPOConfig(num_steps=b.num_steps),
+        net=MoEConfig(kind=b.net),
+    )
     tr = Trainer(cfg, device)
     tr.iterate()  # warm-up: kernel loads, graph capture, allocator
     _sync(device)
@@ -94,10 +101,16 @@ def run(b: BenchConfig) -> dict:
     phys = b.env_steps * b.nworld / (time.perf_counter() - t0)
     name = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
     return {
-        "device": name, "nworld": b.nworld, "net": b.net, "num_steps": b.num_steps, "substeps": env.substeps,
-        "env_steps_per_second": round(loop, 1), "env_only_env_steps_per_second": round(env_only, 1),
+        "device": name,
+        "nworld": b.nworld,
+        "net": b.net,
+        "num_steps": b.num_steps,
+        "substeps": env.substeps,
+        "env_steps_per_second": round(loop, 1),
+        "env_only_env_steps_per_second": round(env_only, 1),
         "physics_only_env_steps_per_second": round(phys, 1),
-        "physics_steps_per_second": round(phys * env.substeps, 1), "cuda_graph": env._graph is not None,
+        "physics_steps_per_second": round(phys * env.substeps, 1),
+        "cuda_graph": env._graph is not None,
     }
 
 
@@ -105,8 +118,12 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; the last printed line is the JSON result."""
     from training.config import parse_cli
 
-    b = parse_cli(BenchConfig, list(sys.argv[1:] if argv is None else argv), "python -m training.bench",
-                  "Training-throughput benchmark (JSON on the last line).")
+    b = parse_cli(
+        BenchConfig,
+        list(sys.argv[1:] if argv is None else argv),
+        "python -m training.bench",
+        "Training-throughput benchmark (JSON on the last line).",
+    )
     try:
         res = run(b)
     except ValueError as exc:

@@ -64,7 +64,10 @@ def load(path: str | os.PathLike, task: str, map_location: str | torch.device = 
     except Exception as exc:  # noqa: BLE001 - any unpickling/zip failure means a corrupt file
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
     if not isinstance(obj, dict) or obj.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a warp_boxloco checkpoint (format {obj.get('format') if isinstance(obj, dict) else type(obj).__name__!r})")
+        raise CheckpointError(
+            f"{path}: not a warp_boxloco checkpoint (format "
+            f"{obj.get('format') if isinstance(obj, dict) else type(obj).__name__!r})"
+        )
     if obj.get("task") != task:
         raise CheckpointError(f"{path}: checkpoint of task {obj.get('task')!r}, expected {task!r}")
     return obj
@@ -75,8 +78,13 @@ def config_dict(cfg: object) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
-def check_config(path: str | os.PathLike, saved: dict[str, Any], current: dict[str, Any], defaults: dict[str, Any],
-                 free: frozenset[str]) -> dict[str, Any]:
+def check_config(
+    path: str | os.PathLike,
+    saved: dict[str, Any],
+    current: dict[str, Any],
+    defaults: dict[str, Any],
+    free: frozenset[str],
+) -> dict[str, Any]:
     """Merge a saved config with the command line of a resumed run.
 
     Fields in `free` come from `current`. Every other field takes the saved value; a field the user
@@ -92,8 +100,7 @@ def check_config(path: str | os.PathLike, saved: dict[str, Any], current: dict[s
 
     def walk(s: Any, c: Any, d: Any, prefix: str) -> Any:
         if isinstance(s, dict) and isinstance(c, dict):
-            return {k: walk(s.get(k), c.get(k), d.get(k) if isinstance(d, dict) else None, f"{prefix}{k}.")
-                    for k in c}
+            return {k: walk(s.get(k), c.get(k), d.get(k) if isinstance(d, dict) else None, f"{prefix}{k}.") for k in c}
         if c != s and c != d:
             conflicts.append(f"{prefix[:-1]}: checkpoint {s!r}, command line {c!r}")
         return s

@@ -92,8 +92,20 @@ class RunConfig:
 
 
 BUDGET_FIELDS = frozenset(
-    {"device", "minutes", "iterations", "resume", "out", "checkpoint_minutes", "usd", "usd_seconds", "progress", "nproc",
-               "strict_corpus", "checkpoint_env"}
+    {
+        "device",
+        "minutes",
+        "iterations",
+        "resume",
+        "out",
+        "checkpoint_minutes",
+        "usd",
+        "usd_seconds",
+        "progress",
+        "nproc",
+        "strict_corpus",
+        "checkpoint_env",
+    }
 )
 """Fields a resumed run may change; all others must match the checkpoint (they define the schedule)."""
 
@@ -142,8 +154,9 @@ def _argparse_cli(cls: type, args: list[str], prog: str, description: str) -> ob
                 parser.add_argument(flag, dest=dest, nargs="+", type=typing.get_args(tp)[0])
             else:
                 conv = tp if tp in (int, float, str) else str
-                parser.add_argument(flag, dest=dest,
-                                    type=(lambda s, conv=conv, opt=opt: None if opt and s == "None" else conv(s)))
+                parser.add_argument(
+                    flag, dest=dest, type=(lambda s, conv=conv, opt=opt: None if opt and s == "None" else conv(s))
+                )
 
     add(cls, [])
     ns = vars(parser.parse_args(args))

@@ -115,9 +115,16 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
     fps = steps * n / max(time.perf_counter() - t0, 1e-9)
     total = float(horizon.sum())
     r = (sums / total).tolist()
-    return {"r_joint": r[0], "r_translation": r[1], "r_orientation": r[2], "falls": int(fell.sum()),
-            "trajectories": n, "final_root": final.cpu().numpy(), "final_ref_root": final_ref.cpu().numpy(),
-            "env_steps_per_second": fps}
+    return {
+        "r_joint": r[0],
+        "r_translation": r[1],
+        "r_orientation": r[2],
+        "falls": int(fell.sum()),
+        "trajectories": n,
+        "final_root": final.cpu().numpy(),
+        "final_ref_root": final_ref.cpu().numpy(),
+        "env_steps_per_second": fps,
+    }
 
 
 def _eval_env_config(cfg: Any) -> Any:
@@ -146,19 +153,26 @@ def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, flo
     lat = np.stack([-fwd[:, 1], fwd[:, 0]], 1)
     e = res["final_root"][:, :2] - res["final_ref_root"][:, :2]
     ef, el = np.abs((e * fwd).sum(1)), np.abs((e * lat).sum(1))
-    return {"forward": float(ef.max()), "lateral": float(el.max()), "forward_mean": float(ef.mean()),
-            "lateral_mean": float(el.mean())}
+    return {
+        "forward": float(ef.max()),
+        "lateral": float(el.max()),
+        "forward_mean": float(ef.mean()),
+        "lateral_mean": float(el.mean()),
+    }
 
 
 def _corpus_clips(cfg: Any, heldout: bool) -> list:
     """The run's corpus clips (MotionClips): the training ones or the held-out ones."""
     from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
 
-    clips = load_corpus(cfg.corpus) if cfg.corpus is not None else synthesize_corpus(cfg.corpus_minutes,
-                                                                                      seed=cfg.corpus_seed)
+    clips = (
+        load_corpus(cfg.corpus)
+        if cfg.corpus is not None
+        else synthesize_corpus(cfg.corpus_minutes, seed=cfg.corpus_seed)
+    )
     k = cfg.heldout_every
     held = [k > 1 and len(clips) >= k and i % k == k - 1 for i in range(len(clips))]
-    return [c for c, h in zip(clips, held) if h == heldout]
+    return [c for c, h in zip(clips, held, strict=True) if h == heldout]
 
 
 def motion_matching_straight_walk(cfg: Any, seconds: float) -> Any:
@@ -173,8 +187,13 @@ def motion_matching_straight_walk(cfg: Any, seconds: float) -> Any:
 
 def _git_commit() -> str | None:
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=pathlib.Path(__file__).resolve().parents[1]).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=pathlib.Path(__file__).resolve().parents[1],
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
 
@@ -202,7 +221,10 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         pool = full if len(full) >= e.nworld else valid
         starts = pool[np.linspace(0, len(pool) - 1, e.nworld).round().astype(int)]
         res = track(env, policy, norm, starts, e.seconds)
-        report["held_out_clips"] = {k: res[k] for k in keys} | {"falls": res["falls"], "trajectories": res["trajectories"]}
+        report["held_out_clips"] = {k: res[k] for k in keys} | {
+            "falls": res["falls"],
+            "trajectories": res["trajectories"],
+        }
         fps = res["env_steps_per_second"]
         fall_starts = rng.choice(pool, size=e.falls_trajectories, replace=len(pool) < e.falls_trajectories)
         fall_env = _make_env(cfg, lib, e.falls_trajectories, device)
@@ -228,7 +250,10 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         clips = [g.clip(i) for i in range(e.nworld)]
         env = _make_env(cfg, _library_from_clips(clips, topo), e.nworld, device)
         res = track(env, policy, norm, env.library.clip_start.copy(), e.seconds)
-        report["diffusion"] = {k2: res[k2] for k2 in keys} | {"falls": res["falls"], "trajectories": res["trajectories"]}
+        report["diffusion"] = {k2: res[k2] for k2 in keys} | {
+            "falls": res["falls"],
+            "trajectories": res["trajectories"],
+        }
         straight = straight_walk_error(res, np.stack([c.root_pos[0] for c in clips])) | {"falls": res["falls"]}
         # falls on random waypoints taken from held-out (or all) corpus clips
         from warp_boxloco.motion.corpus import synthesize_corpus
@@ -251,20 +276,30 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
     res = track(env, policy, norm, env.library.clip_start.copy(), e.seconds + 1.0)
     report["motion_matching"] = {k: res[k] for k in keys} | {"falls": res["falls"], "trajectories": 1}
     if straight is None:
-        straight = straight_walk_error(res, mm.root_pos[:1]) | {"source": "motion matching (no diffusion model given)",
-                                                                 "falls": res["falls"]}
+        straight = straight_walk_error(res, mm.root_pos[:1]) | {
+            "source": "motion matching (no diffusion model given)",
+            "falls": res["falls"],
+        }
     else:
         straight["source"] = "diffusion"
-    report["falls"] = None if falls is None else {"falls": falls["falls"], "trajectories": falls["trajectories"],
-                                                  "source": falls_source}
+    report["falls"] = (
+        None
+        if falls is None
+        else {"falls": falls["falls"], "trajectories": falls["trajectories"], "source": falls_source}
+    )
     report["straight_walk_error_m"] = straight
     report["env_steps_per_second"] = fps
     report["command"] = "python -m training.eval " + " ".join(sys.argv[1:])
     report["commit"] = _git_commit()
     report["device"] = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
-    report["checkpoint"] = {"path": e.checkpoint, "iteration": state["iteration"], "env_steps": state["env_steps"],
-                            "training_seconds": state["wall_seconds"], "trained_on": state.get("device"),
-                            "corpus": state.get("corpus")}
+    report["checkpoint"] = {
+        "path": e.checkpoint,
+        "iteration": state["iteration"],
+        "env_steps": state["env_steps"],
+        "training_seconds": state["wall_seconds"],
+        "trained_on": state.get("device"),
+        "corpus": state.get("corpus"),
+    }
     write_json_atomic(report, e.out)
     return report
 

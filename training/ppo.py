@@ -137,9 +137,7 @@ def clipped_surrogate(
     return -torch.min(ratio * advantages, ratio.clamp(1.0 - clip, 1.0 + clip) * advantages).mean()
 
 
-def value_loss(
-    value: torch.Tensor, old_value: torch.Tensor, returns: torch.Tensor, clip: float | None
-) -> torch.Tensor:
+def value_loss(value: torch.Tensor, old_value: torch.Tensor, returns: torch.Tensor, clip: float | None) -> torch.Tensor:
     """0.5 * MSE of values (B,) against returns (B,), optionally clipped around old values."""
     err = (value - returns).square()
     if clip is not None:
@@ -199,7 +197,9 @@ class PPO:
         self.actor_params = actor_params
         self.critic_params = list(policy.critic.parameters())
         self.actor_opt = torch.optim.AdamW(actor_params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.critic_opt = torch.optim.AdamW(self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay)
+        self.critic_opt = torch.optim.AdamW(
+            self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay
+        )
         self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
         self.generator = torch.Generator(device=self.device)
         self.grad_reduce: Callable[[list[torch.Tensor]], None] | None = None  # set by distributed runs
@@ -235,8 +235,9 @@ class PPO:
         """
         bootstrap = self.cfg.gamma * self.policy.value(final_obs) * truncated.float()  # (N,)
         p = self._pending
-        self.storage.add(p["obs"], p["means"], p["actions"], p["log_probs"], p["values"], rewards + bootstrap,
-                         dones.float())
+        self.storage.add(
+            p["obs"], p["means"], p["actions"], p["log_probs"], p["values"], rewards + bootstrap, dones.float()
+        )
 
     @torch.no_grad()
     def compute_returns(self, last_obs: torch.Tensor) -> None:
@@ -283,7 +284,7 @@ class PPO:
             nmb += 1
         self.storage.clear()
         means = torch.stack(stats).mean(0).tolist()  # one host sync per update
-        return {**dict(zip(sums, means)), "lr": self.lr}
+        return {**dict(zip(sums, means, strict=True)), "lr": self.lr}
 
     @torch.no_grad()
     def _adapt_lr(self, old_mean: torch.Tensor, new_mean: torch.Tensor) -> None:

@@ -43,13 +43,20 @@ def parse_walk(argv: list[str]) -> tuple[object, dict | None]:
     from training.config import BUDGET_FIELDS, RunConfig, parse_cli
     from training.runner import config_from_dict
 
-    cfg = parse_cli(RunConfig, argv, "python -m training.run --task walk",
-                    "Train the walk-only MoE tracking policy with PPO on the Warp simulator.")
+    cfg = parse_cli(
+        RunConfig,
+        argv,
+        "python -m training.run --task walk",
+        "Train the walk-only MoE tracking policy with PPO on the Warp simulator.",
+    )
     if cfg.resume is None:
         return cfg, None
-    state = ckpt.load(cfg.resume, task="walk")
-    merged = ckpt.check_config(cfg.resume, state["config"], dataclasses.asdict(cfg), dataclasses.asdict(RunConfig()),
-                               BUDGET_FIELDS)
+    from training.runner import Trainer
+
+    state = Trainer.attach_worlds(ckpt.load(cfg.resume, task="walk"), cfg.resume)
+    merged = ckpt.check_config(
+        cfg.resume, state["config"], dataclasses.asdict(cfg), dataclasses.asdict(RunConfig()), BUDGET_FIELDS
+    )
     return config_from_dict(merged), state
 
 

@@ -25,9 +25,26 @@ from training.envs.walk import WalkEnv
 from training.moe import ActorCritic, MoEConfig, parameter_count
 from training.ppo import PPO, EmpiricalNormalizer, PPOConfig
 
-LOG_FIELDS = ["iteration", "env_steps", "wall_s", "fps", "reward", "ep_return", "ep_len", "r_joint", "r_trans", "r_orient",
-              "failures", "timeouts", "nonfinite", "loss/surrogate", "loss/value", "loss/mean_penalty", "approx_kl",
-              "lr"]
+LOG_FIELDS = [
+    "iteration",
+    "env_steps",
+    "wall_s",
+    "fps",
+    "reward",
+    "ep_return",
+    "ep_len",
+    "r_joint",
+    "r_trans",
+    "r_orient",
+    "failures",
+    "timeouts",
+    "nonfinite",
+    "loss/surrogate",
+    "loss/value",
+    "loss/mean_penalty",
+    "approx_kl",
+    "lr",
+]
 
 
 class DeviceError(ValueError):
@@ -46,8 +63,10 @@ def resolve_device(device: str) -> str:
     wp.init()
     if device.startswith("cuda"):
         if not torch.cuda.is_available() or not wp.is_cuda_available():
-            raise DeviceError(f"--device {device}: CUDA is not available on this machine (torch sees "
-                              f"{torch.cuda.device_count()} GPUs, Warp {'sees' if wp.is_cuda_available() else 'sees no'} CUDA)")
+            raise DeviceError(
+                f"--device {device}: CUDA is not available on this machine (torch sees "
+                f"{torch.cuda.device_count()} GPUs, Warp {'sees' if wp.is_cuda_available() else 'sees no'} CUDA)"
+            )
         return "cuda:0" if device == "cuda" else device
     if device != "cpu":
         raise DeviceError(f"--device {device}: expected cpu, cuda or cuda:N")
@@ -116,6 +135,7 @@ class Dist:
 
 def config_from_dict(d: dict[str, Any]) -> RunConfig:
     """Rebuild a RunConfig from `dataclasses.asdict` output (lists become tuples again)."""
+
     def fix(cls: type, sub: dict[str, Any]) -> Any:
         names = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in sub.items() if k in names})
@@ -123,7 +143,9 @@ def config_from_dict(d: dict[str, Any]) -> RunConfig:
     top = {k: v for k, v in d.items() if k not in ("env", "ppo", "net")}
     from training.envs.walk import WalkEnvConfig
 
-    return RunConfig(**top, env=fix(WalkEnvConfig, d["env"]), ppo=fix(PPOConfig, d["ppo"]), net=fix(MoEConfig, d["net"]))
+    return RunConfig(
+        **top, env=fix(WalkEnvConfig, d["env"]), ppo=fix(PPOConfig, d["ppo"]), net=fix(MoEConfig, d["net"])
+    )
 
 
 def make_library(cfg: RunConfig) -> tuple[Topology, ReferenceLibrary]:
@@ -179,7 +201,7 @@ class Trainer:
         if self.dist.world_size > 1:
             keys = sorted(stats)
             red = self.dist.all_sum(torch.tensor([stats[k] for k in keys], dtype=torch.float64, device=self.device))
-            stats = dict(zip(keys, red.tolist()))
+            stats = dict(zip(keys, red.tolist(), strict=True))
         self.iteration += 1
         steps = int(stats["steps"])
         self.env_steps += steps
@@ -187,24 +209,41 @@ class Trainer:
         self.wall += dt
         n = max(stats["steps"], 1.0)
         return {
-            "iteration": self.iteration, "env_steps": self.env_steps, "wall_s": round(self.wall, 3),
-            "fps": round(steps / dt, 1), "reward": stats["reward"] / n,
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "wall_s": round(self.wall, 3),
+            "fps": round(steps / dt, 1),
+            "reward": stats["reward"] / n,
             "ep_len": stats["ep_len"] / max(stats["episodes"], 1.0) / self.cfg.env.policy_hz,
             "ep_return": stats["ep_return"] / max(stats["episodes"], 1.0),
-            "r_joint": stats["r_joint"] / n, "r_trans": stats["r_trans"] / n, "r_orient": stats["r_orient"] / n,
-            "failures": int(stats["failures"]), "timeouts": int(stats["timeouts"]),
-            "nonfinite": int(stats["nonfinite"]), **losses,
+            "r_joint": stats["r_joint"] / n,
+            "r_trans": stats["r_trans"] / n,
+            "r_orient": stats["r_orient"] / n,
+            "failures": int(stats["failures"]),
+            "timeouts": int(stats["timeouts"]),
+            "nonfinite": int(stats["nonfinite"]),
+            **losses,
         }
 
     # ------------------------------------------------------------------ checkpoints
     def policy_dict(self) -> dict[str, Any]:
         """What inference needs: config, sizes, weights, normaliser, provenance."""
         return {
-            "task": "walk", "config": ckpt.config_dict(self.cfg), "nobs": self.env.nobs, "nact": self.env.nact,
-            "policy": self.policy.state_dict(), "normalizer": self.normalizer.state_dict(),
-            "iteration": self.iteration, "env_steps": self.env_steps, "wall_seconds": self.wall,
-            "corpus": {"path": self.cfg.corpus, "minutes": self.cfg.corpus_minutes, "seed": self.cfg.corpus_seed,
-                       "fingerprint": fingerprint(self.library)},
+            "task": "walk",
+            "config": ckpt.config_dict(self.cfg),
+            "nobs": self.env.nobs,
+            "nact": self.env.nact,
+            "policy": self.policy.state_dict(),
+            "normalizer": self.normalizer.state_dict(),
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "wall_seconds": self.wall,
+            "corpus": {
+                "path": self.cfg.corpus,
+                "minutes": self.cfg.corpus_minutes,
+                "seed": self.cfg.corpus_seed,
+                "fingerprint": fingerprint(self.library),
+            },
             "device": torch.cuda.get_device_name(0) if self.device.startswith("cuda") else "cpu",
         }
 
@@ -215,11 +254,32 @@ class Trainer:
             env = dict(env, arrays={}, nworld=-1)
         return {"env": env, "generator": self.ppo.generator.get_state(), "torch_rng": torch.get_rng_state()}
 
+    @staticmethod
+    def attach_worlds(state: dict[str, Any], path: str) -> dict[str, Any]:
+        """Put the world states of ``worlds.pt`` beside checkpoint `path` back into `state` (if it matches).
+
+        Without a matching file (missing, other iteration, --no-checkpoint-env) the resumed run starts
+        fresh episodes: same weights, optimiser, sampler counts and schedule.
+        """
+        wpath = pathlib.Path(path).with_name("worlds.pt")
+        worlds = None
+        if wpath.is_file():
+            w = ckpt.load(wpath, task="walk")
+            if w["iteration"] == state["iteration"] and len(w["worlds"]) == len(state["ranks"]):
+                worlds = w["worlds"]
+        for i, r in enumerate(state["ranks"]):
+            if worlds is None or not worlds[i]:
+                r["env"] = dict(r["env"], arrays={}, nworld=-1)
+            else:
+                r["env"]["arrays"] = worlds[i]
+        return state
+
     def state_dict(self, ranks: list[dict[str, Any]] | None = None) -> dict[str, Any]:
         """Full training state: policy_dict, optimisers, and every rank's `rank_state` (default: this one)."""
         out = self.policy_dict()
-        out.update({"ppo": self.ppo.state_dict(), "ranks": ranks or [self.rank_state()],
-                    "world_size": self.dist.world_size})
+        out.update(
+            {"ppo": self.ppo.state_dict(), "ranks": ranks or [self.rank_state()], "world_size": self.dist.world_size}
+        )
         return out
 
     def load_state_dict(self, state: dict[str, Any], path: str) -> None:
@@ -229,17 +289,23 @@ class Trainer:
             CheckpointError: sizes or corpus that do not match this run.
         """
         if (state["nobs"], state["nact"]) != (self.env.nobs, self.env.nact):
-            raise ckpt.CheckpointError(f"{path}: made for observations/actions of size {state['nobs']}/{state['nact']}, "
-                                       f"this environment has {self.env.nobs}/{self.env.nact}")
+            raise ckpt.CheckpointError(
+                f"{path}: made for observations/actions of size {state['nobs']}/{state['nact']}, "
+                f"this environment has {self.env.nobs}/{self.env.nact}"
+            )
         same_corpus = state["corpus"]["fingerprint"] == fingerprint(self.library)
         if not same_corpus and self.cfg.strict_corpus:
-            raise ckpt.CheckpointError(f"{path}: trained on another motion corpus (fingerprint "
-                                       f"{state['corpus']['fingerprint']}, this run {fingerprint(self.library)}); "
-                                       "pass --no-strict-corpus to continue on this one")
+            raise ckpt.CheckpointError(
+                f"{path}: trained on another motion corpus (fingerprint "
+                f"{state['corpus']['fingerprint']}, this run {fingerprint(self.library)}); "
+                "pass --no-strict-corpus to continue on this one"
+            )
         try:
             self.policy.load_state_dict(state["policy"])
         except RuntimeError as exc:
-            raise ckpt.CheckpointError(f"{path}: network does not match the config: {str(exc).splitlines()[0]}") from None
+            raise ckpt.CheckpointError(
+                f"{path}: network does not match the config: {str(exc).splitlines()[0]}"
+            ) from None
         self.normalizer.load_state_dict(state["normalizer"])
         self.iteration, self.env_steps, self.wall = state["iteration"], state["env_steps"], state["wall_seconds"]
         if "ppo" in state:
@@ -336,13 +402,21 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         tr.load_state_dict(resume_state, cfg.resume or "checkpoint")
     budget = cfg.budget_seconds()
     if lead:
-        print(f"walk: {cfg.nworld} worlds on {device}, obs {tr.env.nobs}, act {tr.env.nact}, "
-              f"policy {parameter_count(tr.policy)} parameters ({cfg.net.kind}), corpus "
-              f"{tr.library.seconds() / 60:.1f} min train / {tr.library.seconds(True) / 60:.1f} min held out, "
-              f"starting at iteration {tr.iteration}", flush=True)
+        print(
+            f"walk: {cfg.nworld} worlds on {device}, obs {tr.env.nobs}, act {tr.env.nact}, "
+            f"policy {parameter_count(tr.policy)} parameters ({cfg.net.kind}), corpus "
+            f"{tr.library.seconds() / 60:.1f} min train / {tr.library.seconds(True) / 60:.1f} min held out, "
+            f"starting at iteration {tr.iteration}",
+            flush=True,
+        )
     log_file, log = _log_writer(out / "log.csv") if lead else (None, None)
-    bar = tqdm(total=cfg.iterations if budget is None else int(budget), disable=not (cfg.progress and lead),
-               unit="it" if budget is None else "s", desc="walk", dynamic_ncols=True)
+    bar = tqdm(
+        total=cfg.iterations if budget is None else int(budget),
+        disable=not (cfg.progress and lead),
+        unit="it" if budget is None else "s",
+        desc="walk",
+        dynamic_ncols=True,
+    )
     start = time.perf_counter()
     last_ckpt = start
     done_iters = 0
@@ -363,6 +437,10 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         ranks = dist.gather(tr.rank_state())  # collective: every rank calls save()
         if not lead:
             return 0
+        # the worlds' states go to their own file so that each file stays under 16 MiB at 4096+ worlds
+        worlds = [r["env"].pop("arrays") for r in ranks]
+        if cfg.checkpoint_env:
+            ckpt.save_atomic({"task": "walk", "iteration": tr.iteration, "worlds": worlds}, out / "worlds.pt")
         size = ckpt.save_atomic(tr.state_dict(ranks), out / "checkpoint.pt")
         ckpt.save_atomic(tr.policy_dict(), out / "policy.pt")
         return size
@@ -377,9 +455,13 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
             if lead:
                 log.writerow(row)
                 log_file.flush()
-                bar.set_postfix(it=row["iteration"], reward=f"{row['reward']:.3f}", ret=f"{row['ep_return']:.1f}",
-                                ep=f"{row['ep_len']:.2f}s",
-                                fps=f"{row['fps']:.0f}")
+                bar.set_postfix(
+                    it=row["iteration"],
+                    reward=f"{row['reward']:.3f}",
+                    ret=f"{row['ep_return']:.1f}",
+                    ep=f"{row['ep_len']:.2f}s",
+                    fps=f"{row['fps']:.0f}",
+                )
                 bar.n = done_iters if budget is None else min(int(time.perf_counter() - start), int(budget))
                 bar.refresh()
             if dist.any(lead and time.perf_counter() - last_ckpt > 60.0 * cfg.checkpoint_minutes):
@@ -391,11 +473,20 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
             log_file.close()
     size = save() or size
     summary = {
-        "task": "walk", "iterations": tr.iteration, "env_steps": tr.env_steps, "wall_seconds": round(tr.wall, 1),
-        "this_call_seconds": round(time.perf_counter() - start, 1), "device": device, "nworld": cfg.nworld,
-        "first_reward": first_reward, "last_reward": row.get("reward"), "last_ep_len_s": row.get("ep_len"),
+        "task": "walk",
+        "iterations": tr.iteration,
+        "env_steps": tr.env_steps,
+        "wall_seconds": round(tr.wall, 1),
+        "this_call_seconds": round(time.perf_counter() - start, 1),
+        "device": device,
+        "nworld": cfg.nworld,
+        "first_reward": first_reward,
+        "last_reward": row.get("reward"),
+        "last_ep_len_s": row.get("ep_len"),
         "last_ep_return": row.get("ep_return"),
-        "last_r_joint": row.get("r_joint"), "checkpoint": str(out / "checkpoint.pt"), "checkpoint_bytes": size,
+        "last_r_joint": row.get("r_joint"),
+        "checkpoint": str(out / "checkpoint.pt"),
+        "checkpoint_bytes": size,
     }
     if lead and cfg.usd:
         summary["usd"] = write_rollout_usd(tr, out / "rollout.usd", cfg.usd_seconds)
@@ -437,10 +528,15 @@ def _worker(rank: int, cfg: RunConfig, port: int, results: Any, parent: int) -> 
         cfg = dataclasses.replace(cfg, device=f"cuda:{rank}")
     import datetime
 
-    tdist.init_process_group("nccl" if cuda else "gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank,
-                             world_size=cfg.nproc, timeout=datetime.timedelta(minutes=10))
+    tdist.init_process_group(
+        "nccl" if cuda else "gloo",
+        init_method=f"tcp://127.0.0.1:{port}",
+        rank=rank,
+        world_size=cfg.nproc,
+        timeout=datetime.timedelta(minutes=10),
+    )
     try:
-        state = ckpt.load(cfg.resume, task="walk") if cfg.resume else None
+        state = Trainer.attach_worlds(ckpt.load(cfg.resume, task="walk"), cfg.resume) if cfg.resume else None
         summary = train(cfg, state, Dist(rank, cfg.nproc))
         if rank == 0:
             results.put(summary)
@@ -477,8 +573,10 @@ def launch_distributed(cfg: RunConfig, resume_state: dict[str, Any] | None = Non
     try:
         mp.spawn(_worker, args=(cfg, _free_port(), results, os.getpid()), nprocs=cfg.nproc, join=True)
     except mp.ProcessExitedException as exc:
-        raise RankError(f"rank {exc.error_index} of {cfg.nproc} died (exit code {exc.exit_code}); the job was "
-                        f"stopped, the last checkpoint in {cfg.out} is intact") from None
+        raise RankError(
+            f"rank {exc.error_index} of {cfg.nproc} died (exit code {exc.exit_code}); the job was "
+            f"stopped, the last checkpoint in {cfg.out} is intact"
+        ) from None
     except mp.ProcessRaisedException as exc:
         raise RankError(f"rank {exc.error_index} of {cfg.nproc} failed:\n{str(exc).strip().splitlines()[-1]}") from None
     return results.get()

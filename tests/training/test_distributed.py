@@ -21,9 +21,13 @@ PCFG = PPOConfig(num_steps=T, num_epochs=1, num_minibatches=1, normalize_advanta
 
 def _data() -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(123)
-    return {"obs": torch.randn(T, N, NOBS, generator=g), "actions": torch.rand(T, N, NACT, generator=g) * 2 - 1,
-            "rewards": torch.randn(T, N, generator=g), "dones": (torch.rand(T, N, generator=g) < 0.2).float(),
-            "last": torch.randn(N, NOBS, generator=g)}
+    return {
+        "obs": torch.randn(T, N, NOBS, generator=g),
+        "actions": torch.rand(T, N, NACT, generator=g) * 2 - 1,
+        "rewards": torch.randn(T, N, generator=g),
+        "dones": (torch.rand(T, N, generator=g) < 0.2).float(),
+        "last": torch.randn(N, NOBS, generator=g),
+    }
 
 
 def _update(ppo: PPO, d: dict[str, torch.Tensor], cols: slice) -> None:
@@ -32,8 +36,15 @@ def _update(ppo: PPO, d: dict[str, torch.Tensor], cols: slice) -> None:
         for t in range(T):
             obs = d["obs"][t, cols]
             mean, value = ppo.policy(obs)
-            s.add(obs, mean, d["actions"][t, cols], ppo.policy.log_prob(mean, d["actions"][t, cols]) + 0.05, value,
-                  d["rewards"][t, cols], d["dones"][t, cols])
+            s.add(
+                obs,
+                mean,
+                d["actions"][t, cols],
+                ppo.policy.log_prob(mean, d["actions"][t, cols]) + 0.05,
+                value,
+                d["rewards"][t, cols],
+                d["dones"][t, cols],
+            )
     ppo.compute_returns(d["last"][cols])
     ppo.update()
 
@@ -69,9 +80,28 @@ def test_averaged_update_equals_single_process_update(tmp_path):
     assert not torch.allclose(start["actor.layers.0.weight"], two["actor.layers.0.weight"])
 
 
-TINY = ["--ppo.num-steps", "4", "--ppo.num-minibatches", "2", "--ppo.num-epochs", "1", "--corpus-minutes", "0.5",
-        "--heldout-every", "0", "--net.num-experts", "2", "--net.expert-hidden", "16", "--net.gate-hidden", "16",
-        "--no-usd", "--no-progress", "--nproc", "1"]
+TINY = [
+    "--ppo.num-steps",
+    "4",
+    "--ppo.num-minibatches",
+    "2",
+    "--ppo.num-epochs",
+    "1",
+    "--corpus-minutes",
+    "0.5",
+    "--heldout-every",
+    "0",
+    "--net.num-experts",
+    "2",
+    "--net.expert-hidden",
+    "16",
+    "--net.gate-hidden",
+    "16",
+    "--no-usd",
+    "--no-progress",
+    "--nproc",
+    "1",
+]
 
 
 def test_two_rank_checkpoint_resumes_on_one_rank(tmp_path):
@@ -82,7 +112,10 @@ def test_two_rank_checkpoint_resumes_on_one_rank(tmp_path):
     assert two["world_size"] == 2 and len(two["ranks"]) == 2 and two["env_steps"] == 8 * 4
     # the normaliser saw both ranks' samples (reduced), not only rank 0's
     assert two["normalizer"]["count"].item() == 8 * 4
-    assert main([*TINY, "--nworld", "8", "--iterations", "1", "--out", str(out), "--resume", str(out / "checkpoint.pt")]) == 0
+    assert (
+        main([*TINY, "--nworld", "8", "--iterations", "1", "--out", str(out), "--resume", str(out / "checkpoint.pt")])
+        == 0
+    )
     one = ckpt.load(out / "checkpoint.pt", "walk")
     assert one["iteration"] == 2 and one["env_steps"] == 2 * 8 * 4 and one["world_size"] == 1
     assert one["normalizer"]["count"].item() == 2 * 8 * 4
@@ -93,8 +126,26 @@ def test_two_rank_checkpoint_resumes_on_one_rank(tmp_path):
 def test_dead_rank_stops_the_job(tmp_path):
     """When a rank dies mid-run the job ends with a clear error naming it instead of hanging."""
     env = dict(os.environ, WARP_BOXLOCO_DIE_AT="1:1")
-    proc = subprocess.run([sys.executable, "-m", "training.run", *TINY, "--nworld", "4", "--nproc", "2",
-                           "--iterations", "3", "--out", str(tmp_path / "x")], capture_output=True, text=True,
-                          timeout=300, env=env, cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "training.run",
+            *TINY,
+            "--nworld",
+            "4",
+            "--nproc",
+            "2",
+            "--iterations",
+            "3",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))),
+    )
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "rank 1 of 2 died (exit code 17)" in proc.stderr

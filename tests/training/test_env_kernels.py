@@ -93,9 +93,20 @@ def test_observation_matches_numpy(topo):
     qpos, qvel, ref, ref_qvel = _states(topo)
     nobs = 23 + 2 * (topo.nq - 7) + topo.nv - 6
     obs = wp.full((NW, nobs), np.inf, dtype=wp.float32, device="cpu")
-    wp.launch(observation_walk, dim=NW, device="cpu",
-              inputs=[_arr(topo.ball_qadr, wp.int32), _arr(topo.hinge_qadr, wp.int32), _arr(qpos), _arr(qvel),
-                      _arr(ref), _arr(ref_qvel)], outputs=[obs])
+    wp.launch(
+        observation_walk,
+        dim=NW,
+        device="cpu",
+        inputs=[
+            _arr(topo.ball_qadr, wp.int32),
+            _arr(topo.hinge_qadr, wp.int32),
+            _arr(qpos),
+            _arr(qvel),
+            _arr(ref),
+            _arr(ref_qvel),
+        ],
+        outputs=[obs],
+    )
     want = _numpy_obs(topo, qpos, qvel, ref, ref_qvel)
     assert want.shape == (NW, 216)
     np.testing.assert_allclose(obs.numpy(), want, rtol=1e-4, atol=2e-5)
@@ -106,9 +117,20 @@ def test_observation_of_diverged_world_is_zero_not_nan(topo):
     qpos, qvel, ref, ref_qvel = _states(topo, seed=3)
     qpos[2, 5] = np.nan
     obs = wp.zeros((NW, 216), dtype=wp.float32, device="cpu")
-    wp.launch(observation_walk, dim=NW, device="cpu",
-              inputs=[_arr(topo.ball_qadr, wp.int32), _arr(topo.hinge_qadr, wp.int32), _arr(qpos), _arr(qvel),
-                      _arr(ref), _arr(ref_qvel)], outputs=[obs])
+    wp.launch(
+        observation_walk,
+        dim=NW,
+        device="cpu",
+        inputs=[
+            _arr(topo.ball_qadr, wp.int32),
+            _arr(topo.hinge_qadr, wp.int32),
+            _arr(qpos),
+            _arr(qvel),
+            _arr(ref),
+            _arr(ref_qvel),
+        ],
+        outputs=[obs],
+    )
     o = obs.numpy()
     assert np.isfinite(o).all()
     qpos[2, 5] = 0.5
@@ -117,17 +139,43 @@ def test_observation_of_diverged_world_is_zero_not_nan(topo):
 
 
 def _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end, flags=None, **kw):
-    p = dict(k_joint=3.0, k_trans=1.0, k_orient=2.0, w_smooth=0.5, max_root_err=0.6, min_root_cos=0.94,
-             min_root_height=0.45, max_joint_err=3.0, qvel_max=200.0, max_steps=300, frames_per_step=1.0)
+    p = dict(
+        k_joint=3.0,
+        k_trans=1.0,
+        k_orient=2.0,
+        w_smooth=0.5,
+        max_root_err=0.6,
+        min_root_cos=0.94,
+        min_root_height=0.45,
+        max_joint_err=3.0,
+        qvel_max=200.0,
+        max_steps=300,
+        frames_per_step=1.0,
+    )
     p.update(kw)
     reward = wp.full(NW, np.inf, dtype=wp.float32, device="cpu")
     terms = wp.full((NW, 4), np.inf, dtype=wp.float32, device="cpu")
     done = wp.full(NW, -1, dtype=wp.int32, device="cpu")
-    wp.launch(reward_walk, dim=NW, device="cpu",
-              inputs=[_arr(topo.ball_qadr, wp.int32), _arr(topo.hinge_qadr, wp.int32), *p.values(), _arr(qpos),
-                      _arr(qvel), _arr(np.zeros(NW) if flags is None else flags, wp.int32), _arr(ref), _arr(act), _arr(act_prev), _arr(ep_step, wp.int32),
-                      _arr(ref_time), _arr(clip_end, wp.int32)],
-              outputs=[reward, terms, done])
+    wp.launch(
+        reward_walk,
+        dim=NW,
+        device="cpu",
+        inputs=[
+            _arr(topo.ball_qadr, wp.int32),
+            _arr(topo.hinge_qadr, wp.int32),
+            *p.values(),
+            _arr(qpos),
+            _arr(qvel),
+            _arr(np.zeros(NW) if flags is None else flags, wp.int32),
+            _arr(ref),
+            _arr(act),
+            _arr(act_prev),
+            _arr(ep_step, wp.int32),
+            _arr(ref_time),
+            _arr(clip_end, wp.int32),
+        ],
+        outputs=[reward, terms, done],
+    )
     return reward.numpy(), terms.numpy(), done.numpy()
 
 
@@ -145,8 +193,12 @@ def test_reward_matches_numpy(topo):
     ref[1, 0] = qpos[1, 0] + 1.0  # world 1 lost the reference
     flags = np.array([0, 0, 0, 0, 8, 0])  # FLAG_FELL_THROUGH alone is no NaN
     r, t, d = _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end, flags)
-    assert _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end,
-                          np.array([0, 1, 0, 0, 0, 0]))[2][1] == 3  # the simulator's FLAG_NAN
+    assert (
+        _launch_reward(topo, qpos, qvel, ref, act, act_prev, ep_step, ref_time, clip_end, np.array([0, 1, 0, 0, 0, 0]))[
+            2
+        ][1]
+        == 3
+    )  # the simulator's FLAG_NAN
 
     def sin2half(rot: Rotation) -> np.ndarray:
         return np.sin(0.5 * rot.magnitude()) ** 2
@@ -186,7 +238,9 @@ def test_reference_interpolation_matches_slerp(topo):
     frames = _random_qpos(rng, topo, 1, 1.0).repeat(4, 0)
     for k in range(1, 4):  # small per-frame rotations, like 30 fps mocap
         for adr in topo.quat_qadr:
-            frames[k, adr : adr + 4] = _wxyz(_rot(frames[k - 1, adr : adr + 4]) * Rotation.from_rotvec(rng.normal(0, 0.08, 3)))
+            frames[k, adr : adr + 4] = _wxyz(
+                _rot(frames[k - 1, adr : adr + 4]) * Rotation.from_rotvec(rng.normal(0, 0.08, 3))
+            )
         frames[k, topo.hinge_qadr] = frames[k - 1, topo.hinge_qadr] + 0.05
         frames[k, 0:3] += 0.03 * k
     lib = ReferenceLibrary.from_clips([frames], 30.0, topo)
@@ -194,9 +248,20 @@ def test_reference_interpolation_matches_slerp(topo):
     offsets_end = np.array([3, 3, 3, 3, 3, 2])  # the last world's clip "ends" at frame 2: clamp
     out = wp.zeros((NW, topo.nq), dtype=wp.float32, device="cpu")
     outv = wp.zeros((NW, topo.nv), dtype=wp.float32, device="cpu")
-    wp.launch(reference_frames, dim=NW, device="cpu",
-              inputs=[_arr(lib.qpos), _arr(lib.qvel), _arr(topo.quat_qadr, wp.int32), _arr(times),
-                      _arr(offsets_end, wp.int32), 0.5], outputs=[out, outv])
+    wp.launch(
+        reference_frames,
+        dim=NW,
+        device="cpu",
+        inputs=[
+            _arr(lib.qpos),
+            _arr(lib.qvel),
+            _arr(topo.quat_qadr, wp.int32),
+            _arr(times),
+            _arr(offsets_end, wp.int32),
+            0.5,
+        ],
+        outputs=[out, outv],
+    )
     o = out.numpy()
     t = np.minimum(times + 0.5, offsets_end)
     for w in range(NW):
@@ -227,9 +292,19 @@ def test_reset_restarts_only_done_worlds(topo):
     tt = _arr(np.full(NW, 7.0))
     ce, es, st = _arr(np.full(NW, -1), wp.int32), _arr(np.full(NW, 9), wp.int32), _arr(np.full(NW, -1), wp.int32)
     act, actp = _arr(np.ones((NW, 53))), _arr(np.ones((NW, 53)))
-    wp.launch(reset_worlds, dim=NW, device="cpu",
-              inputs=[_arr(lib.qpos), _arr(lib.qvel), _arr(lib.frame_clip_end, wp.int32), _arr(done, wp.int32),
-                      _arr(start, wp.int32)], outputs=[qpos, qvel, flags, tt, ce, es, st, act, actp])
+    wp.launch(
+        reset_worlds,
+        dim=NW,
+        device="cpu",
+        inputs=[
+            _arr(lib.qpos),
+            _arr(lib.qvel),
+            _arr(lib.frame_clip_end, wp.int32),
+            _arr(done, wp.int32),
+            _arr(start, wp.int32),
+        ],
+        outputs=[qpos, qvel, flags, tt, ce, es, st, act, actp],
+    )
     for w in range(NW):
         if done[w]:
             np.testing.assert_array_equal(qpos.numpy()[w], lib.qpos[start[w]])

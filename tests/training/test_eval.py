@@ -28,15 +28,70 @@ def test_straight_walk_error_hand_computed():
 def test_eval_report_of_tiny_policy(tmp_path):
     """`training.eval --task walk` writes the issue's keys with tracking rewards in [0, 1]."""
     out = tmp_path / "r"
-    assert run_main(["--nworld", "4", "--ppo.num-steps", "4", "--ppo.num-minibatches", "2", "--corpus-minutes", "1.0",
-                     "--heldout-every", "2", "--net.num-experts", "2", "--net.expert-hidden", "16",
-                     "--net.gate-hidden", "16", "--no-usd", "--no-progress", "--nproc", "1", "--iterations", "1", "--out", str(out)]) == 0
+    assert (
+        run_main(
+            [
+                "--nworld",
+                "4",
+                "--ppo.num-steps",
+                "4",
+                "--ppo.num-minibatches",
+                "2",
+                "--corpus-minutes",
+                "1.0",
+                "--heldout-every",
+                "2",
+                "--net.num-experts",
+                "2",
+                "--net.expert-hidden",
+                "16",
+                "--net.gate-hidden",
+                "16",
+                "--no-usd",
+                "--no-progress",
+                "--nproc",
+                "1",
+                "--iterations",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     report_path = tmp_path / "walk.json"
-    assert eval_main(["--task", "walk", "--checkpoint", str(out / "policy.pt"), "--nworld", "3", "--seconds", "1.0",
-                      "--falls-trajectories", "2", "--out", str(report_path), "--json"]) == 0
+    assert (
+        eval_main(
+            [
+                "--task",
+                "walk",
+                "--checkpoint",
+                str(out / "policy.pt"),
+                "--nworld",
+                "3",
+                "--seconds",
+                "1.0",
+                "--falls-trajectories",
+                "2",
+                "--out",
+                str(report_path),
+                "--json",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(report_path.read_text())
-    for key in ("held_out_clips", "diffusion", "motion_matching", "falls", "straight_walk_error_m",
-                "env_steps_per_second", "command", "commit", "device"):
+    for key in (
+        "held_out_clips",
+        "diffusion",
+        "motion_matching",
+        "falls",
+        "straight_walk_error_m",
+        "env_steps_per_second",
+        "command",
+        "commit",
+        "device",
+    ):
         assert key in rep, key
     for k in ("r_joint", "r_translation", "r_orientation"):
         assert 0.0 <= rep["held_out_clips"][k] <= 1.0

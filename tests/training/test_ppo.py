@@ -102,8 +102,9 @@ def test_time_limit_bootstrap_folds_value_into_reward():
 def test_update_improves_a_bandit():
     """A few PPO updates raise the mean action toward the rewarded direction of a one-step bandit."""
     torch.manual_seed(0)
-    ac = ActorCritic(2, 1, MoEConfig(kind="moe", num_experts=2, expert_hidden=(16,), gate_hidden=(16,),
-                                     init_log_std=-1.0))
+    ac = ActorCritic(
+        2, 1, MoEConfig(kind="moe", num_experts=2, expert_hidden=(16,), gate_hidden=(16,), init_log_std=-1.0)
+    )
     cfg = PPOConfig(num_steps=4, num_epochs=4, num_minibatches=2, lr=3e-3, mean_penalty=0.0)
     ppo = PPO(ac, cfg, nworld=64, device="cpu")
     ppo.generator.manual_seed(0)

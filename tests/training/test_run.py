@@ -13,9 +13,30 @@ import torch
 from training import checkpoint as ckpt
 from training.run import main
 
-TINY = ["--nworld", "4", "--ppo.num-steps", "4", "--ppo.num-minibatches", "2", "--ppo.num-epochs", "2",
-        "--corpus-minutes", "0.5", "--heldout-every", "0", "--net.num-experts", "2", "--net.expert-hidden", "16",
-        "--net.gate-hidden", "16", "--no-usd", "--no-progress", "--nproc", "1"]
+TINY = [
+    "--nworld",
+    "4",
+    "--ppo.num-steps",
+    "4",
+    "--ppo.num-minibatches",
+    "2",
+    "--ppo.num-epochs",
+    "2",
+    "--corpus-minutes",
+    "0.5",
+    "--heldout-every",
+    "0",
+    "--net.num-experts",
+    "2",
+    "--net.expert-hidden",
+    "16",
+    "--net.gate-hidden",
+    "16",
+    "--no-usd",
+    "--no-progress",
+    "--nproc",
+    "1",
+]
 
 
 def _run(args: list[str]) -> None:
@@ -36,10 +57,11 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert not torch.equal(sa["policy"]["actor.layers.0.weight"], half["policy"]["actor.layers.0.weight"])
     for k, v in sa["normalizer"].items():
         assert torch.equal(v, sb["normalizer"][k]), k
-    ea_env, eb_env = sa["ranks"][0]["env"], sb["ranks"][0]["env"]
-    for k, v in ea_env["arrays"].items():
-        assert torch.equal(v, eb_env["arrays"][k]), k
-    assert torch.equal(ea_env["counts"], eb_env["counts"])
+    wa, wb = ckpt.load(a / "worlds.pt", "walk"), ckpt.load(b / "worlds.pt", "walk")
+    assert wa["iteration"] == wb["iteration"] == 4 and "warm.con_prev_lambda" in wa["worlds"][0]
+    for k, v in wa["worlds"][0].items():
+        assert torch.equal(v, wb["worlds"][0][k]), k
+    assert torch.equal(sa["ranks"][0]["env"]["counts"], sb["ranks"][0]["env"]["counts"])
     ea, eb = sa["ppo"]["actor_opt"]["state"], sb["ppo"]["actor_opt"]["state"]
     assert all(torch.equal(ea[i]["exp_avg"], eb[i]["exp_avg"]) for i in ea)
     rows = (b / "log.csv").read_text().strip().splitlines()
@@ -63,7 +85,9 @@ def test_bad_checkpoints_and_configs_give_clear_errors(tmp_path, capsys):
     state = ckpt.load(out / "checkpoint.pt", "walk")
     state["policy"]["actor.layers.0.weight"] = state["policy"]["actor.layers.0.weight"][:, :5]
     ckpt.save_atomic({k: v for k, v in state.items() if k != "format"}, tmp_path / "shrunk.pt")
-    assert main([*TINY, "--resume", str(tmp_path / "shrunk.pt"), "--iterations", "1", "--out", str(tmp_path / "s")]) == 2
+    assert (
+        main([*TINY, "--resume", str(tmp_path / "shrunk.pt"), "--iterations", "1", "--out", str(tmp_path / "s")]) == 2
+    )
     assert "network does not match the config" in capsys.readouterr().err
     assert not list(out.glob("*.tmp"))
 
@@ -81,9 +105,13 @@ def test_smoke_subprocess(tmp_path):
     """`python -m training.run` with a tiny budget exits 0, prints JSON last and writes its files."""
     out = tmp_path / "smoke"
     args = [a for a in TINY if a != "--no-usd"]
-    proc = subprocess.run([sys.executable, "-m", "training.run", *args, "--iterations", "2", "--out", str(out),
-                           "--usd-seconds", "0.5"], capture_output=True, text=True, timeout=300,
-                          cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    proc = subprocess.run(
+        [sys.executable, "-m", "training.run", *args, "--iterations", "2", "--out", str(out), "--usd-seconds", "0.5"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))),
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["iterations"] == 2 and summary["env_steps"] == 2 * 4 * 4
@@ -98,8 +126,28 @@ def test_argparse_fallback_parses_like_tyro():
 
     from training.config import RunConfig, _argparse_cli
 
-    args = ["--device", "cuda", "--nworld", "4096", "--minutes", "7.5", "--no-usd", "--resume", "None",
-            "--ppo.num-steps", "16", "--ppo.value-lr", "None", "--net.expert-hidden", "64", "64", "--net.learn-std",
-            "--env.policy-hz", "60", "--corpus", "data/c"]
+    args = [
+        "--device",
+        "cuda",
+        "--nworld",
+        "4096",
+        "--minutes",
+        "7.5",
+        "--no-usd",
+        "--resume",
+        "None",
+        "--ppo.num-steps",
+        "16",
+        "--ppo.value-lr",
+        "None",
+        "--net.expert-hidden",
+        "64",
+        "64",
+        "--net.learn-std",
+        "--env.policy-hz",
+        "60",
+        "--corpus",
+        "data/c",
+    ]
     assert _argparse_cli(RunConfig, args, "p", "d") == tyro.cli(RunConfig, args=args)
     assert _argparse_cli(RunConfig, [], "p", "d") == RunConfig()

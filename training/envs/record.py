@@ -10,8 +10,14 @@ from training.ppo import EmpiricalNormalizer
 
 
 @torch.no_grad()
-def record_rollout(env: WalkEnv, policy: ActorCritic, normalizer: EmpiricalNormalizer, seconds: float,
-                   world: int = 0, start_frames: torch.Tensor | None = None) -> tuple[object, dict[str, float]]:
+def record_rollout(
+    env: WalkEnv,
+    policy: ActorCritic,
+    normalizer: EmpiricalNormalizer,
+    seconds: float,
+    world: int = 0,
+    start_frames: torch.Tensor | None = None,
+) -> tuple[object, dict[str, float]]:
     """Run the policy mean from fresh episodes and record one world until it ends or `seconds` pass.
 
     Args:
@@ -49,5 +55,8 @@ def record_rollout(env: WalkEnv, policy: ActorCritic, normalizer: EmpiricalNorma
             failed = int(extras["code"][world]) in (1, 3)
             break
     rec.close()
-    return rec.recording, {"seconds": len(rewards) / env.cfg.policy_hz,
-                           "mean_reward": sum(rewards) / max(len(rewards), 1), "failed": failed}
+    return rec.recording, {
+        "seconds": len(rewards) / env.cfg.policy_hz,
+        "mean_reward": sum(rewards) / max(len(rewards), 1),
+        "failed": failed,
+    }

@@ -26,8 +26,9 @@ class Topology:
     hinge_dadr: np.ndarray  # (nhinge,)
 
     @classmethod
-    def from_joints(cls, jnt_type: Sequence[int], jnt_qposadr: Sequence[int], jnt_dofadr: Sequence[int],
-                    nq: int, nv: int) -> Topology:
+    def from_joints(
+        cls, jnt_type: Sequence[int], jnt_qposadr: Sequence[int], jnt_dofadr: Sequence[int], nq: int, nv: int
+    ) -> Topology:
         """Build from MuJoCo-style joint arrays (type codes: 0 free, 1 ball, 2 slide, 3 hinge).
 
         Raises:
@@ -57,8 +58,15 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of (..., 4) wxyz quaternions."""
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        -1,
+    )
 
 
 def _quat_log(q: np.ndarray) -> np.ndarray:
@@ -89,13 +97,13 @@ def finite_difference_qvel(qpos: np.ndarray, fps: float, topo: Topology) -> np.n
         return qvel
     span = np.full((t, 1), 2.0)
     span[0] = span[-1] = 1.0
-    grad = (np.concatenate([qpos[1:2], qpos[2:], qpos[-1:]]) - np.concatenate([qpos[:1], qpos[:-2], qpos[-2:-1]]))
+    grad = np.concatenate([qpos[1:2], qpos[2:], qpos[-1:]]) - np.concatenate([qpos[:1], qpos[:-2], qpos[-2:-1]])
     grad = grad * fps / span  # (T, nq)
     qvel[:, 0:3] = grad[:, 0:3]
     qvel[:, 3:6] = _angular_velocity(qpos[:, 3:7], fps)
-    for qa, da in zip(topo.ball_qadr, topo.ball_dadr):
+    for qa, da in zip(topo.ball_qadr, topo.ball_dadr, strict=True):
         qvel[:, da : da + 3] = _angular_velocity(qpos[:, qa : qa + 4], fps)
-    for qa, da in zip(topo.hinge_qadr, topo.hinge_dadr):
+    for qa, da in zip(topo.hinge_qadr, topo.hinge_dadr, strict=True):
         qvel[:, da] = grad[:, qa]
     return qvel
 
@@ -137,14 +145,18 @@ class ReferenceLibrary:
         names = list(names) if names is not None else [f"clip{i}" for i in range(len(clips))]
         if not clips:
             raise ValueError("no reference clips given")
-        for name, c in zip(names, clips):
+        if len(names) != len(clips):
+            raise ValueError(f"{len(names)} clip names for {len(clips)} reference clips")
+        for name, c in zip(names, clips, strict=True):
             c = np.asarray(c)
             if c.ndim != 2 or c.shape[1] != topo.nq:
                 raise ValueError(f"reference clip {name!r}: shape {c.shape}, expected (T, {topo.nq})")
             if len(c) < 2:
                 raise ValueError(f"reference clip {name!r}: needs at least 2 frames, has {len(c)}")
             if not np.isfinite(c).all():
-                raise ValueError(f"reference clip {name!r}: non-finite values in frame {int(np.where(~np.isfinite(c))[0][0])}")
+                raise ValueError(
+                    f"reference clip {name!r}: non-finite values in frame {int(np.where(~np.isfinite(c))[0][0])}"
+                )
         lengths = np.array([len(c) for c in clips])
         start = np.concatenate([[0], np.cumsum(lengths)[:-1]])
         heldout = np.zeros(len(clips), bool)
@@ -189,8 +201,14 @@ class ReferenceLibrary:
         return float((self.clip_end[sel] - self.clip_start[sel] + 1).sum() / self.fps)
 
 
-def load_library(topo: Topology, corpus: str | None = None, minutes: float = 6.0, seed: int = 0,
-                 heldout_every: int = 10, fps: float = 30.0) -> ReferenceLibrary:
+def load_library(
+    topo: Topology,
+    corpus: str | None = None,
+    minutes: float = 6.0,
+    seed: int = 0,
+    heldout_every: int = 10,
+    fps: float = 30.0,
+) -> ReferenceLibrary:
     """Reference library of the motion corpus (warp_boxloco.motion): a corpus folder or a synthesized one.
 
     Args:

@@ -104,8 +104,10 @@ class WalkEnv:
         ratio = 1.0 / (cfg.policy_hz * float(self.model.dt))
         self.substeps = int(round(ratio))
         if self.substeps < 1 or abs(ratio - self.substeps) > 1e-3:
-            raise ValueError(f"policy rate {cfg.policy_hz} Hz is not a whole fraction of the physics rate "
-                             f"{1.0 / float(self.model.dt):.3f} Hz")
+            raise ValueError(
+                f"policy rate {cfg.policy_hz} Hz is not a whole fraction of the physics rate "
+                f"{1.0 / float(self.model.dt):.3f} Hz"
+            )
         self.frames_per_step = library.fps / cfg.policy_hz
         self.max_steps = int(round(cfg.episode_seconds * cfg.policy_hz))
         nq, nv = topo.nq, topo.nv
@@ -158,7 +160,9 @@ class WalkEnv:
         self.train = train
         mask = library.start_mask(min_frames=self.frames_per_step, heldout=not train)
         if not mask.any():
-            raise ValueError("reference library has no valid start frame for " + ("training" if train else "evaluation"))
+            raise ValueError(
+                "reference library has no valid start frame for " + ("training" if train else "evaluation")
+            )
         self.start_valid = torch.tensor(mask, device=device)  # (F,) bool
         self.last_valid = int(np.nonzero(mask)[0][-1])
         self.counts = torch.ones(library.nframe, dtype=torch.float64, device=device)  # (F,)
@@ -167,8 +171,18 @@ class WalkEnv:
         self.update_sampler()
 
         # statistics, summed on the device, read once per iteration
-        self.stat_keys = ("episodes", "failures", "timeouts", "nonfinite", "reward", "ep_len", "r_joint",
-                          "r_trans", "r_orient", "ep_return")
+        self.stat_keys = (
+            "episodes",
+            "failures",
+            "timeouts",
+            "nonfinite",
+            "reward",
+            "ep_len",
+            "r_joint",
+            "r_trans",
+            "r_orient",
+            "ep_return",
+        )
         self.ep_return = torch.zeros(n, dtype=torch.float64, device=device)  # (N,) reward summed this episode
         self.stats = torch.zeros(len(self.stat_keys), dtype=torch.float64, device=device)
         self._steps = 0
@@ -196,21 +210,54 @@ class WalkEnv:
 
     # ------------------------------------------------------------------ stages
     def _observe(self) -> None:
-        wp.launch(reference_frames, dim=self.nworld, device=self.device,
-                  inputs=[self.ref_qpos, self.ref_qvel, self.quat_qadr, self.ref_time_wp, self.clip_end_wp,
-                          float(self.frames_per_step)],
-                  outputs=[self.ref_next, self.ref_next_qvel])
+        wp.launch(
+            reference_frames,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[
+                self.ref_qpos,
+                self.ref_qvel,
+                self.quat_qadr,
+                self.ref_time_wp,
+                self.clip_end_wp,
+                float(self.frames_per_step),
+            ],
+            outputs=[self.ref_next, self.ref_next_qvel],
+        )
         self.pd_target.copy_(self.ref_next_t)
-        wp.launch(observation_walk, dim=self.nworld, device=self.device,
-                  inputs=[self.ball_qadr, self.hinge_qadr, self.state.qpos, self.state.qvel, self.ref_next,
-                          self.ref_next_qvel],
-                  outputs=[self.obs_wp])
+        wp.launch(
+            observation_walk,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[
+                self.ball_qadr,
+                self.hinge_qadr,
+                self.state.qpos,
+                self.state.qvel,
+                self.ref_next,
+                self.ref_next_qvel,
+            ],
+            outputs=[self.obs_wp],
+        )
 
     def _reset_done(self) -> None:
-        wp.launch(reset_worlds, dim=self.nworld, device=self.device,
-                  inputs=[self.ref_qpos, self.ref_qvel, self.frame_clip_end, self.done_wp, self.start_wp],
-                  outputs=[self.state.qpos, self.state.qvel, self.state.flags, self.ref_time_wp, self.clip_end_wp, self.ep_step_wp,
-                           self.ep_start_wp, self.act_wp, self.act_prev_wp])
+        wp.launch(
+            reset_worlds,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[self.ref_qpos, self.ref_qvel, self.frame_clip_end, self.done_wp, self.start_wp],
+            outputs=[
+                self.state.qpos,
+                self.state.qvel,
+                self.state.flags,
+                self.ref_time_wp,
+                self.clip_end_wp,
+                self.ep_step_wp,
+                self.ep_start_wp,
+                self.act_wp,
+                self.act_prev_wp,
+            ],
+        )
 
     def _physics(self) -> None:
         for _ in range(self.substeps):
@@ -233,13 +280,36 @@ class WalkEnv:
 
     def _reward(self) -> None:
         c = self.cfg
-        wp.launch(reward_walk, dim=self.nworld, device=self.device,
-                  inputs=[self.ball_qadr, self.hinge_qadr, c.k_joint, c.k_trans, c.k_orient, c.w_smooth,
-                          c.max_root_err, c.min_root_cos, c.min_root_height, c.max_joint_err, c.qvel_max,
-                          self.max_steps, float(self.frames_per_step), self.state.qpos, self.state.qvel, self.state.flags,
-                          self.ref_next, self.act_wp, self.act_prev_wp, self.ep_step_wp, self.ref_time_wp,
-                          self.clip_end_wp],
-                  outputs=[self.reward_wp, self.terms_wp, self.done_wp])
+        wp.launch(
+            reward_walk,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[
+                self.ball_qadr,
+                self.hinge_qadr,
+                c.k_joint,
+                c.k_trans,
+                c.k_orient,
+                c.w_smooth,
+                c.max_root_err,
+                c.min_root_cos,
+                c.min_root_height,
+                c.max_joint_err,
+                c.qvel_max,
+                self.max_steps,
+                float(self.frames_per_step),
+                self.state.qpos,
+                self.state.qvel,
+                self.state.flags,
+                self.ref_next,
+                self.act_wp,
+                self.act_prev_wp,
+                self.ep_step_wp,
+                self.ref_time_wp,
+                self.clip_end_wp,
+            ],
+            outputs=[self.reward_wp, self.terms_wp, self.done_wp],
+        )
 
     # ------------------------------------------------------------------ API
     def reset(self, start_frames: torch.Tensor | None = None) -> torch.Tensor:
@@ -256,7 +326,9 @@ class WalkEnv:
         self._observe()
         return self.obs
 
-    def step(self, actions: torch.Tensor, auto_reset: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+    def step(
+        self, actions: torch.Tensor, auto_reset: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         """Advance one control step.
 
         Args:
@@ -281,9 +353,22 @@ class WalkEnv:
         truncated = code == 2
         # accumulate statistics and sampler counts without host sync
         self.ep_return += self.reward
-        self.stats += torch.cat([torch.stack([done.sum(), (code == 1).sum(), truncated.sum(), (code == 3).sum(),
-                                              self.reward.sum(), torch.where(done, self.ep_step, 0).sum()]).double(),
-                                 self.terms[:, :3].sum(0).double(), torch.where(done, self.ep_return, 0.0).sum()[None]])
+        self.stats += torch.cat(
+            [
+                torch.stack(
+                    [
+                        done.sum(),
+                        (code == 1).sum(),
+                        truncated.sum(),
+                        (code == 3).sum(),
+                        self.reward.sum(),
+                        torch.where(done, self.ep_step, 0).sum(),
+                    ]
+                ).double(),
+                self.terms[:, :3].sum(0).double(),
+                torch.where(done, self.ep_return, 0.0).sum()[None],
+            ]
+        )
         self.ep_return.masked_fill_(done, 0.0)
         self._steps += self.nworld
         if self.train:
@@ -300,7 +385,7 @@ class WalkEnv:
     def pop_stats(self) -> dict[str, float]:
         """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, ep_len and
         ep_return (summed lengths and returns of finished episodes), r_joint, r_trans, r_orient, steps."""
-        out = dict(zip(self.stat_keys, self.stats.tolist()))
+        out = dict(zip(self.stat_keys, self.stats.tolist(), strict=True))
         out["steps"] = float(self._steps)
         self.stats.zero_()
         self._steps = 0
@@ -308,10 +393,14 @@ class WalkEnv:
 
     # ------------------------------------------------------------------ checkpointing
     def _state_arrays(self) -> dict[str, wp.array]:
-        # what the next step reads: the simulator advances from qpos/qvel alone (contacts, qacc and the
-        # controls are recomputed; act_prev is set from act), so the rest is left out to keep the
-        # checkpoint of 4096 worlds small
+        # what the next step reads: qpos/qvel/flags, the task counters, and the simulator's contact
+        # warm-start memory (previous contacts' pairs, points and impulses), without which a resumed
+        # run differs at solver tolerance; contacts, qacc and controls are recomputed every step
         arrays = {"state.qpos": self.state.qpos, "state.qvel": self.state.qvel, "state.flags": self.state.flags}
+        internal = getattr(self.state, "arrays", None)
+        for k in sorted(n for n in dir(internal) if n.startswith("con_prev")):
+            if isinstance(getattr(internal, k, None), wp.array):
+                arrays[f"warm.{k}"] = getattr(internal, k)
         for k in ("ref_time_wp", "clip_end_wp", "ep_step_wp", "ep_start_wp", "act_wp"):
             arrays[k] = getattr(self, k)
         return arrays
@@ -333,8 +422,10 @@ class WalkEnv:
             ValueError: if the world count or the reference library differ.
         """
         if state["nframe"] != self.library.nframe:
-            raise ValueError(f"checkpoint was made on a reference library of {state['nframe']} frames, "
-                             f"this one has {self.library.nframe} (different corpus?)")
+            raise ValueError(
+                f"checkpoint was made on a reference library of {state['nframe']} frames, "
+                f"this one has {self.library.nframe} (different corpus?)"
+            )
         self.counts.copy_(state["counts"].to(self.counts.device))
         self.update_sampler()
         if state["nworld"] != self.nworld:
