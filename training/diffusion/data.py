@@ -90,19 +90,29 @@ class WindowSampler:
         """A random batch of windows: (B, 2N, D), (B, 18)."""
         return self.windows(self.sample_starts(batch, generator))
 
-    def normalizer(self, max_windows: int = 20000, seed: int = 0) -> Normalizer:
-        """Per-feature mean/std over (a random subset of) all windows; a std floor keeps constant features finite."""
+    def normalizer(self, max_windows: int = 20000, seed: int = 0, per_frame: bool = True) -> Normalizer:
+        """Mean/std over (a random subset of) all windows; a 1e-2 std floor keeps constant features finite.
+
+        Args:
+            max_windows: windows sampled for the statistics.
+            seed: their random choice.
+            per_frame: statistics per frame of the segment, (N, D) (see `Normalizer`); False: per feature (D,).
+        """
         g = torch.Generator().manual_seed(seed)
         n = min(max_windows, self.starts.shape[0])
         pick = torch.randperm(self.starts.shape[0], generator=g)[:n].to(self.device)
         xs, cs = [], []
         for chunk in pick.split(4096):
             x, c = self.windows(self.starts[chunk])
-            xs.append(x.reshape(-1, x.shape[-1]))
+            n_stat = self.layout.n_seg if per_frame else 1  # rows of the statistics table
+            xs.append(x.reshape(-1, n_stat, x.shape[-1]))
             cs.append(c)
         x, c = torch.cat(xs), torch.cat(cs)
         x_std, c_std = x.std(0, correction=0).clamp_min(1e-2), c.std(0, correction=0).clamp_min(1e-2)
-        return Normalizer(x.mean(0), x_std, c.mean(0), c_std)
+        x_mean = x.mean(0)
+        if not per_frame:
+            x_mean, x_std = x_mean[0], x_std[0]
+        return Normalizer(x_mean, x_std, c.mean(0), c_std)
 
     def limits(self) -> WaypointLimits:
         """Per-segment step statistics of the corpus as waypoint limits."""

@@ -208,12 +208,34 @@ def windows_to_segments(win: torch.Tensor, mode: str = "mean") -> torch.Tensor:
 
 @dataclasses.dataclass
 class Normalizer:
-    """Per-feature mean and std of windows and conditions (computed on the training corpus)."""
+    """Mean and std of features and conditions (computed on the training corpus).
 
-    x_mean: torch.Tensor  # (D,)
-    x_std: torch.Tensor  # (D,)
+    Feature statistics are either per feature, (D,), or per feature *and frame of the segment*, (N, D).
+    The latter normalises each of a segment's N frames on its own: the root features jump between a
+    segment's last frame and the next segment's first (their anchors change), and the goal-centric root
+    at a waypoint frame is nearly constant; per-frame statistics remove the jump and magnify errors at
+    the waypoints. Both halves of a window are segments, so one (N, D) table serves every segment.
+    """
+
+    x_mean: torch.Tensor  # (D,) or (N, D)
+    x_std: torch.Tensor  # (D,) or (N, D)
     c_mean: torch.Tensor  # (18,)
     c_std: torch.Tensor  # (18,)
+
+    def _seg(self, x: torch.Tensor) -> torch.Tensor:
+        # (..., F, D) with F a multiple of N -> (..., F/N, N, D) when the statistics are per frame
+        if self.x_mean.dim() == 1:
+            return x
+        n = self.x_mean.shape[0]
+        return x.reshape(*x.shape[:-2], x.shape[-2] // n, n, x.shape[-1])
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised features of x (..., F, D), F = 2N (windows) or N (segments)."""
+        return ((self._seg(x) - self.x_mean) / self.x_std).reshape(x.shape)
+
+    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        """Inverse of `normalize`."""
+        return (self._seg(x) * self.x_std + self.x_mean).reshape(x.shape)
 
     def to(self, device: torch.device | str) -> Normalizer:
         """Copy onto a device."""
@@ -320,7 +342,7 @@ class MotionGenerator:
         shape = (cond.shape[0], self.cfg.n_frames, self.layout.dim)
         noise = torch.randn(shape, generator=generator).to(self.device)
         x = ddim_sample(lambda z, t: guided(self.model, z, t, c, guidance), self.sched, shape, steps, noise=noise)
-        return x * n.x_std + n.x_mean
+        return n.denormalize(x)
 
     @torch.no_grad()
     def generate(
@@ -381,7 +403,7 @@ class MotionGenerator:
             raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}")
         noise = noise.to(self.device)
         seg = ddim_sample(predict_x0, self.sched, shape, steps, noise=noise)
-        seg = seg * nrm.x_std + nrm.x_mean  # (B, K, N, D)
+        seg = nrm.denormalize(seg)  # (B, K, N, D)
         ap, ar = waypoint_pose(path)  # (B, K+1, 3), (B, K+1, 3, 3)
         pos, rot, joints = decode_segments(self.layout, seg, ap, ar, bidirectional)
         return Generated(pos, matrix_to_quat(rot), matrix_to_quat(joints), seg, torch.as_tensor(wps))

@@ -71,7 +71,7 @@ class FootContactLoss:
     def velocity(self, x_norm: torch.Tensor, c: torch.Tensor, bidirectional: bool | None = None) -> torch.Tensor:
         """Sole velocities (B, 2N-1, 2, 3) [m/s] of normalised features and un-normalised conditions."""
         n = self.norm
-        soles = self.sole_points(x_norm.float() * n.x_std + n.x_mean, c, bidirectional)  # (B, 2N, 2, 3)
+        soles = self.sole_points(n.denormalize(x_norm.float()), c, bidirectional)  # (B, 2N, 2, 3)
         return (soles[:, 1:] - soles[:, :-1]) * FPS
 
     def __call__(

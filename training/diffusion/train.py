@@ -235,7 +235,7 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
                 g["lr"] = lr
             starts = data.sample_starts(cfg.batch_size, gen)
             x, c = data.windows(starts)
-            x, c = (x - norm.x_mean) / norm.x_std, (c - norm.c_mean) / norm.c_std
+            x, c = norm.normalize(x), (c - norm.c_mean) / norm.c_std
             with autocast:
                 loss, parts, pred = x0_loss(model, sched, x, c, mcfg.cond_drop, cfg.vel_weight, mcfg.n_seg, feat_w,
                                             lay.joints.start)

@@ -80,7 +80,7 @@ def test_longform_overlaps_agree_at_every_step():
         assert (x[:, 1:, :15] - x[:, :-1, 15:]).abs().max() > 1e-3  # raw window predictions do disagree...
     # ...and the final state is the average of the last raw predictions on overlaps
     last = windows_to_segments(seen_out[-1])
-    torch.testing.assert_close(out.segments, last * gen.norm.x_std + gen.norm.x_mean)
+    torch.testing.assert_close(out.segments, gen.norm.denormalize(last))
 
 
 def test_longform_batch_matches_single_and_is_frame_invariant():

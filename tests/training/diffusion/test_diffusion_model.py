@@ -126,7 +126,7 @@ def test_foot_contact_loss_soles_match_numpy_fk_and_loss_is_zero_on_data(corpus)
             pos, half = clip.skeleton.boxes[body]
             world = xpos[s + 1 : s + 31, body] + Q.rotate(xquat[s + 1 : s + 31, body], pos - np.array([0, 0, half[2]]))
             np.testing.assert_allclose(soles[b, :, k].numpy(), Q.rotate(qz, world - p0), atol=1e-5)
-    xn, cn, contacts = (x - norm.x_mean) / norm.x_std, (c - norm.c_mean) / norm.c_std, data.window_contacts(starts)
+    xn, cn, contacts = norm.normalize(x), (c - norm.c_mean) / norm.c_std, data.window_contacts(starts)
     assert contacts.shape == (2, 30, 2) and contacts.any()
     assert float(loss(xn, xn, cn, contacts)) == 0.0
     assert float(loss(xn + 0.05 * torch.randn_like(xn), xn, cn, contacts)) > 0.01

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from training.diffusion.data import WindowSampler
@@ -129,3 +130,19 @@ def test_consecutive_windows_share_overlap_features_and_decode_long_form(corpus)
         pos, rot, _ = decode_segments(layout, seg, ap, ar, bidirectional)
         np.testing.assert_allclose(pos[0].numpy(), clip.root_pos[f0 + 1 : f0 + 1 + 15 * k], atol=2e-5)
         np.testing.assert_allclose(rot[0].numpy(), Q.to_matrix(clip.root_quat[f0 + 1 : f0 + 1 + 15 * k]), atol=2e-5)
+
+
+def test_per_frame_normalizer_is_the_same_for_windows_and_segments(corpus):
+    """Per-segment-frame statistics (N, D) normalise a window exactly as its two segments; the round trip is exact."""
+    data = WindowSampler(corpus, Layout(19))
+    norm = data.normalizer(max_windows=2000)
+    assert norm.x_mean.shape == (15, data.layout.dim)
+    x, _ = data.windows(torch.arange(0, 600, 7))
+    xn = norm.normalize(x)  # (B, 30, D)
+    torch.testing.assert_close(norm.normalize(x.reshape(-1, 2, 15, x.shape[-1])), xn.reshape(-1, 2, 15, x.shape[-1]))
+    torch.testing.assert_close(norm.denormalize(xn), x, atol=1e-5, rtol=1e-5)
+    # the goal-centric x at each segment's last (waypoint) frame is ~0 in the data: its std hits the 1 cm floor
+    assert float(norm.x_std[14, 9]) == pytest.approx(1e-2) and float(norm.x_std[0, 9]) > 0.2
+    flat = data.normalizer(max_windows=2000, per_frame=False)
+    assert flat.x_mean.shape == (data.layout.dim,)
+    torch.testing.assert_close(flat.denormalize(flat.normalize(x)), x, atol=1e-5, rtol=1e-5)
