@@ -216,6 +216,9 @@ class Trainer:
             "reward": stats["reward"] / n,
             "ep_len": stats["ep_len"] / max(stats["episodes"], 1.0) / self.cfg.env.policy_hz,
             "ep_return": stats["ep_return"] / max(stats["episodes"], 1.0),
+            # self-normalised importance weighting to uniform start frames: progress that the adaptive
+            # sampler (which moves to harder frames as training goes) does not hide
+            "ep_return_uniform": stats["w_return"] / max(stats["w"], 1e-12),
             "r_joint": stats["r_joint"] / n,
             "r_trans": stats["r_trans"] / n,
             "r_orient": stats["r_orient"] / n,
@@ -458,7 +461,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
                 bar.set_postfix(
                     it=row["iteration"],
                     reward=f"{row['reward']:.3f}",
-                    ret=f"{row['ep_return']:.1f}",
+                    ret=f"{row['ep_return_uniform']:.1f}",
                     ep=f"{row['ep_len']:.2f}s",
                     fps=f"{row['fps']:.0f}",
                 )
@@ -483,7 +486,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         "first_reward": first_reward,
         "last_reward": row.get("reward"),
         "last_ep_len_s": row.get("ep_len"),
-        "last_ep_return": row.get("ep_return"),
+        "last_ep_return": row.get("ep_return"), "last_ep_return_uniform": row.get("ep_return_uniform"),
         "last_r_joint": row.get("r_joint"),
         "checkpoint": str(out / "checkpoint.pt"),
         "checkpoint_bytes": size,

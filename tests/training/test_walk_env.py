@@ -72,12 +72,17 @@ def test_adaptive_start_sampling_favours_short_episodes(env):
     p = env.start_probabilities()
     want = torch.where(valid, 1.0 / counts, 0.0)
     torch.testing.assert_close(p, want / want.sum())
-    draws = []
+    draws, weights = [], []
     for _ in range(200):
         env._sample_starts()
         draws.append(env.start.clone())
+        weights.append(env.start_weight.clone())
     s = torch.cat(draws).long()
     assert bool(valid[s].all())
     frac_first = (s < env.library.nframe // 2).double().mean().item()
     expect = (want[: env.library.nframe // 2].sum() / want.sum()).item()
     assert abs(frac_first - expect) < 0.05  # 800 draws: ~4 sigma
+    # importance weights uniform/p: exact per frame, and E_p[u/p] = 1
+    wts = torch.cat(weights)
+    torch.testing.assert_close(wts, 1.0 / (p[s].double() * int(valid.sum())))
+    assert abs(wts.mean().item() - 1.0) < 0.1

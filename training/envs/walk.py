@@ -165,6 +165,8 @@ class WalkEnv:
             )
         self.start_valid = torch.tensor(mask, device=device)  # (F,) bool
         self.last_valid = int(np.nonzero(mask)[0][-1])
+        self.nvalid = int(mask.sum())
+        self.start_weight = torch.ones(nworld, dtype=torch.float64, device=device)  # (N,) uniform / sampled
         self.counts = torch.ones(library.nframe, dtype=torch.float64, device=device)  # (F,)
         self.generator = torch.Generator(device=device)
         self.generator.manual_seed(seed)
@@ -182,6 +184,8 @@ class WalkEnv:
             "r_trans",
             "r_orient",
             "ep_return",
+            "w_return",
+            "w",
         )
         self.ep_return = torch.zeros(n, dtype=torch.float64, device=device)  # (N,) reward summed this episode
         self.stats = torch.zeros(len(self.stat_keys), dtype=torch.float64, device=device)
@@ -203,10 +207,15 @@ class WalkEnv:
         p = torch.diff(self.cdf, prepend=self.cdf.new_zeros(1))
         return p / self.cdf[-1]
 
-    def _sample_starts(self) -> None:
+    def _sample_starts(self, done: torch.Tensor | None = None) -> None:
         u = torch.rand(self.nworld, generator=self.generator, device=self.cdf.device, dtype=torch.float64)
         idx = torch.searchsorted(self.cdf, u * self.cdf[-1], right=True).clamp_(max=self.last_valid)
         self.start.copy_(idx.to(torch.int32))
+        # importance weight uniform / sampled probability of the chosen frame, so that the log can report
+        # returns under a fixed (uniform) start distribution while the adaptive one keeps getting harder
+        p = (self.cdf[idx] - torch.where(idx > 0, self.cdf[(idx - 1).clamp_(min=0)], 0.0)) / self.cdf[-1]
+        w = 1.0 / (p * self.nvalid)
+        self.start_weight.copy_(w if done is None else torch.where(done, w, self.start_weight))
 
     # ------------------------------------------------------------------ stages
     def _observe(self) -> None:
@@ -367,6 +376,8 @@ class WalkEnv:
                 ).double(),
                 self.terms[:, :3].sum(0).double(),
                 torch.where(done, self.ep_return, 0.0).sum()[None],
+                torch.where(done, self.start_weight * self.ep_return, 0.0).sum()[None],
+                torch.where(done, self.start_weight, 0.0).sum()[None],
             ]
         )
         self.ep_return.masked_fill_(done, 0.0)
@@ -376,7 +387,7 @@ class WalkEnv:
         if auto_reset:
             self._observe()
             self.final_obs.copy_(self.obs)
-            self._sample_starts()
+            self._sample_starts(done)
             self._reset_done()
         self._observe()
         extras = {"truncated": truncated, "final_obs": self.final_obs, "terms": self.terms, "code": code}
