@@ -148,6 +148,8 @@ def check_world(m: ModelArrays, s: StateArrays, w: int):
 def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     """Smooth dynamics with stable PD, the unconstrained new velocity, contacts and constraint rows."""
     w = wp.tid()
+    # a non-finite input state is flagged and parked before normalising quaternions could hide it
+    check_world(m, s, w)
     kinematics_world(m, s, w)
     velocity_world(m, s, w)
     bias_world(m, s, w)

@@ -264,18 +264,20 @@ def test_malformed_mjcf_names_file_and_line(tmp_path):
 
 
 def test_nan_state_is_rejected_and_flagged_per_world(device):
-    """NaN in qpos: validate_state names the world; a NaN world is flagged by step and never touches the others."""
+    """NaN in qpos (position or quaternion): validate_state names it; step flags those worlds and no other."""
     m = _model(FREE_BOX.format(dt=DT, g="0 0 -9.81", floor='<geom type="plane" size="10 10 0.1"/>', z=0.1, orient="",
                                size="0.1 0.1 0.1", mass=1, mu=1), nworld=3, device=device)
     s, c = m.state(), m.control()
     q = s.qpos.numpy()
     q[1, 2] = np.nan
+    q[2, 4] = np.nan  # inside the root quaternion: normalising must not hide it
     s.qpos.assign(q)
     with pytest.raises(wb.StateError, match=r"qpos\[1, 2\]"):
         wb.validate_state(m, s)
     wb.step(m, s, c, nstep=30)
     flags = s.flags.numpy()
-    assert flags[1] & wb.FLAG_NAN and flags[0] == 0 and flags[2] == 0
+    assert flags[1] & wb.FLAG_NAN and flags[2] & wb.FLAG_NAN and flags[0] == 0
     qp = s.qpos.numpy()
     assert np.isfinite(qp).all()
-    np.testing.assert_allclose(qp[0], qp[2])  # the healthy worlds evolved identically
+    np.testing.assert_allclose(qp[1], qp[2])  # both bad worlds parked at qpos0 and stepped identically since
+    assert abs(qp[0, 2] - 0.1) < 0.01  # the healthy world rests on the floor, untouched
