@@ -172,7 +172,7 @@ def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: 
 
 
 def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps: int, guidance: float,
-                 batch: int, seed: int, bidirectional: bool, bf16: bool = False, overlap: str = "mean"
+                 batch: int, seed: int, bidirectional: bool, bf16: bool = False, overlap: str = "ramp"
                  ) -> tuple[Generated, int]:
     """Generate every trajectory in batches; returns the concatenation and the number clamped."""
     from tqdm import tqdm
@@ -192,7 +192,7 @@ def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps
 
 def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 10, guidance: float = 1.0,
              batch: int = 64, seed: int = 0, ego_gen: MotionGenerator | None = None,
-             extras: bool = True, overlap: str = "mean") -> tuple[dict, dict, dict]:
+             extras: bool = True, overlap: str = "ramp") -> tuple[dict, dict, dict]:
     """All metrics of a generator on n reference trajectories.
 
     Returns:
@@ -352,7 +352,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ref-minutes", type=float, default=12.0, help="minutes of held-out reference corpus")
     p.add_argument("--out-dir", default="reports", help="where diffusion.json and the plot go")
     p.add_argument("--cpu-threads", type=int, default=2, help="torch threads for the CPU timing (the dev box has 2)")
-    p.add_argument("--overlap", default="mean", choices=["ramp", "mean"], help="merging of overlapping windows")
+    p.add_argument("--overlap", default="ramp", choices=["ramp", "mean"], help="merging of overlapping windows")
     p.add_argument("--no-extras", action="store_true", help="skip the guidance / step-count comparisons")
     p.add_argument("--json", action="store_true", help="print the report JSON as the last line")
     a = p.parse_args(argv)

@@ -5,7 +5,7 @@ waypoint j (the start pose is waypoint 0) and reaches waypoints j+1 and j+2, so 
 segment and window j+1's first segment cover the same frames with the same anchors. The sampler's
 state is therefore kept per *segment*, (B, K, N, D): at every denoising step the K-1 windows are
 gathered from it, denoised as one batch, and their x0 estimates scattered back, blending the two
-windows that share a segment (their mean by default, or a linear cross-fade, see `overlap_weights`). Each step's
+windows that share a segment (a linear cross-fade by default, or their mean, see `overlap_weights`). Each step's
 state is thus consistent on every overlap by construction.
 
 Waypoints that the model cannot follow (steps longer or more sideways than the corpus ever walks in
@@ -192,7 +192,7 @@ def overlap_weights(n_windows: int, n_seg: int, mode: str = "ramp", device: torc
     return first, second
 
 
-def windows_to_segments(win: torch.Tensor, mode: str = "mean") -> torch.Tensor:
+def windows_to_segments(win: torch.Tensor, mode: str = "ramp") -> torch.Tensor:
     """Merge the windows that cover each segment (see `overlap_weights`): (B, K-1, 2N, D) -> (B, K, N, D)."""
     b, w, n2, d = win.shape
     n = n2 // 2
@@ -356,7 +356,7 @@ class MotionGenerator:
         generator: torch.Generator | None = None,
         noise: torch.Tensor | None = None,
         bf16: bool = False,
-        overlap: str = "mean",
+        overlap: str = "ramp",
     ) -> Generated:
         """Generate walking through K waypoints, for one or a batch of trajectories.
 
