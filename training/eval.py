@@ -306,15 +306,16 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; the last printed line is the report as JSON."""
-    from training.config import parse_cli
     from training.run import split_task
 
     argv = list(sys.argv[1:] if argv is None else argv)
     task, rest = split_task(argv)
-    if task == "diffusion":
+    if task == "diffusion":  # before importing the walk config: the diffusion evaluator needs no warp
         from training.diffusion.evaluate import main as diffusion_main
 
         return int(diffusion_main(rest) or 0)
+    from training.config import parse_cli
+
     if task != "walk":
         print(f"error: unknown task {task!r}; choose from walk, diffusion", file=sys.stderr)
         return 2
