@@ -5,15 +5,7 @@ import warp as wp
 from kernels.constraint import collide_world, efc_a_row, efc_x_row, make_rows_world, solve_rows_world
 from kernels.layout import FLAG_FELL_THROUGH, FLAG_NAN, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays
 from kernels.math import quat_exp, quat_from_qpos
-from kernels.smooth import (
-    bias_world,
-    kinematics_world,
-    mass_matrix_world,
-    passive_and_control_world,
-    solve_vec,
-    system_matrix_world,
-    velocity_world,
-)
+from kernels.smooth import bias_world, kinematics_world, mass_matrix_world, smooth_acceleration_world, velocity_world
 
 wp.set_module_options({"enable_backward": False})
 
@@ -64,15 +56,7 @@ def bias_kernel(m: ModelArrays, s: StateArrays):
 def forward_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     """Contact-free, PD-free forward dynamics: qacc = M^-1 (applied + motors + passive - bias)."""
     w = wp.tid()
-    kinematics_world(m, s, w)
-    velocity_world(m, s, w)
-    bias_world(m, s, w)
-    mass_matrix_world(m, s, w)
-    passive_and_control_world(m, s, c, w, 0)
-    system_matrix_world(m, s, w, 0)
-    for i in range(m.nv):
-        s.tmp_v[i, w] = s.qfrc_smooth[i, w]
-    solve_vec(m, s.qLD, w, s.tmp_v, w)
+    smooth_acceleration_world(m, s, c, w, 0)
     for i in range(m.nv):
         s.qacc[w, i] = s.tmp_v[i, w]
 
@@ -150,15 +134,7 @@ def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     w = wp.tid()
     # a non-finite input state is flagged and parked before normalising quaternions could hide it
     check_world(m, s, w)
-    kinematics_world(m, s, w)
-    velocity_world(m, s, w)
-    bias_world(m, s, w)
-    mass_matrix_world(m, s, w)
-    passive_and_control_world(m, s, c, w, 1)
-    system_matrix_world(m, s, w, 1)
-    for i in range(m.nv):
-        s.tmp_v[i, w] = s.qfrc_smooth[i, w]
-    solve_vec(m, s.qLD, w, s.tmp_v, w)
+    smooth_acceleration_world(m, s, c, w, 1)
     for i in range(m.nv):
         s.qacc_smooth[i, w] = s.tmp_v[i, w]
         s.qacc[w, i] = s.qvel[w, i]  # keep the old velocity for qacc

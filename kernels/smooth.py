@@ -316,3 +316,18 @@ def system_matrix_world(m: ModelArrays, s: StateArrays, w: int, implicit: int):
                 extra += m.dt * m.dt * kp
             s.qLD[adr, w] = s.qLD[adr, w] + extra
     factor_world(m, s, w)
+
+
+@wp.func
+def smooth_acceleration_world(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, with_pd: int):
+    """The whole smooth dynamics: tmp_v <- (M~)^-1 qfrc_smooth, with stable PD and implicit damping when
+    `with_pd` (the step), or MuJoCo's explicit mj_forward acceleration without them (forward)."""
+    kinematics_world(m, s, w)
+    velocity_world(m, s, w)
+    bias_world(m, s, w)
+    mass_matrix_world(m, s, w)
+    passive_and_control_world(m, s, c, w, with_pd)
+    system_matrix_world(m, s, w, with_pd)
+    for i in range(m.nv):
+        s.tmp_v[i, w] = s.qfrc_smooth[i, w]
+    solve_vec(m, s.qLD, w, s.tmp_v, w)

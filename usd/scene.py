@@ -1,6 +1,6 @@
 """Scenes as UsdPhysics stages: write and read `warp_boxloco.scene.Scene`; `python -m usd.scene new|check`.
 
-Layout (see /work/shared/USD.md 1.2)::
+Layout (see the project's USD notes, USD.md section 1.2)::
 
     /World                       Xform, defaultPrim; boxloco:task, boxloco:bounds
       PhysicsScene               gravity -Z 9.81
