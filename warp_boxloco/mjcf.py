@@ -515,9 +515,6 @@ class _Builder:
         else:
             self.c._check_attrs(node, "joint")
             a = self.c._attrs(node, "joint", self._cls(node, childclass))
-            for key in a:
-                if key not in _ALLOWED["joint"] and key not in _INERT_ATTRS:
-                    raise MJCFError(f"{node.where()}: unsupported attribute '{key}' (from a default class)")
         tname = a.get("type", "hinge")
         if tname not in _JOINT_TYPES:
             raise MJCFError(f"{node.where()}: unknown joint type '{tname}' (free, ball, hinge or slide)")
@@ -568,9 +565,6 @@ class _Builder:
     def _add_geom(self, node: _Node, bid: int, childclass: str):
         self.c._check_attrs(node, "geom")
         a = self.c._attrs(node, "geom", self._cls(node, childclass))
-        for key in a:
-            if key not in _ALLOWED["geom"] and key not in _INERT_ATTRS:
-                raise MJCFError(f"{node.where()}: unsupported attribute '{key}' (from a default class)")
         tname = a.get("type", "sphere")
         if tname not in _GEOM_TYPES:
             raise MJCFError(f"{node.where()}: unsupported geom type '{tname}' (plane, sphere, capsule, ellipsoid, cylinder, box)")

@@ -259,6 +259,10 @@ def test_malformed_mjcf_names_file_and_line(tmp_path):
     attr.write_text('<mujoco><worldbody>\n<body wobble="1"><geom size="0.1"/></body></worldbody></mujoco>')
     with pytest.raises(MJCFError, match=r"attr\.xml:2.*unsupported attribute 'wobble'"):
         wb.load_spec(attr)
+    dflt = tmp_path / "dflt.xml"
+    dflt.write_text('<mujoco><default>\n<joint wobble="1"/></default><worldbody/></mujoco>')
+    with pytest.raises(MJCFError, match=r"dflt\.xml:2.*<joint>.*unsupported attribute 'wobble'"):
+        wb.load_spec(dflt)
     with pytest.raises(MJCFError, match="cannot read"):
         wb.load_spec(tmp_path / "missing.xml")
 
