@@ -105,11 +105,9 @@ def rows_coupled(m: ModelArrays, a: wp.vec2i, b: wp.vec2i) -> bool:
 
 
 @wp.func
-def chain_start(m: ModelArrays, body: int, pass_id: int) -> int:
-    """First (deepest) dof of the chain walked in pass `pass_id` of a row's bodies; dense rows walk all dofs."""
-    if body < 0:
-        return -1
-    if body == 0:
+def chain_start(m: ModelArrays, body: int) -> int:
+    """Deepest dof of a row body's chain; -1 for the world (no dofs) and for the dense-row marker."""
+    if body <= 0:
         return -1
     return m.body_lastdof[body]
 
@@ -214,6 +212,19 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
 
 
 @wp.func
+def eliminate_to_ancestors(m: ModelArrays, s: StateArrays, w: int, r: int, k: int):
+    """One leaf-to-root step of L^T x = j on row r: x_i -= L_ki x_k for every ancestor i of dof k."""
+    xk = s.efc_y[r, k, w]
+    adr = m.dof_madr[k]
+    i = m.dof_parentid[k]
+    p = int(1)
+    while i >= 0:
+        s.efc_y[r, i, w] = s.efc_y[r, i, w] - s.qLD[adr + p, w] * xk
+        i = m.dof_parentid[i]
+        p += 1
+
+
+@wp.func
 def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
     """Row r of X = J L^-1: solve L^T x = j from the leaves up along the row's dof chains (X keeps J's sparsity)."""
     x = s.efc_y  # (nefc_max, nv, nworld)
@@ -224,32 +235,17 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
         for i in range(m.nv):
             x[r, i, w] = s.efc_j[r, i, w]
         for kk in range(m.nv):
-            k = m.nv - 1 - kk
-            xk = x[r, k, w]
-            adr = m.dof_madr[k]
-            i = m.dof_parentid[k]
-            p = int(1)
-            while i >= 0:
-                x[r, i, w] = x[r, i, w] - s.qLD[adr + p, w] * xk
-                i = m.dof_parentid[i]
-                p += 1
+            eliminate_to_ancestors(m, s, w, r, m.nv - 1 - kk)
     else:
         for side in range(2):
-            k = chain_start(m, bodies[side], side)
+            k = chain_start(m, bodies[side])
             while k >= 0:
                 x[r, k, w] = s.efc_j[r, k, w]
                 k = m.dof_parentid[k]
         for side in range(2):
-            k = chain_start(m, bodies[side], side)
+            k = chain_start(m, bodies[side])
             while k >= 0:
-                xk = x[r, k, w]
-                adr = m.dof_madr[k]
-                i = m.dof_parentid[k]
-                p = int(1)
-                while i >= 0:
-                    x[r, i, w] = x[r, i, w] - s.qLD[adr + p, w] * xk
-                    i = m.dof_parentid[i]
-                    p += 1
+                eliminate_to_ancestors(m, s, w, r, k)
                 k = m.dof_parentid[k]
 
 
@@ -270,7 +266,7 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
                 a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
         else:
             for side in range(2):
-                i = chain_start(m, bodies[side], side)
+                i = chain_start(m, bodies[side])
                 while i >= 0:
                     a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
                     i = m.dof_parentid[i]
@@ -282,7 +278,7 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
             v += s.efc_j[r, i, w] * s.qvel[w, i]
     else:
         for side in range(2):
-            i = chain_start(m, bodies[side], side)
+            i = chain_start(m, bodies[side])
             while i >= 0:
                 v += s.efc_j[r, i, w] * s.qvel[w, i]
                 i = m.dof_parentid[i]

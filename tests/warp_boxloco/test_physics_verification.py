@@ -241,28 +241,27 @@ def test_box_on_slope_coulomb(deg, slides, device):
         assert abs(x1 - x0) < 1e-3 and abs(v1) < 1e-3
 
 
+BAD_MJCF = [  # (file, text, what the error must say)
+    ("broken.xml", "<mujoco>\n<worldbody>\n<body>\n</worldbody></mujoco>", r"broken\.xml:4"),
+    ("joint.xml", '<mujoco><worldbody>\n<body><joint type="spring"/><geom size="0.1"/></body>\n</worldbody></mujoco>',
+     r"joint\.xml:2.*unknown joint type 'spring'"),
+    ("elem.xml", '<mujoco><worldbody/>\n<equality><weld body1="a"/></equality></mujoco>',
+     r"elem\.xml:2.*<equality>.*unsupported element"),
+    ("attr.xml", '<mujoco><worldbody>\n<body wobble="1"><geom size="0.1"/></body></worldbody></mujoco>',
+     r"attr\.xml:2.*unsupported attribute 'wobble'"),
+    ("dflt.xml", '<mujoco><default>\n<joint wobble="1"/></default><worldbody/></mujoco>',
+     r"dflt\.xml:2.*<joint>.*unsupported attribute 'wobble'"),
+]
+
+
 def test_malformed_mjcf_names_file_and_line(tmp_path):
-    """Broken XML, an unknown joint type and an unsupported element each raise MJCFError naming file and line."""
-    bad = tmp_path / "broken.xml"
-    bad.write_text("<mujoco>\n<worldbody>\n<body>\n</worldbody></mujoco>")
-    with pytest.raises(MJCFError, match=r"broken\.xml:4"):
-        wb.load_spec(bad)
-    joint = tmp_path / "joint.xml"
-    joint.write_text('<mujoco><worldbody>\n<body><joint type="spring"/><geom size="0.1"/></body>\n</worldbody></mujoco>')
-    with pytest.raises(MJCFError, match=r"joint\.xml:2.*unknown joint type 'spring'"):
-        wb.load_spec(joint)
-    elem = tmp_path / "elem.xml"
-    elem.write_text('<mujoco><worldbody/>\n<equality><weld body1="a"/></equality></mujoco>')
-    with pytest.raises(MJCFError, match=r"elem\.xml:2.*<equality>.*unsupported element"):
-        wb.load_spec(elem)
-    attr = tmp_path / "attr.xml"
-    attr.write_text('<mujoco><worldbody>\n<body wobble="1"><geom size="0.1"/></body></worldbody></mujoco>')
-    with pytest.raises(MJCFError, match=r"attr\.xml:2.*unsupported attribute 'wobble'"):
-        wb.load_spec(attr)
-    dflt = tmp_path / "dflt.xml"
-    dflt.write_text('<mujoco><default>\n<joint wobble="1"/></default><worldbody/></mujoco>')
-    with pytest.raises(MJCFError, match=r"dflt\.xml:2.*<joint>.*unsupported attribute 'wobble'"):
-        wb.load_spec(dflt)
+    """Broken XML, an unknown joint type, unsupported elements/attributes (also in defaults) and a missing
+    file each raise MJCFError naming file and line."""
+    for name, text, pattern in BAD_MJCF:
+        path = tmp_path / name
+        path.write_text(text)
+        with pytest.raises(MJCFError, match=pattern):
+            wb.load_spec(path)
     with pytest.raises(MJCFError, match="cannot read"):
         wb.load_spec(tmp_path / "missing.xml")
 
