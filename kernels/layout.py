@@ -44,6 +44,7 @@ class ModelArrays:
     body_jntnum: wp.array(dtype=int)
     body_dofadr: wp.array(dtype=int)
     body_dofnum: wp.array(dtype=int)
+    body_treeend: wp.array(dtype=int)  # one past the last body of b's subtree (bodies are depth-first)
     body_lastdof: wp.array(dtype=int)  # last dof of the body or of its nearest ancestor with dofs, -1: none
     body_pos: wp.array(dtype=wp.vec3)
     body_quat: wp.array(dtype=wp.quat)
@@ -116,6 +117,7 @@ class StateArrays:
     cvel: wp.array2d(dtype=wp.spatial_vector)  # (nbody, nworld)
     cacc: wp.array2d(dtype=wp.spatial_vector)
     cfrc: wp.array2d(dtype=wp.spatial_vector)
+    cfrc_body: wp.array2d(dtype=wp.spatial_vector)  # (nbody, nworld) one body's RNE force (tree-parallel path)
     qM: wp.array2d(dtype=float)  # (nM, nworld) tree-sparse joint-space inertia (armature included)
     qLD: wp.array2d(dtype=float)  # (nM, nworld) LTDL factor of the stable-PD system matrix
     qfrc_bias: wp.array2d(dtype=float)

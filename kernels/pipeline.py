@@ -5,7 +5,8 @@ import warp as wp
 from kernels.constraint import collide_world, efc_a_row, efc_x_row, make_rows_world, solve_rows_world
 from kernels.layout import FLAG_FELL_THROUGH, FLAG_NAN, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays
 from kernels.math import quat_exp, quat_from_qpos
-from kernels.smooth import bias_world, kinematics_world, mass_matrix_world, smooth_acceleration_world, velocity_world
+from kernels.smooth import (bias_world, factor_world, kinematics_world, mass_matrix_world, smooth_acceleration_world,
+                            solve_vec, velocity_world)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -21,6 +22,17 @@ def mass_matrix_kernel(m: ModelArrays, s: StateArrays, dense_out: wp.array3d(dty
     w = wp.tid()
     kinematics_world(m, s, w)
     mass_matrix_world(m, s, w)
+    dense_mass_world(m, s, w, dense_out)
+
+
+@wp.kernel
+def dense_mass_kernel(m: ModelArrays, s: StateArrays, dense_out: wp.array3d(dtype=float)):
+    """The tree-sparse qM (already computed) expanded to a full matrix."""
+    dense_mass_world(m, s, wp.tid(), dense_out)
+
+
+@wp.func
+def dense_mass_world(m: ModelArrays, s: StateArrays, w: int, dense_out: wp.array3d(dtype=float)):
     for i in range(m.nv):
         for j in range(m.nv):
             dense_out[w, i, j] = 0.0
@@ -138,6 +150,43 @@ def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     for i in range(m.nv):
         s.qacc_smooth[i, w] = s.tmp_v[i, w]
         s.qacc[w, i] = s.qvel[w, i]  # keep the old velocity for qacc
+        s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
+    collide_world(m, s, w)
+    make_rows_world(m, s, w)
+
+
+@wp.kernel
+def check_kernel(m: ModelArrays, s: StateArrays):
+    """The step's opening health check alone (the tree-parallel path's smooth stages follow it)."""
+    check_world(m, s, wp.tid())
+
+
+@wp.func
+def factor_and_solve_world(m: ModelArrays, s: StateArrays, w: int):
+    """tmp_v <- qLD^-1 qfrc_smooth, factorising qLD (filled by kernels.tree.dof_kernel) first."""
+    factor_world(m, s, w)
+    for i in range(m.nv):
+        s.tmp_v[i, w] = s.qfrc_smooth[i, w]
+    solve_vec(m, s.qLD, w, s.tmp_v, w)
+
+
+@wp.kernel
+def forward_solve_kernel(m: ModelArrays, s: StateArrays):
+    """The tree-parallel forward(): the factor and solve after kernels.tree's stages."""
+    w = wp.tid()
+    factor_and_solve_world(m, s, w)
+    for i in range(m.nv):
+        s.qacc[w, i] = s.tmp_v[i, w]
+
+
+@wp.kernel
+def step_solve_kernel(m: ModelArrays, s: StateArrays):
+    """The tree-parallel step_begin: factor, solve, unconstrained velocity, contacts and constraint rows."""
+    w = wp.tid()
+    factor_and_solve_world(m, s, w)
+    for i in range(m.nv):
+        s.qacc_smooth[i, w] = s.tmp_v[i, w]
+        s.qacc[w, i] = s.qvel[w, i]
         s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
     collide_world(m, s, w)
     make_rows_world(m, s, w)

@@ -35,6 +35,9 @@ class SimOptions:
     """[m] a body below this height flags its world as fallen through."""
     self_collision: bool = False
     """Collide the bodies of one articulation with each other (filtered by contype/conaffinity)."""
+    tree_parallel: bool | None = None
+    """Smooth dynamics with one thread per (body | dof, world) rather than one per world; None: on CUDA
+    devices only (a GPU needs the threads; the single-threaded CPU backend only pays the extra flops)."""
 
 
 # pairs (type1 <= type2) the narrow phase implements, with their most contacts
@@ -111,6 +114,25 @@ def _dof_tree(spec: ModelSpec) -> tuple[np.ndarray, np.ndarray]:
     return madr, lastdof
 
 
+def _tree_end(spec: ModelSpec) -> np.ndarray:
+    """One past the last body of each body's subtree; bodies must be numbered depth first (MJCF order)."""
+    end = np.arange(1, spec.nbody + 1, dtype=np.int64)
+    for b in range(spec.nbody - 1, 0, -1):
+        p = spec.body_parentid[b]
+        if p > 0:
+            end[p] = max(end[p], end[b])
+    end[0] = spec.nbody
+    for b in range(1, spec.nbody):
+        for d in range(b + 1, end[b]):
+            a = d
+            while a > b:
+                a = spec.body_parentid[a]
+            if a != b:
+                raise ValueError(f"{spec.path}: bodies are not numbered depth first (body {d} lies inside the "
+                                 f"index range of body {b}'s subtree)")
+    return end
+
+
 def _wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
 
@@ -157,6 +179,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.body_dofadr = iarr(spec.body_dofadr)
     m.body_dofnum = iarr(spec.body_dofnum)
     m.body_lastdof = iarr(lastdof)
+    m.body_treeend = iarr(_tree_end(spec))
     m.body_pos = arr(spec.body_pos.astype(f32), wp.vec3)
     m.body_quat = arr(_wxyz_to_xyzw(spec.body_quat).astype(f32), wp.quat)
     m.body_mass = arr(spec.body_mass[None].astype(f32))
@@ -199,7 +222,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.actuator_ctrlrange = arr(np.clip(cr, -1e30, 1e30).astype(f32), wp.vec2)
     return Model(spec=spec, nworld=nworld, device=device, nq=spec.nq, nv=spec.nv, nbody=spec.nbody - 1,
                  njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
-                 nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs)
+                 nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
+                 tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel))
 
 
 def make_state(model: Model) -> State:
@@ -230,7 +254,7 @@ def make_state(model: Model) -> State:
     s.cinert_h, s.crb_h = z((nb, nw), wp.vec3), z((nb, nw), wp.vec3)
     s.cinert_i, s.crb_i = z((nb, nw), wp.mat33), z((nb, nw), wp.mat33)
     s.cdof, s.cdof_dot = z((nv, nw), wp.spatial_vector), z((nv, nw), wp.spatial_vector)
-    s.cvel, s.cacc, s.cfrc = (z((nb, nw), wp.spatial_vector) for _ in range(3))
+    s.cvel, s.cacc, s.cfrc, s.cfrc_body = (z((nb, nw), wp.spatial_vector) for _ in range(4))
     s.qM, s.qLD = z((max(model.nM, 1), nw)), z((max(model.nM, 1), nw))
     s.qfrc_bias = z((nw, nv))
     s.qfrc_smooth, s.qacc_smooth, s.tmp_v = (z((nv, nw)) for _ in range(3))

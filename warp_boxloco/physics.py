@@ -11,7 +11,7 @@ import os
 import numpy as np
 import warp as wp
 
-from kernels import pipeline
+from kernels import pipeline, tree
 from warp_boxloco.builder import SimOptions, finalize
 from warp_boxloco.mjcf import load_spec
 from warp_boxloco.types import Control, Model, State
@@ -59,10 +59,36 @@ def validate_state(model: Model, state: State) -> None:
         raise StateError(f"non-finite state in {bad.size} world(s), first: {what}")
 
 
+def _tree_stages(model: Model, state: State, control: Control | None, with_pd: int, last: int = 6) -> None:
+    """The first `last` tree-parallel smooth stages (kernels/tree.py); all six leave qfrc_bias, qM, the
+    smooth force and the unfactorised system matrix."""
+    bodies = (model.nbody + 1, model.nworld)
+    args = [model.arrays, state.arrays]
+    for kernel in (tree.pose_kernel, tree.subtree_kernel, tree.inertia_kernel, tree.velocity_kernel,
+                   tree.body_force_kernel)[:last]:
+        wp.launch(kernel, dim=bodies, inputs=args, device=model.device)
+    if last > 5 and model.nv > 0:
+        if control is None:
+            control = _zero_control(model)
+        wp.launch(tree.dof_kernel, dim=(model.nv, model.nworld), inputs=args + [control.arrays, with_pd],
+                  device=model.device)
+
+
+def _zero_control(model: Model) -> Control:
+    """A cached all-zero control, for the diagnostics that take none (bias forces, mass matrix)."""
+    ctrl = model.__dict__.get("_zero_control")
+    if ctrl is None:
+        ctrl = model.__dict__["_zero_control"] = model.control()
+    return ctrl
+
+
 def kinematics(model: Model, state: State) -> None:
     """Fill state.xpos / state.xquat (and the internal COM frames) from state.qpos."""
     _check_shapes(model, state)
-    wp.launch(pipeline.kinematics_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+    if model.tree_parallel:
+        _tree_stages(model, state, None, 0, last=3)
+    else:
+        wp.launch(pipeline.kinematics_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
 
 
 def mass_matrix(model: Model, state: State, out: wp.array | None = None) -> wp.array:
@@ -70,8 +96,13 @@ def mass_matrix(model: Model, state: State, out: wp.array | None = None) -> wp.a
     _check_shapes(model, state)
     if out is None:
         out = wp.zeros((model.nworld, model.nv, model.nv), dtype=float, device=model.device)
-    wp.launch(pipeline.mass_matrix_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, out],
-              device=model.device)
+    if model.tree_parallel:
+        _tree_stages(model, state, None, 0)
+        wp.launch(pipeline.dense_mass_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, out],
+                  device=model.device)
+    else:
+        wp.launch(pipeline.mass_matrix_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, out],
+                  device=model.device)
     return out
 
 
@@ -109,7 +140,10 @@ def check_overlaps(model: Model, state: State, tolerance: float = 0.005) -> None
 def bias_forces(model: Model, state: State) -> wp.array:
     """MuJoCo's qfrc_bias (gravity, Coriolis, centrifugal), shape (nworld, nv); also kept in state.qfrc_bias."""
     _check_shapes(model, state)
-    wp.launch(pipeline.bias_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+    if model.tree_parallel:
+        _tree_stages(model, state, None, 0)
+    else:
+        wp.launch(pipeline.bias_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
     return state.qfrc_bias
 
 
@@ -117,8 +151,13 @@ def forward(model: Model, state: State, control: Control) -> wp.array:
     """Contact-free, PD-free forward dynamics (MuJoCo's mj_forward qacc with contacts disabled):
     qacc = M^-1 (qfrc_applied + motors + passive - bias). Returns state.qacc."""
     _check_shapes(model, state)
-    wp.launch(pipeline.forward_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, control.arrays],
-              device=model.device)
+    if model.tree_parallel:
+        _tree_stages(model, state, control, 0)
+        wp.launch(pipeline.forward_solve_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays],
+                  device=model.device)
+    else:
+        wp.launch(pipeline.forward_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, control.arrays],
+                  device=model.device)
     return state.qacc
 
 
@@ -130,8 +169,14 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     """
     rows = (model.nefc_max, model.nworld)  # row-parallel stages: one thread per (constraint row, world)
     for _ in range(nstep):
-        wp.launch(pipeline.step_begin_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, control.arrays],
-                  device=model.device)
+        if model.tree_parallel:
+            wp.launch(pipeline.check_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+            _tree_stages(model, state, control, 1)
+            wp.launch(pipeline.step_solve_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays],
+                      device=model.device)
+        else:
+            wp.launch(pipeline.step_begin_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays,
+                                                                           control.arrays], device=model.device)
         wp.launch(pipeline.efc_x_kernel, dim=rows, inputs=[model.arrays, state.arrays], device=model.device)
         wp.launch(pipeline.efc_a_kernel, dim=rows, inputs=[model.arrays, state.arrays], device=model.device)
         wp.launch(pipeline.step_end_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)

@@ -59,6 +59,8 @@ class Model:
     """The device struct the kernels read (shares every array below)."""
     pair_geom: np.ndarray
     """(npair, 2) geom ids of the contact pairs."""
+    tree_parallel: bool = False
+    """Smooth dynamics with one thread per (body | dof, world) instead of one per world (SimOptions)."""
 
     @property
     def body_names(self) -> list[str]:

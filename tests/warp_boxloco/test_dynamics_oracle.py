@@ -52,15 +52,18 @@ def _random_states(mjm, n: int, rng: np.random.Generator) -> tuple[np.ndarray, n
     return q, v, f
 
 
+@pytest.mark.parametrize("tree_parallel", [False, True], ids=["per_world", "tree_parallel"])
 @pytest.mark.parametrize("path", _models(), ids=os.path.basename)
-def test_smooth_dynamics_match_mujoco(path, device):
-    """xpos, xquat, full M, qfrc_bias and contact-free qacc agree with MuJoCo at 20 random states (rel 1e-4)."""
+def test_smooth_dynamics_match_mujoco(path, device, tree_parallel):
+    """xpos, xquat, full M, qfrc_bias and contact-free qacc agree with MuJoCo at 20 random states (rel 1e-4),
+    for both the one-thread-per-world kernels and the tree-parallel ones."""
     mjm = mujoco.MjModel.from_xml_path(path)
     mjm.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     mjd = mujoco.MjData(mjm)
     rng = np.random.default_rng(7)
     q, v, f = _random_states(mjm, NSTATE, rng)
-    model = wb.load_model(path, nworld=NSTATE, device=device)
+    model = wb.load_model(path, nworld=NSTATE, device=device, options=wb.SimOptions(tree_parallel=tree_parallel))
+    assert model.tree_parallel == tree_parallel
     assert (model.nq, model.nv, model.nbody) == (mjm.nq, mjm.nv, mjm.nbody - 1)
     state, control = model.state(), model.control()
     state.qpos.assign(q.astype(np.float32))
@@ -110,4 +113,5 @@ def test_humanoid_matches_the_contract():
 def test_smooth_dynamics_match_mujoco_on_cuda():
     """The same oracle comparison on the GPU (skipped without CUDA)."""
     wp.init()
-    test_smooth_dynamics_match_mujoco(wb.HUMANOID_PATH, "cuda")
+    for tree_parallel in (False, True):
+        test_smooth_dynamics_match_mujoco(wb.HUMANOID_PATH, "cuda", tree_parallel)

@@ -1,0 +1,290 @@
+"""Smooth dynamics with many threads per world: one per (body, world) or (dof, world).
+
+The serial tree walks of `kernels/smooth.py` become independent per element: a body's thread composes
+its ancestors' joint transforms itself, subtree sums run over the body's contiguous index range
+(bodies are numbered depth first), and a dof's thread walks its own ancestor chain. That costs about
+the tree depth in extra flops but gives 20-60 threads per world instead of one: at ~16k worlds one
+thread per world leaves a GPU mostly idle, stalled on memory latency with no other warps to switch to.
+
+Every kernel is launched with dim (n, nworld) so that the world index varies fastest across threads
+and the world-last scratch arrays (`[k, w]`) are read and written coalesced. The results equal the
+serial functions' (same formulas, different summation order); tests run both against MuJoCo.
+"""
+
+import warp as wp
+
+from kernels.layout import JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays, StateArrays
+from kernels.math import force_cross, inertia_mul, motion_cross, quat_exp, quat_from_qpos, quat_log, spatial_dot
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def body_frame(m: ModelArrays, s: StateArrays, w: int, b: int, parent: wp.transform, write: int) -> wp.transform:
+    """World frame of body b from its parent's, through b's joints; `write` stores the joint anchors/axes."""
+    ppos = wp.transform_get_translation(parent)
+    prot = wp.transform_get_rotation(parent)
+    pos = ppos + wp.quat_rotate(prot, m.body_pos[b])
+    rot = prot * m.body_quat[b]
+    for jj in range(m.body_jntnum[b]):
+        j = m.body_jntadr[b] + jj
+        jt = m.jnt_type[j]
+        qa = m.jnt_qposadr[j]
+        if jt == JNT_FREE:
+            pos = wp.vec3(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2])
+            rot = quat_from_qpos(s.qpos[w, qa + 3], s.qpos[w, qa + 4], s.qpos[w, qa + 5], s.qpos[w, qa + 6])
+            if write != 0:
+                s.xanchor[j, w] = pos
+                s.xaxis[j, w] = wp.vec3(0.0, 0.0, 1.0)
+        else:
+            anchor = pos + wp.quat_rotate(rot, m.jnt_pos[j])
+            axis = wp.quat_rotate(rot, m.jnt_axis[j])
+            if write != 0:
+                s.xanchor[j, w] = anchor
+                s.xaxis[j, w] = axis
+            if jt == JNT_SLIDE:
+                pos = pos + axis * (s.qpos[w, qa] - m.qpos0[qa])
+            else:
+                if jt == JNT_BALL:
+                    rot = rot * quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+                else:
+                    rot = rot * wp.quat_from_axis_angle(m.jnt_axis[j], s.qpos[w, qa] - m.qpos0[qa])
+                pos = anchor - wp.quat_rotate(rot, m.jnt_pos[j])
+    return wp.transform(pos, wp.normalize(rot))
+
+
+@wp.func
+def world_frame(m: ModelArrays, s: StateArrays, w: int, b: int) -> wp.transform:
+    """World frame of body b (identity for the world body), composing the local frames of its ancestors.
+
+    Joint frames are covariant, so b's frame is parent's frame composed with b's frame relative to the
+    parent; free joints sit only on children of the world, where relative and absolute coincide."""
+    x = wp.transform_identity()
+    a = b
+    while a > 0:
+        x = wp.transform_multiply(body_frame(m, s, w, a, wp.transform_identity(), 0), x)
+        a = m.body_parentid[a]
+    return x
+
+
+@wp.kernel
+def pose_kernel(m: ModelArrays, s: StateArrays):
+    """Body poses, joint anchors/axes and body COMs."""
+    b, w = wp.tid()
+    if b == 0:
+        s.bxpos[0, w] = wp.vec3(0.0)
+        s.bxquat[0, w] = wp.quat_identity()
+        s.xipos[0, w] = wp.vec3(0.0)
+        return
+    x = body_frame(m, s, w, b, world_frame(m, s, w, m.body_parentid[b]), 1)
+    pos = wp.transform_get_translation(x)
+    rot = wp.transform_get_rotation(x)
+    s.bxpos[b, w] = pos
+    s.bxquat[b, w] = rot
+    s.xpos[w, b - 1] = pos
+    s.xquat[w, b - 1] = wp.vec4(rot[3], rot[0], rot[1], rot[2])
+    s.xipos[b, w] = pos + wp.quat_rotate(rot, m.body_ipos[w % m.body_ipos.shape[0], b])
+
+
+@wp.kernel
+def subtree_kernel(m: ModelArrays, s: StateArrays):
+    """Subtree masses and centres of mass (the tree reference points)."""
+    b, w = wp.tid()
+    pw = w % m.body_mass.shape[0]
+    if b == 0:
+        s.subtree_mass[0, w] = m.body_mass[pw, 0]
+        s.subtree_com[0, w] = wp.vec3(0.0)
+        return
+    ms = float(0.0)
+    mc = wp.vec3(0.0)
+    for d in range(b, m.body_treeend[b]):
+        md = m.body_mass[pw, d]
+        ms += md
+        mc += md * s.xipos[d, w]
+    s.subtree_mass[b, w] = ms
+    if ms > 1.0e-12:
+        s.subtree_com[b, w] = mc / ms
+    else:
+        s.subtree_com[b, w] = s.xipos[b, w]
+
+
+@wp.kernel
+def inertia_kernel(m: ModelArrays, s: StateArrays):
+    """Body inertias about the tree reference point (world orientation) and the motion axes of b's dofs."""
+    b, w = wp.tid()
+    if b == 0:
+        return
+    pw = w % m.body_mass.shape[0]
+    ref = s.subtree_com[m.body_rootid[b], w]
+    mb = m.body_mass[pw, b]
+    c = s.xipos[b, w] - ref
+    r = wp.quat_to_matrix(s.bxquat[b, w])
+    inertia = r * m.body_inertia[w % m.body_inertia.shape[0], b] * wp.transpose(r) + mb * (
+        wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
+    s.cinert_m[b, w] = mb
+    s.cinert_h[b, w] = mb * c
+    s.cinert_i[b, w] = inertia
+    for jj in range(m.body_jntnum[b]):
+        j = m.body_jntadr[b] + jj
+        da = m.jnt_dofadr[j]
+        jt = m.jnt_type[j]
+        off = ref - s.xanchor[j, w]
+        if jt == JNT_FREE:
+            for k in range(3):
+                e = wp.vec3(0.0)
+                e[k] = 1.0
+                s.cdof[da + k, w] = wp.spatial_vector(wp.vec3(0.0), e)
+                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
+                s.cdof[da + 3 + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
+        elif jt == JNT_BALL:
+            for k in range(3):
+                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
+                s.cdof[da + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
+        elif jt == JNT_HINGE:
+            ax = s.xaxis[j, w]
+            s.cdof[da, w] = wp.spatial_vector(ax, wp.cross(ax, off))
+        else:
+            s.cdof[da, w] = wp.spatial_vector(wp.vec3(0.0), s.xaxis[j, w])
+
+
+@wp.func
+def chain_velocity(m: ModelArrays, s: StateArrays, w: int, i: int) -> wp.spatial_vector:
+    """Sum of cdof * qvel over dof i and its ancestors (-1: zero)."""
+    v = wp.spatial_vector()
+    while i >= 0:
+        v = v + s.cdof[i, w] * s.qvel[w, i]
+        i = m.dof_parentid[i]
+    return v
+
+
+@wp.kernel
+def velocity_kernel(m: ModelArrays, s: StateArrays):
+    """Body spatial velocities cvel and the derivatives cdof_dot of b's dof axes."""
+    b, w = wp.tid()
+    if b == 0:
+        s.cvel[0, w] = wp.spatial_vector()
+        return
+    p = m.body_parentid[b]
+    v = wp.spatial_vector()
+    if p > 0:
+        v = chain_velocity(m, s, w, m.body_lastdof[p])
+    for jj in range(m.body_jntnum[b]):
+        j = m.body_jntadr[b] + jj
+        da = m.jnt_dofadr[j]
+        jt = m.jnt_type[j]
+        if jt == JNT_FREE:
+            for k in range(3):
+                s.cdof_dot[da + k, w] = wp.spatial_vector()
+                v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
+            for k in range(3):
+                s.cdof_dot[da + 3 + k, w] = motion_cross(v, s.cdof[da + 3 + k, w])
+            for k in range(3):
+                v = v + s.cdof[da + 3 + k, w] * s.qvel[w, da + 3 + k]
+        elif jt == JNT_BALL:
+            for k in range(3):
+                s.cdof_dot[da + k, w] = motion_cross(v, s.cdof[da + k, w])
+            for k in range(3):
+                v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
+        else:
+            s.cdof_dot[da, w] = motion_cross(v, s.cdof[da, w])
+            v = v + s.cdof[da, w] * s.qvel[w, da]
+    s.cvel[b, w] = v
+
+
+@wp.kernel
+def body_force_kernel(m: ModelArrays, s: StateArrays):
+    """Per-body RNE force (zero joint acceleration) and the composite inertia of b's subtree."""
+    b, w = wp.tid()
+    if b == 0:
+        return
+    a = wp.spatial_vector(wp.vec3(0.0), -m.gravity)
+    i = m.body_lastdof[b]
+    while i >= 0:
+        a = a + s.cdof_dot[i, w] * s.qvel[w, i]
+        i = m.dof_parentid[i]
+    s.cacc[b, w] = a
+    mb = s.cinert_m[b, w]
+    h = s.cinert_h[b, w]
+    inertia = s.cinert_i[b, w]
+    v = s.cvel[b, w]
+    s.cfrc_body[b, w] = inertia_mul(mb, h, inertia, a) + force_cross(v, inertia_mul(mb, h, inertia, v))
+    cm = float(0.0)
+    ch = wp.vec3(0.0)
+    ci = wp.mat33()
+    for d in range(b, m.body_treeend[b]):
+        cm += s.cinert_m[d, w]
+        ch += s.cinert_h[d, w]
+        ci += s.cinert_i[d, w]
+    s.crb_m[b, w] = cm
+    s.crb_h[b, w] = ch
+    s.crb_i[b, w] = ci
+
+
+@wp.func
+def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, bias: float, with_pd: int) -> float:
+    """Dof i's share of `passive_and_control_world` (kernels/smooth.py): the same terms, one dof at a time."""
+    pw = w % m.dof_kp.shape[0]
+    h = m.dt
+    f = c.qfrc_applied[w, i] - bias - m.dof_damping[i] * s.qvel[w, i]
+    if with_pd != 0:
+        tmax = m.dof_taumax[w % m.dof_taumax.shape[0], i]
+        f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
+    for a in range(m.nu):
+        if m.actuator_dofadr[a] == i:
+            cr = m.actuator_ctrlrange[a]
+            f += m.actuator_gear[a] * wp.clamp(c.ctrl[w, a], cr[0], cr[1])
+    j = m.dof_jntid[i]
+    jt = m.jnt_type[j]
+    qa = m.jnt_qposadr[j]
+    da = m.jnt_dofadr[j]
+    stiff = m.jnt_stiffness[j]
+    kp = m.dof_kp[pw, i]
+    kd = m.dof_kd[w % m.dof_kd.shape[0], i]
+    if jt == JNT_HINGE or jt == JNT_SLIDE:
+        if stiff != 0.0:
+            f -= stiff * (s.qpos[w, qa] - m.qpos0[qa])
+        if with_pd != 0 and kp > 0.0:
+            qd = s.qvel[w, i]
+            f += kp * (c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)) - kd * qd
+    elif jt == JNT_BALL:
+        k = i - da
+        q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+        if stiff != 0.0:
+            f -= stiff * quat_log(q)[k]
+        if with_pd != 0 and m.dof_kp[pw, da] > 0.0:
+            om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
+            tgt = quat_from_qpos(c.pd_target[w, qa], c.pd_target[w, qa + 1], c.pd_target[w, qa + 2], c.pd_target[w, qa + 3])
+            berr = quat_log(wp.quat_inverse(q * quat_exp(om, h)) * tgt)
+            f += kp * berr[k] - kd * om[k]
+    return f
+
+
+@wp.kernel
+def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, with_pd: int):
+    """Dof i's bias force, mass-matrix row, smooth force and system-matrix row (factorised per world next)."""
+    i, w = wp.tid()
+    b = m.dof_bodyid[i]
+    fsub = wp.spatial_vector()
+    for d in range(b, m.body_treeend[b]):
+        fsub = fsub + s.cfrc_body[d, w]
+    cd = s.cdof[i, w]
+    bias = spatial_dot(cd, fsub)
+    s.qfrc_bias[w, i] = bias
+    s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, bias, with_pd)
+    f = inertia_mul(s.crb_m[b, w], s.crb_h[b, w], s.crb_i[b, w], cd)
+    adr = m.dof_madr[i]
+    j = i
+    k = int(0)
+    while j >= 0:
+        v = spatial_dot(s.cdof[j, w], f)
+        if k == 0:
+            v += m.dof_armature[i]
+        s.qM[adr + k, w] = v
+        s.qLD[adr + k, w] = v
+        j = m.dof_parentid[j]
+        k += 1
+    if with_pd != 0:
+        extra = m.dt * (m.dof_damping[i] + m.dof_kd[w % m.dof_kd.shape[0], i])
+        if m.spd_kp_implicit != 0:
+            extra += m.dt * m.dt * m.dof_kp[w % m.dof_kp.shape[0], i]
+        s.qLD[adr, w] = s.qLD[adr, w] + extra

@@ -1,0 +1,53 @@
+"""The tree-parallel step (one thread per body/dof/contact and world, the GPU default) against the
+one-thread-per-world step: same MJCF, same start, the trajectories must agree to float32 round-off."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import warp_boxloco as wb
+from warp_boxloco.bench import contact_scene_xml
+from warp_boxloco.builder import finalize
+from warp_boxloco.mjcf import spec_from_string
+
+NWORLD = 6
+NSTEP = 90
+
+
+def _run(xml: str, tree_parallel: bool, device: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    spec = spec_from_string(xml)
+    model = finalize(spec, nworld=NWORLD, device=device, options=wb.SimOptions(tree_parallel=tree_parallel))
+    state, control = model.state(), model.control()
+    rng = np.random.default_rng(3)
+    q = state.qpos.numpy()
+    q[:, 2] += 0.02 + 0.03 * rng.random(NWORLD)  # humanoid dropped from different heights per world
+    state.qpos.assign(q)
+    target = np.tile(spec.qpos0, (NWORLD, 1)).astype(np.float32)
+    control.pd_target.assign(target)
+    # a small residual torque so the clamp and the residual path are exercised, not enough to topple it
+    control.tau_residual.assign((rng.normal(size=(NWORLD, model.nv)) * 0.5).astype(np.float32))
+    wb.step(model, state, control, nstep=NSTEP)
+    return state.qpos.numpy(), state.con_force.numpy(), state.ncon.numpy()
+
+
+def test_tree_parallel_step_matches_per_world_step(device):
+    """Humanoid dropped among a box stack and a box on the ground: qpos after 0.75 s agree to 1e-4 and the
+    contact sets and forces match, in every world."""
+    xml = contact_scene_xml()
+    q0, f0, n0 = _run(xml, False, device)
+    q1, f1, n1 = _run(xml, True, device)
+    assert (n0 >= 8).all()  # feet, boxes on the platform and on the ground are in contact
+    np.testing.assert_array_equal(n0, n1)
+    np.testing.assert_allclose(q1, q0, atol=1e-4)
+    for w in range(NWORLD):
+        np.testing.assert_allclose(f1[w, : n0[w]], f0[w, : n0[w]], atol=1e-2 * np.abs(f0[w]).max())
+
+
+def test_bodies_must_be_numbered_depth_first():
+    """The subtree index ranges of the tree-parallel kernels need MJCF's depth-first body order."""
+    spec = wb.load_spec()
+    spec.body_parentid = spec.body_parentid.copy()
+    spec.body_parentid[6] = 2  # body 6 now hangs off body 2 although body 5 (a child of 1) lies between
+    with pytest.raises(ValueError, match="depth first"):
+        finalize(spec, nworld=1, device="cpu")
