@@ -21,32 +21,58 @@ EFC_LIMIT = wp.constant(2)
 
 
 @wp.func
+def collide_pair(m: ModelArrays, s: StateArrays, w: int, p: int, ncon: wp.array(dtype=int),
+                 overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+                 con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float),
+                 con_pair: wp.array2d(dtype=int)):
+    """Narrow phase of pair p with a bounding-sphere pre-test; contacts take slots atomically."""
+    g1 = m.pair_geom1[p]
+    g2 = m.pair_geom2[p]
+    pa = w % m.geom_active.shape[0]
+    if m.geom_active[pa, g1] == 0 or m.geom_active[pa, g2] == 0:
+        return
+    pg = w % m.geom_size.shape[0]
+    b1 = m.geom_bodyid[g1]
+    b2 = m.geom_bodyid[g2]
+    pos1 = s.bxpos[b1, w] + wp.quat_rotate(s.bxquat[b1, w], m.geom_pos[w % m.geom_pos.shape[0], g1])
+    pos2 = s.bxpos[b2, w] + wp.quat_rotate(s.bxquat[b2, w], m.geom_pos[w % m.geom_pos.shape[0], g2])
+    r1 = m.geom_rbound[w % m.geom_rbound.shape[0], g1]
+    r2 = m.geom_rbound[w % m.geom_rbound.shape[0], g2]
+    if r1 > 0.0 and r2 > 0.0:
+        if wp.length(pos2 - pos1) > r1 + r2 + m.contact_margin:
+            return
+    rot1 = s.bxquat[b1, w] * m.geom_quat[g1]
+    rot2 = s.bxquat[b2, w] * m.geom_quat[g2]
+    collide_geoms(w, m.geom_type[g1], pos1, rot1, m.geom_size[pg, g1], m.geom_type[g2], pos2, rot2,
+                  m.geom_size[pg, g2], m.contact_margin, p, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+
+
+@wp.func
 def collide_world(m: ModelArrays, s: StateArrays, w: int):
-    """Narrow phase over the model's explicit pair list, with a bounding-sphere pre-test."""
+    """Narrow phase over the model's explicit pair list, one pair after the other."""
     s.ncon[w] = 0
     s.con_overflow[w] = 0
-    pg = w % m.geom_size.shape[0]
     for p in range(m.npair):
-        g1 = m.pair_geom1[p]
-        g2 = m.pair_geom2[p]
-        if m.geom_active[w % m.geom_active.shape[0], g1] == 0 or m.geom_active[w % m.geom_active.shape[0], g2] == 0:
-            continue
-        b1 = m.geom_bodyid[g1]
-        b2 = m.geom_bodyid[g2]
-        pos1 = s.bxpos[b1, w] + wp.quat_rotate(s.bxquat[b1, w], m.geom_pos[w % m.geom_pos.shape[0], g1])
-        pos2 = s.bxpos[b2, w] + wp.quat_rotate(s.bxquat[b2, w], m.geom_pos[w % m.geom_pos.shape[0], g2])
-        r1 = m.geom_rbound[w % m.geom_rbound.shape[0], g1]
-        r2 = m.geom_rbound[w % m.geom_rbound.shape[0], g2]
-        if r1 > 0.0 and r2 > 0.0:
-            if wp.length(pos2 - pos1) > r1 + r2 + m.contact_margin:
-                continue
-        rot1 = s.bxquat[b1, w] * m.geom_quat[g1]
-        rot2 = s.bxquat[b2, w] * m.geom_quat[g2]
-        collide_geoms(w, m.geom_type[g1], pos1, rot1, m.geom_size[pg, g1], m.geom_type[g2], pos2, rot2,
-                      m.geom_size[pg, g2], m.contact_margin, p, s.ncon, s.con_overflow, s.con_pos, s.con_normal,
-                      s.con_depth, s.con_pair)
+        collide_pair(m, s, w, p, s.ncon, s.con_overflow, s.con_pos, s.con_normal, s.con_depth, s.con_pair)
     if s.con_overflow[w] > 0:
         s.flags[w] = s.flags[w] | FLAG_CONTACT_OVERFLOW
+
+
+@wp.func
+def order_contact(s: StateArrays, w: int, c: int):
+    """Move staged contact c to its place in (pair, slot) order: the order the serial narrow phase gives,
+    whatever order parallel pair threads took their slots in (a thread's own slots only increase)."""
+    n = s.ncon[w]
+    pc = s.scon_pair[w, c]
+    rank = int(0)
+    for k in range(n):
+        pk = s.scon_pair[w, k]
+        if pk < pc or (pk == pc and k < c):
+            rank += 1
+    s.con_pos[w, rank] = s.scon_pos[w, c]
+    s.con_normal[w, rank] = s.scon_normal[w, c]
+    s.con_depth[w, rank] = s.scon_depth[w, c]
+    s.con_pair[w, rank] = pc
 
 
 @wp.func
@@ -126,48 +152,68 @@ def new_row(m: ModelArrays, s: StateArrays, w: int) -> int:
 
 
 @wp.func
-def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
-    """Constraint rows of the contacts and the violated (or nearly violated) joint limits."""
-    s.nefc[w] = 0
-    s.efc_overflow[w] = 0
+def contact_rows(m: ModelArrays, s: StateArrays, w: int, c: int, r0: int):
+    """The normal and two friction rows of contact c at rows r0, r0 + 1, r0 + 2."""
     h = m.dt
     pg = w % m.geom_friction.shape[0]
-    for c in range(s.ncon[w]):
-        if s.nefc[w] + 3 > s.efc_j.shape[0]:
-            s.efc_overflow[w] = s.efc_overflow[w] + 3
-            s.flags[w] = s.flags[w] | FLAG_EFC_OVERFLOW
-            continue
-        p = s.con_pair[w, c]
-        g1 = m.pair_geom1[p]
-        g2 = m.pair_geom2[p]
-        b1 = m.geom_bodyid[g1]
-        b2 = m.geom_bodyid[g2]
-        frame = orthonormal_tangents(s.con_normal[w, c])
-        pos = s.con_pos[w, c]
-        depth = s.con_depth[w, c]
-        mu = wp.max(m.geom_friction[pg, g1], m.geom_friction[pg, g2])
-        warm = warm_start_impulse(s, w, c, p, pos)
-        for k in range(3):
-            r = new_row(m, s, w)
-            s.efc_lambda[r, w] = warm[k]
-            u = wp.vec3(frame[k, 0], frame[k, 1], frame[k, 2])
-            add_point_jacobian(m, s, w, b2, pos, u, 1.0, r)
-            add_point_jacobian(m, s, w, b1, pos, u, -1.0, r)
-            set_row_bodies(m, s, w, r, b1, b2)
-            s.efc_id[r, w] = c
-            s.efc_mu[r, w] = mu
-            if k == 0:
-                s.efc_type[r, w] = EFC_NORMAL
-                # separated contacts may close their gap this step; penetration beyond the slop is pushed out
-                bias = depth / h
-                if depth > 0.0:
-                    bias = m.contact_erp * wp.max(depth - m.contact_slop, 0.0) / h
-                s.efc_bias[r, w] = bias
-            else:
-                s.efc_type[r, w] = EFC_FRICTION
-                s.efc_bias[r, w] = 0.0
-    # joint limits
+    p = s.con_pair[w, c]
+    g1 = m.pair_geom1[p]
+    g2 = m.pair_geom2[p]
+    b1 = m.geom_bodyid[g1]
+    b2 = m.geom_bodyid[g2]
+    frame = orthonormal_tangents(s.con_normal[w, c])
+    pos = s.con_pos[w, c]
+    depth = s.con_depth[w, c]
+    mu = wp.max(m.geom_friction[pg, g1], m.geom_friction[pg, g2])
+    warm = warm_start_impulse(s, w, c, p, pos)
+    for k in range(3):
+        r = r0 + k
+        for i in range(m.nv):
+            s.efc_j[r, i, w] = 0.0
+        s.efc_lambda[r, w] = warm[k]
+        u = wp.vec3(frame[k, 0], frame[k, 1], frame[k, 2])
+        add_point_jacobian(m, s, w, b2, pos, u, 1.0, r)
+        add_point_jacobian(m, s, w, b1, pos, u, -1.0, r)
+        set_row_bodies(m, s, w, r, b1, b2)
+        s.efc_id[r, w] = c
+        s.efc_mu[r, w] = mu
+        if k == 0:
+            s.efc_type[r, w] = EFC_NORMAL
+            # separated contacts may close their gap this step; penetration beyond the slop is pushed out
+            bias = depth / h
+            if depth > 0.0:
+                bias = m.contact_erp * wp.max(depth - m.contact_slop, 0.0) / h
+            s.efc_bias[r, w] = bias
+        else:
+            s.efc_type[r, w] = EFC_FRICTION
+            s.efc_bias[r, w] = 0.0
+
+
+@wp.func
+def contact_rows_fit(s: StateArrays, w: int) -> int:
+    """How many contacts get rows (3 each) within the row capacity."""
+    return wp.min(s.ncon[w], s.efc_j.shape[0] // 3)
+
+
+@wp.func
+def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
+    """Constraint rows of the contacts and the violated (or nearly violated) joint limits."""
+    s.efc_overflow[w] = 0
+    nfit = contact_rows_fit(s, w)
+    for c in range(nfit):
+        contact_rows(m, s, w, c, 3 * c)
+    s.nefc[w] = 3 * nfit
+    limit_rows_world(m, s, w, 3 * (s.ncon[w] - nfit))
+
+
+@wp.func
+def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: int):
+    """Rows of the violated (or nearly violated) joint limits, after the contact rows (s.nefc of them)."""
+    if contact_overflow > 0:
+        s.efc_overflow[w] = s.efc_overflow[w] + contact_overflow
+        s.flags[w] = s.flags[w] | FLAG_EFC_OVERFLOW
     limit_margin = 0.01
+    h = m.dt
     for j in range(m.njnt):
         if m.jnt_limited[j] == 0:
             continue

@@ -131,6 +131,11 @@ class StateArrays:
     con_normal: wp.array2d(dtype=wp.vec3)
     con_depth: wp.array2d(dtype=float)
     con_pair: wp.array2d(dtype=int)
+    # parallel narrow phase: pair threads take slots here in any order, then contacts are sorted into con_*
+    scon_pos: wp.array2d(dtype=wp.vec3)
+    scon_normal: wp.array2d(dtype=wp.vec3)
+    scon_depth: wp.array2d(dtype=float)
+    scon_pair: wp.array2d(dtype=int)
     con_force: wp.array2d(dtype=wp.vec3)  # (nworld, ncon_max) normal, tangent1, tangent2 impulse / dt [N]
     # the previous step's contacts and impulses, for warm-starting PGS
     con_prev_n: wp.array(dtype=int)

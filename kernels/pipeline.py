@@ -2,8 +2,9 @@
 
 import warp as wp
 
-from kernels.constraint import collide_world, efc_a_row, efc_x_row, make_rows_world, solve_rows_world
-from kernels.layout import FLAG_FELL_THROUGH, FLAG_NAN, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays
+from kernels.constraint import (collide_pair, collide_world, contact_rows, contact_rows_fit, efc_a_row, efc_x_row,
+                                limit_rows_world, make_rows_world, order_contact, solve_rows_world)
+from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays
 from kernels.math import quat_exp, quat_from_qpos
 from kernels.smooth import (bias_world, factor_world, kinematics_world, mass_matrix_world, smooth_acceleration_world,
                             solve_vec, velocity_world)
@@ -181,15 +182,51 @@ def forward_solve_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def step_solve_kernel(m: ModelArrays, s: StateArrays):
-    """The tree-parallel step_begin: factor, solve, unconstrained velocity, contacts and constraint rows."""
+    """The tree-parallel step: factor, solve and the unconstrained velocity; the contact count is reset
+    for the pair-parallel narrow phase that follows."""
     w = wp.tid()
     factor_and_solve_world(m, s, w)
     for i in range(m.nv):
         s.qacc_smooth[i, w] = s.tmp_v[i, w]
         s.qacc[w, i] = s.qvel[w, i]
         s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
-    collide_world(m, s, w)
-    make_rows_world(m, s, w)
+    s.ncon[w] = 0
+    s.con_overflow[w] = 0
+
+
+@wp.kernel
+def collide_pairs_kernel(m: ModelArrays, s: StateArrays):
+    """One thread per (pair, world); contacts are staged in scon_* in whatever order slots are taken."""
+    p, w = wp.tid()
+    collide_pair(m, s, w, p, s.ncon, s.con_overflow, s.scon_pos, s.scon_normal, s.scon_depth, s.scon_pair)
+
+
+@wp.kernel
+def order_contacts_kernel(m: ModelArrays, s: StateArrays):
+    """One thread per (contact slot, world): staged contacts into (pair, slot) order, deterministic."""
+    c, w = wp.tid()
+    if c == 0 and s.con_overflow[w] > 0:
+        s.flags[w] = s.flags[w] | FLAG_CONTACT_OVERFLOW
+    if c < s.ncon[w]:
+        order_contact(s, w, c)
+
+
+@wp.kernel
+def contact_rows_kernel(m: ModelArrays, s: StateArrays):
+    """One thread per (contact, world): its normal and friction rows."""
+    c, w = wp.tid()
+    if c < contact_rows_fit(s, w):
+        contact_rows(m, s, w, c, 3 * c)
+
+
+@wp.kernel
+def limit_rows_kernel(m: ModelArrays, s: StateArrays):
+    """Per world: the row count of the contacts, then the joint-limit rows after them."""
+    w = wp.tid()
+    nfit = contact_rows_fit(s, w)
+    s.efc_overflow[w] = 0
+    s.nefc[w] = 3 * nfit
+    limit_rows_world(m, s, w, 3 * (s.ncon[w] - nfit))
 
 
 @wp.kernel

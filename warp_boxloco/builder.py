@@ -263,6 +263,8 @@ def make_state(model: Model) -> State:
     s.con_pos, s.con_normal, s.con_force = (z((nw, nc), wp.vec3) for _ in range(3))
     s.con_depth = z((nw, nc))
     s.con_pair = z((nw, nc), int)
+    s.scon_pos, s.scon_normal, s.scon_depth, s.scon_pair = (z((nw, nc), wp.vec3), z((nw, nc), wp.vec3), z((nw, nc)),
+                                                            z((nw, nc), int))
     s.con_prev_n = z(nw, int)
     s.con_prev_pair = z((nw, nc), int)
     s.con_prev_pos, s.con_prev_lambda = z((nw, nc), wp.vec3), z((nw, nc), wp.vec3)

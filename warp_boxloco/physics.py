@@ -172,8 +172,15 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
         if model.tree_parallel:
             wp.launch(pipeline.check_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
             _tree_stages(model, state, control, 1)
-            wp.launch(pipeline.step_solve_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays],
-                      device=model.device)
+            args = [model.arrays, state.arrays]
+            wp.launch(pipeline.step_solve_kernel, dim=model.nworld, inputs=args, device=model.device)
+            if model.npair > 0:
+                wp.launch(pipeline.collide_pairs_kernel, dim=(model.npair, model.nworld), inputs=args,
+                          device=model.device)
+            contacts = (model.ncon_max, model.nworld)
+            wp.launch(pipeline.order_contacts_kernel, dim=contacts, inputs=args, device=model.device)
+            wp.launch(pipeline.contact_rows_kernel, dim=contacts, inputs=args, device=model.device)
+            wp.launch(pipeline.limit_rows_kernel, dim=model.nworld, inputs=args, device=model.device)
         else:
             wp.launch(pipeline.step_begin_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays,
                                                                            control.arrays], device=model.device)

@@ -51,3 +51,28 @@ def test_bodies_must_be_numbered_depth_first():
     spec.body_parentid[6] = 2  # body 6 now hangs off body 2 although body 5 (a child of 1) lies between
     with pytest.raises(ValueError, match="depth first"):
         finalize(spec, nworld=1, device="cpu")
+
+
+def test_staged_contacts_are_sorted_by_pair_then_slot():
+    """Pair threads on a GPU take contact slots in any order; the ordering pass restores (pair, slot)
+    order, so the constraint rows and the PGS sweep order do not depend on thread timing."""
+    import warp as wp
+
+    from kernels import pipeline
+
+    model = wb.load_model(nworld=2, device="cpu")
+    state = model.state()
+    pairs = np.array([[5, 2, 5, 0, 2, 5], [1, 1, 0, 0, 3, 2]], dtype=np.int32)
+    n = pairs.shape[1]
+    depth = np.zeros((2, model.ncon_max), np.float32)
+    depth[:, :n] = np.arange(n) * 0.001 + np.array([[0.0], [0.1]])  # marks the staged slot
+    spair = np.zeros((2, model.ncon_max), np.int32)
+    spair[:, :n] = pairs
+    state.arrays.scon_pair.assign(spair)
+    state.arrays.scon_depth.assign(depth)
+    state.ncon.assign(np.array([n, n], np.int32))
+    wp.launch(pipeline.order_contacts_kernel, dim=(model.ncon_max, 2), inputs=[model.arrays, state.arrays], device="cpu")
+    for w in range(2):
+        expect = sorted(range(n), key=lambda k: (pairs[w, k], k))
+        np.testing.assert_array_equal(state.con_pair.numpy()[w, :n], pairs[w, expect])
+        np.testing.assert_allclose(state.con_depth.numpy()[w, :n], depth[w, expect])
