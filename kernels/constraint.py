@@ -332,22 +332,33 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
 
 
 @wp.func
-def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
-    """PGS on impulses over the rows built by efc_x_row / efc_a_row, then qvel += M~^-1 J^T lambda.
-
-    On entry qvel holds the unconstrained new velocity; on exit the constrained one.
-    """
+def warm_velocity_row(s: StateArrays, w: int, r: int):
+    """Row r's velocity with the warm-start impulses applied: efc_v[r] += sum_c A[r, c] lambda_c."""
     n = s.nefc[w]
-    if n == 0:
-        return
-    x = s.efc_y
-    for r in range(n):
-        acc = float(0.0)
-        for c in range(n):
-            lc = s.efc_lambda[c, w]
-            if lc != 0.0:
-                acc += s.efc_a[r, c, w] * lc
-        s.efc_v[r, w] = s.efc_v[r, w] + acc
+    acc = float(0.0)
+    for c in range(n):
+        lc = s.efc_lambda[c, w]
+        if lc != 0.0:
+            acc += s.efc_a[r, c, w] * lc
+    s.efc_v[r, w] = s.efc_v[r, w] + acc
+
+
+@wp.func
+def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
+    """tmp_v[i] = (D^-1 X^T lambda)_i, the first half of M~^-1 J^T lambda = L^-1 D^-1 X^T lambda."""
+    u = float(0.0)
+    for r in range(s.nefc[w]):
+        u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
+    s.tmp_v[i, w] = u / s.qLD[m.dof_madr[i], w]
+
+
+@wp.func
+def pgs_world(m: ModelArrays, s: StateArrays, w: int):
+    """Projected Gauss-Seidel sweeps over the rows of world w (impulses in efc_lambda).
+
+    On entry efc_v holds the rows' velocities with the warm start applied (`warm_velocity_row`); the
+    impulses then go to qvel through `impulse_dof` and `apply_impulses_world`."""
+    n = s.nefc[w]
     it = int(0)
     change = float(1.0e30)
     # sweeps stop early once no impulse changes by more than 1e-6 N s (resting contact converges fast)
@@ -405,13 +416,14 @@ def solve_rows_world(m: ModelArrays, s: StateArrays, w: int):
                 r += 3
             else:
                 r += 1
-    # qdot += M~^-1 J^T lambda = L^-1 D^-1 (X^T lambda)
-    for i in range(m.nv):
-        u = float(0.0)
-        for r in range(n):
-            u += s.efc_lambda[r, w] * x[r, i, w]
-        s.tmp_v[i, w] = u / s.qLD[m.dof_madr[i], w]
-    solve_root_down(m, s.qLD, w, s.tmp_v, w)
+
+
+@wp.func
+def apply_impulses_world(m: ModelArrays, s: StateArrays, w: int):
+    """qvel += L^-1 tmp_v (tmp_v from `impulse_dof`), contact forces out, contacts kept for the warm start."""
+    n = s.nefc[w]
+    if n > 0:
+        solve_root_down(m, s.qLD, w, s.tmp_v, w)
     for i in range(m.nv):
         s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[i, w]
     for r in range(n):

@@ -2,8 +2,9 @@
 
 import warp as wp
 
-from kernels.constraint import (collide_pair, collide_world, contact_rows, contact_rows_fit, efc_a_row, efc_x_row,
-                                limit_rows_world, make_rows_world, order_contact, solve_rows_world)
+from kernels.constraint import (apply_impulses_world, collide_pair, collide_world, contact_rows, contact_rows_fit,
+                                efc_a_row, efc_x_row, impulse_dof, limit_rows_world, make_rows_world, order_contact,
+                                pgs_world, warm_velocity_row)
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays
 from kernels.math import quat_exp, quat_from_qpos
 from kernels.smooth import (bias_world, factor_world, kinematics_world, mass_matrix_world, smooth_acceleration_world,
@@ -246,10 +247,31 @@ def efc_a_kernel(m: ModelArrays, s: StateArrays):
 
 
 @wp.kernel
+def efc_warm_kernel(m: ModelArrays, s: StateArrays):
+    """One thread per (row, world): the row velocity with the warm-start impulses applied."""
+    r, w = wp.tid()
+    if r < s.nefc[w]:
+        warm_velocity_row(s, w, r)
+
+
+@wp.kernel
+def pgs_kernel(m: ModelArrays, s: StateArrays):
+    """Projected Gauss-Seidel, one thread per world (the sweeps are sequential by nature)."""
+    pgs_world(m, s, wp.tid())
+
+
+@wp.kernel
+def impulse_kernel(m: ModelArrays, s: StateArrays):
+    """One thread per (dof, world): D^-1 X^T lambda."""
+    i, w = wp.tid()
+    impulse_dof(m, s, w, i)
+
+
+@wp.kernel
 def step_end_kernel(m: ModelArrays, s: StateArrays):
-    """PGS, the constrained velocity, integration and the per-world health check."""
+    """The constrained velocity, integration and the per-world health check."""
     w = wp.tid()
-    solve_rows_world(m, s, w)
+    apply_impulses_world(m, s, w)
     freeze_world(m, s, w)
     for i in range(m.nv):
         s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt

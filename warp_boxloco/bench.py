@@ -59,9 +59,10 @@ def baseline_xml(path: str | None = None) -> str:
     return xml
 
 
-def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None) -> dict:
-    """Steps/s of our simulator (CUDA graph on GPU)."""
-    model = wb.load_model(path, nworld=nworld, device=device)
+def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
+               profile: bool = False) -> dict:
+    """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage."""
+    model = wb.load_model(path, nworld=nworld, device=device, options=wb.SimOptions(tree_parallel=tree_parallel))
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
     q0[:, 2] += DROP
@@ -90,9 +91,40 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None) ->
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     ncon = state.ncon.numpy()
-    return {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "cpu_s": cpu,
-            "steps_per_cpu_second": nworld * nstep / max(cpu, 1e-9), "contacts_mean": float(ncon.mean()),
-            "flags": int(state.flags.numpy().max()), "root_height_m": float(state.qpos.numpy()[:, 2].mean())}
+    out = {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "cpu_s": cpu,
+           "steps_per_cpu_second": nworld * nstep / max(cpu, 1e-9), "contacts_mean": float(ncon.mean()),
+           "rows_mean": float(state.arrays.nefc.numpy().mean()), "flags": int(state.flags.numpy().max()),
+           "root_height_m": float(state.qpos.numpy()[:, 2].mean()), "tree_parallel": model.tree_parallel}
+    if profile:
+        out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
+    return out
+
+
+def profile_stages(model, state, control, nstep: int) -> dict:
+    """Time every launch of the step separately (CUDA events on GPU, wall clock on CPU), ns per world-step.
+
+    Launches run one by one here, without the graph, so the stages add up to a little more than the step."""
+    from warp_boxloco.physics import step_launches
+
+    launches = step_launches(model, state, control)
+    dev = wp.get_device(model.device)
+    total = dict.fromkeys((name for name, *_ in launches), 0.0)  # seconds
+    for _ in range(nstep):
+        if dev.is_cuda:
+            events = [wp.Event(device=dev, enable_timing=True) for _ in range(len(launches) + 1)]
+            wp.record_event(events[0])
+            for i, (_name, kernel, dim, inputs) in enumerate(launches):
+                wp.launch(kernel, dim=dim, inputs=inputs, device=dev)
+                wp.record_event(events[i + 1])
+            wp.synchronize_device(dev)
+            for i, (name, *_rest) in enumerate(launches):
+                total[name] += 1e-3 * wp.get_event_elapsed_time(events[i], events[i + 1])
+        else:
+            for name, kernel, dim, inputs in launches:
+                t0 = time.perf_counter()
+                wp.launch(kernel, dim=dim, inputs=inputs, device=dev)
+                total[name] += time.perf_counter() - t0
+    return {name: 1e9 * s / (nstep * model.nworld) for name, s in total.items()}
 
 
 def bench_mujoco_c(nstep: int, path: str | None = None) -> dict:
@@ -156,11 +188,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", default=None, help="MJCF file (default: the shipped humanoid)")
     parser.add_argument("--no-baseline", action="store_true")
     parser.add_argument("--json", action="store_true", help="print only the JSON line")
+    parser.add_argument("--tree-parallel", choices=["auto", "on", "off"], default="auto",
+                        help="smooth dynamics one thread per body/dof and world (auto: on for CUDA)")
+    parser.add_argument("--profile", action="store_true", help="also time every stage (ns per world-step)")
     args = parser.parse_args(argv)
     wp.config.quiet = True
     wp.init()
     args.model = _scene_path(args.what, args.model)
-    ours = bench_ours(args.device, args.nworld, args.nstep, args.model)
+    tree_parallel = {"auto": None, "on": True, "off": False}[args.tree_parallel]
+    ours = bench_ours(args.device, args.nworld, args.nstep, args.model, tree_parallel, args.profile)
     out = {"benchmark": args.what, "device": str(wp.get_device(args.device)), "device_name": wp.get_device(args.device).name,
            "nworld": args.nworld, "nstep": args.nstep, "dt": 1.0 / 120.0, "steps_per_second": ours["steps_per_second"],
            "ns_per_world_step": 1e9 / ours["steps_per_second"], "ours": ours}
@@ -181,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
         out.update(baseline=None, baseline_steps_per_second=None, ratio=None)
     if not args.json:
         print(f"ours: {ours['steps_per_second']:.0f} steps/s on {out['device']} ({args.nworld} worlds)")
+        for name, ns in ours.get("profile_ns_per_world_step", {}).items():
+            print(f"  {name:16s} {ns:10.1f} ns per world-step")
         if out.get("baseline"):
             print(f"{out['baseline']}: {out['baseline_steps_per_second']:.0f} steps/s, ratio {out['ratio']:.2f}"
                   + (f" (by CPU time {out['ratio_cpu_time']:.2f})" if "ratio_cpu_time" in out else ""))

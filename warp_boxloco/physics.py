@@ -161,29 +161,43 @@ def forward(model: Model, state: State, control: Control) -> wp.array:
     return state.qacc
 
 
+def step_launches(model: Model, state: State, control: Control) -> list[tuple[str, object, tuple, list]]:
+    """The kernel launches of one step, in order, as (stage name, kernel, dim, inputs) — `step` runs them;
+    the benchmark's profile times them one by one."""
+    args = [model.arrays, state.arrays]
+    nw = model.nworld
+    rows = (model.nefc_max, nw)  # row-parallel stages: one thread per (constraint row, world)
+    if model.tree_parallel:
+        bodies, contacts = (model.nbody + 1, nw), (model.ncon_max, nw)
+        out = [("check", pipeline.check_kernel, (nw,), args)]
+        out += [(name, k, bodies, args) for name, k in (("pose", tree.pose_kernel), ("subtree", tree.subtree_kernel),
+                                ("inertia", tree.inertia_kernel), ("velocity", tree.velocity_kernel),
+                                ("body_force", tree.body_force_kernel))]
+        if model.nv > 0:
+            out.append(("dof", tree.dof_kernel, (model.nv, nw), args + [control.arrays, 1]))
+        out.append(("factor_solve", pipeline.step_solve_kernel, (nw,), args))
+        if model.npair > 0:
+            out.append(("collide", pipeline.collide_pairs_kernel, (model.npair, nw), args))
+        out += [("order_contacts", pipeline.order_contacts_kernel, contacts, args),
+                ("contact_rows", pipeline.contact_rows_kernel, contacts, args),
+                ("limit_rows", pipeline.limit_rows_kernel, (nw,), args)]
+    else:
+        out = [("step_begin", pipeline.step_begin_kernel, (nw,), args + [control.arrays])]
+    out += [("efc_x", pipeline.efc_x_kernel, rows, args), ("efc_a", pipeline.efc_a_kernel, rows, args),
+            ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pipeline.pgs_kernel, (nw,), args)]
+    if model.nv > 0:
+        out.append(("impulse", pipeline.impulse_kernel, (model.nv, nw), args))
+    out.append(("integrate", pipeline.step_end_kernel, (nw,), args))
+    return out
+
+
 def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     """Advance every world by `nstep` steps of model.dt: smooth dynamics, stable PD, contacts, limits.
 
     Worlds that go non-finite are flagged (State.flags & FLAG_NAN) and parked at qpos0; they never
     affect other worlds.
     """
-    rows = (model.nefc_max, model.nworld)  # row-parallel stages: one thread per (constraint row, world)
+    launches = step_launches(model, state, control)
     for _ in range(nstep):
-        if model.tree_parallel:
-            wp.launch(pipeline.check_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
-            _tree_stages(model, state, control, 1)
-            args = [model.arrays, state.arrays]
-            wp.launch(pipeline.step_solve_kernel, dim=model.nworld, inputs=args, device=model.device)
-            if model.npair > 0:
-                wp.launch(pipeline.collide_pairs_kernel, dim=(model.npair, model.nworld), inputs=args,
-                          device=model.device)
-            contacts = (model.ncon_max, model.nworld)
-            wp.launch(pipeline.order_contacts_kernel, dim=contacts, inputs=args, device=model.device)
-            wp.launch(pipeline.contact_rows_kernel, dim=contacts, inputs=args, device=model.device)
-            wp.launch(pipeline.limit_rows_kernel, dim=model.nworld, inputs=args, device=model.device)
-        else:
-            wp.launch(pipeline.step_begin_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays,
-                                                                           control.arrays], device=model.device)
-        wp.launch(pipeline.efc_x_kernel, dim=rows, inputs=[model.arrays, state.arrays], device=model.device)
-        wp.launch(pipeline.efc_a_kernel, dim=rows, inputs=[model.arrays, state.arrays], device=model.device)
-        wp.launch(pipeline.step_end_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+        for _name, kernel, dim, inputs in launches:
+            wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
