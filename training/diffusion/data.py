@@ -81,10 +81,20 @@ class WindowSampler:
             return None
         return self.contacts[start_idx[:, None] + torch.arange(1, 2 * self.layout.n_seg + 1, device=self.device)]
 
-    def sample_starts(self, batch: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Random valid window starts (B,) on the device."""
-        pick = torch.randint(0, self.starts.shape[0], (batch,), generator=generator).to(self.device)
-        return self.starts[pick]
+    def sample_starts(self, batch: int, generator: torch.Generator | None = None,
+                      shard: tuple[int, int] = (0, 1)) -> torch.Tensor:
+        """Random valid window starts (B,) on the device.
+
+        Args:
+            batch: B.
+            generator: random source.
+            shard: (rank, world size): draw only from every world-size-th start beginning at rank (the
+                rank's share of the corpus in data-parallel training); (0, 1) is the whole corpus.
+        """
+        rank, world = shard
+        n = (self.starts.shape[0] - rank + world - 1) // world  # starts rank, rank + world, ...
+        pick = torch.randint(0, n, (batch,), generator=generator).to(self.device)
+        return self.starts[rank + world * pick]
 
     def sample(self, batch: int, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """A random batch of windows: (B, 2N, D), (B, 18)."""

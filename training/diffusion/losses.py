@@ -60,7 +60,7 @@ class FootContactLoss:
             bidirectional: root decoding (None: the layout's own, blended when it has the goal-centric root).
         """
         bi = self.layout.bidirectional if bidirectional is None else bidirectional
-        pos, rot, joints = decode_window(self.layout, x, cond, bi)
+        pos, rot, joints = decode_window(self.layout, x, cond, bi, chain=bi)  # as generation decodes
         xb, rb = {0: pos}, {0: rot}
         for b in self.chain:
             p = self.parent[b]
@@ -75,7 +75,8 @@ class FootContactLoss:
         return (soles[:, 1:] - soles[:, :-1]) * FPS
 
     def __call__(
-        self, pred: torch.Tensor, x0: torch.Tensor, cond: torch.Tensor, contacts: torch.Tensor
+        self, pred: torch.Tensor, x0: torch.Tensor, cond: torch.Tensor, contacts: torch.Tensor,
+        denom: torch.Tensor | float | None = None,
     ) -> torch.Tensor:
         """Loss of normalised x0 estimates and clean windows (B, 2N, D).
 
@@ -84,9 +85,13 @@ class FootContactLoss:
             x0: (B, 2N, D) normalised clean windows.
             cond: (B, 18) normalised conditions.
             contacts: (B, 2N, 2) bool stance labels of frames 1..2N.
+            denom: the number of stance intervals to divide by (None: this batch's, `stance_count`); a
+                data-parallel rank passes the mean count over ranks, so that the averaged gradient equals
+                the gradient of the whole (concatenated) batch.
         """
         modes = (True, False) if self.layout.bidirectional else (False,)
         m = (contacts[:, 1:] & contacts[:, :-1]).float()  # (B, 2N-1, 2) stance at both ends
+        den = m.sum().clamp_min(1.0) if denom is None else torch.as_tensor(denom, device=m.device).clamp_min(1.0)
         total = pred.new_zeros((), dtype=torch.float32)
         with torch.autocast(pred.device.type, enabled=False):
             c = cond.float() * self.norm.c_std + self.norm.c_mean
@@ -94,5 +99,10 @@ class FootContactLoss:
                 with torch.no_grad():
                     v_data = self.velocity(x0, c, bi)
                 dv = self.velocity(pred, c, bi) - v_data  # (B, 2N-1, 2, 3)
-                total = total + (dv.pow(2).sum(-1) * m).sum() / m.sum().clamp_min(1.0)
+                total = total + (dv.pow(2).sum(-1) * m).sum() / den
         return total / len(modes)
+
+    @staticmethod
+    def stance_count(contacts: torch.Tensor) -> torch.Tensor:
+        """Number of (interval, foot) pairs in stance at both ends, the loss's normaliser, of (B, 2N, 2) labels."""
+        return (contacts[:, 1:] & contacts[:, :-1]).sum().float()

@@ -51,6 +51,7 @@ def x0_loss(
     n_seg: int = 15,
     feat_weight: torch.Tensor | None = None,
     root_dims: int = 18,
+    draws: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None] | None = None,
 ) -> tuple[torch.Tensor, dict[str, float], torch.Tensor]:
     """The "simple" x0 objective, optionally with a velocity term.
 
@@ -64,14 +65,19 @@ def x0_loss(
         n_seg: N, so that differences never straddle the anchor change at frame N.
         feat_weight: (D,) per-feature weights of both terms (None = all 1), e.g. to stress the root.
         root_dims: how many leading features are root (egocentric + goal-centric).
+        draws: (t (B,), noise (B, 2N, D), drop mask (B,) or None) instead of drawing them from torch's
+            global generator (tests compare a data-parallel step with a single-process one this way).
 
     Returns:
         The scalar loss, its parts as floats, and the prediction (B, 2N, D) for further terms.
     """
     b = x0.shape[0]
-    t = torch.randint(0, sched.timesteps, (b,), device=x0.device)
-    noise = torch.randn_like(x0)
-    drop = torch.rand(b, device=x0.device) < cond_drop if cond_drop > 0 else None
+    if draws is None:
+        t = torch.randint(0, sched.timesteps, (b,), device=x0.device)
+        noise = torch.randn_like(x0)
+        drop = torch.rand(b, device=x0.device) < cond_drop if cond_drop > 0 else None
+    else:
+        t, noise, drop = draws
     pred = model(sched.q_sample(x0, t, noise), t, cond, drop)
     w = feat_weight if feat_weight is not None else torch.ones(x0.shape[-1], device=x0.device)
     w = w / w.mean()  # keeps the loss scale comparable across weightings

@@ -33,6 +33,7 @@ import typing
 import torch
 
 from .data import WindowSampler
+from .distributed import Reducer, RankFailure, launch
 from .longform import Normalizer
 from .losses import FootContactLoss
 from .model import DiffusionConfig, MotionDenoiser, count_parameters
@@ -72,6 +73,8 @@ class TrainConfig:
     """Folder of train_state.pt (the resume state, ~3x the checkpoint); empty: OUT."""
     resume: bool = False
     """Continue from OUT/train_state.pt."""
+    init: str = ""
+    """Start from the (EMA) weights, normaliser and limits of this diffusion.pt (fresh optimiser); empty: random."""
     corpus_dir: str = ""
     """Load the corpus from this folder (warp_boxloco.motion.corpus.load_corpus); empty: synthesize one."""
     corpus_minutes: float = 20.0
@@ -97,6 +100,8 @@ class TrainConfig:
     """Waypoint drop probability for classifier-free guidance."""
     bidirectional: bool = True
     """Train the goal-centric root too (--no-bidirectional: egocentric-only model)."""
+    nproc: int = 1
+    """Data-parallel processes (torch.distributed: gloo on CPU, NCCL with one GPU per rank); batch-size is global."""
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -157,18 +162,78 @@ def model_config(cfg: TrainConfig, n_joints: int) -> DiffusionConfig:
                            n_layer=cfg.n_layer, n_head=cfg.n_head, cond_drop=cfg.cond_drop)
 
 
-def train(cfg: TrainConfig, clips: list, command: str) -> dict:
-    """Run one training invocation; returns the summary that `main` prints.
+def train_step(
+    model: MotionDenoiser,
+    opt: torch.optim.Optimizer,
+    sched: CosineSchedule,
+    x: torch.Tensor,
+    c: torch.Tensor,
+    cfg: TrainConfig,
+    feat_w: torch.Tensor,
+    contact_loss: FootContactLoss | None = None,
+    contacts: torch.Tensor | None = None,
+    draws: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None] | None = None,
+    reducer: Reducer | None = None,
+    extra: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """One optimiser step on normalised windows: loss, backward, gradients averaged over ranks, clip, step.
+
+    A rank's loss is normalised as its share of the global batch (equal shares, and the contact term
+    divided by the mean stance count over ranks), so averaging the gradients over ranks gives the
+    gradient of the concatenated batch: the update equals the single-process one.
+
+    Args:
+        model, opt, sched: the network, its optimiser and the noise schedule.
+        x: (B, 2N, D) normalised windows of this rank; c: (B, 18) normalised conditions.
+        cfg: training options (weights of the loss terms).
+        feat_w: (D,) per-feature loss weights.
+        contact_loss: the foot-contact term (None: off), with `contacts` (B, 2N, 2) its stance labels.
+        draws: fixed (t, noise, drop mask) instead of random ones (tests).
+        reducer: collectives (None: one process).
+        extra: (K,) numbers summed over ranks in the same all-reduce (loss log, stop flag).
+
+    Returns:
+        extra summed over ranks with the mean loss over ranks prepended, and the loss parts of this rank.
+    """
+    red = reducer or Reducer()
+    mcfg, lay = model.cfg, model.cfg.layout
+    autocast = (torch.autocast("cuda", dtype=torch.bfloat16) if x.device.type == "cuda"
+                else torch.autocast("cpu", enabled=False))
+    with autocast:
+        loss, parts, pred = x0_loss(model, sched, x, c, mcfg.cond_drop, cfg.vel_weight, mcfg.n_seg, feat_w,
+                                    lay.joints.start, draws=draws)
+    if contact_loss is not None:
+        count = FootContactLoss.stance_count(contacts)
+        denom = red.sum(count) / red.world_size if red.world_size > 1 else None
+        foot = contact_loss(pred, x, c, contacts, denom)
+        loss = loss + cfg.contact_weight * foot
+        parts["contact"] = float(foot.detach())
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    params = list(model.parameters())
+    extra = torch.zeros(0, device=x.device) if extra is None else extra.to(x.device)
+    summed = red.average_grads(params, torch.cat([loss.detach().float().reshape(1), extra.float()]))
+    summed[0] /= red.world_size
+    torch.nn.utils.clip_grad_norm_(params, 1.0)
+    opt.step()
+    return summed, parts
+
+
+def train(cfg: TrainConfig, clips: list, command: str, reducer: Reducer | None = None) -> dict:
+    """Run one training invocation (one rank of it when data-parallel); returns the summary that `main` prints.
 
     Args:
         cfg: options.
         clips: MotionClips at 30 fps.
         command: the exact command line, stored in the checkpoint.
+        reducer: this rank's collectives (None: a single process).
     """
     from tqdm import tqdm
 
+    red = reducer or Reducer()
+    lead = red.rank == 0
     dev = torch.device(cfg.device)
-    torch.manual_seed(cfg.seed)
+    torch.manual_seed(cfg.seed)  # the same initial weights on every rank (broadcast below to be sure)
     os.makedirs(cfg.out, exist_ok=True)
     os.makedirs(cfg.state_dir or cfg.out, exist_ok=True)
     state_path = os.path.join(cfg.state_dir or cfg.out, "train_state.pt")
@@ -189,7 +254,17 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
         norm, limits = Normalizer(**st["norm"]).to(dev), st["limits"]
         step, elapsed_before = st["step"], st["elapsed_s"]
         history = list(st["meta"].get("history", [st["meta"].get("command", "?")]))
+    elif cfg.init:
+        st = torch.load(cfg.init, map_location=dev, weights_only=False)
+        if st["config"] != dataclasses.asdict(mcfg):
+            raise ValueError(f"{cfg.init}: model config {st['config']} differs from the requested {mcfg}")
+        model.load_state_dict(st["model"])
+        ema = copy.deepcopy(model)
+        norm, limits = Normalizer(**st["norm"]).to(dev), st["limits"]
+        step, elapsed_before = int(st["meta"].get("step", 0)), float(st["meta"].get("elapsed_s", 0.0))
+        history = list(st["meta"].get("history", [st["meta"].get("command", "?")]))
     else:
+        red.broadcast(model)
         ema = copy.deepcopy(model)
         norm, limits = data.normalizer(), dataclasses.asdict(data.limits())
     ema.eval().requires_grad_(False)
@@ -203,55 +278,57 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
     lay = mcfg.layout
     feat_w = torch.ones(lay.dim, device=dev)
     feat_w[: lay.joints.start] = cfg.root_weight  # root parts come first in the layout
-    gen = torch.Generator().manual_seed(cfg.seed + step)
+    # per-rank batches from per-rank streams; the schedule draws (t, noise) from the global generator
+    gen = torch.Generator().manual_seed(cfg.seed + step + 1_000_003 * red.rank)
+    torch.manual_seed(cfg.seed + step + 7919 * red.rank)
+    local_batch = cfg.batch_size // red.world_size
     meta = {"command": command, "corpus_seed": cfg.corpus_seed, "corpus_minutes": cfg.corpus_minutes,
             "corpus_dir": cfg.corpus_dir, "mirror": cfg.mirror, "corpus_frames": data.n_frames,
-            "commit": git_commit(), "train_config": dataclasses.asdict(cfg), "history": [*history, command]}
+            "commit": git_commit(), "train_config": dataclasses.asdict(cfg), "history": [*history, command],
+            "nproc": red.world_size}
 
     def save() -> None:
         meta.update(step=step, elapsed_s=round(elapsed_before + time.time() - t0, 1))
+        if not lead:
+            return
         common = {"config": dataclasses.asdict(mcfg), "norm": norm.state_dict(), "limits": limits, "meta": meta}
         atomic_save({**common, "model": {k: v.cpu() for k, v in ema.state_dict().items()}}, ckpt_path)
         atomic_save({**common, "model": model.state_dict(), "ema": ema.state_dict(), "opt": opt.state_dict(),
                      "step": step, "elapsed_s": meta["elapsed_s"]}, state_path)
 
-    log_new = not os.path.exists(os.path.join(cfg.out, "train_log.csv"))
-    log_file = open(os.path.join(cfg.out, "train_log.csv"), "a", newline="")  # noqa: SIM115 (closed below)
-    log = csv.writer(log_file)
-    if log_new:
-        log.writerow(["step", "elapsed_s", "loss", "simple", "vel", "contact", "lr", "steps_per_s"])
+    log_file = log = None
+    if lead:
+        log_new = not os.path.exists(os.path.join(cfg.out, "train_log.csv"))
+        log_file = open(os.path.join(cfg.out, "train_log.csv"), "a", newline="")  # noqa: SIM115 (closed below)
+        log = csv.writer(log_file)
+        if log_new:
+            log.writerow(["step", "elapsed_s", "loss", "simple", "vel", "contact", "lr", "steps_per_s"])
     budget = cfg.minutes * 60.0
     t0 = last_ckpt = time.time()
-    autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu",
-                                                                                                   enabled=False)
-    bar = tqdm(total=int(budget), unit="s", desc="diffusion", disable=None)
+    bar = tqdm(total=int(budget), unit="s", desc="diffusion", disable=None if lead else True)
     run_loss, seen, first_step = 0.0, 0, step
+    stop = cfg.max_steps > 0 and step >= cfg.max_steps
     try:
-        while time.time() - t0 < budget and (cfg.max_steps <= 0 or step < cfg.max_steps):
+        while not stop:
             frac = min((time.time() - t0) / budget, 1.0)
             # warm-up, then cosine from 1 to 0.1 over the time budget
             lr = cfg.lr * min(1.0, (step + 1) / cfg.warmup_steps) * (0.55 + 0.45 * math.cos(math.pi * frac))
             for g in opt.param_groups:
                 g["lr"] = lr
-            starts = data.sample_starts(cfg.batch_size, gen)
+            starts = data.sample_starts(local_batch, gen, shard=(red.rank, red.world_size))
             x, c = data.windows(starts)
             x, c = norm.normalize(x), (c - norm.c_mean) / norm.c_std
-            with autocast:
-                loss, parts, pred = x0_loss(model, sched, x, c, mcfg.cond_drop, cfg.vel_weight, mcfg.n_seg, feat_w,
-                                            lay.joints.start)
-            if contact_loss is not None:
-                foot = contact_loss(pred, x, c, data.window_contacts(starts))
-                loss = loss + cfg.contact_weight * foot
-                parts["contact"] = float(foot.detach())
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
+            # rank 0's clock decides when every rank stops (carried by the gradient all-reduce)
+            out_of_time = lead and time.time() - t0 >= budget
+            summed, parts = train_step(model, opt, sched, x, c, cfg, feat_w, contact_loss,
+                                       data.window_contacts(starts) if contact_loss is not None else None,
+                                       reducer=red, extra=torch.tensor([float(out_of_time)]))
             with torch.no_grad():
                 torch._foreach_lerp_(ema_params, model_params, 1.0 - cfg.ema)  # ema += (1 - decay) (model - ema)
             step += 1
-            run_loss, seen = run_loss + float(loss.detach()), seen + 1
-            if step % cfg.log_every == 0:
+            stop = bool(summed[1] > 0) or (cfg.max_steps > 0 and step >= cfg.max_steps)
+            run_loss, seen = run_loss + float(summed[0]), seen + 1
+            if lead and step % cfg.log_every == 0:
                 el = time.time() - t0
                 log.writerow([step, round(elapsed_before + el, 1), run_loss / seen, parts["simple"],
                               parts.get("vel", ""), parts.get("contact", ""), lr,
@@ -262,22 +339,27 @@ def train(cfg: TrainConfig, clips: list, command: str) -> dict:
             if step % 20 == 0:
                 bar.n = min(int(time.time() - t0), int(budget))
                 bar.refresh()
-            if time.time() - last_ckpt > cfg.checkpoint_every_s:
+            if lead and time.time() - last_ckpt > cfg.checkpoint_every_s:
                 save()
                 last_ckpt = time.time()
     finally:
         save()
         bar.close()
-        log_file.close()
+        if log_file is not None:
+            log_file.close()
     return {"checkpoint": ckpt_path, "step": step, "elapsed_s": meta["elapsed_s"],
             "steps_this_run": step - first_step, "params": count_parameters(model),
-            "checkpoint_mib": round(os.path.getsize(ckpt_path) / 2**20, 2), "device": str(dev)}
+            "checkpoint_mib": round(os.path.getsize(ckpt_path) / 2**20, 2) if lead else None, "device": str(dev),
+            "nproc": red.world_size}
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: parse flags, build the corpus, train, print a JSON summary line."""
     argv = list(sys.argv[1:] if argv is None else argv)
     cfg = parse_args(argv)
+    if cfg.nproc < 1:
+        print(f"error: --nproc must be >= 1, got {cfg.nproc}", file=sys.stderr)
+        return 2
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         print("error: --device cuda but torch sees no CUDA device", file=sys.stderr)
         return 2
@@ -291,7 +373,10 @@ def main(argv: list[str] | None = None) -> int:
         clips = load_clips(cfg)
         print(f"corpus: {len(clips)} clips, {sum(c.num_frames for c in clips)} frames in {time.time() - t:.1f} s",
               file=sys.stderr)
-        summary = train(cfg, clips, command)
+        summary = launch(cfg, clips, command) if cfg.nproc > 1 else train(cfg, clips, command)
+    except RankFailure as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
     except ValueError as exc:  # corpus, checkpoint and config errors name the file and the problem
         print(f"error: {exc}", file=sys.stderr)
         return 2
