@@ -95,6 +95,34 @@ def foot_skate(clips: list, use_labels: bool = False) -> float:
     return 100.0 * total / max(count, 1)
 
 
+def foot_skate_weighted(clips: list, height: float = 0.025) -> float:
+    """Foot skate [cm/s] in the form common in the motion-generation literature (LEMO, GMD, OmniControl).
+
+    Contact is decided by height alone, softly: a sole-box corner (followed as a material point, so heel
+    and toe roll are not skate) whose mean height h over two consecutive frames is below `height` counts
+    with weight 2 - 2^(h / height) (1 on the ground, 0 at the threshold) times its horizontal speed; the sum
+    is divided by the number of such corner-intervals. No labels are used, so the reference corpus is
+    measured exactly like the generated motion.
+    """
+    Q = motion("quat")  # noqa: N806
+
+    total, count = 0.0, 0
+    for c in clips:
+        xpos, xquat = c.fk()
+        for foot in ("lankle", "rankle"):
+            b = c.skeleton.index(foot) + 1
+            pos, half = c.skeleton.boxes[b]
+            sx, sy = np.array([1, 1, -1, -1]), np.array([1, -1, 1, -1])
+            corners = np.stack([pos[0] + sx * half[0], pos[1] + sy * half[1], np.full(4, pos[2] - half[2])], 1)
+            pts = xpos[:, b, None] + Q.rotate(xquat[:, b, None], corners[None])  # (T, 4, 3)
+            h = np.clip(0.5 * (pts[1:, :, 2] + pts[:-1, :, 2]), 0.0, None)  # (T-1, 4)
+            v = np.linalg.norm(pts[1:, :, :2] - pts[:-1, :, :2], axis=-1) * c.fps
+            low = h < height
+            total += float(np.sum(np.where(low, (2.0 - 2.0 ** (h / height)) * v, 0.0)))
+            count += int(low.sum())
+    return 100.0 * total / max(count, 1)
+
+
 def joint_limit_violations(clips: list, tol_deg: float = 1.0) -> dict[str, float]:
     """Joint-frames beyond the MJCF ranges by more than `tol_deg` (the project's metric), count and fraction."""
     jlv = motion("metrics").joint_limit_violations
@@ -207,7 +235,7 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
     def decode(g: Generated, layout: Layout, bidirectional: bool) -> tuple[torch.Tensor, torch.Tensor]:
         # root trajectory of the same features under either decoding (clamped waypoints as anchors)
         ap, ar = waypoint_pose(torch.cat([path[: len(g.waypoints), :1], g.waypoints.float()], 1))
-        p, r, _ = decode_segments(layout, g.segments.float(), ap, ar, bidirectional)
+        p, r, _ = decode_segments(layout, g.segments.float(), ap, ar, bidirectional, chain=bidirectional)
         return p, r
 
     out, clamped = generate_all(gen, start, wps, steps, guidance, batch, seed, lay.bidirectional, overlap=overlap)
@@ -244,6 +272,8 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         "guidance": guidance, "overlap": overlap, "waypoints_clamped": clamped,
         "reference_foot_skate_cm_s": foot_skate(ref_clips),
         "reference_foot_skate_labelled_cm_s": foot_skate(ref_clips, use_labels=True),
+        "foot_skate_weighted_2p5cm_cm_s": foot_skate_weighted(clips),
+        "reference_foot_skate_weighted_2p5cm_cm_s": foot_skate_weighted(ref_clips),
         "foot_on_ground_fraction": foot_ground_fraction(clips),
         "reference_foot_on_ground_fraction": foot_ground_fraction(ref_clips),
         "reference_joint_limit_violations": joint_limit_violations(ref_clips),
@@ -257,6 +287,12 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
             "heading_error_deg": "same for |yaw(root) - waypoint yaw|",
             "foot_skate_cm_s": "warp_boxloco.motion.metrics.foot_metrics with every frame labelled: mean horizontal "
                                "speed of sole corners within 1 cm of the ground in consecutive frames, pooled",
+            "foot_skate_weighted_2p5cm_cm_s": "the literature's soft height contact (LEMO/GMD form): sole corners "
+                                              "with mean height h < 2.5 cm over two frames, horizontal speed "
+                                              "weighted by 2 - 2^(h/2.5 cm), per contact corner-interval; "
+                                              "the reference_ key is the held-out corpus under the same metric",
+            "root_decoding": "bidirectional: each segment's egocentric root is anchored where the previous "
+                             "segment ended (chain=True); egocentric ablation: anchored at the nominal waypoints",
             "joint_limit_violations": "joint-frames beyond the MJCF range by more than 1 deg, bidirectional output",
         },
     }

@@ -405,5 +405,5 @@ class MotionGenerator:
         seg = ddim_sample(predict_x0, self.sched, shape, steps, noise=noise)
         seg = nrm.denormalize(seg)  # (B, K, N, D)
         ap, ar = waypoint_pose(path)  # (B, K+1, 3), (B, K+1, 3, 3)
-        pos, rot, joints = decode_segments(self.layout, seg, ap, ar, bidirectional)
+        pos, rot, joints = decode_segments(self.layout, seg, ap, ar, bidirectional, chain=bidirectional)
         return Generated(pos, matrix_to_quat(rot), matrix_to_quat(joints), seg, torch.as_tensor(wps))

@@ -278,6 +278,7 @@ def decode_segments(
     anchor_pos: torch.Tensor,
     anchor_rot: torch.Tensor,
     bidirectional: bool = True,
+    chain: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """World root trajectory and joint rotations of consecutive segments.
 
@@ -288,20 +289,31 @@ def decode_segments(
         anchor_rot: (B, K+1, 3, 3) their yaw rotations.
         bidirectional: blend egocentric and goal-centric roots with lambda; False uses the egocentric root
             only (the paper's ablation). Needs a bidirectional layout when True.
+        chain: (bidirectional only) anchor each segment's egocentric root at the character's generated
+            pose where the previous segment ended (its heading frame) instead of at the nominal waypoint.
+            That is what the egocentric root means in the data (relative to the actual start state), and it
+            removes the root jump at seams that the waypoint error of the previous segment's last,
+            purely goal-centric frame would otherwise leave. The goal-centric root still pulls every
+            segment onto its waypoint, so waypoint errors are unchanged.
 
     Returns:
         root_pos (B, K*N, 3), root_rot (B, K*N, 3, 3), joint_rot (B, K*N, M, 3, 3).
     """
     b, k, n, _ = x.shape
     ego = x[..., layout.ego]  # (B, K, N, 9)
-    sp, sr = anchor_pos[:, :-1, None].expand(b, k, n, 3), anchor_rot[:, :-1, None].expand(b, k, n, 3, 3)
-    ep, er = compose(sp, sr, ego[..., :3], sixd_to_matrix(ego[..., 3:]))
     if bidirectional:
         if not layout.bidirectional:
             raise ValueError("bidirectional decoding needs a model trained with the goal-centric root")
         goal = x[..., layout.goal]
         gp_a, gr_a = anchor_pos[:, 1:, None].expand(b, k, n, 3), anchor_rot[:, 1:, None].expand(b, k, n, 3, 3)
         gp, gr = compose(gp_a, gr_a, goal[..., :3], sixd_to_matrix(goal[..., 3:]))
+        if chain:  # segment s > 0 starts where segment s-1 ended: its last frame is purely goal-centric
+            hp, hr = heading_frame(gp[:, :-1, -1], gr[:, :-1, -1])  # (B, K-1, 3), (B, K-1, 3, 3)
+            anchor_pos = torch.cat([anchor_pos[:, :1], hp, anchor_pos[:, -1:]], 1)
+            anchor_rot = torch.cat([anchor_rot[:, :1], hr, anchor_rot[:, -1:]], 1)
+    sp, sr = anchor_pos[:, :-1, None].expand(b, k, n, 3), anchor_rot[:, :-1, None].expand(b, k, n, 3, 3)
+    ep, er = compose(sp, sr, ego[..., :3], sixd_to_matrix(ego[..., 3:]))
+    if bidirectional:
         lam = blend_weights(n, x.device)[:, None]  # (N, 1)
         pos = lam * ep + (1 - lam) * gp
         rot = sixd_to_matrix(lam * matrix_to_6d(er) + (1 - lam) * matrix_to_6d(gr))
@@ -312,7 +324,7 @@ def decode_segments(
 
 
 def decode_window(
-    layout: Layout, x: torch.Tensor, cond: torch.Tensor, bidirectional: bool = True
+    layout: Layout, x: torch.Tensor, cond: torch.Tensor, bidirectional: bool = True, chain: bool = False
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Root trajectory (in the start heading frame F0) and joints of single windows.
 
@@ -320,7 +332,7 @@ def decode_window(
         layout: feature layout.
         x: (B, 2N, D) un-normalised features.
         cond: (B, 18) the window's waypoints in F0.
-        bidirectional: see `decode_segments`.
+        bidirectional, chain: see `decode_segments`.
 
     Returns:
         root_pos (B, 2N, 3), root_rot (B, 2N, 3, 3), joint_rot (B, 2N, M, 3, 3), all in F0.
@@ -330,4 +342,4 @@ def decode_window(
     eye = torch.eye(3, device=x.device, dtype=x.dtype).expand(b, 1, 3, 3)
     anchor_pos = torch.cat([torch.zeros(b, 1, 3, device=x.device, dtype=x.dtype), c[..., :3]], 1)  # (B, 3, 3)
     anchor_rot = torch.cat([eye, sixd_to_matrix(c[..., 3:])], 1)  # (B, 3, 3, 3)
-    return decode_segments(layout, x.reshape(b, 2, layout.n_seg, -1), anchor_pos, anchor_rot, bidirectional)
+    return decode_segments(layout, x.reshape(b, 2, layout.n_seg, -1), anchor_pos, anchor_rot, bidirectional, chain)

@@ -126,10 +126,34 @@ def test_consecutive_windows_share_overlap_features_and_decode_long_form(corpus)
     fr = f0 + 15 * np.arange(k + 1)
     wps = torch.as_tensor(np.column_stack([clip.root_pos[fr, :2], Q.yaw(clip.root_quat[fr])]), dtype=torch.float32)
     ap, ar = waypoint_pose(wps[None])
-    for bidirectional in (True, False):
-        pos, rot, _ = decode_segments(layout, seg, ap, ar, bidirectional)
+    for bidirectional, chain in ((True, False), (True, True), (False, False)):
+        pos, rot, _ = decode_segments(layout, seg, ap, ar, bidirectional, chain)
         np.testing.assert_allclose(pos[0].numpy(), clip.root_pos[f0 + 1 : f0 + 1 + 15 * k], atol=2e-5)
         np.testing.assert_allclose(rot[0].numpy(), Q.to_matrix(clip.root_quat[f0 + 1 : f0 + 1 + 15 * k]), atol=2e-5)
+
+
+def test_chained_decoding_starts_each_segment_where_the_previous_one_ended():
+    """A goal-centric miss e at a waypoint frame: nominal anchors jump back by e, chained anchors continue from it."""
+    from training.diffusion.representation import decode_segments, waypoint_pose
+
+    layout = Layout(1)
+    n, e = 15, torch.tensor([0.03, -0.02, 0.0])
+    x = torch.zeros(1, 2, n, layout.dim)
+    x[..., 3], x[..., 7], x[..., 12], x[..., 16] = 1.0, 1.0, 1.0, 1.0  # identity 6D of ego, goal (and joints)
+    x[..., layout.joints.start], x[..., layout.joints.start + 4] = 1.0, 1.0
+    x[0, 0, -1, 9:12] = e  # segment 0 ends 3 cm forward, 2 cm right of waypoint 1 (goal-centric)
+    ap, ar = waypoint_pose(torch.tensor([[[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [1.0, 0.0, 0.0]]]))
+    # every other frame sits exactly on its anchors (ego = goal = 0), so the seam step is
+    # frame N+1 (14/15 ego + 1/15 goal of segment 1) minus frame N (waypoint 1 + e)
+    nominal, _, _ = decode_segments(layout, x, ap, ar, True, chain=False)
+    chained, _, _ = decode_segments(layout, x, ap, ar, True, chain=True)
+    w1, w2 = torch.tensor([0.5, 0.0, 0.0]), torch.tensor([1.0, 0.0, 0.0])
+    torch.testing.assert_close(nominal[0, n - 1], w1 + e)
+    torch.testing.assert_close(chained[0, n - 1], w1 + e)  # the waypoint error itself is unchanged
+    lam = 1 - 1 / n
+    torch.testing.assert_close(nominal[0, n], lam * w1 + (1 - lam) * w2)  # jumped back by ~e
+    torch.testing.assert_close(chained[0, n], lam * (w1 + e) + (1 - lam) * w2)  # continues from w1 + e
+    torch.testing.assert_close(chained[0, -1], w2)  # and still ends on waypoint 2
 
 
 def test_per_frame_normalizer_is_the_same_for_windows_and_segments(corpus):
