@@ -235,6 +235,16 @@ def make_state(model: Model) -> State:
     def z(shape, dtype=float):
         return wp.zeros(shape, dtype=dtype, device=dev)
 
+    world_last_in_memory = wp.get_device(dev).is_cuda
+
+    def scratch(shape, dtype=float):
+        """Internal scratch indexed [k, ..., w]. On a GPU the world axis is also last in memory, so that
+        neighbouring threads (worlds) touch neighbouring words; on the CPU, where one thread runs world
+        after world, each world's block is contiguous instead (the same indexing through strides)."""
+        if world_last_in_memory:
+            return z(shape, dtype)
+        return z((shape[-1],) + tuple(shape[:-1]), dtype).transpose(tuple(range(1, len(shape))) + (0,))
+
     s = StateArrays()
     s.qpos = wp.array(np.tile(model.spec.qpos0.astype(np.float32), (nw, 1)), dtype=float, device=dev)
     s.qvel = z((nw, nv))
@@ -242,22 +252,22 @@ def make_state(model: Model) -> State:
     s.xpos = z((nw, max(model.nbody, 1)), wp.vec3)
     s.xquat = z((nw, max(model.nbody, 1)), wp.vec4)
     s.flags = z(nw, int)
-    # internal scratch is world-last ([k, w]): neighbouring GPU threads (worlds) touch neighbouring words
-    s.bxpos = z((nb, nw), wp.vec3)
-    s.bxquat = z((nb, nw), wp.quat)
-    s.xipos = z((nb, nw), wp.vec3)
-    s.subtree_com = z((nb, nw), wp.vec3)
-    s.subtree_mass = z((nb, nw))
-    s.xanchor = z((max(model.njnt, 1), nw), wp.vec3)
-    s.xaxis = z((max(model.njnt, 1), nw), wp.vec3)
-    s.cinert_m, s.crb_m = z((nb, nw)), z((nb, nw))
-    s.cinert_h, s.crb_h = z((nb, nw), wp.vec3), z((nb, nw), wp.vec3)
-    s.cinert_i, s.crb_i = z((nb, nw), wp.mat33), z((nb, nw), wp.mat33)
-    s.cdof, s.cdof_dot = z((nv, nw), wp.spatial_vector), z((nv, nw), wp.spatial_vector)
-    s.cvel, s.cacc, s.cfrc, s.cfrc_body = (z((nb, nw), wp.spatial_vector) for _ in range(4))
-    s.qM, s.qLD = z((max(model.nM, 1), nw)), z((max(model.nM, 1), nw))
+    # internal scratch, indexed world-last ([k, w]); see scratch() for its memory order
+    s.bxpos = scratch((nb, nw), wp.vec3)
+    s.bxquat = scratch((nb, nw), wp.quat)
+    s.xipos = scratch((nb, nw), wp.vec3)
+    s.subtree_com = scratch((nb, nw), wp.vec3)
+    s.subtree_mass = scratch((nb, nw))
+    s.xanchor = scratch((max(model.njnt, 1), nw), wp.vec3)
+    s.xaxis = scratch((max(model.njnt, 1), nw), wp.vec3)
+    s.cinert_m, s.crb_m = scratch((nb, nw)), scratch((nb, nw))
+    s.cinert_h, s.crb_h = scratch((nb, nw), wp.vec3), scratch((nb, nw), wp.vec3)
+    s.cinert_i, s.crb_i = scratch((nb, nw), wp.mat33), scratch((nb, nw), wp.mat33)
+    s.cdof, s.cdof_dot = scratch((nv, nw), wp.spatial_vector), scratch((nv, nw), wp.spatial_vector)
+    s.cvel, s.cacc, s.cfrc, s.cfrc_body = (scratch((nb, nw), wp.spatial_vector) for _ in range(4))
+    s.qM, s.qLD = scratch((max(model.nM, 1), nw)), scratch((max(model.nM, 1), nw))
     s.qfrc_bias = z((nw, nv))
-    s.qfrc_smooth, s.qacc_smooth, s.tmp_v = (z((nv, nw)) for _ in range(3))
+    s.qfrc_smooth, s.qacc_smooth, s.tmp_v = (scratch((nv, nw)) for _ in range(3))
     nc, ne = model.ncon_max, model.nefc_max
     s.ncon, s.con_overflow = z(nw, int), z(nw, int)
     s.con_pos, s.con_normal, s.con_force = (z((nw, nc), wp.vec3) for _ in range(3))
@@ -269,11 +279,11 @@ def make_state(model: Model) -> State:
     s.con_prev_pair = z((nw, nc), int)
     s.con_prev_pos, s.con_prev_lambda = z((nw, nc), wp.vec3), z((nw, nc), wp.vec3)
     s.nefc, s.efc_overflow = z(nw, int), z(nw, int)
-    s.efc_type, s.efc_id = z((ne, nw), int), z((ne, nw), int)
-    s.efc_body = z((ne, nw), wp.vec2i)
-    s.efc_bias, s.efc_mu, s.efc_v, s.efc_lambda = (z((ne, nw)) for _ in range(4))
-    s.efc_j, s.efc_y = z((ne, nv, nw)), z((ne, nv, nw))
-    s.efc_a = z((ne, ne, nw))
+    s.efc_type, s.efc_id = scratch((ne, nw), int), scratch((ne, nw), int)
+    s.efc_body = scratch((ne, nw), wp.vec2i)
+    s.efc_bias, s.efc_mu, s.efc_v, s.efc_lambda = (scratch((ne, nw)) for _ in range(4))
+    s.efc_j, s.efc_y = scratch((ne, nv, nw)), scratch((ne, nv, nw))
+    s.efc_a = scratch((ne, ne, nw))
     return State(qpos=s.qpos, qvel=s.qvel, qacc=s.qacc, xpos=s.xpos, xquat=s.xquat, qfrc_bias=s.qfrc_bias,
                  flags=s.flags, ncon=s.ncon, con_overflow=s.con_overflow, con_pos=s.con_pos, con_normal=s.con_normal,
                  con_depth=s.con_depth, con_pair=s.con_pair, con_force=s.con_force, arrays=s)
