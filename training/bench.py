@@ -7,7 +7,10 @@ Measures, after warm-up, env-steps/s (control steps x worlds) of
 * the environment alone (same, with random actions and no learning),
 * the physics alone (only the simulator substeps of each control step, CUDA graph on GPU),
 
-and prints them as one JSON object on the last line.
+and prints them as one JSON object on the last line. ``--compare-nproc1`` also times the loop as
+``python -m training.run --nproc 1`` runs it: a rank-aware trainer inside a one-rank
+``torch.distributed`` process group (NCCL on CUDA, gloo on CPU), interleaved with the plain loop in
+the same process (issue 8: within 3 %).
 """
 
 from __future__ import annotations
@@ -36,6 +39,10 @@ class BenchConfig:
     """Network kind: moe or mlp."""
     json: bool = False
     """Print only the JSON line."""
+    compare_nproc1: bool = False
+    """Also time the --nproc 1 path (one-rank process group), interleaved with the plain loop."""
+    repeats: int = 3
+    """Interleaved rounds of plain / --nproc 1 timing with --compare-nproc1 (medians reported)."""
 
 
 def _sync(device: str) -> None:
@@ -43,6 +50,52 @@ def _sync(device: str) -> None:
         import torch
 
         torch.cuda.synchronize()
+
+
+def _time_loop(tr: object, iterations: int, device: str) -> float:
+    """Env-steps/s of `iterations` full PPO iterations of trainer `tr` (already warmed up)."""
+    _sync(device)
+    t0 = time.perf_counter()
+    for _ in range(iterations):
+        tr.iterate()
+    _sync(device)
+    return iterations * tr.cfg.ppo.num_steps * tr.nworld / (time.perf_counter() - t0)
+
+
+def _compare_nproc1(cfg: object, plain: object, b: BenchConfig, device: str) -> dict:
+    """Plain loop vs the --nproc 1 loop (one-rank process group), interleaved; medians and their ratio."""
+    import statistics
+
+    import torch.distributed as tdist
+
+    from training.runner import Dist, Trainer, _free_port
+
+    own = not tdist.is_initialized()
+    if own:
+        tdist.init_process_group(
+            "nccl" if device.startswith("cuda") else "gloo",
+            init_method=f"tcp://127.0.0.1:{_free_port()}",
+            rank=0,
+            world_size=1,
+        )
+    try:
+        ranked = Trainer(cfg, device, Dist(0, 1, device))
+        ranked.iterate()  # warm-up
+        a, p = [], []
+        for _ in range(b.repeats):
+            a.append(_time_loop(plain, b.iterations, device))
+            p.append(_time_loop(ranked, b.iterations, device))
+    finally:
+        if own:
+            tdist.destroy_process_group()
+    ma, mp = statistics.median(a), statistics.median(p)
+    return {
+        "plain_env_steps_per_second": round(ma, 1),
+        "nproc1_env_steps_per_second": round(mp, 1),
+        "nproc1_ratio": round(mp / ma, 4),
+        "nproc1_within_3pct": abs(mp / ma - 1.0) <= 0.03,
+        "nproc1_rounds": b.repeats,
+    }
 
 
 def run(b: BenchConfig) -> dict:
@@ -74,12 +127,8 @@ def run(b: BenchConfig) -> dict:
     )
     tr = Trainer(cfg, device)
     tr.iterate()  # warm-up: kernel loads, graph capture, allocator
-    _sync(device)
-    t0 = time.perf_counter()
-    for _ in range(b.iterations):
-        tr.iterate()
-    _sync(device)
-    loop = b.iterations * b.num_steps * b.nworld / (time.perf_counter() - t0)
+    loop = _time_loop(tr, b.iterations, device)
+    compare = _compare_nproc1(cfg, tr, b, device) if b.compare_nproc1 else {}
 
     env = tr.env
     g = torch.Generator(device=device).manual_seed(0)
@@ -111,6 +160,7 @@ def run(b: BenchConfig) -> dict:
         "physics_only_env_steps_per_second": round(phys, 1),
         "physics_steps_per_second": round(phys * env.substeps, 1),
         "cuda_graph": env._graph is not None,
+        **compare,
     }
 
 

@@ -100,7 +100,11 @@ def check_config(
 
     def walk(s: Any, c: Any, d: Any, prefix: str) -> Any:
         if isinstance(s, dict) and isinstance(c, dict):
-            return {k: walk(s.get(k), c.get(k), d.get(k) if isinstance(d, dict) else None, f"{prefix}{k}.") for k in c}
+            # a field the checkpoint predates takes the command line's value
+            return {
+                k: walk(s[k], c[k], d.get(k) if isinstance(d, dict) else None, f"{prefix}{k}.") if k in s else c[k]
+                for k in c
+            }
         if c != s and c != d:
             conflicts.append(f"{prefix[:-1]}: checkpoint {s!r}, command line {c!r}")
         return s

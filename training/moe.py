@@ -34,9 +34,10 @@ class MoEConfig:
     """Hidden widths of the gating network (input: the whole observation)."""
     mlp_hidden: tuple[int, ...] = (512, 512)
     """Hidden widths of the plain MLP option."""
-    init_log_std: float = -1.6
-    """Initial log standard deviation of the Gaussian exploration noise (released: fixed -2.7; with that
-    little noise PPO learns far more slowly, measured on the walk task and a drift-cancelling toy)."""
+    init_log_std: float = -2.3
+    """Initial log standard deviation of the Gaussian exploration noise (released: fixed -2.7). At -1.6
+    (σ 0.2, i.e. 75 N m of random hip torque) the noise alone shortens PD-held episodes by 15 % and
+    r_smooth, which sees the sampled residual, drops to ~0.15; σ 0.1 keeps r_smooth near 0.7."""
     learn_std: bool = True
     """Learn the log standard deviation (default) or keep it fixed (--net.no-learn-std, released behaviour)."""
 

@@ -151,3 +151,28 @@ def test_argparse_fallback_parses_like_tyro():
     ]
     assert _argparse_cli(RunConfig, args, "p", "d") == tyro.cli(RunConfig, args=args)
     assert _argparse_cli(RunConfig, [], "p", "d") == RunConfig()
+
+
+def test_resume_of_a_checkpoint_that_predates_a_field():
+    """A config field missing from an older checkpoint takes the command line's value; set fields still conflict."""
+    saved = {"nworld": 4, "env": {"k_joint": 3.0}}
+    current = {"nworld": 4, "env": {"k_joint": 3.0, "gain_scale": 2.0}}
+    defaults = {"nworld": 32, "env": {"k_joint": 3.0, "gain_scale": 2.0}}
+    merged = ckpt.check_config("old.pt", saved, current, defaults, frozenset())
+    assert merged == {"nworld": 4, "env": {"k_joint": 3.0, "gain_scale": 2.0}}
+    with pytest.raises(ckpt.CheckpointError, match="env.k_joint: checkpoint 3.0, command line 2.0"):
+        ckpt.check_config("old.pt", saved, {"nworld": 4, "env": {"k_joint": 2.0}}, defaults, frozenset())
+
+
+def test_bench_compares_the_nproc1_path():
+    """training.bench --compare-nproc1 times the plain loop and a one-rank process group side by side."""
+    from training.bench import BenchConfig, run
+
+    res = run(BenchConfig(nworld=2, iterations=1, env_steps=2, num_steps=4, compare_nproc1=True, repeats=1))
+    for k in ("plain_env_steps_per_second", "nproc1_env_steps_per_second"):
+        assert res[k] > 0
+    ratio = res["nproc1_env_steps_per_second"] / res["plain_env_steps_per_second"]
+    assert res["nproc1_ratio"] == pytest.approx(ratio, rel=1e-2)  # the rates are rounded to 0.1
+    import torch.distributed as tdist
+
+    assert not tdist.is_initialized()  # the bench cleans up its process group

@@ -86,3 +86,22 @@ def test_adaptive_start_sampling_favours_short_episodes(env):
     wts = torch.cat(weights)
     torch.testing.assert_close(wts, 1.0 / (p[s].double() * int(valid.sum())))
     assert abs(wts.mean().item() - 1.0) < 0.1
+
+
+def test_gain_scale_sets_per_world_gains_and_stiffens_tracking(env):
+    """gain_scale multiplies the MJCF's kp and kd on the model; with zero residual x2 holds the pose closer."""
+    spec = load_spec()
+    np.testing.assert_allclose(env.model.per_world("dof_kp").numpy()[0], spec.dof_kp * env.cfg.gain_scale, rtol=1e-6)
+    np.testing.assert_allclose(env.model.per_world("dof_kd").numpy()[0], spec.dof_kd * env.cfg.gain_scale, rtol=1e-6)
+    soft = WalkEnv(WalkEnvConfig(gain_scale=1.0), env.library, nworld=4, device="cpu", seed=0)
+    np.testing.assert_allclose(soft.model.per_world("dof_kp").numpy()[0], spec.dof_kp, rtol=1e-6)
+    starts = torch.tensor([10, 20, 30, 40])
+    err = []  # summed joint error sum sin^2(angle / 2) = -ln(r_joint) / k_joint
+    for e in (soft, env):
+        e.reset(starts)
+        for _ in range(6):  # 0.2 s: the soft character sags under its weight
+            _, _, _, extras = e.step(torch.zeros(4, e.nact), auto_reset=False)
+        err.append((-extras["terms"][:, 0].log() / e.cfg.k_joint).mean().item())
+    assert env.cfg.gain_scale == 2.0 and err[1] < 0.5 * err[0]
+    with pytest.raises(ValueError, match="gain_scale"):
+        WalkEnvConfig(gain_scale=0.0)

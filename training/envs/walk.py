@@ -39,6 +39,11 @@ class WalkEnvConfig:
     """Control rate [Hz]; the physics rate comes from the MJCF timestep (120 Hz), substeps = ratio."""
     episode_seconds: float = 10.0
     """Longest episode [s]; clips also end an episode (as a time limit, bootstrapped)."""
+    gain_scale: float = 2.0
+    """Factor on the MJCF's PD gains kp and kd (kd / kp unchanged), set per world on the model. The MJCF
+    carries the paper's gains, tuned for its 43.5 kg character; ours weighs 65.9 kg (ratio 1.5). Measured
+    with zero residual from the same 32 start frames: x1 sags 4 cm in 0.2 s and tracks r_joint 0.69 after
+    10 steps, x2 tracks 0.89 and stands ~10 % longer (x3 0.92, x5 0.95)."""
     action_filter: float = 0.3
     """Weight of the previous residual in the filter f <- c f + (1 - c) a (paper: 0.3)."""
     k_joint: float = 3.0
@@ -65,6 +70,8 @@ class WalkEnvConfig:
     def __post_init__(self) -> None:
         if self.policy_hz <= 0 or self.episode_seconds <= 0:
             raise ValueError("WalkEnvConfig: policy_hz and episode_seconds must be positive")
+        if self.gain_scale <= 0:
+            raise ValueError(f"WalkEnvConfig.gain_scale must be positive, got {self.gain_scale}")
         if not 0.0 <= self.action_filter < 1.0:
             raise ValueError(f"WalkEnvConfig.action_filter must be in [0, 1), got {self.action_filter}")
 
@@ -99,6 +106,9 @@ class WalkEnv:
         spec = load_spec(model_path)
         self.topo = topo = Topology.from_spec(spec)
         self.model = wb.load_model(model_path, nworld=nworld, device=device)
+        if cfg.gain_scale != 1.0:
+            for name in ("dof_kp", "dof_kd"):
+                self.model.set_per_world(name, np.asarray(getattr(spec, name), np.float32)[None] * cfg.gain_scale)
         self.state = self.model.state()
         self.control = self.model.control()
         ratio = 1.0 / (cfg.policy_hz * float(self.model.dt))
