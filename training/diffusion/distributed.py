@@ -73,6 +73,18 @@ class Reducer:
         return flat[off:]
 
 
+_PARENT_PID: int | None = None  # the launcher of this rank (None: not a spawned rank)
+
+
+def maybe_die(rank: int, step: int) -> None:
+    """Stop an orphaned rank; test hook WARP_BOXLOCO_DIE_AT="RANK:STEP" (as the PPO path) makes that rank exit."""
+    if _PARENT_PID is not None and os.getppid() != _PARENT_PID:
+        os._exit(18)  # the launcher was killed: do not train on alone
+    spec = os.environ.get("WARP_BOXLOCO_DIE_AT")
+    if spec and spec == f"{rank}:{step}":
+        os._exit(17)
+
+
 def free_port() -> int:
     """A free TCP port on the loopback interface, for the rendezvous."""
     with socket.socket() as s:
@@ -91,9 +103,11 @@ def init_rank(rank: int, world_size: int, port: int, cuda: bool) -> None:
                             world_size=world_size, timeout=datetime.timedelta(minutes=5))
 
 
-def _worker(rank: int, cfg: Any, clips: list, command: str, port: int, results: Any) -> None:
+def _worker(rank: int, cfg: Any, clips: list, command: str, port: int, results: Any, parent: int) -> None:
     from .train import train
 
+    global _PARENT_PID
+    _PARENT_PID = parent
     cuda = cfg.device.startswith("cuda")
     init_rank(rank, cfg.nproc, port, cuda)
     import torch.distributed as dist
@@ -123,7 +137,7 @@ def launch(cfg: Any, clips: list, command: str) -> dict[str, Any]:
         raise ValueError(f"--nproc {cfg.nproc} needs as many GPUs, this machine has {torch.cuda.device_count()}")
     results = mp.get_context("spawn").SimpleQueue()
     try:
-        mp.spawn(_worker, args=(cfg, clips, command, free_port(), results), nprocs=cfg.nproc, join=True)
+        mp.spawn(_worker, args=(cfg, clips, command, free_port(), results, os.getpid()), nprocs=cfg.nproc, join=True)
     except mp.ProcessExitedException as exc:
         raise RankFailure(f"rank {exc.error_index} of {cfg.nproc} died (exit code {exc.exit_code}); the job was "
                           f"stopped, the last checkpoint in {cfg.out} is intact") from None

@@ -8,6 +8,10 @@ files atomically (temporary file, then `os.replace`) every `--checkpoint-every-s
   metadata: exact command, corpus seed, commit), well under 16 MiB for the default size;
 - `STATE_DIR/train_state.pt` (default OUT): raw weights + optimiser for `--resume` (about 3x larger, not shipped).
 
+`--nproc N` trains data-parallel on N processes (torch.distributed, see `distributed.py`): the same
+files, written by rank 0, resumable with any N. `--init PATH` starts from a checkpoint's weights with a
+fresh optimiser (fine-tuning with other loss weights).
+
 The corpus comes from `warp_boxloco.motion.corpus`: `load_corpus(--corpus-dir)` when given, else
 `synthesize_corpus(--corpus-minutes, --corpus-seed)` (numpy, seconds), so a fresh machine needs nothing
 but this repository. The last line printed is a JSON summary.
@@ -33,7 +37,7 @@ import typing
 import torch
 
 from .data import WindowSampler
-from .distributed import Reducer, RankFailure, launch
+from .distributed import RankFailure, Reducer, launch, maybe_die
 from .longform import Normalizer
 from .losses import FootContactLoss
 from .model import DiffusionConfig, MotionDenoiser, count_parameters
@@ -326,6 +330,8 @@ def train(cfg: TrainConfig, clips: list, command: str, reducer: Reducer | None =
             with torch.no_grad():
                 torch._foreach_lerp_(ema_params, model_params, 1.0 - cfg.ema)  # ema += (1 - decay) (model - ema)
             step += 1
+            if red.world_size > 1:
+                maybe_die(red.rank, step)
             stop = bool(summed[1] > 0) or (cfg.max_steps > 0 and step >= cfg.max_steps)
             run_loss, seen = run_loss + float(summed[0]), seen + 1
             if lead and step % cfg.log_every == 0:

@@ -108,6 +108,14 @@ def test_two_rank_checkpoint_resumes_on_one_rank(tmp_path, capsys) -> None:
     assert drift < 0.5 * max(float((fresh[k] - st["model"][k]).abs().max()) for k in st["model"])
 
 
+def test_a_dying_rank_stops_the_job_with_an_error(tmp_path, monkeypatch, capsys) -> None:
+    """Rank 1 exiting abruptly after step 2 ends the whole run with exit code 3 and a message naming it."""
+    monkeypatch.setenv("WARP_BOXLOCO_DIE_AT", "1:2")
+    out = str(tmp_path / "run")
+    assert main([*TINY, "--nproc", "2", "--max-steps", "50", "--out", out]) == 3
+    assert "rank 1 of 2 died (exit code 17)" in capsys.readouterr().err
+
+
 def test_nproc_must_divide_the_batch(capsys) -> None:
     """--batch-size not divisible by --nproc is an error before any process starts."""
     assert main([*TINY, "--nproc", "3", "--max-steps", "1", "--out", "/nonexistent/x"]) == 2
