@@ -6,7 +6,8 @@
 #   test:  DEVICE=cpu MINUTES=0.2 N=8 SMALL=1 OUT=/tmp/gd bash tools/gpu_diffusion.sh
 #
 # Writes to $OUT: diffusion.pt (<= 16 MiB), diffusion.json, diffusion_extra.json, diffusion_fig11.png,
-# train_log.csv, train.log, eval.log. Afterwards, on the 2-core dev box:
+# diffusion_per_trajectory.json (the figure's data; without matplotlib there, redraw here with
+# `python -m training.diffusion.evaluate --plot-only DIR`), train_log.csv, train.log, eval.log. Afterwards, on the 2-core dev box:
 #   cp $OUT/diffusion.pt training/diffusion/checkpoints/ && cp $OUT/diffusion*.json $OUT/diffusion_fig11.png reports/
 #   python -m training.diffusion.bench --checkpoint training/diffusion/checkpoints/diffusion.pt --threads 2 \
 #       --into reports/diffusion.json

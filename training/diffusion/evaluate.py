@@ -203,7 +203,11 @@ def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps
                  batch: int, seed: int, bidirectional: bool, bf16: bool = False, overlap: str = "ramp"
                  ) -> tuple[Generated, int]:
     """Generate every trajectory in batches; returns the concatenation and the number clamped."""
-    from tqdm import tqdm
+    try:
+        from tqdm import tqdm
+    except ImportError:  # progress bars are optional (the GPU box may lack tqdm)
+        def tqdm(it: object, **_: object) -> object:
+            return it
 
     outs, clamped = [], 0
     g = torch.Generator().manual_seed(seed)
@@ -378,7 +382,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; see the module docstring."""
     argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(prog="python -m training.eval --task diffusion", description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", required=True, help="diffusion.pt written by training")
+    p.add_argument("--checkpoint", required=True, help="diffusion.pt written by training "
+                   "(or, alone: --plot-only OUT_DIR redraws the figure from its diffusion_per_trajectory.json)")
     p.add_argument("--ego-checkpoint", default="", help="separately trained egocentric model (default: same network)")
     p.add_argument("--n", type=int, default=297, help="reference trajectories")
     p.add_argument("--steps", type=int, default=10, help="DDIM sampler steps")
@@ -391,6 +396,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--overlap", default="ramp", choices=["ramp", "mean"], help="merging of overlapping windows")
     p.add_argument("--no-extras", action="store_true", help="skip the guidance / step-count comparisons")
     p.add_argument("--json", action="store_true", help="print the report JSON as the last line")
+    if argv[:1] == ["--plot-only"]:  # redraw Fig. 11 from OUT_DIR/diffusion_per_trajectory.json
+        out_dir = argv[1] if len(argv) > 1 else "reports"
+        with open(os.path.join(out_dir, "diffusion_per_trajectory.json")) as f:
+            per = {k: {m: np.asarray(v[m]) for m in v} for k, v in json.load(f).items()}
+        plot_errors(per, os.path.join(out_dir, "diffusion_fig11.png"))
+        return 0
     a = p.parse_args(argv)
     if not os.path.exists(a.checkpoint):
         print(f"error: checkpoint {a.checkpoint} not found", file=sys.stderr)
@@ -426,7 +437,13 @@ def main(argv: list[str] | None = None) -> int:
         with open(tmp, "w") as f:
             json.dump(obj, f, indent=2)
         os.replace(tmp, os.path.join(a.out_dir, name))
-    plot_errors(per, os.path.join(a.out_dir, "diffusion_fig11.png"))
+    per_path = os.path.join(a.out_dir, "diffusion_per_trajectory.json")
+    with open(per_path, "w") as f:  # the figure's data, so it can be redrawn (--plot-only) where matplotlib is
+        json.dump({k: {m: v[m].tolist() for m in v} for k, v in per.items()}, f)
+    try:
+        plot_errors(per, os.path.join(a.out_dir, "diffusion_fig11.png"))
+    except ImportError as exc:
+        print(f"warning: no plot ({exc}); draw it later with --plot-only {a.out_dir}", file=sys.stderr)
     print(json.dumps(report) if a.json else json.dumps({"report": os.path.join(a.out_dir, "diffusion.json")}))
     return 0
 

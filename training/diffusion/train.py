@@ -223,6 +223,22 @@ def train_step(
     return summed, parts
 
 
+class _NoBar:
+    """Stand-in for tqdm where it is not installed."""
+
+    def __init__(self, *_: object, **__: object) -> None:
+        self.n = 0
+
+    def set_postfix(self, **_: object) -> None:  # noqa: D102
+        pass
+
+    def refresh(self) -> None:  # noqa: D102
+        pass
+
+    def close(self) -> None:  # noqa: D102
+        pass
+
+
 def train(cfg: TrainConfig, clips: list, command: str, reducer: Reducer | None = None) -> dict:
     """Run one training invocation (one rank of it when data-parallel); returns the summary that `main` prints.
 
@@ -232,7 +248,10 @@ def train(cfg: TrainConfig, clips: list, command: str, reducer: Reducer | None =
         command: the exact command line, stored in the checkpoint.
         reducer: this rank's collectives (None: a single process).
     """
-    from tqdm import tqdm
+    try:
+        from tqdm import tqdm
+    except ImportError:  # progress bars are optional (the GPU box may lack tqdm)
+        tqdm = _NoBar
 
     red = reducer or Reducer()
     lead = red.rank == 0
