@@ -52,7 +52,7 @@ def x0_loss(
     feat_weight: torch.Tensor | None = None,
     root_dims: int = 18,
     draws: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None] | None = None,
-) -> tuple[torch.Tensor, dict[str, float], torch.Tensor]:
+) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor]:
     """The "simple" x0 objective, optionally with a velocity term.
 
     Args:
@@ -69,7 +69,7 @@ def x0_loss(
             global generator (tests compare a data-parallel step with a single-process one this way).
 
     Returns:
-        The scalar loss, its parts as floats, and the prediction (B, 2N, D) for further terms.
+        The scalar loss, its parts (detached 0-d tensors: no device sync here), and the prediction (B, 2N, D) for further terms.
     """
     b = x0.shape[0]
     if draws is None:
@@ -82,7 +82,7 @@ def x0_loss(
     w = feat_weight if feat_weight is not None else torch.ones(x0.shape[-1], device=x0.device)
     w = w / w.mean()  # keeps the loss scale comparable across weightings
     simple = (((pred - x0) ** 2) * w).mean()
-    parts = {"simple": float(simple.detach())}
+    parts = {"simple": simple.detach()}
     loss = simple
     if vel_weight > 0:
         pv = pred[:, 1:] - pred[:, :-1]  # (B, 2N-1, D)
@@ -93,7 +93,7 @@ def x0_loss(
         keep[n_seg - 1 :: n_seg, :root_dims] = 0.0
         vel = (((pv - xv) ** 2) * w * keep).sum() / (keep.sum() * x0.shape[0])
         loss = loss + vel_weight * vel
-        parts["vel"] = float(vel.detach())
+        parts["vel"] = vel.detach()
     return loss, parts, pred
 
 

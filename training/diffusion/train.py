@@ -179,7 +179,7 @@ def train_step(
     draws: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None] | None = None,
     reducer: Reducer | None = None,
     extra: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, dict[str, float]]:
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """One optimiser step on normalised windows: loss, backward, gradients averaged over ranks, clip, step.
 
     A rank's loss is normalised as its share of the global batch (equal shares, and the contact term
@@ -197,7 +197,8 @@ def train_step(
         extra: (K,) numbers summed over ranks in the same all-reduce (loss log, stop flag).
 
     Returns:
-        extra summed over ranks with the mean loss over ranks prepended, and the loss parts of this rank.
+        extra summed over ranks with the mean loss over ranks prepended, and the loss parts of this rank
+        (both on the device: reading them waits for the GPU, so the loop does that only when it logs).
     """
     red = reducer or Reducer()
     mcfg, lay = model.cfg, model.cfg.layout
@@ -211,7 +212,7 @@ def train_step(
         denom = red.sum(count) / red.world_size if red.world_size > 1 else None
         foot = contact_loss(pred, x, c, contacts, denom)
         loss = loss + cfg.contact_weight * foot
-        parts["contact"] = float(foot.detach())
+        parts["contact"] = foot.detach()
     opt.zero_grad(set_to_none=True)
     loss.backward()
     params = list(model.parameters())
@@ -351,15 +352,17 @@ def train(cfg: TrainConfig, clips: list, command: str, reducer: Reducer | None =
             step += 1
             if red.world_size > 1:
                 maybe_die(red.rank, step)
-            stop = bool(summed[1] > 0) or (cfg.max_steps > 0 and step >= cfg.max_steps)
-            run_loss, seen = run_loss + float(summed[0]), seen + 1
+            # reading device values waits for the GPU: the stop flag every 10 steps, the loss when logging
+            stop = (step % 10 == 0 and bool(summed[1] > 0)) or (cfg.max_steps > 0 and step >= cfg.max_steps)
+            run_loss, seen = run_loss + summed[0], seen + 1
             if lead and step % cfg.log_every == 0:
                 el = time.time() - t0
-                log.writerow([step, round(elapsed_before + el, 1), run_loss / seen, parts["simple"],
-                              parts.get("vel", ""), parts.get("contact", ""), lr,
+                log.writerow([step, round(elapsed_before + el, 1), float(run_loss) / seen, float(parts["simple"]),
+                              float(parts["vel"]) if "vel" in parts else "",
+                              float(parts["contact"]) if "contact" in parts else "", lr,
                               round((step - first_step) / max(el, 1e-9), 2)])
                 log_file.flush()
-                bar.set_postfix(loss=f"{run_loss / seen:.4f}", step=step)
+                bar.set_postfix(loss=f"{float(run_loss) / seen:.4f}", step=step)
                 run_loss, seen = 0.0, 0
             if step % 20 == 0:
                 bar.n = min(int(time.time() - t0), int(budget))
