@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 import torch
 
 from training.diffusion import evaluate
@@ -122,3 +123,29 @@ def test_cli_reports_bad_corpus_and_documents_flags(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     assert "Weight of the foot-contact loss" in capsys.readouterr().out
+
+
+def test_weighted_foot_skate_of_a_sliding_flat_foot():
+    """A flat foot sliding at 0.3 m/s scores 30 cm/s on the ground, 30 (2 - sqrt 2) at half the 2.5 cm height, 0 above."""
+    import numpy as np
+
+    from training.diffusion.motion_data import motion
+
+    t, v, sole = 12, 0.3, 0.045  # sole 4.5 cm below the ankle bodies' frames at the rest pose with root z = 1
+    clip = motion().MotionClip
+    jq = np.tile([1.0, 0.0, 0.0, 0.0], (t, 19, 1))
+    rq = np.tile([1.0, 0.0, 0.0, 0.0], (t, 1))
+
+    def at(h: float):
+        pos = np.column_stack([v * np.arange(t) / 30.0, np.zeros(t), np.full(t, 1.0 - sole + h)])
+        return clip(fps=30.0, root_pos=pos, root_quat=rq, joint_quat=jq)
+
+    xpos, _ = at(0.0).fk()
+    b = at(0.0).skeleton.index("lankle") + 1
+    pos, half = at(0.0).skeleton.boxes[b]
+    assert abs(xpos[0, b, 2] + pos[2] - half[2]) < 1e-9  # the sole really is on the ground at h = 0
+    assert evaluate.foot_skate_weighted([at(0.0)]) == pytest.approx(30.0, rel=1e-6)
+    assert evaluate.foot_skate_weighted([at(0.0125)]) == pytest.approx(30.0 * (2 - 2**0.5), rel=1e-6)
+    assert evaluate.foot_skate_weighted([at(0.03)]) == 0.0
+    # the project metric counts only corners within 1 cm: all of them at 0.5 cm, at full speed
+    assert evaluate.foot_skate([at(0.005)]) == pytest.approx(30.0, rel=1e-6)
