@@ -73,7 +73,8 @@ def test_longform_overlaps_agree_at_every_step():
         return out
 
     gen.model.forward = spy
-    out = gen.generate(np.zeros(3), _straight(6), steps=6, generator=torch.Generator().manual_seed(1))
+    # guidance 1: one network pass per step on the K-1 windows (guidance 2 doubles the batch with null waypoints)
+    out = gen.generate(np.zeros(3), _straight(6), steps=6, guidance=1.0, generator=torch.Generator().manual_seed(1))
     assert len(seen_in) == 6 and out.root_pos.shape == (1, 90, 3) and out.joint_quat.shape == (1, 90, 19, 4)
     for z, x in zip(seen_in, seen_out, strict=True):
         torch.testing.assert_close(z[:, 1:, :15], z[:, :-1, 15:], rtol=0, atol=0)  # consistent state fed in
