@@ -34,7 +34,6 @@ from .representation import (
 )
 from .schedule import CosineSchedule, ddim_sample, guided
 
-
 DEFAULT_CHECKPOINT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "checkpoints", "diffusion.pt")
 """The shipped checkpoint, loaded by `MotionGenerator.load()` without a path."""
 

@@ -69,7 +69,8 @@ def x0_loss(
             global generator (tests compare a data-parallel step with a single-process one this way).
 
     Returns:
-        The scalar loss, its parts (detached 0-d tensors: no device sync here), and the prediction (B, 2N, D) for further terms.
+        The scalar loss, its parts (detached 0-d tensors: no device sync here), and the prediction
+        (B, 2N, D) for further terms.
     """
     b = x0.shape[0]
     if draws is None:

@@ -112,7 +112,7 @@ def field_docs(cls: type) -> dict[str, str]:
     """The attribute docstrings (string right after a field) of a dataclass, read from its source."""
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body, docs = tree.body[0].body, {}
-    for a, b in zip(body, body[1:]):
+    for a, b in zip(body, body[1:], strict=False):
         if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
             docs[a.target.id] = str(b.value.value).replace("%", "%%")  # argparse formats help with %
     return docs

@@ -126,7 +126,7 @@ def test_cli_reports_bad_corpus_and_documents_flags(tmp_path, capsys):
 
 
 def test_weighted_foot_skate_of_a_sliding_flat_foot():
-    """A flat foot sliding at 0.3 m/s scores 30 cm/s on the ground, 30 (2 - sqrt 2) at half the 2.5 cm height, 0 above."""
+    """A flat foot sliding at 0.3 m/s scores 30 cm/s on the ground, 30 (2 - sqrt 2) at half of 2.5 cm, 0 above."""
     import numpy as np
 
     from training.diffusion.motion_data import motion
