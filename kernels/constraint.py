@@ -108,26 +108,30 @@ def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec
 
 
 @wp.func
-def set_row_bodies(m: ModelArrays, s: StateArrays, w: int, r: int, b1: int, b2: int):
-    """Record which dof chains a row lives on; rows inside one tree (self-contact) fall back to dense loops."""
-    if b1 != 0 and b2 != 0 and m.body_rootid[b1] == m.body_rootid[b2]:
-        s.efc_body[r, w] = wp.vec2i(-1, -1)
-    else:
-        s.efc_body[r, w] = wp.vec2i(b2, b1)
+def body_tree(m: ModelArrays, b: int) -> int:
+    """Kinematic tree (root body) of body b; -1 for the world."""
+    if b <= 0:
+        return -1
+    return m.body_rootid[b]
 
 
 @wp.func
-def rows_coupled(m: ModelArrays, a: wp.vec2i, b: wp.vec2i) -> bool:
-    """Whether two rows share a kinematic tree (else their Delassus entry is exactly zero)."""
-    if a[0] < 0 or b[0] < 0:
-        return True
-    for i in range(2):
-        if a[i] > 0:
-            ra = m.body_rootid[a[i]]
-            for k in range(2):
-                if b[k] > 0 and m.body_rootid[b[k]] == ra:
-                    return True
-    return False
+def set_row_bodies(m: ModelArrays, s: StateArrays, w: int, r: int, b1: int, b2: int):
+    """Record which dof chains and trees a row lives on; rows inside one tree (self-contact) fall back to
+    dense loops over the dofs."""
+    t1 = body_tree(m, b1)
+    t2 = body_tree(m, b2)
+    if t1 >= 0 and t1 == t2:
+        s.efc_body[r, w] = wp.vec2i(-1, -1)
+    else:
+        s.efc_body[r, w] = wp.vec2i(b2, b1)
+    s.efc_tree[r, w] = wp.vec2i(t2, t1)
+
+
+@wp.func
+def rows_coupled(a: wp.vec2i, b: wp.vec2i) -> bool:
+    """Whether two rows (given by their trees) share a kinematic tree; else their Delassus entry is exactly zero."""
+    return (a[0] >= 0 and (a[0] == b[0] or a[0] == b[1])) or (a[1] >= 0 and (a[1] == b[0] or a[1] == b[1]))
 
 
 @wp.func
@@ -234,6 +238,7 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
                     if r >= 0:
                         s.efc_j[r, da, w] = sign
                         s.efc_body[r, w] = wp.vec2i(m.jnt_bodyid[j], 0)
+                        s.efc_tree[r, w] = wp.vec2i(body_tree(m, m.jnt_bodyid[j]), -1)
                         s.efc_type[r, w] = EFC_LIMIT
                         s.efc_id[r, w] = j
                         s.efc_mu[r, w] = 0.0
@@ -250,6 +255,7 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
                     for k in range(3):
                         s.efc_j[r, da + k, w] = -axis[k]
                     s.efc_body[r, w] = wp.vec2i(m.jnt_bodyid[j], 0)
+                    s.efc_tree[r, w] = wp.vec2i(body_tree(m, m.jnt_bodyid[j]), -1)
                     s.efc_type[r, w] = EFC_LIMIT
                     s.efc_id[r, w] = j
                     s.efc_mu[r, w] = 0.0
@@ -301,9 +307,18 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
     x = s.efc_y
     n = s.nefc[w]
     bodies = s.efc_body[r, w]
-    for c in range(r, n):
+    trees = s.efc_tree[r, w]
+    # the rows this one can couple to lie in [lo, hi]: PGS and the warm start only visit those
+    lo = r
+    hi = r
+    for c in range(n):
+        if rows_coupled(trees, s.efc_tree[c, w]):
+            lo = wp.min(lo, c)
+            hi = wp.max(hi, c)
+    s.efc_span[r, w] = wp.vec2i(lo, hi)
+    for c in range(r, hi + 1):
         a = float(0.0)
-        if not rows_coupled(m, bodies, s.efc_body[c, w]):
+        if not rows_coupled(trees, s.efc_tree[c, w]):
             s.efc_a[r, c, w] = 0.0
             s.efc_a[c, r, w] = 0.0
             continue
@@ -334,9 +349,9 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
 @wp.func
 def warm_velocity_row(s: StateArrays, w: int, r: int):
     """Row r's velocity with the warm-start impulses applied: efc_v[r] += sum_c A[r, c] lambda_c."""
-    n = s.nefc[w]
+    span = s.efc_span[r, w]
     acc = float(0.0)
-    for c in range(n):
+    for c in range(span[0], span[1] + 1):
         lc = s.efc_lambda[c, w]
         if lc != 0.0:
             acc += s.efc_a[r, c, w] * lc
@@ -347,8 +362,11 @@ def warm_velocity_row(s: StateArrays, w: int, r: int):
 def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
     """tmp_v[i] = (D^-1 X^T lambda)_i, the first half of M~^-1 J^T lambda = L^-1 D^-1 X^T lambda."""
     u = float(0.0)
+    tree = body_tree(m, m.dof_bodyid[i])
     for r in range(s.nefc[w]):
-        u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
+        trees = s.efc_tree[r, w]
+        if trees[0] == tree or trees[1] == tree:  # rows on other trees have X[r, i] = 0
+            u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
     s.tmp_v[i, w] = u / s.qLD[m.dof_madr[i], w]
 
 
@@ -377,11 +395,12 @@ def pgs_world(m: ModelArrays, s: StateArrays, w: int):
             new = wp.max(0.0, lam - (s.efc_v[r, w] - s.efc_bias[r, w]) / arr)
             d = new - lam
             change = wp.max(change, wp.abs(d))
+            span = s.efc_span[r, w]  # rows outside it share no tree with r: exact zeros in A
             if d != 0.0:
                 s.efc_lambda[r, w] = new
-                for k in range(n):
+                for k in range(span[0], span[1] + 1):
                     akr = s.efc_a[k, r, w]
-                    if akr != 0.0:  # rows of other trees are uncoupled (exact zeros)
+                    if akr != 0.0:
                         s.efc_v[k, w] = s.efc_v[k, w] + akr * d
             if t == EFC_NORMAL:
                 # the two friction rows that follow: an isotropic step, then projection onto the disk. The
@@ -408,7 +427,7 @@ def pgs_world(m: ModelArrays, s: StateArrays, w: int):
                 s.efc_lambda[r1, w] = n1
                 s.efc_lambda[r2, w] = n2
                 if d1 != 0.0 or d2 != 0.0:
-                    for k in range(n):
+                    for k in range(span[0], span[1] + 1):  # a contact's three rows share their bodies
                         a1 = s.efc_a[k, r1, w]
                         a2 = s.efc_a[k, r2, w]
                         if a1 != 0.0 or a2 != 0.0:

@@ -147,6 +147,7 @@ class StateArrays:
     efc_overflow: wp.array(dtype=int)
     efc_type: wp.array2d(dtype=int)  # 0 normal, 1 friction, 2 limit
     efc_id: wp.array2d(dtype=int)  # contact index (or joint)
+    efc_tree: wp.array2d(dtype=wp.vec2i)  # trees (root bodies) of the row's two bodies, -1: the world
     efc_body: wp.array2d(dtype=wp.vec2i)  # bodies whose dof chains carry the row (0: none); -1 in x: dense row
     efc_bias: wp.array2d(dtype=float)  # velocity the row must reach [m/s | rad/s]
     efc_mu: wp.array2d(dtype=float)  # friction coefficient of the row's contact
@@ -155,6 +156,7 @@ class StateArrays:
     efc_a: wp.array3d(dtype=float)  # (nefc_max, nefc_max, nworld) Delassus matrix
     efc_v: wp.array2d(dtype=float)  # row velocities during PGS
     efc_lambda: wp.array2d(dtype=float)  # impulses
+    efc_span: wp.array2d(dtype=wp.vec2i)  # first and last row coupled to the row (same kinematic tree)
 
 
 @wp.struct

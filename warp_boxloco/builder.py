@@ -280,8 +280,9 @@ def make_state(model: Model) -> State:
     s.con_prev_pos, s.con_prev_lambda = z((nw, nc), wp.vec3), z((nw, nc), wp.vec3)
     s.nefc, s.efc_overflow = z(nw, int), z(nw, int)
     s.efc_type, s.efc_id = scratch((ne, nw), int), scratch((ne, nw), int)
-    s.efc_body = scratch((ne, nw), wp.vec2i)
+    s.efc_body, s.efc_tree = scratch((ne, nw), wp.vec2i), scratch((ne, nw), wp.vec2i)
     s.efc_bias, s.efc_mu, s.efc_v, s.efc_lambda = (scratch((ne, nw)) for _ in range(4))
+    s.efc_span = scratch((ne, nw), wp.vec2i)
     s.efc_j, s.efc_y = scratch((ne, nv, nw)), scratch((ne, nv, nw))
     s.efc_a = scratch((ne, ne, nw))
     return State(qpos=s.qpos, qvel=s.qvel, qacc=s.qacc, xpos=s.xpos, xquat=s.xquat, qfrc_bias=s.qfrc_bias,
