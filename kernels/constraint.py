@@ -278,7 +278,8 @@ def eliminate_to_ancestors(m: ModelArrays, s: StateArrays, w: int, r: int, k: in
 
 @wp.func
 def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
-    """Row r of X = J L^-1: solve L^T x = j from the leaves up along the row's dof chains (X keeps J's sparsity)."""
+    """Row r of Y = J L^-1 D^-1/2: solve L^T x = j from the leaves up along the row's dof chains (Y keeps J's
+    sparsity), then scale by D^-1/2."""
     x = s.efc_y  # (nefc_max, nv, nworld)
     for i in range(m.nv):
         x[r, i, w] = 0.0
@@ -299,11 +300,21 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
             while k >= 0:
                 eliminate_to_ancestors(m, s, w, r, k)
                 k = m.dof_parentid[k]
+    # scaled by D^-1/2, so that the Delassus entries are plain dot products: A = X D^-1 X^T = Y Y^T
+    if bodies[0] < 0:
+        for i in range(m.nv):
+            x[r, i, w] = x[r, i, w] / wp.sqrt(s.qLD[m.dof_madr[i], w])
+    else:
+        for side in range(2):
+            k = chain_start(m, bodies[side])
+            while k >= 0:
+                x[r, k, w] = x[r, k, w] / wp.sqrt(s.qLD[m.dof_madr[k], w])
+                k = m.dof_parentid[k]
 
 
 @wp.func
 def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
-    """Row r of the Delassus matrix A = X D^-1 X^T (entries c >= r, mirrored) and its free velocity J qdot."""
+    """Row r of the Delassus matrix A = Y Y^T (entries c >= r, mirrored) and its free velocity J qdot."""
     x = s.efc_y
     n = s.nefc[w]
     bodies = s.efc_body[r, w]
@@ -324,12 +335,12 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
             continue
         if bodies[0] < 0:
             for i in range(m.nv):
-                a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
+                a += x[r, i, w] * x[c, i, w]
         else:
             for side in range(2):
                 i = chain_start(m, bodies[side])
                 while i >= 0:
-                    a += x[r, i, w] * x[c, i, w] / s.qLD[m.dof_madr[i], w]
+                    a += x[r, i, w] * x[c, i, w]
                     i = m.dof_parentid[i]
         s.efc_a[r, c, w] = a
         s.efc_a[c, r, w] = a
@@ -360,14 +371,14 @@ def warm_velocity_row(s: StateArrays, w: int, r: int):
 
 @wp.func
 def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
-    """tmp_v[i] = (D^-1 X^T lambda)_i, the first half of M~^-1 J^T lambda = L^-1 D^-1 X^T lambda."""
+    """tmp_v[i] = (D^-1/2 Y^T lambda)_i, the first half of M~^-1 J^T lambda = L^-1 D^-1/2 Y^T lambda."""
     u = float(0.0)
     tree = body_tree(m, m.dof_bodyid[i])
     for r in range(s.nefc[w]):
         trees = s.efc_tree[r, w]
         if trees[0] == tree or trees[1] == tree:  # rows on other trees have X[r, i] = 0
             u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
-    s.tmp_v[i, w] = u / s.qLD[m.dof_madr[i], w]
+    s.tmp_v[i, w] = u / wp.sqrt(s.qLD[m.dof_madr[i], w])
 
 
 @wp.func

@@ -152,7 +152,7 @@ class StateArrays:
     efc_bias: wp.array2d(dtype=float)  # velocity the row must reach [m/s | rad/s]
     efc_mu: wp.array2d(dtype=float)  # friction coefficient of the row's contact
     efc_j: wp.array3d(dtype=float)  # (nefc_max, nv, nworld)
-    efc_y: wp.array3d(dtype=float)  # (nefc_max, nv, nworld) X = J L^-1 (rows sparse like J)
+    efc_y: wp.array3d(dtype=float)  # (nefc_max, nv, nworld) Y = J L^-1 D^-1/2 (rows sparse like J)
     efc_a: wp.array3d(dtype=float)  # (nefc_max, nefc_max, nworld) Delassus matrix
     efc_v: wp.array2d(dtype=float)  # row velocities during PGS
     efc_lambda: wp.array2d(dtype=float)  # impulses

@@ -232,7 +232,7 @@ def limit_rows_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def efc_x_kernel(m: ModelArrays, s: StateArrays):
-    """One thread per (row, world): rows of X = J L^-1 are independent."""
+    """One thread per (row, world): rows of Y = J L^-1 D^-1/2 are independent."""
     r, w = wp.tid()
     if r < s.nefc[w]:
         efc_x_row(m, s, w, r)
@@ -262,7 +262,7 @@ def pgs_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def impulse_kernel(m: ModelArrays, s: StateArrays):
-    """One thread per (dof, world): D^-1 X^T lambda."""
+    """One thread per (dof, world): D^-1/2 Y^T lambda."""
     i, w = wp.tid()
     impulse_dof(m, s, w, i)
 
