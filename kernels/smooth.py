@@ -204,12 +204,9 @@ def factor_world(m: ModelArrays, s: StateArrays, w: int):
             hki = s.qLD[adrk + pk, w]
             a = hki / dk
             adri = m.dof_madr[i]
-            j = i
-            q = int(0)
-            while j >= 0:
+            # row i holds i and its ancestors, the tail of row k from entry pk on: a contiguous update
+            for q in range(m.dof_madr[i + 1] - adri):
                 s.qLD[adri + q, w] = s.qLD[adri + q, w] - s.qLD[adrk + pk + q, w] * a
-                j = m.dof_parentid[j]
-                q += 1
             s.qLD[adrk + pk, w] = a
             i = m.dof_parentid[i]
             pk += 1
