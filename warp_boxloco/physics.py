@@ -170,9 +170,10 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     if model.tree_parallel:
         bodies, contacts = (model.nbody + 1, nw), (model.ncon_max, nw)
         out = [("check", pipeline.check_kernel, (nw,), args)]
-        out += [(name, k, bodies, args) for name, k in (("pose", tree.pose_kernel), ("subtree", tree.subtree_kernel),
-                                ("inertia", tree.inertia_kernel), ("velocity", tree.velocity_kernel),
-                                ("body_force", tree.body_force_kernel))]
+        for name, kernel in (("pose", tree.pose_kernel), ("subtree", tree.subtree_kernel),
+                             ("inertia", tree.inertia_kernel), ("velocity", tree.velocity_kernel),
+                             ("body_force", tree.body_force_kernel)):
+            out.append((name, kernel, bodies, args))
         if model.nv > 0:
             out.append(("dof", tree.dof_kernel, (model.nv, nw), args + [control.arrays, 1]))
         out.append(("factor_solve", pipeline.step_solve_kernel, (nw,), args))
