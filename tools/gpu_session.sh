@@ -8,5 +8,4 @@ minutes=${1:-5}
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 NO_TESTS=${NO_TESTS:-1} BENCHES=${BENCHES:-"physics --nworld 16384 --tree-parallel on --profile;contact --nworld 16384 --tree-parallel on --profile;physics --nworld 16384 --tree-parallel off --profile --no-baseline"} \
   bash tools/gpu_profile.sh
-# the fixed learning rate lets the per-update KL climb past 0.4 (CPU runs): adapt it to KL 0.02
-[ "$minutes" = 0 ] || EXTRA=${EXTRA:-"--ppo.schedule adaptive"} bash tools/gpu_walk.sh "$minutes" | tail -3
+[ "$minutes" = 0 ] || bash tools/gpu_walk.sh "$minutes" | tail -3

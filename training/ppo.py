@@ -54,8 +54,10 @@ class PPOConfig:
     """AdamW weight decay."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip, applied to actor and critic separately (released 1.0)."""
-    schedule: str = "fixed"
-    """``fixed`` learning rate (released) or ``adaptive``: scale it by 1.5 to keep the policy KL near desired_kl."""
+    schedule: str = "adaptive"
+    """``adaptive``: scale the learning rate by 1.5 to keep the policy KL near desired_kl, or ``fixed`` (released).
+    With 53 action dims at sigma 0.1 a fixed 3e-4 let the per-update KL reach 0.5-1.5 and r_joint decay
+    (0.89 -> 0.83 in the 8-minute CPU run); adaptive kept it at 0.88 with longer episodes."""
     desired_kl: float = 0.02
     """Target KL divergence per minibatch of the adaptive schedule."""
 
