@@ -16,6 +16,103 @@ wp.set_module_options({"enable_backward": False})
 
 
 @wp.func
+def body_frame(m: ModelArrays, s: StateArrays, w: int, b: int, parent: wp.transform, write: int) -> wp.transform:
+    """World frame of body b from its parent's, through b's joints; `write` stores the joint anchors/axes."""
+    ppos = wp.transform_get_translation(parent)
+    prot = wp.transform_get_rotation(parent)
+    pos = ppos + wp.quat_rotate(prot, m.body_pos[b])
+    rot = prot * m.body_quat[b]
+    for jj in range(m.body_jntnum[b]):
+        j = m.body_jntadr[b] + jj
+        jt = m.jnt_type[j]
+        qa = m.jnt_qposadr[j]
+        if jt == JNT_FREE:
+            pos = wp.vec3(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2])
+            rot = quat_from_qpos(s.qpos[w, qa + 3], s.qpos[w, qa + 4], s.qpos[w, qa + 5], s.qpos[w, qa + 6])
+            if write != 0:
+                s.xanchor[j, w] = pos
+                s.xaxis[j, w] = wp.vec3(0.0, 0.0, 1.0)
+        else:
+            anchor = pos + wp.quat_rotate(rot, m.jnt_pos[j])
+            axis = wp.quat_rotate(rot, m.jnt_axis[j])
+            if write != 0:
+                s.xanchor[j, w] = anchor
+                s.xaxis[j, w] = axis
+            if jt == JNT_SLIDE:
+                pos = pos + axis * (s.qpos[w, qa] - m.qpos0[qa])
+            else:
+                if jt == JNT_BALL:
+                    rot = rot * quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+                else:
+                    rot = rot * wp.quat_from_axis_angle(m.jnt_axis[j], s.qpos[w, qa] - m.qpos0[qa])
+                pos = anchor - wp.quat_rotate(rot, m.jnt_pos[j])
+    return wp.transform(pos, wp.normalize(rot))
+
+
+@wp.func
+def body_inertia(m: ModelArrays, s: StateArrays, w: int, b: int):
+    """Body b's inertia about its tree's reference point (world orientation) and the motion axes of its dofs."""
+    pw = w % m.body_mass.shape[0]
+    ref = s.subtree_com[m.body_rootid[b], w]
+    mb = m.body_mass[pw, b]
+    c = s.xipos[b, w] - ref
+    r = wp.quat_to_matrix(s.bxquat[b, w])
+    inertia = r * m.body_inertia[w % m.body_inertia.shape[0], b] * wp.transpose(r) + mb * (
+        wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
+    s.cinert_m[b, w] = mb
+    s.cinert_h[b, w] = mb * c
+    s.cinert_i[b, w] = inertia
+    for jj in range(m.body_jntnum[b]):
+        j = m.body_jntadr[b] + jj
+        da = m.jnt_dofadr[j]
+        jt = m.jnt_type[j]
+        off = ref - s.xanchor[j, w]
+        if jt == JNT_FREE:
+            for k in range(3):
+                e = wp.vec3(0.0)
+                e[k] = 1.0
+                s.cdof[da + k, w] = wp.spatial_vector(wp.vec3(0.0), e)
+                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
+                s.cdof[da + 3 + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
+        elif jt == JNT_BALL:
+            for k in range(3):
+                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
+                s.cdof[da + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
+        elif jt == JNT_HINGE:
+            ax = s.xaxis[j, w]
+            s.cdof[da, w] = wp.spatial_vector(ax, wp.cross(ax, off))
+        else:
+            s.cdof[da, w] = wp.spatial_vector(wp.vec3(0.0), s.xaxis[j, w])
+
+
+@wp.func
+def body_velocity(m: ModelArrays, s: StateArrays, w: int, b: int, vparent: wp.spatial_vector) -> wp.spatial_vector:
+    """Body b's velocity from its parent's, writing the axis derivatives cdof_dot of b's dofs."""
+    v = vparent
+    for jj in range(m.body_jntnum[b]):
+        j = m.body_jntadr[b] + jj
+        da = m.jnt_dofadr[j]
+        jt = m.jnt_type[j]
+        if jt == JNT_FREE:
+            for k in range(3):
+                s.cdof_dot[da + k, w] = wp.spatial_vector()
+                v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
+            for k in range(3):
+                s.cdof_dot[da + 3 + k, w] = motion_cross(v, s.cdof[da + 3 + k, w])
+            for k in range(3):
+                v = v + s.cdof[da + 3 + k, w] * s.qvel[w, da + 3 + k]
+        elif jt == JNT_BALL:
+            for k in range(3):
+                s.cdof_dot[da + k, w] = motion_cross(v, s.cdof[da + k, w])
+            for k in range(3):
+                v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
+        else:
+            s.cdof_dot[da, w] = motion_cross(v, s.cdof[da, w])
+            v = v + s.cdof[da, w] * s.qvel[w, da]
+    return v
+
+
+@wp.func
 def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
     """Body poses, joint anchors/axes, COMs, subtree COMs, cinert and cdof from qpos."""
     pw = w % m.body_mass.shape[0]
@@ -24,33 +121,9 @@ def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
     s.xipos[0, w] = wp.vec3(0.0)
     for b in range(1, m.nbody):
         p = m.body_parentid[b]
-        ppos = s.bxpos[p, w]
-        prot = s.bxquat[p, w]
-        pos = ppos + wp.quat_rotate(prot, m.body_pos[b])
-        rot = prot * m.body_quat[b]
-        for jj in range(m.body_jntnum[b]):
-            j = m.body_jntadr[b] + jj
-            jt = m.jnt_type[j]
-            qa = m.jnt_qposadr[j]
-            if jt == JNT_FREE:
-                pos = wp.vec3(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2])
-                rot = quat_from_qpos(s.qpos[w, qa + 3], s.qpos[w, qa + 4], s.qpos[w, qa + 5], s.qpos[w, qa + 6])
-                s.xanchor[j, w] = pos
-                s.xaxis[j, w] = wp.vec3(0.0, 0.0, 1.0)
-            else:
-                anchor = pos + wp.quat_rotate(rot, m.jnt_pos[j])
-                axis = wp.quat_rotate(rot, m.jnt_axis[j])
-                s.xanchor[j, w] = anchor
-                s.xaxis[j, w] = axis
-                if jt == JNT_SLIDE:
-                    pos = pos + axis * (s.qpos[w, qa] - m.qpos0[qa])
-                else:
-                    if jt == JNT_BALL:
-                        rot = rot * quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
-                    else:
-                        rot = rot * wp.quat_from_axis_angle(m.jnt_axis[j], s.qpos[w, qa] - m.qpos0[qa])
-                    pos = anchor - wp.quat_rotate(rot, m.jnt_pos[j])
-        rot = wp.normalize(rot)
+        x = body_frame(m, s, w, b, wp.transform(s.bxpos[p, w], s.bxquat[p, w]), 1)
+        pos = wp.transform_get_translation(x)
+        rot = wp.transform_get_rotation(x)
         s.bxpos[b, w] = pos
         s.bxquat[b, w] = rot
         s.xpos[w, b - 1] = pos
@@ -73,41 +146,9 @@ def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
             s.subtree_com[b, w] = s.subtree_com[b, w] / ms
         else:
             s.subtree_com[b, w] = s.xipos[b, w]
-    # composite-ready body inertias in the world orientation about the tree reference point
+    # composite-ready body inertias in the world orientation about the tree reference point, dof axes
     for b in range(1, m.nbody):
-        ref = s.subtree_com[m.body_rootid[b], w]
-        mb = m.body_mass[pw, b]
-        c = s.xipos[b, w] - ref
-        r = wp.quat_to_matrix(s.bxquat[b, w])
-        inertia = r * m.body_inertia[w % m.body_inertia.shape[0], b] * wp.transpose(r) + mb * (wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
-        s.cinert_m[b, w] = mb
-        s.cinert_h[b, w] = mb * c
-        s.cinert_i[b, w] = inertia
-    # motion axes of every dof at the tree reference point
-    for j in range(m.njnt):
-        b = m.jnt_bodyid[j]
-        ref = s.subtree_com[m.body_rootid[b], w]
-        da = m.jnt_dofadr[j]
-        jt = m.jnt_type[j]
-        anchor = s.xanchor[j, w]
-        r = wp.quat_to_matrix(s.bxquat[b, w])
-        off = ref - anchor
-        if jt == JNT_FREE:
-            for k in range(3):
-                e = wp.vec3(0.0)
-                e[k] = 1.0
-                s.cdof[da + k, w] = wp.spatial_vector(wp.vec3(0.0), e)
-                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
-                s.cdof[da + 3 + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
-        elif jt == JNT_BALL:
-            for k in range(3):
-                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
-                s.cdof[da + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
-        elif jt == JNT_HINGE:
-            ax = s.xaxis[j, w]
-            s.cdof[da, w] = wp.spatial_vector(ax, wp.cross(ax, off))
-        else:
-            s.cdof[da, w] = wp.spatial_vector(wp.vec3(0.0), s.xaxis[j, w])
+        body_inertia(m, s, w, b)
 
 
 @wp.func
@@ -115,29 +156,7 @@ def velocity_world(m: ModelArrays, s: StateArrays, w: int):
     """Body spatial velocities cvel and the dof axis derivatives cdof_dot (MuJoCo's comVel)."""
     s.cvel[0, w] = wp.spatial_vector()
     for b in range(1, m.nbody):
-        v = s.cvel[m.body_parentid[b], w]
-        for jj in range(m.body_jntnum[b]):
-            j = m.body_jntadr[b] + jj
-            da = m.jnt_dofadr[j]
-            jt = m.jnt_type[j]
-            if jt == JNT_FREE:
-                for k in range(3):
-                    s.cdof_dot[da + k, w] = wp.spatial_vector()
-                for k in range(3):
-                    v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
-                for k in range(3):
-                    s.cdof_dot[da + 3 + k, w] = motion_cross(v, s.cdof[da + 3 + k, w])
-                for k in range(3):
-                    v = v + s.cdof[da + 3 + k, w] * s.qvel[w, da + 3 + k]
-            elif jt == JNT_BALL:
-                for k in range(3):
-                    s.cdof_dot[da + k, w] = motion_cross(v, s.cdof[da + k, w])
-                for k in range(3):
-                    v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
-            else:
-                s.cdof_dot[da, w] = motion_cross(v, s.cdof[da, w])
-                v = v + s.cdof[da, w] * s.qvel[w, da]
-        s.cvel[b, w] = v
+        s.cvel[b, w] = body_velocity(m, s, w, b, s.cvel[m.body_parentid[b], w])
 
 
 @wp.func
@@ -247,6 +266,45 @@ def solve_root_down(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.a
 
 
 @wp.func
+def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, bias: float, with_pd: int) -> float:
+    """Dof i's applied, motor, passive, stable-PD and residual force minus its bias force `bias`."""
+    pw = w % m.dof_kp.shape[0]
+    h = m.dt
+    f = c.qfrc_applied[w, i] - bias - m.dof_damping[i] * s.qvel[w, i]
+    if with_pd != 0:
+        tmax = m.dof_taumax[w % m.dof_taumax.shape[0], i]
+        f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
+    for a in range(m.nu):
+        if m.actuator_dofadr[a] == i:
+            cr = m.actuator_ctrlrange[a]
+            f += m.actuator_gear[a] * wp.clamp(c.ctrl[w, a], cr[0], cr[1])
+    j = m.dof_jntid[i]
+    jt = m.jnt_type[j]
+    qa = m.jnt_qposadr[j]
+    da = m.jnt_dofadr[j]
+    stiff = m.jnt_stiffness[j]
+    kp = m.dof_kp[pw, i]
+    kd = m.dof_kd[w % m.dof_kd.shape[0], i]
+    if jt == JNT_HINGE or jt == JNT_SLIDE:
+        if stiff != 0.0:
+            f -= stiff * (s.qpos[w, qa] - m.qpos0[qa])
+        if with_pd != 0 and kp > 0.0:
+            qd = s.qvel[w, i]
+            f += kp * (c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)) - kd * qd
+    elif jt == JNT_BALL:
+        k = i - da
+        q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+        if stiff != 0.0:
+            f -= stiff * quat_log(q)[k]
+        if with_pd != 0 and m.dof_kp[pw, da] > 0.0:
+            om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
+            tgt = quat_from_qpos(c.pd_target[w, qa], c.pd_target[w, qa + 1], c.pd_target[w, qa + 2], c.pd_target[w, qa + 3])
+            berr = quat_log(wp.quat_inverse(q * quat_exp(om, h)) * tgt)
+            f += kp * berr[k] - kd * om[k]
+    return f
+
+
+@wp.func
 def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, with_pd: int):
     """qfrc_smooth = applied + motors + passive springs/dampers + stable-PD + residual torques - bias.
 
@@ -254,47 +312,8 @@ def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, 
     dt Kd (+ dt^2 Kp) and dt damping terms are moved to the system matrix (see `system_matrix_world`).
     Without PD (`with_pd` 0) this is MuJoCo's smooth force for mj_forward: damping stays explicit.
     """
-    pw = w % m.dof_kp.shape[0]
-    h = m.dt
     for i in range(m.nv):
-        f = c.qfrc_applied[w, i] - s.qfrc_bias[w, i] - m.dof_damping[i] * s.qvel[w, i]
-        if with_pd != 0:
-            tmax = m.dof_taumax[w % m.dof_taumax.shape[0], i]
-            f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
-        s.qfrc_smooth[i, w] = f
-    for a in range(m.nu):
-        u = c.ctrl[w, a]
-        cr = m.actuator_ctrlrange[a]
-        u = wp.clamp(u, cr[0], cr[1])
-        d = m.actuator_dofadr[a]
-        s.qfrc_smooth[d, w] = s.qfrc_smooth[d, w] + m.actuator_gear[a] * u
-    for j in range(m.njnt):
-        jt = m.jnt_type[j]
-        qa = m.jnt_qposadr[j]
-        da = m.jnt_dofadr[j]
-        stiff = m.jnt_stiffness[j]
-        if jt == JNT_HINGE or jt == JNT_SLIDE:
-            if stiff != 0.0:
-                s.qfrc_smooth[da, w] = s.qfrc_smooth[da, w] - stiff * (s.qpos[w, qa] - m.qpos0[qa])
-            kp = m.dof_kp[pw, da]
-            if with_pd != 0 and kp > 0.0:
-                qd = s.qvel[w, da]
-                err = c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)
-                s.qfrc_smooth[da, w] = s.qfrc_smooth[da, w] + kp * err - m.dof_kd[w % m.dof_kd.shape[0], da] * qd
-        elif jt == JNT_BALL:
-            q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
-            if stiff != 0.0:
-                espr = quat_log(q)  # spring toward the identity (MuJoCo's ball qpos_spring)
-                for k in range(3):
-                    s.qfrc_smooth[da + k, w] = s.qfrc_smooth[da + k, w] - stiff * espr[k]
-            if with_pd != 0 and m.dof_kp[pw, da] > 0.0:
-                om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
-                qpred = q * quat_exp(om, h)
-                tgt = quat_from_qpos(c.pd_target[w, qa], c.pd_target[w, qa + 1], c.pd_target[w, qa + 2],
-                                     c.pd_target[w, qa + 3])
-                berr = quat_log(wp.quat_inverse(qpred) * tgt)  # child frame, like the ball's qvel
-                for k in range(3):
-                    s.qfrc_smooth[da + k, w] = s.qfrc_smooth[da + k, w] + m.dof_kp[pw, da + k] * berr[k] - m.dof_kd[w % m.dof_kd.shape[0], da + k] * om[k]
+        s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, s.qfrc_bias[w, i], with_pd)
 
 
 @wp.func

@@ -8,49 +8,17 @@ thread per world leaves a GPU mostly idle, stalled on memory latency with no oth
 
 Every kernel is launched with dim (n, nworld) so that the world index varies fastest across threads
 and the world-last scratch arrays (`[k, w]`) are read and written coalesced. The results equal the
-serial functions' (same formulas, different summation order); tests run both against MuJoCo.
+serial functions' (the per-body and per-dof pieces are the same functions of `kernels/smooth.py`, only the
+summation order differs); tests run both against MuJoCo.
 """
 
 import warp as wp
 
-from kernels.layout import JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays, StateArrays
-from kernels.math import force_cross, inertia_mul, motion_cross, quat_exp, quat_from_qpos, quat_log, spatial_dot
+from kernels.layout import ControlArrays, ModelArrays, StateArrays
+from kernels.math import force_cross, inertia_mul, spatial_dot
+from kernels.smooth import body_frame, body_inertia, body_velocity, dof_smooth_force
 
 wp.set_module_options({"enable_backward": False})
-
-
-@wp.func
-def body_frame(m: ModelArrays, s: StateArrays, w: int, b: int, parent: wp.transform, write: int) -> wp.transform:
-    """World frame of body b from its parent's, through b's joints; `write` stores the joint anchors/axes."""
-    ppos = wp.transform_get_translation(parent)
-    prot = wp.transform_get_rotation(parent)
-    pos = ppos + wp.quat_rotate(prot, m.body_pos[b])
-    rot = prot * m.body_quat[b]
-    for jj in range(m.body_jntnum[b]):
-        j = m.body_jntadr[b] + jj
-        jt = m.jnt_type[j]
-        qa = m.jnt_qposadr[j]
-        if jt == JNT_FREE:
-            pos = wp.vec3(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2])
-            rot = quat_from_qpos(s.qpos[w, qa + 3], s.qpos[w, qa + 4], s.qpos[w, qa + 5], s.qpos[w, qa + 6])
-            if write != 0:
-                s.xanchor[j, w] = pos
-                s.xaxis[j, w] = wp.vec3(0.0, 0.0, 1.0)
-        else:
-            anchor = pos + wp.quat_rotate(rot, m.jnt_pos[j])
-            axis = wp.quat_rotate(rot, m.jnt_axis[j])
-            if write != 0:
-                s.xanchor[j, w] = anchor
-                s.xaxis[j, w] = axis
-            if jt == JNT_SLIDE:
-                pos = pos + axis * (s.qpos[w, qa] - m.qpos0[qa])
-            else:
-                if jt == JNT_BALL:
-                    rot = rot * quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
-                else:
-                    rot = rot * wp.quat_from_axis_angle(m.jnt_axis[j], s.qpos[w, qa] - m.qpos0[qa])
-                pos = anchor - wp.quat_rotate(rot, m.jnt_pos[j])
-    return wp.transform(pos, wp.normalize(rot))
 
 
 @wp.func
@@ -114,37 +82,7 @@ def inertia_kernel(m: ModelArrays, s: StateArrays):
     b, w = wp.tid()
     if b == 0:
         return
-    pw = w % m.body_mass.shape[0]
-    ref = s.subtree_com[m.body_rootid[b], w]
-    mb = m.body_mass[pw, b]
-    c = s.xipos[b, w] - ref
-    r = wp.quat_to_matrix(s.bxquat[b, w])
-    inertia = r * m.body_inertia[w % m.body_inertia.shape[0], b] * wp.transpose(r) + mb * (
-        wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
-    s.cinert_m[b, w] = mb
-    s.cinert_h[b, w] = mb * c
-    s.cinert_i[b, w] = inertia
-    for jj in range(m.body_jntnum[b]):
-        j = m.body_jntadr[b] + jj
-        da = m.jnt_dofadr[j]
-        jt = m.jnt_type[j]
-        off = ref - s.xanchor[j, w]
-        if jt == JNT_FREE:
-            for k in range(3):
-                e = wp.vec3(0.0)
-                e[k] = 1.0
-                s.cdof[da + k, w] = wp.spatial_vector(wp.vec3(0.0), e)
-                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
-                s.cdof[da + 3 + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
-        elif jt == JNT_BALL:
-            for k in range(3):
-                ax = wp.vec3(r[0, k], r[1, k], r[2, k])
-                s.cdof[da + k, w] = wp.spatial_vector(ax, wp.cross(ax, off))
-        elif jt == JNT_HINGE:
-            ax = s.xaxis[j, w]
-            s.cdof[da, w] = wp.spatial_vector(ax, wp.cross(ax, off))
-        else:
-            s.cdof[da, w] = wp.spatial_vector(wp.vec3(0.0), s.xaxis[j, w])
+    body_inertia(m, s, w, b)
 
 
 @wp.func
@@ -168,27 +106,7 @@ def velocity_kernel(m: ModelArrays, s: StateArrays):
     v = wp.spatial_vector()
     if p > 0:
         v = chain_velocity(m, s, w, m.body_lastdof[p])
-    for jj in range(m.body_jntnum[b]):
-        j = m.body_jntadr[b] + jj
-        da = m.jnt_dofadr[j]
-        jt = m.jnt_type[j]
-        if jt == JNT_FREE:
-            for k in range(3):
-                s.cdof_dot[da + k, w] = wp.spatial_vector()
-                v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
-            for k in range(3):
-                s.cdof_dot[da + 3 + k, w] = motion_cross(v, s.cdof[da + 3 + k, w])
-            for k in range(3):
-                v = v + s.cdof[da + 3 + k, w] * s.qvel[w, da + 3 + k]
-        elif jt == JNT_BALL:
-            for k in range(3):
-                s.cdof_dot[da + k, w] = motion_cross(v, s.cdof[da + k, w])
-            for k in range(3):
-                v = v + s.cdof[da + k, w] * s.qvel[w, da + k]
-        else:
-            s.cdof_dot[da, w] = motion_cross(v, s.cdof[da, w])
-            v = v + s.cdof[da, w] * s.qvel[w, da]
-    s.cvel[b, w] = v
+    s.cvel[b, w] = body_velocity(m, s, w, b, v)
 
 
 @wp.kernel
@@ -218,45 +136,6 @@ def body_force_kernel(m: ModelArrays, s: StateArrays):
     s.crb_m[b, w] = cm
     s.crb_h[b, w] = ch
     s.crb_i[b, w] = ci
-
-
-@wp.func
-def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, bias: float, with_pd: int) -> float:
-    """Dof i's share of `passive_and_control_world` (kernels/smooth.py): the same terms, one dof at a time."""
-    pw = w % m.dof_kp.shape[0]
-    h = m.dt
-    f = c.qfrc_applied[w, i] - bias - m.dof_damping[i] * s.qvel[w, i]
-    if with_pd != 0:
-        tmax = m.dof_taumax[w % m.dof_taumax.shape[0], i]
-        f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
-    for a in range(m.nu):
-        if m.actuator_dofadr[a] == i:
-            cr = m.actuator_ctrlrange[a]
-            f += m.actuator_gear[a] * wp.clamp(c.ctrl[w, a], cr[0], cr[1])
-    j = m.dof_jntid[i]
-    jt = m.jnt_type[j]
-    qa = m.jnt_qposadr[j]
-    da = m.jnt_dofadr[j]
-    stiff = m.jnt_stiffness[j]
-    kp = m.dof_kp[pw, i]
-    kd = m.dof_kd[w % m.dof_kd.shape[0], i]
-    if jt == JNT_HINGE or jt == JNT_SLIDE:
-        if stiff != 0.0:
-            f -= stiff * (s.qpos[w, qa] - m.qpos0[qa])
-        if with_pd != 0 and kp > 0.0:
-            qd = s.qvel[w, i]
-            f += kp * (c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)) - kd * qd
-    elif jt == JNT_BALL:
-        k = i - da
-        q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
-        if stiff != 0.0:
-            f -= stiff * quat_log(q)[k]
-        if with_pd != 0 and m.dof_kp[pw, da] > 0.0:
-            om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
-            tgt = quat_from_qpos(c.pd_target[w, qa], c.pd_target[w, qa + 1], c.pd_target[w, qa + 2], c.pd_target[w, qa + 3])
-            berr = quat_log(wp.quat_inverse(q * quat_exp(om, h)) * tgt)
-            f += kp * berr[k] - kd * om[k]
-    return f
 
 
 @wp.kernel
