@@ -20,6 +20,13 @@ FLAG_CONTACT_OVERFLOW = wp.constant(2)
 FLAG_EFC_OVERFLOW = wp.constant(4)
 FLAG_FELL_THROUGH = wp.constant(8)
 
+# which generalised forces a smooth-dynamics evaluation includes (kernels/smooth.py `dof_smooth_force`) and
+# what its system matrix holds (`system_diag`)
+FRC_FORWARD = wp.constant(0)  # MuJoCo's mj_forward: applied + motors + passive - bias; matrix M
+FRC_STEP = wp.constant(1)  # the Euler step: + residual + stable PD; matrix M + dt (Kd + D) + dt^2 Kp
+FRC_STAGE = wp.constant(2)  # an RK4 stage: applied + motors + passive + residual - bias; matrix M
+FRC_PD = wp.constant(3)  # the RK4 step's stable-PD kick: stable PD alone; matrix M + dt Kd + dt^2 Kp
+
 
 @wp.struct
 class ModelArrays:
@@ -124,6 +131,12 @@ class StateArrays:
     qfrc_smooth: wp.array2d(dtype=float)  # total generalised force of the smooth dynamics
     qacc_smooth: wp.array2d(dtype=float)
     tmp_v: wp.array2d(dtype=float)  # (nv, nworld) scratch
+    # RK4 (kernels/pipeline.py rk4_*): world axis first, like qpos/qvel, so one integration function serves both
+    rk_qpos: wp.array2d(dtype=float)  # (nworld, nq) qpos at the start of the step
+    rk_qvel: wp.array2d(dtype=float)  # (nworld, nv) qvel at the start of the step
+    rk_k: wp.array2d(dtype=float)  # (nworld, nv) the last stage's velocity in the tangent space at q0 (RKMK)
+    rk_vsum: wp.array2d(dtype=float)  # (nworld, nv) sum_i b_i k_i of the stage velocities, then the position velocity
+    rk_asum: wp.array2d(dtype=float)  # (nworld, nv) sum_i b_i a_i of the stage accelerations
     # contacts
     ncon: wp.array(dtype=int)
     con_overflow: wp.array(dtype=int)

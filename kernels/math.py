@@ -39,6 +39,22 @@ def quat_log(q: wp.quat) -> wp.vec3:
 
 
 @wp.func
+def rotvec_rate(u: wp.vec3, omega: wp.vec3) -> wp.vec3:
+    """Rate of the rotation vector u of q(t) = q0 exp(u(t)) under the body angular velocity omega:
+    du/dt = dexp^-1_{-u}(omega) = omega + u x omega / 2 + c u x (u x omega), c = (1 - (t/2) cot(t/2)) / t^2
+    for t = |u| (its series below t = 0.5, where the closed form cancels in float32)."""
+    t2 = wp.dot(u, u)
+    c = float(0.0)
+    if t2 < 0.25:
+        c = 1.0 / 12.0 + t2 * (1.0 / 720.0 + t2 / 30240.0)
+    else:
+        t = wp.sqrt(t2)
+        c = (1.0 - 0.5 * t * wp.cos(0.5 * t) / wp.sin(0.5 * t)) / t2
+    uw = wp.cross(u, omega)
+    return omega + 0.5 * uw + c * wp.cross(u, uw)
+
+
+@wp.func
 def quat_angle(q: wp.quat) -> float:
     """Rotation angle in [0, pi] of a unit quaternion."""
     s = wp.length(wp.vec3(q[0], q[1], q[2]))

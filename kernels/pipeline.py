@@ -1,12 +1,14 @@
-"""Kernels of the public simulator stages and the fused physics step (one thread per world)."""
+"""Kernels of the public simulator stages and the fused physics step (one thread per world): semi-implicit
+Euler, and classic RK4 of the smooth dynamics with the stable-PD and constraint impulses split off (rk4_*)."""
 
 import warp as wp
 
 from kernels.constraint import (apply_impulses_world, collide_pair, collide_world, contact_rows, contact_rows_fit,
                                 efc_a_row, efc_x_row, impulse_dof, limit_rows_world, make_rows_world, order_contact,
                                 pgs_world, warm_velocity_row)
-from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays
-from kernels.math import quat_exp, quat_from_qpos
+from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
+                            FRC_STEP, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays)
+from kernels.math import quat_exp, quat_from_qpos, rotvec_rate
 from kernels.smooth import (bias_world, factor_world, kinematics_world, mass_matrix_world, smooth_acceleration_world,
                             solve_vec, velocity_world)
 
@@ -70,42 +72,44 @@ def bias_kernel(m: ModelArrays, s: StateArrays):
 def forward_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     """Contact-free, PD-free forward dynamics: qacc = M^-1 (applied + motors + passive - bias)."""
     w = wp.tid()
-    smooth_acceleration_world(m, s, c, w, 0)
+    smooth_acceleration_world(m, s, c, w, FRC_FORWARD)
     for i in range(m.nv):
         s.qacc[w, i] = s.tmp_v[i, w]
 
 
 @wp.func
-def integrate_world(m: ModelArrays, s: StateArrays, w: int):
-    """Semi-implicit Euler: qpos advances with the new qvel; free/ball quaternions integrate exactly."""
-    h = m.dt
+def integrate_pos(m: ModelArrays, q_in: wp.array2d(dtype=float), v: wp.array2d(dtype=float), h: float, w: int,
+                  q_out: wp.array2d(dtype=float)):
+    """q_out <- q_in (+) h v for world w (MuJoCo's mj_integratePos): free/ball quaternions integrate exactly
+    (rotation by |omega| h about omega, in the body frame); q_out may be q_in."""
     for j in range(m.njnt):
         jt = m.jnt_type[j]
         qa = m.jnt_qposadr[j]
         da = m.jnt_dofadr[j]
         if jt == JNT_FREE:
             for k in range(3):
-                s.qpos[w, qa + k] = s.qpos[w, qa + k] + h * s.qvel[w, da + k]
-            q = quat_from_qpos(s.qpos[w, qa + 3], s.qpos[w, qa + 4], s.qpos[w, qa + 5], s.qpos[w, qa + 6])
-            q = wp.normalize(q * quat_exp(wp.vec3(s.qvel[w, da + 3], s.qvel[w, da + 4], s.qvel[w, da + 5]), h))
-            s.qpos[w, qa + 3] = q[3]
-            s.qpos[w, qa + 4] = q[0]
-            s.qpos[w, qa + 5] = q[1]
-            s.qpos[w, qa + 6] = q[2]
+                q_out[w, qa + k] = q_in[w, qa + k] + h * v[w, da + k]
+            q = quat_from_qpos(q_in[w, qa + 3], q_in[w, qa + 4], q_in[w, qa + 5], q_in[w, qa + 6])
+            q = wp.normalize(q * quat_exp(wp.vec3(v[w, da + 3], v[w, da + 4], v[w, da + 5]), h))
+            q_out[w, qa + 3] = q[3]
+            q_out[w, qa + 4] = q[0]
+            q_out[w, qa + 5] = q[1]
+            q_out[w, qa + 6] = q[2]
         elif jt == JNT_BALL:
-            q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
-            q = wp.normalize(q * quat_exp(wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2]), h))
-            s.qpos[w, qa] = q[3]
-            s.qpos[w, qa + 1] = q[0]
-            s.qpos[w, qa + 2] = q[1]
-            s.qpos[w, qa + 3] = q[2]
+            q = quat_from_qpos(q_in[w, qa], q_in[w, qa + 1], q_in[w, qa + 2], q_in[w, qa + 3])
+            q = wp.normalize(q * quat_exp(wp.vec3(v[w, da], v[w, da + 1], v[w, da + 2]), h))
+            q_out[w, qa] = q[3]
+            q_out[w, qa + 1] = q[0]
+            q_out[w, qa + 2] = q[1]
+            q_out[w, qa + 3] = q[2]
         else:
-            s.qpos[w, qa] = s.qpos[w, qa] + h * s.qvel[w, da]
+            q_out[w, qa] = q_in[w, qa] + h * v[w, da]
 
 
 @wp.func
-def freeze_world(m: ModelArrays, s: StateArrays, w: int):
-    """Parked (inactive) objects keep their pose: their dofs get zero velocity."""
+def freeze_world(m: ModelArrays, v: wp.array2d(dtype=float), w: int):
+    """Parked (inactive) objects keep their pose: their dofs get zero velocity in v (qvel or a position
+    velocity)."""
     pw = w % m.body_frozen.shape[0]
     for j in range(m.njnt):
         b = m.jnt_bodyid[j]
@@ -117,7 +121,7 @@ def freeze_world(m: ModelArrays, s: StateArrays, w: int):
             elif m.jnt_type[j] == JNT_BALL:
                 n = 3
             for k in range(n):
-                s.qvel[w, da + k] = 0.0
+                v[w, da + k] = 0.0
 
 
 @wp.func
@@ -148,7 +152,7 @@ def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     w = wp.tid()
     # a non-finite input state is flagged and parked before normalising quaternions could hide it
     check_world(m, s, w)
-    smooth_acceleration_world(m, s, c, w, 1)
+    smooth_acceleration_world(m, s, c, w, FRC_STEP)
     for i in range(m.nv):
         s.qacc_smooth[i, w] = s.tmp_v[i, w]
         s.qacc[w, i] = s.qvel[w, i]  # keep the old velocity for qacc
@@ -272,8 +276,178 @@ def step_end_kernel(m: ModelArrays, s: StateArrays):
     """The constrained velocity, integration and the per-world health check."""
     w = wp.tid()
     apply_impulses_world(m, s, w)
-    freeze_world(m, s, w)
+    freeze_world(m, s.qvel, w)
     for i in range(m.nv):
         s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt
-    integrate_world(m, s, w)
+    # semi-implicit Euler: qpos advances with the new qvel
+    integrate_pos(m, s.qpos, s.qvel, m.dt, w, s.qpos)
+    check_world(m, s, w)
+
+
+# ---- RK4 (MuJoCo's mj_RungeKutta with N = 4) of the smooth dynamics ----
+#
+# Stage i (c = 0, 1/2, 1/2, 1; b = 1/6, 1/3, 1/3, 1/6) evaluates a_i = M(q_i)^-1 f(q_i, v_i) (FRC_STAGE:
+# applied, motor, passive, residual and bias forces, damping explicit) at q_i = q0 (+) c_i dt k_{i-1},
+# v_i = v0 + c_i dt a_{i-1}, and the final state is q0 (+) dt sum b_i k_i, v0 + dt sum b_i a_i. For hinge,
+# slide and free-joint translation dofs k_i = v_i. Ball and free-joint rotations live on SO(3): q_i =
+# q0 exp(u_i) with the rotation vector u_i = c_i dt k_{i-1}, whose rate is k_i = dexp^-1_{-u_i}(v_i), not
+# the body angular velocity v_i itself (Runge-Kutta-Munthe-Kaas; adding up the v_i directly is only second
+# order in the rotation). This is what MuJoCo 4's mj_step does with integrator="RK4" (matched to 1e-12
+# per step in float64 against its stage states).
+#
+# The stable-PD force and the contact / limit impulses are not smooth: they are computed once per step at
+# the start pose q0 from the RK4 velocity v* = v0 + dt sum b_i a_i (the PD kick with the Euler step's
+# implicit matrix, then PGS in that metric) and act as an impulse D spread evenly over the step, i.e. a
+# constant generalised acceleration D / dt added to every stage. Integrated exactly that adds D to the
+# velocity and dt D / 2 to the position (sum b_i = 1, sum b_i c_i = 1/2):
+#     v <- v* + D,    q <- q0 (+) dt (sum b_i k_i + D / 2).
+# Without PD gains and constraint rows D = 0 and this is MuJoCo's RK4 step; with them a body resting on
+# the ground or held by PD against gravity stays at rest (zero velocity, unchanged pose), which adding the
+# whole D to the position would not (a resting box would hover g dt^2 / 2 up with qvel -g dt / 2).
+
+
+@wp.func
+def rk4_weight(stage: int) -> float:
+    """b_i of the classic RK4 tableau."""
+    if stage == 0 or stage == 3:
+        return 1.0 / 6.0
+    return 1.0 / 3.0
+
+
+@wp.func
+def rk4_node(stage: int) -> float:
+    """c_i of the classic RK4 tableau: the stage's fraction of the step."""
+    if stage == 0:
+        return 0.0
+    if stage == 3:
+        return 1.0
+    return 0.5
+
+
+@wp.func
+def rk4_init_world(m: ModelArrays, s: StateArrays, w: int):
+    """Keep the start state (q0, v0) and clear the stage sums."""
+    for i in range(m.nq):
+        s.rk_qpos[w, i] = s.qpos[w, i]
+    for i in range(m.nv):
+        s.rk_qvel[w, i] = s.qvel[w, i]
+        s.rk_k[w, i] = 0.0
+        s.rk_vsum[w, i] = 0.0
+        s.rk_asum[w, i] = 0.0
+
+
+@wp.func
+def rk4_tangent_world(m: ModelArrays, s: StateArrays, w: int, stage: int):
+    """rk_k <- k_i, stage `stage`'s velocity qvel as the rate of its displacement from q0: dexp^-1 of the
+    stage rotation u_i = c_i dt k_{i-1} (rk_k on entry) for ball and free-joint rotations, qvel elsewhere."""
+    h = rk4_node(stage) * m.dt
+    for j in range(m.njnt):
+        jt = m.jnt_type[j]
+        da = m.jnt_dofadr[j]
+        r = int(-1)  # first rotational dof of a ball or free joint
+        if jt == JNT_FREE:
+            for k in range(3):
+                s.rk_k[w, da + k] = s.qvel[w, da + k]
+            r = da + 3
+        elif jt == JNT_BALL:
+            r = da
+        else:
+            s.rk_k[w, da] = s.qvel[w, da]
+        if r >= 0:
+            u = h * wp.vec3(s.rk_k[w, r], s.rk_k[w, r + 1], s.rk_k[w, r + 2])
+            rate = rotvec_rate(u, wp.vec3(s.qvel[w, r], s.qvel[w, r + 1], s.qvel[w, r + 2]))
+            for a in range(3):
+                s.rk_k[w, r + a] = rate[a]
+
+
+@wp.func
+def rk4_stage_world(m: ModelArrays, s: StateArrays, w: int, stage: int):
+    """Stage `stage`'s velocity k_i and acceleration (tmp_v) into the sums, then the next stage's state
+    q0 (+) c dt k_i, v0 + c dt a_i into qpos/qvel; after the last stage the kick's: q0 and v*."""
+    rk4_tangent_world(m, s, w, stage)
+    b = rk4_weight(stage)
+    for i in range(m.nv):
+        s.rk_vsum[w, i] = s.rk_vsum[w, i] + b * s.rk_k[w, i]
+        s.rk_asum[w, i] = s.rk_asum[w, i] + b * s.tmp_v[i, w]
+    if stage < 3:
+        h = rk4_node(stage + 1) * m.dt
+        integrate_pos(m, s.rk_qpos, s.rk_k, h, w, s.qpos)
+        for i in range(m.nv):
+            s.qvel[w, i] = s.rk_qvel[w, i] + h * s.tmp_v[i, w]
+    else:
+        for i in range(m.nq):
+            s.qpos[w, i] = s.rk_qpos[w, i]
+        for i in range(m.nv):
+            s.qvel[w, i] = s.rk_qvel[w, i] + m.dt * s.rk_asum[w, i]
+
+
+@wp.func
+def rk4_kick_world(m: ModelArrays, s: StateArrays, w: int):
+    """The unconstrained new velocity v* + dt tmp_v (tmp_v: the stable-PD acceleration solved at q0, v*);
+    qacc keeps v0 for the step's acceleration, as in the Euler step."""
+    for i in range(m.nv):
+        v0 = s.rk_qvel[w, i]
+        v = s.qvel[w, i] + m.dt * s.tmp_v[i, w]
+        s.qacc_smooth[i, w] = (v - v0) / m.dt
+        s.qacc[w, i] = v0
+        s.qvel[w, i] = v
+
+
+@wp.kernel
+def rk4_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
+    """RK4: the four smooth stages, the stable-PD kick at the start pose, contacts and constraint rows."""
+    w = wp.tid()
+    check_world(m, s, w)
+    rk4_init_world(m, s, w)
+    stage = int(0)
+    while stage < 4:  # a loop, not unrolled: one copy of the smooth dynamics in the compiled kernel
+        smooth_acceleration_world(m, s, c, w, FRC_STAGE)
+        rk4_stage_world(m, s, w, stage)
+        stage += 1
+    smooth_acceleration_world(m, s, c, w, FRC_PD)
+    rk4_kick_world(m, s, w)
+    collide_world(m, s, w)
+    make_rows_world(m, s, w)
+
+
+@wp.kernel
+def rk4_init_kernel(m: ModelArrays, s: StateArrays):
+    """The tree-parallel RK4 step's opening: the health check, the start state kept, the sums cleared."""
+    w = wp.tid()
+    check_world(m, s, w)
+    rk4_init_world(m, s, w)
+
+
+@wp.kernel
+def rk4_stage_solve_kernel(m: ModelArrays, s: StateArrays, stage: int):
+    """Tree-parallel RK4: stage `stage`'s factor and solve after kernels.tree's stages, then the next state."""
+    w = wp.tid()
+    factor_and_solve_world(m, s, w)
+    rk4_stage_world(m, s, w, stage)
+
+
+@wp.kernel
+def rk4_kick_solve_kernel(m: ModelArrays, s: StateArrays):
+    """Tree-parallel RK4: the stable-PD kick's factor and solve; the contact count is reset for the
+    pair-parallel narrow phase that follows."""
+    w = wp.tid()
+    factor_and_solve_world(m, s, w)
+    rk4_kick_world(m, s, w)
+    s.ncon[w] = 0
+    s.con_overflow[w] = 0
+
+
+@wp.kernel
+def rk4_end_kernel(m: ModelArrays, s: StateArrays):
+    """The constrained velocity, the RK4 position update and the per-world health check."""
+    w = wp.tid()
+    apply_impulses_world(m, s, w)
+    freeze_world(m, s.qvel, w)
+    for i in range(m.nv):
+        s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt
+        # the kick D = qvel - v* (stable PD + constraints), held constant over the step, moves q by dt D / 2
+        vstar = s.rk_qvel[w, i] + m.dt * s.rk_asum[w, i]
+        s.rk_vsum[w, i] = s.rk_vsum[w, i] + 0.5 * (s.qvel[w, i] - vstar)
+    freeze_world(m, s.rk_vsum, w)
+    integrate_pos(m, s.rk_qpos, s.rk_vsum, m.dt, w, s.qpos)
     check_world(m, s, w)

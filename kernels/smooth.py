@@ -9,7 +9,8 @@ RBDA section 6.3): 839 entries for the 59-DoF humanoid instead of 3481.
 
 import warp as wp
 
-from kernels.layout import JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays, StateArrays
+from kernels.layout import (FRC_PD, FRC_STAGE, FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays,
+                            ModelArrays, StateArrays)
 from kernels.math import force_cross, inertia_mul, motion_cross, quat_exp, quat_from_qpos, quat_log, spatial_dot
 
 wp.set_module_options({"enable_backward": False})
@@ -266,18 +267,23 @@ def solve_root_down(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.a
 
 
 @wp.func
-def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, bias: float, with_pd: int) -> float:
-    """Dof i's applied, motor, passive, stable-PD and residual force minus its bias force `bias`."""
+def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, bias: float, mode: int) -> float:
+    """Dof i's generalised force of kind `mode` (FRC_*): applied, motor, passive and residual forces minus its
+    bias force `bias`, and/or the stable-PD force against the predicted pose q (+) dt qdot."""
     pw = w % m.dof_kp.shape[0]
     h = m.dt
-    f = c.qfrc_applied[w, i] - bias - m.dof_damping[i] * s.qvel[w, i]
-    if with_pd != 0:
+    smooth = mode != FRC_PD
+    pd = mode == FRC_STEP or mode == FRC_PD
+    f = float(0.0)
+    if smooth:
+        f = c.qfrc_applied[w, i] - bias - m.dof_damping[i] * s.qvel[w, i]
+        for a in range(m.nu):
+            if m.actuator_dofadr[a] == i:
+                cr = m.actuator_ctrlrange[a]
+                f += m.actuator_gear[a] * wp.clamp(c.ctrl[w, a], cr[0], cr[1])
+    if mode == FRC_STEP or mode == FRC_STAGE:
         tmax = m.dof_taumax[w % m.dof_taumax.shape[0], i]
         f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
-    for a in range(m.nu):
-        if m.actuator_dofadr[a] == i:
-            cr = m.actuator_ctrlrange[a]
-            f += m.actuator_gear[a] * wp.clamp(c.ctrl[w, a], cr[0], cr[1])
     j = m.dof_jntid[i]
     jt = m.jnt_type[j]
     qa = m.jnt_qposadr[j]
@@ -286,17 +292,17 @@ def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i
     kp = m.dof_kp[pw, i]
     kd = m.dof_kd[w % m.dof_kd.shape[0], i]
     if jt == JNT_HINGE or jt == JNT_SLIDE:
-        if stiff != 0.0:
+        if smooth and stiff != 0.0:
             f -= stiff * (s.qpos[w, qa] - m.qpos0[qa])
-        if with_pd != 0 and kp > 0.0:
+        if pd and kp > 0.0:
             qd = s.qvel[w, i]
             f += kp * (c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)) - kd * qd
     elif jt == JNT_BALL:
         k = i - da
         q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
-        if stiff != 0.0:
+        if smooth and stiff != 0.0:
             f -= stiff * quat_log(q)[k]
-        if with_pd != 0 and m.dof_kp[pw, da] > 0.0:
+        if pd and m.dof_kp[pw, da] > 0.0:
             om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
             tgt = quat_from_qpos(c.pd_target[w, qa], c.pd_target[w, qa + 1], c.pd_target[w, qa + 2], c.pd_target[w, qa + 3])
             berr = quat_log(wp.quat_inverse(q * quat_exp(om, h)) * tgt)
@@ -305,45 +311,54 @@ def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i
 
 
 @wp.func
-def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, with_pd: int):
-    """qfrc_smooth = applied + motors + passive springs/dampers + stable-PD + residual torques - bias.
+def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, mode: int):
+    """qfrc_smooth of kind `mode` (FRC_*) for every dof.
 
-    With stable PD the position error is taken against the predicted pose q (+) h qdot, and the
-    dt Kd (+ dt^2 Kp) and dt damping terms are moved to the system matrix (see `system_matrix_world`).
-    Without PD (`with_pd` 0) this is MuJoCo's smooth force for mj_forward: damping stays explicit.
+    With stable PD (FRC_STEP) the position error is taken against the predicted pose q (+) h qdot, and the
+    dt Kd (+ dt^2 Kp) and dt damping terms are moved to the system matrix (see `system_diag`). FRC_FORWARD
+    is MuJoCo's smooth force for mj_forward (damping explicit); FRC_STAGE adds the residual torques (an RK4
+    stage); FRC_PD is the stable-PD force alone (the RK4 step's kick, damping stays in the stages).
     """
     for i in range(m.nv):
-        s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, s.qfrc_bias[w, i], with_pd)
+        s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, s.qfrc_bias[w, i], mode)
 
 
 @wp.func
-def system_matrix_world(m: ModelArrays, s: StateArrays, w: int, implicit: int):
-    """qLD <- M (+ dt (Kd + D) + dt^2 Kp on the diagonal when `implicit`), then factorised."""
-    pw = w % m.dof_kp.shape[0]
+def system_diag(m: ModelArrays, w: int, i: int, mode: int) -> float:
+    """What the force kind `mode` adds to dof i's diagonal of M: the implicit PD (and, in the Euler step,
+    damping) terms dt (Kd + D) + dt^2 Kp; nothing for the explicit kinds."""
+    extra = float(0.0)
+    if mode == FRC_STEP or mode == FRC_PD:
+        extra = m.dt * m.dof_kd[w % m.dof_kd.shape[0], i]
+        if mode == FRC_STEP:
+            extra += m.dt * m.dof_damping[i]
+        if m.spd_kp_implicit != 0:
+            extra += m.dt * m.dt * m.dof_kp[w % m.dof_kp.shape[0], i]
+    return extra
+
+
+@wp.func
+def system_matrix_world(m: ModelArrays, s: StateArrays, w: int, mode: int):
+    """qLD <- M + `system_diag` on the diagonal, then factorised."""
     for i in range(m.nv):
         adr = m.dof_madr[i]
         n = m.dof_madr[i + 1] - adr
         for k in range(n):
             s.qLD[adr + k, w] = s.qM[adr + k, w]
-        if implicit != 0:
-            kp = m.dof_kp[pw, i]
-            extra = m.dt * (m.dof_damping[i] + m.dof_kd[w % m.dof_kd.shape[0], i])
-            if m.spd_kp_implicit != 0:
-                extra += m.dt * m.dt * kp
-            s.qLD[adr, w] = s.qLD[adr, w] + extra
+        s.qLD[adr, w] = s.qLD[adr, w] + system_diag(m, w, i, mode)
     factor_world(m, s, w)
 
 
 @wp.func
-def smooth_acceleration_world(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, with_pd: int):
-    """The whole smooth dynamics: tmp_v <- (M~)^-1 qfrc_smooth, with stable PD and implicit damping when
-    `with_pd` (the step), or MuJoCo's explicit mj_forward acceleration without them (forward)."""
+def smooth_acceleration_world(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, mode: int):
+    """The whole smooth dynamics: tmp_v <- (M~)^-1 qfrc_smooth for the force kind `mode` (FRC_*): with stable
+    PD and implicit damping in the Euler step, MuJoCo's explicit mj_forward acceleration in forward()."""
     kinematics_world(m, s, w)
     velocity_world(m, s, w)
     bias_world(m, s, w)
     mass_matrix_world(m, s, w)
-    passive_and_control_world(m, s, c, w, with_pd)
-    system_matrix_world(m, s, w, with_pd)
+    passive_and_control_world(m, s, c, w, mode)
+    system_matrix_world(m, s, w, mode)
     for i in range(m.nv):
         s.tmp_v[i, w] = s.qfrc_smooth[i, w]
     solve_vec(m, s.qLD, w, s.tmp_v, w)

@@ -16,7 +16,7 @@ import warp as wp
 
 from kernels.layout import ControlArrays, ModelArrays, StateArrays
 from kernels.math import force_cross, inertia_mul, spatial_dot
-from kernels.smooth import body_frame, body_inertia, body_velocity, dof_smooth_force
+from kernels.smooth import body_frame, body_inertia, body_velocity, dof_smooth_force, system_diag
 
 wp.set_module_options({"enable_backward": False})
 
@@ -139,8 +139,9 @@ def body_force_kernel(m: ModelArrays, s: StateArrays):
 
 
 @wp.kernel
-def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, with_pd: int):
-    """Dof i's bias force, mass-matrix row, smooth force and system-matrix row (factorised per world next)."""
+def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
+    """Dof i's bias force, mass-matrix row, smooth force of kind `mode` (FRC_*) and system-matrix row
+    (factorised per world next)."""
     i, w = wp.tid()
     b = m.dof_bodyid[i]
     fsub = wp.spatial_vector()
@@ -149,7 +150,7 @@ def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, with_pd: int):
     cd = s.cdof[i, w]
     bias = spatial_dot(cd, fsub)
     s.qfrc_bias[w, i] = bias
-    s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, bias, with_pd)
+    s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, bias, mode)
     f = inertia_mul(s.crb_m[b, w], s.crb_h[b, w], s.crb_i[b, w], cd)
     adr = m.dof_madr[i]
     j = i
@@ -162,8 +163,4 @@ def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, with_pd: int):
         s.qLD[adr + k, w] = v
         j = m.dof_parentid[j]
         k += 1
-    if with_pd != 0:
-        extra = m.dt * (m.dof_damping[i] + m.dof_kd[w % m.dof_kd.shape[0], i])
-        if m.spd_kp_implicit != 0:
-            extra += m.dt * m.dt * m.dof_kp[w % m.dof_kp.shape[0], i]
-        s.qLD[adr, w] = s.qLD[adr, w] + extra
+    s.qLD[adr, w] = s.qLD[adr, w] + system_diag(m, w, i, mode)

@@ -38,7 +38,29 @@ class SimOptions:
     tree_parallel: bool | None = None
     """Smooth dynamics with one thread per (body | dof, world) rather than one per world; None: on CUDA
     devices only (a GPU needs the threads; the single-threaded CPU backend only pays the extra flops)."""
+    integrator: str | None = None
+    """Time integrator, "Euler" or "RK4"; None: MJCF's `<option integrator>` ("implicitfast" loads as "Euler").
 
+    "Euler" is semi-implicit Euler: qvel advances with the smooth acceleration, the damping and the stable-PD
+    terms implicit in M + dt (Kd + D) + dt^2 Kp, then the contact / limit impulses; qpos advances with the
+    new qvel (MuJoCo's Euler with implicit damping). First order: energy errors scale with dt.
+
+    "RK4" is MuJoCo's classic four-stage Runge-Kutta (mj_RungeKutta) of the smooth dynamics (gravity,
+    Coriolis, applied, motor, passive and residual forces; damping explicit, as in MuJoCo), with the ball
+    and free-joint rotations of each stage on SO(3) (the stage angular velocities pass through dexp^-1, as
+    MuJoCo 4 does), so contact-free trajectories follow mj_step with integrator="RK4". The stable PD and
+    the contact / limit impulses are velocity-level, not smooth forces, so they are split off: computed once
+    per step at the start pose from the RK4 velocity v* (the PD kick in M + dt Kd + dt^2 Kp, then PGS in
+    that metric, exactly as the Euler step does with its free velocity) and applied as an impulse D held
+    constant over the step: qvel <- v* + D, qpos <- q0 (+) dt (sum b_i k_i + D / 2). Without PD gains and
+    constraint rows that is MuJoCo's RK4 step (4th order); with them the split part is first order, a body
+    resting on contacts or held by PD against a constant load such as gravity stays at rest (zero velocity,
+    unchanged pose), and a contact made during a step can sink by up to dt v / 2 before erp pushes it out
+    (Euler: none). Costs 5 smooth-dynamics evaluations per step instead of 1 and is explicit in the damping: stiff
+    dampers need a smaller dt than under "Euler". docs/integrators.md has the measurements."""
+
+
+INTEGRATORS = ("Euler", "RK4")
 
 # pairs (type1 <= type2) the narrow phase implements, with their most contacts
 _SUPPORTED = {(GeomType(a), GeomType(b)): n for (a, b), n in PAIR_MAX_CONTACTS.items()}
@@ -142,6 +164,9 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     if nworld < 1:
         raise ValueError(f"nworld must be >= 1, got {nworld}")
     opt = options or SimOptions()
+    integrator = opt.integrator if opt.integrator is not None else spec.integrator
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"SimOptions.integrator must be one of {', '.join(INTEGRATORS)} or None, got {integrator!r}")
     device = str(wp.get_device(device))
     f32 = np.float32
 
@@ -223,7 +248,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     return Model(spec=spec, nworld=nworld, device=device, nq=spec.nq, nv=spec.nv, nbody=spec.nbody - 1,
                  njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
                  nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
-                 tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel))
+                 tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
+                 integrator=integrator)
 
 
 def make_state(model: Model) -> State:
@@ -268,6 +294,10 @@ def make_state(model: Model) -> State:
     s.qM, s.qLD = scratch((max(model.nM, 1), nw)), scratch((max(model.nM, 1), nw))
     s.qfrc_bias = z((nw, nv))
     s.qfrc_smooth, s.qacc_smooth, s.tmp_v = (scratch((nv, nw)) for _ in range(3))
+    # RK4 start state and stage sums, world axis first like qpos/qvel (a placeholder under Euler)
+    nq_rk, nv_rk = (max(model.nq, 1), nv) if model.integrator == "RK4" else (1, 1)
+    s.rk_qpos = z((nw, nq_rk))
+    s.rk_qvel, s.rk_k, s.rk_vsum, s.rk_asum = (z((nw, nv_rk)) for _ in range(4))
     nc, ne = model.ncon_max, model.nefc_max
     s.ncon, s.con_overflow = z(nw, int), z(nw, int)
     s.con_pos, s.con_normal, s.con_force = (z((nw, nc), wp.vec3) for _ in range(3))

@@ -33,10 +33,10 @@ def standing_pose(spec: ModelSpec | None = None) -> np.ndarray:
 
 
 def run_standing(nworld: int = 1, seconds: float = 10.0, drop: float = 0.02, device: str = "cpu",
-                 gain_scale: float = 8.0) -> dict:
+                 gain_scale: float = 8.0, integrator: str | None = None) -> dict:
     """Drop the humanoid from `drop` m in its standing pose and hold it under stable PD with every
-    gain scaled by `gain_scale`; return what happened."""
-    model = wb.load_model(None, nworld=nworld, device=device)
+    gain scaled by `gain_scale` (`integrator`: SimOptions.integrator); return what happened."""
+    model = wb.load_model(None, nworld=nworld, device=device, options=wb.SimOptions(integrator=integrator))
     model.set_per_world("dof_kp", model.spec.dof_kp[None] * gain_scale)
     model.set_per_world("dof_kd", model.spec.dof_kd[None] * gain_scale)
     state, control = model.state(), model.control()

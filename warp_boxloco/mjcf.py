@@ -6,11 +6,14 @@ inertias that `mujoco.MjModel.from_xml_path` produces for the same file, so MuJo
 oracle for everything contact-free.
 
 Supported (dynamics): compiler (angle, eulerseq, inertiafromgeom, autolimits), option (timestep,
-gravity), default classes, worldbody/body (pos, quat, euler, axisangle, xyaxes, zaxis, childclass),
-joint/freejoint (free, ball, hinge, slide; pos, axis, range, limited, armature, damping, stiffness,
-ref), geom (plane, sphere, capsule, ellipsoid, cylinder, box; size, fromto, pos, orientation, mass, density,
-friction, contype, conaffinity), inertial (pos, orientation, mass, diaginertia, fullinertia),
-motor actuators, contact/exclude, custom numerics `pd_<joint>` = (kp, kd, torque limit).
+gravity, integrator: Euler, RK4, and implicitfast, which loads as Euler because for the elements read
+here MuJoCo's implicitfast makes implicit exactly the joint damping that our Euler step treats
+implicitly; implicit, which also linearises the Coriolis forces, raises MJCFError), default classes,
+worldbody/body (pos, quat, euler, axisangle, xyaxes, zaxis, childclass), joint/freejoint (free, ball,
+hinge, slide; pos, axis, range, limited, armature, damping, stiffness, ref), geom (plane, sphere,
+capsule, ellipsoid, cylinder, box; size, fromto, pos, orientation, mass, density, friction, contype,
+conaffinity), inertial (pos, orientation, mass, diaginertia, fullinertia), motor actuators,
+contact/exclude, custom numerics `pd_<joint>` = (kp, kd, torque limit).
 Accepted without effect, because they only style rendering or tune MuJoCo's own solver: visual,
 asset, statistic, size, light, camera, site, sensor, keyframe, tendon/fixed without limits or
 springs, and the attributes listed in `_INERT_ATTRS`. Anything else raises `MJCFError` naming the
@@ -192,6 +195,24 @@ def _zaxis_quat(z: np.ndarray) -> np.ndarray:
     return _axis_angle_quat(a / s, math.atan2(s, z[2]))
 
 
+def _integrator(node: _Node, value: str) -> str:
+    """`<option integrator>` as the integrator we run (see the module docstring for implicitfast / implicit)."""
+    if value in ("Euler", "RK4"):
+        return value
+    if value == "implicitfast":
+        # MuJoCo's implicitfast makes the velocity derivative of the passive and actuator forces implicit,
+        # without the Coriolis terms; for what this loader accepts (joint damping, motors without velocity
+        # dependence) that is exactly the joint damping our Euler step already treats implicitly
+        return "Euler"
+    if value == "implicit":
+        raise MJCFError(f"{node.where()}: attribute 'integrator': 'implicit' is not supported (MuJoCo's implicit "
+                        "integrator also linearises the Coriolis and centrifugal forces in qvel, which we do not); "
+                        "use 'implicitfast' or 'Euler' (the same step for the joints, dampers and motors we load) "
+                        "or 'RK4'")
+    raise MJCFError(f"{node.where()}: attribute 'integrator' must be Euler, RK4, implicit or implicitfast, "
+                    f"got '{value}'")
+
+
 class _Compiler:
     def __init__(self, root: _Node, path: str):
         self.root = root
@@ -202,6 +223,7 @@ class _Compiler:
         self.autolimits = True
         self.timestep = 0.002
         self.gravity = np.array([0.0, 0.0, -9.81])
+        self.integrator = "Euler"
         self.defaults: dict[str, dict[str, dict[str, str]]] = {}
         self.default_parent: dict[str, str | None] = {}
 
@@ -316,6 +338,8 @@ class _Compiler:
                         raise MJCFError(f"{child.where()}: attribute 'timestep' must be positive")
                 if "gravity" in child.attrib:
                     self.gravity = _floats(child, "gravity", child.attrib["gravity"], 3)
+                if "integrator" in child.attrib:
+                    self.integrator = _integrator(child, child.attrib["integrator"])
         self.defaults["main"] = {}
         self.default_parent["main"] = None
         for child in root.children:
@@ -701,6 +725,7 @@ class _Builder:
             path=self.c.path,
             timestep=self.c.timestep,
             gravity=self.c.gravity.copy(),
+            integrator=self.c.integrator,
             body_name=list(B["name"]),
             body_parentid=np.array(B["parent"], dtype=int),
             body_rootid=np.array(B["root"], dtype=int),

@@ -12,6 +12,7 @@ import numpy as np
 import warp as wp
 
 from kernels import pipeline, tree
+from kernels.layout import FRC_FORWARD, FRC_PD, FRC_STAGE, FRC_STEP
 from warp_boxloco.builder import SimOptions, finalize
 from warp_boxloco.mjcf import load_spec
 from warp_boxloco.types import Control, Model, State
@@ -59,19 +60,13 @@ def validate_state(model: Model, state: State) -> None:
         raise StateError(f"non-finite state in {bad.size} world(s), first: {what}")
 
 
-def _tree_stages(model: Model, state: State, control: Control | None, with_pd: int, last: int = 6) -> None:
+def _tree_stages(model: Model, state: State, control: Control | None, mode: int, last: int = 6) -> None:
     """The first `last` tree-parallel smooth stages (kernels/tree.py); all six leave qfrc_bias, qM, the
-    smooth force and the unfactorised system matrix."""
-    bodies = (model.nbody + 1, model.nworld)
-    args = [model.arrays, state.arrays]
-    for kernel in (tree.pose_kernel, tree.subtree_kernel, tree.inertia_kernel, tree.velocity_kernel,
-                   tree.body_force_kernel)[:last]:
-        wp.launch(kernel, dim=bodies, inputs=args, device=model.device)
-    if last > 5 and model.nv > 0:
-        if control is None:
-            control = _zero_control(model)
-        wp.launch(tree.dof_kernel, dim=(model.nv, model.nworld), inputs=args + [control.arrays, with_pd],
-                  device=model.device)
+    smooth force of kind `mode` (FRC_*) and the unfactorised system matrix."""
+    if control is None:
+        control = _zero_control(model)
+    for _name, kernel, dim, inputs in _tree_launches(model, state, control, mode)[:last]:
+        wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
 
 
 def _zero_control(model: Model) -> Control:
@@ -86,7 +81,7 @@ def kinematics(model: Model, state: State) -> None:
     """Fill state.xpos / state.xquat (and the internal COM frames) from state.qpos."""
     _check_shapes(model, state)
     if model.tree_parallel:
-        _tree_stages(model, state, None, 0, last=3)
+        _tree_stages(model, state, None, FRC_FORWARD, last=3)
     else:
         wp.launch(pipeline.kinematics_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
 
@@ -97,7 +92,7 @@ def mass_matrix(model: Model, state: State, out: wp.array | None = None) -> wp.a
     if out is None:
         out = wp.zeros((model.nworld, model.nv, model.nv), dtype=float, device=model.device)
     if model.tree_parallel:
-        _tree_stages(model, state, None, 0)
+        _tree_stages(model, state, None, FRC_FORWARD)
         wp.launch(pipeline.dense_mass_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, out],
                   device=model.device)
     else:
@@ -141,7 +136,7 @@ def bias_forces(model: Model, state: State) -> wp.array:
     """MuJoCo's qfrc_bias (gravity, Coriolis, centrifugal), shape (nworld, nv); also kept in state.qfrc_bias."""
     _check_shapes(model, state)
     if model.tree_parallel:
-        _tree_stages(model, state, None, 0)
+        _tree_stages(model, state, None, FRC_FORWARD)
     else:
         wp.launch(pipeline.bias_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
     return state.qfrc_bias
@@ -152,7 +147,7 @@ def forward(model: Model, state: State, control: Control) -> wp.array:
     qacc = M^-1 (qfrc_applied + motors + passive - bias). Returns state.qacc."""
     _check_shapes(model, state)
     if model.tree_parallel:
-        _tree_stages(model, state, control, 0)
+        _tree_stages(model, state, control, FRC_FORWARD)
         wp.launch(pipeline.forward_solve_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays],
                   device=model.device)
     else:
@@ -161,39 +156,62 @@ def forward(model: Model, state: State, control: Control) -> wp.array:
     return state.qacc
 
 
+def _tree_launches(model: Model, state: State, control: Control, mode: int, prefix: str = "") -> list:
+    """The tree-parallel smooth stages as launches (names prefixed by `prefix`)."""
+    args = [model.arrays, state.arrays]
+    bodies = (model.nbody + 1, model.nworld)
+    out = [(prefix + name, kernel, bodies, args)
+           for name, kernel in (("pose", tree.pose_kernel), ("subtree", tree.subtree_kernel),
+                                ("inertia", tree.inertia_kernel), ("velocity", tree.velocity_kernel),
+                                ("body_force", tree.body_force_kernel))]
+    if model.nv > 0:
+        out.append((prefix + "dof", tree.dof_kernel, (model.nv, model.nworld), args + [control.arrays, mode]))
+    return out
+
+
 def step_launches(model: Model, state: State, control: Control) -> list[tuple[str, object, tuple, list]]:
     """The kernel launches of one step, in order, as (stage name, kernel, dim, inputs) — `step` runs them;
     the benchmark's profile times them one by one."""
     args = [model.arrays, state.arrays]
     nw = model.nworld
+    rk4 = model.integrator == "RK4"
     rows = (model.nefc_max, nw)  # row-parallel stages: one thread per (constraint row, world)
     if model.tree_parallel:
-        bodies, contacts = (model.nbody + 1, nw), (model.ncon_max, nw)
-        out = [("check", pipeline.check_kernel, (nw,), args)]
-        for name, kernel in (("pose", tree.pose_kernel), ("subtree", tree.subtree_kernel),
-                             ("inertia", tree.inertia_kernel), ("velocity", tree.velocity_kernel),
-                             ("body_force", tree.body_force_kernel)):
-            out.append((name, kernel, bodies, args))
-        if model.nv > 0:
-            out.append(("dof", tree.dof_kernel, (model.nv, nw), args + [control.arrays, 1]))
-        out.append(("factor_solve", pipeline.step_solve_kernel, (nw,), args))
+        contacts = (model.ncon_max, nw)
+        if rk4:
+            out = [("rk4_init", pipeline.rk4_init_kernel, (nw,), args)]
+            for k in range(4):
+                out += _tree_launches(model, state, control, FRC_STAGE, f"rk4_stage{k}_")
+                out.append((f"rk4_stage{k}_solve", pipeline.rk4_stage_solve_kernel, (nw,), args + [k]))
+            out += _tree_launches(model, state, control, FRC_PD, "rk4_kick_")
+            out.append(("rk4_kick_solve", pipeline.rk4_kick_solve_kernel, (nw,), args))
+        else:
+            out = [("check", pipeline.check_kernel, (nw,), args)]
+            out += _tree_launches(model, state, control, FRC_STEP)
+            out.append(("factor_solve", pipeline.step_solve_kernel, (nw,), args))
         if model.npair > 0:
             out.append(("collide", pipeline.collide_pairs_kernel, (model.npair, nw), args))
         out += [("order_contacts", pipeline.order_contacts_kernel, contacts, args),
                 ("contact_rows", pipeline.contact_rows_kernel, contacts, args),
                 ("limit_rows", pipeline.limit_rows_kernel, (nw,), args)]
+    elif rk4:
+        out = [("rk4_begin", pipeline.rk4_begin_kernel, (nw,), args + [control.arrays])]
     else:
         out = [("step_begin", pipeline.step_begin_kernel, (nw,), args + [control.arrays])]
     out += [("efc_x", pipeline.efc_x_kernel, rows, args), ("efc_a", pipeline.efc_a_kernel, rows, args),
             ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pipeline.pgs_kernel, (nw,), args)]
     if model.nv > 0:
         out.append(("impulse", pipeline.impulse_kernel, (model.nv, nw), args))
-    out.append(("integrate", pipeline.step_end_kernel, (nw,), args))
+    if rk4:
+        out.append(("rk4_end", pipeline.rk4_end_kernel, (nw,), args))
+    else:
+        out.append(("integrate", pipeline.step_end_kernel, (nw,), args))
     return out
 
 
 def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
-    """Advance every world by `nstep` steps of model.dt: smooth dynamics, stable PD, contacts, limits.
+    """Advance every world by `nstep` steps of model.dt: smooth dynamics, stable PD, contacts, limits, with
+    model.integrator (semi-implicit "Euler" or "RK4"; see SimOptions.integrator).
 
     Worlds that go non-finite are flagged (State.flags & FLAG_NAN) and parked at qpos0; they never
     affect other worlds.

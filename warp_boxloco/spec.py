@@ -98,6 +98,7 @@ class ModelSpec:
     actuator_ctrlrange: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
     # contact pairs excluded by <contact><exclude> (body ids)
     exclude_pairs: list[tuple[int, int]] = dataclasses.field(default_factory=list)
+    integrator: str = "Euler"  # <option integrator>: "Euler" or "RK4" ("implicitfast" loads as "Euler")
 
     @property
     def nbody(self) -> int:

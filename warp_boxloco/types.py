@@ -61,6 +61,8 @@ class Model:
     """(npair, 2) geom ids of the contact pairs."""
     tree_parallel: bool = False
     """Smooth dynamics with one thread per (body | dof, world) instead of one per world (SimOptions)."""
+    integrator: str = "Euler"
+    """Time integrator, "Euler" (semi-implicit) or "RK4": SimOptions.integrator, else MJCF's <option integrator>."""
 
     @property
     def body_names(self) -> list[str]:

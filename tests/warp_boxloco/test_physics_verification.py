@@ -39,6 +39,16 @@ def test_free_fall_follows_g_t2(device):
     assert abs(z - (10 - 9.81 * t * t / 2)) <= 9.81 * DT * t
 
 
+def test_free_fall_is_exact_under_rk4(device):
+    """RK4 integrates a constant acceleration exactly: z = z0 - g t^2 / 2 after 1 s (float32 round-off only)."""
+    m = _model(FREE_BOX.format(dt=DT, g="0 0 -9.81", floor="", z=10, orient="", size="0.1 0.1 0.1", mass=1, mu=1),
+               device=device, integrator="RK4")
+    s, c = m.state(), m.control()
+    wb.step(m, s, c, nstep=120)
+    assert s.qpos.numpy()[0, 2] == pytest.approx(10 - 9.81 / 2, abs=2e-5)
+    assert s.qvel.numpy()[0, 2] == pytest.approx(-9.81, abs=2e-5)
+
+
 def _spin_drift(dt: float, device: str) -> float:
     m = _model(FREE_BOX.format(dt=dt, g="0 0 0", floor="", z=0, orient='euler="20 30 40"', size="0.3 0.2 0.05",
                                mass=2, mu=1), device=device)
@@ -83,8 +93,8 @@ CHAIN = """
   </worldbody></mujoco>"""
 
 
-def _chain_energy_error(dt: float, device: str) -> float:
-    m = _model(CHAIN.format(dt=dt), device=device)
+def _chain_energy_error(dt: float, device: str, integrator: str = "Euler") -> float:
+    m = _model(CHAIN.format(dt=dt), device=device, integrator=integrator)
     s, c = m.state(), m.control()
     mass = m.spec.body_mass[1:]
 
@@ -109,11 +119,16 @@ def _chain_energy_error(dt: float, device: str) -> float:
 def test_passive_chain_energy(device):
     """An undamped double pendulum (1 m + 0.8 m) keeps its mechanical energy over 10 s.
 
-    Semi-implicit Euler bounds the energy error at O(omega dt): under 3 % at dt = 1/120 (MuJoCo's Euler
-    shows 2.3 % on this chain) and under 1 % at dt = 1/480, i.e. first-order convergence.
+    Semi-implicit Euler bounds the energy error at O(omega dt): 2.27 % at dt = 1/120 (MuJoCo's Euler: 2.27 %)
+    and 0.56 % at dt = 1/480, first-order convergence. RK4 keeps it at 3e-6 at dt = 1/120 (MuJoCo's RK4 in
+    float64: 8e-9; ours is at the float32 round-off floor, 3e-6 at 1/480 as well). Asserted: Euler < 3 % and
+    < 1 % at 1/480, RK4 < 1 % at 1/120 (issue 2) with a 0.1 % margin check.
     """
     assert _chain_energy_error(DT, device) < 0.03
     assert _chain_energy_error(DT / 4, device) < 0.01
+    rk4 = _chain_energy_error(DT, device, "RK4")
+    assert rk4 < 0.01
+    assert rk4 < 0.001
 
 
 def test_contact_free_trajectory_matches_mujoco_euler(device):
@@ -131,6 +146,100 @@ def test_contact_free_trajectory_matches_mujoco_euler(device):
         wb.step(m, s, c)
         mujoco.mj_step(mjm, mjd)
     np.testing.assert_allclose(s.qpos.numpy()[0], mjd.qpos, atol=1e-4)
+
+
+BALL_FREE = """
+<mujoco><option timestep="{dt}" integrator="RK4"/>
+  <default><geom contype="0" conaffinity="0"/></default>
+  <worldbody>
+    <body name="p" pos="0 0 3"><joint type="ball"/>
+      <geom type="capsule" fromto="0 0 0 0.2 0 -0.6" size="0.04" mass="1"/>
+      <body name="q" pos="0.2 0 -0.6"><joint type="hinge" axis="1 1 0"/>
+        <geom type="box" pos="0 0 -0.2" size="0.05 0.1 0.2" mass="0.5"/></body></body>
+    <body name="f" pos="2 0 3" euler="20 30 40"><freejoint/>
+      <geom type="box" size="0.3 0.2 0.05" mass="2"/>
+      <body name="g" pos="0.3 0 0"><joint type="ball"/>
+        <geom type="capsule" fromto="0 0 0 0.4 0 0" size="0.03" mass="0.3"/></body></body>
+  </worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize("tree_parallel", [False, True], ids=["per_world", "tree_parallel"])
+@pytest.mark.parametrize("which", ["chain", "ball_free"])
+def test_contact_free_trajectory_matches_mujoco_rk4(which, tree_parallel, device):
+    """Two seconds under RK4 agree with mj_step (integrator RK4) to 1e-4 in qpos: the double pendulum, and a
+    swinging ball-joint pendulum with a hinge child next to a tumbling free body with a ball-jointed arm
+    (quaternion stages: 1e-5 here, while summing the body angular velocities without MuJoCo's dexp^-1 map
+    drifts to 4e-4)."""
+    mujoco = pytest.importorskip("mujoco")
+    xml = CHAIN.format(dt=DT) if which == "chain" else BALL_FREE.format(dt=DT)
+    m = _model(xml, device=device, integrator="RK4", tree_parallel=tree_parallel)
+    mjm = mujoco.MjModel.from_xml_string(xml)
+    mjm.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    mjd = mujoco.MjData(mjm)
+    if which == "chain":
+        mjd.qpos[:] = [0.6, 0.3]
+    else:
+        mjd.qvel[:] = [1.0, -0.5, 0.8, 2.0, 0.5, 1.0, 0.3, 0.2, -0.4, 3.0, -1.0, 2.0, 0.5]
+    # both start from the float32-rounded state we simulate
+    mjd.qpos[:] = mjd.qpos.astype(np.float32)
+    mjd.qvel[:] = mjd.qvel.astype(np.float32)
+    s, c = m.state(), m.control()
+    s.qpos.assign(mjd.qpos[None].astype(np.float32))
+    s.qvel.assign(mjd.qvel[None].astype(np.float32))
+    for _ in range(240):
+        wb.step(m, s, c)
+        mujoco.mj_step(mjm, mjd)
+    np.testing.assert_allclose(s.qpos.numpy()[0], mjd.qpos, atol=1e-4)
+
+
+def test_mjcf_integrator_option(tmp_path):
+    """<option integrator>: Euler and RK4 load as such, implicitfast as Euler, SimOptions.integrator overrides;
+    implicit and unknown names raise MJCFError naming file, line and attribute."""
+    def xml(value: str) -> str:
+        return f'<mujoco>\n<option timestep="0.01" integrator="{value}"/>\n<worldbody/></mujoco>'
+
+    for value, expect in (("Euler", "Euler"), ("RK4", "RK4"), ("implicitfast", "Euler")):
+        assert _model(xml(value)).integrator == expect
+    assert _model(CHAIN.format(dt=DT)).integrator == "Euler"  # MuJoCo's default
+    assert _model(xml("RK4"), integrator="Euler").integrator == "Euler"
+    assert _model(CHAIN.format(dt=DT), integrator="RK4").integrator == "RK4"
+    with pytest.raises(ValueError, match="SimOptions.integrator"):
+        _model(CHAIN.format(dt=DT), integrator="rk4")
+    for value, pattern in (("implicit", r"opt\.xml:2: <option>: attribute 'integrator': 'implicit' is not supported"),
+                           ("Verlet", r"opt\.xml:2: <option>: attribute 'integrator' must be")):
+        path = tmp_path / "opt.xml"
+        path.write_text(xml(value))
+        with pytest.raises(MJCFError, match=pattern):
+            wb.load_spec(path)
+
+
+def test_implicitfast_mjcf_matches_mujoco_implicitfast(device):
+    """A damped, sprung hinge + ball chain with a motor, integrator="implicitfast": our Euler step (damping
+    implicit) follows MuJoCo's implicitfast to 1e-5 over 2 s (1.6e-7 measured)."""
+    mujoco = pytest.importorskip("mujoco")
+    xml = """
+<mujoco><option timestep="{dt}" integrator="implicitfast"/>
+  <worldbody><body name="a" pos="0 0 3"><joint name="a" type="hinge" axis="0 1 0" damping="2" stiffness="5"/>
+    <geom type="capsule" fromto="0 0 0 0 0 -1.0" size="0.04" mass="1"/>
+    <body name="b" pos="0 0 -1.0"><joint type="ball" damping="1"/>
+      <geom type="capsule" fromto="0 0 0 0.1 0 -0.8" size="0.03" mass="0.6"/></body></body>
+  </worldbody>
+  <actuator><motor joint="a" gear="2" ctrlrange="-1 1"/></actuator></mujoco>""".format(dt=DT)
+    m = _model(xml, device=device)
+    mjm = mujoco.MjModel.from_xml_string(xml)
+    assert m.integrator == "Euler" and mjm.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    mjd = mujoco.MjData(mjm)
+    mjd.qpos[0] = 0.6
+    mjd.qvel[:] = [1.0, 0.5, -0.3, 0.8]
+    mjd.ctrl[:] = 0.7
+    s, c = m.state(), m.control()
+    s.qpos.assign(mjd.qpos[None].astype(np.float32))
+    s.qvel.assign(mjd.qvel[None].astype(np.float32))
+    c.ctrl.assign(np.array([[0.7]], dtype=np.float32))
+    for _ in range(240):
+        wb.step(m, s, c)
+        mujoco.mj_step(mjm, mjd)
+    np.testing.assert_allclose(s.qpos.numpy()[0], mjd.qpos, atol=1e-5)
 
 
 FIXED_HUMANOID = open(wb.HUMANOID_PATH).read().replace('<freejoint name="root"/>', "").replace(
@@ -162,9 +271,11 @@ def _pose_error(spec, q: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def test_stable_pd_tracks_where_explicit_pd_diverges(device):
-    """Root fixed, 1 Hz sinusoid on every joint with the paper's gains at dt = 1/120: SPD tracks, explicit PD blows up."""
-    spd = _model(FIXED_HUMANOID, device=device)
+@pytest.mark.parametrize("integrator", ["Euler", "RK4"])
+def test_stable_pd_tracks_where_explicit_pd_diverges(integrator, device):
+    """Root fixed, 1 Hz sinusoid on every joint with the paper's gains at dt = 1/120: SPD tracks (also as the
+    RK4 step's split-off PD kick), explicit PD (semi-implicit Euler) blows up."""
+    spd = _model(FIXED_HUMANOID, device=device, integrator=integrator)
     explicit = _model(FIXED_HUMANOID, device=device)
     explicit.set_per_world("dof_kp", np.zeros((1, explicit.nv)))
     explicit.set_per_world("dof_kd", np.zeros((1, explicit.nv)))
@@ -210,9 +321,13 @@ def test_stable_pd_tracks_where_explicit_pd_diverges(device):
     assert exploded
 
 
-def test_humanoid_stands_like_a_statue(device):
-    """Dropped from 2 cm in its standing pose: feet penetrate <= 5 mm, root drift <= 1 cm, speed < 1 cm/s after 1 s."""
-    out = run_standing(nworld=2, seconds=10.0, device=device)
+@pytest.mark.parametrize("integrator", ["Euler", "RK4"])
+def test_humanoid_stands_like_a_statue(integrator, device):
+    """Dropped from 2 cm in its standing pose: feet penetrate <= 5 mm, root drift <= 1 cm, speed < 1 cm/s after 1 s.
+
+    Under RK4 the contact impulse acts over the whole landing step, so the feet sink ~dt v / 2 (2.4 mm) before
+    the penetration is pushed back out; Euler lands them exactly (0.002 mm)."""
+    out = run_standing(nworld=2, seconds=10.0, device=device, integrator=integrator)
     assert not out["fell"] and out["flags"] == 0
     assert out["foot_penetration_max_m"] <= 0.005
     assert out["root_drift_after_1s_m"] <= 0.01
@@ -223,12 +338,14 @@ SLOPE = FREE_BOX.format(dt=DT, g="{g}", floor='<geom type="plane" size="10 10 0.
                         orient="", size="0.1 0.1 0.1", mass=1, mu=0.5)
 
 
+@pytest.mark.parametrize("integrator", ["Euler", "RK4"])
 @pytest.mark.parametrize("deg, slides", [(20.0, False), (35.0, True)])
-def test_box_on_slope_coulomb(deg, slides, device):
-    """mu = 0.5: a box stays at 20 deg and slides at 35 deg with deceleration g (sin - mu cos) within 5 %."""
+def test_box_on_slope_coulomb(deg, slides, integrator, device):
+    """mu = 0.5: a box stays at 20 deg and slides at 35 deg with deceleration g (sin - mu cos) within 5 %
+    (with RK4 the contact and friction impulses are split off the smooth stages: the same answers)."""
     th = math.radians(deg)
     g = f"{9.81 * math.sin(th)} 0 {-9.81 * math.cos(th)}"  # tilted gravity = tilted plane
-    m = _model(SLOPE.replace("{g}", g), device=device)
+    m = _model(SLOPE.replace("{g}", g), device=device, integrator=integrator)
     s, c = m.state(), m.control()
     wb.step(m, s, c, nstep=60)  # settle
     x0, v0 = s.qpos.numpy()[0, 0], s.qvel.numpy()[0, 0]
@@ -266,10 +383,11 @@ def test_malformed_mjcf_names_file_and_line(tmp_path):
         wb.load_spec(tmp_path / "missing.xml")
 
 
-def test_nan_state_is_rejected_and_flagged_per_world(device):
+@pytest.mark.parametrize("integrator", ["Euler", "RK4"])
+def test_nan_state_is_rejected_and_flagged_per_world(integrator, device):
     """NaN in qpos (position or quaternion): validate_state names it; step flags those worlds and no other."""
     m = _model(FREE_BOX.format(dt=DT, g="0 0 -9.81", floor='<geom type="plane" size="10 10 0.1"/>', z=0.1, orient="",
-                               size="0.1 0.1 0.1", mass=1, mu=1), nworld=3, device=device)
+                               size="0.1 0.1 0.1", mass=1, mu=1), nworld=3, device=device, integrator=integrator)
     s, c = m.state(), m.control()
     q = s.qpos.numpy()
     q[1, 2] = np.nan

@@ -15,9 +15,11 @@ NWORLD = 6
 NSTEP = 90
 
 
-def _run(xml: str, tree_parallel: bool, device: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _run(xml: str, tree_parallel: bool, device: str,
+         integrator: str = "Euler") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     spec = spec_from_string(xml)
-    model = finalize(spec, nworld=NWORLD, device=device, options=wb.SimOptions(tree_parallel=tree_parallel))
+    model = finalize(spec, nworld=NWORLD, device=device,
+                     options=wb.SimOptions(tree_parallel=tree_parallel, integrator=integrator))
     state, control = model.state(), model.control()
     rng = np.random.default_rng(3)
     q = state.qpos.numpy()
@@ -31,12 +33,13 @@ def _run(xml: str, tree_parallel: bool, device: str) -> tuple[np.ndarray, np.nda
     return state.qpos.numpy(), state.con_force.numpy(), state.ncon.numpy()
 
 
-def test_tree_parallel_step_matches_per_world_step(device):
+@pytest.mark.parametrize("integrator", ["Euler", "RK4"])
+def test_tree_parallel_step_matches_per_world_step(integrator, device):
     """Humanoid dropped among a box stack and a box on the ground: qpos after 0.75 s agree to 1e-4 and the
-    contact sets and forces match, in every world."""
+    contact sets and forces match, in every world (RK4: the four stages and the PD kick tree-parallel too)."""
     xml = contact_scene_xml()
-    q0, f0, n0 = _run(xml, False, device)
-    q1, f1, n1 = _run(xml, True, device)
+    q0, f0, n0 = _run(xml, False, device, integrator)
+    q1, f1, n1 = _run(xml, True, device, integrator)
     assert (n0 >= 8).all()  # feet, boxes on the platform and on the ground are in contact
     np.testing.assert_array_equal(n0, n1)
     np.testing.assert_allclose(q1, q0, atol=1e-4)
