@@ -68,13 +68,14 @@ def _compare_nproc1(cfg: object, plain: object, b: BenchConfig, device: str) -> 
 
     import torch.distributed as tdist
 
-    from training.runner import Dist, Trainer, _free_port
+    from training.distributed import Dist, free_port
+    from training.runner import Trainer
 
     own = not tdist.is_initialized()
     if own:
         tdist.init_process_group(
             "nccl" if device.startswith("cuda") else "gloo",
-            init_method=f"tcp://127.0.0.1:{_free_port()}",
+            init_method=f"tcp://127.0.0.1:{free_port()}",
             rank=0,
             world_size=1,
         )

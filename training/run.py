@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:
-        from training.runner import RankError
+        from training.distributed import RankError
 
         if not isinstance(exc, RankError):
             raise

@@ -20,6 +20,7 @@ import torch
 
 from training import checkpoint as ckpt
 from training.config import RunConfig
+from training.distributed import Dist, maybe_die, spawn
 from training.envs.reference import ReferenceLibrary, Topology, fingerprint, load_library
 from training.envs.walk import WalkEnv
 from training.moe import ActorCritic, MoEConfig, parameter_count
@@ -72,66 +73,6 @@ def resolve_device(device: str) -> str:
     if device != "cpu":
         raise DeviceError(f"--device {device}: expected cpu, cuda or cuda:N")
     return device
-
-
-@dataclasses.dataclass
-class Dist:
-    """Process group view of one rank; the identity for a single process."""
-
-    rank: int = 0
-    world_size: int = 1
-    device: str = "cpu"
-    """Device of the small collective tensors (NCCL needs CUDA tensors)."""
-
-    def all_sum(self, x: torch.Tensor) -> torch.Tensor:
-        """Sum of `x` over ranks (a new tensor for one rank too)."""
-        if self.world_size == 1:
-            return x.clone()
-        import torch.distributed as dist
-
-        y = x.clone()
-        dist.all_reduce(y)
-        return y
-
-    def any(self, flag: bool) -> bool:
-        """True on every rank if `flag` is true on any rank (a collective decision)."""
-        if self.world_size == 1:
-            return flag
-        return bool(self.all_sum(torch.tensor([float(flag)], device=self.device)).item() > 0)
-
-    def gather(self, obj: Any) -> list[Any] | None:
-        """Objects of all ranks on rank 0 (None elsewhere)."""
-        if self.world_size == 1:
-            return [obj]
-        import torch.distributed as dist
-
-        out = [None] * self.world_size if self.rank == 0 else None
-        dist.gather_object(obj, out, dst=0)
-        return out
-
-    def broadcast_params(self, module: torch.nn.Module) -> None:
-        """Copy rank 0's parameters and buffers to every rank."""
-        if self.world_size == 1:
-            return
-        import torch.distributed as dist
-
-        for t in list(module.parameters()) + list(module.buffers()):
-            dist.broadcast(t.data, src=0)
-
-    def average_grads(self, params: list[torch.Tensor]) -> None:
-        """Replace each gradient by its mean over ranks (one flattened all-reduce)."""
-        if self.world_size == 1:
-            return
-        import torch.distributed as dist
-
-        grads = [p.grad for p in params if p.grad is not None]
-        flat = torch.cat([g.reshape(-1) for g in grads])
-        dist.all_reduce(flat)
-        flat /= self.world_size
-        off = 0
-        for g in grads:
-            g.copy_(flat[off : off + g.numel()].view_as(g))
-            off += g.numel()
 
 
 def config_from_dict(d: dict[str, Any]) -> RunConfig:
@@ -348,18 +289,6 @@ class _NoBar:
         pass
 
 
-_PARENT_PID: int | None = None  # launcher of a data-parallel rank; the rank stops when it is gone
-
-
-def _maybe_die(rank: int, iteration: int) -> None:
-    """Stop an orphaned rank; test hook WARP_BOXLOCO_DIE_AT="RANK:ITER" makes that rank exit abruptly."""
-    if _PARENT_PID is not None and os.getppid() != _PARENT_PID:
-        os._exit(18)  # the launcher was killed: do not train on alone
-    spec = os.environ.get("WARP_BOXLOCO_DIE_AT")
-    if spec and spec == f"{rank}:{iteration}":
-        os._exit(17)
-
-
 def _log_writer(path: pathlib.Path) -> tuple[Any, csv.DictWriter]:
     new = not path.exists()
     f = open(path, "a", newline="")  # noqa: SIM115 - kept open for the run
@@ -454,7 +383,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         while not should_stop():
             row = tr.iterate()
             done_iters += 1
-            _maybe_die(dist.rank, done_iters)
+            maybe_die(dist.rank, done_iters)
             first_reward = row["reward"] if first_reward is None else first_reward
             if lead:
                 log.writerow(row)
@@ -513,44 +442,12 @@ def write_rollout_usd(tr: Trainer, path: pathlib.Path, seconds: float) -> dict[s
     return {**info, "usd": os.fspath(path)}
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _worker(rank: int, cfg: RunConfig, port: int, results: Any, parent: int) -> None:
+def _worker(rank: int, cfg: RunConfig) -> dict[str, Any]:
     """One rank of a data-parallel run: its own share of the worlds on its own device."""
-    import torch.distributed as tdist
-
-    global _PARENT_PID
-    _PARENT_PID = parent
-    os.environ.setdefault("NCCL_NVLS_ENABLE", "0")  # never NVLink multicast (device README)
-    cuda = cfg.device.startswith("cuda")
-    if cuda:
+    if cfg.device.startswith("cuda"):
         cfg = dataclasses.replace(cfg, device=f"cuda:{rank}")
-    import datetime
-
-    tdist.init_process_group(
-        "nccl" if cuda else "gloo",
-        init_method=f"tcp://127.0.0.1:{port}",
-        rank=rank,
-        world_size=cfg.nproc,
-        timeout=datetime.timedelta(minutes=10),
-    )
-    try:
-        state = Trainer.attach_worlds(ckpt.load(cfg.resume, task="walk"), cfg.resume) if cfg.resume else None
-        summary = train(cfg, state, Dist(rank, cfg.nproc))
-        if rank == 0:
-            results.put(summary)
-    finally:
-        tdist.destroy_process_group()
-
-
-class RankError(RuntimeError):
-    """A rank of a data-parallel run died; the whole job was stopped."""
+    state = Trainer.attach_worlds(ckpt.load(cfg.resume, task="walk"), cfg.resume) if cfg.resume else None
+    return train(cfg, state, Dist(rank, cfg.nproc))
 
 
 def launch_distributed(cfg: RunConfig, resume_state: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -564,24 +461,10 @@ def launch_distributed(cfg: RunConfig, resume_state: dict[str, Any] | None = Non
         ValueError: nworld not divisible by nproc, or more GPU ranks than GPUs.
         RankError: a rank exited abnormally.
     """
-    import torch.multiprocessing as mp
-
     del resume_state  # every rank reads the checkpoint itself (cfg.resume)
     if cfg.nworld % cfg.nproc:
         raise ValueError(f"--nworld {cfg.nworld} is not divisible by --nproc {cfg.nproc}")
-    if cfg.device.startswith("cuda"):
+    cuda = cfg.device.startswith("cuda")
+    if cuda:
         resolve_device(cfg.device)
-        if torch.cuda.device_count() < cfg.nproc:
-            raise ValueError(f"--nproc {cfg.nproc} needs as many GPUs, this machine has {torch.cuda.device_count()}")
-    ctx = mp.get_context("spawn")
-    results = ctx.SimpleQueue()
-    try:
-        mp.spawn(_worker, args=(cfg, _free_port(), results, os.getpid()), nprocs=cfg.nproc, join=True)
-    except mp.ProcessExitedException as exc:
-        raise RankError(
-            f"rank {exc.error_index} of {cfg.nproc} died (exit code {exc.exit_code}); the job was "
-            f"stopped, the last checkpoint in {cfg.out} is intact"
-        ) from None
-    except mp.ProcessRaisedException as exc:
-        raise RankError(f"rank {exc.error_index} of {cfg.nproc} failed:\n{str(exc).strip().splitlines()[-1]}") from None
-    return results.get()
+    return spawn(_worker, (cfg,), cfg.nproc, cuda, cfg.out)

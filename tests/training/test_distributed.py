@@ -10,10 +10,10 @@ import torch
 import torch.multiprocessing as mp
 
 from training import checkpoint as ckpt
+from training.distributed import Dist, free_port
 from training.moe import ActorCritic, MoEConfig
 from training.ppo import PPO, PPOConfig
 from training.run import main
-from training.runner import Dist, _free_port
 
 T, N, NOBS, NACT = 4, 8, 6, 3
 PCFG = PPOConfig(num_steps=T, num_epochs=1, num_minibatches=1, normalize_advantages=False, schedule="fixed", lr=1e-2)
@@ -70,7 +70,7 @@ def _rank(rank: int, port: int, path: str) -> None:
 def test_averaged_update_equals_single_process_update(tmp_path):
     """Two ranks with half the batch each and averaged gradients give the full-batch single-process update."""
     path = str(tmp_path / "rank0.pt")
-    mp.spawn(_rank, args=(_free_port(), path), nprocs=2, join=True)
+    mp.spawn(_rank, args=(free_port(), path), nprocs=2, join=True)
     single = PPO(_policy(), PCFG, nworld=N, device="cpu")
     _update(single, _data(), slice(0, N))
     two = torch.load(path)

@@ -36,8 +36,10 @@ import typing
 
 import torch
 
+from training.distributed import Dist, RankError, maybe_die
+
 from .data import WindowSampler
-from .distributed import RankFailure, Reducer, launch, maybe_die
+from .distributed import launch
 from .longform import Normalizer
 from .losses import FootContactLoss
 from .model import DiffusionConfig, MotionDenoiser, count_parameters
@@ -177,7 +179,7 @@ def train_step(
     contact_loss: FootContactLoss | None = None,
     contacts: torch.Tensor | None = None,
     draws: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None] | None = None,
-    reducer: Reducer | None = None,
+    reducer: Dist | None = None,
     extra: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """One optimiser step on normalised windows: loss, backward, gradients averaged over ranks, clip, step.
@@ -200,7 +202,7 @@ def train_step(
         extra summed over ranks with the mean loss over ranks prepended, and the loss parts of this rank
         (both on the device: reading them waits for the GPU, so the loop does that only when it logs).
     """
-    red = reducer or Reducer()
+    red = reducer or Dist()
     mcfg, lay = model.cfg, model.cfg.layout
     autocast = (torch.autocast("cuda", dtype=torch.bfloat16) if x.device.type == "cuda"
                 else torch.autocast("cpu", enabled=False))
@@ -209,7 +211,7 @@ def train_step(
                                     lay.joints.start, draws=draws)
     if contact_loss is not None:
         count = FootContactLoss.stance_count(contacts)
-        denom = red.sum(count) / red.world_size if red.world_size > 1 else None
+        denom = red.all_sum(count) / red.world_size if red.world_size > 1 else None
         foot = contact_loss(pred, x, c, contacts, denom)
         loss = loss + cfg.contact_weight * foot
         parts["contact"] = foot.detach()
@@ -240,7 +242,7 @@ class _NoBar:
         pass
 
 
-def train(cfg: TrainConfig, clips: list, command: str, reducer: Reducer | None = None) -> dict:
+def train(cfg: TrainConfig, clips: list, command: str, reducer: Dist | None = None) -> dict:
     """Run one training invocation (one rank of it when data-parallel); returns the summary that `main` prints.
 
     Args:
@@ -254,7 +256,7 @@ def train(cfg: TrainConfig, clips: list, command: str, reducer: Reducer | None =
     except ImportError:  # progress bars are optional (the GPU box may lack tqdm)
         tqdm = _NoBar
 
-    red = reducer or Reducer()
+    red = reducer or Dist()
     lead = red.rank == 0
     dev = torch.device(cfg.device)
     torch.manual_seed(cfg.seed)  # the same initial weights on every rank (broadcast below to be sure)
@@ -288,7 +290,7 @@ def train(cfg: TrainConfig, clips: list, command: str, reducer: Reducer | None =
         step, elapsed_before = int(st["meta"].get("step", 0)), float(st["meta"].get("elapsed_s", 0.0))
         history = list(st["meta"].get("history", [st["meta"].get("command", "?")]))
     else:
-        red.broadcast(model)
+        red.broadcast_params(model)
         ema = copy.deepcopy(model)
         norm, limits = data.normalizer(), dataclasses.asdict(data.limits())
     ema.eval().requires_grad_(False)
@@ -402,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"corpus: {len(clips)} clips, {sum(c.num_frames for c in clips)} frames in {time.time() - t:.1f} s",
               file=sys.stderr)
         summary = launch(cfg, clips, command) if cfg.nproc > 1 else train(cfg, clips, command)
-    except RankFailure as exc:
+    except RankError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     except ValueError as exc:  # corpus, checkpoint and config errors name the file and the problem

@@ -11,11 +11,11 @@ import torch
 import torch.multiprocessing as mp
 
 from training.diffusion.data import WindowSampler
-from training.diffusion.distributed import Reducer, free_port, init_rank
 from training.diffusion.losses import FootContactLoss
 from training.diffusion.model import DiffusionConfig, MotionDenoiser
 from training.diffusion.schedule import CosineSchedule
 from training.diffusion.train import TrainConfig, main, train_step
+from training.distributed import Dist, free_port, init_rank
 
 B = 8  # global batch; 4 windows per rank
 TINY = ["--corpus-minutes", "0.5", "--d-model", "16", "--n-layer", "1", "--n-head", "2", "--batch-size", "8",
@@ -38,7 +38,7 @@ def _setup(clips: list) -> dict:
             "draws": draws}
 
 
-def _step(s: dict, rows: slice, reducer: Reducer | None = None, steps: int = 2) -> dict[str, torch.Tensor]:
+def _step(s: dict, rows: slice, reducer: Dist | None = None, steps: int = 2) -> dict[str, torch.Tensor]:
     """`steps` optimiser steps of a copy of the model on batch rows `rows`; returns its parameters."""
     model = copy.deepcopy(s["model"])
     # SGD with momentum: its update is linear in the gradient. (AdamW divides by sqrt(v), which turns the
@@ -62,7 +62,7 @@ def _rank(rank: int, port: int, s: dict, out: str) -> None:
 
     try:
         half = B // 2
-        params = _step(s, slice(rank * half, (rank + 1) * half), Reducer(rank, 2))
+        params = _step(s, slice(rank * half, (rank + 1) * half), Dist(rank, 2))
         torch.save(params, os.path.join(out, f"rank{rank}.pt"))
     finally:
         dist.destroy_process_group()
