@@ -16,7 +16,7 @@ import warp as wp
 
 from kernels.layout import ControlArrays, ModelArrays, StateArrays
 from kernels.math import force_cross, inertia_mul, spatial_dot
-from kernels.smooth import body_frame, body_inertia, body_velocity, dof_smooth_force, system_diag
+from kernels.smooth import body_frame, body_inertia, body_velocity, dof_smooth_force, mass_matrix_row, system_row
 
 wp.set_module_options({"enable_backward": False})
 
@@ -151,16 +151,5 @@ def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
     bias = spatial_dot(cd, fsub)
     s.qfrc_bias[w, i] = bias
     s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, bias, mode)
-    f = inertia_mul(s.crb_m[b, w], s.crb_h[b, w], s.crb_i[b, w], cd)
-    adr = m.dof_madr[i]
-    j = i
-    k = int(0)
-    while j >= 0:
-        v = spatial_dot(s.cdof[j, w], f)
-        if k == 0:
-            v += m.dof_armature[i]
-        s.qM[adr + k, w] = v
-        s.qLD[adr + k, w] = v
-        j = m.dof_parentid[j]
-        k += 1
-    s.qLD[adr, w] = s.qLD[adr, w] + system_diag(m, w, i, mode)
+    mass_matrix_row(m, s, w, i)
+    system_row(m, s, w, i, mode)
