@@ -180,8 +180,12 @@ def root_seam_jump(root_pos: torch.Tensor, n_seg: int = WAYPOINT_STRIDE) -> dict
             "speed_change_inside_p99": float(torch.quantile(in_acc.flatten(), 0.99))}
 
 
-def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: int = 5, bf16: bool = False) -> float:
-    """Median seconds to generate 10 s of motion (20 waypoints, one trajectory) on the generator's device."""
+def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: int = 5, bf16: bool = False,
+                    foot_lock: bool = True) -> float:
+    """Median seconds to generate 10 s of motion (20 waypoints, one trajectory) on the generator's device.
+
+    `foot_lock` includes the foot-contact cleanup (the shipped pipeline; False: the model alone).
+    """
     t = np.arange(1, 21) * 0.5
     wps = np.column_stack([0.9 * t, 0.2 * np.sin(t), 0.1 * np.sin(t)])  # a gentle S-walk at 0.9 m/s
     g = torch.Generator().manual_seed(0)
@@ -190,19 +194,24 @@ def time_generation(gen: MotionGenerator, steps: int, guidance: float, repeats: 
         if gen.device.type == "cuda":
             torch.cuda.synchronize()
         t0 = time.perf_counter()
-        out = gen.generate(np.zeros(3), wps, steps=steps, guidance=guidance, generator=g, bf16=bf16)
+        out = gen.generate(np.zeros(3), wps, steps=steps, guidance=guidance, generator=g, bf16=bf16,
+                           foot_lock=foot_lock)
         if gen.device.type == "cuda":
             torch.cuda.synchronize()
-        _ = out.root_pos.sum().item()
+        _ = out.joint_quat.sum().item()
         if i >= 2:  # first calls warm up kernels and allocators
             times.append(time.perf_counter() - t0)
     return float(np.median(times))
 
 
 def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps: int, guidance: float,
-                 batch: int, seed: int, bidirectional: bool, bf16: bool = False, overlap: str = "ramp"
-                 ) -> tuple[Generated, int]:
-    """Generate every trajectory in batches; returns the concatenation and the number clamped."""
+                 batch: int, seed: int, bidirectional: bool, bf16: bool = False, overlap: str = "ramp",
+                 foot_lock: bool = True) -> tuple[Generated, int]:
+    """Generate every trajectory in batches; returns the concatenation and the number clamped.
+
+    With `foot_lock` the trajectories are foot-cleaned (the shipped pipeline) and keep their raw joints in
+    `Generated.joint_quat_raw`.
+    """
     try:
         from tqdm import tqdm
     except ImportError:  # progress bars are optional (the GPU box may lack tqdm)
@@ -215,23 +224,36 @@ def generate_all(gen: MotionGenerator, start: np.ndarray, wps: np.ndarray, steps
         with warnings.catch_warnings(record=True) as w:
             warnings.simplefilter("always", WaypointWarning)
             outs.append(gen.generate(start[i : i + batch], wps[i : i + batch], steps=steps, guidance=guidance,
-                                     bidirectional=bidirectional, generator=g, bf16=bf16, overlap=overlap))
+                                     bidirectional=bidirectional, generator=g, bf16=bf16, overlap=overlap,
+                                     foot_lock=foot_lock))
         clamped += sum(str(x.message).count("waypoint ") for x in w if issubclass(x.category, WaypointWarning))
-    cat = {f: torch.cat([getattr(o, f).cpu() for o in outs]) for f in ("root_pos", "root_quat", "joint_quat",
-                                                                         "segments", "waypoints")}
+    cat = {f.name: (None if getattr(outs[0], f.name) is None else torch.cat([getattr(o, f.name).cpu() for o in outs]))
+           for f in dataclasses.fields(Generated)}
     return Generated(**cat), clamped
+
+
+def motion_clips(g: Generated, raw: bool = False) -> list:
+    """MotionClips (30 fps) of generated trajectories, the cleaned joints or (`raw`) the model's own."""
+    MotionClip = motion().MotionClip  # noqa: N806
+
+    src = g.raw if raw else g
+    return [MotionClip(fps=30.0, root_pos=src.root_pos[i].double().numpy(), root_quat=src.root_quat[i].double().numpy(),
+                       joint_quat=src.joint_quat[i].double().numpy()) for i in range(len(src.root_pos))]
 
 
 def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 10, guidance: float = 2.0,
              batch: int = 64, seed: int = 0, ego_gen: MotionGenerator | None = None,
-             extras: bool = True, overlap: str = "ramp") -> tuple[dict, dict, dict]:
+             extras: bool = True, overlap: str = "ramp", foot_lock: bool = True) -> tuple[dict, dict, dict]:
     """All metrics of a generator on n reference trajectories.
+
+    The report's motion metrics (foot skate, joint limits; seams in the extra report) are of the shipped
+    pipeline, i.e. after the foot-contact cleanup when `foot_lock` is on; the extra report also holds
+    them for the raw model output (`*_raw` keys). Waypoint errors do not depend on the cleanup (it never
+    moves the root).
 
     Returns:
         (report with the issue's keys except command/commit/device, extra metrics, per-trajectory errors).
     """
-    MotionClip = motion().MotionClip  # noqa: N806
-
     start, wps, _ = reference_trajectories(ref_clips, n, seed=seed)
     lay = gen.layout
     path = torch.cat([torch.as_tensor(start, dtype=torch.float32)[:, None], torch.as_tensor(wps).float()], 1)
@@ -242,10 +264,14 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         p, r, _ = decode_segments(layout, g.segments.float(), ap, ar, bidirectional, chain=bidirectional)
         return p, r
 
-    out, clamped = generate_all(gen, start, wps, steps, guidance, batch, seed, lay.bidirectional, overlap=overlap)
+    t0 = time.perf_counter()
+    out, clamped = generate_all(gen, start, wps, steps, guidance, batch, seed, lay.bidirectional, overlap=overlap,
+                                foot_lock=foot_lock)
+    gen_seconds = time.perf_counter() - t0
     bi_pos, bi_rot = decode(out, lay, True) if lay.bidirectional else (None, None)
     if ego_gen is not None:
-        ego_out, _ = generate_all(ego_gen, start, wps, steps, guidance, batch, seed, False, overlap=overlap)
+        ego_out, _ = generate_all(ego_gen, start, wps, steps, guidance, batch, seed, False, overlap=overlap,
+                                  foot_lock=foot_lock)
         ego_pos, ego_rot = decode(ego_out, ego_gen.layout, False)
     else:
         ego_out = out
@@ -262,18 +288,28 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         return {"mean": float(v.mean()), "p95": float(np.percentile(v, 95))}
 
     main_gen = out if lay.bidirectional else ego_out
-    clips = [MotionClip(fps=30.0, root_pos=main_gen.root_pos[i].double().numpy(),
-                        root_quat=main_gen.root_quat[i].double().numpy(),
-                        joint_quat=main_gen.joint_quat[i].double().numpy()) for i in range(len(start))]
+    clips = motion_clips(main_gen)
+    raw_clips = motion_clips(main_gen, raw=True) if main_gen.joint_quat_raw is not None else clips
     report = {
         "waypoint_error_m": {k: stats(v["pos_m"]) for k, v in per.items()},
         "heading_error_deg": {k: stats(v["yaw_deg"]) for k, v in per.items()},
         "foot_skate_cm_s": foot_skate(clips),
         "joint_limit_violations": joint_limit_violations(clips),
     }
+    penetration = motion("metrics").foot_metrics
     extra = {
         "n_trajectories": len(start), "waypoints_per_trajectory": int(wps.shape[1]), "sampler_steps": steps,
         "guidance": guidance, "overlap": overlap, "waypoints_clamped": clamped,
+        "foot_cleanup": dataclasses.asdict(gen._foot_lock.cfg) if foot_lock and gen._foot_lock is not None else None,
+        "foot_skate_raw_cm_s": foot_skate(raw_clips),
+        "foot_skate_weighted_raw_2p5cm_cm_s": foot_skate_weighted(raw_clips),
+        "seams_joint_raw": seam_continuity(main_gen.raw),
+        "joint_limit_violations_raw": joint_limit_violations(raw_clips),
+        "foot_on_ground_fraction_raw": foot_ground_fraction(raw_clips),
+        "foot_penetration_max_cm": 100 * max(penetration(c)["penetration_m"] for c in clips),
+        "foot_penetration_max_raw_cm": 100 * max(penetration(c)["penetration_m"] for c in raw_clips),
+        "stance_fraction": float(main_gen.contacts.float().mean()) if main_gen.contacts is not None else None,
+        "generation_seconds_all": gen_seconds,
         "reference_foot_skate_cm_s": foot_skate(ref_clips),
         "reference_foot_skate_labelled_cm_s": foot_skate(ref_clips, use_labels=True),
         "foot_skate_weighted_2p5cm_cm_s": foot_skate_weighted(clips),
@@ -290,20 +326,29 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
                                 "generated root at the waypoint frame and the waypoint; mean and p95 over trajectories",
             "heading_error_deg": "same for |yaw(root) - waypoint yaw|",
             "foot_skate_cm_s": "warp_boxloco.motion.metrics.foot_metrics with every frame labelled: mean horizontal "
-                               "speed of sole corners within 1 cm of the ground in consecutive frames, pooled",
+                               "speed of sole corners within 1 cm of the ground in consecutive frames, pooled; "
+                               "of the shipped pipeline (after the foot-contact cleanup, training/diffusion/"
+                               "footlock.py); *_raw keys: the same metric of the model's own joints",
+            "foot_cleanup": "the cleanup's settings (FootLockConfig): stance detection by sole-corner height "
+                            "and speed with hysteresis, stance feet locked (no-slip contact point, one heading, "
+                            "nearly flat soles levelled) by analytic leg IK; the root is never changed; None: off",
+            "seams_joint": "frame-to-frame joint rotation change at segment seams vs inside segments, after the "
+                           "cleanup; seams_joint_raw: of the model's own joints",
+            "stance_fraction": "fraction of (frame, foot) pairs the cleanup labels as stance",
             "foot_skate_weighted_2p5cm_cm_s": "the literature's soft height contact (LEMO/GMD form): sole corners "
                                               "with mean height h < 2.5 cm over two frames, horizontal speed "
                                               "weighted by 2 - 2^(h/2.5 cm), per contact corner-interval; "
                                               "the reference_ key is the held-out corpus under the same metric",
             "root_decoding": "bidirectional: each segment's egocentric root is anchored where the previous "
                              "segment ended (chain=True); egocentric ablation: anchored at the nominal waypoints",
-            "joint_limit_violations": "joint-frames beyond the MJCF range by more than 1 deg, bidirectional output",
+            "joint_limit_violations": "joint-frames beyond the MJCF range by more than 1 deg, bidirectional output "
+                                      "after the cleanup (joint_limit_violations_raw: before)",
         },
     }
     if extras and lay.bidirectional:
         m = min(64, len(start))
         for w in ((1.0,) if guidance != 1.0 else (2.0,)):  # the other guidance setting, for comparison
-            o, _ = generate_all(gen, start[:m], wps[:m], steps, w, batch, seed, True)
+            o, _ = generate_all(gen, start[:m], wps[:m], steps, w, batch, seed, True, foot_lock=foot_lock)
             pb, rb = decode(o, lay, True)
             pe_, _ = waypoint_errors(o, rb, pb)
             pg, rg = decode(o, lay, False)
@@ -312,22 +357,23 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
                 "bidirectional_mean_m": float(pe_.mean()), "egocentric_mean_m": float(pe2.mean()),
                 "baseline_bidirectional_mean_m": float(errs["bidirectional"][0][:m].mean()),
                 "baseline_egocentric_mean_m": float(errs["egocentric"][0][:m].mean()),
-                "foot_skate_cm_s": foot_skate([MotionClip(fps=30.0, root_pos=o.root_pos[i].double().numpy(),
-                                                          root_quat=o.root_quat[i].double().numpy(),
-                                                          joint_quat=o.joint_quat[i].double().numpy())
-                                               for i in range(m)])}
+                "foot_skate_cm_s": foot_skate(motion_clips(o)),
+                "foot_skate_raw_cm_s": foot_skate(motion_clips(o, raw=True))}
         other = "ramp" if overlap == "mean" else "mean"
-        o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, overlap=other)
+        o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, overlap=other,
+                            foot_lock=foot_lock)
         pb, rb = decode(o, lay, True)
-        extra[f"overlap_{other}_first{m}"] = {"seams_joint": seam_continuity(o), "seams_root": root_seam_jump(pb),
+        extra[f"overlap_{other}_first{m}"] = {"seams_joint": seam_continuity(o),
+                                              "seams_joint_raw": seam_continuity(o.raw),
+                                              "seams_root": root_seam_jump(pb),
                                               "bidirectional_mean_m": float(waypoint_errors(o, rb, pb)[0].mean())}
-        o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, bf16=True)
+        o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, bf16=True, foot_lock=False)
         pb, rb = decode(o, lay, True)
         pg, rg = decode(o, lay, False)
         extra[f"bf16_first{m}"] = {"bidirectional_mean_m": float(waypoint_errors(o, rb, pb)[0].mean()),
                                    "egocentric_mean_m": float(waypoint_errors(o, rg, pg)[0].mean())}
         for s in (5, 20):
-            o, _ = generate_all(gen, start[:m], wps[:m], s, guidance, batch, seed, True)
+            o, _ = generate_all(gen, start[:m], wps[:m], s, guidance, batch, seed, True, foot_lock=False)
             pb, rb = decode(o, lay, True)
             pg, rg = decode(o, lay, False)
             extra[f"steps_{s}_first{m}"] = {"bidirectional_mean_m": float(waypoint_errors(o, rb, pb)[0].mean()),
@@ -396,6 +442,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cpu-threads", type=int, default=2, help="torch threads for the CPU timing (the dev box has 2)")
     p.add_argument("--overlap", default="ramp", choices=["ramp", "mean"], help="merging of overlapping windows")
     p.add_argument("--no-extras", action="store_true", help="skip the guidance / step-count comparisons")
+    p.add_argument("--no-foot-lock", action="store_true", help="evaluate the raw model output (no foot-contact "
+                   "cleanup; the shipped pipeline cleans up, training/diffusion/footlock.py)")
     p.add_argument("--json", action="store_true", help="print the report JSON as the last line")
     if argv[:1] == ["--plot-only"]:  # redraw Fig. 11 from OUT_DIR/diffusion_per_trajectory.json
         out_dir = argv[1] if len(argv) > 1 else "reports"
@@ -412,15 +460,17 @@ def main(argv: list[str] | None = None) -> int:
     ego = MotionGenerator.load(a.ego_checkpoint, a.device) if a.ego_checkpoint else None
     ref = _reference_clips(ckpt, a.ref_minutes)
     report, extra, per = evaluate(gen, ref, a.n, a.steps, a.guidance, a.batch, ego_gen=ego, extras=not a.no_extras,
-                                  overlap=a.overlap)
+                                  overlap=a.overlap, foot_lock=not a.no_foot_lock)
     timing = {}
     threads = torch.get_num_threads()
     torch.set_num_threads(min(a.cpu_threads, threads))
     cpu_gen = MotionGenerator.load(a.checkpoint, "cpu")
-    timing["cpu"] = time_generation(cpu_gen, a.steps, a.guidance)
-    extra["cpu_seconds_bf16"] = time_generation(cpu_gen, a.steps, a.guidance, bf16=True)
+    timing["cpu"] = time_generation(cpu_gen, a.steps, a.guidance, foot_lock=not a.no_foot_lock)
+    extra["cpu_seconds_raw_model"] = time_generation(cpu_gen, a.steps, a.guidance, foot_lock=False)
+    extra["cpu_seconds_bf16"] = time_generation(cpu_gen, a.steps, a.guidance, bf16=True, foot_lock=not a.no_foot_lock)
     torch.set_num_threads(threads)
-    timing["cuda"] = time_generation(gen, a.steps, a.guidance) if gen.device.type == "cuda" else None
+    timing["cuda"] = (time_generation(gen, a.steps, a.guidance, foot_lock=not a.no_foot_lock)
+                      if gen.device.type == "cuda" else None)
     report["seconds_per_10s_motion"] = timing
     from .train import git_commit
 

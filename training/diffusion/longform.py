@@ -24,8 +24,10 @@ from typing import Literal
 import numpy as np
 import torch
 
+from .footlock import FootLock, FootLockConfig
 from .model import DiffusionConfig, MotionDenoiser
 from .representation import (
+    FPS,
     Layout,
     condition_from_waypoints,
     decode_segments,
@@ -253,8 +255,11 @@ class Generated:
         root_pos: (B, K*N, 3) root positions of frames 1..K*N after the start.
         root_quat: (B, K*N, 4) root orientations, wxyz.
         joint_quat: (B, K*N, M, 4) local joint rotations, wxyz, the humanoid's joint order.
-        segments: (B, K, N, D) the final un-normalised features per segment.
+        segments: (B, K, N, D) the final un-normalised features per segment (the raw model output).
         waypoints: (B, K, 3) the (possibly clamped) waypoints that were followed.
+        joint_quat_raw: (B, K*N, M, 4) the joint rotations as the model generated them, before the foot
+            cleanup (`training.diffusion.footlock`); None when no cleanup ran (then `joint_quat` is raw).
+        contacts: (B, K*N, 2) bool stance labels of the left and right foot found by the cleanup, or None.
     """
 
     root_pos: torch.Tensor
@@ -262,16 +267,33 @@ class Generated:
     joint_quat: torch.Tensor
     segments: torch.Tensor
     waypoints: torch.Tensor
+    joint_quat_raw: torch.Tensor | None = None
+    contacts: torch.Tensor | None = None
+
+    @property
+    def raw(self) -> Generated:
+        """The same trajectories without the foot cleanup (itself when none ran)."""
+        if self.joint_quat_raw is None:
+            return self
+        return Generated(self.root_pos, self.root_quat, self.joint_quat_raw, self.segments, self.waypoints)
 
     def clip(self, i: int = 0):  # noqa: ANN201 (MotionClip, imported lazily)
-        """Trajectory i as a `warp_boxloco.motion.MotionClip` (30 fps); `.to_qpos()` gives humanoid qpos."""
+        """Trajectory i as a `warp_boxloco.motion.MotionClip` (30 fps); `.to_qpos()` gives humanoid qpos.
+
+        The clip carries the cleaned joints and, when the foot cleanup ran, its stance labels as contacts
+        of "lankle" and "rankle".
+        """
+        from .footlock import FEET
         from .motion_data import motion
 
         def np64(t: torch.Tensor) -> np.ndarray:
             return t.double().cpu().numpy()
 
+        extra = {}
+        if self.contacts is not None:
+            extra = {"contacts": self.contacts[i].cpu().numpy(), "contact_names": list(FEET)}
         return motion().MotionClip(fps=30.0, root_pos=np64(self.root_pos[i]), root_quat=np64(self.root_quat[i]),
-                                   joint_quat=np64(self.joint_quat[i]), name=f"diffusion_{i}")
+                                   joint_quat=np64(self.joint_quat[i]), name=f"diffusion_{i}", **extra)
 
 
 class MotionGenerator:
@@ -299,6 +321,7 @@ class MotionGenerator:
         self.norm = norm.to(self.device)
         self.limits = limits or WaypointLimits()
         self.sched = CosineSchedule(self.cfg.timesteps).to(self.device)
+        self._foot_lock: FootLock | None = None  # built on first use (needs the humanoid skeleton)
 
     @classmethod
     def load(cls, path: str | None = None, device: torch.device | str = "cpu") -> MotionGenerator:
@@ -356,6 +379,7 @@ class MotionGenerator:
         noise: torch.Tensor | None = None,
         bf16: bool = False,
         overlap: str = "ramp",
+        foot_lock: bool | FootLockConfig = True,
     ) -> Generated:
         """Generate walking through K waypoints, for one or a batch of trajectories.
 
@@ -373,6 +397,9 @@ class MotionGenerator:
                 the sampler state and decoding stay float32.
             overlap: how the two windows on each overlap are merged at every step, "ramp" or "mean"
                 (see `overlap_weights`).
+            foot_lock: clean up foot contacts after sampling (`training.diffusion.footlock`: stance feet
+                locked by leg IK; the root is not changed): True (default settings), a `FootLockConfig`,
+                or False for the raw model output. The raw joints stay in `Generated.joint_quat_raw`.
 
         Returns:
             `Generated` with K*N frames per trajectory.
@@ -406,4 +433,22 @@ class MotionGenerator:
         seg = nrm.denormalize(seg)  # (B, K, N, D)
         ap, ar = waypoint_pose(path)  # (B, K+1, 3), (B, K+1, 3, 3)
         pos, rot, joints = decode_segments(self.layout, seg, ap, ar, bidirectional, chain=bidirectional)
-        return Generated(pos, matrix_to_quat(rot), matrix_to_quat(joints), seg, torch.as_tensor(wps))
+        out = Generated(pos, matrix_to_quat(rot), matrix_to_quat(joints), seg, torch.as_tensor(wps))
+        if foot_lock is False:
+            return out
+        return self.clean_feet(out, None if foot_lock is True else foot_lock)
+
+    def clean_feet(self, out: Generated, cfg: FootLockConfig | None = None) -> Generated:
+        """`out` with its foot contacts cleaned up (`FootLock`), the raw joints kept in `joint_quat_raw`.
+
+        Args:
+            out: generated trajectories (raw: `out.joint_quat_raw` is None).
+            cfg: cleanup settings (None: defaults).
+        """
+        if out.joint_quat_raw is not None:
+            raise ValueError("these trajectories were cleaned up already")
+        key = cfg or FootLockConfig()
+        if self._foot_lock is None or self._foot_lock.cfg != key:
+            self._foot_lock = FootLock(cfg=key, fps=FPS)
+        res = self._foot_lock(out.root_pos, out.root_quat, out.joint_quat)
+        return dataclasses.replace(out, joint_quat=res.joint_quat, joint_quat_raw=out.joint_quat, contacts=res.contacts)

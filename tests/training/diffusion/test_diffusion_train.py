@@ -85,7 +85,10 @@ def test_cli_train_then_evaluate_without_warp(tmp_path):
         assert all(set(v) == {"mean", "p95"} for v in rep[key].values())
     assert set(rep["seconds_per_10s_motion"]) == {"cpu", "cuda"} and rep["seconds_per_10s_motion"]["cpu"] > 0
     assert (rep_dir / "diffusion_fig11.png").stat().st_size > 10_000
-    assert (rep_dir / "diffusion_extra.json").exists()
+    extra = json.loads((rep_dir / "diffusion_extra.json").read_text())  # the raw model's numbers beside the cleaned
+    for key in ("foot_skate_raw_cm_s", "foot_skate_weighted_raw_2p5cm_cm_s", "seams_joint", "seams_joint_raw",
+                "joint_limit_violations_raw", "foot_cleanup", "cpu_seconds_raw_model"):
+        assert extra[key] is not None, key
     assert evaluate.main(["--checkpoint", str(tmp_path / "missing.pt")]) == 2
 
 
