@@ -95,7 +95,7 @@ class FootLockConfig:
     pivot_reach: float = 0.005
     """Targets closer than this to full leg extension [m] are brought into reach by raising the heel, the
     foot rolling over its toe edge (`pivot_into_reach`; 0: off)."""
-    soft_reach: float = 0.005
+    soft_reach: float = 0.01
     """Soft reach of the leg IK [m] (`two_bone_ik`): the knee straightens smoothly near full extension."""
     limit_margin_deg: float = 0.5
     """IK results stay this far inside the ball-joint ranges."""
