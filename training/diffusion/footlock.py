@@ -14,7 +14,8 @@ one CPU thread: the tensors are small):
    generated tilt, levelled exactly flat where it was nearly flat (`level_tilt`). Its position follows a
    no-slip rule: the sole's contact point (the corners weighted towards the lowest, `pivot_softness`)
    keeps its place from one frame to the next, so a flat foot stands still and a rolling foot rolls over
-   its heel or toe edge. The lowest corner stays at its generated height, lifted out of the ground. The
+   its heel or toe edge. The lowest corner stays at its generated height, lifted out of the ground (on
+   every frame: swinging feet that dip into the ground are lifted out too). The
    stance's anchor is the least-squares fit to the generated contact points, moved to where the leg
    reaches the foot on all the stance's frames (`_reachable_anchor`); where no place is, the foot is
    dragged along the edge of the leg's reach (it slides rather than overstretching the leg).
@@ -579,12 +580,12 @@ class FootLock:
         contacts, weights = [], []
         for i, leg in enumerate(self.legs):
             fk = self._leg_fk(i, rp, rr, jr)
-            stance, sched, a_tgt, r_tgt = self._targets(leg, fk, torch.as_tensor(self.corners[i], **f64))
+            stance, sched, a_tgt, r_tgt, lifted = self._targets(leg, fk, torch.as_tensor(self.corners[i], **f64))
             contacts.append(torch.as_tensor(stance, device=dev))
             weights.append(torch.as_tensor(sched.w_a + sched.w_b, **f64).clamp(0.0, 1.0))
             if a_tgt is None:
                 continue
-            act = torch.as_tensor((sched.src_a >= 0) | (sched.src_b >= 0), device=dev)
+            act = torch.as_tensor((sched.src_a >= 0) | (sched.src_b >= 0), device=dev) | lifted
             hip, knee, ankle = two_bone_ik(leg, fk["parent_rot"], fk["hip_pos"], jr[..., leg.hip, :, :],
                                            jr[..., leg.knee, :, :], a_tgt, r_tgt, soft=self.cfg.soft_reach)
             for j, m in ((leg.hip, hip), (leg.knee, knee), (leg.ankle, ankle)):
@@ -594,8 +595,9 @@ class FootLock:
         return FootLockResult(new_q.to(out_dtype), torch.stack(contacts, -1), torch.stack(weights, -1).to(out_dtype))
 
     def _targets(self, leg: Leg, fk: dict[str, torch.Tensor], cl: torch.Tensor
-                 ) -> tuple[np.ndarray, Schedule, torch.Tensor | None, torch.Tensor | None]:
-        """Stance labels, correction schedule and ankle targets (B, T, 3), (B, T, 3, 3) of one leg.
+                 ) -> tuple[np.ndarray, Schedule, torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
+        """Stance labels, correction schedule, ankle targets (B, T, 3), (B, T, 3, 3) of one leg and the frames
+        (B, T) whose foot was lifted out of the ground.
 
         `cl` holds the leg's sole corners (4, 3) in the ankle frame; targets are None without any stance.
         """
@@ -618,7 +620,7 @@ class FootLock:
         stance = detect_stances(height.cpu().numpy(), per[..., 0].cpu().numpy(), cfg, per[..., 1].cpu().numpy())
         sched = correction_schedule(stance, cfg.blend, cfg.bridge)
         if not stance.any():
-            return stance, sched, None, None
+            return stance, sched, None, None, None
         st = torch.as_tensor(stance, device=dev)
         # ---- stance ids: one per run, over the whole batch, and means over each stance
         starts = st & ~torch.cat([torch.zeros_like(st[:, :1]), st[:, :-1]], 1)
@@ -708,7 +710,10 @@ class FootLock:
         z = a_gen[..., 2] + carried(z_lock - a_gen[..., 2], cfg.max_rate)
         rv = carried(matrix_to_rotvec(r_lock @ r_gen.transpose(-1, -2)), cfg.max_rate / 0.1)  # world frame
         r_tgt = torch.where(st[..., None, None], r_lock, rotvec_to_matrix(rv) @ r_gen)
-        a_tgt = torch.cat([xy, z[..., None]], -1)
+        # no sole corner below the ground on any frame: swinging feet that dip into it are lifted out
+        floor = cfg.ground - (r_tgt[..., None, :, :] @ cl[:, :, None])[..., 0][..., 2].min(-1).values
+        lifted = z < floor
+        a_tgt = torch.cat([xy, torch.maximum(z, floor)[..., None]], -1)
         if cfg.pivot_reach > 0:
             a_tgt, r_tgt = pivot_into_reach(fk["hip_pos"], a_tgt, r_tgt, cl, leg.length - cfg.pivot_reach)
-        return stance, sched, a_tgt, r_tgt
+        return stance, sched, a_tgt, r_tgt, lifted

@@ -284,6 +284,20 @@ def test_planted_walk_is_left_alone():
     assert np.degrees(Q.angle(Q.mul(Q.conj(clip.joint_quat), clean.joint_quat))).max() < 0.5
 
 
+def test_feet_in_the_ground_are_lifted_out():
+    """A walk whose soles stand 8 mm in the ground: after the cleanup no sole corner is below it on any frame,
+    the stance soles stand on it, and the swings carry the stance's 8 mm lift (no more)."""
+    clip = _walk(slide=0.2, sole_height=-0.008)
+    clean, res = _clean(clip)
+    for side, col in (("l", 0), ("r", 1)):
+        z = _sole(*_leg_frames(clean.root_pos, clean.joint_quat, side)[1:])[..., 2].min(1)
+        z0 = _sole(*_leg_frames(clip.root_pos, clip.joint_quat, side)[1:])[..., 2].min(1)
+        assert z0.min() < -0.0079 and z.min() > -1e-6
+        st = res.contacts[0, :, col].numpy()
+        np.testing.assert_allclose(z[st], 0.0, atol=1e-6)
+        assert (z >= z0 - 1e-6).all() and (z <= np.maximum(z0 + 0.008, 0.0) + 1e-6).all()
+
+
 def test_flat_sliding_foot_is_levelled_and_pinned():
     """A whole clip of feet sliding flat 5 mm above the ground, slightly tilted: pinned (project metric below
     0.1 cm/s), levelled exactly flat, at their height."""
