@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import json
 import math
 import os
@@ -151,10 +152,19 @@ def foot_ground_fraction(clips: list, near: float = 0.01) -> float:
     return hits / max(frames, 1)
 
 
-def seam_continuity(gen: Generated, n_seg: int = WAYPOINT_STRIDE) -> dict[str, float]:
+def body_parts() -> dict[str, list[int]]:
+    """Joint indices of the humanoid's legs (hips, knees, ankles) and of the rest ("upper_body")."""
+    names = motion("skeleton").humanoid_skeleton().joint_names
+    legs = [i for i, nm in enumerate(names) if any(s in nm for s in ("hip", "knee", "ankle"))]
+    return {"legs": legs, "upper_body": [i for i in range(len(names)) if i not in legs]}
+
+
+def seam_continuity(gen: Generated, n_seg: int = WAYPOINT_STRIDE, parts: dict[str, list[int]] | None = None
+                    ) -> dict[str, float]:
     """Frame-to-frame joint rotation change [deg] at segment seams versus inside segments.
 
-    Seams are the transitions between frame kN and kN + 1, where consecutive windows meet.
+    Seams are the transitions between frame kN and kN + 1, where consecutive windows meet. `parts`
+    (name -> joint indices) adds the p99s of those joints alone under `<name>_seam_p99_deg` / `<name>_inside_p99_deg`.
     """
     r = quat_to_matrix(gen.joint_quat.float())  # (B, F, M, 3, 3)
     rel = r[:, 1:].transpose(-1, -2) @ r[:, :-1]
@@ -165,7 +175,9 @@ def seam_continuity(gen: Generated, n_seg: int = WAYPOINT_STRIDE) -> dict[str, f
     inside, seam = ang[:, ~is_seam].flatten().cpu().numpy(), ang[:, is_seam].flatten().cpu().numpy()
     return {"inside_p99_deg": float(np.percentile(inside, 99)), "seam_p99_deg": float(np.percentile(seam, 99)),
             "inside_mean_deg": float(inside.mean()), "seam_mean_deg": float(seam.mean()),
-            "seam_max_deg": float(seam.max()), "inside_max_deg": float(inside.max())}
+            "seam_max_deg": float(seam.max()), "inside_max_deg": float(inside.max()),
+            **{f"{nm}_{where}_p99_deg": float(np.percentile(ang[:, m][..., js].flatten().cpu().numpy(), 99))
+               for nm, js in (parts or {}).items() for where, m in (("seam", is_seam), ("inside", ~is_seam))}}
 
 
 def root_seam_jump(root_pos: torch.Tensor, n_seg: int = WAYPOINT_STRIDE) -> dict[str, float]:
@@ -297,13 +309,16 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         "joint_limit_violations": joint_limit_violations(clips),
     }
     penetration = motion("metrics").foot_metrics
+    parts = body_parts() if main_gen.joint_quat.shape[2] == len(motion("skeleton").humanoid_skeleton().joint_names) else None
+    n_ref = main_gen.joint_quat.shape[1]
     extra = {
         "n_trajectories": len(start), "waypoints_per_trajectory": int(wps.shape[1]), "sampler_steps": steps,
         "guidance": guidance, "overlap": overlap, "waypoints_clamped": clamped,
+        "seam_width": inspect.signature(MotionGenerator.generate).parameters["seam_width"].default,
         "foot_cleanup": dataclasses.asdict(gen._foot_lock.cfg) if foot_lock and gen._foot_lock is not None else None,
         "foot_skate_raw_cm_s": foot_skate(raw_clips),
         "foot_skate_weighted_raw_2p5cm_cm_s": foot_skate_weighted(raw_clips),
-        "seams_joint_raw": seam_continuity(main_gen.raw),
+        "seams_joint_raw": seam_continuity(main_gen.raw, parts=parts),
         "joint_limit_violations_raw": joint_limit_violations(raw_clips),
         "foot_on_ground_fraction_raw": foot_ground_fraction(raw_clips),
         "foot_penetration_max_cm": 100 * max(penetration(c)["penetration_m"] for c in clips),
@@ -317,7 +332,10 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         "foot_on_ground_fraction": foot_ground_fraction(clips),
         "reference_foot_on_ground_fraction": foot_ground_fraction(ref_clips),
         "reference_joint_limit_violations": joint_limit_violations(ref_clips),
-        "seams_joint": seam_continuity(main_gen),
+        "seams_joint": seam_continuity(main_gen, parts=parts),
+        "reference_seams_joint": seam_continuity(Generated(None, None, torch.as_tensor(np.concatenate(
+            [c.joint_quat[None, :n_ref] for c in ref_clips if c.num_frames >= n_ref])), None, None), parts=parts)
+        if any(c.num_frames >= n_ref for c in ref_clips) else None,
         "seams_root_bidirectional": root_seam_jump(bi_pos) if bi_pos is not None else None,
         "seams_root_egocentric": root_seam_jump(ego_pos),
         "pooled_waypoint_error_m": {k: stats(v[0].ravel()) for k, v in errs.items()},
@@ -333,7 +351,14 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
                             "and speed with hysteresis, stance feet locked (no-slip contact point, one heading, "
                             "nearly flat soles levelled) by analytic leg IK; the root is never changed; None: off",
             "seams_joint": "frame-to-frame joint rotation change at segment seams vs inside segments, after the "
-                           "cleanup; seams_joint_raw: of the model's own joints",
+                           "cleanup; seams_joint_raw: of the model's own joints; legs_* (hips, knees, ankles) and "
+                           "upper_body_* (every other joint) the same for those joints alone; "
+                           "reference_seams_joint: the held-out corpus cut the same way (its 'seams' are no "
+                           "seams: the corpus's own frame-to-frame p99)",
+            "seam_repair": "generation's seam_width: the joints' change across each seam (legs) or the three "
+                           "changes around it (upper body) replaced by the cubic through the changes beyond, "
+                           "the displacement faded out over seam_width frames, at every denoising step "
+                           "(longform.seam_repair); 0: off",
             "stance_fraction": "fraction of (frame, foot) pairs the cleanup labels as stance",
             "foot_skate_weighted_2p5cm_cm_s": "the literature's soft height contact (LEMO/GMD form): sole corners "
                                               "with mean height h < 2.5 cm over two frames, horizontal speed "
@@ -363,8 +388,8 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, overlap=other,
                             foot_lock=foot_lock)
         pb, rb = decode(o, lay, True)
-        extra[f"overlap_{other}_first{m}"] = {"seams_joint": seam_continuity(o),
-                                              "seams_joint_raw": seam_continuity(o.raw),
+        extra[f"overlap_{other}_first{m}"] = {"seams_joint": seam_continuity(o, parts=parts),
+                                              "seams_joint_raw": seam_continuity(o.raw, parts=parts),
                                               "seams_root": root_seam_jump(pb),
                                               "bidirectional_mean_m": float(waypoint_errors(o, rb, pb)[0].mean())}
         o, _ = generate_all(gen, start[:m], wps[:m], steps, guidance, batch, seed, True, bf16=True, foot_lock=False)

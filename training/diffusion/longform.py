@@ -6,7 +6,9 @@ segment and window j+1's first segment cover the same frames with the same ancho
 state is therefore kept per *segment*, (B, K, N, D): at every denoising step the K-1 windows are
 gathered from it, denoised as one batch, and their x0 estimates scattered back, blending the two
 windows that share a segment (a linear cross-fade by default, or their mean, see `overlap_weights`). Each step's
-state is thus consistent on every overlap by construction.
+state is thus consistent on every overlap by construction. The cross-fade takes both frames of a seam from
+the window whose middle it is, where the model's x0 jumps; `seam_repair` replaces that jump of the joints
+by the motion around it in every step's estimate.
 
 Waypoints that the model cannot follow (steps longer or more sideways than the corpus ever walks in
 0.5 s, stops more abrupt than the corpus decelerates, turns faster than it turns) are clamped with a
@@ -204,6 +206,72 @@ def windows_to_segments(win: torch.Tensor, mode: str = "ramp") -> torch.Tensor:
     return acc
 
 
+def _lagrange(nodes: list[int], at: int) -> list[float]:
+    """Weights of the polynomial through values at `nodes` evaluated at `at`."""
+    w = []
+    for i, xi in enumerate(nodes):
+        p = 1.0
+        for j, xj in enumerate(nodes):
+            if j != i:
+                p *= (at - xj) / (xi - xj)
+        w.append(p)
+    return w
+
+
+
+def seam_repair(seg: torch.Tensor, feats: slice | torch.Tensor, width: int = 5, span: int = 1) -> torch.Tensor:
+    """Replace the model's jump of features `feats` at every segment seam by the motion around it: (B, K, N, D) -> same.
+
+    The frames on both sides of the seam between segments s and s+1 come (almost) entirely from window s
+    ("ramp" merging), where they are that window's middle: the frame at which the root features change
+    anchor. The trained model's x0 estimate jumps there (its upper body turns about 1.6x as far across its
+    window middle, and 1.2x across the changes next to it, as between any other two frames, at every
+    denoising step; the training windows start at random frames, so the data has no such jump). No other
+    window sees both sides of a seam, so the jump cannot be reconciled from the overlaps. Instead, the
+    2 * span - 1 frame-to-frame changes around the seam are replaced by the cubic through the changes
+    `span` and `span` + 1 frames away on either side (acceleration peaks survive, a jump does not), and the
+    displacement that removes is taken out as an offset, half on each side, fading out (smoothstep) over
+    `width` frames beyond; frames farther from a seam are untouched.
+
+    Args:
+        seg: (B, K, N, D) features (merged segments; consistent on every overlap).
+        feats: which features to repair, a slice or index tensor (joints' 6D; the root keeps its anchor changes).
+        width: frames beyond the repaired changes on each side that the offset fades over.
+        span: 1 repairs the change across the seam only, 2 also the one on either side.
+    """
+    b, k, n, d = seg.shape
+    if k < 2 or width <= 0:
+        return seg
+    if not (1 <= span and span + 1 + width <= n // 2 + 1 and width >= 1):
+        raise ValueError(f"seam span {span} + width {width} too wide for segments of {n} frames")
+    x = seg.reshape(b, k * n, d)
+    f = x[..., feats]
+    v = f[:, 1:] - f[:, :-1]  # (B, KN-1, F): v[i] is the change from frame i to i+1
+    c = torch.arange(1, k, device=seg.device) * n - 1  # the change across each seam
+    nodes = [-(span + 1), -span, span, span + 1]
+    dv = []  # new minus old change on each repaired transition, from c - span + 1 to c + span - 1
+    for r in range(-span + 1, span):
+        w = _lagrange(nodes, r)
+        expect = sum(wi * v[:, c + o] for wi, o in zip(w, nodes, strict=True))
+        dv.append(expect - v[:, c + r])
+    total = sum(dv)
+    corr = torch.zeros_like(f)
+    left = c - span + 1  # first frame of the repaired zone; its last is c + span
+    acc = -0.5 * total
+    corr[:, left] += acc
+    for r, d_ in enumerate(dv):
+        acc = acc + d_
+        corr[:, left + r + 1] += acc
+    u = torch.arange(1, width + 1, dtype=seg.dtype, device=seg.device) / (width + 1)
+    fade = 1 - u * u * (3 - 2 * u)  # smoothstep from 1 (next to the zone) down to 0
+    for i in range(width):
+        corr[:, left - 1 - i] += -0.5 * total * fade[i]
+        corr[:, c + span + 1 + i] += 0.5 * total * fade[i]
+    out = x.clone()
+    out[..., feats] = f + corr
+    return out.reshape(b, k, n, d)
+
+
 # ------------------------------------------------------------------------------------ generator
 
 
@@ -322,6 +390,7 @@ class MotionGenerator:
         self.limits = limits or WaypointLimits()
         self.sched = CosineSchedule(self.cfg.timesteps).to(self.device)
         self._foot_lock: FootLock | None = None  # built on first use (needs the humanoid skeleton)
+        self._seam_groups: list[tuple[torch.Tensor, int]] | None = None  # built on first use (`seam_groups`)
 
     @classmethod
     def load(cls, path: str | None = None, device: torch.device | str = "cpu") -> MotionGenerator:
@@ -380,6 +449,8 @@ class MotionGenerator:
         bf16: bool = False,
         overlap: str = "ramp",
         foot_lock: bool | FootLockConfig = True,
+        seam_width: int = 4,
+        seam_steps: str = "all",
     ) -> Generated:
         """Generate walking through K waypoints, for one or a batch of trajectories.
 
@@ -400,6 +471,11 @@ class MotionGenerator:
             foot_lock: clean up foot contacts after sampling (`training.diffusion.footlock`: stance feet
                 locked by leg IK; the root is not changed): True (default settings), a `FootLockConfig`,
                 or False for the raw model output. The raw joints stay in `Generated.joint_quat_raw`.
+            seam_width: repair the model's joint jump at every segment seam (`seam_repair`, per
+                `seam_groups`), its displacement faded out over this many frames; 0 = off.
+            seam_steps: "all" repairs every step's merged x0 estimate (so the state the model denoises
+                from next is seam-consistent, and the output, the last estimate, is repaired), "final"
+                only the output (the root features then stay exactly the model's).
 
         Returns:
             `Generated` with K*N frames per trajectory.
@@ -421,7 +497,11 @@ class MotionGenerator:
             win = segments_to_windows(z).reshape(b * (k - 1), 2 * n, nn_)  # (B(K-1), 2N, D)
             with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
                 x0 = guided(self.model, win, t, cond_flat, guidance).float()
-            return windows_to_segments(x0.reshape(b, k - 1, 2 * n, nn_), overlap)  # one value per overlap frame
+            x0 = windows_to_segments(x0.reshape(b, k - 1, 2 * n, nn_), overlap)  # one value per overlap frame
+            if seam_width and seam_steps == "all":
+                x0 = nrm.normalize(self.repair_seams(nrm.denormalize(x0.reshape(b, k * n, nn_)).reshape(shape),
+                                                     seam_width).reshape(b, k * n, nn_)).reshape(shape)
+            return x0
 
         shape = (b, k, n, nn_)
         if noise is None:
@@ -431,12 +511,46 @@ class MotionGenerator:
         noise = noise.to(self.device)
         seg = ddim_sample(predict_x0, self.sched, shape, steps, noise=noise)
         seg = nrm.denormalize(seg)  # (B, K, N, D)
+        if seam_width and seam_steps == "final":
+            seg = self.repair_seams(seg, seam_width)
         ap, ar = waypoint_pose(path)  # (B, K+1, 3), (B, K+1, 3, 3)
         pos, rot, joints = decode_segments(self.layout, seg, ap, ar, bidirectional, chain=bidirectional)
         out = Generated(pos, matrix_to_quat(rot), matrix_to_quat(joints), seg, torch.as_tensor(wps))
         if foot_lock is False:
             return out
         return self.clean_feet(out, None if foot_lock is True else foot_lock)
+
+    def seam_groups(self) -> list[tuple[torch.Tensor, int]]:
+        """(joint feature indices, span) for `seam_repair`: legs span 1, every other joint span 2.
+
+        The model's x0 jump around its window middle covers one frame-to-frame change in the legs and
+        three in the upper body (measured on the shipped checkpoint's final x0 estimates: mean upper-body
+        change 0.37 / 0.50 / 0.33 deg across the three changes around the middle against 0.30 elsewhere,
+        legs 3.4 / 3.1 / 3.2 against 3.2); span 2 on the legs would cut their real swing peaks.
+        Without the humanoid skeleton (or another joint count) all joints get span 1.
+        """
+        if self._seam_groups is None:
+            m, j0 = self.layout.n_joints, self.layout.joints.start
+            legs: list[int] = []
+            try:
+                from .footlock import FEET, Leg
+                from .motion_data import motion
+
+                skel = motion("skeleton").humanoid_skeleton()
+                if len(skel.joint_names) == m:
+                    legs = sorted(j for f in FEET for j in (lambda lg: (lg.hip, lg.knee, lg.ankle))(Leg.of(skel, f)))
+            except Exception:  # noqa: BLE001 (no skeleton: one group)
+                legs = []
+            feat = lambda js: torch.tensor([j0 + 6 * j + i for j in js for i in range(6)], device=self.device)  # noqa: E731
+            other = [j for j in range(m) if j not in legs]
+            self._seam_groups = [(feat(legs), 1), (feat(other), 2)] if legs else [(feat(other), 1)]
+        return self._seam_groups
+
+    def repair_seams(self, seg: torch.Tensor, width: int = 5) -> torch.Tensor:
+        """`seam_repair` of the joints of un-normalised segments (B, K, N, D), per `seam_groups`."""
+        for idx, span in self.seam_groups():
+            seg = seam_repair(seg, idx, width, span)
+        return seg
 
     def clean_feet(self, out: Generated, cfg: FootLockConfig | None = None) -> Generated:
         """`out` with its foot contacts cleaned up (`FootLock`), the raw joints kept in `joint_quat_raw`.

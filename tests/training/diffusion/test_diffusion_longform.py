@@ -18,6 +18,7 @@ from training.diffusion.longform import (
     WaypointLimits,
     WaypointWarning,
     check_waypoints,
+    seam_repair,
     segments_to_windows,
     windows_to_segments,
 )
@@ -79,9 +80,9 @@ def test_longform_overlaps_agree_at_every_step():
     for z, x in zip(seen_in, seen_out, strict=True):
         torch.testing.assert_close(z[:, 1:, :15], z[:, :-1, 15:], rtol=0, atol=0)  # consistent state fed in
         assert (x[:, 1:, :15] - x[:, :-1, 15:]).abs().max() > 1e-3  # raw window predictions do disagree...
-    # ...and the final state is the average of the last raw predictions on overlaps
+    # ...and the final state is the blend of the last raw predictions on overlaps, its seams repaired
     last = windows_to_segments(seen_out[-1])
-    torch.testing.assert_close(out.segments, gen.norm.denormalize(last))
+    torch.testing.assert_close(out.segments, gen.repair_seams(gen.norm.denormalize(last), 4))
 
 
 def test_longform_batch_matches_single_and_is_frame_invariant():
@@ -176,3 +177,55 @@ def test_fast_turn_sideways_and_malformed_waypoints():
     gen = _generator()
     with pytest.raises(WaypointError, match="waypoint 0"):
         gen.generate(np.zeros(3), np.array([[5.0, 0, 0], [5.5, 0, 0]]), steps=1, on_bad="raise")
+
+
+def test_seam_repair_removes_a_jump_and_keeps_smooth_motion():
+    """A step at every seam becomes the neighbourhood's motion; cubic motion and frames far from seams are unchanged."""
+    k, n = 4, 15
+    t = torch.arange(k * n, dtype=torch.float64)
+    smooth = (0.02 * t + 1e-3 * t**2 - 2e-5 * t**3)[None, :, None].repeat(1, 1, 3)  # (1, KN, 3), cubic
+    for span in (1, 2):
+        torch.testing.assert_close(seam_repair(smooth.reshape(1, k, n, 3), slice(0, 3), 4, span).reshape(1, -1, 3),
+                                   smooth, atol=1e-9, rtol=0)
+    jumpy = smooth + 0.5 * (t // n)[None, :, None]  # 0.5 up at every seam (after frames 14, 29, 44)
+    fixed = seam_repair(jumpy.reshape(1, k, n, 3), slice(0, 2), 4, 1).reshape(1, -1, 3)
+    step = (fixed[0, 1:] - fixed[0, :-1]).abs()
+    seam = torch.zeros(k * n - 1, dtype=torch.bool)
+    seam[n - 1 :: n] = True
+    assert step[seam, :2].max() <= 1.5 * step[~seam, :2].max()  # no jump left at the seams...
+    assert (step[seam, 2] > 0.45).all()  # ...of the repaired features only
+    far = (torch.arange(k * n) % n >= 6) & (torch.arange(k * n) % n <= 8)  # more than span + width from seams
+    torch.testing.assert_close(fixed[0, far], jumpy[0, far], atol=0, rtol=0)
+    # the level of the motion is kept: the mean of the repaired signal over each segment barely moves
+    assert (fixed - jumpy)[0, :, :2].sum(0).abs().max() < 1e-9
+
+
+def test_generate_bounds_a_models_mid_window_jump_at_seams():
+    """A model whose x0 jumps in the middle of every window (where the seams are) yields no seam jump after repair."""
+    gen = _generator(4)
+    lay = CFG.layout
+    j = lay.joints
+    id6 = torch.tensor([1.0, 0, 0, 0, 1, 0])
+
+    def jumpy(z: torch.Tensor, t: torch.Tensor, c: torch.Tensor, drop: torch.Tensor | None = None) -> torch.Tensor:
+        out = torch.zeros_like(z)  # standing still at the identity pose...
+        out[..., 3:9] = out[..., 12:18] = id6
+        out[..., j] = id6.repeat(lay.n_joints)
+        out[:, 15:, j.start + 1 :: 6] += 0.3  # ...except that every joint turns 17 deg between the window's halves
+        return out
+
+    gen.model.forward = jumpy
+    noise = torch.randn((1, 6, 15, CFG.layout.dim), generator=torch.Generator().manual_seed(5))
+    stats, outs = {}, {}
+    for w, when in ((0, "all"), (4, "all"), (4, "final")):
+        outs[w, when] = gen.generate(np.zeros(3), _straight(6), steps=4, guidance=1.0, noise=noise, seam_width=w,
+                                     seam_steps=when, foot_lock=False)
+        stats[w, when] = seam_continuity(outs[w, when])
+    # ramp merging turns it into a slow drift inside segments and a jump of (1 - 1/15) of it at every seam...
+    assert stats[0, "all"]["seam_p99_deg"] > 10 * stats[0, "all"]["inside_p99_deg"] > 5
+    for when in ("all", "final"):  # ...which the repair removes
+        assert stats[4, when]["seam_max_deg"] <= stats[4, when]["inside_max_deg"]
+        assert stats[4, when]["seam_max_deg"] < 0.1 * stats[0, "all"]["seam_max_deg"]
+    # repairing only the output leaves the root features exactly as the model made them
+    torch.testing.assert_close(outs[4, "final"].segments[..., : j.start], outs[0, "all"].segments[..., : j.start],
+                               atol=0, rtol=0)
