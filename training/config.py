@@ -4,6 +4,11 @@
 settings; flags are kebab-case (`--ppo.num-steps 16`, `--net.kind mlp`). The defaults are the
 CPU job of the README: a few minutes on 2 cores with a small batch of worlds. The resolved config
 is written into every checkpoint.
+
+`CPU_PROFILE` holds the settings that only suit such small CPU batches; `apply_cpu_profile` sets
+each of them on a fresh ``--device cpu`` run whose command line does not name that flag (a resumed
+run keeps its checkpoint's values, a CUDA run the plain defaults). Measurements behind them:
+docs/walk_cpu_tuning.md.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from training.envs.walk import WalkEnvConfig
 from training.moe import MoEConfig
 from training.ppo import PPOConfig
 
-__all__ = ["RunConfig", "WalkEnvConfig", "PPOConfig", "MoEConfig", "BUDGET_FIELDS"]
+__all__ = ["RunConfig", "WalkEnvConfig", "PPOConfig", "MoEConfig", "BUDGET_FIELDS", "CPU_PROFILE", "apply_cpu_profile"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,8 +57,9 @@ class RunConfig:
     progress: bool = True
     """Show a tqdm progress bar."""
     nproc: int = 0
-    """Processes (one per GPU, or CPU processes with gloo) for data-parallel training; 0: auto (2 on a CPU
-    with two or more cores, since Warp's CPU backend is single-threaded; 1 on CUDA)."""
+    """Processes (one per GPU, or CPU processes with gloo) for data-parallel training; 0: auto (1 on CUDA; on
+    a CPU 2 where two cores are idle when the run starts, since Warp's CPU backend is single-threaded, else 1:
+    with another job on one of 2 cores, 2 ranks ran the default job at 450-600 env-steps/s, 1 rank at 750-850)."""
     checkpoint_env: bool = True
     """Save the worlds' states in checkpoints (bit-for-bit resume); --no-checkpoint-env keeps large batches
     under 16 MiB and resumes with fresh episodes."""
@@ -87,8 +93,71 @@ class RunConfig:
             return self.nproc
         if self.device.startswith("cuda"):
             return 1
-        n = min(2, os.cpu_count() or 1)
+        n = 2 if min(os.cpu_count() or 1, idle_cpus()) >= 1.5 else 1
         return n if self.nworld % n == 0 else 1
+
+
+def idle_cpus(seconds: float = 0.5) -> float:
+    """Idle CPU cores over the next `seconds` (from /proc/stat; elsewhere cores minus the 1-minute load)."""
+    import os
+    import time
+
+    def sample() -> tuple[int, int]:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+        return sum(v[:8]), v[3] + v[4]  # total (user..steal), idle + iowait
+
+    ncpu = os.cpu_count() or 1
+    try:
+        t0, i0 = sample()
+        time.sleep(seconds)
+        t1, i1 = sample()
+    except (OSError, ValueError, IndexError):
+        try:
+            return max(0.0, ncpu - os.getloadavg()[0])
+        except OSError:
+            return float(ncpu)
+    return ncpu * (i1 - i0) / max(t1 - t0, 1)
+
+
+CPU_PROFILE: dict[str, object] = {
+    # The KL-adaptive rate sits at its 1e-5 floor with 32 worlds, which froze a learned log-std in the
+    # actor's group (-2.30 -> -2.31 in 200 iterations) while the paper's r_smooth pays ~0.33 per step for
+    # sigma 0.1 noise. An own fixed rate lets PPO lower sigma per action dimension (mean -2.30 -> -2.49 in
+    # 200 iterations, r_smooth 0.68 -> 0.70). Not the GPU default: 4096-world gradients are consistent enough
+    # for a fixed 3e-3 to collapse sigma within tens of iterations.
+    "ppo.std_lr": 3e-3,
+    # ... never below the released fixed exploration noise, exp(-2.7) = 0.067
+    "ppo.min_log_std": -2.7,
+}
+"""Settings of fresh ``--device cpu`` runs whose command line leaves them unset (dotted field names)."""
+
+
+def _named_flags(argv: list[str]) -> set[str]:
+    """Dotted field names given on a command line (``--ppo.std-lr 1e-3``, ``--ppo.std_lr=1e-3``, ``--no-usd``)."""
+    out = set()
+    for a in argv:
+        if not a.startswith("--"):
+            continue
+        name = a[2:].split("=", 1)[0].replace("-", "_")
+        head, _, last = name.rpartition(".")
+        out.add(name)
+        if last.startswith("no_"):
+            out.add(f"{head}.{last[3:]}" if head else last[3:])
+    return out
+
+
+def apply_cpu_profile(cfg: RunConfig, argv: list[str]) -> RunConfig:
+    """`cfg` with `CPU_PROFILE` applied where ``--device cpu`` and `argv` does not name the field."""
+    if cfg.device != "cpu" or cfg.resume is not None:
+        return cfg
+    named = _named_flags(argv)
+    for key, value in CPU_PROFILE.items():
+        if key in named:
+            continue
+        group, field = key.split(".")
+        cfg = dataclasses.replace(cfg, **{group: dataclasses.replace(getattr(cfg, group), **{field: value})})
+    return cfg
 
 
 BUDGET_FIELDS = frozenset(

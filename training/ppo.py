@@ -49,7 +49,7 @@ class PPOConfig:
     lr: float = 3e-4
     """AdamW learning rate of the actor (released 1e-4)."""
     value_lr: float | None = 1e-3
-    """Initial learning rate of the critic (None: the actor's); the adaptive schedule scales both by one factor."""
+    """Learning rate of the critic (None: the actor's); fixed unless adapt_value_lr."""
     weight_decay: float = 0.0
     """AdamW weight decay."""
     max_grad_norm: float = 1.0
@@ -60,6 +60,15 @@ class PPOConfig:
     (0.89 -> 0.83 in the 8-minute CPU run); adaptive kept it at 0.88 with longer episodes."""
     desired_kl: float = 0.02
     """Target KL divergence per minibatch of the adaptive schedule."""
+    std_lr: float | None = None
+    """Own fixed learning rate of a learned log-std (None: in the actor's group, under its schedule); the CPU
+    profile (training/config.py) sets 3e-3."""
+    min_log_std: float | None = None
+    """Lower bound of a learned log-std, enforced after every step (None: none; the CPU profile: -2.7)."""
+    adapt_value_lr: bool = False
+    """Let the adaptive schedule scale the critic's learning rate by the actor's factor (rsl_rl: one optimiser).
+    Off by default: at 32 worlds the KL target pins the actor's rate to its 1e-5 floor within the first update,
+    which took the critic from 1e-3 to 3e-5 as well (value loss 11 vs 8 after 200 iterations)."""
 
     def __post_init__(self) -> None:
         if self.schedule not in ("fixed", "adaptive"):
@@ -158,6 +167,13 @@ class EmpiricalNormalizer(nn.Module):
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
         self.clip, self.eps = clip, eps
 
+    @staticmethod
+    def batch_stats(x: torch.Tensor) -> torch.Tensor:
+        """[count, sum, sum of squares] of a batch (B, nobs) in float64, shape (1 + 2 nobs,); these add up
+        over batches and processes, so a rollout can be merged with one `merge` (and one collective)."""
+        x = x.double()
+        return torch.cat([x.new_full((1,), x.shape[0]), x.sum(0), x.square().sum(0)])
+
     @torch.no_grad()
     def update(self, x: torch.Tensor, reduce: Callable[[torch.Tensor], torch.Tensor] | None = None) -> None:
         """Merge a batch (B, nobs) into the running statistics.
@@ -167,8 +183,11 @@ class EmpiricalNormalizer(nn.Module):
             reduce: optional sum over processes (torch.distributed) of a stacked [count, sum, sumsq]
                 tensor, so all ranks keep identical statistics.
         """
-        x = x.double()
-        stats = torch.cat([x.new_full((1,), x.shape[0]), x.sum(0), x.square().sum(0)])  # (1 + 2 nobs,)
+        self.merge(self.batch_stats(x), reduce)
+
+    @torch.no_grad()
+    def merge(self, stats: torch.Tensor, reduce: Callable[[torch.Tensor], torch.Tensor] | None = None) -> None:
+        """Merge summed `batch_stats` (1 + 2 nobs,) into the running statistics (optionally summed over ranks)."""
         if reduce is not None:
             stats = reduce(stats)
         n = stats[0]
@@ -194,18 +213,25 @@ class PPO:
     def __init__(self, policy: ActorCritic, cfg: PPOConfig, nworld: int, device: torch.device | str) -> None:
         self.policy, self.cfg, self.device = policy, cfg, torch.device(device)
         actor_params = list(policy.actor.parameters())
+        groups: list[dict] = [{"params": list(actor_params)}]
         if isinstance(policy.log_std, nn.Parameter):
             actor_params.append(policy.log_std)
+            if cfg.std_lr is None:
+                groups[0]["params"].append(policy.log_std)
+            else:  # own, fixed rate: the adaptive schedule leaves it alone
+                groups.append({"params": [policy.log_std], "lr": cfg.std_lr, "fixed_lr": True})
         self.actor_params = actor_params
         self.critic_params = list(policy.critic.parameters())
-        self.actor_opt = torch.optim.AdamW(actor_params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.actor_opt = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.critic_opt = torch.optim.AdamW(
             self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay
         )
         self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
         self.generator = torch.Generator(device=self.device)
-        self.grad_reduce: Callable[[list[torch.Tensor]], None] | None = None  # set by distributed runs
-        self.mean_reduce: Callable[[torch.Tensor], torch.Tensor] | None = None  # mean over ranks (KL)
+        # set by distributed runs: average the gradients over ranks and sum the optional (K,) extra values
+        # in the same collective (the KL of the adaptive schedule rides along: one all-reduce per minibatch)
+        self.grad_reduce: Callable[[list[torch.Tensor], torch.Tensor | None], torch.Tensor | None] | None = None
+        self.world_size = 1
         self._pending: dict[str, torch.Tensor] = {}
 
     @torch.no_grad()
@@ -267,18 +293,24 @@ class PPO:
             surrogate = clipped_surrogate(log_prob, mb["log_probs"], adv, c.clip)
             v_loss = value_loss(value, mb["values"], mb["returns"], c.clip if c.clip_value else None)
             mean_penalty = mean.square().mean()
-            if c.schedule == "adaptive":
-                self._adapt_lr(mb["means"], mean.detach())
+            adapt = c.schedule == "adaptive"
+            kl = self._kl(mb["means"], mean.detach()) if adapt else None
             loss = surrogate + c.value_coef * v_loss + c.mean_penalty * mean_penalty - c.entropy_coef * pol.entropy()
             self.actor_opt.zero_grad(set_to_none=False)
             self.critic_opt.zero_grad(set_to_none=False)
             loss.backward()
             if self.grad_reduce is not None:
-                self.grad_reduce(self.actor_params + self.critic_params)
+                summed = self.grad_reduce(self.actor_params + self.critic_params, kl[None] if adapt else None)
+                kl = summed[0] / self.world_size if adapt else None
+            if adapt:
+                self._adapt_lr(float(kl))  # before this minibatch's step, as rsl_rl
             nn.utils.clip_grad_norm_(self.actor_params, c.max_grad_norm)
             nn.utils.clip_grad_norm_(self.critic_params, c.max_grad_norm)
             self.actor_opt.step()
             self.critic_opt.step()
+            if c.min_log_std is not None and isinstance(pol.log_std, nn.Parameter):
+                with torch.no_grad():
+                    pol.log_std.clamp_(min=c.min_log_std)
             with torch.no_grad():
                 stats.append(
                     torch.stack([surrogate, v_loss, mean_penalty, (mb["log_probs"] - log_prob).mean()]).detach()
@@ -289,13 +321,13 @@ class PPO:
         return {**dict(zip(sums, means, strict=True)), "lr": self.lr}
 
     @torch.no_grad()
-    def _adapt_lr(self, old_mean: torch.Tensor, new_mean: torch.Tensor) -> None:
-        """rsl_rl-style KL-adaptive step size; the KL of two diagonal Gaussians with the same std."""
+    def _kl(self, old_mean: torch.Tensor, new_mean: torch.Tensor) -> torch.Tensor:
+        """Mean KL of two diagonal Gaussians with the same std, a scalar tensor."""
         var = (2.0 * self.policy.log_std).exp()  # (nact,)
-        kl = (0.5 * (new_mean - old_mean).square() / var).sum(-1).mean()
-        if self.mean_reduce is not None:
-            kl = self.mean_reduce(kl)
-        kl = float(kl)
+        return (0.5 * (new_mean - old_mean).square() / var).sum(-1).mean()
+
+    def _adapt_lr(self, kl: float) -> None:
+        """rsl_rl-style KL-adaptive step size from the (rank-averaged) KL of this minibatch."""
         lr = self.actor_opt.param_groups[0]["lr"]
         if kl > 2.0 * self.cfg.desired_kl:
             new = max(1e-5, lr / 1.5)
@@ -303,9 +335,10 @@ class PPO:
             new = min(1e-2, lr * 1.5)
         else:
             return
-        for opt in (self.actor_opt, self.critic_opt):
+        for opt in (self.actor_opt, self.critic_opt) if self.cfg.adapt_value_lr else (self.actor_opt,):
             for g in opt.param_groups:
-                g["lr"] = g["lr"] * new / lr
+                if not g.get("fixed_lr", False):
+                    g["lr"] = g["lr"] * new / lr
 
     @property
     def lr(self) -> float:

@@ -41,7 +41,7 @@ def parse_walk(argv: list[str]) -> tuple[object, dict | None]:
     import dataclasses
 
     from training import checkpoint as ckpt
-    from training.config import BUDGET_FIELDS, RunConfig, parse_cli
+    from training.config import BUDGET_FIELDS, RunConfig, apply_cpu_profile, parse_cli
     from training.runner import config_from_dict
 
     cfg = parse_cli(
@@ -51,7 +51,7 @@ def parse_walk(argv: list[str]) -> tuple[object, dict | None]:
         "Train the walk-only MoE tracking policy with PPO on the Warp simulator.",
     )
     if cfg.resume is None:
-        return cfg, None
+        return apply_cpu_profile(cfg, argv), None
     from training.runner import Trainer
 
     state = Trainer.attach_worlds(ckpt.load(cfg.resume, task="walk"), cfg.resume)

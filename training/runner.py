@@ -38,6 +38,7 @@ LOG_FIELDS = [
     "r_joint",
     "r_trans",
     "r_orient",
+    "r_smooth",
     "failures",
     "timeouts",
     "nonfinite",
@@ -116,27 +117,38 @@ class Trainer:
         self.ppo.generator.manual_seed(cfg.seed * 7919 + 17 + self.dist.rank)
         if self.dist.world_size > 1:
             self.ppo.grad_reduce = self.dist.average_grads
-            self.ppo.mean_reduce = lambda x: self.dist.all_sum(x) / self.dist.world_size
+            self.ppo.world_size = self.dist.world_size
         self.iteration, self.env_steps, self.wall = 0, 0, 0.0
         self.dist.broadcast_params(self.policy)
         self.env.reset()
 
     # ------------------------------------------------------------------ one iteration
-    def _normalize_update(self, obs: torch.Tensor) -> None:
+    def _normalize_update(self, stats: torch.Tensor) -> None:
         reduce = self.dist.all_sum if self.dist.world_size > 1 else None
-        self.normalizer.update(obs, reduce)
+        self.normalizer.merge(stats, reduce)
 
     def iterate(self) -> dict[str, float]:
-        """One rollout of num_steps control steps and one PPO update; returns the log row."""
+        """One rollout of num_steps control steps and one PPO update; returns the log row.
+
+        The observation normaliser is frozen during the rollout and merges the rollout's observations
+        afterwards (one collective per iteration instead of one per step; the first rollout is normalised
+        by the statistics of its start states).
+        """
         t0 = time.perf_counter()
         env, ppo, norm = self.env, self.ppo, self.normalizer
         obs = env.obs
-        for _ in range(self.cfg.ppo.num_steps):
-            self._normalize_update(obs)
+        first = float(norm.count) == 0.0
+        if first:  # the start states are the first rollout's first samples
+            self._normalize_update(norm.batch_stats(obs))
+        acc = torch.zeros(1 + 2 * env.nobs, dtype=torch.float64, device=obs.device)
+        for t in range(self.cfg.ppo.num_steps):
+            if t > 0 or not first:
+                acc += norm.batch_stats(obs)
             actions = ppo.act(norm(obs))
             obs, reward, done, extras = env.step(actions)
             ppo.process_env_step(reward, done, extras["truncated"], norm(extras["final_obs"]))
         ppo.compute_returns(norm(obs))
+        self._normalize_update(acc)
         losses = ppo.update()
         env.update_sampler()
         stats = env.pop_stats()
@@ -164,6 +176,7 @@ class Trainer:
             "r_joint": stats["r_joint"] / n,
             "r_trans": stats["r_trans"] / n,
             "r_orient": stats["r_orient"] / n,
+            "r_smooth": stats["r_smooth"] / n,
             "failures": int(stats["failures"]),
             "timeouts": int(stats["timeouts"]),
             "nonfinite": int(stats["nonfinite"]),

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
 
+import pytest
 import torch
 import torch.multiprocessing as mp
 
@@ -54,30 +56,39 @@ def _policy() -> ActorCritic:
     return ActorCritic(NOBS, NACT, MoEConfig(num_experts=2, expert_hidden=(8,), gate_hidden=(8,), init_log_std=-1.0))
 
 
-def _rank(rank: int, port: int, path: str) -> None:
+def _rank(rank: int, port: int, path: str, cfg: PPOConfig) -> None:
     import torch.distributed as tdist
 
     tdist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
     dist = Dist(rank, 2)
-    ppo = PPO(_policy(), PCFG, nworld=N // 2, device="cpu")
-    ppo.grad_reduce = dist.average_grads
+    ppo = PPO(_policy(), cfg, nworld=N // 2, device="cpu")
+    ppo.grad_reduce, ppo.world_size = dist.average_grads, 2
     _update(ppo, _data(), slice(rank * N // 2, (rank + 1) * N // 2))
     if rank == 0:
-        torch.save(ppo.policy.state_dict(), path)
+        torch.save({"policy": ppo.policy.state_dict(), "lr": ppo.lr}, path)
     tdist.destroy_process_group()
 
 
-def test_averaged_update_equals_single_process_update(tmp_path):
-    """Two ranks with half the batch each and averaged gradients give the full-batch single-process update."""
+# the adaptive schedule: the KL rides along with the gradients; the rank mean equals the full-batch KL
+ADAPTIVE = dataclasses.replace(PCFG, schedule="adaptive", num_epochs=3, desired_kl=1e-4)
+
+
+@pytest.mark.parametrize("cfg", [PCFG, ADAPTIVE], ids=["fixed", "adaptive"])
+def test_averaged_update_equals_single_process_update(tmp_path, cfg):
+    """Two ranks with half the batch each and averaged gradients give the full-batch single-process update
+    (with the adaptive schedule also the same learning-rate decisions)."""
     path = str(tmp_path / "rank0.pt")
-    mp.spawn(_rank, args=(free_port(), path), nprocs=2, join=True)
-    single = PPO(_policy(), PCFG, nworld=N, device="cpu")
+    mp.spawn(_rank, args=(free_port(), path, cfg), nprocs=2, join=True)
+    single = PPO(_policy(), cfg, nworld=N, device="cpu")
     _update(single, _data(), slice(0, N))
     two = torch.load(path)
     start = _policy().state_dict()
     for k, v in single.policy.state_dict().items():
-        torch.testing.assert_close(two[k], v, rtol=1e-5, atol=1e-6)
-    assert not torch.allclose(start["actor.layers.0.weight"], two["actor.layers.0.weight"])
+        torch.testing.assert_close(two["policy"][k], v, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(start["actor.layers.0.weight"], two["policy"]["actor.layers.0.weight"])
+    assert two["lr"] == pytest.approx(single.lr)
+    if cfg.schedule == "adaptive":
+        assert single.lr < cfg.lr  # the schedule acted (KL above its target), identically on both paths
 
 
 TINY = [

@@ -117,3 +117,27 @@ def test_update_improves_a_bandit():
         ppo.compute_returns(obs)
         ppo.update()
     assert ac.actor(obs[:1]).item() > start + 0.3
+
+
+def test_std_learns_at_its_own_rate_down_to_its_floor():
+    """With std_lr the log-std keeps its own fixed rate under the adaptive schedule; a reward that pays for
+    quiet actions (as r_smooth does) lowers it, and min_log_std bounds it."""
+    torch.manual_seed(0)
+    ac = ActorCritic(2, 3, MoEConfig(num_experts=2, expert_hidden=(16,), gate_hidden=(16,), init_log_std=-1.0))
+    cfg = PPOConfig(num_steps=4, num_epochs=4, num_minibatches=2, lr=3e-4, std_lr=2e-2, min_log_std=-1.3)
+    ppo = PPO(ac, cfg, nworld=64, device="cpu")
+    ppo.generator.manual_seed(0)
+    obs = torch.zeros(64, 2)
+    lrs = set()
+    for _ in range(10):
+        for _ in range(cfg.num_steps):
+            a = ppo.act(obs)
+            done = torch.ones(64, dtype=torch.bool)
+            ppo.process_env_step(-a.square().sum(-1), done, torch.zeros(64, dtype=torch.bool), obs)
+        ppo.compute_returns(obs)
+        ppo.update()
+        lrs.add(ppo.lr)
+    groups = ppo.actor_opt.param_groups
+    assert len(groups) == 2 and groups[1]["params"][0] is ac.log_std
+    assert len(lrs) > 1 and groups[1]["lr"] == 2e-2  # the schedule moved the actor's rate only
+    assert torch.allclose(ac.log_std.detach(), torch.full((3,), -1.3))  # lowered to the floor, not past it

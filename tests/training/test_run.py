@@ -176,3 +176,19 @@ def test_bench_compares_the_nproc1_path():
     import torch.distributed as tdist
 
     assert not tdist.is_initialized()  # the bench cleans up its process group
+
+
+def test_cpu_profile_fills_only_unset_fields_of_fresh_cpu_runs():
+    """The CPU profile applies to a fresh --device cpu run, yields to flags that name its fields, and leaves
+    CUDA runs and resumed runs (which take the checkpoint's values) on the plain defaults."""
+    from training.config import CPU_PROFILE, RunConfig, apply_cpu_profile
+    from training.run import parse_walk
+
+    cfg, _ = parse_walk([])
+    assert cfg.ppo.std_lr == CPU_PROFILE["ppo.std_lr"] and cfg.ppo.min_log_std == CPU_PROFILE["ppo.min_log_std"]
+    cfg, _ = parse_walk(["--ppo.std-lr", "1e-4", "--ppo.min_log_std=None"])
+    assert cfg.ppo.std_lr == 1e-4 and cfg.ppo.min_log_std is None
+    cfg, _ = parse_walk(["--device", "cuda"])
+    assert cfg.ppo.std_lr is None and cfg.ppo.min_log_std is None
+    plain = RunConfig(resume="x.pt")
+    assert apply_cpu_profile(plain, []) == plain

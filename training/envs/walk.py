@@ -193,6 +193,7 @@ class WalkEnv:
             "r_joint",
             "r_trans",
             "r_orient",
+            "r_smooth",
             "ep_return",
             "w_return",
             "w",
@@ -384,7 +385,7 @@ class WalkEnv:
                         torch.where(done, self.ep_step, 0).sum(),
                     ]
                 ).double(),
-                self.terms[:, :3].sum(0).double(),
+                self.terms.sum(0).double(),
                 torch.where(done, self.ep_return, 0.0).sum()[None],
                 torch.where(done, self.start_weight * self.ep_return, 0.0).sum()[None],
                 torch.where(done, self.start_weight, 0.0).sum()[None],
@@ -405,7 +406,7 @@ class WalkEnv:
 
     def pop_stats(self) -> dict[str, float]:
         """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, ep_len and
-        ep_return (summed lengths and returns of finished episodes), r_joint, r_trans, r_orient, steps."""
+        ep_return (summed lengths and returns of finished episodes), r_joint, r_trans, r_orient, r_smooth, steps."""
         out = dict(zip(self.stat_keys, self.stats.tolist(), strict=True))
         out["steps"] = float(self._steps)
         self.stats.zero_()
