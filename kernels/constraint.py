@@ -48,10 +48,16 @@ def collide_pair(m: ModelArrays, s: StateArrays, w: int, p: int, ncon: wp.array(
 
 
 @wp.func
-def collide_world(m: ModelArrays, s: StateArrays, w: int):
-    """Narrow phase over the model's explicit pair list, one pair after the other."""
+def clear_contacts(s: StateArrays, w: int):
+    """Empty world w's contact buffer and its overflow count before a narrow phase fills them."""
     s.ncon[w] = 0
     s.con_overflow[w] = 0
+
+
+@wp.func
+def collide_world(m: ModelArrays, s: StateArrays, w: int):
+    """Narrow phase over the model's explicit pair list, one pair after the other."""
+    clear_contacts(s, w)
     for p in range(m.npair):
         collide_pair(m, s, w, p, s.ncon, s.con_overflow, s.con_pos, s.con_normal, s.con_depth, s.con_pair)
     if s.con_overflow[w] > 0:

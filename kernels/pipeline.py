@@ -3,9 +3,9 @@ Euler, and classic RK4 of the smooth dynamics with the stable-PD and constraint 
 
 import warp as wp
 
-from kernels.constraint import (apply_impulses_world, collide_pair, collide_world, contact_rows, contact_rows_fit,
-                                efc_a_row, efc_x_row, impulse_dof, limit_rows_world, make_rows_world, order_contact,
-                                pgs_world, warm_velocity_row)
+from kernels.constraint import (apply_impulses_world, clear_contacts, collide_pair, collide_world, contact_rows,
+                                contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, limit_rows_world, make_rows_world,
+                                order_contact, pgs_world, warm_velocity_row)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
                             FRC_STEP, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays)
 from kernels.math import quat_exp, quat_from_qpos, rotvec_rate
@@ -146,6 +146,16 @@ def check_world(m: ModelArrays, s: StateArrays, w: int):
             s.flags[w] = s.flags[w] | FLAG_FELL_THROUGH
 
 
+@wp.func
+def euler_kick_world(m: ModelArrays, s: StateArrays, w: int):
+    """The unconstrained new velocity qvel + dt tmp_v (tmp_v: the smooth acceleration just solved);
+    qacc keeps the old velocity until the step's end turns it into the acceleration."""
+    for i in range(m.nv):
+        s.qacc_smooth[i, w] = s.tmp_v[i, w]
+        s.qacc[w, i] = s.qvel[w, i]
+        s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
+
+
 @wp.kernel
 def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     """Smooth dynamics with stable PD, the unconstrained new velocity, contacts and constraint rows."""
@@ -153,10 +163,7 @@ def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     # a non-finite input state is flagged and parked before normalising quaternions could hide it
     check_world(m, s, w)
     smooth_acceleration_world(m, s, c, w, FRC_STEP)
-    for i in range(m.nv):
-        s.qacc_smooth[i, w] = s.tmp_v[i, w]
-        s.qacc[w, i] = s.qvel[w, i]  # keep the old velocity for qacc
-        s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
+    euler_kick_world(m, s, w)
     collide_world(m, s, w)
     make_rows_world(m, s, w)
 
@@ -191,12 +198,8 @@ def step_solve_kernel(m: ModelArrays, s: StateArrays):
     for the pair-parallel narrow phase that follows."""
     w = wp.tid()
     factor_and_solve_world(m, s, w)
-    for i in range(m.nv):
-        s.qacc_smooth[i, w] = s.tmp_v[i, w]
-        s.qacc[w, i] = s.qvel[w, i]
-        s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
-    s.ncon[w] = 0
-    s.con_overflow[w] = 0
+    euler_kick_world(m, s, w)
+    clear_contacts(s, w)
 
 
 @wp.kernel
@@ -433,8 +436,7 @@ def rk4_kick_solve_kernel(m: ModelArrays, s: StateArrays):
     w = wp.tid()
     factor_and_solve_world(m, s, w)
     rk4_kick_world(m, s, w)
-    s.ncon[w] = 0
-    s.con_overflow[w] = 0
+    clear_contacts(s, w)
 
 
 @wp.kernel
