@@ -3,22 +3,34 @@
 Measures, after warm-up, env-steps/s (control steps x worlds) of
 
 * the whole PPO loop (simulation substeps + observation + reward + resets + policy inference + the
-  PPO update, amortised over the iteration),
-* the environment alone (same, with random actions and no learning),
-* the physics alone (only the simulator substeps of each control step, CUDA graph on GPU),
+  PPO update, amortised over the iteration): ``env_steps_per_second``;
+* the environment alone (the same steps with random actions, no learning; on CUDA each control step
+  is one captured graph): ``env_only_env_steps_per_second``;
+* the physics alone *inside* such training steps: the substeps of every control step of the
+  environment-only run, timed apart from the rest of the step (CUDA events around the substeps'
+  own graph, or the wall clock on CPU), so they run from the states training sees (standing and
+  walking characters, episodes reset as they end) and not from piles of fallen ones:
+  ``physics_only_env_steps_per_second``, with ``contacts_per_world`` (mean active contacts after
+  the last substep) and ``env_split_ms_per_step`` (action / physics / reward+obs+resets);
 
-and prints them as one JSON object on the last line. ``--compare-nproc1`` also times the loop as
-``python -m training.run --nproc 1`` runs it: a rank-aware trainer inside a one-rank
-``torch.distributed`` process group (NCCL on CUDA, gloo on CPU), interleaved with the plain loop in
-the same process (issue 8: within 3 %).
+then a per-phase breakdown of one PPO iteration (``phase_ms_per_iteration``: normaliser, policy
+inference, the env step's action, physics and reward/observation/reset parts, bootstrap value +
+storage, GAE, update, sampler and statistics; CUDA events, no sync inside the iteration, the env
+step uncaptured in three parts), and the launches and torch ops per control step
+(``ops_per_env_step``, ``ops_per_rollout_step``). Everything is printed as one JSON object on the
+last line. ``--compare-nproc1`` also times the loop as ``python -m training.run --nproc 1`` runs it:
+a rank-aware trainer inside a one-rank ``torch.distributed`` process group (NCCL on CUDA, gloo on
+CPU), interleaved with the plain loop in the same process (issue 8: within 3 %).
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import sys
 import time
+from collections.abc import Callable
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,6 +47,8 @@ class BenchConfig:
     """Timed control steps of the environment-only and physics-only figures."""
     num_steps: int = 32
     """Rollout length per iteration."""
+    num_minibatches: int = 4
+    """Minibatches per PPO epoch (PPOConfig's default; tools/gpu_walk.sh trains with 8)."""
     net: str = "moe"
     """Network kind: moe or mlp."""
     json: bool = False
@@ -43,6 +57,8 @@ class BenchConfig:
     """Also time the --nproc 1 path (one-rank process group), interleaved with the plain loop."""
     repeats: int = 3
     """Interleaved rounds of plain / --nproc 1 timing with --compare-nproc1 (medians reported)."""
+    profile: bool = True
+    """Time one extra iteration phase by phase (--no-profile: skip it)."""
 
 
 def _sync(device: str) -> None:
@@ -50,6 +66,77 @@ def _sync(device: str) -> None:
         import torch
 
         torch.cuda.synchronize()
+
+
+class PhaseTimer:
+    """Time per named phase, each phase closed by ``mark(name)`` (the time since the previous mark).
+
+    On CUDA the marks are events on the current stream (no host sync until `result`), so a phase's time is
+    what the device spent on it, including the gaps where it waited for the host to launch that phase's work;
+    on CPU they are wall-clock reads.
+    """
+
+    def __init__(self, device: str) -> None:
+        self.cuda = device.startswith("cuda")
+        self.marks: list[tuple[str, object]] = []
+        self.start()
+
+    def _now(self) -> object:
+        if not self.cuda:
+            return time.perf_counter()
+        import torch
+
+        ev = torch.cuda.Event(enable_timing=True)
+        ev.record()
+        return ev
+
+    def start(self) -> None:
+        """Forget earlier marks and start the first phase now."""
+        self.marks = [("", self._now())]
+
+    def mark(self, name: str) -> None:
+        """Close the phase that ran since the previous mark as `name`."""
+        self.marks.append((name, self._now()))
+
+    def result(self) -> dict[str, float]:
+        """Seconds per phase name (summed over its occurrences); syncs once on CUDA."""
+        out: dict[str, float] = collections.defaultdict(float)
+        if self.cuda:
+            self.marks[-1][1].synchronize()
+        for (_, a), (name, b) in zip(self.marks, self.marks[1:], strict=False):
+            out[name] += a.elapsed_time(b) / 1e3 if self.cuda else b - a
+        return dict(out)
+
+
+def count_ops(fn: Callable[[], object]) -> dict[str, int]:
+    """Warp kernel launches, CUDA-graph launches and torch (aten) ops issued by one call of `fn`."""
+    import warp as wp
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    counts = collections.Counter()
+
+    class _Count(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):  # noqa: ANN001, ANN204, D105
+            counts["torch_ops"] += 1
+            return func(*args, **(kwargs or {}))
+
+    launch, capture_launch = wp.launch, wp.capture_launch
+
+    def counted_launch(*args: object, **kwargs: object) -> object:
+        counts["warp_launches"] += 1
+        return launch(*args, **kwargs)
+
+    def counted_capture_launch(*args: object, **kwargs: object) -> object:
+        counts["graph_launches"] += 1
+        return capture_launch(*args, **kwargs)
+
+    wp.launch, wp.capture_launch = counted_launch, counted_capture_launch
+    try:
+        with _Count():
+            fn()
+    finally:
+        wp.launch, wp.capture_launch = launch, capture_launch
+    return {k: int(counts[k]) for k in ("warp_launches", "graph_launches", "torch_ops")}
 
 
 def _time_loop(tr: object, iterations: int, device: str) -> float:
@@ -123,13 +210,26 @@ def run(b: BenchConfig) -> dict:
         corpus_minutes=2.0,
         heldout_every=0,
         usd=False,
-        ppo=PPOConfig(num_steps=b.num_steps),
+        ppo=PPOConfig(num_steps=b.num_steps, num_minibatches=b.num_minibatches),
         net=MoEConfig(kind=b.net),
     )
     tr = Trainer(cfg, device)
     tr.iterate()  # warm-up: kernel loads, graph capture, allocator
     loop = _time_loop(tr, b.iterations, device)
     compare = _compare_nproc1(cfg, tr, b, device) if b.compare_nproc1 else {}
+    out: dict = {}
+    if b.profile:
+        # one more iteration, phase by phase (same trainer, so the same kind of states)
+        timer = PhaseTimer(device)
+        _sync(device)
+        t0 = time.perf_counter()
+        tr.iterate(timer=timer)
+        _sync(device)
+        wall = time.perf_counter() - t0
+        phases = timer.result()
+        out["phase_ms_per_iteration"] = {k: round(1e3 * v, 3) for k, v in sorted(phases.items(), key=lambda kv: -kv[1])}
+        out["profiled_iteration_ms"] = round(1e3 * wall, 2)
+        out["iteration_ms"] = round(1e3 * b.num_steps * b.nworld / loop, 2)
 
     env = tr.env
     g = torch.Generator(device=device).manual_seed(0)
@@ -142,25 +242,48 @@ def run(b: BenchConfig) -> dict:
     _sync(device)
     env_only = b.env_steps * b.nworld / (time.perf_counter() - t0)
 
-    env._physics_maybe_graph()
-    _sync(device)
-    t0 = time.perf_counter()
-    for _ in range(b.env_steps):
-        env._physics_maybe_graph()
-    _sync(device)
-    phys = b.env_steps * b.nworld / (time.perf_counter() - t0)
+    # the same kind of steps again, split: the physics substeps timed apart from the rest of each step
+    import warp as wp
+
+    ncon = wp.to_torch(env.state.ncon)  # (N,) contacts after the last substep
+    ncon_sum = torch.zeros((), dtype=torch.float64, device=device)
+    timer = PhaseTimer(device)
+    for i in range(b.env_steps):
+        env.step(acts[i % 4], timer=timer)
+        ncon_sum += ncon.sum()
+        timer.mark("contacts")
+    split = timer.result()
+    phys = b.env_steps * b.nworld / split["physics"]
+    split_ms = {k: round(1e3 * v / b.env_steps, 4) for k, v in split.items()}
+
+    # launches and torch ops of one control step (env alone) and of one rollout step (act, step, store)
+    def rollout_step() -> None:
+        nobs = tr.normalizer(env.obs)
+        actions = tr.ppo.act(nobs)
+        _, reward, done, extras = env.step(actions)
+        tr.ppo.process_env_step(reward, done, extras["truncated"], tr.normalizer(extras["final_obs"]))
+        tr.ppo.storage.clear()
+
+    ops_env = count_ops(lambda: env.step(acts[0]))
+    ops_rollout = count_ops(rollout_step)
     name = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
     return {
         "device": name,
         "nworld": b.nworld,
         "net": b.net,
         "num_steps": b.num_steps,
+        "num_minibatches": b.num_minibatches,
         "substeps": env.substeps,
         "env_steps_per_second": round(loop, 1),
         "env_only_env_steps_per_second": round(env_only, 1),
         "physics_only_env_steps_per_second": round(phys, 1),
         "physics_steps_per_second": round(phys * env.substeps, 1),
-        "cuda_graph": env._graph is not None,
+        "contacts_per_world": round(float(ncon_sum) / (b.env_steps * b.nworld), 3),
+        "env_split_ms_per_step": split_ms,
+        "cuda_graph": any(k != "physics" for k in env._graphs),
+        "ops_per_env_step": ops_env,
+        "ops_per_rollout_step": ops_rollout,
+        **out,
         **compare,
     }
 

@@ -50,6 +50,10 @@ LOG_FIELDS = [
 ]
 
 
+def _no_mark(name: str) -> None:
+    """The phase mark of an untimed iteration."""
+
+
 class DeviceError(ValueError):
     """A requested device that this machine does not have."""
 
@@ -127,31 +131,47 @@ class Trainer:
         reduce = self.dist.all_sum if self.dist.world_size > 1 else None
         self.normalizer.merge(stats, reduce)
 
-    def iterate(self) -> dict[str, float]:
+    def iterate(self, timer: Any | None = None) -> dict[str, float]:
         """One rollout of num_steps control steps and one PPO update; returns the log row.
 
         The observation normaliser is frozen during the rollout and merges the rollout's observations
         afterwards (one collective per iteration instead of one per step; the first rollout is normalised
         by the statistics of its start states).
+
+        Args:
+            timer: optional phase timer (``mark(name)`` closes the phase that ran since the previous mark;
+                training/bench.py): the benchmark's per-phase breakdown. None (training) adds nothing.
         """
         t0 = time.perf_counter()
         env, ppo, norm = self.env, self.ppo, self.normalizer
+        mark = timer.mark if timer is not None else _no_mark
         obs = env.obs
         first = float(norm.count) == 0.0
         if first:  # the start states are the first rollout's first samples
             self._normalize_update(norm.batch_stats(obs))
         acc = torch.zeros(1 + 2 * env.nobs, dtype=torch.float64, device=obs.device)
+        mark("other")
         for t in range(self.cfg.ppo.num_steps):
             if t > 0 or not first:
                 acc += norm.batch_stats(obs)
-            actions = ppo.act(norm(obs))
-            obs, reward, done, extras = env.step(actions)
-            ppo.process_env_step(reward, done, extras["truncated"], norm(extras["final_obs"]))
+            nobs = norm(obs)
+            mark("normalizer")
+            actions = ppo.act(nobs)
+            mark("policy_inference")
+            obs, reward, done, extras = env.step(actions, timer=timer)
+            final = norm(extras["final_obs"])
+            mark("normalizer")
+            ppo.process_env_step(reward, done, extras["truncated"], final)
+            mark("bootstrap_value_storage")
         ppo.compute_returns(norm(obs))
+        mark("gae")
         self._normalize_update(acc)
+        mark("normalizer")
         losses = ppo.update()
+        mark("update")
         env.update_sampler()
         stats = env.pop_stats()
+        mark("sampler_stats")
         if self.dist.world_size > 1:
             keys = sorted(stats)
             red = self.dist.all_sum(torch.tensor([stats[k] for k in keys], dtype=torch.float64, device=self.device))
@@ -282,7 +302,7 @@ class Trainer:
                 # another number of ranks: same weights, optimiser and sampler counts, fresh episodes and
                 # per-rank noise streams (seeded from the iteration, so still reproducible)
                 self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
-                self.env.generator.manual_seed(self.cfg.seed * 1009 + self.iteration * 131 + self.dist.rank)
+                self.env.seed(self.cfg.seed * 1009 + self.iteration * 131 + self.dist.rank)
                 self.env.load_state_dict(dict(ranks[0]["env"], nworld=-1))
 
 

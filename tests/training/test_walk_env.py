@@ -105,3 +105,91 @@ def test_gain_scale_sets_per_world_gains_and_stiffens_tracking(env):
     assert env.cfg.gain_scale == 2.0 and err[1] < 0.5 * err[0]
     with pytest.raises(ValueError, match="gain_scale"):
         WalkEnvConfig(gain_scale=0.0)
+
+
+def _torch_step(env: WalkEnv, actions: torch.Tensor, starts: torch.Tensor, acc: dict) -> tuple:
+    """The control step as it was before the fused kernels (torch ops between the env's Warp stages), with the
+    start frames of finished worlds given; statistics go to `acc` (torch sums per step, as before)."""
+    c = env.cfg.action_filter
+    env.act_prev.copy_(env.act)
+    env.act.mul_(c).add_(actions.clamp(-1.0, 1.0), alpha=1.0 - c)
+    env.tau[:, 6:].copy_(env.act * env.tau_scale)
+    env._physics()
+    env.ep_step.add_(1)
+    env.ref_time.add_(env.frames_per_step)
+    env._reward()
+    code = env.done.clone()
+    done, truncated = code != 0, code == 2
+    env.ep_return += env.reward
+    acc["stats"] += torch.cat(
+        [
+            torch.stack(
+                [
+                    done.sum(),
+                    (code == 1).sum(),
+                    truncated.sum(),
+                    (code == 3).sum(),
+                    env.reward.sum(),
+                    torch.where(done, env.ep_step, 0).sum(),
+                ]
+            ).double(),
+            env.terms.sum(0).double(),
+            torch.where(done, env.ep_return, 0.0).sum()[None],
+            torch.where(done, env.start_weight * env.ep_return, 0.0).sum()[None],
+            torch.where(done, env.start_weight, 0.0).sum()[None],
+        ]
+    )
+    env.ep_return.masked_fill_(done, 0.0)
+    env.counts.index_add_(0, env.ep_start.long(), torch.where(done, env.ep_step, 0).double())
+    env._observe()
+    final_obs = env.obs.clone()
+    idx = starts.long()
+    cdf = env.cdf
+    p = (cdf[idx] - torch.where(idx > 0, cdf[(idx - 1).clamp(min=0)], 0.0)) / cdf[-1]
+    env.start.copy_(torch.where(done, starts, env.start))
+    env.start_weight.copy_(torch.where(done, 1.0 / (p * env.nvalid), env.start_weight))
+    env._reset_done()
+    env._observe()
+    return env.obs.clone(), env.reward.clone(), done, truncated, final_obs, env.terms.clone(), code
+
+
+def test_fused_step_matches_the_torch_step():
+    """The fused Warp control step (action filter, statistics, sampler in kernels/episode.py) gives the old torch
+    step's observations, rewards, masks, final observations, torques, returns, counts and statistics over steps
+    with failures, time limits and a non-finite world: bit for bit (only the statistics' summation order differs)."""
+    import warp as wp
+
+    from warp_boxloco.motion.corpus import synthesize_corpus
+
+    topo = Topology.from_spec(load_spec())
+    lib = ReferenceLibrary.from_clips([c.to_qpos() for c in synthesize_corpus(0.5, seed=3)], 30.0, topo)
+    cfg = WalkEnvConfig(episode_seconds=0.2, max_root_err=0.08)  # 6-step episodes, early failures
+    fused, ref = (WalkEnv(cfg, lib, nworld=6, device="cpu", seed=0) for _ in range(2))
+    starts = torch.tensor([10, 20, 30, 40, 50, 60])
+    for e in (fused, ref):
+        e.reset(starts)
+        e.pop_stats()
+    acc = {"stats": torch.zeros(len(ref.stat_keys), dtype=torch.float64)}
+    g = torch.Generator().manual_seed(1)
+    seen = set()
+    for t in range(12):
+        a = torch.rand(6, fused.nact, generator=g) * 2.4 - 1.2  # beyond [-1, 1]: the clamp matters
+        if t == 3:
+            for e in (fused, ref):
+                wp.to_torch(e.state.qvel)[4, 12] = float("nan")
+        obs, reward, done, extras = fused.step(a)
+        got = (obs, reward, done, extras["truncated"], extras["final_obs"], extras["terms"], extras["code"])
+        want = _torch_step(ref, a, fused.start.clone(), acc)
+        names = ("obs", "reward", "done", "truncated", "final_obs", "terms", "code")
+        for name, x, y in zip(names, got, want, strict=True):
+            assert torch.equal(x, y), f"step {t}: {name}"
+        for name in ("tau", "act", "ep_return", "start_weight", "counts", "ep_step", "ref_time", "pd_target"):
+            assert torch.equal(getattr(fused, name), getattr(ref, name)), f"step {t}: {name}"
+        assert bool(fused.start_valid[fused.start[done].long()].all())
+        seen.update(extras["code"].tolist())
+    assert {1, 2, 3} <= seen
+    stats = fused.pop_stats()
+    # the old step summed float32 rewards and terms over worlds per step; the fused one sums float64 per world
+    got = torch.tensor([stats[k] for k in fused.stat_keys], dtype=torch.float64)
+    torch.testing.assert_close(got, acc["stats"], rtol=1e-6, atol=1e-6)
+    assert stats["steps"] == 12 * 6

@@ -7,14 +7,17 @@ physics substeps at 120 Hz):
    the per-dof residual-torque limits of the MJCF (hip 375, knee 225, ankle 100, spine 150,
    arms 100 N m) and written to ``control.tau_residual``; ``control.pd_target`` holds the reference
    pose of the next frame, so the simulator applies stable PD toward it plus the residual;
-2. the simulator steps; Warp kernels compute reward terms and done codes (kernels/reward.py);
+2. the simulator steps; Warp kernels compute reward terms and done codes (kernels/reward.py) and
+   accumulate the episode returns, the logged statistics and the sampler counts (kernels/episode.py);
 3. finished worlds restart on the device at frames drawn ∝ 1 / count, where count accumulates the
    episode lengths started at each frame (the released adaptive reference-state initialisation);
 4. Warp kernels build the next reference frame and the observation (kernels/observation.py).
 
-Observations, rewards and done codes live in Warp arrays that torch reads through views created
-once (`wp.to_torch`), so nothing goes through the host in the loop. Only `warp_boxloco`'s public
-simulator API is used (`load_model`, `state`, `control`, `step`, `kinematics`).
+One control step is a fixed sequence of Warp launches on fixed arrays (`_step_launches`; the only
+torch op is the copy of the actions into the env's input buffer), so on CUDA it runs as ONE captured
+graph. Observations, rewards and done codes live in Warp arrays that torch reads through views
+created once (`wp.to_torch`), so nothing goes through the host in the loop. Only `warp_boxloco`'s
+public simulator API is used (`load_model`, `state`, `control`, `step`, `kinematics`).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 import torch
 import warp as wp
 
+from kernels.episode import NSTAT, action_filter, episode_stats, rng_init, sample_starts
 from kernels.observation import observation_walk, reference_frames
 from kernels.reset import reset_worlds
 from kernels.reward import reward_walk
@@ -127,20 +131,26 @@ class WalkEnv:
         # dofs without a finite limit get the arm group's 100 N m (none in the shipped humanoid)
         self.tau_scale = torch.tensor(np.where(np.isfinite(taumax), taumax, 100.0), dtype=torch.float32, device=device)
 
-        f32, i32 = wp.float32, wp.int32
+        f32, i32, f64 = wp.float32, wp.int32, wp.float64
         n = nworld
+        self.tau_scale_wp = wp.from_torch(self.tau_scale)
         self.ref_qpos = _wp(library.qpos, f32, device)  # (F, nq)
         self.ref_qvel = _wp(library.qvel, f32, device)  # (F, nv)
         self.frame_clip_end = _wp(library.frame_clip_end.astype(np.int32), i32, device)  # (F,)
         self.quat_qadr = _wp(topo.quat_qadr, i32, device)
         self.ball_qadr = _wp(topo.ball_qadr.astype(np.int32), i32, device)
         self.hinge_qadr = _wp(topo.hinge_qadr.astype(np.int32), i32, device)
-        self.ref_next = wp.zeros((n, nq), dtype=f32, device=device)  # reference at the next control step
+        # the reference at the next control step is the simulator's PD target itself (no copy)
+        self.ref_next = self.control.pd_target  # (n, nq)
         self.ref_next_qvel = wp.zeros((n, nv), dtype=f32, device=device)
+        self.action_wp = wp.zeros((n, self.nact), dtype=f32, device=device)  # policy action, step's input
         self.obs_wp = wp.zeros((n, self.nobs), dtype=f32, device=device)
+        self.final_obs_wp = wp.zeros((n, self.nobs), dtype=f32, device=device)  # before resets
         self.reward_wp = wp.zeros(n, dtype=f32, device=device)
         self.terms_wp = wp.zeros((n, 4), dtype=f32, device=device)  # r_joint, r_trans, r_orient, r_smooth
         self.done_wp = wp.zeros(n, dtype=i32, device=device)  # codes of kernels/reward.py
+        self.done_mask_wp = wp.zeros(n, dtype=wp.bool, device=device)  # code != 0
+        self.truncated_wp = wp.zeros(n, dtype=wp.bool, device=device)  # code == 2 (time limit)
         self.ref_time_wp = wp.zeros(n, dtype=f32, device=device)  # frame position in the stacked table
         self.clip_end_wp = wp.zeros(n, dtype=i32, device=device)
         self.ep_step_wp = wp.zeros(n, dtype=i32, device=device)
@@ -148,25 +158,33 @@ class WalkEnv:
         self.start_wp = wp.zeros(n, dtype=i32, device=device)
         self.act_wp = wp.zeros((n, self.nact), dtype=f32, device=device)  # filtered residual in [-1, 1]
         self.act_prev_wp = wp.zeros((n, self.nact), dtype=f32, device=device)
+        self.ep_return_wp = wp.zeros(n, dtype=f64, device=device)  # reward summed this episode
+        self.stats_wp = wp.zeros((n, NSTAT), dtype=f64, device=device)  # per-world sums of `stat_keys`
+        self.rng_wp = wp.zeros(n, dtype=i32, device=device)  # per-world start-sampler random streams
 
         # zero-copy torch views, created once
         tt = wp.to_torch
+        self.action = tt(self.action_wp)  # (N, nact)
         self.obs = tt(self.obs_wp)  # (N, nobs)
+        self.final_obs = tt(self.final_obs_wp)  # (N, nobs)
         self.reward = tt(self.reward_wp)  # (N,)
         self.terms = tt(self.terms_wp)  # (N, 4)
-        self.done = tt(self.done_wp)  # (N,)
+        self.done = tt(self.done_wp)  # (N,) int codes
+        self.done_mask = tt(self.done_mask_wp)  # (N,) bool
+        self.truncated = tt(self.truncated_wp)  # (N,) bool
         self.ref_time = tt(self.ref_time_wp)
         self.ep_step = tt(self.ep_step_wp)
         self.ep_start = tt(self.ep_start_wp)
         self.start = tt(self.start_wp)
         self.act = tt(self.act_wp)
         self.act_prev = tt(self.act_prev_wp)
+        self.ep_return = tt(self.ep_return_wp)  # (N,) float64
+        self.stats_per_world = tt(self.stats_wp)  # (N, NSTAT) float64
         self.ref_next_t = tt(self.ref_next)
         self.tau = tt(self.control.tau_residual)  # (N, nv)
         self.pd_target = tt(self.control.pd_target)  # (N, nq)
-        self.final_obs = torch.zeros_like(self.obs)
 
-        # adaptive start-frame sampler
+        # adaptive start-frame sampler (its arrays are updated in place: captured graphs keep pointers)
         self.train = train
         mask = library.start_mask(min_frames=self.frames_per_step, heldout=not train)
         if not mask.any():
@@ -178,11 +196,14 @@ class WalkEnv:
         self.nvalid = int(mask.sum())
         self.start_weight = torch.ones(nworld, dtype=torch.float64, device=device)  # (N,) uniform / sampled
         self.counts = torch.ones(library.nframe, dtype=torch.float64, device=device)  # (F,)
-        self.generator = torch.Generator(device=device)
-        self.generator.manual_seed(seed)
+        self.cdf = torch.zeros(library.nframe, dtype=torch.float64, device=device)  # (F,)
+        self.start_weight_wp = wp.from_torch(self.start_weight)
+        self.counts_wp = wp.from_torch(self.counts)
+        self.cdf_wp = wp.from_torch(self.cdf)
+        self.seed(seed)
         self.update_sampler()
 
-        # statistics, summed on the device, read once per iteration
+        # statistics, summed on the device per world, read once per iteration
         self.stat_keys = (
             "episodes",
             "failures",
@@ -198,38 +219,41 @@ class WalkEnv:
             "w_return",
             "w",
         )
-        self.ep_return = torch.zeros(n, dtype=torch.float64, device=device)  # (N,) reward summed this episode
-        self.stats = torch.zeros(len(self.stat_keys), dtype=torch.float64, device=device)
         self._steps = 0
-        self._graph = None
+        self._graphs: dict[tuple[bool, bool], object] = {}  # (auto_reset, train) -> captured control step
         self._use_graph = wp.get_device(device).is_cuda
 
     # ------------------------------------------------------------------ sampling
+    def seed(self, seed: int) -> None:
+        """Restart the per-world random streams of the start-frame sampler from `seed`."""
+        wp.launch(rng_init, dim=self.nworld, device=self.device, inputs=[int(seed) & 0x7FFFFFFF], outputs=[self.rng_wp])
+
     def update_sampler(self) -> None:
         """Rebuild the start-frame distribution from the episode-length counts (call once per iteration)."""
         if self.cfg.adaptive_sampling:
             w = torch.where(self.start_valid, 1.0 / self.counts, 0.0)  # (F,)
         else:
             w = self.start_valid.double()
-        self.cdf = torch.cumsum(w, 0)  # (F,)
+        torch.cumsum(w, 0, out=self.cdf)  # in place: the captured step reads this buffer
 
     def start_probabilities(self) -> torch.Tensor:
         """Current start-frame probabilities (F,)."""
         p = torch.diff(self.cdf, prepend=self.cdf.new_zeros(1))
         return p / self.cdf[-1]
 
-    def _sample_starts(self, done: torch.Tensor | None = None) -> None:
-        u = torch.rand(self.nworld, generator=self.generator, device=self.cdf.device, dtype=torch.float64)
-        idx = torch.searchsorted(self.cdf, u * self.cdf[-1], right=True).clamp_(max=self.last_valid)
-        self.start.copy_(idx.to(torch.int32))
-        # importance weight uniform / sampled probability of the chosen frame, so that the log can report
-        # returns under a fixed (uniform) start distribution while the adaptive one keeps getting harder
-        p = (self.cdf[idx] - torch.where(idx > 0, self.cdf[(idx - 1).clamp_(min=0)], 0.0)) / self.cdf[-1]
-        w = 1.0 / (p * self.nvalid)
-        self.start_weight.copy_(w if done is None else torch.where(done, w, self.start_weight))
+    def _sample_starts(self, force: bool = True) -> None:
+        """New start frames (and importance weights) of the done worlds, or of all worlds if `force`."""
+        wp.launch(
+            sample_starts,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[self.cdf_wp, self.last_valid, self.nvalid, int(force), self.done_wp],
+            outputs=[self.rng_wp, self.start_wp, self.start_weight_wp],
+        )
 
     # ------------------------------------------------------------------ stages
-    def _observe(self) -> None:
+    def _observe(self, out: wp.array | None = None) -> None:
+        """Reference of the next control step (= the PD target) and the observation into `out` (default obs)."""
         wp.launch(
             reference_frames,
             dim=self.nworld,
@@ -244,7 +268,6 @@ class WalkEnv:
             ],
             outputs=[self.ref_next, self.ref_next_qvel],
         )
-        self.pd_target.copy_(self.ref_next_t)
         wp.launch(
             observation_walk,
             dim=self.nworld,
@@ -257,7 +280,7 @@ class WalkEnv:
                 self.ref_next,
                 self.ref_next_qvel,
             ],
-            outputs=[self.obs_wp],
+            outputs=[self.obs_wp if out is None else out],
         )
 
     def _reset_done(self) -> None:
@@ -279,24 +302,19 @@ class WalkEnv:
             ],
         )
 
+    def _apply_action(self) -> None:
+        c = self.cfg.action_filter
+        wp.launch(
+            action_filter,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[self.tau_scale_wp, c, 1.0 - c, float(self.frames_per_step), self.action_wp],
+            outputs=[self.act_wp, self.act_prev_wp, self.ep_step_wp, self.ref_time_wp, self.control.tau_residual],
+        )
+
     def _physics(self) -> None:
         for _ in range(self.substeps):
             self.wb.step(self.model, self.state, self.control)
-
-    def _physics_maybe_graph(self) -> None:
-        if not self._use_graph:
-            self._physics()
-            return
-        if self._graph is None:
-            try:
-                with wp.ScopedCapture(device=self.device) as cap:
-                    self._physics()
-                self._graph = cap.graph
-            except Exception:  # noqa: BLE001 - a simulator that cannot be captured still runs eagerly
-                self._use_graph = False
-                self._physics()
-                return
-        wp.capture_launch(self._graph)
 
     def _reward(self) -> None:
         c = self.cfg
@@ -331,85 +349,122 @@ class WalkEnv:
             outputs=[self.reward_wp, self.terms_wp, self.done_wp],
         )
 
+    def _episode_stats(self) -> None:
+        wp.launch(
+            episode_stats,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[
+                int(self.train),
+                self.done_wp,
+                self.reward_wp,
+                self.terms_wp,
+                self.ep_step_wp,
+                self.ep_start_wp,
+                self.start_weight_wp,
+            ],
+            outputs=[self.done_mask_wp, self.truncated_wp, self.ep_return_wp, self.stats_wp, self.counts_wp],
+        )
+
+    def _after_physics(self, auto_reset: bool) -> None:
+        """Reward, statistics, resets and observation: everything of a control step after the substeps."""
+        self._reward()
+        self._episode_stats()
+        if auto_reset:
+            self._observe(self.final_obs_wp)
+            self._sample_starts(force=False)
+            self._reset_done()
+        self._observe()
+
+    def _step_launches(self, auto_reset: bool) -> None:
+        """One control step as Warp launches on fixed arrays (what the CUDA graph holds)."""
+        self._apply_action()
+        self._physics()
+        self._after_physics(auto_reset)
+
+    def _step_maybe_graph(self, auto_reset: bool) -> None:
+        if self._use_graph:
+            key = (auto_reset, bool(self.train))
+            graph = self._graphs.get(key)
+            if graph is None:
+                try:
+                    with wp.ScopedCapture(device=self.device) as cap:
+                        self._step_launches(auto_reset)
+                    graph = self._graphs[key] = cap.graph
+                except Exception:  # noqa: BLE001 - a step that cannot be captured still runs eagerly
+                    self._use_graph = False
+            if graph is not None:
+                wp.capture_launch(graph)
+                return
+        self._step_launches(auto_reset)
+
     # ------------------------------------------------------------------ API
     def reset(self, start_frames: torch.Tensor | None = None) -> torch.Tensor:
         """Restart every world (at `start_frames` (N,) if given, else sampled); returns obs (N, nobs)."""
+        self.done.fill_(1)
         if start_frames is None:
-            self._sample_starts()
+            self._sample_starts(force=True)
         else:
             self.start.copy_(start_frames.to(torch.int32))
-        self.done.fill_(1)
         self._reset_done()
         self.done.zero_()
+        self.done_mask.zero_()
+        self.truncated.zero_()
         self.tau.zero_()
         self.ep_return.zero_()
         self._observe()
         return self.obs
 
     def step(
-        self, actions: torch.Tensor, auto_reset: bool = True
+        self, actions: torch.Tensor, auto_reset: bool = True, timer: object | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
         """Advance one control step.
 
         Args:
             actions: (N, nact) policy actions in [-1, 1].
             auto_reset: restart finished worlds (training); False leaves them as they ended (evaluation).
+            timer: optional phase timer (``mark(name)``, training/bench.py): the step then runs uncaptured
+                in three parts, marked ``env_action``, ``physics`` (the substeps; CUDA graph on GPU) and
+                ``env_reward_obs_reset``.
 
         Returns:
             obs (N, nobs) after resets, reward (N,), done (N,) bool, and extras with ``truncated`` (N,)
             bool, ``final_obs`` (N, nobs) before resets, ``terms`` (N, 4) and ``code`` (N,) int.
             The returned tensors are views that the next call overwrites.
         """
-        a = 1.0 - self.cfg.action_filter
-        self.act_prev.copy_(self.act)
-        self.act.mul_(self.cfg.action_filter).add_(actions.clamp(-1.0, 1.0), alpha=a)
-        self.tau[:, 6:].copy_(self.act * self.tau_scale)
-        self._physics_maybe_graph()
-        self.ep_step.add_(1)
-        self.ref_time.add_(self.frames_per_step)
-        self._reward()
-        code = self.done
-        done = code != 0
-        truncated = code == 2
-        # accumulate statistics and sampler counts without host sync
-        self.ep_return += self.reward
-        self.stats += torch.cat(
-            [
-                torch.stack(
-                    [
-                        done.sum(),
-                        (code == 1).sum(),
-                        truncated.sum(),
-                        (code == 3).sum(),
-                        self.reward.sum(),
-                        torch.where(done, self.ep_step, 0).sum(),
-                    ]
-                ).double(),
-                self.terms.sum(0).double(),
-                torch.where(done, self.ep_return, 0.0).sum()[None],
-                torch.where(done, self.start_weight * self.ep_return, 0.0).sum()[None],
-                torch.where(done, self.start_weight, 0.0).sum()[None],
-            ]
-        )
-        self.ep_return.masked_fill_(done, 0.0)
+        if actions.data_ptr() != self.action.data_ptr():
+            self.action.copy_(actions)
+        if timer is None:
+            self._step_maybe_graph(auto_reset)
+        else:
+            self._apply_action()
+            timer.mark("env_action")
+            self._physics_maybe_graph()
+            timer.mark("physics")
+            self._after_physics(auto_reset)
+            timer.mark("env_reward_obs_reset")
         self._steps += self.nworld
-        if self.train:
-            self.counts.index_add_(0, self.ep_start.long(), torch.where(done, self.ep_step, 0).double())
-        if auto_reset:
-            self._observe()
-            self.final_obs.copy_(self.obs)
-            self._sample_starts(done)
-            self._reset_done()
-        self._observe()
-        extras = {"truncated": truncated, "final_obs": self.final_obs, "terms": self.terms, "code": code}
-        return self.obs, self.reward, done, extras
+        extras = {"truncated": self.truncated, "final_obs": self.final_obs, "terms": self.terms, "code": self.done}
+        return self.obs, self.reward, self.done_mask, extras
+
+    def _physics_maybe_graph(self) -> None:
+        """The substeps alone, as their own CUDA graph on GPU (the benchmark's physics phase)."""
+        if not self._use_graph:
+            self._physics()
+            return
+        graph = self._graphs.get("physics")
+        if graph is None:
+            with wp.ScopedCapture(device=self.device) as cap:
+                self._physics()
+            graph = self._graphs["physics"] = cap.graph
+        wp.capture_launch(graph)
 
     def pop_stats(self) -> dict[str, float]:
         """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, ep_len and
         ep_return (summed lengths and returns of finished episodes), r_joint, r_trans, r_orient, r_smooth, steps."""
-        out = dict(zip(self.stat_keys, self.stats.tolist(), strict=True))
+        out = dict(zip(self.stat_keys, self.stats_per_world.sum(0).tolist(), strict=True))
         out["steps"] = float(self._steps)
-        self.stats.zero_()
+        self.stats_per_world.zero_()
         self._steps = 0
         return out
 
@@ -425,6 +480,10 @@ class WalkEnv:
                 arrays[f"warm.{k}"] = getattr(internal, k)
         for k in ("ref_time_wp", "clip_end_wp", "ep_step_wp", "ep_start_wp", "act_wp"):
             arrays[k] = getattr(self, k)
+        # since the fused step: the sampler's streams, and what the logged returns of running episodes need
+        # (older checkpoints lack them: the streams then stay as seeded)
+        for k in ("rng_wp", "start_weight_wp", "ep_return_wp"):
+            arrays[k] = getattr(self, k)
         return arrays
 
     def state_dict(self) -> dict:
@@ -434,7 +493,6 @@ class WalkEnv:
             "nframe": self.library.nframe,
             "arrays": {k: torch.from_numpy(v.numpy().copy()) for k, v in self._state_arrays().items()},
             "counts": self.counts.cpu(),
-            "generator": self.generator.get_state(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -454,7 +512,6 @@ class WalkEnv:
             # a different batch size (e.g. another number of ranks) starts fresh episodes
             self.reset()
             return
-        self.generator.set_state(state["generator"])
         arrays = self._state_arrays()
         for k, v in state["arrays"].items():
             if k in arrays:
