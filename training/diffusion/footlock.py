@@ -2,7 +2,11 @@
 
 The diffusion model's planted feet slide (docs/diffusion.md). Production motion pipelines remove that
 after generation; this module does the same on batches of generated clips, in torch (float64 inside,
-one CPU thread: the tensors are small):
+one CPU thread: the tensors are small). Both legs of every clip go through one pass as (legs x clips,
+frames) tracks, and nothing waits for the device: run boundaries come from running maxima of frame
+indices instead of Python loops over runs, iterations have fixed counts, there is no boolean-mask
+indexing and no numpy round trip, so on CUDA the whole cleanup is captured once per input shape as a
+CUDA graph and replayed (`FootLock(cuda_graph=...)`):
 
 1. **Contact detection** per foot and frame from the generated clip alone, from the lowest sole-box
    corner: its height, horizontal speed and vertical speed (the corner is a material point, so heel and
@@ -39,6 +43,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import torch
@@ -150,15 +155,17 @@ def _yaw_matrix(yaw: torch.Tensor) -> torch.Tensor:
     return torch.stack([c, -s, z, s, c, z, z, z, o], -1).reshape(yaw.shape + (3, 3))
 
 
-def _clamp_angle(m: torch.Tensor, max_angle: float) -> torch.Tensor:
-    """Rotations scaled down (about their own axis) to at most `max_angle` [rad]."""
-    if not math.isfinite(max_angle):
-        return m
+def _clamp_angle(m: torch.Tensor, max_angle: float | torch.Tensor) -> torch.Tensor:
+    """Rotations scaled down (about their own axis) to at most `max_angle` [rad; a float, or a tensor that
+    broadcasts against the batch dimensions of m, where inf means unlimited]."""
+    if not isinstance(max_angle, torch.Tensor):
+        if not math.isfinite(max_angle):
+            return m
+        max_angle = torch.tensor(max_angle, dtype=m.dtype, device=m.device)
+    max_angle = max_angle[..., None]
     r = matrix_to_rotvec(m)
     ang = r.norm(dim=-1, keepdim=True)
-    over = ang > max_angle
-    if not bool(over.any()):
-        return m
+    over = ang > max_angle  # no early exit when nothing is over: that would be a host sync
     r = torch.where(over, r * (max_angle / ang.clamp_min(1e-12)), r)
     return torch.where(over[..., None], rotvec_to_matrix(r), m)
 
@@ -179,6 +186,49 @@ def _smoothstep(u: torch.Tensor) -> torch.Tensor:
 
 
 # ------------------------------------------------------------------------------------------ IK
+
+
+@dataclasses.dataclass(frozen=True)
+class LegTensors:
+    """The fixed geometry of one or several legs as tensors (`Leg.tensors`, `LegTensors.stack`): every field
+    has leading dimensions that broadcast against the batch dimensions of the IK's inputs."""
+
+    rest_hip: torch.Tensor  # (..., 3, 3) rest rotations of hip, knee and ankle
+    rest_knee: torch.Tensor
+    rest_ankle: torch.Tensor
+    knee_offset: torch.Tensor  # (..., 3)
+    ankle_offset: torch.Tensor  # (..., 3)
+    flex_axis: torch.Tensor  # (..., 3)
+    l1: torch.Tensor  # (...) thigh length
+    l2: torch.Tensor  # (...) shin length
+    max_hip: torch.Tensor  # (...) ball-joint ranges [rad] (inf: unlimited)
+    max_knee: torch.Tensor
+    max_ankle: torch.Tensor
+    limited: tuple[bool, bool, bool]  # whether any hip / knee / ankle range is finite (else no clamping)
+
+    @property
+    def length(self) -> torch.Tensor:
+        """Thigh plus shin length [m], (...)."""
+        return self.l1 + self.l2
+
+    @staticmethod
+    def stack(legs: list[LegTensors]) -> LegTensors:
+        """Legs stacked along a new leading dimension."""
+        fields = [f.name for f in dataclasses.fields(LegTensors) if f.name != "limited"]
+        lim = tuple(any(lg.limited[i] for lg in legs) for i in range(3))
+        return LegTensors(**{k: torch.stack([getattr(lg, k) for lg in legs]) for k in fields}, limited=lim)
+
+    def expand(self, fn: object) -> LegTensors:
+        """Every tensor field mapped through `fn(tensor, trailing_dims)` (e.g. to repeat it per trajectory)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "limited":
+                out[f.name] = v
+                continue
+            trailing = 2 if f.name.startswith("rest") else 1 if f.name.endswith(("offset", "axis")) else 0
+            out[f.name] = fn(v, trailing)
+        return LegTensors(**out)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,9 +267,19 @@ class Leg:
         axis = axis / max(np.linalg.norm(axis), 1e-12)
         return Leg(h, k, a, ko, ao, axis, lim, np.asarray(skel.rest_quat[[h, k, a]], float))
 
+    def tensors(self, dtype: torch.dtype = torch.float64, device: torch.device | str = "cpu") -> LegTensors:
+        """The geometry as tensors (built once per call site: copying it to a GPU is a host sync)."""
+        def t(x: object) -> torch.Tensor:
+            return torch.as_tensor(np.asarray(x, float), dtype=dtype, device=device)
+
+        rest = quat_to_matrix(t(self.rest))
+        return LegTensors(rest[0], rest[1], rest[2], t(self.knee_offset), t(self.ankle_offset), t(self.flex_axis),
+                          t(np.linalg.norm(self.knee_offset)), t(np.linalg.norm(self.ankle_offset)),
+                          *(t(a) for a in self.max_angle), limited=tuple(math.isfinite(a) for a in self.max_angle))
+
 
 def two_bone_ik(
-    leg: Leg,
+    leg: Leg | LegTensors,
     parent_rot: torch.Tensor,
     hip_pos: torch.Tensor,
     hip_local: torch.Tensor,
@@ -237,7 +297,8 @@ def two_bone_ik(
     ones the deepest flexion the knee's range allows. All three joints are clamped into their ranges.
 
     Args:
-        leg: the leg's geometry.
+        leg: the leg's geometry (`Leg`, or `LegTensors` whose fields broadcast against the batch
+            dimensions: several legs in one call).
         parent_rot: (..., 3, 3) world rotation of the hip's parent body (the pelvis).
         hip_pos: (..., 3) world position of the hip joint.
         hip_local, knee_local: (..., 3, 3) current local joint rotations (after the rest rotation).
@@ -251,23 +312,19 @@ def two_bone_ik(
     Returns:
         New local rotations of hip, knee and ankle, (..., 3, 3) each.
     """
-    dt, dev = parent_rot.dtype, parent_rot.device
-
-    def t(x: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(x, dtype=dt, device=dev)
-
-    rest = quat_to_matrix(t(leg.rest))  # (3, 3, 3)
-    ko, ao, fx = t(leg.knee_offset), t(leg.ankle_offset), t(leg.flex_axis)
-    l1, l2 = float(np.linalg.norm(leg.knee_offset)), float(np.linalg.norm(leg.ankle_offset))
-    hip_w = parent_rot @ rest[0] @ hip_local  # hip body world rotation
-    thigh = (hip_w @ ko[:, None])[..., 0]  # hip -> knee, world
-    knee_w = hip_w @ rest[1] @ knee_local
-    shin = (knee_w @ ao[:, None])[..., 0]  # knee -> ankle, world
+    g = leg.tensors(parent_rot.dtype, parent_rot.device) if isinstance(leg, Leg) else leg
+    r0, r1, r2 = g.rest_hip, g.rest_knee, g.rest_ankle
+    ko, ao, fx = g.knee_offset[..., :, None], g.ankle_offset[..., :, None], g.flex_axis[..., :, None]
+    l1, l2 = g.l1, g.l2
+    hip_w = parent_rot @ r0 @ hip_local  # hip body world rotation
+    thigh = (hip_w @ ko)[..., 0]  # hip -> knee, world
+    knee_w = hip_w @ r1 @ knee_local
+    shin = (knee_w @ ao)[..., 0]  # knee -> ankle, world
     # bend-plane normal, oriented as anatomical flexion; the hip's flexion axis where the leg is straight
-    flex_w = (hip_w @ fx[:, None])[..., 0]
+    flex_w = (hip_w @ fx)[..., 0]
     n_raw = torch.cross(thigh, shin, dim=-1)
-    sign = torch.where((n_raw * flex_w).sum(-1, keepdim=True) < 0, -1.0, 1.0).to(dt)
-    n = sign * n_raw + 1e-5 * l1 * l2 * flex_w  # (the flexion axis decides only for an exactly straight knee)
+    sign = torch.where((n_raw * flex_w).sum(-1, keepdim=True) < 0, -1.0, 1.0).to(parent_rot.dtype)
+    n = sign * n_raw + (1e-5 * l1 * l2)[..., None] * flex_w  # (the flexion axis decides only for a straight knee)
     n = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
     phi = torch.atan2((torch.cross(thigh, shin, dim=-1) * n).sum(-1), (thigh * shin).sum(-1))  # signed flexion
     d = (target_pos - hip_pos).norm(dim=-1)
@@ -276,16 +333,17 @@ def two_bone_ik(
         d = torch.where(d > da, da + soft * (1 - torch.exp(-(d - da).clamp_min(0) / soft)), d)
     cos_t = ((d * d - l1 * l1 - l2 * l2) / (2 * l1 * l2)).clamp(-1.0, 1.0)
     phi_t = torch.acos(cos_t)  # 0 (straight, also beyond reach) .. pi
-    knee_max = leg.max_angle[1]
-    if math.isfinite(knee_max):
-        phi_t = phi_t.clamp(max=knee_max)
+    if g.limited[1]:
+        phi_t = torch.minimum(phi_t, g.max_knee)
     # knee: rotate the shin about n (world) by the flexion change; in the hip frame about hip_w^T n
     n_hip = (hip_w.transpose(-1, -2) @ n[..., None])[..., 0]
     dq = _axis_rotation(n_hip, phi_t - phi)
     # knee_w = hip_w rest1 knee_local -> hip_w dq rest1 knee_local, so knee_local' = rest1^T dq rest1 knee_local
-    knee_new = _clamp_angle(rest[1].transpose(-1, -2) @ dq @ rest[1] @ knee_local, knee_max)
+    knee_new = r1.transpose(-1, -2) @ dq @ r1 @ knee_local
+    if g.limited[1]:
+        knee_new = _clamp_angle(knee_new, g.max_knee)
     # hip: shortest arc from the current hip->ankle direction onto the target direction
-    shin_new = (hip_w @ rest[1] @ knee_new @ ao[:, None])[..., 0]
+    shin_new = (hip_w @ r1 @ knee_new @ ao)[..., 0]
     v = thigh + shin_new
     to = target_pos - hip_pos
     at_hip = to.norm(dim=-1, keepdim=True) < 1e-9  # no direction to point at: keep the current one
@@ -293,15 +351,20 @@ def two_bone_ik(
     unit = [x / x.norm(dim=-1, keepdim=True).clamp_min(1e-12) for x in (v, to)]
     s = _shortest_arc(*unit)
     hip_w_new = s @ hip_w
-    par_rest = parent_rot @ rest[0]
-    hip_new = _clamp_angle(par_rest.transpose(-1, -2) @ hip_w_new, leg.max_angle[0])
-    knee_w_new = par_rest @ hip_new @ rest[1] @ knee_new
-    ankle_new = _clamp_angle((knee_w_new @ rest[2]).transpose(-1, -2) @ target_rot, leg.max_angle[2])
+    par_rest = parent_rot @ r0
+    hip_new = par_rest.transpose(-1, -2) @ hip_w_new
+    if g.limited[0]:
+        hip_new = _clamp_angle(hip_new, g.max_hip)
+    knee_w_new = par_rest @ hip_new @ r1 @ knee_new
+    ankle_new = (knee_w_new @ r2).transpose(-1, -2) @ target_rot
+    if g.limited[2]:
+        ankle_new = _clamp_angle(ankle_new, g.max_ankle)
     return hip_new, knee_new, ankle_new
 
 
 def pivot_into_reach(hip_pos: torch.Tensor, ankle_pos: torch.Tensor, ankle_rot: torch.Tensor, corners: torch.Tensor,
-                     reach: float, max_angle: float = math.radians(30.0)) -> tuple[torch.Tensor, torch.Tensor]:
+                     reach: float | torch.Tensor, max_angle: float = math.radians(30.0)
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
     """Raise the heel of feet whose ankle is farther than `reach` from the hip, rolling them over the toe edge.
 
     The toe edge keeps its place and the ankle moves on a circle about it, towards the hip (as in
@@ -310,20 +373,20 @@ def pivot_into_reach(hip_pos: torch.Tensor, ankle_pos: torch.Tensor, ankle_rot: 
     closest. Feet within reach are returned unchanged. Always the toe edge: a choice between toe and heel
     would switch discontinuously while the hip passes over a foot that is out of reach.
 
+    Computed for every foot and selected (no boolean indexing, no host sync).
+
     Args:
         hip_pos: (..., 3) hip joint positions.
         ankle_pos, ankle_rot: (..., 3), (..., 3, 3) wanted ankle body poses.
-        corners: (4, 3) sole corners in the ankle frame, the toe pair (+x) first.
-        reach: the largest hip-ankle distance wanted [m].
+        corners: (4, 3) sole corners in the ankle frame, the toe pair (+x) first (or (..., 4, 3), per foot).
+        reach: the largest hip-ankle distance wanted [m] (or a tensor broadcasting against (...)).
 
     Returns:
         The adjusted ankle positions and rotations.
     """
     need = (ankle_pos - hip_pos).norm(dim=-1) > reach
-    if not bool(need.any()):
-        return ankle_pos, ankle_rot
-    hp, ap, ar = hip_pos[need], ankle_pos[need], ankle_rot[need]  # only the feet out of reach
-    p = ap + (ar @ corners[:2].mean(0)[:, None])[..., 0]  # toe edge midpoint: the pivot
+    hp, ap, ar = hip_pos, ankle_pos, ankle_rot
+    p = ap + (ar @ corners[..., :2, :].mean(-2)[..., :, None])[..., 0]  # toe edge midpoint: the pivot
     k, w, h = ar[..., :, 1], ap - p, hp - p  # roll axis (the foot's lateral axis), arm, pivot -> hip
     # |R(a) w - h|^2 = |w|^2 + |h|^2 - 2 (A cos a + B sin a + C), Rodrigues' formula for R(a) w
     kw = (k * w).sum(-1, keepdim=True)
@@ -336,56 +399,65 @@ def pivot_into_reach(hip_pos: torch.Tensor, ankle_pos: torch.Tensor, ankle_rot: 
     alpha = torch.where(m <= rho, phi - torch.acos((m / rho).clamp(-1.0, 1.0)), phi)
     alpha = alpha.clamp(0.0, max_angle)
     rot = rotvec_to_matrix(k * alpha[..., None])
-    ankle_pos, ankle_rot = ankle_pos.clone(), ankle_rot.clone()
-    ankle_pos[need], ankle_rot[need] = p + (rot @ w[..., None])[..., 0], rot @ ar
-    return ankle_pos, ankle_rot
+    return (torch.where(need[..., None], p + (rot @ w[..., None])[..., 0], ankle_pos),
+            torch.where(need[..., None, None], rot @ ar, ankle_rot))
 
 
 # ------------------------------------------------------------------------------------ detection
+#
+# Everything below works on whole (tracks, frames) tensors at once: run boundaries come from running maxima
+# of frame indices (`_last_true`, `_next_true`), never from Python loops over runs, so the cleanup runs on a
+# GPU without host syncs.
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """(start, stop) of the True runs of a 1-D bool array (stop exclusive)."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+def _last_true(mask: torch.Tensor) -> torch.Tensor:
+    """Per frame of (R, T) bool tracks, the index of the last True frame at or before it (-1: none)."""
+    idx = torch.arange(mask.shape[-1], device=mask.device).expand_as(mask)
+    return torch.where(mask, idx, -1).cummax(-1).values
 
 
-def detect_stances(height: np.ndarray, speed: np.ndarray, cfg: FootLockConfig, rise: np.ndarray | None = None
-                   ) -> np.ndarray:
+def _next_true(mask: torch.Tensor) -> torch.Tensor:
+    """Per frame of (R, T) bool tracks, the index of the first True frame at or after it (T: none)."""
+    return mask.shape[-1] - 1 - _last_true(mask.flip(-1)).flip(-1)
+
+
+def detect_stances(height: np.ndarray | torch.Tensor, speed: np.ndarray | torch.Tensor, cfg: FootLockConfig,
+                   rise: np.ndarray | torch.Tensor | None = None) -> np.ndarray | torch.Tensor:
     """Stance labels (R, T) of R foot tracks from their lowest sole corner's height (R, T) [m], horizontal
-    speed (R, T) [m/s] and upward speed `rise` (R, T) [m/s].
+    speed (R, T) [m/s] and upward speed `rise` (R, T) [m/s] (numpy in, numpy out; torch stays on its device).
 
     Hysteresis (enter below `enter_height` and `enter_speed` with a vertical speed below `exit_rise` either
     way, stay below `exit_height`, `exit_speed` and a rise of `exit_rise`), then gaps shorter than `min_gap`
     are closed and stances shorter than `min_stance` dropped.
     """
-    r, t = height.shape
-    enter = (height < cfg.enter_height) & (speed < cfg.enter_speed)
-    stay = (height < cfg.exit_height) & (speed < cfg.exit_speed)
+    as_numpy = isinstance(height, np.ndarray)
+    h, v = torch.as_tensor(height), torch.as_tensor(speed)
+    t = h.shape[-1]
+    enter = (h < cfg.enter_height) & (v < cfg.enter_speed)
+    stay = (h < cfg.exit_height) & (v < cfg.exit_speed)
     if rise is not None:
-        enter &= np.abs(rise) < cfg.exit_rise
+        rise = torch.as_tensor(rise)
+        enter &= rise.abs() < cfg.exit_rise
         stay &= rise < cfg.exit_rise
-    on = np.zeros((r, t), bool)
-    state = np.zeros(r, bool)
-    for i in range(t):  # vectorised over the tracks
-        state = np.where(state, stay[:, i], enter[:, i])
-        on[:, i] = state
-    out = np.zeros_like(on)
-    for k in range(r):
-        runs = _runs(on[k])
-        merged: list[list[int]] = []
-        for s, e in runs:
-            if merged and s - merged[-1][1] < cfg.min_gap:
-                merged[-1][1] = e
-            else:
-                merged.append([s, e])
-        for s, e in merged:
-            if e - s >= cfg.min_stance:
-                out[k, s:e] = True
-    return out
+    # the hysteresis state on = stay if on before else enter, in closed form: each frame sets (enter and
+    # stay), resets (neither), keeps (stay only) or toggles (enter only) the state; the state is the last
+    # set/reset's value, flipped by an odd number of toggles since
+    event = enter == stay
+    toggle = (enter & ~stay).long().cumsum(-1)
+    last = _last_true(event)
+    lc = last.clamp_min(0)
+    base = torch.gather(enter, -1, lc) & (last >= 0)
+    flips = toggle - torch.where(last >= 0, torch.gather(toggle, -1, lc), torch.zeros_like(toggle))
+    on = base ^ (flips % 2 == 1)
+    # close gaps shorter than min_gap between two stances, then drop stances shorter than min_stance
+    prev_on, next_on = _last_true(on), _next_true(on)
+    on = on | ((prev_on >= 0) & (next_on < t) & (next_on - prev_on - 1 < cfg.min_gap))
+    prev_off, next_off = _last_true(~on), _next_true(~on)
+    out = on & (next_off - prev_off - 1 >= cfg.min_stance)
+    return out.cpu().numpy() if as_numpy else out
 
 
-def _hermite(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _hermite(tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Cubic Hermite basis h00, h10, h01, h11 at tau in [0, 1]."""
     t2, t3 = tau * tau, tau * tau * tau
     return 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + tau, 3 * t2 - 2 * t3, t3 - t2
@@ -395,17 +467,18 @@ def _hermite(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
 class Schedule:
     """How each frame of R foot tracks (R, T) takes the lock corrections d of the stances around it:
     w_a d[src_a] + v_a (d[src_a] - d[src_a - 1]) + w_b d[src_b] + v_b (d[src_b + 1] - d[src_b])
-    (see `correction_schedule`); a source of -1 contributes nothing."""
+    (see `correction_schedule`); a source of -1 contributes nothing. Arrays of the stance labels' kind
+    (numpy or torch, int64 sources and float64 weights)."""
 
-    src_a: np.ndarray  # last stance frame before (in stance: the frame itself), or -1
-    w_a: np.ndarray  # weight of its correction
-    v_a: np.ndarray  # weight of its correction's rate (per frame) at the stance's end
-    src_b: np.ndarray  # first stance frame after, or -1
-    w_b: np.ndarray
-    v_b: np.ndarray
+    src_a: np.ndarray | torch.Tensor  # last stance frame before (in stance: the frame itself), or -1
+    w_a: np.ndarray | torch.Tensor  # weight of its correction
+    v_a: np.ndarray | torch.Tensor  # weight of its correction's rate (per frame) at the stance's end
+    src_b: np.ndarray | torch.Tensor  # first stance frame after, or -1
+    w_b: np.ndarray | torch.Tensor
+    v_b: np.ndarray | torch.Tensor
 
 
-def correction_schedule(stance: np.ndarray, blend: int, bridge: int) -> Schedule:
+def correction_schedule(stance: np.ndarray | torch.Tensor, blend: int, bridge: int) -> Schedule:
     """Weights with which each frame takes the lock corrections of the stances around it.
 
     In stance a frame takes its own correction. Over a swing of at most `bridge` frames the correction
@@ -416,63 +489,65 @@ def correction_schedule(stance: np.ndarray, blend: int, bridge: int) -> Schedule
     and at the clip's ends, the correction goes to zero over `blend` frames (at most half the gap) along
     the Hermite curve with a zero end tangent.
     """
-    r, t = stance.shape
-    sa, sb = np.full((r, t), -1, np.int64), np.full((r, t), -1, np.int64)
-    wa, va, wb, vb = (np.zeros((r, t)) for _ in range(4))
-    for k in range(r):
-        runs = _runs(stance[k])
-        for i, (s, e) in enumerate(runs):
-            sa[k, s:e], wa[k, s:e] = np.arange(s, e), 1.0
-            nxt = runs[i + 1][0] if i + 1 < len(runs) else None
-            prv = runs[i - 1][1] if i > 0 else None
-            g = (nxt - e) if nxt is not None else None
-            if g is not None and g <= bridge:  # bridged into the next stance, frames e .. nxt-1
-                span = g + 1  # frames from e-1 to nxt
-                tt = np.arange(e, nxt)
-                h00, h10, h01, h11 = _hermite((tt - e + 1) / span)
-                sa[k, tt], wa[k, tt], va[k, tt] = e - 1, h00, h10 * span
-                sb[k, tt], wb[k, tt], vb[k, tt] = nxt, h01, h11 * span
-            else:  # faded out over frames e .. e+n-1
-                n = blend if g is None else min(blend, g // 2)
-                j = np.arange(n)
-                j = j[e + j < t]
-                h00, h10, _, _ = _hermite((j + 1) / (n + 1))
-                sa[k, e + j], wa[k, e + j], va[k, e + j] = e - 1, h00, h10 * (n + 1)
-            if prv is None or s - prv > bridge:  # faded in over frames s-n .. s-1
-                n = blend if prv is None else min(blend, (s - prv) // 2)
-                j = np.arange(1, n + 1)
-                j = j[s - j >= 0]
-                _, _, h01, h11 = _hermite((n + 1 - j) / (n + 1))
-                sb[k, s - j], wb[k, s - j], vb[k, s - j] = s, h01, h11 * (n + 1)
-    return Schedule(sa, wa, va, sb, wb, vb)
+    as_numpy = isinstance(stance, np.ndarray)
+    st = torch.as_tensor(stance)
+    t = st.shape[-1]
+    f64 = dict(dtype=torch.float64, device=st.device)
+    idx = torch.arange(t, device=st.device).expand_as(st)
+    prev, nxt = _last_true(st), _next_true(st)  # last stance frame at or before, first at or after
+    off, has_prev, has_next = ~st, prev >= 0, nxt < t
+    gap = nxt - prev - 1  # off frames between the two stances (with either missing: to the clip's end)
+    bridged = off & has_prev & has_next & (gap <= bridge)
+    n_out = torch.where(has_next, gap // 2, torch.full_like(gap, blend)).clamp(max=blend)  # fade-out length
+    n_in = torch.where(has_prev, gap // 2, torch.full_like(gap, blend)).clamp(max=blend)  # fade-in length
+    fade_out = off & has_prev & ~bridged & (idx - prev <= n_out)
+    fade_in = off & has_next & ~bridged & (nxt - idx <= n_in)
+    span = (gap + 1).to(**f64)  # bridged: frames from the last stance frame to the next stance's first
+    h00, h10, h01, h11 = _hermite((idx - prev).to(**f64) / span)
+    o00, o10, _, _ = _hermite((idx - prev).to(**f64) / (n_out + 1).to(**f64))
+    _, _, i01, i11 = _hermite((n_in + 1 - (nxt - idx)).to(**f64) / (n_in + 1).to(**f64))
+    zero, one, none = torch.zeros(st.shape, **f64), torch.ones(st.shape, **f64), torch.full_like(idx, -1)
+    src_a = torch.where(st, idx, torch.where(bridged | fade_out, prev, none))
+    w_a = torch.where(st, one, torch.where(bridged, h00, torch.where(fade_out, o00, zero)))
+    v_a = torch.where(bridged, h10 * span, torch.where(fade_out, o10 * (n_out + 1), zero))
+    src_b = torch.where(bridged | fade_in, nxt, none)
+    w_b = torch.where(bridged, h01, torch.where(fade_in, i01, zero))
+    v_b = torch.where(bridged, h11 * span, torch.where(fade_in, i11 * (n_in + 1), zero))
+    out = Schedule(src_a, w_a, v_a, src_b, w_b, v_b)
+    if as_numpy:
+        out = Schedule(*(x.cpu().numpy() for x in dataclasses.astuple(out)))
+    return out
 
 
-def _reachable_anchor(x: torch.Tensor, centre: torch.Tensor, r2: torch.Tensor, ids: torch.Tensor, iters: int
-                      ) -> torch.Tensor:
+def _reachable_anchor(x: torch.Tensor, centre: torch.Tensor, r2: torch.Tensor, ids: torch.Tensor, iters: int,
+                      valid: torch.Tensor | None = None) -> torch.Tensor:
     """Move per-stance points x (S, 2) into the intersection of their frames' disks (centre (F, 2), squared
-    radius r2 (F,), stance index ids (F,)): each iteration projects every point onto its most violated disk.
+    radius r2 (F,), stance index ids (F,); frames where `valid` is False take no part): each iteration
+    projects every point onto its most violated disk.
 
     Frames whose disk is empty (r2 <= 0: out of reach whatever the anchor) are ignored. Where the disks of a
-    stance do not intersect, the point ends up between them (the violations balanced, roughly).
+    stance do not intersect, the point ends up between them (the violations balanced, roughly). Always
+    `iters` iterations (no early exit, which would be a host sync): once no disk is violated they change
+    nothing.
     """
-    ok = r2 > 0
-    if iters <= 0 or not bool(ok.any()):
+    if iters <= 0:
         return x
-    centre, r, ids = centre[ok], r2[ok].sqrt(), ids[ok]
+    ok = r2 > 0 if valid is None else valid & (r2 > 0)
+    r = r2.clamp_min(0.0).sqrt()
     n = x.shape[0]
+    frame = torch.where(ok, torch.arange(len(ids), device=x.device), -1)
+    worst0 = torch.full((n,), -1.0, dtype=x.dtype, device=x.device)
+    sel0 = torch.full((n,), -1, dtype=torch.long, device=x.device)
     for _ in range(iters):
         off = x[ids] - centre
         dist = off.norm(dim=-1)
-        viol = dist - r
-        worst = torch.full((n,), -1.0, dtype=x.dtype, device=x.device).scatter_reduce(0, ids, viol, reduce="amax")
+        viol = torch.where(ok, dist - r, -1.0)  # ignored frames never count as violated
+        worst = worst0.scatter_reduce(0, ids, viol, reduce="amax")
         pick = (viol >= worst[ids]) & (viol > 0)
-        if not bool(pick.any()):
-            break
-        # the most violated frame of each violating stance (one of them where several tie)
+        # the most violated frame of each violating stance (the last of them where several tie)
+        sel = sel0.scatter_reduce(0, ids, torch.where(pick, frame, -1), reduce="amax")
         target = centre + off * (r / dist.clamp_min(1e-12))[:, None]
-        idx = torch.nonzero(pick).flatten()
-        x = x.clone()
-        x[ids[idx]] = target[idx]
+        x = torch.where((sel >= 0)[:, None], target[sel.clamp_min(0)], x)
     return x
 
 
@@ -492,7 +567,7 @@ class FootLock:
     """Foot-contact cleanup of a skeleton's clips (see the module docstring)."""
 
     def __init__(self, skeleton: object | None = None, cfg: FootLockConfig | None = None,
-                 feet: tuple[str, str] = FEET, fps: float = FPS) -> None:
+                 feet: tuple[str, str] = FEET, fps: float = FPS, cuda_graph: bool = True) -> None:
         """Prepare the legs and sole corners.
 
         Args:
@@ -500,6 +575,9 @@ class FootLock:
             cfg: thresholds (None: defaults).
             feet: ankle joint names; each carries the box geom of its sole.
             fps: frame rate of the clips.
+            cuda_graph: on CUDA, capture the cleanup once per input shape as a CUDA graph and replay it (the
+                cleanup is some 1,800 small kernels without host syncs: eager launching costs far more than
+                running them); False, or a failed capture, runs it eagerly. Same kernels, same results.
         """
         self.skel = skeleton if skeleton is not None else motion("skeleton").humanoid_skeleton()
         self.cfg = cfg or FootLockConfig()
@@ -521,30 +599,58 @@ class FootLock:
                 chain.append(b - 1)
                 b = int(self.skel.joint_parent[b - 1])
             self.chains.append(chain[::-1])
+        self._joints = [j for leg in self.legs for j in (leg.hip, leg.knee, leg.ankle)]  # (L * 3) leg joints
+        self._cache: dict[tuple[torch.dtype, str], dict] = {}  # constants per dtype and device (`_constants`)
+        self.cuda_graph = cuda_graph
+        self._graphs: dict[tuple, tuple] = {}  # input shape -> (graph, static inputs, static result), `_replay`
+
+    def _constants(self, dtype: torch.dtype, device: torch.device) -> dict:
+        """Leg geometry, sole corners and chain frames as tensors on `device`, built once (copying constants
+        to a GPU on every call would be a host sync each)."""
+        key = (dtype, str(device))
+        if key not in self._cache:
+            def t(x: object) -> torch.Tensor:
+                return torch.as_tensor(np.asarray(x, float), dtype=dtype, device=device)
+
+            skel = self.skel
+            self._cache[key] = {
+                "legs": LegTensors.stack([leg.tensors(dtype, device) for leg in self.legs]),  # fields (L, ...)
+                "corners": t(np.stack(self.corners)),  # (L, 4, 3)
+                "hip_offset": t(np.stack([skel.offsets[leg.hip] for leg in self.legs])),  # (L, 3)
+                "chains": [[(j, t(skel.offsets[j]), quat_to_matrix(t(skel.rest_quat[j]))) for j in ch]
+                           for ch in self.chains],
+                "joints": torch.as_tensor(self._joints, dtype=torch.long, device=device),
+            }
+        return self._cache[key]
 
     # ------------------------------------------------------------------ forward kinematics
-    def _leg_fk(self, i: int, rp: torch.Tensor, rr: torch.Tensor, jr: torch.Tensor) -> dict[str, torch.Tensor]:
-        """World frames of leg i: parent rotation, hip position, hip/knee locals, ankle position and rotation."""
-        skel, leg = self.skel, self.legs[i]
-        dt, dev = rp.dtype, rp.device
-
-        def t(x: np.ndarray) -> torch.Tensor:
-            return torch.as_tensor(np.asarray(x, float), dtype=dt, device=dev)
-
-        pos, rot = rp, rr
-        for j in self.chains[i]:
-            pos = pos + (rot @ t(skel.offsets[j])[:, None])[..., 0]
-            rot = rot @ quat_to_matrix(t(skel.rest_quat[j])) @ jr[..., j, :, :]
-        out = {"parent_rot": rot, "hip_pos": pos + (rot @ t(skel.offsets[leg.hip])[:, None])[..., 0]}
-        r = rot
-        p = out["hip_pos"]
-        for name, j in (("hip", leg.hip), ("knee", leg.knee), ("ankle", leg.ankle)):
-            if name != "hip":
-                p = p + (r @ t(skel.offsets[j])[:, None])[..., 0]
-            r = r @ quat_to_matrix(t(skel.rest_quat[j])) @ jr[..., j, :, :]
-            out[name + "_rot"] = r
-        out["ankle_pos"] = p
-        return out
+    def _fk(self, c: dict, rp: torch.Tensor, rr: torch.Tensor, jr: torch.Tensor) -> dict[str, torch.Tensor]:
+        """World frames of all legs at once, (L, B, T, ...): parent rotation, hip position, hip / knee locals,
+        ankle position and rotation."""
+        n_legs = len(self.legs)
+        frames = []
+        for chain in c["chains"][: 1 if all(ch == self.chains[0] for ch in self.chains) else n_legs]:
+            pos, rot = rp, rr
+            for j, off, rest in chain:
+                pos = pos + (rot @ off[:, None])[..., 0]
+                rot = rot @ rest @ jr[..., j, :, :]
+            frames.append((pos, rot))
+        if len(frames) == 1:  # the usual case: both hips hang from the same body
+            pos, rot = (x.expand(n_legs, *x.shape) for x in frames[0])
+        else:
+            pos, rot = (torch.stack(x) for x in zip(*frames, strict=True))
+        b, t = jr.shape[:2]
+        loc = jr[:, :, c["joints"]].reshape(b, t, n_legs, 3, 3, 3).permute(2, 3, 0, 1, 4, 5)  # (L, 3, B, T, 3, 3)
+        g = c["legs"].expand(lambda x, _: x.reshape(x.shape[:1] + (1, 1) + x.shape[1:]))  # against (L, B, T)
+        hip_off = c["hip_offset"][:, None, None]
+        hip_pos = pos + (rot @ hip_off[..., None])[..., 0]
+        hip_rot = rot @ g.rest_hip @ loc[:, 0]
+        knee_pos = hip_pos + (hip_rot @ g.knee_offset[..., None])[..., 0]
+        knee_rot = hip_rot @ g.rest_knee @ loc[:, 1]
+        ankle_pos = knee_pos + (knee_rot @ g.ankle_offset[..., None])[..., 0]
+        ankle_rot = knee_rot @ g.rest_ankle @ loc[:, 2]
+        return {"parent_rot": rot, "hip_pos": hip_pos, "hip_local": loc[:, 0], "knee_local": loc[:, 1],
+                "ankle_pos": ankle_pos, "ankle_rot": ankle_rot}
 
     # ------------------------------------------------------------------ the cleanup
     @torch.no_grad()
@@ -560,6 +666,8 @@ class FootLock:
             `FootLockResult`: the new joint rotations (only hips, knees and ankles differ, and only on
             frames with a lock correction), stance labels and correction weights.
         """
+        if joint_quat.device.type == "cuda" and self.cuda_graph:
+            return self._replay(root_pos, root_quat, joint_quat)
         threads = torch.get_num_threads()
         if joint_quat.device.type == "cpu" and threads > 1:
             # the tensors are small ((B, T) per leg): intra-op threads only add wake-up latency, which on a
@@ -570,70 +678,109 @@ class FootLock:
         finally:
             torch.set_num_threads(threads)
 
+    def _replay(self, root_pos: torch.Tensor, root_quat: torch.Tensor, joint_quat: torch.Tensor) -> FootLockResult:
+        """`_clean` on CUDA through a CUDA graph captured on the first call with these shapes (at most 4 kept)."""
+        key = (tuple(root_pos.shape), tuple(joint_quat.shape), root_pos.dtype, joint_quat.dtype, str(joint_quat.device))
+        if key not in self._graphs:
+            static = tuple(x.detach().clone() for x in (root_pos, root_quat, joint_quat))
+            try:
+                with torch.cuda.device(joint_quat.device):
+                    side = torch.cuda.Stream()
+                    side.wait_stream(torch.cuda.current_stream())
+                    with torch.cuda.stream(side):  # warm-up outside the capture (constants, library handles)
+                        self._clean(*static)
+                    torch.cuda.current_stream().wait_stream(side)
+                    graph = torch.cuda.CUDAGraph()
+                    with torch.cuda.graph(graph):
+                        result = self._clean(*static)
+            except RuntimeError as exc:  # a capture-unsafe op: run eagerly from now on
+                warnings.warn(f"foot-lock CUDA graph capture failed, running eagerly: {exc}", stacklevel=3)
+                self.cuda_graph = False
+                return self._clean(root_pos, root_quat, joint_quat)
+            if len(self._graphs) >= 4:
+                self._graphs.pop(next(iter(self._graphs)))
+            self._graphs[key] = (graph, static, result)
+        graph, static, result = self._graphs[key]
+        for dst, src in zip(static, (root_pos, root_quat, joint_quat), strict=True):
+            dst.copy_(src)
+        graph.replay()
+        return FootLockResult(*(x.clone() for x in (result.joint_quat, result.contacts, result.weight)))
+
     def _clean(self, root_pos: torch.Tensor, root_quat: torch.Tensor, joint_quat: torch.Tensor) -> FootLockResult:
+        """Both legs of all clips in one pass: every (leg, clip) pair is one track of T frames (leg-major), so
+        detection, locking and IK run once on (L * B, T) tensors; no host syncs."""
         out_dtype, dev = joint_quat.dtype, joint_quat.device
         f64 = dict(dtype=torch.float64, device=dev)
         rp, rr = root_pos.to(**f64), quat_to_matrix(root_quat.to(**f64))
         jq = joint_quat.to(**f64)
         jr = quat_to_matrix(jq)  # (B, T, J, 3, 3)
+        b, t = jq.shape[:2]
+        n_legs = len(self.legs)
+        c = self._constants(torch.float64, dev)
+        fk = {k: v.reshape(n_legs * b, t, *v.shape[3:]) for k, v in self._fk(c, rp, rr, jr).items()}
+        def per_track(x: torch.Tensor, _: int = 0) -> torch.Tensor:  # (L, ...) -> (L * B, 1, ...)
+            return x[:, None, None].expand(x.shape[0], b, 1, *x.shape[1:]).reshape(-1, 1, *x.shape[1:])
+
+        g = c["legs"].expand(per_track)  # each track's leg, against (L * B, T)
+        cl = per_track(c["corners"])  # (L * B, 1, 4, 3)
+        stance, sched, a_tgt, r_tgt, lifted = self._targets(g, fk, cl)
+        # a leg with no stance anywhere in the batch is left exactly as generated
+        any_stance = stance.reshape(n_legs, b * t).any(-1)[:, None].expand(n_legs, b).reshape(-1, 1)
+        act = ((sched.src_a >= 0) | (sched.src_b >= 0) | lifted) & any_stance
+        hip, knee, ankle = two_bone_ik(g, fk["parent_rot"], fk["hip_pos"], fk["hip_local"], fk["knee_local"],
+                                       a_tgt, r_tgt, soft=self.cfg.soft_reach)
+
+        def per_clip(x: torch.Tensor) -> torch.Tensor:  # (L * B, T, ...) -> (B, T, L, ...)
+            x = x.reshape(n_legs, b, t, *x.shape[2:])
+            return x.permute(1, 2, 0, *range(3, x.dim()))
+
+        qn = per_clip(matrix_to_quat(torch.stack([hip, knee, ankle], 2))).reshape(b, t, 3 * n_legs, 4)
+        qo = jq[:, :, c["joints"]]
+        qn = torch.where((qn * qo).sum(-1, keepdim=True) < 0, -qn, qn)  # the input's hemisphere
+        act = per_clip(act)[..., None].expand(b, t, n_legs, 3).reshape(b, t, 3 * n_legs)
         new_q = jq.clone()
-        contacts, weights = [], []
-        for i, leg in enumerate(self.legs):
-            fk = self._leg_fk(i, rp, rr, jr)
-            stance, sched, a_tgt, r_tgt, lifted = self._targets(leg, fk, torch.as_tensor(self.corners[i], **f64))
-            contacts.append(torch.as_tensor(stance, device=dev))
-            weights.append(torch.as_tensor(sched.w_a + sched.w_b, **f64).clamp(0.0, 1.0))
-            if a_tgt is None:
-                continue
-            act = torch.as_tensor((sched.src_a >= 0) | (sched.src_b >= 0), device=dev) | lifted
-            hip, knee, ankle = two_bone_ik(leg, fk["parent_rot"], fk["hip_pos"], jr[..., leg.hip, :, :],
-                                           jr[..., leg.knee, :, :], a_tgt, r_tgt, soft=self.cfg.soft_reach)
-            for j, m in ((leg.hip, hip), (leg.knee, knee), (leg.ankle, ankle)):
-                qn, qo = matrix_to_quat(m), jq[..., j, :]
-                qn = torch.where((qn * qo).sum(-1, keepdim=True) < 0, -qn, qn)  # the input's hemisphere
-                new_q[..., j, :] = torch.where(act[..., None], qn, qo)
-        return FootLockResult(new_q.to(out_dtype), torch.stack(contacts, -1), torch.stack(weights, -1).to(out_dtype))
+        new_q[:, :, c["joints"]] = torch.where(act[..., None], qn, qo)
+        weight = (sched.w_a + sched.w_b).clamp(0.0, 1.0)
+        return FootLockResult(new_q.to(out_dtype), per_clip(stance).contiguous(),
+                              per_clip(weight).to(out_dtype).contiguous())
 
-    def _targets(self, leg: Leg, fk: dict[str, torch.Tensor], cl: torch.Tensor
-                 ) -> tuple[np.ndarray, Schedule, torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
-        """Stance labels, correction schedule, ankle targets (B, T, 3), (B, T, 3, 3) of one leg and the frames
-        (B, T) whose foot was lifted out of the ground.
+    def _targets(self, leg: LegTensors, fk: dict[str, torch.Tensor], cl: torch.Tensor
+                 ) -> tuple[torch.Tensor, Schedule, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Stance labels (R, T), correction schedule, ankle targets (R, T, 3), (R, T, 3, 3) of R foot tracks and
+        the frames (R, T) whose foot was lifted out of the ground.
 
-        `cl` holds the leg's sole corners (4, 3) in the ankle frame; targets are None without any stance.
+        `leg` holds each track's leg geometry and `cl` its sole corners (R, 1, 4, 3) in the ankle frame.
         """
         cfg, fps = self.cfg, self.fps
-        a_gen, r_gen = fk["ankle_pos"], fk["ankle_rot"]  # (B, T, 3), (B, T, 3, 3)
+        a_gen, r_gen = fk["ankle_pos"], fk["ankle_rot"]  # (R, T, 3), (R, T, 3, 3)
         b, t = a_gen.shape[:2]
         f64 = dict(dtype=a_gen.dtype, device=a_gen.device)
         dev = a_gen.device
         # ---- detection: height and horizontal speed of the lowest corner (a material point)
-        pts = a_gen[..., None, :] + (r_gen[..., None, :, :] @ cl[:, :, None])[..., 0]  # (B, T, 4, 3)
+        pts = a_gen[..., None, :] + (r_gen[..., None, :, :] @ cl[..., None])[..., 0]  # (R, T, 4, 3)
         height, low = pts[..., 2].min(-1)
         ix = low[:, :-1, None, None].expand(-1, -1, 1, 3)
-        dp = (torch.gather(pts[:, 1:], 2, ix) - torch.gather(pts[:, :-1], 2, ix))[:, :, 0] * fps  # (B, T-1, 3)
+        dp = (torch.gather(pts[:, 1:], 2, ix) - torch.gather(pts[:, :-1], 2, ix))[:, :, 0] * fps  # (R, T-1, 3)
         vel = torch.stack([dp[..., :2].norm(dim=-1), dp[..., 2]], -1)  # horizontal speed, rise
         per = torch.zeros(b, t, 2, **f64)
         if t > 1:  # mean of the two adjacent intervals (one at the ends)
             per[:, :-1] += vel
             per[:, 1:] += vel
             per[:, 1:-1] *= 0.5
-        stance = detect_stances(height.cpu().numpy(), per[..., 0].cpu().numpy(), cfg, per[..., 1].cpu().numpy())
-        sched = correction_schedule(stance, cfg.blend, cfg.bridge)
-        if not stance.any():
-            return stance, sched, None, None, None
-        st = torch.as_tensor(stance, device=dev)
-        # ---- stance ids: one per run, over the whole batch, and means over each stance
+        st = detect_stances(height, per[..., 0], cfg, per[..., 1])
+        sched = correction_schedule(st, cfg.blend, cfg.bridge)
+        # ---- stance ids: the flat index of each stance's first frame (a buffer of R * T stances, mostly unused)
         starts = st & ~torch.cat([torch.zeros_like(st[:, :1]), st[:, :-1]], 1)
-        sid = torch.cumsum(starts.flatten().long(), 0).reshape(b, t) - 1
-        sid = torch.where(st, sid, torch.full_like(sid, -1))
-        ns = int(starts.sum())
-        on = sid.flatten() >= 0
-        ids = sid.flatten()[on]
+        flat = torch.arange(b * t, device=dev).reshape(b, t)
+        sid = torch.where(st, torch.where(starts, flat, -1).cummax(1).values, -1)
         per_frame = sid.clamp_min(0)  # index of each frame's stance (garbage off stance)
-        count = torch.zeros(ns, **f64).index_add_(0, ids, torch.ones(len(ids), **f64))
+        ns, ids, on = b * t, per_frame.flatten(), st.flatten()
+        count = torch.zeros(ns, **f64).index_add_(0, ids, on.to(a_gen.dtype)).clamp_min(1.0)
 
-        def stance_mean(x: torch.Tensor) -> torch.Tensor:  # (B, T, ...) -> (ns, ...)
-            acc = torch.zeros(ns, *x.shape[2:], **f64).index_add_(0, ids, x.reshape(b * t, *x.shape[2:])[on])
+        def stance_mean(x: torch.Tensor) -> torch.Tensor:  # (R, T, ...) -> (ns, ...)
+            xf = x.reshape(b * t, *x.shape[2:])
+            xf = torch.where(on.reshape(-1, *([1] * (xf.dim() - 1))), xf, torch.zeros_like(xf))
+            acc = torch.zeros(ns, *x.shape[2:], **f64).index_add_(0, ids, xf)
             return acc / count.reshape(ns, *([1] * (x.dim() - 2)))
 
         # ---- locked orientation: the stance's mean heading, the generated tilt levelled where nearly flat
@@ -647,17 +794,15 @@ class FootLock:
         keep = keep / tilt_ang.clamp_min(1e-9)  # factor on the tilt's rotation vector
         r_lock = _yaw_matrix(yaw_lock) @ rotvec_to_matrix(matrix_to_rotvec(tilt) * keep[..., None])
         # ---- locked position: the contact point (corners weighted towards the lowest) does not slip
-        cz = (r_lock[..., None, :, :] @ cl[:, :, None])[..., 0]  # (B, T, 4, 3) corner offsets, world axes
+        cz = (r_lock[..., None, :, :] @ cl[..., None])[..., 0]  # (R, T, 4, 3) corner offsets, world axes
         wc = torch.softmax(-(cz[..., 2] - cz[..., 2].min(-1, keepdim=True).values) / cfg.pivot_softness, -1)
-        piv = (wc[..., None] * cl).sum(-2)  # (B, T, 3) in the foot frame
+        piv = (wc[..., None] * cl).sum(-2)  # (R, T, 3) in the foot frame
         same = torch.zeros_like(st)
         same[:, 1:] = st[:, 1:] & (sid[:, 1:] == sid[:, :-1])
         step = torch.zeros(b, t, 3, **f64)  # ankle step that keeps frame t-1's contact point in place
         step[:, 1:] = ((r_lock[:, :-1] - r_lock[:, 1:]) @ piv[:, :-1, :, None])[..., 0]
         cum = torch.cumsum(torch.where(same[..., None], step, torch.zeros_like(step)), 1)
-        first = torch.full((ns,), b * t, dtype=torch.long, device=dev).scatter_reduce(
-            0, ids, torch.arange(b * t, device=dev)[on], reduce="amin")  # first frame of each stance
-        disp = cum - cum.reshape(b * t, 3)[first][per_frame]  # displacement since the stance's first frame
+        disp = cum - cum.reshape(b * t, 3)[per_frame]  # displacement since the stance's first frame
         # height: the lowest corner at its generated height, lifted out of the ground
         z_lock = height.clamp_min(cfg.ground) - cz[..., 2].min(-1).values
         # anchor: the locked contact points fit the generated ones in the least-squares sense, then move to
@@ -672,8 +817,8 @@ class FootLock:
         behind = ((hip - a_gen)[..., :2] * fwd[..., :2]).sum(-1) / fwd[..., :2].norm(dim=-1).clamp_min(1e-9)
         reach = leg.length + cfg.push_off_reach * _smoothstep(behind / 0.1)
         r2 = (reach**2 - (z_lock - hip[..., 2]) ** 2).clamp_min(0.0)
-        anchor = _reachable_anchor(anchor, (hip[..., :2] - disp[..., :2]).reshape(b * t, 2)[on],
-                                   r2.reshape(b * t)[on], ids, cfg.anchor_iters)
+        anchor = _reachable_anchor(anchor, (hip[..., :2] - disp[..., :2]).reshape(b * t, 2), r2.reshape(b * t),
+                                   ids, cfg.anchor_iters, valid=on)
         xy_lock = anchor[per_frame] + disp[..., :2]
         # where no anchor reaches every frame, the foot is dragged along the edge of the reach (it slides)
         rel = xy_lock - hip[..., :2]
@@ -682,10 +827,10 @@ class FootLock:
         xy_lock = torch.where((dist > r)[..., None], hip[..., :2] + rel * (r / dist.clamp_min(1e-12))[..., None],
                               xy_lock)
         # ---- targets: the generated foot plus the corrections of the stances around it (in stance its own)
-        sch = {k: torch.as_tensor(v, device=dev) for k, v in dataclasses.asdict(sched).items()}
+        sch = {f.name: getattr(sched, f.name) for f in dataclasses.fields(sched)}
         last = t - 1
 
-        def carried(d: torch.Tensor, max_rate: float) -> torch.Tensor:  # stance corrections (B, T, ...) -> all frames
+        def carried(d: torch.Tensor, max_rate: float) -> torch.Tensor:  # stance corrections (R, T, ...) -> all frames
             d = torch.where(st.reshape(b, t, *([1] * (d.dim() - 2))), d, torch.zeros_like(d))
 
             def at(idx: torch.Tensor) -> torch.Tensor:
@@ -711,9 +856,9 @@ class FootLock:
         rv = carried(matrix_to_rotvec(r_lock @ r_gen.transpose(-1, -2)), cfg.max_rate / 0.1)  # world frame
         r_tgt = torch.where(st[..., None, None], r_lock, rotvec_to_matrix(rv) @ r_gen)
         # no sole corner below the ground on any frame: swinging feet that dip into it are lifted out
-        floor = cfg.ground - (r_tgt[..., None, :, :] @ cl[:, :, None])[..., 0][..., 2].min(-1).values
+        floor = cfg.ground - (r_tgt[..., None, :, :] @ cl[..., None])[..., 0][..., 2].min(-1).values
         lifted = z < floor
         a_tgt = torch.cat([xy, torch.maximum(z, floor)[..., None]], -1)
         if cfg.pivot_reach > 0:
             a_tgt, r_tgt = pivot_into_reach(fk["hip_pos"], a_tgt, r_tgt, cl, leg.length - cfg.pivot_reach)
-        return stance, sched, a_tgt, r_tgt, lifted
+        return st, sched, a_tgt, r_tgt, lifted

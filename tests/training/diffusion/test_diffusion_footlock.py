@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
+import os
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from training.diffusion.footlock import (
     FootLock,
     FootLockConfig,
     Leg,
+    correction_schedule,
     detect_stances,
     pivot_into_reach,
     rotvec_to_matrix,
@@ -347,3 +350,193 @@ def test_generation_cleans_feet_by_default_and_never_moves_the_root():
     clip = out.clip(0)
     assert clip.contact_names == ["lankle", "rankle"] and clip.contacts.shape == (60, 2)
     assert out.raw.joint_quat is raw.joint_quat or torch.equal(out.raw.joint_quat, raw.joint_quat)
+
+
+# ------------------------------------------------------------------ vectorised cleanup = the loop version
+
+REFERENCE = os.path.join(os.path.dirname(__file__), "data", "footlock_reference.npz")
+
+
+def _reference_batch() -> tuple[dict, torch.Tensor]:
+    """The stored inputs (3 clips of 300 frames: the shipped model's raw output) with identity non-leg joints
+    (the cleanup reads only the root and the legs), and the full joint tensor."""
+    ref = dict(np.load(REFERENCE))
+    b, t = ref["root_pos"].shape[:2]
+    jq = torch.zeros(b, t, SKEL.njoint, 4)
+    jq[..., 0] = 1.0
+    jq[:, :, ref["leg_joints"]] = torch.as_tensor(ref["in_leg_quat"])
+    return ref, jq
+
+
+def test_cleanup_reproduces_the_loop_implementation():
+    """On the shipped model's raw output for the bench's 10 s S-walk and two evaluation trajectories, the
+    vectorised, sync-free cleanup gives the outputs of the per-leg, per-run implementation it replaced
+    (stored in data/footlock_reference.npz from running that code, commit 5cee18c), all in one batch."""
+    ref, jq = _reference_batch()
+    res = FootLock()(torch.as_tensor(ref["root_pos"]), torch.as_tensor(ref["root_quat"]), jq)
+    legs = ref["leg_joints"]
+    torch.testing.assert_close(res.joint_quat[:, :, legs], torch.as_tensor(ref["out_leg_quat"]), atol=1e-6, rtol=0)
+    others = [j for j in range(SKEL.njoint) if j not in legs]
+    assert torch.equal(res.joint_quat[:, :, others], jq[:, :, others])
+    assert torch.equal(res.contacts, torch.as_tensor(ref["out_contacts"]))
+    torch.testing.assert_close(res.weight, torch.as_tensor(ref["out_weight"]), atol=1e-6, rtol=0)
+    assert res.contacts.float().mean() > 0.5  # a real workload: most (frame, foot) pairs in stance
+
+
+class _OpCount(torch.utils._python_dispatch.TorchDispatchMode):
+    """Counts the ATen ops that would launch work (views excluded) and those that wait for the device."""
+
+    VIEWS = frozenset({"view", "select", "slice", "unsqueeze", "squeeze", "expand", "as_strided", "transpose",
+                       "permute", "t", "unbind", "alias", "_unsafe_view", "detach", "split", "diagonal", "lift_fresh"})
+    SYNCS = frozenset({"_local_scalar_dense", "item", "is_nonzero", "nonzero", "masked_select", "unique"})
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ops, self.syncs = 0, collections.Counter()
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):  # noqa: ANN001, ANN204
+        name = func.__name__.split(".")[0]
+        self.ops += name not in self.VIEWS
+        if name in self.SYNCS:
+            self.syncs[name] += 1
+        return func(*args, **(kwargs or {}))
+
+
+def test_cleanup_has_no_host_syncs_or_host_round_trips(monkeypatch):
+    """No `.item()` / `bool(tensor)` / boolean-mask indexing / numpy round trip in a call (each would stall a
+    GPU; the loop version had 92 syncs and 48 host copies per 10 s clip), and a bounded number of ops (the
+    loop version: 3,332 for one clip, now about 1,790: both legs in one pass)."""
+    ref, jq = _reference_batch()
+    fl = FootLock()
+    args = (torch.as_tensor(ref["root_pos"][:1]), torch.as_tensor(ref["root_quat"][:1]), jq[:1])
+    fl(*args)  # constants built on the first call
+    copies = collections.Counter()
+    numpy, as_tensor = torch.Tensor.numpy, torch.as_tensor
+
+    def counted_numpy(x: torch.Tensor, *a, **k):  # noqa: ANN002, ANN003, ANN202
+        copies["numpy"] += 1
+        return numpy(x, *a, **k)
+
+    def counted_as_tensor(x: object, *a, **k):  # noqa: ANN002, ANN003, ANN202
+        if not isinstance(x, torch.Tensor):
+            copies["as_tensor"] += 1
+        return as_tensor(x, *a, **k)
+
+    monkeypatch.setattr(torch.Tensor, "numpy", counted_numpy)
+    monkeypatch.setattr(torch, "as_tensor", counted_as_tensor)
+    with _OpCount() as count:
+        fl(*args)
+    assert not count.syncs and not copies, (count.syncs, copies)
+    assert count.ops < 2000
+
+
+def test_leg_without_any_stance_is_left_exactly_as_generated():
+    """Feet that never come near the ground (the root 1 m higher) get no stance and no change at all."""
+    ref, jq = _reference_batch()
+    rp = torch.as_tensor(ref["root_pos"]) + torch.tensor([0.0, 0.0, 1.0])
+    res = FootLock()(rp, torch.as_tensor(ref["root_quat"]), jq)
+    assert not res.contacts.any() and not res.weight.any()
+    assert torch.equal(res.joint_quat, jq)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))
+
+
+def _stances_loop(height: np.ndarray, speed: np.ndarray, rise: np.ndarray, cfg: FootLockConfig) -> np.ndarray:
+    """The frame-by-frame, run-by-run detection that `detect_stances` replaced (verbatim but for layout)."""
+    r, t = height.shape
+    enter = (height < cfg.enter_height) & (speed < cfg.enter_speed) & (np.abs(rise) < cfg.exit_rise)
+    stay = (height < cfg.exit_height) & (speed < cfg.exit_speed) & (rise < cfg.exit_rise)
+    on, state = np.zeros((r, t), bool), np.zeros(r, bool)
+    for i in range(t):
+        state = np.where(state, stay[:, i], enter[:, i])
+        on[:, i] = state
+    out = np.zeros_like(on)
+    for k in range(r):
+        merged: list[list[int]] = []
+        for s, e in _runs(on[k]):
+            if merged and s - merged[-1][1] < cfg.min_gap:
+                merged[-1][1] = e
+            else:
+                merged.append([s, e])
+        for s, e in merged:
+            if e - s >= cfg.min_stance:
+                out[k, s:e] = True
+    return out
+
+
+def _schedule_loop(stance: np.ndarray, blend: int, bridge: int) -> tuple[np.ndarray, ...]:
+    """The run-by-run `correction_schedule` that the vectorised one replaced (verbatim but for layout)."""
+    def hermite(tau: np.ndarray) -> tuple[np.ndarray, ...]:
+        t2, t3 = tau * tau, tau * tau * tau
+        return 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + tau, 3 * t2 - 2 * t3, t3 - t2
+
+    r, t = stance.shape
+    sa, sb = np.full((r, t), -1, np.int64), np.full((r, t), -1, np.int64)
+    wa, va, wb, vb = (np.zeros((r, t)) for _ in range(4))
+    for k in range(r):
+        runs = _runs(stance[k])
+        for i, (s, e) in enumerate(runs):
+            sa[k, s:e], wa[k, s:e] = np.arange(s, e), 1.0
+            nxt = runs[i + 1][0] if i + 1 < len(runs) else None
+            prv = runs[i - 1][1] if i > 0 else None
+            g = (nxt - e) if nxt is not None else None
+            if g is not None and g <= bridge:
+                span, tt = g + 1, np.arange(e, nxt)
+                h00, h10, h01, h11 = hermite((tt - e + 1) / span)
+                sa[k, tt], wa[k, tt], va[k, tt] = e - 1, h00, h10 * span
+                sb[k, tt], wb[k, tt], vb[k, tt] = nxt, h01, h11 * span
+            else:
+                n = blend if g is None else min(blend, g // 2)
+                j = np.arange(n)
+                j = j[e + j < t]
+                h00, h10, _, _ = hermite((j + 1) / (n + 1))
+                sa[k, e + j], wa[k, e + j], va[k, e + j] = e - 1, h00, h10 * (n + 1)
+            if prv is None or s - prv > bridge:
+                n = blend if prv is None else min(blend, (s - prv) // 2)
+                j = np.arange(1, n + 1)
+                j = j[s - j >= 0]
+                _, _, h01, h11 = hermite((n + 1 - j) / (n + 1))
+                sb[k, s - j], wb[k, s - j], vb[k, s - j] = s, h01, h11 * (n + 1)
+    return sa, wa, va, sb, wb, vb
+
+
+@pytest.mark.parametrize("cfg", [FootLockConfig(), FootLockConfig(min_stance=1, min_gap=1),
+                                 FootLockConfig(enter_height=0.03, exit_height=0.02, enter_speed=1.5, min_gap=5)])
+def test_detection_and_schedule_match_the_loops_on_random_tracks(cfg: FootLockConfig):
+    """Closed-form hysteresis, gap closing, stance dropping and blend schedule equal the loops on random foot
+    tracks, including a config whose enter thresholds exceed its exit ones (frames that toggle the state)."""
+    rng = np.random.default_rng(0)
+    h = np.abs(rng.normal(0.0, 0.02, (16, 120))).cumsum(1) % 0.05  # wandering heights across the thresholds
+    v, rise = rng.uniform(0.0, 1.3, h.shape), rng.normal(0.0, 0.08, h.shape)
+    st = detect_stances(h, v, cfg, rise)
+    np.testing.assert_array_equal(st, _stances_loop(h, v, rise, cfg))
+    st_t = detect_stances(torch.as_tensor(h), torch.as_tensor(v), cfg, torch.as_tensor(rise))
+    assert isinstance(st_t, torch.Tensor) and np.array_equal(st_t.numpy(), st)
+    assert 0.05 < st.mean() < 0.95 and np.abs(np.diff(st.astype(int), axis=1)).sum() > 40  # many runs
+    for blend, bridge in ((10, 45), (3, 4), (0, 0)):
+        got = dataclasses.astuple(correction_schedule(st, blend, bridge))
+        for g_, w_ in zip(got, _schedule_loop(st, blend, bridge), strict=True):
+            np.testing.assert_array_equal(g_, w_)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_cleanup_graph_and_eager_match_the_reference():
+    """On CUDA the captured graph and the eager path give the stored reference outputs (float64 inside; the
+    GPU's index_add order may differ in the last bits), and replaying the graph on new inputs is not stale."""
+    ref, jq = _reference_batch()
+    args = [torch.as_tensor(ref["root_pos"]), torch.as_tensor(ref["root_quat"]), jq]
+    cuda = [x.cuda() for x in args]
+    legs = ref["leg_joints"]
+    for fl in (FootLock(cuda_graph=True), FootLock(cuda_graph=False)):
+        for _ in range(2):  # the graph path: capture, then replay
+            res = fl(*cuda)
+            torch.testing.assert_close(res.joint_quat[:, :, legs].cpu(), torch.as_tensor(ref["out_leg_quat"]),
+                                       atol=1e-5, rtol=0)
+            assert torch.equal(res.contacts.cpu(), torch.as_tensor(ref["out_contacts"]))
+        if fl.cuda_graph:
+            assert fl._graphs, "the graph was not captured"
+            high = fl(cuda[0] + torch.tensor([0.0, 0.0, 1.0], device="cuda"), cuda[1], cuda[2])
+            assert not high.contacts.any()
