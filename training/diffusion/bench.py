@@ -1,12 +1,16 @@
-"""Generation speed: `python -m training.diffusion.bench [--checkpoint PATH] [--steps 10] [--device cpu]`.
+"""Generation speed: `python -m training.diffusion.bench [--checkpoint PATH] [--steps 10] [--device cpu|cuda]`.
 
 Times the long-form generation of 10 s of walking (20 waypoints, 19 windows in one batch, then the
 foot-contact cleanup unless `--no-foot-lock`) and prints one JSON line. Without a checkpoint it times a
 freshly initialised model of the default size (the speed does not depend on the weights).
-`--into reports/diffusion.json` writes the CPU number into an evaluation report
-(`seconds_per_10s_motion.cpu`) and a note on where it was measured into the `diffusion_extra.json`
-beside it: issue 5's CPU timing is of the 2-core dev CPU, while the GPU run's evaluation times the GPU
-box's own CPU.
+
+`--into reports/diffusion.json` writes the number into an evaluation report: with the cleanup (the
+shipped pipeline) as `seconds_per_10s_motion.cpu` or `.cuda`, and without it as
+`seconds_per_10s_motion.<device>_detail.seconds_without_foot_lock`; `<device>_detail` records the card
+or CPU, steps, guidance, precision, threads, commit and command, and `cuda_device` names the GPU. Issue 5's
+CPU timing is of the 2-core dev CPU (the GPU run's evaluation times the GPU box's own CPU), its GPU timing
+of an H100: a number taken on another card says so in `cuda_device`. The same record goes into the
+`diffusion_extra.json` beside the report (`cpu_timing`, `cuda_timing`).
 """
 
 from __future__ import annotations
@@ -20,11 +24,14 @@ import torch
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; prints {"seconds_per_10s_motion", "steps", "guidance", "threads", "device", "params"}."""
-    from .evaluate import time_generation
+    """Entry point; prints {"seconds_per_10s_motion", "steps", "guidance", "threads", "device", "params", ...}."""
+    from .evaluate import _cpu_model, time_generation
+    from .footlock import FootLock
     from .longform import MotionGenerator, Normalizer
     from .model import DiffusionConfig, MotionDenoiser, count_parameters
+    from .train import git_commit
 
+    argv = list(sys.argv[1:] if argv is None else argv)
     p = argparse.ArgumentParser(prog="python -m training.diffusion.bench", description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", default="", help="diffusion.pt (default: untrained model of the default size)")
     p.add_argument("--steps", type=int, default=10, help="DDIM steps")
@@ -35,8 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for the network")
     p.add_argument("--no-foot-lock", action="store_true", help="time the model alone, without the foot-contact "
                    "cleanup that generation runs by default")
-    p.add_argument("--into", default="", help="diffusion.json whose seconds_per_10s_motion.cpu to replace (CPU only)")
-    a = p.parse_args(list(sys.argv[1:] if argv is None else argv))
+    p.add_argument("--no-cuda-graph", action="store_true", help="run the foot-contact cleanup eagerly on CUDA "
+                   "(default: captured once as a CUDA graph and replayed, footlock.FootLock)")
+    p.add_argument("--into", default="", help="diffusion.json whose seconds_per_10s_motion.<device> to replace")
+    a = p.parse_args(argv)
     if a.threads > 0:
         torch.set_num_threads(a.threads)
     if a.checkpoint:
@@ -46,36 +55,62 @@ def main(argv: list[str] | None = None) -> int:
         d = cfg.layout.dim
         gen = MotionGenerator(MotionDenoiser(cfg), Normalizer(torch.zeros(d), torch.ones(d), torch.zeros(18),
                                                               torch.ones(18)), device=a.device)
+    if a.no_cuda_graph:
+        gen._foot_lock = FootLock(cuda_graph=False)
     sec = time_generation(gen, a.steps, a.guidance, a.repeats, a.bf16, foot_lock=not a.no_foot_lock)
+    dev = gen.device
+    card = torch.cuda.get_device_name(dev) if dev.type == "cuda" else _cpu_model()
+    record = {"seconds": sec, "foot_lock": not a.no_foot_lock, "steps": a.steps, "guidance": a.guidance,
+              "precision": "bf16 autocast" if a.bf16 else "fp32", "repeats": a.repeats,
+              "threads": torch.get_num_threads(), "card": card, "commit": git_commit(),
+              "command": "python -m training.diffusion.bench " + " ".join(argv)}
+    if dev.type == "cuda":
+        record["foot_lock_cuda_graph"] = not a.no_cuda_graph
     if a.into:
-        if a.device != "cpu":
-            print("error: --into takes the CPU timing only (--device cpu)", file=sys.stderr)
+        if dev.type not in ("cpu", "cuda"):
+            print(f"error: --into takes CPU or CUDA timings, not {dev.type}", file=sys.stderr)
             return 2
-        _write_cpu_timing(a.into, sec, argv if argv is not None else sys.argv[1:])
+        write_timing(a.into, dev.type, record)
     print(json.dumps({"seconds_per_10s_motion": round(sec, 4), "steps": a.steps, "guidance": a.guidance, "bf16": a.bf16,
-                      "foot_lock": not a.no_foot_lock,
-                      "threads": torch.get_num_threads(), "device": a.device, "params": count_parameters(gen.model),
-                      "checkpoint": a.checkpoint or None}))
+                      "foot_lock": not a.no_foot_lock, "threads": torch.get_num_threads(), "device": a.device,
+                      "card": card, "params": count_parameters(gen.model), "checkpoint": a.checkpoint or None}))
     return 0
 
 
-def _write_cpu_timing(report_path: str, seconds: float, argv: list[str]) -> None:
-    """Replace the report's CPU timing and record where it came from in the extra report beside it."""
-    from .evaluate import _cpu_model
+def write_timing(report_path: str, device: str, record: dict, note: str = "") -> None:
+    """Put one timing `record` (from `main`: seconds, foot_lock, steps, guidance, precision, card, commit,
+    command, ...) into a report's `seconds_per_10s_motion` and the `diffusion_extra.json` beside it.
 
+    With the cleanup the seconds become `seconds_per_10s_motion[device]` (the shipped pipeline) and the other
+    fields `[device + "_detail"]`; without it they become `[device + "_detail"]["seconds_without_foot_lock"]`
+    (with that run's commit and command). For CUDA, `cuda_device` names the card.
+    """
     with open(report_path) as f:
         report = json.load(f)
-    before = report.setdefault("seconds_per_10s_motion", {}).get("cpu")
-    report["seconds_per_10s_motion"]["cpu"] = seconds
+    timing = report.setdefault("seconds_per_10s_motion", {})
+    detail = dict(timing.get(device + "_detail") or {})
+    sec = record["seconds"]
+    rest = {k: v for k, v in record.items() if k not in ("seconds", "foot_lock")}
+    if record["foot_lock"]:
+        before = timing.get(device)
+        timing[device] = sec
+        detail.update(rest)
+        if before is not None and before != sec:
+            detail["replaced_seconds"] = before
+    else:
+        detail["seconds_without_foot_lock"] = sec
+        detail["without_foot_lock_commit"], detail["without_foot_lock_command"] = record["commit"], record["command"]
+    if note:
+        detail["note"] = note
+    timing[device + "_detail"] = detail
+    if device == "cuda":
+        timing["cuda_device"] = record["card"]
     extra_path = os.path.join(os.path.dirname(report_path) or ".", "diffusion_extra.json")
     extra = {}
     if os.path.exists(extra_path):
         with open(extra_path) as f:
             extra = json.load(f)
-    extra["cpu_timing"] = {"seconds_per_10s_motion": seconds, "threads": torch.get_num_threads(),
-                           "cpu_model": _cpu_model(), "command": "python -m training.diffusion.bench " + " ".join(argv),
-                           "note": "measured on the 2-core dev CPU with the shipped checkpoint; the evaluation's own "
-                                   "CPU number was replaced", "replaced_seconds": before}
+    extra[device + "_timing"] = {"seconds_per_10s_motion": timing.get(device), **detail}
     for path, obj in ((report_path, report), (extra_path, extra)):
         tmp = path + ".tmp"
         with open(tmp, "w") as f:

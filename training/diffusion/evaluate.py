@@ -442,6 +442,23 @@ def _cpu_model() -> str:
         return "unknown"
 
 
+def _earlier_cuda_timing(report_path: str) -> dict:
+    """The CUDA timing of an existing report (written by `bench --into` on a GPU), kept by a CPU-only
+    evaluation that cannot measure one; it still names its card, commit and command (`cuda_detail`)."""
+    try:
+        with open(report_path) as f:
+            old = json.load(f).get("seconds_per_10s_motion") or {}
+    except (OSError, ValueError):
+        return {}
+    if old.get("cuda") is None:
+        return {}
+    keep = {k: v for k, v in old.items() if k.startswith("cuda")}
+    keep["cuda_detail"] = {**(keep.get("cuda_detail") or {}),
+                           "kept_by_cpu_evaluation": "measured by the bench (cuda_detail.commit), not by this "
+                                                     "evaluation, which ran without a GPU"}
+    return keep
+
+
 def _reference_clips(gen_ckpt: dict, minutes: float) -> list:
     corpus = motion("corpus")
 
@@ -496,6 +513,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(threads)
     timing["cuda"] = (time_generation(gen, a.steps, a.guidance, foot_lock=not a.no_foot_lock)
                       if gen.device.type == "cuda" else None)
+    if gen.device.type == "cuda":
+        timing["cuda_device"] = torch.cuda.get_device_name(gen.device)
+    else:
+        timing.update(_earlier_cuda_timing(os.path.join(a.out_dir, "diffusion.json")))
     report["seconds_per_10s_motion"] = timing
     from .train import git_commit
 
