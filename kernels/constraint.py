@@ -115,8 +115,11 @@ def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec
 
 @wp.func
 def body_tree(m: ModelArrays, b: int) -> int:
-    """Kinematic tree (root body) of body b; -1 for the world."""
+    """Kinematic tree (root body) of body b; -1 for the world and for static bodies (no dofs on their chain:
+    rows on them do not couple through them)."""
     if b <= 0:
+        return -1
+    if m.body_lastdof[b] < 0:
         return -1
     return m.body_rootid[b]
 
@@ -149,14 +152,46 @@ def chain_start(m: ModelArrays, body: int) -> int:
 
 
 @wp.func
+def zero_jacobian_row(m: ModelArrays, s: StateArrays, w: int, r: int):
+    """Zero row r of efc_j where it can be non-zero: on the dof chains of its bodies (efc_body set), every dof
+    of a dense row. Entries off the chains are never read (`dof_on_row`), so they are not cleared."""
+    bodies = s.efc_body[r, w]
+    if bodies[0] < 0:
+        for i in range(m.nv):
+            s.efc_j[r, i, w] = 0.0
+    else:
+        for side in range(2):
+            k = chain_start(m, bodies[side])
+            while k >= 0:
+                s.efc_j[r, k, w] = 0.0
+                k = m.dof_parentid[k]
+
+
+@wp.func
+def dof_on_row(m: ModelArrays, s: StateArrays, w: int, r: int, i: int) -> bool:
+    """Whether dof i lies on row r's dof chains (every dof for a dense row): elsewhere its efc_j and efc_y
+    entries are stale. A chain holds the dofs of the body's ancestors, which depth-first numbering makes an
+    index test."""
+    bodies = s.efc_body[r, w]
+    if bodies[0] < 0:
+        return True
+    a = m.dof_bodyid[i]
+    end = m.body_treeend[a]
+    for side in range(2):
+        b = bodies[side]
+        if b > 0 and a <= b and b < end:
+            return True
+    return False
+
+
+@wp.func
 def new_row(m: ModelArrays, s: StateArrays, w: int) -> int:
+    """The next free row (its efc_j is cleared by `zero_jacobian_row` once its bodies are known); -1: full."""
     r = s.nefc[w]
     if r >= s.efc_j.shape[0]:
         s.efc_overflow[w] = s.efc_overflow[w] + 1
         s.flags[w] = s.flags[w] | FLAG_EFC_OVERFLOW
         return -1
-    for i in range(m.nv):
-        s.efc_j[r, i, w] = 0.0
     s.nefc[w] = r + 1
     return r
 
@@ -178,13 +213,12 @@ def contact_rows(m: ModelArrays, s: StateArrays, w: int, c: int, r0: int):
     warm = warm_start_impulse(s, w, c, p, pos)
     for k in range(3):
         r = r0 + k
-        for i in range(m.nv):
-            s.efc_j[r, i, w] = 0.0
+        set_row_bodies(m, s, w, r, b1, b2)
+        zero_jacobian_row(m, s, w, r)
         s.efc_lambda[r, w] = warm[k]
         u = wp.vec3(frame[k, 0], frame[k, 1], frame[k, 2])
         add_point_jacobian(m, s, w, b2, pos, u, 1.0, r)
         add_point_jacobian(m, s, w, b1, pos, u, -1.0, r)
-        set_row_bodies(m, s, w, r, b1, b2)
         s.efc_id[r, w] = c
         s.efc_mu[r, w] = mu
         if k == 0:
@@ -214,6 +248,57 @@ def make_rows_world(m: ModelArrays, s: StateArrays, w: int):
         contact_rows(m, s, w, c, 3 * c)
     s.nefc[w] = 3 * nfit
     limit_rows_world(m, s, w, 3 * (s.ncon[w] - nfit))
+    row_groups_world(m, s, w)
+
+
+@wp.func
+def tree_find(s: StateArrays, w: int, t: int) -> int:
+    """Union-find root of tree t (trees are linked by rows that touch two of them)."""
+    while s.tree_comp[t, w] != t:
+        t = s.tree_comp[t, w]
+    return t
+
+
+@wp.func
+def row_groups_world(m: ModelArrays, s: StateArrays, w: int):
+    """Per tree, its first and last row (`tree_span`: a row's coupled span is the union of its trees'); and
+    the independent sub-problems of PGS: trees linked by rows form a group (a box stack, the humanoid and what
+    it touches), rows of different groups share no tree, so their Delassus entries are exact zeros and the
+    groups can be swept apart (`pgs_group_world`). Groups are numbered in the order of their first row."""
+    n = s.nefc[w]
+    for b in range(m.nbody):
+        s.tree_comp[b, w] = b
+        s.tree_group[b, w] = -1
+        s.tree_span[b, w] = wp.vec2i(n, -1)
+    for r in range(n):
+        t = s.efc_tree[r, w]
+        for side in range(2):
+            ts = t[side]
+            if ts >= 0:
+                sp = s.tree_span[ts, w]
+                s.tree_span[ts, w] = wp.vec2i(wp.min(sp[0], r), wp.max(sp[1], r))
+        if t[0] >= 0 and t[1] >= 0:
+            a = tree_find(s, w, t[0])
+            c = tree_find(s, w, t[1])
+            if a != c:
+                s.tree_comp[wp.max(a, c), w] = wp.min(a, c)
+    ngroup = int(0)
+    for r in range(n):
+        t = s.efc_tree[r, w]
+        ts = t[0]
+        if ts < 0:
+            ts = t[1]
+        root = tree_find(s, w, ts)
+        g = s.tree_group[root, w]
+        if g < 0:
+            g = ngroup
+            s.tree_group[root, w] = g
+            s.group_span[g, w] = wp.vec2i(r, r)
+            ngroup += 1
+        else:
+            s.group_span[g, w] = wp.vec2i(s.group_span[g, w][0], r)
+        s.efc_group[r, w] = g
+    s.ngroup[w] = ngroup
 
 
 @wp.func
@@ -242,8 +327,9 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
                 if dist < limit_margin:
                     r = new_row(m, s, w)
                     if r >= 0:
-                        s.efc_j[r, da, w] = sign
                         s.efc_body[r, w] = wp.vec2i(m.jnt_bodyid[j], 0)
+                        zero_jacobian_row(m, s, w, r)
+                        s.efc_j[r, da, w] = sign
                         s.efc_tree[r, w] = wp.vec2i(body_tree(m, m.jnt_bodyid[j]), -1)
                         s.efc_type[r, w] = EFC_LIMIT
                         s.efc_id[r, w] = j
@@ -258,9 +344,10 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
                 axis = quat_log(qb) / ang
                 r = new_row(m, s, w)
                 if r >= 0:
+                    s.efc_body[r, w] = wp.vec2i(m.jnt_bodyid[j], 0)
+                    zero_jacobian_row(m, s, w, r)
                     for k in range(3):
                         s.efc_j[r, da + k, w] = -axis[k]
-                    s.efc_body[r, w] = wp.vec2i(m.jnt_bodyid[j], 0)
                     s.efc_tree[r, w] = wp.vec2i(body_tree(m, m.jnt_bodyid[j]), -1)
                     s.efc_type[r, w] = EFC_LIMIT
                     s.efc_id[r, w] = j
@@ -286,9 +373,7 @@ def eliminate_to_ancestors(m: ModelArrays, s: StateArrays, w: int, r: int, k: in
 def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
     """Row r of Y = J L^-1 D^-1/2: solve L^T x = j from the leaves up along the row's dof chains (Y keeps J's
     sparsity), then scale by D^-1/2."""
-    x = s.efc_y  # (nefc_max, nv, nworld)
-    for i in range(m.nv):
-        x[r, i, w] = 0.0
+    x = s.efc_y  # (nefc_max, nv, nworld); entries off the row's chains stay stale (`dof_on_row`)
     bodies = s.efc_body[r, w]
     if bodies[0] < 0:
         for i in range(m.nv):
@@ -319,35 +404,79 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
 
 
 @wp.func
+def shared_chain_dot(m: ModelArrays, s: StateArrays, w: int, r: int, c: int, bodies: wp.vec2i,
+                     ctrees: wp.vec2i) -> float:
+    """Y[r] . Y[c] for a sparse row r (bodies `bodies`) and a coupled row c (trees `ctrees`): the sum runs
+    over the dofs on both rows' chains only (c's entries elsewhere are stale): for each of r's chains, from
+    the first dof whose body is an ancestor of c's body on that tree up to the root."""
+    x = s.efc_y
+    cb = s.efc_body[c, w]
+    a = float(0.0)
+    for side in range(2):
+        b = bodies[side]
+        if b <= 0:
+            continue
+        t = body_tree(m, b)
+        if t < 0:
+            continue
+        d = int(-1)  # c's body on the same tree (any dof of a dense row c counts: d stays -1)
+        if cb[0] >= 0:
+            if ctrees[0] == t:
+                d = cb[0]
+            elif ctrees[1] == t:
+                d = cb[1]
+            else:
+                continue
+        elif ctrees[0] != t and ctrees[1] != t:
+            continue
+        i = chain_start(m, b)
+        on = d < 0
+        while i >= 0:
+            if not on:
+                ab = m.dof_bodyid[i]
+                on = ab <= d and d < m.body_treeend[ab]
+            if on:
+                a += x[r, i, w] * x[c, i, w]
+            i = m.dof_parentid[i]
+    return a
+
+
+@wp.func
 def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
     """Row r of the Delassus matrix A = Y Y^T (entries c >= r, mirrored) and its free velocity J qdot."""
     x = s.efc_y
     n = s.nefc[w]
     bodies = s.efc_body[r, w]
     trees = s.efc_tree[r, w]
-    # the rows this one can couple to lie in [lo, hi]: PGS and the warm start only visit those
-    lo = r
-    hi = r
-    for c in range(n):
-        if rows_coupled(trees, s.efc_tree[c, w]):
-            lo = wp.min(lo, c)
-            hi = wp.max(hi, c)
+    # the rows this one can couple to lie in [lo, hi], the union of its trees' row ranges: PGS and the warm
+    # start only visit those
+    lo = n
+    hi = int(-1)
+    for side in range(2):
+        t = trees[side]
+        if t >= 0:
+            sp = s.tree_span[t, w]
+            lo = wp.min(lo, sp[0])
+            hi = wp.max(hi, sp[1])
     s.efc_span[r, w] = wp.vec2i(lo, hi)
-    for c in range(r, hi + 1):
+    for c in range(lo, hi + 1):
         a = float(0.0)
         if not rows_coupled(trees, s.efc_tree[c, w]):
+            # exact zeros on both sides of the diagonal: an uncoupled row c < r whose own span ends before r
+            # would not write them (row c writes the same zeros where its span reaches r)
             s.efc_a[r, c, w] = 0.0
             s.efc_a[c, r, w] = 0.0
             continue
-        if bodies[0] < 0:
+        if c < r:
+            continue  # coupled: row c computes the entry
+        cbodies = s.efc_body[c, w]
+        if bodies[0] < 0 and cbodies[0] < 0:
             for i in range(m.nv):
                 a += x[r, i, w] * x[c, i, w]
+        elif bodies[0] < 0:
+            a = shared_chain_dot(m, s, w, c, r, cbodies, trees)
         else:
-            for side in range(2):
-                i = chain_start(m, bodies[side])
-                while i >= 0:
-                    a += x[r, i, w] * x[c, i, w]
-                    i = m.dof_parentid[i]
+            a = shared_chain_dot(m, s, w, r, c, bodies, s.efc_tree[c, w])
         s.efc_a[r, c, w] = a
         s.efc_a[c, r, w] = a
     v = float(0.0)
@@ -383,25 +512,68 @@ def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
     for r in range(s.nefc[w]):
         trees = s.efc_tree[r, w]
         if trees[0] == tree or trees[1] == tree:  # rows on other trees have X[r, i] = 0
-            u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
+            if dof_on_row(m, s, w, r, i):
+                u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
     s.tmp_v[i, w] = u / wp.sqrt(s.qLD[m.dof_madr[i], w])
 
 
 @wp.func
+def impulse_world(m: ModelArrays, s: StateArrays, w: int):
+    """`impulse_dof` for every dof of world w at once, row by row along the rows' chains (the same sums in
+    the same order, without testing every (row, dof) pair): the serial path's version."""
+    for i in range(m.nv):
+        s.tmp_v[i, w] = 0.0
+    for r in range(s.nefc[w]):
+        lam = s.efc_lambda[r, w]
+        if lam == 0.0:
+            continue
+        bodies = s.efc_body[r, w]
+        if bodies[0] < 0:
+            for i in range(m.nv):
+                s.tmp_v[i, w] = s.tmp_v[i, w] + lam * s.efc_y[r, i, w]
+        else:
+            for side in range(2):
+                k = chain_start(m, bodies[side])
+                while k >= 0:
+                    s.tmp_v[k, w] = s.tmp_v[k, w] + lam * s.efc_y[r, k, w]
+                    k = m.dof_parentid[k]
+    for i in range(m.nv):
+        s.tmp_v[i, w] = s.tmp_v[i, w] / wp.sqrt(s.qLD[m.dof_madr[i], w])
+
+
+@wp.func
 def pgs_world(m: ModelArrays, s: StateArrays, w: int):
-    """Projected Gauss-Seidel sweeps over the rows of world w (impulses in efc_lambda).
+    """Projected Gauss-Seidel sweeps over all rows of world w together (impulses in efc_lambda).
 
     On entry efc_v holds the rows' velocities with the warm start applied (`warm_velocity_row`); the
     impulses then go to qvel through `impulse_dof` and `apply_impulses_world`."""
-    n = s.nefc[w]
+    pgs_rows(m, s, w, -1, 0, s.nefc[w] - 1)
+
+
+@wp.func
+def pgs_group_world(m: ModelArrays, s: StateArrays, w: int, g: int):
+    """PGS of group g of world w alone (`row_groups_world`): its rows share no tree with other groups' rows,
+    so groups can be swept by different threads, and each stops when its own impulses settle."""
+    if g < s.ngroup[w]:
+        span = s.group_span[g, w]
+        pgs_rows(m, s, w, g, span[0], span[1])
+
+
+@wp.func
+def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
+    """Projected Gauss-Seidel sweeps over rows lo..hi of group g (g < 0: every row)."""
     it = int(0)
     change = float(1.0e30)
     # sweeps stop early once no impulse changes by more than 1e-6 N s (resting contact converges fast)
     while it < m.solver_iterations and change > 1.0e-6:
         it += 1
         change = float(0.0)
-        r = int(0)
-        while r < n:
+        r = lo
+        while r <= hi:
+            if g >= 0:
+                if s.efc_group[r, w] != g:
+                    r += 1
+                    continue
             t = s.efc_type[r, w]
             if t == EFC_FRICTION:
                 r += 1

@@ -36,6 +36,7 @@ class ModelArrays:
     njnt: int
     npair: int
     nu: int
+    ntrunk: int  # dofs outside the branches
     dt: float
     gravity: wp.vec3
     spd_kp_implicit: int  # 1: add dt^2 kp to the diagonal (fully implicit stable PD)
@@ -74,6 +75,13 @@ class ModelArrays:
     dof_jntid: wp.array(dtype=int)
     dof_parentid: wp.array(dtype=int)
     dof_madr: wp.array(dtype=int)  # start of the dof's row in the tree-sparse mass matrix
+    # branch-parallel LTDL (kernels/tree.py branch_* / trunk_*): a branch is a maximal dof chain below the last
+    # fork of its tree (a leg, an arm, the head, a whole box), the trunk is every other dof
+    dof_depth: wp.array(dtype=int)  # number of dof ancestors (the row of dof i has dof_depth[i] + 1 entries)
+    dof_treeend: wp.array(dtype=int)  # one past the last dof of i's subtree (dofs are depth-first)
+    dof_branch: wp.array(dtype=int)  # branch of the dof, -1: trunk
+    branch_dofs: wp.array(dtype=wp.vec2i)  # (nbranch,) first and last dof of each branch (a contiguous chain)
+    trunk_dof: wp.array(dtype=int)  # (ntrunk,) the trunk dofs, ascending
     dof_armature: wp.array(dtype=float)
     dof_damping: wp.array(dtype=float)
     dof_kp: wp.array2d(dtype=float)  # (1 | nworld, nv)
@@ -170,6 +178,13 @@ class StateArrays:
     efc_v: wp.array2d(dtype=float)  # row velocities during PGS
     efc_lambda: wp.array2d(dtype=float)  # impulses
     efc_span: wp.array2d(dtype=wp.vec2i)  # first and last row coupled to the row (same kinematic tree)
+    # row groups (kernels/constraint.py `row_groups_world`): trees are keyed by their root body id
+    tree_span: wp.array2d(dtype=wp.vec2i)  # (nbody + 1, nworld) first and last row on the tree (empty: lo > hi)
+    tree_comp: wp.array2d(dtype=int)  # (nbody + 1, nworld) union-find parent of the tree (trees linked by rows)
+    tree_group: wp.array2d(dtype=int)  # (nbody + 1, nworld) group of a union-find root, -1: none
+    efc_group: wp.array2d(dtype=int)  # (nefc_max, nworld) independent PGS sub-problem of the row
+    group_span: wp.array2d(dtype=wp.vec2i)  # (nbody + 1, nworld) first and last row of each group
+    ngroup: wp.array(dtype=int)  # (nworld,) groups in use
 
 
 @wp.struct

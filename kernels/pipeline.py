@@ -4,13 +4,14 @@ Euler, and classic RK4 of the smooth dynamics with the stable-PD and constraint 
 import warp as wp
 
 from kernels.constraint import (apply_impulses_world, clear_contacts, collide_pair, collide_world, contact_rows,
-                                contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, limit_rows_world, make_rows_world,
-                                order_contact, pgs_world, warm_velocity_row)
+                                contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world, limit_rows_world,
+                                make_rows_world, order_contact, pgs_group_world, pgs_world, row_groups_world,
+                                warm_velocity_row)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
                             FRC_STEP, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays)
 from kernels.math import quat_exp, quat_from_qpos, rotvec_rate
-from kernels.smooth import (bias_world, factor_world, kinematics_world, mass_matrix_world, smooth_acceleration_world,
-                            solve_vec, velocity_world)
+from kernels.smooth import (bias_world, euler_kick_dof, factor_world, kinematics_world, mass_matrix_world,
+                            smooth_acceleration_world, solve_vec, velocity_world)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -148,12 +149,9 @@ def check_world(m: ModelArrays, s: StateArrays, w: int):
 
 @wp.func
 def euler_kick_world(m: ModelArrays, s: StateArrays, w: int):
-    """The unconstrained new velocity qvel + dt tmp_v (tmp_v: the smooth acceleration just solved);
-    qacc keeps the old velocity until the step's end turns it into the acceleration."""
+    """`euler_kick_dof` for every dof of world w."""
     for i in range(m.nv):
-        s.qacc_smooth[i, w] = s.tmp_v[i, w]
-        s.qacc[w, i] = s.qvel[w, i]
-        s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
+        euler_kick_dof(m, s, w, i)
 
 
 @wp.kernel
@@ -229,12 +227,13 @@ def contact_rows_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def limit_rows_kernel(m: ModelArrays, s: StateArrays):
-    """Per world: the row count of the contacts, then the joint-limit rows after them."""
+    """Per world: the row count of the contacts, then the joint-limit rows after them, then the row groups."""
     w = wp.tid()
     nfit = contact_rows_fit(s, w)
     s.efc_overflow[w] = 0
     s.nefc[w] = 3 * nfit
     limit_rows_world(m, s, w, 3 * (s.ncon[w] - nfit))
+    row_groups_world(m, s, w)
 
 
 @wp.kernel
@@ -265,6 +264,51 @@ def efc_warm_kernel(m: ModelArrays, s: StateArrays):
 def pgs_kernel(m: ModelArrays, s: StateArrays):
     """Projected Gauss-Seidel, one thread per world (the sweeps are sequential by nature)."""
     pgs_world(m, s, wp.tid())
+
+
+@wp.kernel
+def pgs_group_kernel(m: ModelArrays, s: StateArrays):
+    """Projected Gauss-Seidel, one thread per (row group, world): groups share no tree (`row_groups_world`)."""
+    g, w = wp.tid()
+    pgs_group_world(m, s, w, g)
+
+
+# ---- the same constraint stages with one thread per world (the serial CPU path): the row loops run inside
+# the thread, so a world's rows stay in cache and no thread is launched for the empty rows of the capacity ----
+
+
+@wp.kernel
+def efc_x_world_kernel(m: ModelArrays, s: StateArrays):
+    w = wp.tid()
+    for r in range(s.nefc[w]):
+        efc_x_row(m, s, w, r)
+
+
+@wp.kernel
+def efc_a_world_kernel(m: ModelArrays, s: StateArrays):
+    w = wp.tid()
+    for r in range(s.nefc[w]):
+        efc_a_row(m, s, w, r)
+
+
+@wp.kernel
+def efc_warm_world_kernel(m: ModelArrays, s: StateArrays):
+    w = wp.tid()
+    for r in range(s.nefc[w]):
+        warm_velocity_row(s, w, r)
+
+
+@wp.kernel
+def pgs_groups_world_kernel(m: ModelArrays, s: StateArrays):
+    """PGS group after group in one thread per world: each group stops when its own impulses settle."""
+    w = wp.tid()
+    for g in range(s.ngroup[w]):
+        pgs_group_world(m, s, w, g)
+
+
+@wp.kernel
+def impulse_world_kernel(m: ModelArrays, s: StateArrays):
+    impulse_world(m, s, wp.tid())
 
 
 @wp.kernel

@@ -219,24 +219,60 @@ def mass_matrix_row(m: ModelArrays, s: StateArrays, w: int, i: int):
 
 
 @wp.func
+def factor_dof(m: ModelArrays, s: StateArrays, w: int, k: int, lo: int):
+    """LTDL step of dof k on qLD (all of k's descendants done): its row becomes L (entries over D_k) and its
+    ancestors i >= lo receive their updates; ancestors below lo (the trunk, for a branch's dof) are left to
+    `kernels.tree.trunk_rows_kernel`."""
+    adrk = m.dof_madr[k]
+    dk = s.qLD[adrk, w]
+    i = m.dof_parentid[k]
+    pk = int(1)
+    while i >= 0:
+        hki = s.qLD[adrk + pk, w]
+        a = hki / dk
+        if i >= lo:
+            adri = m.dof_madr[i]
+            # row i holds i and its ancestors, the tail of row k from entry pk on: a contiguous update
+            for q in range(m.dof_depth[i] + 1):
+                s.qLD[adri + q, w] = s.qLD[adri + q, w] - s.qLD[adrk + pk + q, w] * a
+        s.qLD[adrk + pk, w] = a
+        i = m.dof_parentid[i]
+        pk += 1
+
+
+@wp.func
 def factor_world(m: ModelArrays, s: StateArrays, w: int):
     """In-place LTDL of qLD (Featherstone's sparse factorisation: M = L^T D L, no fill-in)."""
     for kk in range(m.nv):
-        k = m.nv - 1 - kk
-        adrk = m.dof_madr[k]
-        dk = s.qLD[adrk, w]
-        i = m.dof_parentid[k]
-        pk = int(1)
-        while i >= 0:
-            hki = s.qLD[adrk + pk, w]
-            a = hki / dk
-            adri = m.dof_madr[i]
-            # row i holds i and its ancestors, the tail of row k from entry pk on: a contiguous update
-            for q in range(m.dof_madr[i + 1] - adri):
-                s.qLD[adri + q, w] = s.qLD[adri + q, w] - s.qLD[adrk + pk + q, w] * a
-            s.qLD[adrk + pk, w] = a
-            i = m.dof_parentid[i]
-            pk += 1
+        factor_dof(m, s, w, m.nv - 1 - kk, 0)
+
+
+@wp.func
+def solve_up_dof(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int, k: int,
+                 lo: int):
+    """Dof k's step of L^T z = b (leaves up): x_i -= L_ki x_k for its ancestors i >= lo."""
+    xk = x[k, col]
+    adr = m.dof_madr[k]
+    i = m.dof_parentid[k]
+    p = int(1)
+    while i >= lo:
+        x[i, col] = x[i, col] - ld[adr + p, w] * xk
+        i = m.dof_parentid[i]
+        p += 1
+
+
+@wp.func
+def solve_down_dof(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int, k: int):
+    """Dof k's step of L x = y (root down, its ancestors done)."""
+    adr = m.dof_madr[k]
+    acc = x[k, col]
+    i = m.dof_parentid[k]
+    p = int(1)
+    while i >= 0:
+        acc -= ld[adr + p, w] * x[i, col]
+        i = m.dof_parentid[i]
+        p += 1
+    x[k, col] = acc
 
 
 @wp.func
@@ -244,15 +280,7 @@ def solve_vec(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d
     """Solve (L^T D L) x = b in place for the vector x[:nv, col] (ld and x are dof-major, world last)."""
     # L^T z = b, from the leaves up
     for kk in range(m.nv):
-        k = m.nv - 1 - kk
-        xk = x[k, col]
-        adr = m.dof_madr[k]
-        i = m.dof_parentid[k]
-        p = int(1)
-        while i >= 0:
-            x[i, col] = x[i, col] - ld[adr + p, w] * xk
-            i = m.dof_parentid[i]
-            p += 1
+        solve_up_dof(m, ld, w, x, col, m.nv - 1 - kk, 0)
     for k in range(m.nv):
         x[k, col] = x[k, col] / ld[m.dof_madr[k], w]
     solve_root_down(m, ld, w, x, col)
@@ -262,15 +290,16 @@ def solve_vec(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d
 def solve_root_down(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int):
     """The last stage of the LTDL solve alone: L x = y in place, from the root down."""
     for k in range(m.nv):
-        adr = m.dof_madr[k]
-        acc = x[k, col]
-        i = m.dof_parentid[k]
-        p = int(1)
-        while i >= 0:
-            acc -= ld[adr + p, w] * x[i, col]
-            i = m.dof_parentid[i]
-            p += 1
-        x[k, col] = acc
+        solve_down_dof(m, ld, w, x, col, k)
+
+
+@wp.func
+def euler_kick_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
+    """Dof i's unconstrained new velocity qvel + dt tmp_v (tmp_v: the smooth acceleration just solved);
+    qacc keeps the old velocity until the step's end turns it into the acceleration."""
+    s.qacc_smooth[i, w] = s.tmp_v[i, w]
+    s.qacc[w, i] = s.qvel[w, i]
+    s.qvel[w, i] = s.qvel[w, i] + m.dt * s.qacc_smooth[i, w]
 
 
 @wp.func

@@ -16,7 +16,9 @@ import warp as wp
 
 from kernels.layout import ControlArrays, ModelArrays, StateArrays
 from kernels.math import force_cross, inertia_mul, spatial_dot
-from kernels.smooth import body_frame, body_inertia, body_velocity, dof_smooth_force, mass_matrix_row, system_row
+from kernels.constraint import clear_contacts
+from kernels.smooth import (body_frame, body_inertia, body_velocity, dof_smooth_force, euler_kick_dof, factor_dof,
+                            mass_matrix_row, solve_down_dof, solve_up_dof, system_row)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -153,3 +155,84 @@ def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
     s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, bias, mode)
     mass_matrix_row(m, s, w, i)
     system_row(m, s, w, i, mode)
+
+
+# ---- branch-parallel LTDL factor and solve of the system matrix (the Euler step's "factor_solve") ----
+#
+# Featherstone's LTDL runs from the leaves up: dof k's row, once all its descendants are done, updates the
+# rows of its ancestors. The rows of a branch (a dof chain below the last fork of its tree: a leg, an arm,
+# the head, a free box) only receive updates from the branch itself, so the branches factorise in parallel
+# (one thread per (branch, world)); what they owe the trunk rows above the forks, sum_k D_k L_ki L_kj over
+# the branch dofs k below trunk row i, is gathered per trunk row (one thread per (trunk dof, world)), then one
+# thread per world factorises the trunk. The solve follows the same order: L^T z = b along each branch, the
+# trunk's share gathered, the trunk solved, then the branches root-down. The arithmetic is the serial
+# factorisation's with the trunk updates summed in another order (round-off only).
+
+
+@wp.kernel
+def branch_factor_kernel(m: ModelArrays, s: StateArrays):
+    """Per (branch, world): LTDL of the branch's rows and L^T z = b along the branch (tmp_v, before D^-1)."""
+    br, w = wp.tid()
+    span = m.branch_dofs[br]
+    first = span[0]
+    n = span[1] - first + 1
+    for kk in range(n):
+        factor_dof(m, s, w, span[1] - kk, first)
+    for k in range(first, first + n):
+        s.tmp_v[k, w] = s.qfrc_smooth[k, w]
+    for kk in range(n):
+        solve_up_dof(m, s.qLD, w, s.tmp_v, w, span[1] - kk, first)
+
+
+@wp.kernel
+def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
+    """Per (trunk dof i, world): row i of qLD and b_i less the branches' share, sum over branch dofs k below i
+    of D_k L_ki L_k(i's row) and L_ki z_k."""
+    t, w = wp.tid()
+    if t >= m.ntrunk:
+        return
+    i = m.trunk_dof[t]
+    adri = m.dof_madr[i]
+    di = m.dof_depth[i]
+    b = s.qfrc_smooth[i, w]
+    for k in range(i + 1, m.dof_treeend[i]):
+        if m.dof_branch[k] < 0:
+            continue
+        adrk = m.dof_madr[k]
+        off = adrk + m.dof_depth[k] - di  # L_ki: i is the (depth_k - depth_i)-th entry of row k
+        lki = s.qLD[off, w]
+        dl = s.qLD[adrk, w] * lki
+        for q in range(di + 1):
+            s.qLD[adri + q, w] = s.qLD[adri + q, w] - dl * s.qLD[off + q, w]
+        b -= lki * s.tmp_v[k, w]
+    s.tmp_v[i, w] = b
+
+
+@wp.kernel
+def trunk_factor_kernel(m: ModelArrays, s: StateArrays):
+    """Per world: LTDL of the trunk rows, the trunk's solve, the trunk dofs' unconstrained velocity; the
+    contact count is reset for the pair-parallel narrow phase that follows."""
+    w = wp.tid()
+    nt = m.ntrunk
+    for tt in range(nt):
+        factor_dof(m, s, w, m.trunk_dof[nt - 1 - tt], 0)
+    for tt in range(nt):
+        solve_up_dof(m, s.qLD, w, s.tmp_v, w, m.trunk_dof[nt - 1 - tt], 0)
+    for t in range(nt):
+        k = m.trunk_dof[t]
+        s.tmp_v[k, w] = s.tmp_v[k, w] / s.qLD[m.dof_madr[k], w]
+        solve_down_dof(m, s.qLD, w, s.tmp_v, w, k)  # ascending: k's (trunk) ancestors are done
+        euler_kick_dof(m, s, w, k)
+    clear_contacts(s, w)
+
+
+@wp.kernel
+def branch_solve_kernel(m: ModelArrays, s: StateArrays):
+    """Per (branch, world): D^-1 and L x = y down the branch (the trunk is solved), then the branch dofs'
+    unconstrained velocity."""
+    br, w = wp.tid()
+    span = m.branch_dofs[br]
+    for k in range(span[0], span[1] + 1):
+        s.tmp_v[k, w] = s.tmp_v[k, w] / s.qLD[m.dof_madr[k], w]
+        solve_down_dof(m, s.qLD, w, s.tmp_v, w, k)
+        euler_kick_dof(m, s, w, k)

@@ -60,9 +60,10 @@ def baseline_xml(path: str | None = None) -> str:
 
 
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
-               profile: bool = False) -> dict:
+               profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage."""
-    model = wb.load_model(path, nworld=nworld, device=device, options=wb.SimOptions(tree_parallel=tree_parallel))
+    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, branch_factor=branch_factor)
+    model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
     q0[:, 2] += DROP
@@ -94,7 +95,9 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
     out = {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "cpu_s": cpu,
            "steps_per_cpu_second": nworld * nstep / max(cpu, 1e-9), "contacts_mean": float(ncon.mean()),
            "rows_mean": float(state.arrays.nefc.numpy().mean()), "flags": int(state.flags.numpy().max()),
-           "root_height_m": float(state.qpos.numpy()[:, 2].mean()), "tree_parallel": model.tree_parallel}
+           "root_height_m": float(state.qpos.numpy()[:, 2].mean()), "tree_parallel": model.tree_parallel,
+           "pgs": "groups" if model.pgs_groups else "world",
+           "factor": "branch" if model.tree_parallel and model.branch_factor else "serial"}
     if profile:
         out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
     return out
@@ -190,13 +193,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print only the JSON line")
     parser.add_argument("--tree-parallel", choices=["auto", "on", "off"], default="auto",
                         help="smooth dynamics one thread per body/dof and world (auto: on for CUDA)")
+    parser.add_argument("--pgs", choices=["groups", "world"], default="groups",
+                        help="PGS per independent row group (one thread each on the tree-parallel path) or per world")
+    parser.add_argument("--factor", choices=["branch", "serial"], default="branch",
+                        help="tree-parallel path: branch-parallel LTDL of the system matrix, or one thread per world")
     parser.add_argument("--profile", action="store_true", help="also time every stage (ns per world-step)")
     args = parser.parse_args(argv)
     wp.config.quiet = True
     wp.init()
     args.model = _scene_path(args.what, args.model)
     tree_parallel = {"auto": None, "on": True, "off": False}[args.tree_parallel]
-    ours = bench_ours(args.device, args.nworld, args.nstep, args.model, tree_parallel, args.profile)
+    ours = bench_ours(args.device, args.nworld, args.nstep, args.model, tree_parallel, args.profile,
+                      pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch")
     out = {"benchmark": args.what, "device": str(wp.get_device(args.device)), "device_name": wp.get_device(args.device).name,
            "nworld": args.nworld, "nstep": args.nstep, "dt": 1.0 / 120.0, "steps_per_second": ours["steps_per_second"],
            "ns_per_world_step": 1e9 / ours["steps_per_second"], "ours": ours}

@@ -35,6 +35,14 @@ class SimOptions:
     """[m] a body below this height flags its world as fallen through."""
     self_collision: bool = False
     """Collide the bodies of one articulation with each other (filtered by contype/conaffinity)."""
+    pgs_groups: bool = True
+    """Solve independent groups of constraint rows (kinematic trees linked by rows: the humanoid, a box stack,
+    a lone box) as separate PGS problems, each stopping when its own impulses settle; on the tree-parallel
+    path one thread per (group, world). False: one PGS over all rows of a world, stopped together."""
+    branch_factor: bool = True
+    """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
+    (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
+    thread per world walks every dof. The per-world path always factorises serially."""
     tree_parallel: bool | None = None
     """Smooth dynamics with one thread per (body | dof, world) rather than one per world; None: on CUDA
     devices only (a GPU needs the threads; the single-threaded CPU backend only pays the extra flops)."""
@@ -224,6 +232,14 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.dof_jntid = iarr(spec.dof_jntid)
     m.dof_parentid = iarr(spec.dof_parentid)
     m.dof_madr = iarr(madr)
+    branches = dof_branches(spec.dof_parentid)
+    m.dof_depth = iarr(np.diff(madr) - 1 if spec.nv else np.zeros(1))
+    m.dof_treeend = iarr(branches["treeend"] if spec.nv else np.zeros(1))
+    m.dof_branch = iarr(branches["branch"] if spec.nv else np.zeros(1))
+    m.branch_dofs = arr(branches["range"].astype(np.int32).reshape(-1, 2) if len(branches["range"]) else
+                        np.zeros((1, 2), np.int32), wp.vec2i)
+    m.trunk_dof = iarr(branches["trunk"] if len(branches["trunk"]) else np.zeros(1))
+    m.ntrunk = len(branches["trunk"])
     m.dof_armature = arr(spec.dof_armature.astype(f32))
     m.dof_damping = arr(spec.dof_damping.astype(f32))
     m.dof_kp = arr(spec.dof_kp[None].astype(f32))
@@ -249,7 +265,44 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                  njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
                  nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                  tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
-                 integrator=integrator)
+                 integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
+                 nbranch=len(branches["range"]), ntrunk=m.ntrunk, branch_factor=bool(opt.branch_factor))
+
+
+def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:
+    """Split the dof forest into branches and a trunk for the branch-parallel LTDL.
+
+    A branch is a maximal chain of dofs whose subtree forks nowhere (a leg below the pelvis, an arm below
+    the chest, a free box): its rows only meet other branches' rows in the trunk, every dof above a fork.
+    Dofs must be numbered depth first (a chain is then a contiguous index range). Returns `branch` (per dof,
+    -1: trunk), `range` (nbranch, 2) first and last dof per branch, `trunk` (ascending) and `treeend` (one
+    past the last dof of each dof's subtree)."""
+    parent = np.asarray(parent, dtype=np.int64)
+    nv = len(parent)
+    nchild = np.zeros(nv, dtype=np.int64)
+    for i in range(nv):
+        if parent[i] >= 0:
+            nchild[parent[i]] += 1
+    treeend = np.arange(1, nv + 1, dtype=np.int64)
+    chain = nchild <= 1  # subtree of i is a simple chain (updated leaves up)
+    for i in range(nv - 1, -1, -1):
+        p = parent[i]
+        if p >= 0:
+            treeend[p] = max(treeend[p], treeend[i])
+            chain[p] = chain[p] and chain[i] and nchild[p] == 1
+    branch = np.full(nv, -1, dtype=np.int64)
+    ranges = []
+    for i in range(nv):
+        if chain[i] and (parent[i] < 0 or not chain[parent[i]]):
+            branch[i:treeend[i]] = len(ranges)
+            ranges.append((i, treeend[i] - 1))
+    return {"branch": branch, "range": np.array(ranges, dtype=np.int64).reshape(-1, 2),
+            "trunk": np.where(branch < 0)[0], "treeend": treeend}
+
+
+def _ntree(spec: ModelSpec, lastdof: np.ndarray) -> int:
+    """Kinematic trees that can carry constraint rows: root bodies with dofs on their chains."""
+    return max(len({int(spec.body_rootid[b]) for b in range(1, spec.nbody) if lastdof[b] >= 0}), 1)
 
 
 def make_state(model: Model) -> State:
@@ -313,6 +366,9 @@ def make_state(model: Model) -> State:
     s.efc_body, s.efc_tree = scratch((ne, nw), wp.vec2i), scratch((ne, nw), wp.vec2i)
     s.efc_bias, s.efc_mu, s.efc_v, s.efc_lambda = (scratch((ne, nw)) for _ in range(4))
     s.efc_span = scratch((ne, nw), wp.vec2i)
+    s.tree_span, s.group_span = scratch((nb, nw), wp.vec2i), scratch((nb, nw), wp.vec2i)
+    s.tree_comp, s.tree_group, s.efc_group = scratch((nb, nw), int), scratch((nb, nw), int), scratch((ne, nw), int)
+    s.ngroup = z(nw, int)
     s.efc_j, s.efc_y = scratch((ne, nv, nw)), scratch((ne, nv, nw))
     s.efc_a = scratch((ne, ne, nw))
     return State(qpos=s.qpos, qvel=s.qvel, qacc=s.qacc, xpos=s.xpos, xquat=s.xquat, qfrc_bias=s.qfrc_bias,

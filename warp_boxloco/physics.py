@@ -175,7 +175,7 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     args = [model.arrays, state.arrays]
     nw = model.nworld
     rk4 = model.integrator == "RK4"
-    rows = (model.nefc_max, nw)  # row-parallel stages: one thread per (constraint row, world)
+    rows = (model.nefc_max, nw)  # row-parallel stages (tree-parallel path): one thread per (constraint row, world)
     if model.tree_parallel:
         contacts = (model.ncon_max, nw)
         if rk4:
@@ -188,7 +188,14 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
         else:
             out = [("check", pipeline.check_kernel, (nw,), args)]
             out += _tree_launches(model, state, control, FRC_STEP)
-            out.append(("factor_solve", pipeline.step_solve_kernel, (nw,), args))
+            if model.branch_factor and model.nbranch > 0:
+                branches = (model.nbranch, nw)
+                out += [("branch_factor", tree.branch_factor_kernel, branches, args),
+                        ("trunk_rows", tree.trunk_rows_kernel, (max(model.ntrunk, 1), nw), args),
+                        ("trunk_factor", tree.trunk_factor_kernel, (nw,), args),
+                        ("branch_solve", tree.branch_solve_kernel, branches, args)]
+            else:
+                out.append(("factor_solve", pipeline.step_solve_kernel, (nw,), args))
         if model.npair > 0:
             out.append(("collide", pipeline.collide_pairs_kernel, (model.npair, nw), args))
         out += [("order_contacts", pipeline.order_contacts_kernel, contacts, args),
@@ -198,10 +205,19 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
         out = [("rk4_begin", pipeline.rk4_begin_kernel, (nw,), args + [control.arrays])]
     else:
         out = [("step_begin", pipeline.step_begin_kernel, (nw,), args + [control.arrays])]
-    out += [("efc_x", pipeline.efc_x_kernel, rows, args), ("efc_a", pipeline.efc_a_kernel, rows, args),
-            ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pipeline.pgs_kernel, (nw,), args)]
-    if model.nv > 0:
-        out.append(("impulse", pipeline.impulse_kernel, (model.nv, nw), args))
+    if model.tree_parallel:
+        # one thread per (row | row group | dof, world)
+        pgs = (pipeline.pgs_group_kernel, (model.ntree, nw)) if model.pgs_groups else (pipeline.pgs_kernel, (nw,))
+        out += [("efc_x", pipeline.efc_x_kernel, rows, args), ("efc_a", pipeline.efc_a_kernel, rows, args),
+                ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pgs[0], pgs[1], args)]
+        if model.nv > 0:
+            out.append(("impulse", pipeline.impulse_kernel, (model.nv, nw), args))
+    else:
+        # the same stages with the row loops inside one thread per world
+        pgs = pipeline.pgs_groups_world_kernel if model.pgs_groups else pipeline.pgs_kernel
+        out += [("efc_x", pipeline.efc_x_world_kernel, (nw,), args), ("efc_a", pipeline.efc_a_world_kernel, (nw,), args),
+                ("efc_warm", pipeline.efc_warm_world_kernel, (nw,), args), ("pgs", pgs, (nw,), args),
+                ("impulse", pipeline.impulse_world_kernel, (nw,), args)]
     if rk4:
         out.append(("rk4_end", pipeline.rk4_end_kernel, (nw,), args))
     else:

@@ -63,6 +63,16 @@ class Model:
     """Smooth dynamics with one thread per (body | dof, world) instead of one per world (SimOptions)."""
     integrator: str = "Euler"
     """Time integrator, "Euler" (semi-implicit) or "RK4": SimOptions.integrator, else MJCF's <option integrator>."""
+    ntree: int = 1
+    """Kinematic trees that can carry constraint rows (the most PGS row groups of a world)."""
+    pgs_groups: bool = True
+    """PGS per independent row group (SimOptions.pgs_groups)."""
+    nbranch: int = 0
+    """Dof chains below the last fork of their tree (SimOptions.branch_factor; builder.dof_branches)."""
+    ntrunk: int = 0
+    """Dofs outside the branches."""
+    branch_factor: bool = True
+    """Branch-parallel LTDL on the tree-parallel Euler path (SimOptions.branch_factor)."""
 
     @property
     def body_names(self) -> list[str]:

@@ -1,0 +1,94 @@
+"""The GPU-shaped pieces of the step's solve: the branch-parallel LTDL against the serial one, PGS per row
+group against PGS over the whole world, and the Delassus entries PGS reads between uncoupled rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import warp_boxloco as wb
+from warp_boxloco.bench import contact_scene_xml
+from warp_boxloco.builder import dof_branches, finalize
+from warp_boxloco.mjcf import spec_from_string
+from warp_boxloco.physics import step_launches
+
+NWORLD = 3
+
+
+def _model(xml: str | None, device: str, **options) -> wb.Model:
+    spec = wb.load_spec() if xml is None else spec_from_string(xml)
+    return finalize(spec, nworld=NWORLD, device=device, options=wb.SimOptions(**options))
+
+
+def _dropped(model: wb.Model, seed: int = 0):
+    state, control = model.state(), model.control()
+    rng = np.random.default_rng(seed)
+    q = state.qpos.numpy()
+    q[:, 2] += 0.02 + 0.03 * rng.random(NWORLD)
+    state.qpos.assign(q)
+    control.tau_residual.assign((rng.normal(size=(NWORLD, model.nv)) * 0.5).astype(np.float32))
+    return state, control
+
+
+def test_branches_of_the_humanoid_and_the_boxes():
+    """Legs, head and arms hang below the pelvis and chest forks; each free box is one branch of its own."""
+    spec = spec_from_string(contact_scene_xml())
+    b = dof_branches(spec.dof_parentid)
+    assert b["range"].tolist() == [[6, 14], [15, 23], [33, 38], [39, 48], [49, 58], [59, 64], [65, 70], [71, 76],
+                                   [77, 82]]
+    assert b["trunk"].tolist() == [0, 1, 2, 3, 4, 5, 24, 25, 26, 27, 28, 29, 30, 31, 32]
+    chain = dof_branches(np.array([-1, 0, 1]))  # a pendulum chain: one branch, no trunk
+    assert chain["range"].tolist() == [[0, 2]] and chain["trunk"].size == 0
+
+
+def test_branch_parallel_factor_matches_serial(device):
+    """One tree-parallel step with the branch-parallel LTDL gives the serial factor and solve to round-off."""
+    out = {}
+    for branch in (False, True):
+        model = _model(contact_scene_xml(), device, tree_parallel=True, branch_factor=branch)
+        state, control = _dropped(model)
+        names = [name for name, *_ in step_launches(model, state, control)]
+        assert ("branch_factor" in names) == branch and ("factor_solve" in names) != branch
+        wb.step(model, state, control, nstep=3)
+        out[branch] = (state.arrays.qLD.numpy(), state.arrays.qacc_smooth.numpy(), state.qpos.numpy())
+    for a, b in zip(out[False], out[True]):
+        np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-4 * np.abs(a).max())
+
+
+@pytest.mark.parametrize("tree_parallel", [False, True])
+def test_pgs_groups_match_whole_world_pgs(tree_parallel, device):
+    """The humanoid, the box stack and the lone box are three independent PGS problems: solving them apart
+    (one thread each on the tree-parallel path) follows the one-PGS trajectory to 1e-4 over 0.5 s."""
+    res = {}
+    for groups in (False, True):
+        model = _model(contact_scene_xml(), device, tree_parallel=tree_parallel, pgs_groups=groups)
+        state, control = _dropped(model, seed=1)
+        wb.step(model, state, control, nstep=60)
+        res[groups] = state.qpos.numpy(), state.arrays.ngroup.numpy()
+    assert (res[True][1] == 3).all()
+    np.testing.assert_allclose(res[True][0], res[False][0], atol=1e-4)
+
+
+def test_delassus_zero_between_uncoupled_rows_in_a_span(device):
+    """Rows of trees A, B, A (a box gripped by two plates and a box on top): every entry PGS reads in a row's
+    span is exact zero where the rows share no tree, including those an earlier uncoupled row's span misses."""
+    grip = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" size="10 10 0.1"/>
+      <body name="left" pos="0 0.225 1"><joint type="slide" axis="0 1 0"/><geom type="box" size="0.15 0.025 0.15"/></body>
+      <body name="right" pos="0 -0.225 1"><joint type="slide" axis="0 1 0"/><geom type="box" size="0.15 0.025 0.15"/></body>
+      <body name="box0" pos="0 0 1"><freejoint/><geom type="box" size="0.1 0.2 0.1" mass="1"/></body>
+      <body name="box1" pos="0 0 1.201"><freejoint/><geom type="box" size="0.1 0.2 0.1" mass="1"/></body>
+      </worldbody></mujoco>"""
+    model = _model(grip, device)
+    state, control = model.state(), model.control()
+    wb.step(model, state, control, nstep=5)
+    a = state.arrays
+    for w in range(NWORLD):
+        n = int(a.nefc.numpy()[w])
+        trees = a.efc_tree.numpy()[:n, w]
+        span = a.efc_span.numpy()[:n, w]
+        amat = a.efc_a.numpy()[:n, :n, w]
+        assert n >= 12
+        for r in range(n):
+            for k in range(span[r][0], span[r][1] + 1):
+                if not set(trees[r][trees[r] >= 0]) & set(trees[k][trees[k] >= 0]):
+                    assert amat[k, r] == 0.0 and amat[r, k] == 0.0
