@@ -7,6 +7,8 @@
 # Afterwards copy $OUT/checkpoint.pt, policy.pt, log.csv, config.json to policies/walk/ and
 # walk.json to reports/. Usage: bash tools/gpu_walk.sh [MINUTES]   (default 6)
 # Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8" RESUME=path
+# 16384 worlds (a fresh run: the shipped checkpoint was made at 4096 and a resume must keep its world count):
+#   NWORLD=16384 MINIBATCHES=16 RESUME=none bash tools/gpu_walk.sh 6
 set -u
 minutes=${1:-6}
 device=${DEVICE:-cuda}
@@ -21,7 +23,7 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 work=$(mktemp -d /tmp/walk_run.XXXX)
 log=$OUT/run.log
 : > "$log"
-# GPU-sized PPO: 4096 worlds x 32 steps = 131 k samples per iteration in 4 minibatches of 32 k
+# GPU-sized PPO: 4096 worlds x 32 steps = 131 k samples per iteration in 8 minibatches of 16 k
 args=(--device "$device" --nworld "$nworld" --minutes "$minutes" --out "$work" --no-usd --no-progress
       --no-checkpoint-env --checkpoint-minutes 2 --ppo.num-minibatches ${MINIBATCHES:-8} ${EXTRA:-})
 resumed=false
@@ -30,8 +32,10 @@ if [ -f "$resume_from" ]; then
   resumed=true
 fi
 if [ "${BENCH:-0}" = 1 ]; then
-  timeout 240 python3 -m training.bench --device "$device" --nworld "$nworld" --compare-nproc1 --json \
-    2>>"$log" | tail -1 > "$OUT/train_bench.json"
+  # the loop as trained below (same worlds and minibatches), with its per-phase breakdown
+  # (tools/gpu_train_bench.sh measures 4096 and 16384 worlds in one call)
+  timeout 240 python3 -m training.bench --device "$device" --nworld "$nworld" --num-minibatches ${MINIBATCHES:-8} \
+    --json 2>>"$log" | tail -1 > "$OUT/train_bench.json"
 fi
 timeout $(( ${minutes%.*} * 60 + 240 )) python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
 train_rc=$?

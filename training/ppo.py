@@ -357,4 +357,7 @@ class PPO:
         """Restore what `state_dict` saved."""
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
-        self.generator.set_state(state["generator"])
+        try:
+            self.generator.set_state(state["generator"])
+        except RuntimeError:  # a generator of another device type (a CUDA run continued on the CPU): reseed
+            self.generator.manual_seed(int(state["generator"].long().sum()))
