@@ -5,6 +5,8 @@
 # Warp must be importable from /tmp/site (tools/gpu_session.sh installs .whl/*.whl there), as for gpu_walk.sh.
 # Writes $OUT/train_bench.jsonl and $OUT/train_bench.log; prints one JSON line per size.
 # Usage: bash tools/gpu_train_bench.sh
+# Starts from the shipped policy (CHECKPOINT, default policies/walk/checkpoint.pt: its weights, normaliser and
+# sampler, fresh episodes), so the states timed are those continued training sees; CHECKPOINT=none: a fresh policy.
 # Overrides: SIZES="4096:8 16384:16" (worlds:minibatches), NUM_STEPS=32, DEVICE=cuda, EXTRA="--no-profile",
 #            LIMIT=150 (seconds per size)
 set -u
@@ -14,6 +16,9 @@ if [ -d .whl ] && ! PYTHONPATH=/tmp/site python3 -c "import warp" 2>/dev/null; t
 fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warp_cache}
 device=${DEVICE:-cuda}
+checkpoint=${CHECKPOINT:-policies/walk/checkpoint.pt}
+ck_args=()
+[ -f "$checkpoint" ] && ck_args=(--checkpoint "$checkpoint")
 log=$OUT/train_bench.log
 : > "$log"
 : > "$OUT/train_bench.jsonl"
@@ -21,5 +26,5 @@ for size in ${SIZES:-4096:8 16384:16}; do
   nworld=${size%%:*}
   mb=${size##*:}
   timeout "${LIMIT:-150}" python3 -m training.bench --device "$device" --nworld "$nworld" --num-steps "${NUM_STEPS:-32}" \
-    --num-minibatches "$mb" --json ${EXTRA:-} 2>>"$log" | tail -1 | tee -a "$OUT/train_bench.jsonl"
+    --num-minibatches "$mb" ${ck_args[@]+"${ck_args[@]}"} --json ${EXTRA:-} 2>>"$log" | tail -1 | tee -a "$OUT/train_bench.jsonl"
 done

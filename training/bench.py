@@ -59,6 +59,10 @@ class BenchConfig:
     """Interleaved rounds of plain / --nproc 1 timing with --compare-nproc1 (medians reported)."""
     profile: bool = True
     """Time one extra iteration phase by phase (--no-profile: skip it)."""
+    checkpoint: str | None = None
+    """Start from this training checkpoint (e.g. policies/walk/checkpoint.pt): its network, config, weights,
+    normaliser and sampler, with this benchmark's worlds, rollout length and minibatches, so the states
+    timed are those a continued training run sees (None: a fresh policy on a 2-minute corpus)."""
 
 
 def _sync(device: str) -> None:
@@ -73,12 +77,14 @@ class PhaseTimer:
 
     On CUDA the marks are events on the current stream (no host sync until `result`), so a phase's time is
     what the device spent on it, including the gaps where it waited for the host to launch that phase's work;
-    on CPU they are wall-clock reads.
+    on CPU they are wall-clock reads. `host` gives the host's wall time between the same marks: a phase whose
+    host time is close to its device time is bound by launching its work (or by a sync inside it), not by the
+    device.
     """
 
     def __init__(self, device: str) -> None:
         self.cuda = device.startswith("cuda")
-        self.marks: list[tuple[str, object]] = []
+        self.marks: list[tuple[str, object, float]] = []
         self.start()
 
     def _now(self) -> object:
@@ -92,19 +98,26 @@ class PhaseTimer:
 
     def start(self) -> None:
         """Forget earlier marks and start the first phase now."""
-        self.marks = [("", self._now())]
+        self.marks = [("", self._now(), time.perf_counter())]
 
     def mark(self, name: str) -> None:
         """Close the phase that ran since the previous mark as `name`."""
-        self.marks.append((name, self._now()))
+        self.marks.append((name, self._now(), time.perf_counter()))
 
     def result(self) -> dict[str, float]:
         """Seconds per phase name (summed over its occurrences); syncs once on CUDA."""
         out: dict[str, float] = collections.defaultdict(float)
         if self.cuda:
             self.marks[-1][1].synchronize()
-        for (_, a), (name, b) in zip(self.marks, self.marks[1:], strict=False):
+        for (_, a, _), (name, b, _) in zip(self.marks, self.marks[1:], strict=False):
             out[name] += a.elapsed_time(b) / 1e3 if self.cuda else b - a
+        return dict(out)
+
+    def host(self) -> dict[str, float]:
+        """Host wall seconds per phase name (the time the host spent issuing it)."""
+        out: dict[str, float] = collections.defaultdict(float)
+        for (_, _, a), (name, _, b) in zip(self.marks, self.marks[1:], strict=False):
+            out[name] += b - a
         return dict(out)
 
 
@@ -204,16 +217,28 @@ def run(b: BenchConfig) -> dict:
         torch.cuda.set_device(torch.device(device))
         torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(device)))
         torch.set_float32_matmul_precision("high")
-    cfg = RunConfig(
-        device=device,
-        nworld=b.nworld,
-        corpus_minutes=2.0,
-        heldout_every=0,
-        usd=False,
-        ppo=PPOConfig(num_steps=b.num_steps, num_minibatches=b.num_minibatches),
-        net=MoEConfig(kind=b.net),
-    )
+    state = None
+    if b.checkpoint is None:
+        cfg = RunConfig(
+            device=device,
+            nworld=b.nworld,
+            corpus_minutes=2.0,
+            heldout_every=0,
+            usd=False,
+            ppo=PPOConfig(num_steps=b.num_steps, num_minibatches=b.num_minibatches),
+            net=MoEConfig(kind=b.net),
+        )
+    else:
+        from training import checkpoint as ckpt
+        from training.runner import config_from_dict
+
+        state = ckpt.load(b.checkpoint, task="walk")
+        base = config_from_dict(state["config"])
+        ppo = dataclasses.replace(base.ppo, num_steps=b.num_steps, num_minibatches=b.num_minibatches)
+        cfg = dataclasses.replace(base, device=device, nworld=b.nworld, usd=False, resume=None, nproc=1, ppo=ppo)
     tr = Trainer(cfg, device)
+    if state is not None:
+        tr.load_state_dict(state, b.checkpoint)  # other world count: same weights and sampler, fresh episodes
     tr.iterate()  # warm-up: kernel loads, graph capture, allocator
     loop = _time_loop(tr, b.iterations, device)
     compare = _compare_nproc1(cfg, tr, b, device) if b.compare_nproc1 else {}
@@ -226,8 +251,10 @@ def run(b: BenchConfig) -> dict:
         tr.iterate(timer=timer)
         _sync(device)
         wall = time.perf_counter() - t0
-        phases = timer.result()
-        out["phase_ms_per_iteration"] = {k: round(1e3 * v, 3) for k, v in sorted(phases.items(), key=lambda kv: -kv[1])}
+        phases, host = timer.result(), timer.host()
+        order = sorted(phases, key=lambda k: -phases[k])
+        out["phase_ms_per_iteration"] = {k: round(1e3 * phases[k], 3) for k in order}
+        out["phase_host_ms_per_iteration"] = {k: round(1e3 * host[k], 3) for k in order}
         out["profiled_iteration_ms"] = round(1e3 * wall, 2)
         out["iteration_ms"] = round(1e3 * b.num_steps * b.nworld / loop, 2)
 
@@ -252,9 +279,10 @@ def run(b: BenchConfig) -> dict:
         env.step(acts[i % 4], timer=timer)
         ncon_sum += ncon.sum()
         timer.mark("contacts")
-    split = timer.result()
+    split, split_host = timer.result(), timer.host()
     phys = b.env_steps * b.nworld / split["physics"]
     split_ms = {k: round(1e3 * v / b.env_steps, 4) for k, v in split.items()}
+    split_host_ms = {k: round(1e3 * v / b.env_steps, 4) for k, v in split_host.items()}
 
     # launches and torch ops of one control step (env alone) and of one rollout step (act, step, store)
     def rollout_step() -> None:
@@ -270,7 +298,8 @@ def run(b: BenchConfig) -> dict:
     return {
         "device": name,
         "nworld": b.nworld,
-        "net": b.net,
+        "net": cfg.net.kind,
+        "checkpoint": b.checkpoint,
         "num_steps": b.num_steps,
         "num_minibatches": b.num_minibatches,
         "substeps": env.substeps,
@@ -280,6 +309,7 @@ def run(b: BenchConfig) -> dict:
         "physics_steps_per_second": round(phys * env.substeps, 1),
         "contacts_per_world": round(float(ncon_sum) / (b.env_steps * b.nworld), 3),
         "env_split_ms_per_step": split_ms,
+        "env_split_host_ms_per_step": split_host_ms,
         "cuda_graph": any(k != "physics" for k in env._graphs),
         "ops_per_env_step": ops_env,
         "ops_per_rollout_step": ops_rollout,

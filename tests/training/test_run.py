@@ -168,9 +168,16 @@ def test_bench_compares_the_nproc1_path():
     """training.bench --compare-nproc1 times the plain loop and a one-rank process group side by side."""
     from training.bench import BenchConfig, run
 
-    res = run(BenchConfig(nworld=2, iterations=1, env_steps=2, num_steps=4, compare_nproc1=True, repeats=1))
-    for k in ("plain_env_steps_per_second", "nproc1_env_steps_per_second"):
+    res = run(
+        BenchConfig(nworld=2, iterations=1, env_steps=2, num_steps=4, num_minibatches=2, compare_nproc1=True, repeats=1)
+    )
+    for k in ("plain_env_steps_per_second", "nproc1_env_steps_per_second", "physics_only_env_steps_per_second"):
         assert res[k] > 0
+    # the per-phase breakdown and the op counts of a fused control step (one torch op: the action copy)
+    phases = res["phase_ms_per_iteration"]
+    assert {"physics", "env_reward_obs_reset", "policy_inference", "gae", "update"} <= set(phases)
+    assert sum(phases.values()) <= res["profiled_iteration_ms"] * 1.01
+    assert res["ops_per_env_step"]["torch_ops"] == 1 and res["contacts_per_world"] >= 0.0
     ratio = res["nproc1_env_steps_per_second"] / res["plain_env_steps_per_second"]
     assert res["nproc1_ratio"] == pytest.approx(ratio, rel=1e-2)  # the rates are rounded to 0.1
     import torch.distributed as tdist
