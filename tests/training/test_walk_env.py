@@ -193,3 +193,36 @@ def test_fused_step_matches_the_torch_step():
     got = torch.tensor([stats[k] for k in fused.stat_keys], dtype=torch.float64)
     torch.testing.assert_close(got, acc["stats"], rtol=1e-6, atol=1e-6)
     assert stats["steps"] == 12 * 6
+
+
+def test_captured_step_replays_the_eager_step():
+    """The control step captured as one graph (CUDA's path; here Warp's experimental CPU capture, skipped where
+    unsupported) replays the eager step: same observations, statistics and sampler state, with the sampler
+    rebuilt in place between replays."""
+    import warp as wp
+
+    from warp_boxloco.motion.corpus import synthesize_corpus
+
+    topo = Topology.from_spec(load_spec())
+    lib = ReferenceLibrary.from_clips([c.to_qpos() for c in synthesize_corpus(0.5, seed=3)], 30.0, topo)
+    cfg = WalkEnvConfig(episode_seconds=0.2, max_root_err=0.1)
+    eager, graphed = (WalkEnv(cfg, lib, nworld=4, device="cpu", seed=5) for _ in range(2))
+    try:
+        with wp.ScopedCapture(device="cpu"):
+            pass
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"no CPU graph capture in this Warp: {exc}")
+    graphed._use_graph = True
+    for e in (eager, graphed):
+        e.reset()
+    g = torch.Generator().manual_seed(2)
+    for t in range(9):
+        a = torch.rand(4, eager.nact, generator=g) * 2.0 - 1.0
+        for e in (eager, graphed):
+            e.step(a)
+            if t % 3 == 2:
+                e.update_sampler()
+        for name in ("obs", "final_obs", "reward", "done_mask", "start", "start_weight", "counts", "pd_target"):
+            assert torch.equal(getattr(eager, name), getattr(graphed, name)), f"step {t}: {name}"
+    assert list(graphed._graphs) == [(True, True)]
+    assert eager.pop_stats() == graphed.pop_stats()
