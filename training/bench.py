@@ -6,17 +6,19 @@ Measures, after warm-up, env-steps/s (control steps x worlds) of
   PPO update, amortised over the iteration): ``env_steps_per_second``;
 * the environment alone (the same steps with random actions, no learning; on CUDA each control step
   is one captured graph): ``env_only_env_steps_per_second``;
-* the physics alone *inside* such training steps: the substeps of every control step of the
-  environment-only run, timed apart from the rest of the step (CUDA events around the substeps'
-  own graph, or the wall clock on CPU), so they run from the states training sees (standing and
-  walking characters, episodes reset as they end) and not from piles of fallen ones:
-  ``physics_only_env_steps_per_second``, with ``contacts_per_world`` (mean active contacts after
-  the last substep) and ``env_split_ms_per_step`` (action / physics / reward+obs+resets);
+* the physics alone *inside* real training steps: the substeps of every control step of one more PPO
+  iteration (the policy's own actions, episodes reset as they end), timed apart from the rest of the
+  step (CUDA events around the substeps' own graph, the wall clock on CPU), so they run from the
+  states training sees and not from piles of fallen characters: ``physics_only_env_steps_per_second``
+  and ``contacts_per_world`` (mean active contacts after the last substep); the same split of the
+  random-action run: ``env_only_physics_env_steps_per_second``, ``env_only_contacts_per_world`` and
+  ``env_split_ms_per_step`` (action / physics / reward + observation + resets);
 
-then a per-phase breakdown of one PPO iteration (``phase_ms_per_iteration``: normaliser, policy
+then the per-phase breakdown of that iteration (``phase_ms_per_iteration``: normaliser, policy
 inference, the env step's action, physics and reward/observation/reset parts, bootstrap value +
 storage, GAE, update, sampler and statistics; CUDA events, no sync inside the iteration, the env
-step uncaptured in three parts), and the launches and torch ops per control step
+step uncaptured in three parts; ``phase_host_ms_per_iteration``: the host's time per phase, close
+to the device's where launching is the limit), and the launches and torch ops per control step
 (``ops_per_env_step``, ``ops_per_rollout_step``). Everything is printed as one JSON object on the
 last line. ``--compare-nproc1`` also times the loop as ``python -m training.run --nproc 1`` runs it:
 a rank-aware trainer inside a one-rank ``torch.distributed`` process group (NCCL on CUDA, gloo on
@@ -82,8 +84,9 @@ class PhaseTimer:
     device.
     """
 
-    def __init__(self, device: str) -> None:
+    def __init__(self, device: str, hooks: dict[str, Callable[[], None]] | None = None) -> None:
         self.cuda = device.startswith("cuda")
+        self.hooks = hooks or {}  # name -> called after that phase's mark (its work counts to the next phase)
         self.marks: list[tuple[str, object, float]] = []
         self.start()
 
@@ -103,6 +106,9 @@ class PhaseTimer:
     def mark(self, name: str) -> None:
         """Close the phase that ran since the previous mark as `name`."""
         self.marks.append((name, self._now(), time.perf_counter()))
+        hook = self.hooks.get(name)
+        if hook is not None:
+            hook()
 
     def result(self) -> dict[str, float]:
         """Seconds per phase name (summed over its occurrences); syncs once on CUDA."""
@@ -242,10 +248,19 @@ def run(b: BenchConfig) -> dict:
     tr.iterate()  # warm-up: kernel loads, graph capture, allocator
     loop = _time_loop(tr, b.iterations, device)
     compare = _compare_nproc1(cfg, tr, b, device) if b.compare_nproc1 else {}
+    import warp as wp
+
+    env = tr.env
+    ncon = wp.to_torch(env.state.ncon)  # (N,) contacts after the last substep
+    ncon_sum = torch.zeros((), dtype=torch.float64, device=device)
+
+    def count_contacts() -> None:
+        ncon_sum.add_(ncon.sum())  # on the device: no sync
+
     out: dict = {}
     if b.profile:
-        # one more iteration, phase by phase (same trainer, so the same kind of states)
-        timer = PhaseTimer(device)
+        # one more training iteration, phase by phase: the physics of policy-driven states as training sees them
+        timer = PhaseTimer(device, {"physics": count_contacts})
         _sync(device)
         t0 = time.perf_counter()
         tr.iterate(timer=timer)
@@ -253,12 +268,15 @@ def run(b: BenchConfig) -> dict:
         wall = time.perf_counter() - t0
         phases, host = timer.result(), timer.host()
         order = sorted(phases, key=lambda k: -phases[k])
+        steps = b.num_steps * b.nworld
+        out["physics_only_env_steps_per_second"] = round(steps / phases["physics"], 1)
+        out["physics_steps_per_second"] = round(steps * env.substeps / phases["physics"], 1)
+        out["contacts_per_world"] = round(float(ncon_sum) / steps, 3)
         out["phase_ms_per_iteration"] = {k: round(1e3 * phases[k], 3) for k in order}
         out["phase_host_ms_per_iteration"] = {k: round(1e3 * host[k], 3) for k in order}
         out["profiled_iteration_ms"] = round(1e3 * wall, 2)
-        out["iteration_ms"] = round(1e3 * b.num_steps * b.nworld / loop, 2)
+        out["iteration_ms"] = round(1e3 * steps / loop, 2)
 
-    env = tr.env
     g = torch.Generator(device=device).manual_seed(0)
     acts = [torch.rand(b.nworld, env.nact, generator=g, device=device) * 0.2 - 0.1 for _ in range(4)]
     env.step(acts[0])
@@ -270,19 +288,15 @@ def run(b: BenchConfig) -> dict:
     env_only = b.env_steps * b.nworld / (time.perf_counter() - t0)
 
     # the same kind of steps again, split: the physics substeps timed apart from the rest of each step
-    import warp as wp
-
-    ncon = wp.to_torch(env.state.ncon)  # (N,) contacts after the last substep
-    ncon_sum = torch.zeros((), dtype=torch.float64, device=device)
-    timer = PhaseTimer(device)
+    ncon_sum.zero_()
+    timer = PhaseTimer(device, {"physics": count_contacts})
     for i in range(b.env_steps):
         env.step(acts[i % 4], timer=timer)
-        ncon_sum += ncon.sum()
-        timer.mark("contacts")
     split, split_host = timer.result(), timer.host()
-    phys = b.env_steps * b.nworld / split["physics"]
+    env_phys = b.env_steps * b.nworld / split["physics"]
     split_ms = {k: round(1e3 * v / b.env_steps, 4) for k, v in split.items()}
     split_host_ms = {k: round(1e3 * v / b.env_steps, 4) for k, v in split_host.items()}
+    env_contacts = float(ncon_sum) / (b.env_steps * b.nworld)
 
     # launches and torch ops of one control step (env alone) and of one rollout step (act, step, store)
     def rollout_step() -> None:
@@ -305,9 +319,12 @@ def run(b: BenchConfig) -> dict:
         "substeps": env.substeps,
         "env_steps_per_second": round(loop, 1),
         "env_only_env_steps_per_second": round(env_only, 1),
-        "physics_only_env_steps_per_second": round(phys, 1),
-        "physics_steps_per_second": round(phys * env.substeps, 1),
-        "contacts_per_world": round(float(ncon_sum) / (b.env_steps * b.nworld), 3),
+        # without --profile the physics figures come from the random-action run
+        "physics_only_env_steps_per_second": round(env_phys, 1),
+        "physics_steps_per_second": round(env_phys * env.substeps, 1),
+        "contacts_per_world": round(env_contacts, 3),
+        "env_only_physics_env_steps_per_second": round(env_phys, 1),
+        "env_only_contacts_per_world": round(env_contacts, 3),
         "env_split_ms_per_step": split_ms,
         "env_split_host_ms_per_step": split_host_ms,
         "cuda_graph": any(k != "physics" for k in env._graphs),
