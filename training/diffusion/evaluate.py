@@ -180,6 +180,72 @@ def seam_continuity(gen: Generated, n_seg: int = WAYPOINT_STRIDE, parts: dict[st
                for nm, js in (parts or {}).items() for where, m in (("seam", is_seam), ("inside", ~is_seam))}}
 
 
+def seam_phase_matched(gen: Generated, n_seg: int = WAYPOINT_STRIDE, boot: int = 100, seed: int = 0
+                       ) -> dict | None:
+    """The pooled seam criterion of `seam_continuity` with the legs' gait phase held equal, and its noise.
+
+    Each leg's transition (frame i -> i + 1) is a swing, touch-down, lift-off or stance one, by the cleanup's
+    stance labels (`gen.contacts`). The generated steps are not uniformly phased against the 0.5 s waypoint
+    grid, so seams and the inside of segments see different mixes of these (and a swinging leg turns several
+    times as fast as a planted one). `inside_phase_matched_p99_deg` is the pooled inside p99 with each leg
+    joint's inside transitions reweighted to the seams' mix of its leg's phases (other joints unweighted);
+    `legs_by_phase` compares seams and inside within each phase; `bootstrap_seam_minus_inside_p99_deg` is
+    the spread of (seam p99 - inside p99) over resamplings of the trajectories. None without stance labels.
+    """
+    if gen.contacts is None:
+        return None
+    from .footlock import FEET, Leg
+
+    skel = motion("skeleton").humanoid_skeleton()
+    if gen.joint_quat.shape[2] != len(skel.joint_names):
+        return None
+    r = quat_to_matrix(gen.joint_quat.double())
+    rel = r[:, 1:].transpose(-1, -2) @ r[:, :-1]
+    ang = torch.rad2deg(torch.acos(((rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))).cpu().numpy()
+    c = gen.contacts.cpu().numpy().astype(np.int64)  # (B, F, 2)
+    phase = 2 * c[:, :-1] + c[:, 1:]  # 0 swing, 1 touch-down, 2 lift-off, 3 stance, per leg
+    seam = np.zeros(ang.shape[1], bool)
+    seam[n_seg - 1 :: n_seg] = True
+    leg_of = {j: i for i, f in enumerate(FEET) for j in (lambda lg: (lg.hip, lg.knee, lg.ankle))(Leg.of(skel, f))}
+    names = ("swing", "touch_down", "lift_off", "stance")
+
+    def share(ph: np.ndarray) -> np.ndarray:
+        return np.bincount(ph.ravel(), minlength=4) / max(ph.size, 1)
+
+    vs, vi, wi = [], [], []
+    for j in range(ang.shape[2]):
+        s_, i_ = ang[:, seam, j].ravel(), ang[:, ~seam, j].ravel()
+        w = np.full(i_.shape, 1.0)
+        if j in leg_of:
+            ps, pi = share(phase[:, seam, leg_of[j]]), share(phase[:, ~seam, leg_of[j]])
+            w = np.where(pi > 0, ps / np.maximum(pi, 1e-12), 0.0)[phase[:, ~seam, leg_of[j]].ravel()]
+        vs.append(s_)
+        vi.append(i_)
+        wi.append(w * len(s_) / len(i_))
+    vs, vi, wi = np.concatenate(vs), np.concatenate(vi), np.concatenate(wi)
+    order = np.argsort(vi)
+    cw = np.cumsum(wi[order])
+    matched = float(vi[order][min(np.searchsorted(cw, 0.99 * cw[-1]), len(vi) - 1)])
+    by_phase = {}
+    for k, nm in enumerate(names):
+        a = [ang[:, :, j][(phase[..., leg] == k) & m[None]] for j, leg in leg_of.items() for m in (seam, ~seam)]
+        s_, i_ = np.concatenate(a[0::2]), np.concatenate(a[1::2])
+        if len(s_) and len(i_):
+            by_phase[nm] = {"seam_p99_deg": float(np.percentile(s_, 99)),
+                            "inside_p99_deg": float(np.percentile(i_, 99)),
+                            "seam_share": len(s_) / (len(leg_of) * ang.shape[0] * seam.sum()),
+                            "inside_share": len(i_) / (len(leg_of) * ang.shape[0] * (~seam).sum())}
+    rng = np.random.default_rng(seed)
+    diffs = []
+    for _ in range(boot):
+        a = ang[rng.integers(0, ang.shape[0], ang.shape[0])]
+        diffs.append(np.percentile(a[:, seam], 99) - np.percentile(a[:, ~seam], 99))
+    return {"seam_p99_deg": float(np.percentile(vs, 99)), "inside_p99_deg": float(np.percentile(vi, 99)),
+            "inside_phase_matched_p99_deg": matched, "legs_by_phase": by_phase,
+            "bootstrap_seam_minus_inside_p99_deg": {"mean": float(np.mean(diffs)), "p5": float(np.percentile(diffs, 5)),
+                                                     "p95": float(np.percentile(diffs, 95)), "resamples": boot}}
+
+
 def root_seam_jump(root_pos: torch.Tensor, n_seg: int = WAYPOINT_STRIDE) -> dict[str, float]:
     """Root speed [m/s] across seams versus inside segments (a position jump shows as a speed spike)."""
     v = (root_pos[:, 1:] - root_pos[:, :-1]).norm(dim=-1) * 30.0  # (B, F-1)
@@ -336,6 +402,7 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         "reference_seams_joint": seam_continuity(Generated(None, None, torch.as_tensor(np.concatenate(
             [c.joint_quat[None, :n_ref] for c in ref_clips if c.num_frames >= n_ref])), None, None), parts=parts)
         if any(c.num_frames >= n_ref for c in ref_clips) else None,
+        "seams_joint_phase_matched": seam_phase_matched(main_gen),
         "seams_root_bidirectional": root_seam_jump(bi_pos) if bi_pos is not None else None,
         "seams_root_egocentric": root_seam_jump(ego_pos),
         "pooled_waypoint_error_m": {k: stats(v[0].ravel()) for k, v in errs.items()},
@@ -355,6 +422,12 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
                            "upper_body_* (every other joint) the same for those joints alone; "
                            "reference_seams_joint: the held-out corpus cut the same way (its 'seams' are no "
                            "seams: the corpus's own frame-to-frame p99)",
+            "seams_joint_phase_matched": "seams_joint's pooled p99s with the gait phase held equal: the inside "
+                                         "p99 with each leg joint's inside transitions reweighted to the seams' mix "
+                                         "of its leg's swing / touch-down / lift-off / stance transitions (cleanup "
+                                         "labels); legs_by_phase: seams vs inside within each phase; bootstrap: "
+                                         "seam minus inside p99 over resampled trajectories (evaluate."
+                                         "seam_phase_matched)",
             "seam_repair": "generation's seam_width: the joints' change across each seam (legs) or the three "
                            "changes around it (upper body) replaced by the cubic through the changes beyond, "
                            "the displacement faded out over seam_width frames, at every denoising step "
