@@ -32,10 +32,12 @@ if [ -f "$resume_from" ]; then
   resumed=true
 fi
 if [ "${BENCH:-0}" = 1 ]; then
-  # the loop as trained below (same worlds and minibatches), with its per-phase breakdown
+  # the loop as trained below (same worlds, minibatches and starting checkpoint), with its per-phase breakdown
   # (tools/gpu_train_bench.sh measures 4096 and 16384 worlds in one call)
+  bench_ck=()
+  [ -f "$resume_from" ] && bench_ck=(--checkpoint "$resume_from")
   timeout 240 python3 -m training.bench --device "$device" --nworld "$nworld" --num-minibatches ${MINIBATCHES:-8} \
-    --json 2>>"$log" | tail -1 > "$OUT/train_bench.json"
+    ${bench_ck[@]+"${bench_ck[@]}"} --json 2>>"$log" | tail -1 > "$OUT/train_bench.json"
 fi
 timeout $(( ${minutes%.*} * 60 + 240 )) python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
 train_rc=$?
