@@ -102,14 +102,18 @@ def warm_start_impulse(s: StateArrays, w: int, c: int, pair: int, pos: wp.vec3) 
 
 
 @wp.func
-def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec3, u: wp.vec3, sign: float, row: int):
-    """efc_j[row] += sign * u . d(velocity of the point p fixed to body b)/d(qdot)."""
+def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec3, frame: wp.mat33, sign: float,
+                       r0: int):
+    """efc_j[r0 + k] += sign * frame[k] . d(velocity of the point p fixed to body b)/d(qdot), k = 0, 1, 2 (a
+    contact's normal and tangent rows, one walk along b's dof chain)."""
     if b == 0:
         return
     ref = s.subtree_com[m.body_rootid[b], w]
     i = m.body_lastdof[b]
     while i >= 0:
-        s.efc_j[row, i, w] = s.efc_j[row, i, w] + sign * wp.dot(u, point_velocity_column(s.cdof[i, w], p, ref))
+        col = sign * (frame * point_velocity_column(s.cdof[i, w], p, ref))
+        for k in range(3):
+            s.efc_j[r0 + k, i, w] = s.efc_j[r0 + k, i, w] + col[k]
         i = m.dof_parentid[i]
 
 
@@ -212,13 +216,13 @@ def contact_rows(m: ModelArrays, s: StateArrays, w: int, c: int, r0: int):
     mu = wp.max(m.geom_friction[pg, g1], m.geom_friction[pg, g2])
     warm = warm_start_impulse(s, w, c, p, pos)
     for k in range(3):
+        set_row_bodies(m, s, w, r0 + k, b1, b2)
+        zero_jacobian_row(m, s, w, r0 + k)
+    add_point_jacobian(m, s, w, b2, pos, frame, 1.0, r0)
+    add_point_jacobian(m, s, w, b1, pos, frame, -1.0, r0)
+    for k in range(3):
         r = r0 + k
-        set_row_bodies(m, s, w, r, b1, b2)
-        zero_jacobian_row(m, s, w, r)
         s.efc_lambda[r, w] = warm[k]
-        u = wp.vec3(frame[k, 0], frame[k, 1], frame[k, 2])
-        add_point_jacobian(m, s, w, b2, pos, u, 1.0, r)
-        add_point_jacobian(m, s, w, b1, pos, u, -1.0, r)
         s.efc_id[r, w] = c
         s.efc_mu[r, w] = mu
         if k == 0:
@@ -357,77 +361,108 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
 
 
 @wp.func
-def eliminate_to_ancestors(m: ModelArrays, s: StateArrays, w: int, r: int, k: int):
-    """One leaf-to-root step of L^T x = j on row r: x_i -= L_ki x_k for every ancestor i of dof k."""
-    xk = s.efc_y[r, k, w]
+def row_block(s: StateArrays, w: int, r: int) -> int:
+    """Rows that share row r's bodies and are handled with it: 3 from a contact's normal row (its tangent
+    rows follow), 0 for those tangent rows, 1 for a joint-limit row."""
+    t = s.efc_type[r, w]
+    if t == EFC_NORMAL:
+        return 3
+    if t == EFC_FRICTION:
+        return 0
+    return 1
+
+
+@wp.func
+def eliminate_to_ancestors(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, k: int):
+    """One leaf-to-root step of L^T x = j on rows r .. r + nb - 1: x_i -= L_ki x_k for every ancestor i of dof k."""
+    x0 = s.efc_y[r, k, w]
+    x1 = float(0.0)
+    x2 = float(0.0)
+    if nb == 3:
+        x1 = s.efc_y[r + 1, k, w]
+        x2 = s.efc_y[r + 2, k, w]
     adr = m.dof_madr[k]
     i = m.dof_parentid[k]
     p = int(1)
     while i >= 0:
-        s.efc_y[r, i, w] = s.efc_y[r, i, w] - s.qLD[adr + p, w] * xk
+        lki = s.qLD[adr + p, w]
+        s.efc_y[r, i, w] = s.efc_y[r, i, w] - lki * x0
+        if nb == 3:
+            s.efc_y[r + 1, i, w] = s.efc_y[r + 1, i, w] - lki * x1
+            s.efc_y[r + 2, i, w] = s.efc_y[r + 2, i, w] - lki * x2
         i = m.dof_parentid[i]
         p += 1
 
 
 @wp.func
 def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
-    """Row r of Y = J L^-1 D^-1/2: solve L^T x = j from the leaves up along the row's dof chains (Y keeps J's
-    sparsity), then scale by D^-1/2."""
+    """Rows r .. r + nb - 1 (`row_block`: a contact's three rows, which share their dof chains, or a limit row)
+    of Y = J L^-1 D^-1/2: solve L^T x = j from the leaves up along the rows' dof chains (Y keeps J's sparsity),
+    then scale by D^-1/2. Tangent rows are done by their normal row's call."""
+    nb = row_block(s, w, r)
+    if nb == 0:
+        return
     x = s.efc_y  # (nefc_max, nv, nworld); entries off the row's chains stay stale (`dof_on_row`)
     bodies = s.efc_body[r, w]
     if bodies[0] < 0:
-        for i in range(m.nv):
-            x[r, i, w] = s.efc_j[r, i, w]
+        for q in range(nb):
+            for i in range(m.nv):
+                x[r + q, i, w] = s.efc_j[r + q, i, w]
         for kk in range(m.nv):
-            eliminate_to_ancestors(m, s, w, r, m.nv - 1 - kk)
+            eliminate_to_ancestors(m, s, w, r, nb, m.nv - 1 - kk)
     else:
         for side in range(2):
             k = chain_start(m, bodies[side])
             while k >= 0:
-                x[r, k, w] = s.efc_j[r, k, w]
+                for q in range(nb):
+                    x[r + q, k, w] = s.efc_j[r + q, k, w]
                 k = m.dof_parentid[k]
         for side in range(2):
             k = chain_start(m, bodies[side])
             while k >= 0:
-                eliminate_to_ancestors(m, s, w, r, k)
+                eliminate_to_ancestors(m, s, w, r, nb, k)
                 k = m.dof_parentid[k]
     # scaled by D^-1/2, so that the Delassus entries are plain dot products: A = X D^-1 X^T = Y Y^T
     if bodies[0] < 0:
         for i in range(m.nv):
-            x[r, i, w] = x[r, i, w] / wp.sqrt(s.qLD[m.dof_madr[i], w])
+            sc = 1.0 / wp.sqrt(s.qLD[m.dof_madr[i], w])
+            for q in range(nb):
+                x[r + q, i, w] = x[r + q, i, w] * sc
     else:
         for side in range(2):
             k = chain_start(m, bodies[side])
             while k >= 0:
-                x[r, k, w] = x[r, k, w] / wp.sqrt(s.qLD[m.dof_madr[k], w])
+                sc = 1.0 / wp.sqrt(s.qLD[m.dof_madr[k], w])
+                for q in range(nb):
+                    x[r + q, k, w] = x[r + q, k, w] * sc
                 k = m.dof_parentid[k]
 
 
 @wp.func
-def shared_chain_dot(m: ModelArrays, s: StateArrays, w: int, r: int, c: int, bodies: wp.vec2i,
-                     ctrees: wp.vec2i) -> float:
-    """Y[r] . Y[c] for a sparse row r (bodies `bodies`) and a coupled row c (trees `ctrees`): the sum runs
-    over the dofs on both rows' chains only (c's entries elsewhere are stale): for each of r's chains, from
-    the first dof whose body is an ancestor of c's body on that tree up to the root."""
+def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, nc: int, walk: wp.vec2i,
+               other: wp.vec2i, other_trees: wp.vec2i) -> wp.mat33:
+    """Y[r + q] . Y[c + p] for q < nb, p < nc, summed over the dofs on both blocks' chains only (Y entries
+    elsewhere are stale): along the chains of `walk` (the bodies of a sparse one of the two blocks), on each chain from the first dof whose body is an ancestor of the other block's body on that
+    tree (`other`, trees `other_trees`; every dof if the other block is dense) up to the root. One walk serves
+    the nb x nc entries of two contacts."""
     x = s.efc_y
-    cb = s.efc_body[c, w]
-    a = float(0.0)
+    out = wp.mat33()
     for side in range(2):
-        b = bodies[side]
+        b = walk[side]
         if b <= 0:
             continue
         t = body_tree(m, b)
         if t < 0:
             continue
-        d = int(-1)  # c's body on the same tree (any dof of a dense row c counts: d stays -1)
-        if cb[0] >= 0:
-            if ctrees[0] == t:
-                d = cb[0]
-            elif ctrees[1] == t:
-                d = cb[1]
+        d = int(-1)
+        if other[0] >= 0:
+            if other_trees[0] == t:
+                d = other[0]
+            elif other_trees[1] == t:
+                d = other[1]
             else:
                 continue
-        elif ctrees[0] != t and ctrees[1] != t:
+        elif other_trees[0] != t and other_trees[1] != t:
             continue
         i = chain_start(m, b)
         on = d < 0
@@ -436,20 +471,37 @@ def shared_chain_dot(m: ModelArrays, s: StateArrays, w: int, r: int, c: int, bod
                 ab = m.dof_bodyid[i]
                 on = ab <= d and d < m.body_treeend[ab]
             if on:
-                a += x[r, i, w] * x[c, i, w]
+                out += block_outer(x, w, r, nb, c, nc, i)
             i = m.dof_parentid[i]
-    return a
+    return out
+
+
+@wp.func
+def block_outer(x: wp.array3d(dtype=float), w: int, r: int, nb: int, c: int, nc: int, i: int) -> wp.mat33:
+    """Dof i's term of the nb x nc Delassus block of rows r.. against rows c.. (rows beyond nb / nc: zero)."""
+    yr = wp.vec3(x[r, i, w], 0.0, 0.0)
+    yc = wp.vec3(x[c, i, w], 0.0, 0.0)
+    if nb == 3:
+        yr = wp.vec3(yr[0], x[r + 1, i, w], x[r + 2, i, w])
+    if nc == 3:
+        yc = wp.vec3(yc[0], x[c + 1, i, w], x[c + 2, i, w])
+    return wp.outer(yr, yc)
 
 
 @wp.func
 def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
-    """Row r of the Delassus matrix A = Y Y^T (entries c >= r, mirrored) and its free velocity J qdot."""
+    """Rows r .. r + nb - 1 (`row_block`: a contact's three rows or a limit row; a contact's tangent rows are
+    done by its normal row's call) of the Delassus matrix A = Y Y^T (blocks c >= r, mirrored) and their free
+    velocities J qdot. Blocks share their bodies, so one walk along the shared chains gives a 3 x 3 block."""
+    nb = row_block(s, w, r)
+    if nb == 0:
+        return
     x = s.efc_y
     n = s.nefc[w]
     bodies = s.efc_body[r, w]
     trees = s.efc_tree[r, w]
-    # the rows this one can couple to lie in [lo, hi], the union of its trees' row ranges: PGS and the warm
-    # start only visit those
+    # the rows these can couple to lie in [lo, hi], the union of their trees' row ranges: PGS and the warm
+    # start only visit those (both ends are block boundaries: a tree's first and last rows)
     lo = n
     hi = int(-1)
     for side in range(2):
@@ -458,38 +510,50 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
             sp = s.tree_span[t, w]
             lo = wp.min(lo, sp[0])
             hi = wp.max(hi, sp[1])
-    s.efc_span[r, w] = wp.vec2i(lo, hi)
-    for c in range(lo, hi + 1):
-        a = float(0.0)
+    for q in range(nb):
+        s.efc_span[r + q, w] = wp.vec2i(lo, hi)
+    c = lo
+    while c <= hi:
+        nc = row_block(s, w, c)
         if not rows_coupled(trees, s.efc_tree[c, w]):
-            # exact zeros on both sides of the diagonal: an uncoupled row c < r whose own span ends before r
-            # would not write them (row c writes the same zeros where its span reaches r)
-            s.efc_a[r, c, w] = 0.0
-            s.efc_a[c, r, w] = 0.0
+            # exact zeros on both sides of the diagonal: an uncoupled block c < r whose own span ends before r
+            # would not write them (block c writes the same zeros where its span reaches r)
+            for q in range(nb):
+                for p in range(nc):
+                    s.efc_a[r + q, c + p, w] = 0.0
+                    s.efc_a[c + p, r + q, w] = 0.0
+            c += nc
             continue
         if c < r:
-            continue  # coupled: row c computes the entry
+            c += nc  # coupled, below r: block c computes the entries
+            continue
         cbodies = s.efc_body[c, w]
+        blk = wp.mat33()
         if bodies[0] < 0 and cbodies[0] < 0:
             for i in range(m.nv):
-                a += x[r, i, w] * x[c, i, w]
+                blk += block_outer(x, w, r, nb, c, nc, i)
         elif bodies[0] < 0:
-            a = shared_chain_dot(m, s, w, c, r, cbodies, trees)
+            blk = block_dots(m, s, w, r, nb, c, nc, cbodies, bodies, trees)
         else:
-            a = shared_chain_dot(m, s, w, r, c, bodies, s.efc_tree[c, w])
-        s.efc_a[r, c, w] = a
-        s.efc_a[c, r, w] = a
-    v = float(0.0)
-    if bodies[0] < 0:
-        for i in range(m.nv):
-            v += s.efc_j[r, i, w] * s.qvel[w, i]
-    else:
-        for side in range(2):
-            i = chain_start(m, bodies[side])
-            while i >= 0:
-                v += s.efc_j[r, i, w] * s.qvel[w, i]
-                i = m.dof_parentid[i]
-    s.efc_v[r, w] = v
+            blk = block_dots(m, s, w, r, nb, c, nc, bodies, cbodies, s.efc_tree[c, w])
+        for q in range(nb):
+            for p in range(nc):
+                s.efc_a[r + q, c + p, w] = blk[q, p]
+                s.efc_a[c + p, r + q, w] = blk[q, p]
+        c += nc
+    for q in range(nb):
+        rq = r + q
+        v = float(0.0)
+        if bodies[0] < 0:
+            for i in range(m.nv):
+                v += s.efc_j[rq, i, w] * s.qvel[w, i]
+        else:
+            for side in range(2):
+                i = chain_start(m, bodies[side])
+                while i >= 0:
+                    v += s.efc_j[rq, i, w] * s.qvel[w, i]
+                    i = m.dof_parentid[i]
+        s.efc_v[rq, w] = v
 
 
 @wp.func
@@ -497,10 +561,12 @@ def warm_velocity_row(s: StateArrays, w: int, r: int):
     """Row r's velocity with the warm-start impulses applied: efc_v[r] += sum_c A[r, c] lambda_c."""
     span = s.efc_span[r, w]
     acc = float(0.0)
-    for c in range(span[0], span[1] + 1):
+    c = span[0]
+    while c <= span[1]:
         lc = s.efc_lambda[c, w]
         if lc != 0.0:
             acc += s.efc_a[r, c, w] * lc
+        c += 1
     s.efc_v[r, w] = s.efc_v[r, w] + acc
 
 
@@ -578,62 +644,72 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
             if t == EFC_FRICTION:
                 r += 1
                 continue
-            # unilateral row (contact normal or joint limit)
+            # unilateral row (contact normal or joint limit); A is symmetric, so row r's entries A[r, k] (contiguous
+            # in k on the CPU) stand for the column
             arr = s.efc_a[r, r, w] + 1.0e-9
             lam = s.efc_lambda[r, w]
             new = wp.max(0.0, lam - (s.efc_v[r, w] - s.efc_bias[r, w]) / arr)
             d = new - lam
             change = wp.max(change, wp.abs(d))
             span = s.efc_span[r, w]  # rows outside it share no tree with r: exact zeros in A
-            if d != 0.0:
-                s.efc_lambda[r, w] = new
-                for k in range(span[0], span[1] + 1):
-                    akr = s.efc_a[k, r, w]
-                    if akr != 0.0:
-                        s.efc_v[k, w] = s.efc_v[k, w] + akr * d
-            if t == EFC_NORMAL:
-                # the two friction rows that follow: an isotropic step, then projection onto the disk. The
-                # isotropic metric makes the fixed point of a sliding contact oppose its slip velocity
-                # (maximal dissipation); a full 2x2 block step would not.
-                r1 = r + 1
-                r2 = r + 2
-                aiso = wp.max(s.efc_a[r1, r1, w], s.efc_a[r2, r2, w]) + 1.0e-9
-                v1 = s.efc_v[r1, w]
-                v2 = s.efc_v[r2, w]
-                l1 = s.efc_lambda[r1, w]
-                l2 = s.efc_lambda[r2, w]
-                n1 = l1 - v1 / aiso
-                n2 = l2 - v2 / aiso
-                lim = s.efc_mu[r1, w] * s.efc_lambda[r, w]
-                norm = wp.sqrt(n1 * n1 + n2 * n2)
-                if norm > lim:
-                    sc = lim / wp.max(norm, 1.0e-12)
-                    n1 *= sc
-                    n2 *= sc
-                d1 = n1 - l1
-                d2 = n2 - l2
-                change = wp.max(change, wp.max(wp.abs(d1), wp.abs(d2)))
-                s.efc_lambda[r1, w] = n1
-                s.efc_lambda[r2, w] = n2
-                if d1 != 0.0 or d2 != 0.0:
-                    for k in range(span[0], span[1] + 1):  # a contact's three rows share their bodies
-                        a1 = s.efc_a[k, r1, w]
-                        a2 = s.efc_a[k, r2, w]
-                        if a1 != 0.0 or a2 != 0.0:
-                            s.efc_v[k, w] = s.efc_v[k, w] + a1 * d1 + a2 * d2
-                r += 3
-            else:
+            s.efc_lambda[r, w] = new
+            if t != EFC_NORMAL:
+                if d != 0.0:
+                    k = span[0]
+                    while k <= span[1]:
+                        akr = s.efc_a[r, k, w]
+                        if akr != 0.0:
+                            s.efc_v[k, w] = s.efc_v[k, w] + akr * d
+                        k += 1
                 r += 1
+                continue
+            # the two friction rows that follow, seeing the normal's change: an isotropic step, then projection
+            # onto the disk. The isotropic metric makes the fixed point of a sliding contact oppose its slip
+            # velocity (maximal dissipation); a full 2x2 block step would not.
+            r1 = r + 1
+            r2 = r + 2
+            aiso = wp.max(s.efc_a[r1, r1, w], s.efc_a[r2, r2, w]) + 1.0e-9
+            v1 = s.efc_v[r1, w] + s.efc_a[r, r1, w] * d
+            v2 = s.efc_v[r2, w] + s.efc_a[r, r2, w] * d
+            l1 = s.efc_lambda[r1, w]
+            l2 = s.efc_lambda[r2, w]
+            n1 = l1 - v1 / aiso
+            n2 = l2 - v2 / aiso
+            lim = s.efc_mu[r1, w] * new
+            norm = wp.sqrt(n1 * n1 + n2 * n2)
+            if norm > lim:
+                sc = lim / wp.max(norm, 1.0e-12)
+                n1 *= sc
+                n2 *= sc
+            d1 = n1 - l1
+            d2 = n2 - l2
+            change = wp.max(change, wp.max(wp.abs(d1), wp.abs(d2)))
+            s.efc_lambda[r1, w] = n1
+            s.efc_lambda[r2, w] = n2
+            if d != 0.0 or d1 != 0.0 or d2 != 0.0:
+                # one pass applies the contact's three changes (its rows share their bodies, hence their span)
+                k = span[0]
+                while k <= span[1]:  # while loops: Warp's CPU code for range() loops is slower
+                    a0 = s.efc_a[r, k, w]
+                    a1 = s.efc_a[r1, k, w]
+                    a2 = s.efc_a[r2, k, w]
+                    if a0 != 0.0 or a1 != 0.0 or a2 != 0.0:
+                        s.efc_v[k, w] = s.efc_v[k, w] + (a0 * d + a1 * d1 + a2 * d2)
+                    k += 1
+            r += 3
 
 
 @wp.func
-def apply_impulses_world(m: ModelArrays, s: StateArrays, w: int):
-    """qvel += L^-1 tmp_v (tmp_v from `impulse_dof`), contact forces out, contacts kept for the warm start."""
+def apply_impulses_world(m: ModelArrays, s: StateArrays, w: int, solved: int):
+    """qvel += L^-1 tmp_v (tmp_v from `impulse_dof`; `solved` != 0: qvel already has it, from
+    kernels.tree.impulse_trunk_kernel / impulse_branch_kernel), contact forces out, contacts kept for the warm
+    start."""
     n = s.nefc[w]
-    if n > 0:
-        solve_root_down(m, s.qLD, w, s.tmp_v, w)
-    for i in range(m.nv):
-        s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[i, w]
+    if solved == 0:
+        if n > 0:
+            solve_root_down(m, s.qLD, w, s.tmp_v, w)
+        for i in range(m.nv):
+            s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[i, w]
     for r in range(n):
         if s.efc_type[r, w] == EFC_NORMAL:
             c = s.efc_id[r, w]

@@ -319,10 +319,10 @@ def impulse_kernel(m: ModelArrays, s: StateArrays):
 
 
 @wp.kernel
-def step_end_kernel(m: ModelArrays, s: StateArrays):
-    """The constrained velocity, integration and the per-world health check."""
+def step_end_kernel(m: ModelArrays, s: StateArrays, solved: int):
+    """The constrained velocity (`solved` != 0: already in qvel), integration and the per-world health check."""
     w = wp.tid()
-    apply_impulses_world(m, s, w)
+    apply_impulses_world(m, s, w, solved)
     freeze_world(m, s.qvel, w)
     for i in range(m.nv):
         s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt
@@ -487,7 +487,7 @@ def rk4_kick_solve_kernel(m: ModelArrays, s: StateArrays):
 def rk4_end_kernel(m: ModelArrays, s: StateArrays):
     """The constrained velocity, the RK4 position update and the per-world health check."""
     w = wp.tid()
-    apply_impulses_world(m, s, w)
+    apply_impulses_world(m, s, w, 0)
     freeze_world(m, s.qvel, w)
     for i in range(m.nv):
         s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt

@@ -232,9 +232,14 @@ def factor_dof(m: ModelArrays, s: StateArrays, w: int, k: int, lo: int):
         a = hki / dk
         if i >= lo:
             adri = m.dof_madr[i]
-            # row i holds i and its ancestors, the tail of row k from entry pk on: a contiguous update
-            for q in range(m.dof_depth[i] + 1):
-                s.qLD[adri + q, w] = s.qLD[adri + q, w] - s.qLD[adrk + pk + q, w] * a
+            src = adrk + pk
+            n = m.dof_depth[i] + 1
+            # row i holds i and its ancestors, the tail of row k from entry pk on: a contiguous update (a while
+            # loop: Warp's CPU code for range() loops costs ~30 % more here)
+            q = int(0)
+            while q < n:
+                s.qLD[adri + q, w] = s.qLD[adri + q, w] - s.qLD[src + q, w] * a
+                q += 1
         s.qLD[adrk + pk, w] = a
         i = m.dof_parentid[i]
         pk += 1
@@ -303,9 +308,39 @@ def euler_kick_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
 
 
 @wp.func
+def ball_errors(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, j: int, mode: int) -> wp.mat33:
+    """The rotation vectors a ball joint j's dofs need, once per joint: row 0 the joint's log map (its spring),
+    row 1 the stable-PD error log((q exp(h omega))^-1 q_target) against the predicted pose (zero where the
+    force kind `mode` or the gains leave them out)."""
+    pw = w % m.dof_kp.shape[0]
+    qa = m.jnt_qposadr[j]
+    da = m.jnt_dofadr[j]
+    out = wp.mat33()
+    q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+    if mode != FRC_PD and m.jnt_stiffness[j] != 0.0:
+        out[0] = quat_log(q)
+    if (mode == FRC_STEP or mode == FRC_PD) and m.dof_kp[pw, da] > 0.0:
+        om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
+        tgt = quat_from_qpos(c.pd_target[w, qa], c.pd_target[w, qa + 1], c.pd_target[w, qa + 2], c.pd_target[w, qa + 3])
+        out[1] = quat_log(wp.quat_inverse(q * quat_exp(om, m.dt)) * tgt)
+    return out
+
+
+@wp.func
 def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, bias: float, mode: int) -> float:
     """Dof i's generalised force of kind `mode` (FRC_*): applied, motor, passive and residual forces minus its
     bias force `bias`, and/or the stable-PD force against the predicted pose q (+) dt qdot."""
+    j = m.dof_jntid[i]
+    berr = wp.mat33()
+    if m.jnt_type[j] == JNT_BALL:
+        berr = ball_errors(m, s, c, w, j, mode)
+    return dof_force(m, s, c, w, i, bias, mode, berr)
+
+
+@wp.func
+def dof_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, bias: float, mode: int,
+              berr: wp.mat33) -> float:
+    """`dof_smooth_force` given its ball joint's `ball_errors` (ignored for other joints)."""
     pw = w % m.dof_kp.shape[0]
     h = m.dt
     smooth = mode != FRC_PD
@@ -335,14 +370,10 @@ def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i
             f += kp * (c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)) - kd * qd
     elif jt == JNT_BALL:
         k = i - da
-        q = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
         if smooth and stiff != 0.0:
-            f -= stiff * quat_log(q)[k]
+            f -= stiff * berr[0, k]
         if pd and m.dof_kp[pw, da] > 0.0:
-            om = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
-            tgt = quat_from_qpos(c.pd_target[w, qa], c.pd_target[w, qa + 1], c.pd_target[w, qa + 2], c.pd_target[w, qa + 3])
-            berr = quat_log(wp.quat_inverse(q * quat_exp(om, h)) * tgt)
-            f += kp * berr[k] - kd * om[k]
+            f += kp * berr[1, k] - kd * s.qvel[w, i]
     return f
 
 
@@ -355,8 +386,18 @@ def passive_and_control_world(m: ModelArrays, s: StateArrays, c: ControlArrays, 
     is MuJoCo's smooth force for mj_forward (damping explicit); FRC_STAGE adds the residual torques (an RK4
     stage); FRC_PD is the stable-PD force alone (the RK4 step's kick, damping stays in the stages).
     """
-    for i in range(m.nv):
-        s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, s.qfrc_bias[w, i], mode)
+    for j in range(m.njnt):
+        berr = wp.mat33()
+        if m.jnt_type[j] == JNT_BALL:
+            berr = ball_errors(m, s, c, w, j, mode)  # once for the joint's three dofs
+        da = m.jnt_dofadr[j]
+        n = int(1)
+        if m.jnt_type[j] == JNT_FREE:
+            n = 6
+        elif m.jnt_type[j] == JNT_BALL:
+            n = 3
+        for k in range(n):
+            s.qfrc_smooth[da + k, w] = dof_force(m, s, c, w, da + k, s.qfrc_bias[w, da + k], mode, berr)
 
 
 @wp.func

@@ -236,3 +236,28 @@ def branch_solve_kernel(m: ModelArrays, s: StateArrays):
         s.tmp_v[k, w] = s.tmp_v[k, w] / s.qLD[m.dof_madr[k], w]
         solve_down_dof(m, s.qLD, w, s.tmp_v, w, k)
         euler_kick_dof(m, s, w, k)
+
+
+@wp.kernel
+def impulse_trunk_kernel(m: ModelArrays, s: StateArrays):
+    """Per world: the trunk's share of qvel += L^-1 tmp_v (tmp_v: D^-1/2 Y^T lambda from the impulse stage),
+    root down; the branches follow in `impulse_branch_kernel`."""
+    w = wp.tid()
+    if s.nefc[w] == 0:
+        return
+    for t in range(m.ntrunk):
+        k = m.trunk_dof[t]
+        solve_down_dof(m, s.qLD, w, s.tmp_v, w, k)
+        s.qvel[w, k] = s.qvel[w, k] + s.tmp_v[k, w]
+
+
+@wp.kernel
+def impulse_branch_kernel(m: ModelArrays, s: StateArrays):
+    """Per (branch, world): the branch's share of qvel += L^-1 tmp_v, root down (the trunk is done)."""
+    br, w = wp.tid()
+    if s.nefc[w] == 0:
+        return
+    span = m.branch_dofs[br]
+    for k in range(span[0], span[1] + 1):
+        solve_down_dof(m, s.qLD, w, s.tmp_v, w, k)
+        s.qvel[w, k] = s.qvel[w, k] + s.tmp_v[k, w]

@@ -189,11 +189,11 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
             out = [("check", pipeline.check_kernel, (nw,), args)]
             out += _tree_launches(model, state, control, FRC_STEP)
             if model.branch_factor and model.nbranch > 0:
-                branches = (model.nbranch, nw)
-                out += [("branch_factor", tree.branch_factor_kernel, branches, args),
+                per_branch = (model.nbranch, nw)
+                out += [("branch_factor", tree.branch_factor_kernel, per_branch, args),
                         ("trunk_rows", tree.trunk_rows_kernel, (max(model.ntrunk, 1), nw), args),
                         ("trunk_factor", tree.trunk_factor_kernel, (nw,), args),
-                        ("branch_solve", tree.branch_solve_kernel, branches, args)]
+                        ("branch_solve", tree.branch_solve_kernel, per_branch, args)]
             else:
                 out.append(("factor_solve", pipeline.step_solve_kernel, (nw,), args))
         if model.npair > 0:
@@ -205,6 +205,7 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
         out = [("rk4_begin", pipeline.rk4_begin_kernel, (nw,), args + [control.arrays])]
     else:
         out = [("step_begin", pipeline.step_begin_kernel, (nw,), args + [control.arrays])]
+    branches = model.tree_parallel and not rk4 and model.branch_factor and model.nbranch > 0
     if model.tree_parallel:
         # one thread per (row | row group | dof, world)
         pgs = (pipeline.pgs_group_kernel, (model.ntree, nw)) if model.pgs_groups else (pipeline.pgs_kernel, (nw,))
@@ -212,6 +213,9 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
                 ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pgs[0], pgs[1], args)]
         if model.nv > 0:
             out.append(("impulse", pipeline.impulse_kernel, (model.nv, nw), args))
+        if branches:  # qvel += L^-1 (impulse): the trunk root down, then the branches in parallel
+            out += [("impulse_trunk", tree.impulse_trunk_kernel, (nw,), args),
+                    ("impulse_branch", tree.impulse_branch_kernel, (model.nbranch, nw), args)]
     else:
         # the same stages with the row loops inside one thread per world
         pgs = pipeline.pgs_groups_world_kernel if model.pgs_groups else pipeline.pgs_kernel
@@ -221,7 +225,7 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     if rk4:
         out.append(("rk4_end", pipeline.rk4_end_kernel, (nw,), args))
     else:
-        out.append(("integrate", pipeline.step_end_kernel, (nw,), args))
+        out.append(("integrate", pipeline.step_end_kernel, (nw,), args + [int(branches)]))
     return out
 
 
