@@ -58,22 +58,19 @@ def heading(q: wp.quat) -> wp.quat:
     return wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), wp.atan2(f[1], f[0]))
 
 
-@wp.kernel
-def reference_frames(
-    # Reference (whole corpus, frames stacked):
+@wp.func
+def reference_frame(
+    w: int,
     ref_qpos: wp.array2d[float],
     ref_qvel: wp.array2d[float],
     quat_qadr: wp.array[int],
-    # World in:
     ref_time_in: wp.array[float],
     clip_end_in: wp.array[int],
     offset: float,
-    # Out:
     qpos_out: wp.array2d[float],
     qvel_out: wp.array2d[float],
 ):
-    """Reference pose at frame position ref_time + offset (clamped to the clip's last frame)."""
-    w = wp.tid()
+    """Reference pose of world w at frame position ref_time + offset (clamped to the clip's last frame)."""
     t = wp.min(ref_time_in[w] + offset, float(clip_end_in[w]))
     f0 = int(wp.floor(t))
     f1 = wp.min(f0 + 1, clip_end_in[w])
@@ -104,21 +101,36 @@ def reference_frames(
 
 
 @wp.kernel
-def observation_walk(
-    # Model:
+def reference_frames(
+    # Reference (whole corpus, frames stacked):
+    ref_qpos: wp.array2d[float],
+    ref_qvel: wp.array2d[float],
+    quat_qadr: wp.array[int],
+    # World in:
+    ref_time_in: wp.array[float],
+    clip_end_in: wp.array[int],
+    offset: float,
+    # Out:
+    qpos_out: wp.array2d[float],
+    qvel_out: wp.array2d[float],
+):
+    """Reference pose at frame position ref_time + offset (clamped to the clip's last frame)."""
+    w = wp.tid()
+    reference_frame(w, ref_qpos, ref_qvel, quat_qadr, ref_time_in, clip_end_in, offset, qpos_out, qvel_out)
+
+
+@wp.func
+def observation_row(
+    w: int,
     ball_qadr: wp.array[int],
     hinge_qadr: wp.array[int],
-    # State in:
     qpos_in: wp.array2d[float],
     qvel_in: wp.array2d[float],
-    # Reference in:
     ref_qpos_in: wp.array2d[float],
     ref_qvel_in: wp.array2d[float],
-    # Out:
     obs_out: wp.array2d[float],
 ):
-    """Walk observation of one world (layout in the module docstring)."""
-    w = wp.tid()
+    """Walk observation of world w (layout in the module docstring)."""
     nv = qvel_in.shape[1]
     q_root = wp.normalize(qget(qpos_in, w, 3))
     h_inv = wp.quat_inverse(heading(q_root))
@@ -186,3 +198,55 @@ def observation_walk(
     for i in range(k):
         if not wp.isfinite(obs_out[w, i]):
             obs_out[w, i] = 0.0
+
+
+@wp.kernel
+def observation_walk(
+    # Model:
+    ball_qadr: wp.array[int],
+    hinge_qadr: wp.array[int],
+    # State in:
+    qpos_in: wp.array2d[float],
+    qvel_in: wp.array2d[float],
+    # Reference in:
+    ref_qpos_in: wp.array2d[float],
+    ref_qvel_in: wp.array2d[float],
+    # Out:
+    obs_out: wp.array2d[float],
+):
+    """Walk observation of one world (layout in the module docstring)."""
+    w = wp.tid()
+    observation_row(w, ball_qadr, hinge_qadr, qpos_in, qvel_in, ref_qpos_in, ref_qvel_in, obs_out)
+
+
+@wp.kernel
+def observation_walk_after_reset(
+    # Model:
+    ball_qadr: wp.array[int],
+    hinge_qadr: wp.array[int],
+    # Reference (whole corpus, frames stacked):
+    ref_qpos: wp.array2d[float],
+    ref_qvel: wp.array2d[float],
+    quat_qadr: wp.array[int],
+    offset: float,
+    # World in:
+    done_in: wp.array[int],
+    ref_time_in: wp.array[float],
+    clip_end_in: wp.array[int],
+    qpos_in: wp.array2d[float],
+    qvel_in: wp.array2d[float],
+    final_obs_in: wp.array2d[float],
+    # Out:
+    ref_next_out: wp.array2d[float],
+    ref_next_qvel_out: wp.array2d[float],
+    obs_out: wp.array2d[float],
+):
+    """Observation after the resets: worlds that restarted get their new reference and observation, the
+    others keep the observation computed before the resets (final_obs_in: same state, same reference)."""
+    w = wp.tid()
+    if done_in[w] == 0:
+        for i in range(obs_out.shape[1]):
+            obs_out[w, i] = final_obs_in[w, i]
+        return
+    reference_frame(w, ref_qpos, ref_qvel, quat_qadr, ref_time_in, clip_end_in, offset, ref_next_out, ref_next_qvel_out)
+    observation_row(w, ball_qadr, hinge_qadr, qpos_in, qvel_in, ref_next_out, ref_next_qvel_out, obs_out)

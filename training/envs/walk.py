@@ -29,7 +29,7 @@ import torch
 import warp as wp
 
 from kernels.episode import NSTAT, action_filter, episode_stats, rng_init, sample_starts
-from kernels.observation import observation_walk, reference_frames
+from kernels.observation import observation_walk, observation_walk_after_reset, reference_frames
 from kernels.reset import reset_worlds
 from kernels.reward import reward_walk
 from training.envs.reference import ReferenceLibrary, Topology
@@ -283,6 +283,29 @@ class WalkEnv:
             outputs=[self.obs_wp if out is None else out],
         )
 
+    def _observe_after_reset(self) -> None:
+        """`_observe` after `_reset_done`, computed for the restarted worlds only (the others keep final_obs)."""
+        wp.launch(
+            observation_walk_after_reset,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[
+                self.ball_qadr,
+                self.hinge_qadr,
+                self.ref_qpos,
+                self.ref_qvel,
+                self.quat_qadr,
+                float(self.frames_per_step),
+                self.done_wp,
+                self.ref_time_wp,
+                self.clip_end_wp,
+                self.state.qpos,
+                self.state.qvel,
+                self.final_obs_wp,
+            ],
+            outputs=[self.ref_next, self.ref_next_qvel, self.obs_wp],
+        )
+
     def _reset_done(self) -> None:
         wp.launch(
             reset_worlds,
@@ -374,7 +397,9 @@ class WalkEnv:
             self._observe(self.final_obs_wp)
             self._sample_starts(force=False)
             self._reset_done()
-        self._observe()
+            self._observe_after_reset()
+        else:
+            self._observe()
 
     def _step_launches(self, auto_reset: bool) -> None:
         """One control step as Warp launches on fixed arrays (what the CUDA graph holds)."""
