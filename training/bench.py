@@ -260,6 +260,7 @@ def run(b: BenchConfig) -> dict:
     out: dict = {}
     if b.profile:
         # one more training iteration, phase by phase: the physics of policy-driven states as training sees them
+        env._physics_graph()  # capture the substeps' own graph now, not inside the timed physics phase
         timer = PhaseTimer(device, {"physics": count_contacts})
         _sync(device)
         t0 = time.perf_counter()

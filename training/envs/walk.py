@@ -472,17 +472,24 @@ class WalkEnv:
         extras = {"truncated": self.truncated, "final_obs": self.final_obs, "terms": self.terms, "code": self.done}
         return self.obs, self.reward, self.done_mask, extras
 
-    def _physics_maybe_graph(self) -> None:
-        """The substeps alone, as their own CUDA graph on GPU (the benchmark's physics phase)."""
+    def _physics_graph(self) -> object | None:
+        """The substeps alone captured as their own CUDA graph (captured once; None where steps run eagerly)."""
         if not self._use_graph:
-            self._physics()
-            return
+            return None
         graph = self._graphs.get("physics")
         if graph is None:
             with wp.ScopedCapture(device=self.device) as cap:
                 self._physics()
             graph = self._graphs["physics"] = cap.graph
-        wp.capture_launch(graph)
+        return graph
+
+    def _physics_maybe_graph(self) -> None:
+        """The substeps alone, as their own CUDA graph on GPU (the benchmark's physics phase)."""
+        graph = self._physics_graph()
+        if graph is None:
+            self._physics()
+        else:
+            wp.capture_launch(graph)
 
     def pop_stats(self) -> dict[str, float]:
         """Sums since the last call (one host sync): episodes, failures, timeouts, nonfinite, reward, ep_len and
