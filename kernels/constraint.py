@@ -477,15 +477,17 @@ def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, 
 
 
 @wp.func
+def block_column(x: wp.array3d(dtype=float), w: int, r: int, nb: int, i: int) -> wp.vec3:
+    """Entries (r + q, i), q < nb, of a row-block array (efc_j or efc_y); zero beyond nb."""
+    if nb == 3:
+        return wp.vec3(x[r, i, w], x[r + 1, i, w], x[r + 2, i, w])
+    return wp.vec3(x[r, i, w], 0.0, 0.0)
+
+
+@wp.func
 def block_outer(x: wp.array3d(dtype=float), w: int, r: int, nb: int, c: int, nc: int, i: int) -> wp.mat33:
     """Dof i's term of the nb x nc Delassus block of rows r.. against rows c.. (rows beyond nb / nc: zero)."""
-    yr = wp.vec3(x[r, i, w], 0.0, 0.0)
-    yc = wp.vec3(x[c, i, w], 0.0, 0.0)
-    if nb == 3:
-        yr = wp.vec3(yr[0], x[r + 1, i, w], x[r + 2, i, w])
-    if nc == 3:
-        yc = wp.vec3(yc[0], x[c + 1, i, w], x[c + 2, i, w])
-    return wp.outer(yr, yc)
+    return wp.outer(block_column(x, w, r, nb, i), block_column(x, w, c, nc, i))
 
 
 @wp.func
@@ -536,24 +538,34 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
             blk = block_dots(m, s, w, r, nb, c, nc, cbodies, bodies, trees)
         else:
             blk = block_dots(m, s, w, r, nb, c, nc, bodies, cbodies, s.efc_tree[c, w])
-        for q in range(nb):
-            for p in range(nc):
-                s.efc_a[r + q, c + p, w] = blk[q, p]
-                s.efc_a[c + p, r + q, w] = blk[q, p]
-        c += nc
-    for q in range(nb):
-        rq = r + q
-        v = float(0.0)
-        if bodies[0] < 0:
-            for i in range(m.nv):
-                v += s.efc_j[rq, i, w] * s.qvel[w, i]
+        if nb == 3 and nc == 3:  # two contacts: the whole block, unrolled
+            for q in range(3):
+                row = wp.vec3(blk[q, 0], blk[q, 1], blk[q, 2])
+                s.efc_a[r + q, c, w] = row[0]
+                s.efc_a[r + q, c + 1, w] = row[1]
+                s.efc_a[r + q, c + 2, w] = row[2]
+                s.efc_a[c, r + q, w] = row[0]
+                s.efc_a[c + 1, r + q, w] = row[1]
+                s.efc_a[c + 2, r + q, w] = row[2]
         else:
-            for side in range(2):
-                i = chain_start(m, bodies[side])
-                while i >= 0:
-                    v += s.efc_j[rq, i, w] * s.qvel[w, i]
-                    i = m.dof_parentid[i]
-        s.efc_v[rq, w] = v
+            for q in range(nb):
+                for p in range(nc):
+                    s.efc_a[r + q, c + p, w] = blk[q, p]
+                    s.efc_a[c + p, r + q, w] = blk[q, p]
+        c += nc
+    # the rows' free velocities J qdot, one walk for the block
+    v = wp.vec3(0.0)
+    if bodies[0] < 0:
+        for i in range(m.nv):
+            v += block_column(s.efc_j, w, r, nb, i) * s.qvel[w, i]
+    else:
+        for side in range(2):
+            i = chain_start(m, bodies[side])
+            while i >= 0:
+                v += block_column(s.efc_j, w, r, nb, i) * s.qvel[w, i]
+                i = m.dof_parentid[i]
+    for q in range(nb):
+        s.efc_v[r + q, w] = v[q]
 
 
 @wp.func

@@ -205,17 +205,21 @@ def mass_matrix_world(m: ModelArrays, s: StateArrays, w: int):
 @wp.func
 def mass_matrix_row(m: ModelArrays, s: StateArrays, w: int, i: int):
     """Row i of the tree-sparse M from the composite inertias: dof i against itself and its ancestor dofs
-    (qM[dof_madr[i] + k] for the k-th ancestor), armature on the diagonal."""
+    (qM[dof_madr[i] + k] for the k-th ancestor), armature on the diagonal. The row is written to qLD as well,
+    where `system_row` adds the implicit terms (no separate copy pass)."""
     b = m.dof_bodyid[i]
     f = inertia_mul(s.crb_m[b, w], s.crb_h[b, w], s.crb_i[b, w], s.cdof[i, w])
     adr = m.dof_madr[i]
     j = i
     k = int(0)
     while j >= 0:
-        s.qM[adr + k, w] = spatial_dot(s.cdof[j, w], f)
+        v = spatial_dot(s.cdof[j, w], f)
+        if k == 0:
+            v += m.dof_armature[i]
+        s.qM[adr + k, w] = v
+        s.qLD[adr + k, w] = v
         j = m.dof_parentid[j]
         k += 1
-    s.qM[adr, w] = s.qM[adr, w] + m.dof_armature[i]
 
 
 @wp.func
@@ -416,16 +420,14 @@ def system_diag(m: ModelArrays, w: int, i: int, mode: int) -> float:
 
 @wp.func
 def system_row(m: ModelArrays, s: StateArrays, w: int, i: int, mode: int):
-    """Row i of qLD <- M + `system_diag` (unfactorised)."""
+    """Row i of qLD <- M + `system_diag` (unfactorised), right after `mass_matrix_row` wrote M's row into qLD."""
     adr = m.dof_madr[i]
-    for k in range(m.dof_madr[i + 1] - adr):
-        s.qLD[adr + k, w] = s.qM[adr + k, w]
     s.qLD[adr, w] = s.qLD[adr, w] + system_diag(m, w, i, mode)
 
 
 @wp.func
 def system_matrix_world(m: ModelArrays, s: StateArrays, w: int, mode: int):
-    """qLD <- M + `system_diag` on the diagonal, then factorised."""
+    """qLD <- M + `system_diag` on the diagonal (qLD holds M from `mass_matrix_world`), then factorised."""
     for i in range(m.nv):
         system_row(m, s, w, i, mode)
     factor_world(m, s, w)
