@@ -206,6 +206,12 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
     device = resolve_device(e.device)
     if device == "cpu":
         torch.set_num_threads(1)
+    else:
+        import warp as wp
+
+        torch.cuda.set_device(torch.device(device))
+        # torch ops on the env's tensors must be ordered after the Warp kernels that wrote them (as training.run)
+        torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(device)))
     cfg, policy, norm, state = load_policy(e.checkpoint, device)
     topo, lib = make_library(cfg)
     rng = np.random.default_rng(e.seed)
