@@ -30,6 +30,9 @@ resumed=false
 if [ -f "$resume_from" ]; then
   args+=(--resume "$resume_from")
   resumed=true
+  # the trainer appends to log.csv in --out: start from the resumed run's log so the shipped log stays whole
+  prev_log=$(dirname "$resume_from")/log.csv
+  [ -f "$prev_log" ] && cp "$prev_log" "$work/log.csv"
 fi
 if [ "${BENCH:-0}" = 1 ]; then
   # the loop as trained below (same worlds, minibatches and starting checkpoint), with its per-phase breakdown
