@@ -442,11 +442,21 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
 def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, nc: int, walk: wp.vec2i,
                other: wp.vec2i, other_trees: wp.vec2i) -> wp.mat33:
     """Y[r + q] . Y[c + p] for q < nb, p < nc, summed over the dofs on both blocks' chains only (Y entries
-    elsewhere are stale): along the chains of `walk` (the bodies of a sparse one of the two blocks), on each chain from the first dof whose body is an ancestor of the other block's body on that
-    tree (`other`, trees `other_trees`; every dof if the other block is dense) up to the root. One walk serves
-    the nb x nc entries of two contacts."""
+    elsewhere are stale): along the chains of `walk` (the bodies of a sparse one of the two blocks), on each
+    chain from the first dof whose body is an ancestor of the other block's body on that tree (`other`, trees
+    `other_trees`; every dof if the other block is dense) up to the root. One walk serves the nb x nc entries
+    of two contacts."""
     x = s.efc_y
-    out = wp.mat33()
+    a00 = float(0.0)
+    a01 = float(0.0)
+    a02 = float(0.0)
+    a10 = float(0.0)
+    a11 = float(0.0)
+    a12 = float(0.0)
+    a20 = float(0.0)
+    a21 = float(0.0)
+    a22 = float(0.0)
+    three = nb == 3 and nc == 3  # scalar sums: Warp's CPU code for mat33 accumulation is ~2x slower
     for side in range(2):
         b = walk[side]
         if b <= 0:
@@ -471,9 +481,32 @@ def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, 
                 ab = m.dof_bodyid[i]
                 on = ab <= d and d < m.body_treeend[ab]
             if on:
-                out += block_outer(x, w, r, nb, c, nc, i)
+                r0 = x[r, i, w]
+                c0 = x[c, i, w]
+                if three:
+                    r1 = x[r + 1, i, w]
+                    r2 = x[r + 2, i, w]
+                    c1 = x[c + 1, i, w]
+                    c2 = x[c + 2, i, w]
+                    a00 += r0 * c0
+                    a01 += r0 * c1
+                    a02 += r0 * c2
+                    a10 += r1 * c0
+                    a11 += r1 * c1
+                    a12 += r1 * c2
+                    a20 += r2 * c0
+                    a21 += r2 * c1
+                    a22 += r2 * c2
+                else:
+                    yr = block_column(x, w, r, nb, i)
+                    yc = block_column(x, w, c, nc, i)
+                    a00 += yr[0] * yc[0]
+                    a01 += yr[0] * yc[1]
+                    a02 += yr[0] * yc[2]
+                    a10 += yr[1] * yc[0]
+                    a20 += yr[2] * yc[0]
             i = m.dof_parentid[i]
-    return out
+    return wp.mat33(a00, a01, a02, a10, a11, a12, a20, a21, a22)
 
 
 @wp.func
@@ -539,14 +572,24 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
         else:
             blk = block_dots(m, s, w, r, nb, c, nc, bodies, cbodies, s.efc_tree[c, w])
         if nb == 3 and nc == 3:  # two contacts: the whole block, unrolled
-            for q in range(3):
-                row = wp.vec3(blk[q, 0], blk[q, 1], blk[q, 2])
-                s.efc_a[r + q, c, w] = row[0]
-                s.efc_a[r + q, c + 1, w] = row[1]
-                s.efc_a[r + q, c + 2, w] = row[2]
-                s.efc_a[c, r + q, w] = row[0]
-                s.efc_a[c + 1, r + q, w] = row[1]
-                s.efc_a[c + 2, r + q, w] = row[2]
+            s.efc_a[r, c, w] = blk[0, 0]
+            s.efc_a[r, c + 1, w] = blk[0, 1]
+            s.efc_a[r, c + 2, w] = blk[0, 2]
+            s.efc_a[r + 1, c, w] = blk[1, 0]
+            s.efc_a[r + 1, c + 1, w] = blk[1, 1]
+            s.efc_a[r + 1, c + 2, w] = blk[1, 2]
+            s.efc_a[r + 2, c, w] = blk[2, 0]
+            s.efc_a[r + 2, c + 1, w] = blk[2, 1]
+            s.efc_a[r + 2, c + 2, w] = blk[2, 2]
+            s.efc_a[c, r, w] = blk[0, 0]
+            s.efc_a[c + 1, r, w] = blk[0, 1]
+            s.efc_a[c + 2, r, w] = blk[0, 2]
+            s.efc_a[c, r + 1, w] = blk[1, 0]
+            s.efc_a[c + 1, r + 1, w] = blk[1, 1]
+            s.efc_a[c + 2, r + 1, w] = blk[1, 2]
+            s.efc_a[c, r + 2, w] = blk[2, 0]
+            s.efc_a[c + 1, r + 2, w] = blk[2, 1]
+            s.efc_a[c + 2, r + 2, w] = blk[2, 2]
         else:
             for q in range(nb):
                 for p in range(nc):

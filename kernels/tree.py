@@ -14,11 +14,21 @@ summation order differs); tests run both against MuJoCo.
 
 import warp as wp
 
+from kernels.constraint import clear_contacts
 from kernels.layout import ControlArrays, ModelArrays, StateArrays
 from kernels.math import force_cross, inertia_mul, spatial_dot
-from kernels.constraint import clear_contacts
-from kernels.smooth import (body_frame, body_inertia, body_velocity, dof_smooth_force, euler_kick_dof, factor_dof,
-                            mass_matrix_row, solve_down_dof, solve_up_dof, system_row)
+from kernels.smooth import (
+    body_frame,
+    body_inertia,
+    body_velocity,
+    dof_smooth_force,
+    euler_kick_dof,
+    factor_dof,
+    mass_matrix_row,
+    solve_down_dof,
+    solve_up_dof,
+    system_row,
+)
 
 wp.set_module_options({"enable_backward": False})
 

@@ -219,7 +219,8 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     else:
         # the same stages with the row loops inside one thread per world
         pgs = pipeline.pgs_groups_world_kernel if model.pgs_groups else pipeline.pgs_kernel
-        out += [("efc_x", pipeline.efc_x_world_kernel, (nw,), args), ("efc_a", pipeline.efc_a_world_kernel, (nw,), args),
+        out += [("efc_x", pipeline.efc_x_world_kernel, (nw,), args),
+                ("efc_a", pipeline.efc_a_world_kernel, (nw,), args),
                 ("efc_warm", pipeline.efc_warm_world_kernel, (nw,), args), ("pgs", pgs, (nw,), args),
                 ("impulse", pipeline.impulse_world_kernel, (nw,), args)]
     if rk4:

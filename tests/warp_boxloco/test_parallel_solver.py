@@ -51,7 +51,7 @@ def test_branch_parallel_factor_matches_serial(device):
         assert ("branch_factor" in names) == branch and ("factor_solve" in names) != branch
         wb.step(model, state, control, nstep=3)
         out[branch] = (state.arrays.qLD.numpy(), state.arrays.qacc_smooth.numpy(), state.qpos.numpy())
-    for a, b in zip(out[False], out[True]):
+    for a, b in zip(out[False], out[True], strict=True):
         np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-4 * np.abs(a).max())
 
 
@@ -73,8 +73,10 @@ def test_delassus_zero_between_uncoupled_rows_in_a_span(device):
     """Rows of trees A, B, A (a box gripped by two plates and a box on top): every entry PGS reads in a row's
     span is exact zero where the rows share no tree, including those an earlier uncoupled row's span misses."""
     grip = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" size="10 10 0.1"/>
-      <body name="left" pos="0 0.225 1"><joint type="slide" axis="0 1 0"/><geom type="box" size="0.15 0.025 0.15"/></body>
-      <body name="right" pos="0 -0.225 1"><joint type="slide" axis="0 1 0"/><geom type="box" size="0.15 0.025 0.15"/></body>
+      <body name="left" pos="0 0.225 1"><joint type="slide" axis="0 1 0"/>
+        <geom type="box" size="0.15 0.025 0.15"/></body>
+      <body name="right" pos="0 -0.225 1"><joint type="slide" axis="0 1 0"/>
+        <geom type="box" size="0.15 0.025 0.15"/></body>
       <body name="box0" pos="0 0 1"><freejoint/><geom type="box" size="0.1 0.2 0.1" mass="1"/></body>
       <body name="box1" pos="0 0 1.201"><freejoint/><geom type="box" size="0.1 0.2 0.1" mass="1"/></body>
       </worldbody></mujoco>"""
