@@ -181,8 +181,20 @@ def overlap_weights(n_windows: int, n_seg: int, mode: str = "ramp", device: torc
     that contains that seam in its middle: no window's own discontinuity at its ends reaches the output.
 
     Returns:
-        first (W, N) and second (W, N): weights of window j's first and second half.
+        first (W, N) and second (W, N): weights of window j's first and second half (cached per shape and
+        device: not to be modified).
     """
+    key = (n_windows, n_seg, mode, str(device))
+    if key not in _OVERLAP_WEIGHTS:  # built once per shape and device (generation merges at every step)
+        _OVERLAP_WEIGHTS[key] = _overlap_weights(n_windows, n_seg, mode, device)
+    return _OVERLAP_WEIGHTS[key]
+
+
+_OVERLAP_WEIGHTS: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
+
+
+def _overlap_weights(n_windows: int, n_seg: int, mode: str, device: torch.device | str | None
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
     ramp = (torch.arange(n_seg, dtype=torch.float32, device=device) + 0.5) / n_seg  # (N,)
     if mode == "mean":
         ramp = torch.full_like(ramp, 0.5)
@@ -244,32 +256,66 @@ def seam_repair(seg: torch.Tensor, feats: slice | torch.Tensor, width: int = 5, 
         return seg
     if not (1 <= span and span + 1 + width <= n // 2 + 1 and width >= 1):
         raise ValueError(f"seam span {span} + width {width} too wide for segments of {n} frames")
+    # the repair is linear in the changes around each seam and the same at every seam (their zones do not
+    # overlap): one gather, one small matmul and one scatter for all seams and features (a handful of
+    # kernels per call rather than ~110: it runs at every denoising step)
+    op, uses, zone = _seam_operator(k, n, span, width, seg.dtype, seg.device)
     x = seg.reshape(b, k * n, d)
     f = x[..., feats]
     v = f[:, 1:] - f[:, :-1]  # (B, KN-1, F): v[i] is the change from frame i to i+1
-    c = torch.arange(1, k, device=seg.device) * n - 1  # the change across each seam
-    nodes = [-(span + 1), -span, span, span + 1]
-    dv = []  # new minus old change on each repaired transition, from c - span + 1 to c + span - 1
-    for r in range(-span + 1, span):
-        w = _lagrange(nodes, r)
-        expect = sum(wi * v[:, c + o] for wi, o in zip(w, nodes, strict=True))
-        dv.append(expect - v[:, c + r])
-    total = sum(dv)
-    corr = torch.zeros_like(f)
-    left = c - span + 1  # first frame of the repaired zone; its last is c + span
-    acc = -0.5 * total
-    corr[:, left] += acc
-    for r, d_ in enumerate(dv):
-        acc = acc + d_
-        corr[:, left + r + 1] += acc
-    u = torch.arange(1, width + 1, dtype=seg.dtype, device=seg.device) / (width + 1)
-    fade = 1 - u * u * (3 - 2 * u)  # smoothstep from 1 (next to the zone) down to 0
-    for i in range(width):
-        corr[:, left - 1 - i] += -0.5 * total * fade[i]
-        corr[:, c + span + 1 + i] += 0.5 * total * fade[i]
+    corr = op @ v[:, uses]  # (B, K-1, Z, F): the correction of the frames in each seam's zone
+    f = f.clone()
+    f[:, zone] = f[:, zone] + corr
     out = x.clone()
-    out[..., feats] = f + corr
+    out[..., feats] = f
     return out.reshape(b, k, n, d)
+
+
+_SEAM_OPERATORS: dict[tuple, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+
+
+def _seam_operator(k: int, n: int, span: int, width: int, dtype: torch.dtype, device: torch.device
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`seam_repair`'s linear map for one seam, (Z, U), and the indices of the U changes it reads and the Z
+    frames it corrects at each of the K-1 seams, (K-1, U) and (K-1, Z); built once per shape and device.
+
+    About a seam whose change is c (from frame c to c + 1): the 2 span - 1 changes c - span + 1 .. c + span - 1
+    are replaced by the cubic through the changes at c -+ span, c -+ (span + 1); the displacement this adds
+    (their sum) is taken out half on each side, so frames c - span + 1 .. c + span get the running sum of the
+    new-minus-old changes minus half the total, and the `width` frames beyond each side that offset faded
+    by a smoothstep.
+    """
+    key = (k, n, span, width, dtype, str(device))
+    if key not in _SEAM_OPERATORS:
+        uses = list(range(-(span + 1), span + 2))  # change offsets read
+        zone = list(range(-span + 1 - width, span + width + 1))  # frame offsets written
+        nodes = [-(span + 1), -span, span, span + 1]
+        iu, iz = {o: i for i, o in enumerate(uses)}, {o: i for i, o in enumerate(zone)}
+        dv = []  # new minus old change of each repaired transition, as a row over the changes read
+        for r in range(-span + 1, span):
+            row = np.zeros(len(uses))
+            for wi, o in zip(_lagrange(nodes, r), nodes, strict=True):
+                row[iu[o]] += wi
+            row[iu[r]] -= 1.0
+            dv.append(row)
+        total = sum(dv)
+        op = np.zeros((len(zone), len(uses)))
+        left = -span + 1  # first frame of the repaired zone; its last is span
+        acc = -0.5 * total
+        op[iz[left]] += acc
+        for r, row in enumerate(dv):
+            acc = acc + row
+            op[iz[left + r + 1]] += acc
+        u = np.arange(1, width + 1) / (width + 1)
+        fade = 1 - u * u * (3 - 2 * u)  # smoothstep from 1 (next to the zone) down to 0
+        for i in range(width):
+            op[iz[left - 1 - i]] += -0.5 * total * fade[i]
+            op[iz[span + 1 + i]] += 0.5 * total * fade[i]
+        c = np.arange(1, k) * n - 1  # the change across each seam
+        _SEAM_OPERATORS[key] = (torch.as_tensor(op, dtype=dtype, device=device),
+                                torch.as_tensor(c[:, None] + np.array(uses), device=device),
+                                torch.as_tensor(c[:, None] + np.array(zone), device=device))
+    return _SEAM_OPERATORS[key]
 
 
 # ------------------------------------------------------------------------------------ generator

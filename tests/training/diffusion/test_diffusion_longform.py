@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from training.diffusion import longform
 from training.diffusion.evaluate import seam_continuity
 from training.diffusion.longform import (
     Generated,
@@ -229,3 +230,51 @@ def test_generate_bounds_a_models_mid_window_jump_at_seams():
     # repairing only the output leaves the root features exactly as the model made them
     torch.testing.assert_close(outs[4, "final"].segments[..., : j.start], outs[0, "all"].segments[..., : j.start],
                                atol=0, rtol=0)
+
+
+def _seam_repair_loops(seg: torch.Tensor, feats: slice | torch.Tensor, width: int = 5, span: int = 1) -> torch.Tensor:
+    """`seam_repair` as it was written before session 5: loops over the repaired changes and the fade."""
+    b, k, n, d = seg.shape
+    if k < 2 or width <= 0:
+        return seg
+    if not (1 <= span and span + 1 + width <= n // 2 + 1 and width >= 1):
+        raise ValueError(f"seam span {span} + width {width} too wide for segments of {n} frames")
+    x = seg.reshape(b, k * n, d)
+    f = x[..., feats]
+    v = f[:, 1:] - f[:, :-1]  # (B, KN-1, F): v[i] is the change from frame i to i+1
+    c = torch.arange(1, k, device=seg.device) * n - 1  # the change across each seam
+    nodes = [-(span + 1), -span, span, span + 1]
+    dv = []  # new minus old change on each repaired transition, from c - span + 1 to c + span - 1
+    for r in range(-span + 1, span):
+        w = longform._lagrange(nodes, r)
+        expect = sum(wi * v[:, c + o] for wi, o in zip(w, nodes, strict=True))
+        dv.append(expect - v[:, c + r])
+    total = sum(dv)
+    corr = torch.zeros_like(f)
+    left = c - span + 1  # first frame of the repaired zone; its last is c + span
+    acc = -0.5 * total
+    corr[:, left] += acc
+    for r, d_ in enumerate(dv):
+        acc = acc + d_
+        corr[:, left + r + 1] += acc
+    u = torch.arange(1, width + 1, dtype=seg.dtype, device=seg.device) / (width + 1)
+    fade = 1 - u * u * (3 - 2 * u)  # smoothstep from 1 (next to the zone) down to 0
+    for i in range(width):
+        corr[:, left - 1 - i] += -0.5 * total * fade[i]
+        corr[:, c + span + 1 + i] += 0.5 * total * fade[i]
+    out = x.clone()
+    out[..., feats] = f + corr
+    return out.reshape(b, k, n, d)
+
+
+
+@pytest.mark.parametrize(("span", "width"), [(1, 4), (2, 4), (3, 3), (1, 1)])
+def test_seam_repair_matrix_form_equals_the_loops(span: int, width: int):
+    """The one-matmul `seam_repair` gives the loop version's result (float32 rounding apart), for index and
+    slice feature selections."""
+    g = torch.Generator().manual_seed(span * 10 + width)
+    seg = torch.randn((3, 6, 15, 20), generator=g).cumsum(2)
+    feats = torch.tensor([0, 3, 4, 7, 8, 19])
+    for sel in (feats, slice(2, 11)):
+        torch.testing.assert_close(seam_repair(seg, sel, width, span), _seam_repair_loops(seg, sel, width, span),
+                                   atol=2e-5, rtol=1e-5)
