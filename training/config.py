@@ -63,6 +63,15 @@ class RunConfig:
     checkpoint_env: bool = True
     """Save the worlds' states in checkpoints (bit-for-bit resume); --no-checkpoint-env keeps large batches
     under 16 MiB and resumes with fresh episodes."""
+    eval_minutes: float | None = None
+    """Evaluate the policy on the held-out clips every this many minutes and at the end of the call, keeping
+    the best as policy_best.pt (training/eval.py `HeldOutTracking`); None: 2 on CUDA, off on CPU; 0: off."""
+    eval_iterations: int = 0
+    """Also evaluate every this many iterations (0: only by --eval-minutes)."""
+    eval_nworld: int = 32
+    """Held-out trajectories of that evaluation (training.eval's --nworld: same clips, same numbers)."""
+    eval_seconds: float = 10.0
+    """Horizon of each held-out trajectory [s] (training.eval's --seconds)."""
     strict_corpus: bool = True
     """Refuse to resume on a motion corpus other than the checkpoint's (--no-strict-corpus: allow, fresh sampler)."""
     env: WalkEnvConfig = dataclasses.field(default_factory=WalkEnvConfig)
@@ -78,6 +87,16 @@ class RunConfig:
             raise ValueError(f"--iterations must be >= 0, got {self.iterations}")
         if self.nproc < 0:
             raise ValueError(f"--nproc must be >= 0 (0: auto), got {self.nproc}")
+        if self.eval_minutes is not None and self.eval_minutes < 0:
+            raise ValueError(f"--eval-minutes must be >= 0 (0: off), got {self.eval_minutes}")
+        if self.eval_iterations < 0 or self.eval_nworld < 1 or self.eval_seconds <= 0:
+            raise ValueError("--eval-iterations must be >= 0, --eval-nworld >= 1 and --eval-seconds > 0")
+
+    def resolved_eval_minutes(self) -> float:
+        """Minutes between held-out evaluations (0: none by time); resolves None by the device."""
+        if self.eval_minutes is not None:
+            return self.eval_minutes
+        return 2.0 if self.device.startswith("cuda") else 0.0
 
     def budget_seconds(self) -> float | None:
         """Wall-clock budget of this call [s], or None when only an iteration count limits it."""
@@ -174,6 +193,10 @@ BUDGET_FIELDS = frozenset(
         "nproc",
         "strict_corpus",
         "checkpoint_env",
+        "eval_minutes",
+        "eval_iterations",
+        "eval_nworld",
+        "eval_seconds",
     }
 )
 """Fields a resumed run may change; all others must match the checkpoint (they define the schedule)."""

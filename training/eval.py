@@ -4,7 +4,9 @@
 policy it writes ``reports/walk.json`` with the paper's tracking metrics (Table 3: mean r_joint,
 r_translation, r_orientation) on
 
-* ``held_out_clips``: corpus clips never used for training, 10 s from evenly spaced start frames;
+* ``held_out_clips``: corpus clips never used for training, 10 s from evenly spaced start frames
+  (`HeldOutTracking`; training.run evaluates the same set while it trains and keeps the best policy
+  as ``policy_best.pt``), with ``score`` = r_joint * r_translation * r_orientation * (1 - falls / n);
 * ``diffusion``: trajectories of the motion-diffusion model (``--diffusion-checkpoint``), walking
   straight at 0.8 m/s for 10 s (first two waypoints equal, then 0.4 m apart, as paper 7.4);
 * ``motion_matching``: the motion-matching baseline, when `warp_boxloco.motion` provides one;
@@ -39,7 +41,7 @@ class EvalConfig:
     """Walk-policy evaluation settings."""
 
     checkpoint: str
-    """policy.pt or checkpoint.pt of a walk run."""
+    """policy.pt, policy_best.pt or checkpoint.pt of a walk run."""
     device: str = "cpu"
     """cpu, cuda or cuda:N."""
     out: str = "reports/walk.json"
@@ -138,6 +140,54 @@ def _make_env(cfg: Any, library: Any, nworld: int, device: str) -> Any:
     return WalkEnv(_eval_env_config(cfg), library, nworld, device, seed=cfg.seed, train=False)
 
 
+def held_out_score(res: dict[str, Any]) -> float:
+    """Scalar held-out tracking score: r_joint * r_translation * r_orientation * (1 - falls / trajectories).
+
+    The three means already count the steps after a fall as zero; the factor penalises falls once more,
+    so that one policy falling in a few clips does not outrank one that tracks all of them a bit worse.
+    """
+    return float(
+        res["r_joint"] * res["r_translation"] * res["r_orientation"] * (1.0 - res["falls"] / res["trajectories"])
+    )
+
+
+class HeldOutTracking:
+    """The fixed held-out clip set of a run, tracked by a policy's mean actions (report key ``held_out_clips``).
+
+    `nworld` start frames evenly spaced over the held-out clips' valid starts (those with `seconds` of
+    reference left where there are enough of them), one environment of `nworld` worlds built once.
+    Every call restores that environment's state as built (including the simulator's contact warm-start
+    memory), so repeated calls, e.g. from inside a training run, give exactly what a fresh
+    ``python -m training.eval`` computes for the same policy, device and sizes.
+
+    Raises:
+        ValueError: the library has no held-out clips.
+    """
+
+    def __init__(self, cfg: Any, library: Any, nworld: int, seconds: float, device: str) -> None:
+        if not library.heldout.any():
+            raise ValueError("the run's corpus has no held-out clips (--heldout-every 0?)")
+        self.nworld, self.seconds = nworld, seconds
+        valid = np.nonzero(library.start_mask(heldout=True))[0]
+        full = valid[library.frame_clip_end[valid] - valid >= seconds * library.fps]
+        self.pool = full if len(full) >= nworld else valid  # (P,) candidate start frames
+        self.starts = self.pool[np.linspace(0, len(self.pool) - 1, nworld).round().astype(int)]  # (nworld,)
+        self.env = _make_env(cfg, library, nworld, device)
+        self._fresh = self.env.state_dict()
+
+    def __call__(self, policy: Any, norm: Any) -> dict[str, Any]:
+        """`track` output of the policy mean on the fixed starts, with ``score`` (`held_out_score`) added."""
+        self.env.load_state_dict(self._fresh)
+        res = track(self.env, policy, norm, self.starts, self.seconds)
+        return res | {"score": held_out_score(res)}
+
+
+def held_out_clips(res: dict[str, Any]) -> dict[str, Any]:
+    """The report entry (JSON-ready) of a `HeldOutTracking` result."""
+    keys = ("r_joint", "r_translation", "r_orientation", "falls", "trajectories", "score")
+    return {k: res[k] for k in keys}
+
+
 def _library_from_clips(clips: list, topo: Any) -> Any:
     from training.envs.reference import ReferenceLibrary
 
@@ -220,18 +270,11 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
 
     # (a) held-out corpus clips: evenly spaced start frames with a full horizon where possible
     if lib.heldout.any():
-        env = _make_env(cfg, lib, e.nworld, device)
-        valid = np.nonzero(lib.start_mask(heldout=True))[0]
-        need = e.seconds * lib.fps
-        full = valid[lib.frame_clip_end[valid] - valid >= need]
-        pool = full if len(full) >= e.nworld else valid
-        starts = pool[np.linspace(0, len(pool) - 1, e.nworld).round().astype(int)]
-        res = track(env, policy, norm, starts, e.seconds)
-        report["held_out_clips"] = {k: res[k] for k in keys} | {
-            "falls": res["falls"],
-            "trajectories": res["trajectories"],
-        }
+        held = HeldOutTracking(cfg, lib, e.nworld, e.seconds, device)
+        res = held(policy, norm)
+        report["held_out_clips"] = held_out_clips(res)
         fps = res["env_steps_per_second"]
+        pool = held.pool
         fall_starts = rng.choice(pool, size=e.falls_trajectories, replace=len(pool) < e.falls_trajectories)
         fall_env = _make_env(cfg, lib, e.falls_trajectories, device)
         falls = track(fall_env, policy, norm, fall_starts, e.seconds)
@@ -306,6 +349,8 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         "trained_on": state.get("device"),
         "corpus": state.get("corpus"),
     }
+    if "held_out_eval" in state:  # policy_best.pt: what training.run measured when it kept it
+        report["checkpoint"]["held_out_eval"] = state["held_out_eval"]
     write_json_atomic(report, e.out)
     return report
 

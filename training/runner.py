@@ -5,6 +5,11 @@ restores a checkpoint if asked, then alternates rollouts (`_rollout`) and update
 of this call is spent, writing a checkpoint every few minutes and at the end. Everything random
 (simulator resets, action noise, minibatch order) draws from generators saved in the checkpoint,
 so ``K`` iterations equal ``K/2`` iterations plus a resumed ``K/2`` bit for bit on the same device.
+
+Every ``--eval-minutes`` (and at the end of a call) rank 0 tracks the fixed held-out clip set with the
+policy mean (`training.eval.HeldOutTracking`, its own environment: the training worlds and random
+streams are untouched), logs the result in the ``eval_*`` columns and writes ``policy_best.pt`` when its
+score (`training.eval.held_out_score`) beats the best so far; the checkpoint keeps the best across calls.
 """
 
 from __future__ import annotations
@@ -13,6 +18,8 @@ import csv
 import dataclasses
 import os
 import pathlib
+import shutil
+import sys
 import time
 from typing import Any
 
@@ -48,6 +55,15 @@ LOG_FIELDS = [
     "approx_kl",
     "lr",
 ]
+EVAL_FIELDS = {
+    "eval_r_joint": "r_joint",
+    "eval_r_trans": "r_translation",
+    "eval_r_orient": "r_orientation",
+    "eval_falls": "falls",
+    "eval_score": "score",
+}
+"""Log columns of the held-out evaluation (empty in iterations without one) and their result keys."""
+LOG_FIELDS += list(EVAL_FIELDS)
 
 
 def _no_mark(name: str) -> None:
@@ -123,6 +139,8 @@ class Trainer:
             self.ppo.grad_reduce = self.dist.average_grads
             self.ppo.world_size = self.dist.world_size
         self.iteration, self.env_steps, self.wall = 0, 0, 0.0
+        self.best: dict[str, Any] | None = None  # held-out result of policy_best.pt (rank 0 decides)
+        self._held_out: Any = None  # training.eval.HeldOutTracking, built at the first evaluation
         self.dist.broadcast_params(self.policy)
         self.env.reset()
 
@@ -203,6 +221,37 @@ class Trainer:
             **losses,
         }
 
+    # ------------------------------------------------------------------ held-out evaluation
+    @torch.no_grad()
+    def evaluate_held_out(self) -> dict[str, Any]:
+        """Track the held-out clip set with the current policy mean; returns r_*, falls, trajectories, score.
+
+        Runs on its own environment and restores the torch RNG states and the matmul precision afterwards, so
+        training continues exactly as without it. Full-precision matmuls (no TF32) as in training.eval.
+        """
+        from training.eval import HeldOutTracking, held_out_clips
+
+        if self._held_out is None:
+            self._held_out = HeldOutTracking(
+                self.cfg, self.library, self.cfg.eval_nworld, self.cfg.eval_seconds, self.device
+            )
+        t0 = time.perf_counter()
+        precision = torch.get_float32_matmul_precision()
+        devices = [torch.device(self.device)] if self.device.startswith("cuda") else []
+        try:
+            with torch.random.fork_rng(devices=devices):
+                torch.set_float32_matmul_precision("highest")
+                res = self._held_out(self.policy, self.normalizer)
+        finally:
+            torch.set_float32_matmul_precision(precision)
+        return held_out_clips(res) | {
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "nworld": self.cfg.eval_nworld,
+            "seconds": self.cfg.eval_seconds,
+            "seconds_taken": round(time.perf_counter() - t0, 3),
+        }
+
     # ------------------------------------------------------------------ checkpoints
     def policy_dict(self) -> dict[str, Any]:
         """What inference needs: config, sizes, weights, normaliser, provenance."""
@@ -256,7 +305,12 @@ class Trainer:
         """Full training state: policy_dict, optimisers, and every rank's `rank_state` (default: this one)."""
         out = self.policy_dict()
         out.update(
-            {"ppo": self.ppo.state_dict(), "ranks": ranks or [self.rank_state()], "world_size": self.dist.world_size}
+            {
+                "ppo": self.ppo.state_dict(),
+                "ranks": ranks or [self.rank_state()],
+                "world_size": self.dist.world_size,
+                "best_held_out": self.best,
+            }
         )
         return out
 
@@ -286,6 +340,10 @@ class Trainer:
             ) from None
         self.normalizer.load_state_dict(state["normalizer"])
         self.iteration, self.env_steps, self.wall = state["iteration"], state["env_steps"], state["wall_seconds"]
+        best = state.get("best_held_out")
+        # a best measured on another held-out set size is not comparable: the next evaluation starts afresh
+        eval_set = (self.cfg.eval_nworld, self.cfg.eval_seconds)
+        self.best = best if best is not None and (best["nworld"], best["seconds"]) == eval_set and same_corpus else None
         if "ppo" in state:
             self.ppo.load_state_dict(state["ppo"])
             ranks = state["ranks"]
@@ -306,6 +364,37 @@ class Trainer:
                 self.env.load_state_dict(dict(ranks[0]["env"], nworld=-1))
 
 
+def _keep_best_file(tr: Trainer, path: pathlib.Path, resume: str | None) -> None:
+    """Make `path` (policy_best.pt in --out) the file of `tr.best` before training starts.
+
+    A resume into another folder copies the resumed run's policy_best.pt along; a best whose file cannot be
+    found is dropped (the next evaluation writes a new one); without a best, a stale file of an earlier run
+    in --out is removed, so policy_best.pt always is the checkpoint's best.
+    """
+
+    def iteration_of(p: pathlib.Path) -> int | None:
+        try:
+            return ckpt.load(p, task="walk")["held_out_eval"]["iteration"] if p.is_file() else None
+        except (ckpt.CheckpointError, KeyError, TypeError):
+            return None
+
+    if tr.best is not None and iteration_of(path) != tr.best["iteration"]:
+        src = pathlib.Path(resume).with_name("policy_best.pt") if resume else None
+        if src is not None and iteration_of(src) == tr.best["iteration"]:
+            tmp = path.with_name(path.name + ".tmp")
+            shutil.copyfile(src, tmp)
+            os.replace(tmp, path)
+        else:
+            print(
+                f"walk: policy_best.pt of iteration {tr.best['iteration']} not found beside {resume}: "
+                "the best so far is forgotten",
+                file=sys.stderr,
+            )
+            tr.best = None
+    if tr.best is None and path.exists():
+        path.unlink()
+
+
 class _NoBar:
     """Stand-in for tqdm when it is not installed."""
 
@@ -324,6 +413,19 @@ class _NoBar:
 
 def _log_writer(path: pathlib.Path) -> tuple[Any, csv.DictWriter]:
     new = not path.exists()
+    if not new:
+        with open(path, newline="") as f:
+            old = csv.DictReader(f)
+            header, rows = old.fieldnames, list(old)
+        if header is not None and header != LOG_FIELDS:
+            # a log of an older version (without the eval_* columns): rewrite it with today's header
+            tmp = path.with_name(path.name + ".tmp")
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=LOG_FIELDS, extrasaction="ignore")
+                w.writeheader()
+                w.writerows(rows)
+            os.replace(tmp, path)
+        new = header is None
     f = open(path, "a", newline="")  # noqa: SIM115 - kept open for the run
     w = csv.DictWriter(f, fieldnames=LOG_FIELDS, extrasaction="ignore")
     if new:
@@ -375,6 +477,15 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
             f"starting at iteration {tr.iteration}",
             flush=True,
         )
+    eval_minutes = cfg.resolved_eval_minutes()
+    evaluating = (eval_minutes > 0 or cfg.eval_iterations > 0) and bool(tr.library.heldout.any())
+    if lead and (eval_minutes > 0 or cfg.eval_iterations > 0) and not evaluating:
+        print(
+            "walk: no held-out clips (--heldout-every 0?): no held-out evaluation, no policy_best.pt", file=sys.stderr
+        )
+    best_path = out / "policy_best.pt"
+    if lead:
+        _keep_best_file(tr, best_path, cfg.resume)
     log_file, log = _log_writer(out / "log.csv") if lead else (None, None)
     bar = tqdm(
         total=cfg.iterations if budget is None else int(budget),
@@ -384,10 +495,11 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         dynamic_ncols=True,
     )
     start = time.perf_counter()
-    last_ckpt = start
+    last_ckpt = last_eval = start
     done_iters = 0
     row: dict[str, Any] = {}
     first_reward = None
+    evals: list[dict[str, Any]] = []
 
     def should_stop() -> bool:
         elapsed = time.perf_counter() - start
@@ -398,6 +510,23 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
             per_iter = elapsed / max(done_iters, 1)
             return dist.any(elapsed + per_iter > budget and done_iters > 0 or elapsed > budget)
         return False
+
+    def eval_due(last: bool) -> bool:
+        if not evaluating:
+            return False
+        by_count = cfg.eval_iterations > 0 and tr.iteration % cfg.eval_iterations == 0
+        by_time = eval_minutes > 0 and time.perf_counter() - last_eval > 60.0 * eval_minutes
+        # one decision for all ranks; rank 0's clock decides, and the call's last iteration is always evaluated
+        return dist.any(lead and (last or by_count or by_time))
+
+    def evaluate() -> dict[str, Any]:
+        """Rank 0: the held-out result as log columns; writes policy_best.pt when it is the best so far."""
+        res = tr.evaluate_held_out()
+        evals.append(res)
+        if tr.best is None or res["score"] > tr.best["score"]:
+            tr.best = res
+            ckpt.save_atomic(tr.policy_dict() | {"held_out_eval": res}, best_path)
+        return {col: res[key] for col, key in EVAL_FIELDS.items()}
 
     def save() -> int:
         ranks = dist.gather(tr.rank_state())  # collective: every rank calls save()
@@ -413,11 +542,18 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
 
     size = 0
     try:
-        while not should_stop():
+        stop = should_stop()
+        while not stop:
             row = tr.iterate()
             done_iters += 1
             maybe_die(dist.rank, done_iters)
             first_reward = row["reward"] if first_reward is None else first_reward
+            stop = should_stop()
+            if eval_due(stop):
+                # the other ranks go on to the next iteration's first collective and wait there
+                if lead:
+                    row.update(evaluate())
+                last_eval = time.perf_counter()
             if lead:
                 log.writerow(row)
                 log_file.flush()
@@ -430,7 +566,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
                 )
                 bar.n = done_iters if budget is None else min(int(time.perf_counter() - start), int(budget))
                 bar.refresh()
-            if dist.any(lead and time.perf_counter() - last_ckpt > 60.0 * cfg.checkpoint_minutes):
+            if not stop and dist.any(lead and time.perf_counter() - last_ckpt > 60.0 * cfg.checkpoint_minutes):
                 size = save() or size
                 last_ckpt = time.perf_counter()
     finally:
@@ -454,6 +590,11 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         "last_r_joint": row.get("r_joint"),
         "checkpoint": str(out / "checkpoint.pt"),
         "checkpoint_bytes": size,
+        "held_out_evaluations": len(evals),
+        "eval_seconds_each": round(sum(e["seconds_taken"] for e in evals) / len(evals), 2) if evals else None,
+        "last_held_out": evals[-1] if evals else None,
+        "best_held_out": tr.best,
+        "policy_best": str(best_path) if tr.best is not None else None,
     }
     if lead and cfg.usd:
         summary["usd"] = write_rollout_usd(tr, out / "rollout.usd", cfg.usd_seconds)

@@ -1,0 +1,146 @@
+"""Held-out evaluation inside training.run: log columns, policy_best.pt, resume, no effect on training."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+import torch
+
+from training import checkpoint as ckpt
+from training.eval import main as eval_main
+from training.run import main as run_main
+
+TINY = [
+    "--nworld",
+    "4",
+    "--ppo.num-steps",
+    "4",
+    "--ppo.num-minibatches",
+    "2",
+    "--ppo.num-epochs",
+    "2",
+    "--corpus-minutes",
+    "1.0",
+    "--heldout-every",
+    "2",
+    "--net.num-experts",
+    "2",
+    "--net.expert-hidden",
+    "16",
+    "--net.gate-hidden",
+    "16",
+    "--no-usd",
+    "--no-progress",
+    "--nproc",
+    "1",
+    "--eval-nworld",
+    "3",
+    "--eval-seconds",
+    "1.0",
+]
+EVAL = ["--nworld", "3", "--seconds", "1.0", "--falls-trajectories", "1"]
+
+
+def _rows(path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _held_out(path, out) -> dict:
+    """training.eval's held_out_clips of a policy file, computed afresh in its own environment."""
+    assert eval_main(["--task", "walk", "--checkpoint", str(path), *EVAL, "--out", str(out), "--json"]) == 0
+    return json.loads(out.read_text())
+
+
+def test_periodic_evaluation_logs_keeps_the_best_and_leaves_training_alone(tmp_path):
+    """Evaluating every iteration fills the eval_* columns and writes policy_best.pt, whose recorded score is
+    what training.eval computes for it; the run trains exactly as one without evaluations."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run_main([*TINY, "--iterations", "3", "--out", str(a), "--eval-iterations", "1"]) == 0
+    assert run_main([*TINY, "--iterations", "3", "--out", str(b)]) == 0
+    sa, sb = ckpt.load(a / "checkpoint.pt", "walk"), ckpt.load(b / "checkpoint.pt", "walk")
+    for k, v in sa["policy"].items():
+        assert torch.equal(v, sb["policy"][k]), k
+    for k, v in sa["normalizer"].items():
+        assert torch.equal(v, sb["normalizer"][k]), k
+    assert torch.equal(sa["ranks"][0]["generator"], sb["ranks"][0]["generator"])
+    assert torch.equal(sa["ranks"][0]["torch_rng"], sb["ranks"][0]["torch_rng"])
+    wa, wb = ckpt.load(a / "worlds.pt", "walk"), ckpt.load(b / "worlds.pt", "walk")
+    for k, v in wa["worlds"][0].items():
+        assert torch.equal(v, wb["worlds"][0][k]), k
+    assert not (b / "policy_best.pt").exists() and all(r["eval_score"] == "" for r in _rows(b / "log.csv"))
+
+    rows = _rows(a / "log.csv")
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    scores = [float(r["eval_score"]) for r in rows]
+    best = sa["best_held_out"]
+    assert best["score"] == max(scores) and best["iteration"] == 1 + scores.index(max(scores))
+    held = ckpt.load(a / "policy_best.pt", "walk")
+    assert held["iteration"] == best["iteration"] and held["held_out_eval"] == best
+
+    # independent recomputation: a fresh training.eval of policy_best.pt, and the score rule by hand
+    rep = _held_out(a / "policy_best.pt", tmp_path / "best.json")["held_out_clips"]
+    for k in ("r_joint", "r_translation", "r_orientation", "falls", "trajectories", "score"):
+        assert rep[k] == best[k], k
+    assert rep["score"] == pytest.approx(
+        rep["r_joint"] * rep["r_translation"] * rep["r_orientation"] * (1 - rep["falls"] / rep["trajectories"])
+    )
+    # the third evaluation (an environment reused twice before) equals a fresh one of the final policy
+    last = _held_out(a / "policy.pt", tmp_path / "last.json")["held_out_clips"]
+    assert last["r_joint"] == float(rows[-1]["eval_r_joint"]) and last["score"] == scores[-1]
+    assert int(rows[-1]["eval_falls"]) == last["falls"]
+
+
+def test_resume_keeps_the_best_across_calls(tmp_path):
+    """A resumed call keeps the checkpoint's best (a better one only replaces it when it scores higher) and
+    brings policy_best.pt along into a new --out."""
+    a, c = tmp_path / "a", tmp_path / "c"
+    assert run_main([*TINY, "--iterations", "2", "--out", str(a), "--eval-iterations", "1"]) == 0
+    first = ckpt.load(a / "checkpoint.pt", "walk")["best_held_out"]
+    # resume into another folder, with a best that no later evaluation can beat
+    state = ckpt.load(a / "checkpoint.pt", "walk")
+    state["best_held_out"] = dict(first, score=2.0)
+    ckpt.save_atomic({k: v for k, v in state.items() if k != "format"}, a / "checkpoint.pt")
+    held = ckpt.load(a / "policy_best.pt", "walk")
+    held["held_out_eval"] = dict(first, score=2.0)
+    ckpt.save_atomic({k: v for k, v in held.items() if k != "format"}, a / "policy_best.pt")
+    resume = ["--iterations", "2", "--eval-iterations", "1", "--resume"]
+    assert run_main([*TINY, "--out", str(c), *resume, str(a / "checkpoint.pt")]) == 0
+    sc = ckpt.load(c / "checkpoint.pt", "walk")
+    assert [r["eval_score"] != "" for r in _rows(c / "log.csv")] == [True] * 2  # evaluated, never better
+    assert sc["iteration"] == 4 and sc["best_held_out"]["score"] == 2.0
+    assert sc["best_held_out"]["iteration"] == first["iteration"]
+    assert ckpt.load(c / "policy_best.pt", "walk")["iteration"] == first["iteration"]
+    # a plain resume in place: the best is the highest score logged over both calls
+    b = tmp_path / "b"
+    assert run_main([*TINY, "--iterations", "2", "--out", str(b), "--eval-iterations", "1"]) == 0
+    assert run_main([*TINY, "--out", str(b), *resume, str(b / "checkpoint.pt")]) == 0
+    rows = _rows(b / "log.csv")
+    scores = {int(r["iteration"]): float(r["eval_score"]) for r in rows if r["eval_score"]}
+    assert sorted(scores) == [1, 2, 3, 4]
+    best = ckpt.load(b / "checkpoint.pt", "walk")["best_held_out"]
+    assert best["score"] == max(scores.values()) and scores[best["iteration"]] == best["score"]
+    assert ckpt.load(b / "policy_best.pt", "walk")["iteration"] == best["iteration"]
+
+
+def test_log_of_an_older_version_gets_the_new_columns(tmp_path):
+    """Appending to a log.csv written before the eval_* columns rewrites its header; training.curve reads both."""
+    from training.curve import read_log, summary
+    from training.runner import EVAL_FIELDS, LOG_FIELDS, _log_writer
+
+    old_fields = [k for k in LOG_FIELDS if k not in EVAL_FIELDS]
+    path = tmp_path / "log.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old_fields)
+        w.writeheader()
+        w.writerow({k: i + 1 for i, k in enumerate(old_fields)})
+    assert summary(read_log(path))["iterations"] == 1
+    f, w = _log_writer(path)
+    w.writerow({k: 2 for k in LOG_FIELDS})
+    f.close()
+    rows = _rows(path)
+    assert list(rows[0]) == LOG_FIELDS and rows[0]["eval_score"] == "" and rows[0]["reward"] == "5"
+    assert rows[1]["eval_score"] == "2"
+    assert summary(read_log(path))["iterations"] == 2
