@@ -144,3 +144,17 @@ def test_log_of_an_older_version_gets_the_new_columns(tmp_path):
     assert list(rows[0]) == LOG_FIELDS and rows[0]["eval_score"] == "" and rows[0]["reward"] == "5"
     assert rows[1]["eval_score"] == "2"
     assert summary(read_log(path))["iterations"] == 2
+
+
+def test_two_ranks_evaluate_on_rank_0_without_hanging(tmp_path):
+    """In a data-parallel run rank 0 evaluates (by iteration count and by its clock) while rank 1 waits at the
+    next collective; the log and policy_best.pt are rank 0's, and its score is training.eval's."""
+    out = tmp_path / "d"
+    args = [*TINY, "--nworld", "8", "--nproc", "2", "--iterations", "2", "--out", str(out)]
+    assert run_main([*args, "--eval-iterations", "2", "--eval-minutes", "0.0001"]) == 0
+    rows = _rows(out / "log.csv")
+    assert [int(r["iteration"]) for r in rows] == [1, 2] and all(r["eval_score"] for r in rows)
+    best = ckpt.load(out / "checkpoint.pt", "walk")["best_held_out"]
+    assert ckpt.load(out / "checkpoint.pt", "walk")["world_size"] == 2
+    rep = _held_out(out / "policy_best.pt", tmp_path / "best.json")["held_out_clips"]
+    assert rep["score"] == best["score"] == max(float(r["eval_score"]) for r in rows)
