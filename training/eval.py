@@ -6,7 +6,7 @@ r_translation, r_orientation) on
 
 * ``held_out_clips``: corpus clips never used for training, 10 s from evenly spaced start frames
   (`HeldOutTracking`; training.run evaluates the same set while it trains and keeps the best policy
-  as ``policy_best.pt``), with ``score`` = r_joint * r_translation * r_orientation * (1 - falls / n);
+  as ``policy_best.pt``), with ``score`` = r_joint * r_translation * r_orientation * (1 - falls / (2 n));
 * ``diffusion``: trajectories of the motion-diffusion model (``--diffusion-checkpoint``), walking
   straight at 0.8 m/s for 10 s (first two waypoints equal, then 0.4 m apart, as paper 7.4);
 * ``motion_matching``: the motion-matching baseline, when `warp_boxloco.motion` provides one;
@@ -141,14 +141,14 @@ def _make_env(cfg: Any, library: Any, nworld: int, device: str) -> Any:
 
 
 def held_out_score(res: dict[str, Any]) -> float:
-    """Scalar held-out tracking score: r_joint * r_translation * r_orientation * (1 - falls / trajectories).
+    """Scalar held-out tracking score: r_joint * r_translation * r_orientation * (1 - falls / (2 * trajectories)).
 
-    The three means already count the steps after a fall as zero; the factor penalises falls once more,
-    so that one policy falling in a few clips does not outrank one that tracks all of them a bit worse.
+    The three means already count the steps after a fall as zero; the factor penalises falls once more, so
+    that a policy falling in a few clips does not outrank one that tracks all of them a bit worse. It halves
+    the score when every trajectory falls rather than zeroing it, so that early policies still rank.
     """
-    return float(
-        res["r_joint"] * res["r_translation"] * res["r_orientation"] * (1.0 - res["falls"] / res["trajectories"])
-    )
+    n = res["trajectories"]
+    return float(res["r_joint"] * res["r_translation"] * res["r_orientation"] * (1.0 - 0.5 * res["falls"] / n))
 
 
 class HeldOutTracking:

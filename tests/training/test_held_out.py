@@ -85,7 +85,7 @@ def test_periodic_evaluation_logs_keeps_the_best_and_leaves_training_alone(tmp_p
     for k in ("r_joint", "r_translation", "r_orientation", "falls", "trajectories", "score"):
         assert rep[k] == best[k], k
     assert rep["score"] == pytest.approx(
-        rep["r_joint"] * rep["r_translation"] * rep["r_orientation"] * (1 - rep["falls"] / rep["trajectories"])
+        rep["r_joint"] * rep["r_translation"] * rep["r_orientation"] * (1 - rep["falls"] / rep["trajectories"] / 2)
     )
     # the third evaluation (an environment reused twice before) equals a fresh one of the final policy
     last = _held_out(a / "policy.pt", tmp_path / "last.json")["held_out_clips"]
