@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # One device call: train the walk-only tracking policy on CUDA for MINUTES (resuming
-# policies/walk/checkpoint.pt when it exists), then evaluate it into $OUT/walk.json (issue 7).
+# policies/walk/checkpoint.pt when it exists), then evaluate its best policy into $OUT/walk.json (issue 7).
+# training.run evaluates the held-out clips every 2 minutes and at the end of the call and keeps the best
+# as policy_best.pt (the resumed run's best is carried over from beside RESUME); walk.json is that policy's
+# report (its "checkpoint" field names the iteration), or policy.pt's where there is no policy_best.pt.
 # Warp must be importable from /tmp/site (tools/gpu_session.sh installs .whl/*.whl there).
-# Writes at most 7 files to $OUT: checkpoint.pt policy.pt log.csv config.json walk.json run.log
-# (+ train_bench.json with BENCH=1). The last line printed is one JSON summary.
-# Afterwards copy $OUT/checkpoint.pt, policy.pt, log.csv, config.json to policies/walk/ and
-# walk.json to reports/. Usage: bash tools/gpu_walk.sh [MINUTES]   (default 6)
-# Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8" RESUME=path
+# Writes at most 8 files to $OUT (a device call brings back 8): checkpoint.pt policy.pt policy_best.pt
+# log.csv config.json walk.json run.log (+ train_bench.json with BENCH=1). The last line printed is one
+# JSON summary. Afterwards copy $OUT/checkpoint.pt, policy.pt, policy_best.pt, log.csv, config.json to
+# policies/walk/ and walk.json to reports/. Usage: bash tools/gpu_walk.sh [MINUTES]   (default 6)
+# Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8 --eval-iterations 1"
+#   RESUME=path (on CPU the in-training evaluation is off unless EXTRA asks for it)
 # 16384 worlds (a fresh run: the shipped checkpoint was made at 4096 and a resume must keep its world count):
 #   NWORLD=16384 MINIBATCHES=16 RESUME=none bash tools/gpu_walk.sh 6
 set -u
@@ -25,7 +29,8 @@ log=$OUT/run.log
 : > "$log"
 # GPU-sized PPO: 4096 worlds x 32 steps = 131 k samples per iteration in 8 minibatches of 16 k
 args=(--device "$device" --nworld "$nworld" --minutes "$minutes" --out "$work" --no-usd --no-progress
-      --no-checkpoint-env --checkpoint-minutes 2 --ppo.num-minibatches ${MINIBATCHES:-8} ${EXTRA:-})
+      --no-checkpoint-env --checkpoint-minutes 2 --ppo.num-minibatches ${MINIBATCHES:-8}
+      --eval-nworld "$eval_nworld" ${EXTRA:-})
 resumed=false
 if [ -f "$resume_from" ]; then
   args+=(--resume "$resume_from")
@@ -45,14 +50,16 @@ fi
 timeout $(( ${minutes%.*} * 60 + 240 )) python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
 train_rc=$?
 cat "$work/train.out" >> "$log"
-for f in checkpoint.pt policy.pt log.csv config.json; do
+for f in checkpoint.pt policy.pt policy_best.pt log.csv config.json; do
   [ -f "$work/$f" ] && cp "$work/$f" "$OUT/$f"
 done
 diff_args=()
 [ -f training/diffusion/checkpoints/diffusion.pt ] && diff_args=(--diffusion-checkpoint training/diffusion/checkpoints/diffusion.pt)
 eval_rc=1
-if [ -f "$work/policy.pt" ]; then
-  timeout 300 python3 -m training.eval --task walk --checkpoint "$work/policy.pt" --device "$device" \
+eval_policy=$work/policy_best.pt
+[ -f "$eval_policy" ] || eval_policy=$work/policy.pt
+if [ -f "$eval_policy" ]; then
+  timeout 300 python3 -m training.eval --task walk --checkpoint "$eval_policy" --device "$device" \
     --nworld "$eval_nworld" --out "$OUT/walk.json" "${diff_args[@]}" --json > "$work/eval.out" 2>>"$log"
   eval_rc=$?
   tail -c 4000 "$work/eval.out" >> "$log"
@@ -71,12 +78,19 @@ try:
     keys = ("iteration", "env_steps", "wall_s", "fps", "reward", "ep_return_uniform", "ep_len", "r_joint")
     pick = sorted({0, len(rows) // 4, len(rows) // 2, 3 * len(rows) // 4, len(rows) - 1}) if rows else []
     summary["curve"] = [{k: rows[i][k] for k in keys} for i in pick]
-except OSError:
+    # every held-out evaluation of the run: iteration, r_joint, r_translation, r_orientation, falls, score
+    ev = ("iteration", "eval_r_joint", "eval_r_trans", "eval_r_orient", "eval_falls", "eval_score")
+    summary["held_out_evals"] = [
+        [int(r["iteration"])] + [round(float(r[k]), 4) for k in ev[1:]] for r in rows if r.get("eval_score")
+    ]
+except (OSError, KeyError, ValueError):
     summary["curve"] = None
 try:
     rep = json.load(open(os.path.join(out, "walk.json")))
     summary["eval"] = {k: rep.get(k) for k in ("held_out_clips", "diffusion", "motion_matching", "falls",
                                                  "straight_walk_error_m", "env_steps_per_second", "device")}
+    ck = rep.get("checkpoint") or {}
+    summary["eval"]["policy"] = {"path": os.path.basename(ck.get("path", "")), "iteration": ck.get("iteration")}
 except (OSError, ValueError):
     summary["eval"] = None
 try:
