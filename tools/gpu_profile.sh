@@ -10,7 +10,7 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warp_ca
 new="--tree-parallel on --pgs groups --factor branch --profile"
 old="--tree-parallel on --pgs world --factor serial --profile --no-baseline"
 runs=${BENCHES:-"physics --nworld 16384 $new;physics --nworld 16384 $old;contact --nworld 16384 $new;contact --nworld 16384 $old"}
-mixed=${MIXED:-"physics --nworld 16384 --tree-parallel on --pgs world --factor branch --no-baseline;contact --nworld 16384 --tree-parallel on --pgs groups --factor serial --no-baseline"}
+mixed=${MIXED:-"physics --nworld 16384 --tree-parallel on --pgs world --factor branch --no-baseline;contact --nworld 16384 --tree-parallel on --pgs groups --factor serial --no-baseline;physics --nworld 16384 --tree-parallel off --profile --no-baseline"}
 bench() {  # the first run compiles our kernels and MuJoCo Warp's (2-4 min); later runs reuse the cache
   IFS=';' read -ra list <<< "$1"
   for args in "${list[@]}"; do

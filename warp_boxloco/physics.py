@@ -206,8 +206,8 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     else:
         out = [("step_begin", pipeline.step_begin_kernel, (nw,), args + [control.arrays])]
     branches = model.tree_parallel and not rk4 and model.branch_factor and model.nbranch > 0
-    if model.tree_parallel:
-        # one thread per (row | row group | dof, world)
+    if model.tree_parallel or wp.get_device(model.device).is_cuda:
+        # one thread per (row | row group | dof, world): the tree-parallel path, and any path on a GPU
         pgs = (pipeline.pgs_group_kernel, (model.ntree, nw)) if model.pgs_groups else (pipeline.pgs_kernel, (nw,))
         out += [("efc_x", pipeline.efc_x_kernel, rows, args), ("efc_a", pipeline.efc_a_kernel, rows, args),
                 ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pgs[0], pgs[1], args)]
@@ -217,7 +217,7 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
             out += [("impulse_trunk", tree.impulse_trunk_kernel, (nw,), args),
                     ("impulse_branch", tree.impulse_branch_kernel, (model.nbranch, nw), args)]
     else:
-        # the same stages with the row loops inside one thread per world
+        # the serial path on the CPU: the same stages with the row loops inside one thread per world
         pgs = pipeline.pgs_groups_world_kernel if model.pgs_groups else pipeline.pgs_kernel
         out += [("efc_x", pipeline.efc_x_world_kernel, (nw,), args),
                 ("efc_a", pipeline.efc_a_world_kernel, (nw,), args),
