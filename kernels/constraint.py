@@ -639,9 +639,9 @@ def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
 
 
 @wp.func
-def impulse_world(m: ModelArrays, s: StateArrays, w: int):
-    """`impulse_dof` for every dof of world w at once, row by row along the rows' chains (the same sums in
-    the same order, without testing every (row, dof) pair): the serial path's version."""
+def yt_lambda_world(m: ModelArrays, s: StateArrays, w: int):
+    """tmp_v <- Y^T lambda for world w, row by row along the rows' chains (the sums of `impulse_dof` in the same
+    order, without testing every (row, dof) pair)."""
     for i in range(m.nv):
         s.tmp_v[i, w] = 0.0
     for r in range(s.nefc[w]):
@@ -658,8 +658,36 @@ def impulse_world(m: ModelArrays, s: StateArrays, w: int):
                 while k >= 0:
                     s.tmp_v[k, w] = s.tmp_v[k, w] + lam * s.efc_y[r, k, w]
                     k = m.dof_parentid[k]
+
+
+@wp.func
+def impulse_world(m: ModelArrays, s: StateArrays, w: int):
+    """`impulse_dof` for every dof of world w at once: D^-1/2 Y^T lambda (the serial path's version)."""
+    yt_lambda_world(m, s, w)
     for i in range(m.nv):
         s.tmp_v[i, w] = s.tmp_v[i, w] / wp.sqrt(s.qLD[m.dof_madr[i], w])
+
+
+@wp.func
+def warm_velocity_world(m: ModelArrays, s: StateArrays, w: int):
+    """`warm_velocity_row` for every row of world w at once, as efc_v += Y (Y^T lambda) along the rows' chains:
+    about 2 x (rows x chain length) multiply-adds instead of one per Delassus entry of each row's span (the same
+    sums as A lambda, the uncoupled entries of A being exact zeros, in another order). tmp_v is free here (the
+    smooth step's acceleration is in qacc_smooth) and holds Y^T lambda."""
+    yt_lambda_world(m, s, w)
+    for r in range(s.nefc[w]):
+        bodies = s.efc_body[r, w]
+        acc = float(0.0)
+        if bodies[0] < 0:
+            for i in range(m.nv):
+                acc += s.efc_y[r, i, w] * s.tmp_v[i, w]
+        else:
+            for side in range(2):
+                k = chain_start(m, bodies[side])
+                while k >= 0:
+                    acc += s.efc_y[r, k, w] * s.tmp_v[k, w]
+                    k = m.dof_parentid[k]
+        s.efc_v[r, w] = s.efc_v[r, w] + acc
 
 
 @wp.func

@@ -6,7 +6,7 @@ import warp as wp
 from kernels.constraint import (apply_impulses_world, clear_contacts, collide_pair, collide_world, contact_rows,
                                 contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world, limit_rows_world,
                                 make_rows_world, order_contact, pgs_group_world, pgs_world, row_groups_world,
-                                warm_velocity_row)
+                                warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
                             FRC_STEP, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays)
 from kernels.math import quat_exp, quat_from_qpos, rotvec_rate
@@ -293,9 +293,7 @@ def efc_a_world_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def efc_warm_world_kernel(m: ModelArrays, s: StateArrays):
-    w = wp.tid()
-    for r in range(s.nefc[w]):
-        warm_velocity_row(s, w, r)
+    warm_velocity_world(m, s, wp.tid())
 
 
 @wp.kernel
