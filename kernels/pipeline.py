@@ -316,10 +316,9 @@ def impulse_kernel(m: ModelArrays, s: StateArrays):
     impulse_dof(m, s, w, i)
 
 
-@wp.kernel
-def step_end_kernel(m: ModelArrays, s: StateArrays, solved: int):
-    """The constrained velocity (`solved` != 0: already in qvel), integration and the per-world health check."""
-    w = wp.tid()
+@wp.func
+def step_end_world(m: ModelArrays, s: StateArrays, w: int, solved: int):
+    """`step_end_kernel` for world w."""
     apply_impulses_world(m, s, w, solved)
     freeze_world(m, s.qvel, w)
     for i in range(m.nv):
@@ -327,6 +326,40 @@ def step_end_kernel(m: ModelArrays, s: StateArrays, solved: int):
     # semi-implicit Euler: qpos advances with the new qvel
     integrate_pos(m, s.qpos, s.qvel, m.dt, w, s.qpos)
     check_world(m, s, w)
+
+
+@wp.kernel
+def step_end_kernel(m: ModelArrays, s: StateArrays, solved: int):
+    """The constrained velocity (`solved` != 0: already in qvel), integration and the per-world health check."""
+    step_end_world(m, s, wp.tid(), solved)
+
+
+@wp.kernel
+def step_world_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, nstep: int, groups: int):
+    """`nstep` whole Euler steps of one world in one thread (the serial CPU path): the same stages, in the same
+    order, as its separate launches step_begin .. integrate (`groups` != 0: PGS per row group), but a world's
+    state, rows and Delassus matrix stay in cache from stage to stage and step to step, where separate launches
+    sweep all worlds' data through the cache once per stage (worlds are independent, so the results are the
+    same bit for bit)."""
+    w = wp.tid()
+    for _step in range(nstep):
+        check_world(m, s, w)
+        smooth_acceleration_world(m, s, c, w, FRC_STEP)
+        euler_kick_world(m, s, w)
+        collide_world(m, s, w)
+        make_rows_world(m, s, w)
+        for r in range(s.nefc[w]):
+            efc_x_row(m, s, w, r)
+        for r in range(s.nefc[w]):
+            efc_a_row(m, s, w, r)
+        warm_velocity_world(m, s, w)
+        if groups != 0:
+            for g in range(s.ngroup[w]):
+                pgs_group_world(m, s, w, g)
+        else:
+            pgs_world(m, s, w)
+        impulse_world(m, s, w)
+        step_end_world(m, s, w, 0)
 
 
 # ---- RK4 (MuJoCo's mj_RungeKutta with N = 4) of the smooth dynamics ----

@@ -230,6 +230,14 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     return out
 
 
+def _fused_cpu_step(model: Model) -> bool:
+    """Whether `step` runs as one per-world launch (`pipeline.step_world_kernel`): the serial Euler path on the
+    CPU, whose separate launches (`step_launches`, which the profile still times one by one) are all one thread
+    per world. Off with BOXLOCO_FUSED_STEP=0."""
+    return (not wp.get_device(model.device).is_cuda and not model.tree_parallel and model.integrator != "RK4"
+            and os.environ.get("BOXLOCO_FUSED_STEP", "1") != "0")
+
+
 def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     """Advance every world by `nstep` steps of model.dt: smooth dynamics, stable PD, contacts, limits, with
     model.integrator (semi-implicit "Euler" or "RK4"; see SimOptions.integrator).
@@ -237,6 +245,12 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     Worlds that go non-finite are flagged (State.flags & FLAG_NAN) and parked at qpos0; they never
     affect other worlds.
     """
+    if _fused_cpu_step(model):
+        # the serial CPU path: the whole step of a world (all nstep of them) in one thread, its data hot in cache
+        wp.launch(pipeline.step_world_kernel, dim=model.nworld,
+                  inputs=[model.arrays, state.arrays, control.arrays, nstep, int(model.pgs_groups)],
+                  device=model.device)
+        return
     launches = step_launches(model, state, control)
     for _ in range(nstep):
         for _name, kernel, dim, inputs in launches:
