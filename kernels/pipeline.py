@@ -342,8 +342,9 @@ def step_world_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, nstep: i
     sweep all worlds' data through the cache once per stage (worlds are independent, so the results are the
     same bit for bit)."""
     w = wp.tid()
-    for _step in range(nstep):
-        check_world(m, s, w)
+    for step in range(nstep):
+        if step == 0:
+            check_world(m, s, w)  # later steps start where the previous one's closing check left the state
         smooth_acceleration_world(m, s, c, w, FRC_STEP)
         euler_kick_world(m, s, w)
         collide_world(m, s, w)
