@@ -154,16 +154,23 @@ def euler_kick_world(m: ModelArrays, s: StateArrays, w: int):
         euler_kick_dof(m, s, w, i)
 
 
+@wp.func
+def step_begin_world(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int):
+    """Smooth dynamics with stable PD, the unconstrained new velocity, contacts and constraint rows of world w
+    (after the opening health check)."""
+    smooth_acceleration_world(m, s, c, w, FRC_STEP)
+    euler_kick_world(m, s, w)
+    collide_world(m, s, w)
+    make_rows_world(m, s, w)
+
+
 @wp.kernel
 def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
     """Smooth dynamics with stable PD, the unconstrained new velocity, contacts and constraint rows."""
     w = wp.tid()
     # a non-finite input state is flagged and parked before normalising quaternions could hide it
     check_world(m, s, w)
-    smooth_acceleration_world(m, s, c, w, FRC_STEP)
-    euler_kick_world(m, s, w)
-    collide_world(m, s, w)
-    make_rows_world(m, s, w)
+    step_begin_world(m, s, c, w)
 
 
 @wp.kernel
@@ -277,18 +284,26 @@ def pgs_group_kernel(m: ModelArrays, s: StateArrays):
 # the thread, so a world's rows stay in cache and no thread is launched for the empty rows of the capacity ----
 
 
-@wp.kernel
-def efc_x_world_kernel(m: ModelArrays, s: StateArrays):
-    w = wp.tid()
+@wp.func
+def efc_x_world(m: ModelArrays, s: StateArrays, w: int):
     for r in range(s.nefc[w]):
         efc_x_row(m, s, w, r)
 
 
-@wp.kernel
-def efc_a_world_kernel(m: ModelArrays, s: StateArrays):
-    w = wp.tid()
+@wp.func
+def efc_a_world(m: ModelArrays, s: StateArrays, w: int):
     for r in range(s.nefc[w]):
         efc_a_row(m, s, w, r)
+
+
+@wp.kernel
+def efc_x_world_kernel(m: ModelArrays, s: StateArrays):
+    efc_x_world(m, s, wp.tid())
+
+
+@wp.kernel
+def efc_a_world_kernel(m: ModelArrays, s: StateArrays):
+    efc_a_world(m, s, wp.tid())
 
 
 @wp.kernel
@@ -296,12 +311,17 @@ def efc_warm_world_kernel(m: ModelArrays, s: StateArrays):
     warm_velocity_world(m, s, wp.tid())
 
 
+@wp.func
+def pgs_groups_world(m: ModelArrays, s: StateArrays, w: int):
+    """PGS group after group in one thread: each group stops when its own impulses settle."""
+    for g in range(s.ngroup[w]):
+        pgs_group_world(m, s, w, g)
+
+
 @wp.kernel
 def pgs_groups_world_kernel(m: ModelArrays, s: StateArrays):
     """PGS group after group in one thread per world: each group stops when its own impulses settle."""
-    w = wp.tid()
-    for g in range(s.ngroup[w]):
-        pgs_group_world(m, s, w, g)
+    pgs_groups_world(m, s, wp.tid())
 
 
 @wp.kernel
@@ -345,18 +365,12 @@ def step_world_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, nstep: i
     for step in range(nstep):
         if step == 0:
             check_world(m, s, w)  # later steps start where the previous one's closing check left the state
-        smooth_acceleration_world(m, s, c, w, FRC_STEP)
-        euler_kick_world(m, s, w)
-        collide_world(m, s, w)
-        make_rows_world(m, s, w)
-        for r in range(s.nefc[w]):
-            efc_x_row(m, s, w, r)
-        for r in range(s.nefc[w]):
-            efc_a_row(m, s, w, r)
+        step_begin_world(m, s, c, w)
+        efc_x_world(m, s, w)
+        efc_a_world(m, s, w)
         warm_velocity_world(m, s, w)
         if groups != 0:
-            for g in range(s.ngroup[w]):
-                pgs_group_world(m, s, w, g)
+            pgs_groups_world(m, s, w)
         else:
             pgs_world(m, s, w)
         impulse_world(m, s, w)
