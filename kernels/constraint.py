@@ -11,6 +11,7 @@ import warp as wp
 from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
 from kernels.math import orthonormal_tangents, point_velocity_column, quat_angle, quat_from_qpos, quat_log
+from kernels.native import add_row_span, add_rows3_span, chain_dots3, chain_eliminate
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -418,10 +419,8 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
                     x[r + q, k, w] = s.efc_j[r + q, k, w]
                 k = m.dof_parentid[k]
         for side in range(2):
-            k = chain_start(m, bodies[side])
-            while k >= 0:
-                eliminate_to_ancestors(m, s, w, r, nb, k)
-                k = m.dof_parentid[k]
+            # native: Warp's per-access index code was most of this loop's cost on the CPU
+            chain_eliminate(x, s.qLD, m.dof_parentid, m.dof_madr, w, r, nb, chain_start(m, bodies[side]))
     # scaled by D^-1/2, so that the Delassus entries are plain dot products: A = X D^-1 X^T = Y Y^T
     if bodies[0] < 0:
         for i in range(m.nv):
@@ -447,16 +446,15 @@ def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, 
     `other_trees`; every dof if the other block is dense) up to the root. One walk serves the nb x nc entries
     of two contacts."""
     x = s.efc_y
+    three = nb == 3 and nc == 3
+    acc = wp.mat33()  # two contacts: all nine sums, natively (`chain_dots3`)
+    # with a limit row (nb or nc is 1) only the first row and column are non-zero: scalar sums (Warp's CPU code
+    # for mat33 accumulation is ~2x slower)
     a00 = float(0.0)
     a01 = float(0.0)
     a02 = float(0.0)
     a10 = float(0.0)
-    a11 = float(0.0)
-    a12 = float(0.0)
     a20 = float(0.0)
-    a21 = float(0.0)
-    a22 = float(0.0)
-    three = nb == 3 and nc == 3  # scalar sums: Warp's CPU code for mat33 accumulation is ~2x slower
     for side in range(2):
         b = walk[side]
         if b <= 0:
@@ -475,38 +473,27 @@ def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, 
         elif other_trees[0] != t and other_trees[1] != t:
             continue
         i = chain_start(m, b)
-        on = d < 0
-        while i >= 0:
-            if not on:
+        if d >= 0:  # skip to the first dof whose body is an ancestor of the other block's body d
+            while i >= 0:
                 ab = m.dof_bodyid[i]
-                on = ab <= d and d < m.body_treeend[ab]
-            if on:
-                r0 = x[r, i, w]
-                c0 = x[c, i, w]
-                if three:
-                    r1 = x[r + 1, i, w]
-                    r2 = x[r + 2, i, w]
-                    c1 = x[c + 1, i, w]
-                    c2 = x[c + 2, i, w]
-                    a00 += r0 * c0
-                    a01 += r0 * c1
-                    a02 += r0 * c2
-                    a10 += r1 * c0
-                    a11 += r1 * c1
-                    a12 += r1 * c2
-                    a20 += r2 * c0
-                    a21 += r2 * c1
-                    a22 += r2 * c2
-                else:
-                    yr = block_column(x, w, r, nb, i)
-                    yc = block_column(x, w, c, nc, i)
-                    a00 += yr[0] * yc[0]
-                    a01 += yr[0] * yc[1]
-                    a02 += yr[0] * yc[2]
-                    a10 += yr[1] * yc[0]
-                    a20 += yr[2] * yc[0]
+                if ab <= d and d < m.body_treeend[ab]:
+                    break
+                i = m.dof_parentid[i]
+        if three:
+            acc = chain_dots3(x, m.dof_parentid, w, r, c, i, acc)
+            continue
+        while i >= 0:
+            yr = block_column(x, w, r, nb, i)
+            yc = block_column(x, w, c, nc, i)
+            a00 += yr[0] * yc[0]
+            a01 += yr[0] * yc[1]
+            a02 += yr[0] * yc[2]
+            a10 += yr[1] * yc[0]
+            a20 += yr[2] * yc[0]
             i = m.dof_parentid[i]
-    return wp.mat33(a00, a01, a02, a10, a11, a12, a20, a21, a22)
+    if three:
+        return acc
+    return wp.mat33(a00, a01, a02, a10, 0.0, 0.0, a20, 0.0, 0.0)
 
 
 @wp.func
@@ -738,12 +725,7 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
             s.efc_lambda[r, w] = new
             if t != EFC_NORMAL:
                 if d != 0.0:
-                    k = span[0]
-                    while k <= span[1]:
-                        akr = s.efc_a[r, k, w]
-                        if akr != 0.0:
-                            s.efc_v[k, w] = s.efc_v[k, w] + akr * d
-                        k += 1
+                    add_row_span(s.efc_a, s.efc_v, w, r, span[0], span[1], d)
                 r += 1
                 continue
             # the two friction rows that follow, seeing the normal's change: an isotropic step, then projection
@@ -771,14 +753,7 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
             s.efc_lambda[r2, w] = n2
             if d != 0.0 or d1 != 0.0 or d2 != 0.0:
                 # one pass applies the contact's three changes (its rows share their bodies, hence their span)
-                k = span[0]
-                while k <= span[1]:  # while loops: Warp's CPU code for range() loops is slower
-                    a0 = s.efc_a[r, k, w]
-                    a1 = s.efc_a[r1, k, w]
-                    a2 = s.efc_a[r2, k, w]
-                    if a0 != 0.0 or a1 != 0.0 or a2 != 0.0:
-                        s.efc_v[k, w] = s.efc_v[k, w] + (a0 * d + a1 * d1 + a2 * d2)
-                    k += 1
+                add_rows3_span(s.efc_a, s.efc_v, w, r, span[0], span[1], d, d1, d2)
             r += 3
 
 

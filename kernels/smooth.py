@@ -12,6 +12,7 @@ import warp as wp
 from kernels.layout import (FRC_PD, FRC_STAGE, FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays,
                             ModelArrays, StateArrays)
 from kernels.math import force_cross, inertia_mul, motion_cross, quat_exp, quat_from_qpos, quat_log, spatial_dot
+from kernels.native import ancestors_dot, ancestors_sub, sub_scaled_run
 
 wp.set_module_options({"enable_backward": False})
 
@@ -235,15 +236,9 @@ def factor_dof(m: ModelArrays, s: StateArrays, w: int, k: int, lo: int):
         hki = s.qLD[adrk + pk, w]
         a = hki / dk
         if i >= lo:
-            adri = m.dof_madr[i]
-            src = adrk + pk
-            n = m.dof_depth[i] + 1
-            # row i holds i and its ancestors, the tail of row k from entry pk on: a contiguous update (a while
-            # loop: Warp's CPU code for range() loops costs ~30 % more here)
-            q = int(0)
-            while q < n:
-                s.qLD[adri + q, w] = s.qLD[adri + q, w] - s.qLD[src + q, w] * a
-                q += 1
+            # row i holds i and its ancestors, the tail of row k from entry pk on: one contiguous update (native:
+            # Warp's per-access index code was half the cost of the whole factor on the CPU)
+            sub_scaled_run(s.qLD, w, m.dof_madr[i], adrk + pk, m.dof_depth[i] + 1, a)
         s.qLD[adrk + pk, w] = a
         i = m.dof_parentid[i]
         pk += 1
@@ -260,28 +255,13 @@ def factor_world(m: ModelArrays, s: StateArrays, w: int):
 def solve_up_dof(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int, k: int,
                  lo: int):
     """Dof k's step of L^T z = b (leaves up): x_i -= L_ki x_k for its ancestors i >= lo."""
-    xk = x[k, col]
-    adr = m.dof_madr[k]
-    i = m.dof_parentid[k]
-    p = int(1)
-    while i >= lo:
-        x[i, col] = x[i, col] - ld[adr + p, w] * xk
-        i = m.dof_parentid[i]
-        p += 1
+    ancestors_sub(ld, m.dof_parentid, w, x, col, k, m.dof_madr[k], lo)
 
 
 @wp.func
 def solve_down_dof(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int, k: int):
     """Dof k's step of L x = y (root down, its ancestors done)."""
-    adr = m.dof_madr[k]
-    acc = x[k, col]
-    i = m.dof_parentid[k]
-    p = int(1)
-    while i >= 0:
-        acc -= ld[adr + p, w] * x[i, col]
-        i = m.dof_parentid[i]
-        p += 1
-    x[k, col] = acc
+    x[k, col] = ancestors_dot(ld, m.dof_parentid, w, x, col, k, m.dof_madr[k])
 
 
 @wp.func
