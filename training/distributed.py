@@ -14,12 +14,13 @@ import dataclasses
 import datetime
 import os
 import socket
+import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 import torch
 
-__all__ = ["Dist", "RankError", "free_port", "init_rank", "maybe_die", "spawn"]
+__all__ = ["Dist", "RankError", "free_port", "init_rank", "exit_rank", "leave", "maybe_die", "spawn"]
 
 
 @dataclasses.dataclass
@@ -123,10 +124,35 @@ def init_rank(rank: int, world_size: int, port: int, cuda: bool, timeout_minutes
                              world_size=world_size, timeout=datetime.timedelta(minutes=timeout_minutes))
 
 
-def _entry(rank: int, worker: Callable[..., Any], args: tuple, nproc: int, cuda: bool, port: int, results: Any,
-           parent: int) -> None:
+def leave(ok: bool = True) -> None:
+    """Leave the process group. After a normal finish the ranks first meet at a barrier, so that none
+    tears its connections down while a peer is still in its last collective; after an error there is no
+    barrier, which would wait for a peer that may never come."""
     import torch.distributed as tdist
 
+    if not tdist.is_initialized():
+        return
+    if ok:
+        tdist.barrier()
+    tdist.destroy_process_group()
+
+
+def exit_rank() -> NoReturn:
+    """End a spawned rank after a normal finish: leave the group, flush, and exit at once.
+
+    The interpreter's own shutdown in a rank process aborts now and then in C++ after the group is gone
+    ("terminate called without an active exception" from a native thread, about one 2-rank gloo run in
+    ten on a 2-core machine), which `torch.multiprocessing.spawn` reports as a dead rank. Everything a
+    rank leaves behind (checkpoints, the result queue) is written before this is called.
+    """
+    leave(True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def _entry(rank: int, worker: Callable[..., Any], args: tuple, nproc: int, cuda: bool, port: int, results: Any,
+           parent: int) -> None:
     global _PARENT_PID
     _PARENT_PID = parent
     init_rank(rank, nproc, port, cuda)
@@ -134,8 +160,10 @@ def _entry(rank: int, worker: Callable[..., Any], args: tuple, nproc: int, cuda:
         summary = worker(rank, *args)
         if rank == 0:
             results.put(summary)
-    finally:
-        tdist.destroy_process_group()
+    except BaseException:
+        leave(False)
+        raise
+    exit_rank()
 
 
 def spawn(worker: Callable[..., Any], args: tuple, nproc: int, cuda: bool, out: str) -> Any:

@@ -10,9 +10,10 @@ import sys
 import pytest
 import torch
 import torch.multiprocessing as mp
+from tiny_run import tiny_walk
 
 from training import checkpoint as ckpt
-from training.distributed import Dist, free_port
+from training.distributed import Dist, exit_rank, free_port
 from training.moe import ActorCritic, MoEConfig
 from training.ppo import PPO, PPOConfig
 from training.run import main
@@ -66,7 +67,7 @@ def _rank(rank: int, port: int, path: str, cfg: PPOConfig) -> None:
     _update(ppo, _data(), slice(rank * N // 2, (rank + 1) * N // 2))
     if rank == 0:
         torch.save({"policy": ppo.policy.state_dict(), "lr": ppo.lr}, path)
-    tdist.destroy_process_group()
+    exit_rank()
 
 
 # the adaptive schedule: the KL rides along with the gradients; the rank mean equals the full-batch KL
@@ -91,28 +92,7 @@ def test_averaged_update_equals_single_process_update(tmp_path, cfg):
         assert single.lr < cfg.lr  # the schedule acted (KL above its target), identically on both paths
 
 
-TINY = [
-    "--ppo.num-steps",
-    "4",
-    "--ppo.num-minibatches",
-    "2",
-    "--ppo.num-epochs",
-    "1",
-    "--corpus-minutes",
-    "0.5",
-    "--heldout-every",
-    "0",
-    "--net.num-experts",
-    "2",
-    "--net.expert-hidden",
-    "16",
-    "--net.gate-hidden",
-    "16",
-    "--no-usd",
-    "--no-progress",
-    "--nproc",
-    "1",
-]
+TINY = tiny_walk({"--ppo.num-epochs": "1"})
 
 
 def test_two_rank_checkpoint_resumes_on_one_rank(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from tiny_run import tiny_walk
 
 from training.eval import main as eval_main
 from training.eval import straight_walk_error
@@ -31,26 +32,7 @@ def test_eval_report_of_tiny_policy(tmp_path):
     assert (
         run_main(
             [
-                "--nworld",
-                "4",
-                "--ppo.num-steps",
-                "4",
-                "--ppo.num-minibatches",
-                "2",
-                "--corpus-minutes",
-                "1.0",
-                "--heldout-every",
-                "2",
-                "--net.num-experts",
-                "2",
-                "--net.expert-hidden",
-                "16",
-                "--net.gate-hidden",
-                "16",
-                "--no-usd",
-                "--no-progress",
-                "--nproc",
-                "1",
+                *tiny_walk({"--ppo.num-epochs": None, "--corpus-minutes": "1.0", "--heldout-every": "2"}),
                 "--iterations",
                 "1",
                 "--out",

@@ -7,39 +7,13 @@ import json
 
 import pytest
 import torch
+from tiny_run import tiny_walk
 
 from training import checkpoint as ckpt
 from training.eval import main as eval_main
 from training.run import main as run_main
 
-TINY = [
-    "--nworld",
-    "4",
-    "--ppo.num-steps",
-    "4",
-    "--ppo.num-minibatches",
-    "2",
-    "--ppo.num-epochs",
-    "2",
-    "--corpus-minutes",
-    "1.0",
-    "--heldout-every",
-    "2",
-    "--net.num-experts",
-    "2",
-    "--net.expert-hidden",
-    "16",
-    "--net.gate-hidden",
-    "16",
-    "--no-usd",
-    "--no-progress",
-    "--nproc",
-    "1",
-    "--eval-nworld",
-    "3",
-    "--eval-seconds",
-    "1.0",
-]
+TINY = tiny_walk({"--corpus-minutes": "1.0", "--heldout-every": "2", "--eval-nworld": "3", "--eval-seconds": "1.0"})
 EVAL = ["--nworld", "3", "--seconds", "1.0", "--falls-trajectories", "1"]
 
 

@@ -9,34 +9,12 @@ import sys
 
 import pytest
 import torch
+from tiny_run import tiny_walk
 
 from training import checkpoint as ckpt
 from training.run import main
 
-TINY = [
-    "--nworld",
-    "4",
-    "--ppo.num-steps",
-    "4",
-    "--ppo.num-minibatches",
-    "2",
-    "--ppo.num-epochs",
-    "2",
-    "--corpus-minutes",
-    "0.5",
-    "--heldout-every",
-    "0",
-    "--net.num-experts",
-    "2",
-    "--net.expert-hidden",
-    "16",
-    "--net.gate-hidden",
-    "16",
-    "--no-usd",
-    "--no-progress",
-    "--nproc",
-    "1",
-]
+TINY = tiny_walk()
 
 
 def _run(args: list[str]) -> None:
@@ -104,7 +82,7 @@ def test_unknown_task_and_missing_cuda(capsys):
 def test_smoke_subprocess(tmp_path):
     """`python -m training.run` with a tiny budget exits 0, prints JSON last and writes its files."""
     out = tmp_path / "smoke"
-    args = [a for a in TINY if a != "--no-usd"]
+    args = tiny_walk(usd=True)
     proc = subprocess.run(
         [sys.executable, "-m", "training.run", *args, "--iterations", "2", "--out", str(out), "--usd-seconds", "0.5"],
         capture_output=True,

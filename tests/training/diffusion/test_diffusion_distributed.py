@@ -15,7 +15,7 @@ from training.diffusion.losses import FootContactLoss
 from training.diffusion.model import DiffusionConfig, MotionDenoiser
 from training.diffusion.schedule import CosineSchedule
 from training.diffusion.train import TrainConfig, main, train_step
-from training.distributed import Dist, free_port, init_rank
+from training.distributed import Dist, exit_rank, free_port, init_rank, leave
 
 B = 8  # global batch; 4 windows per rank
 TINY = ["--corpus-minutes", "0.5", "--d-model", "16", "--n-layer", "1", "--n-head", "2", "--batch-size", "8",
@@ -58,14 +58,14 @@ def _step(s: dict, rows: slice, reducer: Dist | None = None, steps: int = 2) -> 
 def _rank(rank: int, port: int, s: dict, out: str) -> None:
     torch.set_num_threads(1)
     init_rank(rank, 2, port, cuda=False)
-    import torch.distributed as dist
-
     try:
         half = B // 2
         params = _step(s, slice(rank * half, (rank + 1) * half), Dist(rank, 2))
         torch.save(params, os.path.join(out, f"rank{rank}.pt"))
-    finally:
-        dist.destroy_process_group()
+    except BaseException:
+        leave(False)
+        raise
+    exit_rank()
 
 
 def test_averaged_update_equals_single_process_update_on_concatenated_batch(corpus: list, tmp_path) -> None:
