@@ -112,21 +112,27 @@ def _parse_xml(path: str) -> _Node:
     return root[0]
 
 
-def _expand_includes(node: _Node, depth: int = 0) -> None:
-    """Replace `<include file=...>` by the children of the included file's <mujoco> element."""
-    if depth > 16:
-        raise MJCFError(f"{node.where()}: include nesting deeper than 16 (a cycle?)")
+def _expand_includes(node: _Node, chain: tuple[str, ...]) -> None:
+    """Replace `<include file=...>` by the children of the included file's <mujoco> element.
+
+    `chain` holds the real paths of the files being expanded around this node, outermost first: a file
+    met again on it is an include cycle. Element nesting does not count (a 30-link tail is fine).
+    """
     out = []
     for child in node.children:
         if child.tag == "include":
             fname = child.attrib.get("file")
             if not fname:
                 raise MJCFError(f"{child.where()}: attribute 'file' is required")
-            sub = _parse_xml(os.path.join(os.path.dirname(child.file), fname))
-            _expand_includes(sub, depth + 1)
+            sub_path = os.path.join(os.path.dirname(child.file), fname)
+            real = os.path.realpath(sub_path)
+            if real in chain:
+                raise MJCFError(f"{child.where()}: include cycle: {' -> '.join([*chain, real])}")
+            sub = _parse_xml(sub_path)
+            _expand_includes(sub, (*chain, real))
             out.extend(sub.children)
         else:
-            _expand_includes(child, depth + 1)
+            _expand_includes(child, chain)
             out.append(child)
     node.children = out
 
@@ -784,12 +790,13 @@ def load_spec(path: str | os.PathLike | None = None) -> ModelSpec:
     """
     path = os.fspath(path) if path is not None else HUMANOID_PATH
     root = _parse_xml(path)
-    _expand_includes(root)
+    _expand_includes(root, (os.path.realpath(path),))
     return _Compiler(root, path).compile()
 
 
 def spec_from_string(xml_text: str, name: str = "<string>") -> ModelSpec:
-    """Compile MJCF given as a string (includes resolve against the current directory)."""
+    """Compile MJCF given as a string (relative includes resolve against the temporary folder: load files
+    with includes by path)."""
     import tempfile
 
     with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False) as f:
