@@ -11,7 +11,7 @@ import warp as wp
 from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
 from kernels.math import orthonormal_tangents, point_velocity_column, quat_angle, quat_from_qpos, quat_log
-from kernels.native import add_row_span, add_rows3_span, chain_dots3, chain_eliminate
+from kernels.native import add_row_span, add_rows3_span, chain_eliminate
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -446,15 +446,16 @@ def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, 
     `other_trees`; every dof if the other block is dense) up to the root. One walk serves the nb x nc entries
     of two contacts."""
     x = s.efc_y
-    three = nb == 3 and nc == 3
-    acc = wp.mat33()  # two contacts: all nine sums, natively (`chain_dots3`)
-    # with a limit row (nb or nc is 1) only the first row and column are non-zero: scalar sums (Warp's CPU code
-    # for mat33 accumulation is ~2x slower)
     a00 = float(0.0)
     a01 = float(0.0)
     a02 = float(0.0)
     a10 = float(0.0)
+    a11 = float(0.0)
+    a12 = float(0.0)
     a20 = float(0.0)
+    a21 = float(0.0)
+    a22 = float(0.0)
+    three = nb == 3 and nc == 3  # scalar sums: Warp's CPU code for mat33 accumulation is ~2x slower
     for side in range(2):
         b = walk[side]
         if b <= 0:
@@ -473,27 +474,38 @@ def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, 
         elif other_trees[0] != t and other_trees[1] != t:
             continue
         i = chain_start(m, b)
-        if d >= 0:  # skip to the first dof whose body is an ancestor of the other block's body d
-            while i >= 0:
-                ab = m.dof_bodyid[i]
-                if ab <= d and d < m.body_treeend[ab]:
-                    break
-                i = m.dof_parentid[i]
-        if three:
-            acc = chain_dots3(x, m.dof_parentid, w, r, c, i, acc)
-            continue
+        on = d < 0
         while i >= 0:
-            yr = block_column(x, w, r, nb, i)
-            yc = block_column(x, w, c, nc, i)
-            a00 += yr[0] * yc[0]
-            a01 += yr[0] * yc[1]
-            a02 += yr[0] * yc[2]
-            a10 += yr[1] * yc[0]
-            a20 += yr[2] * yc[0]
+            if not on:
+                ab = m.dof_bodyid[i]
+                on = ab <= d and d < m.body_treeend[ab]
+            if on:
+                r0 = x[r, i, w]
+                c0 = x[c, i, w]
+                if three:
+                    r1 = x[r + 1, i, w]
+                    r2 = x[r + 2, i, w]
+                    c1 = x[c + 1, i, w]
+                    c2 = x[c + 2, i, w]
+                    a00 += r0 * c0
+                    a01 += r0 * c1
+                    a02 += r0 * c2
+                    a10 += r1 * c0
+                    a11 += r1 * c1
+                    a12 += r1 * c2
+                    a20 += r2 * c0
+                    a21 += r2 * c1
+                    a22 += r2 * c2
+                else:
+                    yr = block_column(x, w, r, nb, i)
+                    yc = block_column(x, w, c, nc, i)
+                    a00 += yr[0] * yc[0]
+                    a01 += yr[0] * yc[1]
+                    a02 += yr[0] * yc[2]
+                    a10 += yr[1] * yc[0]
+                    a20 += yr[2] * yc[0]
             i = m.dof_parentid[i]
-    if three:
-        return acc
-    return wp.mat33(a00, a01, a02, a10, 0.0, 0.0, a20, 0.0, 0.0)
+    return wp.mat33(a00, a01, a02, a10, a11, a12, a20, a21, a22)
 
 
 @wp.func

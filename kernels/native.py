@@ -15,21 +15,49 @@ wp.set_module_options({"enable_backward": False})
 
 
 @wp.func_native("""
-const size_t st = x.strides[0];
-char* base = reinterpret_cast<char*>(x.data) + size_t(w) * x.strides[1];
-float* d = reinterpret_cast<float*>(base + size_t(dst) * st);
-const float* s = reinterpret_cast<const float*>(base + size_t(src) * st);
-if (st == sizeof(float)) {
-    for (int q = 0; q < n; ++q)
-        d[q] = d[q] - s[q] * a;
-} else {
-    const size_t e = st / sizeof(float);
-    for (int q = 0; q < n; ++q)
-        d[q * e] = d[q * e] - s[q * e] * a;
+const size_t st = ld.strides[0];
+char* base = reinterpret_cast<char*>(ld.data) + size_t(w) * ld.strides[1];
+const bool unit = st == sizeof(float);
+const size_t e = st / sizeof(float);
+const int* par = parent.data;
+const size_t sp = parent.strides[0] / sizeof(int);
+const int* adr = madr.data;
+const size_t sa = madr.strides[0] / sizeof(int);
+const int* dep = depth.data;
+const size_t sd = depth.strides[0] / sizeof(int);
+float* rk = reinterpret_cast<float*>(base + size_t(adr[size_t(k) * sa]) * st);
+const float dk = rk[0];
+int i = par[size_t(k) * sp];
+size_t pk = 1;
+while (i >= 0) {
+    const float a = rk[pk * e] / dk;
+    if (i >= lo) {
+        float* d = reinterpret_cast<float*>(base + size_t(adr[size_t(i) * sa]) * st);
+        const float* s = rk + pk * e;
+        const int n = dep[size_t(i) * sd] + 1;
+        if (unit) {
+            for (int q = 0; q < n; ++q)
+                d[q] = d[q] - s[q] * a;
+        } else {
+#if defined(__clang__) && !defined(__CUDA_ARCH__)
+            // one simple loop for the strided case: unrolled, its pointers spilled and stepped on every pair even
+            // where the contiguous loop ran (the whole factor 1.5x slower)
+            #pragma clang loop unroll(disable) vectorize(disable)
+#endif
+            for (int q = 0; q < n; ++q)
+                d[q * e] = d[q * e] - s[q * e] * a;
+        }
+    }
+    rk[pk * e] = a;
+    i = par[size_t(i) * sp];
+    ++pk;
 }
 """)
-def sub_scaled_run(x: wp.array2d(dtype=float), w: int, dst: int, src: int, n: int, a: float):
-    """x[dst + q, w] -= x[src + q, w] * a for q < n (two runs of one column that do not overlap)."""
+def factor_dof_rows(ld: wp.array2d(dtype=float), parent: wp.array(dtype=int), madr: wp.array(dtype=int),
+                    depth: wp.array(dtype=int), w: int, k: int, lo: int):
+    """LTDL step of dof k on the tree-sparse ld (row i at madr[i]: i and its depth[i] ancestors): row k's entries
+    become L_ki = H_ki / D_k and each ancestor row i >= lo loses L_ki times the tail of row k (i's own ancestors,
+    contiguous: no fill-in)."""
     ...
 
 
@@ -84,38 +112,6 @@ for (int q = 0; q < n; ++q) {
 """)
 def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, lo: int, hi: int, d: float):
     """v[k, w] += a[r, k, w] d for lo <= k <= hi where the entry is non-zero (PGS: a limit row's change)."""
-    ...
-
-
-@wp.func_native("""
-const size_t sr = x.strides[0];
-const size_t si = x.strides[1];
-const char* rb = reinterpret_cast<const char*>(x.data) + size_t(w) * x.strides[2] + size_t(r) * sr;
-const char* cb = reinterpret_cast<const char*>(x.data) + size_t(w) * x.strides[2] + size_t(c) * sr;
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-float a00 = acc.data[0][0], a01 = acc.data[0][1], a02 = acc.data[0][2];
-float a10 = acc.data[1][0], a11 = acc.data[1][1], a12 = acc.data[1][2];
-float a20 = acc.data[2][0], a21 = acc.data[2][1], a22 = acc.data[2][2];
-while (i >= 0) {
-    const size_t o = size_t(i) * si;
-    const float r0 = *reinterpret_cast<const float*>(rb + o);
-    const float r1 = *reinterpret_cast<const float*>(rb + sr + o);
-    const float r2 = *reinterpret_cast<const float*>(rb + 2 * sr + o);
-    const float c0 = *reinterpret_cast<const float*>(cb + o);
-    const float c1 = *reinterpret_cast<const float*>(cb + sr + o);
-    const float c2 = *reinterpret_cast<const float*>(cb + 2 * sr + o);
-    a00 = a00 + r0 * c0; a01 = a01 + r0 * c1; a02 = a02 + r0 * c2;
-    a10 = a10 + r1 * c0; a11 = a11 + r1 * c1; a12 = a12 + r1 * c2;
-    a20 = a20 + r2 * c0; a21 = a21 + r2 * c1; a22 = a22 + r2 * c2;
-    i = par[size_t(i) * sp];
-}
-return wp::mat33(a00, a01, a02, a10, a11, a12, a20, a21, a22);
-""")
-def chain_dots3(x: wp.array3d(dtype=float), parent: wp.array(dtype=int), w: int, r: int, c: int, i: int,
-                acc: wp.mat33) -> wp.mat33:
-    """acc + sum over dof i and its ancestors k (`parent`) of x[r + q, k, w] x[c + p, k, w] at (q, p), q, p < 3:
-    the 3 x 3 Delassus block of two contacts along one dof chain, one walk for its nine sums."""
     ...
 
 

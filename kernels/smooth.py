@@ -12,7 +12,7 @@ import warp as wp
 from kernels.layout import (FRC_PD, FRC_STAGE, FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays,
                             ModelArrays, StateArrays)
 from kernels.math import force_cross, inertia_mul, motion_cross, quat_exp, quat_from_qpos, quat_log, spatial_dot
-from kernels.native import ancestors_dot, ancestors_sub, sub_scaled_run
+from kernels.native import ancestors_dot, ancestors_sub, factor_dof_rows
 
 wp.set_module_options({"enable_backward": False})
 
@@ -228,20 +228,8 @@ def factor_dof(m: ModelArrays, s: StateArrays, w: int, k: int, lo: int):
     """LTDL step of dof k on qLD (all of k's descendants done): its row becomes L (entries over D_k) and its
     ancestors i >= lo receive their updates; ancestors below lo (the trunk, for a branch's dof) are left to
     `kernels.tree.trunk_rows_kernel`."""
-    adrk = m.dof_madr[k]
-    dk = s.qLD[adrk, w]
-    i = m.dof_parentid[k]
-    pk = int(1)
-    while i >= 0:
-        hki = s.qLD[adrk + pk, w]
-        a = hki / dk
-        if i >= lo:
-            # row i holds i and its ancestors, the tail of row k from entry pk on: one contiguous update (native:
-            # Warp's per-access index code was half the cost of the whole factor on the CPU)
-            sub_scaled_run(s.qLD, w, m.dof_madr[i], adrk + pk, m.dof_depth[i] + 1, a)
-        s.qLD[adrk + pk, w] = a
-        i = m.dof_parentid[i]
-        pk += 1
+    # native (`kernels.native`): Warp's per-access index code was more than half of the factor's cost on the CPU
+    factor_dof_rows(s.qLD, m.dof_parentid, m.dof_madr, m.dof_depth, w, k, lo)
 
 
 @wp.func
