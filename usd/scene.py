@@ -13,7 +13,11 @@ Layout (see the project's USD notes, USD.md section 1.2)::
       Character                  Xform translate + orient (heading); boxloco:qpos (optional)
 
 Reading finds bodies by schema (RigidBodyAPI, CollisionAPI), not by path, so stages written by other
-tools load too. Y-up or non-metre / non-kilogram stages are converted (or rejected with convert=False).
+tools load too: colliders may be Cubes, Cylinders or box-shaped Meshes (or any Mesh with
+physics:approximation = "boundingCube"), a body may be its own collider, mass may come from
+physics:density, instanceable references are read through their instance proxies, transforms at their
+first time sample, and kinematic or disabled rigid bodies count as static geometry. Y-up or non-metre /
+non-kilogram stages are converted (or rejected with convert=False).
 """
 
 from __future__ import annotations
@@ -197,7 +201,9 @@ def write_scene(scene: Scene, path: str) -> None:
 class _Frame:
     """Converts stage coordinates (up axis, metres per unit) to the project's Z-up metres."""
 
-    def __init__(self, up: str, mpu: float):
+    def __init__(self, up: str, mpu: float, time=None):
+        self.time = time
+        """The time code read: the first time sample of animated attributes, else their default value."""
         self.rot = _Y_TO_Z if up == "Y" else np.eye(3)
         self.scale = mpu
         self.identity = up == "Z" and mpu == 1.0
@@ -221,7 +227,7 @@ def _world(cache, prim) -> np.ndarray:
     return np.array(cache.GetLocalToWorldTransform(prim), dtype=np.float64).T  # Gf is row-vector
 
 
-def _canonical_ops(prim) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def _canonical_ops(prim, time) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(translate, quat, scale) if the prim's ops are exactly translate [orient] [scale] (exact reading)."""
     from pxr import UsdGeom
 
@@ -239,7 +245,7 @@ def _canonical_ops(prim) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         return None
     pos, quat, scale = np.zeros(3), np.array([1.0, 0, 0, 0]), np.ones(3)
     for op in ops:
-        v = op.Get()
+        v = op.Get(time)
         if op.GetOpType() == T.TypeTranslate:
             pos = np.array(v, dtype=np.float64)
         elif op.GetOpType() == T.TypeOrient:
@@ -253,7 +259,7 @@ def _pose(cache, prim, frame: _Frame) -> tuple[np.ndarray, np.ndarray, np.ndarra
     """World position (3,), quaternion (4,) and axis scales (3,) of a prim in the project frame."""
     parent = prim.GetParent()
     if frame.identity and np.allclose(_world(cache, parent), np.eye(4), atol=0, rtol=0):
-        ops = _canonical_ops(prim)
+        ops = _canonical_ops(prim, frame.time)
         if ops is not None:
             return ops
     m = frame.matrix(_world(cache, prim))
@@ -270,6 +276,12 @@ def _pose(cache, prim, frame: _Frame) -> tuple[np.ndarray, np.ndarray, np.ndarra
 def _attr(prim, name: str, default=None):
     a = prim.GetAttribute(NS + name)
     return a.Get() if a and a.HasAuthoredValue() else default
+
+
+def _value(attr, frame: _Frame, default=None):
+    """An attribute's value at the frame's time (its fallback if unauthored), or `default` without one."""
+    v = attr.Get(frame.time) if attr else None
+    return default if v is None else v
 
 
 def _name(prim) -> str:
@@ -312,21 +324,22 @@ def read_scene(path: str, convert: bool = True) -> Scene:
         problems.append(f"kilogramsPerUnit is {kpu:g} (expected 1, kilograms)")
     if problems and not convert:
         raise UsdSceneError(f"{path}: " + "; ".join(problems) + " (pass convert=True to convert)")
-    frame = _Frame(up, mpu)
-    cache = UsdGeom.XformCache(Usd.TimeCode.Default())
+    # transforms exported with time samples only (a DCC animation) have no default value: read the first sample
+    frame = _Frame(up, mpu, Usd.TimeCode.EarliestTime())
+    cache = UsdGeom.XformCache(frame.time)
     world = stage.GetDefaultPrim() or stage.GetPseudoRoot()
     objects, platforms, obstacles, character = [], [], [], None
-    for prim in Usd.PrimRange(world):
+    # instanceable references (one crate asset placed many times) hold their prims behind instance proxies
+    for prim in Usd.PrimRange(world, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         where = f"{path}: {prim.GetPath()}"
-        if prim.HasAPI(UsdPhysics.RigidBodyAPI):
-            objects.append(_read_object(stage, cache, prim, frame, kpu, where))
-        elif prim.HasAPI(UsdPhysics.CollisionAPI) and not _in_body(prim):
+        if _dynamic_body(prim, frame):
+            objects.append(_read_object(cache, prim, frame, kpu, where))
+        elif _is_collider(prim, frame) and not _in_body(prim, frame):
             if prim.IsA(UsdGeom.Plane):
                 continue
-            if not prim.IsA(UsdGeom.Cube):
-                raise UsdSceneError(f"{where}: static colliders must be Cubes, got {prim.GetTypeName()}")
-            pos, quat, scale = _pose(cache, prim, frame)
-            size = scale * float(UsdGeom.Cube(prim).GetSizeAttr().Get())
+            shape, pos, quat, size = _collider(cache, prim, frame, where)
+            if shape != "box":
+                raise UsdSceneError(f"{where}: static colliders must be boxes (Cube or box Mesh), got {shape}")
             role = _attr(prim, "role") or ("platform" if "platform" in str(prim.GetPath()).lower() else "obstacle")
             box = StaticBox(_name(prim), pos, size, quat_yaw(quat))
             if abs(quat[1]) > 1e-9 or abs(quat[2]) > 1e-9:
@@ -368,49 +381,102 @@ def read_scene(path: str, convert: bool = True) -> Scene:
     return scene
 
 
-def _in_body(prim) -> bool:
+def _dynamic_body(prim, frame: _Frame) -> bool:
+    """A rigid body that moves: RigidBodyAPI, enabled, not kinematic (those are static geometry here)."""
     from pxr import UsdPhysics
 
+    if not prim.HasAPI(UsdPhysics.RigidBodyAPI):
+        return False
+    api = UsdPhysics.RigidBodyAPI(prim)
+    return bool(_value(api.GetRigidBodyEnabledAttr(), frame, True)) and not bool(
+        _value(api.GetKinematicEnabledAttr(), frame, False)
+    )
+
+
+def _is_collider(prim, frame: _Frame) -> bool:
+    from pxr import UsdPhysics
+
+    return prim.HasAPI(UsdPhysics.CollisionAPI) and bool(
+        _value(UsdPhysics.CollisionAPI(prim).GetCollisionEnabledAttr(), frame, True)
+    )
+
+
+def _in_body(prim, frame: _Frame) -> bool:
     p = prim.GetParent()
     while p and not p.IsPseudoRoot():
-        if p.HasAPI(UsdPhysics.RigidBodyAPI):
+        if _dynamic_body(p, frame):
             return True
         p = p.GetParent()
     return False
 
 
-def _read_object(stage, cache, prim, frame: _Frame, kpu: float, where: str) -> SceneObject:
+def _box_like(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Whether mesh points are a box: every point on a face of their bounding box and all 8 corners present."""
+    tol = 1e-5 * max(float(np.max(hi - lo)), 1e-12)
+    on_face = np.minimum(np.abs(points - lo), np.abs(points - hi)).min(axis=1) <= tol
+    corners = np.array([[(lo, hi)[(k >> a) & 1][a] for a in range(3)] for k in range(8)])
+    found = (np.abs(points[None, :, :] - corners[:, None, :]).max(axis=2) <= tol).any(axis=1)
+    return bool(on_face.all() and found.all())
+
+
+def _collider(cache, prim, frame: _Frame, where: str) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+    """(shape, centre (3,), quat (4,), full extents (3,)) of a collider prim in the project frame.
+
+    Cube and Cylinder prims are exact. A Mesh counts as a box when its points are the corners (and face
+    points) of their own bounding box, as a cube exported from Blender or Houdini is, or when it asks for
+    `physics:approximation = "boundingCube"`; other meshes are an error naming the prim.
+    """
     from pxr import UsdGeom, UsdPhysics
 
-    pos, quat, _ = _pose(cache, prim, frame)
-    mass_attr = UsdPhysics.MassAPI(prim).GetMassAttr() if prim.HasAPI(UsdPhysics.MassAPI) else None
-    if mass_attr is None or not mass_attr.HasAuthoredValue():
-        raise UsdSceneError(f"{where}: rigid body has no mass (apply UsdPhysics.MassAPI and author physics:mass)")
-    mass = float(mass_attr.Get())
-    exact = _attr(prim, "mass")  # double copy of the float32 physics:mass, for exact round trips
-    if exact is not None and np.float32(exact) == np.float32(mass):
-        mass = float(exact)
-    mass *= kpu
-    cols = [c for c in prim.GetChildren() if c.HasAPI(UsdPhysics.CollisionAPI)]
-    if len(cols) != 1:
-        raise UsdSceneError(f"{where}: a movable object needs exactly one collider child, found {len(cols)}")
-    col = cols[0]
-    cpos, cquat, cscale = _pose(cache, col, frame)
-    if np.linalg.norm(cpos - pos) > 1e-9 or abs(abs(float(np.dot(cquat, quat))) - 1.0) > 1e-9:
-        raise UsdSceneError(f"{where}: the collider must be centred and aligned with its body")
-    if col.IsA(UsdGeom.Cube):
-        shape, size = "box", cscale * float(UsdGeom.Cube(col).GetSizeAttr().Get())
-    elif col.IsA(UsdGeom.Cylinder):
-        cyl = UsdGeom.Cylinder(col)
-        axis = str(cyl.GetAxisAttr().Get())
+    pos, quat, scale = _pose(cache, prim, frame)
+    offset = np.zeros(3)  # the shape's centre in the prim's own (scaled, project-axis) frame
+    if prim.IsA(UsdGeom.Cube):
+        shape, size = "box", scale * float(_value(UsdGeom.Cube(prim).GetSizeAttr(), frame, 2.0))
+    elif prim.IsA(UsdGeom.Cylinder):
+        cyl = UsdGeom.Cylinder(prim)
+        axis = str(_value(cyl.GetAxisAttr(), frame, "Z"))
         up = "Y" if frame.rot is _Y_TO_Z else "Z"
         if axis != up:
             raise UsdSceneError(f"{where}: cylinder axis {axis} is not the up axis {up}")
-        r, h = float(cyl.GetRadiusAttr().Get()), float(cyl.GetHeightAttr().Get())
-        size = np.array([2 * r, 2 * r, h]) * cscale  # cscale: project-frame axis scales (units included)
-        shape = "cylinder"
+        r, h = float(_value(cyl.GetRadiusAttr(), frame, 1.0)), float(_value(cyl.GetHeightAttr(), frame, 2.0))
+        shape, size = "cylinder", np.array([2 * r, 2 * r, h]) * scale  # scale: project-frame axis scales
+    elif prim.IsA(UsdGeom.Mesh):
+        pts = _value(UsdGeom.Mesh(prim).GetPointsAttr(), frame)
+        if pts is None or len(pts) < 8:
+            raise UsdSceneError(f"{where}: mesh collider has {0 if pts is None else len(pts)} points (a box has 8)")
+        pts = np.array(pts, dtype=np.float64) @ frame.rot.T  # local points, axes as in the project frame
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        approx = ""
+        if prim.HasAPI(UsdPhysics.MeshCollisionAPI):
+            approx = str(_value(UsdPhysics.MeshCollisionAPI(prim).GetApproximationAttr(), frame, ""))
+        if approx != "boundingCube" and not _box_like(pts, lo, hi):
+            raise UsdSceneError(
+                f"{where}: mesh collider is not a box (use a Cube or Cylinder, or set "
+                f'physics:approximation = "boundingCube" with UsdPhysics.MeshCollisionAPI)'
+            )
+        shape, size, offset = "box", scale * (hi - lo), scale * (lo + hi) / 2
     else:
-        raise UsdSceneError(f"{where}: unsupported collider {col.GetTypeName()} (use Cube or Cylinder)")
+        raise UsdSceneError(f"{where}: unsupported collider {prim.GetTypeName()} (use Cube, Cylinder or a box Mesh)")
+    return shape, pos + _quat_to_mat(quat) @ offset, quat, size
+
+
+def _read_object(cache, prim, frame: _Frame, kpu: float, where: str) -> SceneObject:
+    pos, quat, _ = _pose(cache, prim, frame)
+    from pxr import Usd
+
+    kids = prim.GetFilteredChildren(Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))  # instances too
+    cols = [c for c in kids if _is_collider(c, frame)]
+    if not cols and _is_collider(prim, frame):
+        cols = [prim]  # body and collider on one prim (Omniverse, Isaac)
+    if len(cols) != 1:
+        raise UsdSceneError(f"{where}: a movable object needs exactly one collider (child or itself), found "
+                            f"{len(cols)}")
+    shape, cpos, cquat, size = _collider(cache, cols[0], frame, where)
+    if np.linalg.norm(cpos - pos) > 1e-6 * max(1.0, float(np.max(size))) or abs(
+        abs(float(np.dot(cquat, quat))) - 1.0
+    ) > 1e-9:
+        raise UsdSceneError(f"{where}: the collider must be centred and aligned with its body")
+    mass = _mass(prim, cols[0], shape, size, frame, kpu, where)
     gpos, gquat = _attr(prim, "goalPosition"), _attr(prim, "goalOrientation")
     goal_pos = goal_quat = None
     if gpos is not None:
@@ -429,6 +495,33 @@ def _read_object(stage, cache, prim, frame: _Frame, kpu: float, where: str) -> S
         goal_pos,
         goal_quat,
         _attr(prim, "goalSupport"),
+    )
+
+
+def _mass(body, col, shape: str, size: np.ndarray, frame: _Frame, kpu: float, where: str) -> float:
+    """[kg] from physics:mass on the body, else physics:density (body, then collider) times the volume.
+
+    UsdPhysics units: mass in kilogramsPerUnit, density in kilogramsPerUnit per stage unit cubed.
+    """
+    from pxr import UsdPhysics
+
+    if body.HasAPI(UsdPhysics.MassAPI):
+        attr = UsdPhysics.MassAPI(body).GetMassAttr()
+        if attr.HasAuthoredValue() and float(_value(attr, frame, 0.0)) > 0:
+            mass = float(_value(attr, frame))
+            exact = _attr(body, "mass")  # double copy of the float32 physics:mass, for exact round trips
+            if exact is not None and np.float32(exact) == np.float32(mass):
+                mass = float(exact)
+            return mass * kpu
+    for p in (body, col):
+        if p.HasAPI(UsdPhysics.MassAPI):
+            attr = UsdPhysics.MassAPI(p).GetDensityAttr()
+            if attr.HasAuthoredValue() and float(_value(attr, frame, 0.0)) > 0:
+                density = float(_value(attr, frame)) * kpu / frame.scale**3  # kg/m^3
+                volume = float(np.prod(size)) * (np.pi / 4 if shape == "cylinder" else 1.0)
+                return density * volume
+    raise UsdSceneError(
+        f"{where}: rigid body has no mass (apply UsdPhysics.MassAPI and author physics:mass or physics:density)"
     )
 
 
