@@ -11,7 +11,8 @@ import warp as wp
 from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
 from kernels.math import orthonormal_tangents, point_velocity_column, quat_angle, quat_from_qpos, quat_log
-from kernels.native import add_row_span, add_rows3_span, chain_eliminate
+from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_eliminate,
+                            chain_scale)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -412,14 +413,10 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
         for kk in range(m.nv):
             eliminate_to_ancestors(m, s, w, r, nb, m.nv - 1 - kk)
     else:
+        # the chain walks natively (`kernels.native`): Warp's per-access index code was most of their cost on the CPU
         for side in range(2):
-            k = chain_start(m, bodies[side])
-            while k >= 0:
-                for q in range(nb):
-                    x[r + q, k, w] = s.efc_j[r + q, k, w]
-                k = m.dof_parentid[k]
+            chain_copy(x, s.efc_j, m.dof_parentid, w, r, nb, chain_start(m, bodies[side]))
         for side in range(2):
-            # native: Warp's per-access index code was most of this loop's cost on the CPU
             chain_eliminate(x, s.qLD, m.dof_parentid, m.dof_madr, w, r, nb, chain_start(m, bodies[side]))
     # scaled by D^-1/2, so that the Delassus entries are plain dot products: A = X D^-1 X^T = Y Y^T
     if bodies[0] < 0:
@@ -429,12 +426,7 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
                 x[r + q, i, w] = x[r + q, i, w] * sc
     else:
         for side in range(2):
-            k = chain_start(m, bodies[side])
-            while k >= 0:
-                sc = 1.0 / wp.sqrt(s.qLD[m.dof_madr[k], w])
-                for q in range(nb):
-                    x[r + q, k, w] = x[r + q, k, w] * sc
-                k = m.dof_parentid[k]
+            chain_scale(x, s.qLD, m.dof_parentid, m.dof_madr, w, r, nb, chain_start(m, bodies[side]))
 
 
 @wp.func
@@ -653,10 +645,7 @@ def yt_lambda_world(m: ModelArrays, s: StateArrays, w: int):
                 s.tmp_v[i, w] = s.tmp_v[i, w] + lam * s.efc_y[r, i, w]
         else:
             for side in range(2):
-                k = chain_start(m, bodies[side])
-                while k >= 0:
-                    s.tmp_v[k, w] = s.tmp_v[k, w] + lam * s.efc_y[r, k, w]
-                    k = m.dof_parentid[k]
+                chain_add_row(s.tmp_v, s.efc_y, m.dof_parentid, w, r, chain_start(m, bodies[side]), lam)
 
 
 @wp.func
@@ -682,10 +671,7 @@ def warm_velocity_world(m: ModelArrays, s: StateArrays, w: int):
                 acc += s.efc_y[r, i, w] * s.tmp_v[i, w]
         else:
             for side in range(2):
-                k = chain_start(m, bodies[side])
-                while k >= 0:
-                    acc += s.efc_y[r, k, w] * s.tmp_v[k, w]
-                    k = m.dof_parentid[k]
+                acc = chain_dot_row(s.efc_y, s.tmp_v, m.dof_parentid, w, r, chain_start(m, bodies[side]), acc)
         s.efc_v[r, w] = s.efc_v[r, w] + acc
 
 

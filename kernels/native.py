@@ -206,3 +206,88 @@ def ancestors_dot(ld: wp.array2d(dtype=float), parent: wp.array(dtype=int), w: i
                   col: int, k: int, adr: int) -> float:
     """x[k, col] - sum over dof k's ancestors i of L_ki x[i, col] (L_ki = ld[adr + p, w] for the p-th ancestor)."""
     ...
+
+
+# ---- walks along one dof chain (dof k, then its ancestors to the root) over rows of a row-block array
+# (efc_j, efc_y: [row, dof, world]); `parent` is dof_parentid ----
+
+
+@wp.func_native("""
+const size_t sr = dst.strides[0], si = dst.strides[1];
+const size_t tr = src.strides[0], ti = src.strides[1];
+char* db = reinterpret_cast<char*>(dst.data) + size_t(w) * dst.strides[2] + size_t(r) * sr;
+const char* sb = reinterpret_cast<const char*>(src.data) + size_t(w) * src.strides[2] + size_t(r) * tr;
+const int* par = parent.data;
+const size_t sp = parent.strides[0] / sizeof(int);
+while (k >= 0) {
+    for (int q = 0; q < nb; ++q)
+        *reinterpret_cast<float*>(db + q * sr + size_t(k) * si) = *reinterpret_cast<const float*>(sb + q * tr + size_t(k) * ti);
+    k = par[size_t(k) * sp];
+}
+""")
+def chain_copy(dst: wp.array3d(dtype=float), src: wp.array3d(dtype=float), parent: wp.array(dtype=int), w: int,
+               r: int, nb: int, k: int):
+    """dst[r + q, i, w] = src[r + q, i, w] for q < nb along the chain of dof k."""
+    ...
+
+
+@wp.func_native("""
+const size_t sr = y.strides[0], si = y.strides[1];
+char* yb = reinterpret_cast<char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * sr;
+const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
+const int* par = parent.data;
+const size_t sp = parent.strides[0] / sizeof(int);
+const int* adr = madr.data;
+const size_t sa = madr.strides[0] / sizeof(int);
+while (k >= 0) {
+    const float sc = 1.0f / wp::sqrt(*reinterpret_cast<const float*>(lb + size_t(adr[size_t(k) * sa]) * ld.strides[0]));
+    for (int q = 0; q < nb; ++q) {
+        float* e = reinterpret_cast<float*>(yb + q * sr + size_t(k) * si);
+        *e = *e * sc;
+    }
+    k = par[size_t(k) * sp];
+}
+""")
+def chain_scale(y: wp.array3d(dtype=float), ld: wp.array2d(dtype=float), parent: wp.array(dtype=int),
+                madr: wp.array(dtype=int), w: int, r: int, nb: int, k: int):
+    """y[r + q, i, w] *= D_i^-1/2 (D_i = ld[madr[i], w]) for q < nb along the chain of dof k."""
+    ...
+
+
+@wp.func_native("""
+const size_t si = y.strides[1];
+const char* yb = reinterpret_cast<const char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * y.strides[0];
+char* tb = reinterpret_cast<char*>(t.data) + size_t(w) * t.strides[1];
+const size_t st = t.strides[0];
+const int* par = parent.data;
+const size_t sp = parent.strides[0] / sizeof(int);
+while (k >= 0) {
+    float* e = reinterpret_cast<float*>(tb + size_t(k) * st);
+    *e = *e + lam * *reinterpret_cast<const float*>(yb + size_t(k) * si);
+    k = par[size_t(k) * sp];
+}
+""")
+def chain_add_row(t: wp.array2d(dtype=float), y: wp.array3d(dtype=float), parent: wp.array(dtype=int), w: int,
+                  r: int, k: int, lam: float):
+    """t[i, w] += lam y[r, i, w] along the chain of dof k (Y^T lambda, row by row)."""
+    ...
+
+
+@wp.func_native("""
+const size_t si = y.strides[1];
+const char* yb = reinterpret_cast<const char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * y.strides[0];
+const char* tb = reinterpret_cast<const char*>(t.data) + size_t(w) * t.strides[1];
+const size_t st = t.strides[0];
+const int* par = parent.data;
+const size_t sp = parent.strides[0] / sizeof(int);
+float a = acc;
+while (k >= 0) {
+    a = a + *reinterpret_cast<const float*>(yb + size_t(k) * si) * *reinterpret_cast<const float*>(tb + size_t(k) * st);
+    k = par[size_t(k) * sp];
+}
+return a;
+""")
+def chain_dot_row(y: wp.array3d(dtype=float), t: wp.array2d(dtype=float), parent: wp.array(dtype=int), w: int,
+                  r: int, k: int, acc: float) -> float:
+    """acc + sum of y[r, i, w] t[i, w] along the chain of dof k."""
+    ...
