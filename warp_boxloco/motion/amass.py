@@ -109,10 +109,16 @@ def read_amass(path: str | pathlib.Path, fps: float | None = None) -> MotionClip
     trans = np.asarray(z["trans"], dtype=np.float64)
     if trans.shape != (body.shape[0], 3):
         raise AmassError(f"{path}: 'trans' has shape {trans.shape}, expected ({body.shape[0]}, 3)")
+    for key, arr in (("poses", body), ("trans", trans)):
+        if not np.isfinite(arr).all():
+            t = int(np.argwhere(~np.isfinite(arr))[0][0])
+            raise AmassError(f"{path}: '{key}' is not finite at frame {t}")
     if fps is None:
         for key in ("mocap_framerate", "mocap_frame_rate"):
             if key in z.files:
                 fps = float(z[key])
+                if not (np.isfinite(fps) and fps > 0):
+                    raise AmassError(f"{path}: '{key}' must be a positive frame rate, got {fps}")
                 break
         else:
             raise AmassError(f"{path}: no 'mocap_framerate' key; pass fps=")

@@ -24,6 +24,7 @@ Errors raise `BvhError` (a ValueError) naming the file and line.
 from __future__ import annotations
 
 import pathlib
+import warnings
 
 import numpy as np
 
@@ -69,9 +70,12 @@ class _Tokens:
     def number(self) -> float:
         tok = self.next()
         try:
-            return float(tok)
+            v = float(tok)
         except ValueError:
-            raise BvhError(f"{self.path}: line {self.items[self.i - 1][1]}: expected a number, found {tok!r}") from None
+            v = np.nan
+        if not np.isfinite(v):
+            raise BvhError(f"{self.path}: line {self.items[self.i - 1][1]}: expected a finite number, found {tok!r}")
+        return v
 
 
 def read_bvh(path: str | pathlib.Path, units: str = "auto", up: str = "auto") -> MotionClip:
@@ -88,9 +92,13 @@ def read_bvh(path: str | pathlib.Path, units: str = "auto", up: str = "auto") ->
     """
     path = pathlib.Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
         raise BvhError(f"{path}: cannot read: {exc}") from exc
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:  # older exporters write joint names in Latin-1 / cp1252
+        text = raw.decode("latin-1")
     tk = _Tokens(text, str(path))
     tk.next("HIERARCHY")
     names: list[str] = []
@@ -167,9 +175,13 @@ def read_bvh(path: str | pathlib.Path, units: str = "auto", up: str = "auto") ->
         if len(s) != nch:
             raise BvhError(f"{path}: line {ln_i + 1}: {len(s)} values, but the hierarchy declares {nch} channels")
         try:
-            data.append([float(x) for x in s])
+            row = [float(x) for x in s]
         except ValueError:
             raise BvhError(f"{path}: line {ln_i + 1}: non-numeric value in motion data") from None
+        if not np.isfinite(row).all():
+            bad = int(np.flatnonzero(~np.isfinite(row))[0])
+            raise BvhError(f"{path}: line {ln_i + 1}: value {s[bad]!r} of channel {bad + 1} is not finite")
+        data.append(row)
     if len(data) < nframes:
         raise BvhError(f"{path}: line {len(lines)}: truncated: {len(data)} of {nframes} frames present")
     if len(data) > nframes:
@@ -210,6 +222,10 @@ def read_bvh(path: str | pathlib.Path, units: str = "auto", up: str = "auto") ->
                 axis[_AX[c[0]]] = 1.0
                 rot[j] = Q.mul(rot[j], Q.from_axis_angle(axis, np.radians(v)))
         pos[j] = p
+        if j > 0 and have_pos and np.abs(p - p[0]).max() > 1e-3 / scale:  # more than 1 mm
+            warnings.warn(f"{path}: joint {names[j]!r}: animated position channels are read as the fixed offset "
+                          f"of frame 0 (they move by up to {np.abs(p - p[0]).max() * scale * 1000:.0f} mm)",
+                          stacklevel=2)
     conv = _YUP_TO_ZUP if up == "y" else Q.identity()
 
     def cv(v: np.ndarray) -> np.ndarray:

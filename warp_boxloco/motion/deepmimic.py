@@ -104,7 +104,13 @@ def read_deepmimic(path: str | pathlib.Path) -> MotionClip:
         if not isinstance(f, list) or len(f) != FRAME_SIZE:
             raise DeepMimicError(f"{path}: frame {i} has {len(f) if isinstance(f, list) else type(f).__name__} "
                                  f"values, expected {FRAME_SIZE} (humanoid3d layout)")
-    a = np.asarray(frames, dtype=np.float64)  # (T, 44)
+    try:
+        a = np.asarray(frames, dtype=np.float64)  # (T, 44)
+    except (TypeError, ValueError):
+        raise DeepMimicError(f"{path}: 'Frames' holds non-numeric values") from None
+    if not np.isfinite(a).all():
+        i, k = np.argwhere(~np.isfinite(a))[0]
+        raise DeepMimicError(f"{path}: frame {i} value {k} is {a[i, k]} (not finite)")
     dt = float(a[0, 0])
     if not dt > 0:
         raise DeepMimicError(f"{path}: frame 0 duration must be positive, got {dt}")

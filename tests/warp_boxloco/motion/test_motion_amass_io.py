@@ -76,6 +76,14 @@ def test_amass_errors(tmp_path):
     np.savez(f, poses=np.zeros((3, 66)), trans=np.zeros((3, 3)))
     with pytest.raises(AmassError, match="mocap_framerate"):
         read_amass(f)
+    trans = np.zeros((3, 3))
+    trans[2, 1] = np.inf
+    np.savez(f, poses=np.zeros((3, 66)), trans=trans, mocap_framerate=120.0)
+    with pytest.raises(AmassError, match="bad.npz: 'trans' is not finite at frame 2"):
+        read_amass(f)
+    np.savez(f, poses=np.zeros((3, 66)), trans=np.zeros((3, 3)), mocap_framerate=0.0)
+    with pytest.raises(AmassError, match="'mocap_framerate' must be a positive frame rate"):
+        read_amass(f)
 
 
 @pytest.mark.parametrize("ext", [".bvh", ".npz", ".npy"])

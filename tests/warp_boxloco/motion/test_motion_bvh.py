@@ -199,3 +199,34 @@ def test_bad_input_errors_name_file_and_line(tmp_path):
         retarget(clip, RetargetMap.parse("hips <- LeftUpLeg RightUpLeg\nlfoot <- LeftFoot"))
     with pytest.raises(RetargetError, match="line 2: expected 'target ... <- source'"):
         RetargetMap.parse("lhip <- LeftUpLeg\nlknee = LeftLeg", name="m.txt")
+
+
+def test_non_finite_values_encodings_and_animated_offsets(tmp_path):
+    """NaN/inf values are errors naming line and channel; Latin-1 names and a UTF-8 BOM read; a child joint
+    whose position channels move is read at its frame-0 offset with a warning naming it."""
+    f = _foreign_file(tmp_path)
+    lines = f.read_text().splitlines()
+    row = lines[-1].split()
+    row[4] = "nan"
+    nan = tmp_path / "nan.bvh"
+    nan.write_text("\n".join([*lines[:-1], " ".join(row)]) + "\n")
+    with pytest.raises(BvhError, match=rf"nan\.bvh: line {len(lines)}: value 'nan' of channel 5 is not finite"):
+        read_bvh(nan)
+    inf = tmp_path / "inf.bvh"
+    inf.write_text(f.read_text().replace("OFFSET 9 0 0", "OFFSET 9 inf 0"))
+    with pytest.raises(BvhError, match=r"inf\.bvh: line 8: expected a finite number, found 'inf'"):
+        read_bvh(inf)
+    latin = tmp_path / "latin.bvh"
+    latin.write_bytes(f.read_text().replace("LeftArm", "ArmLinksÄ").encode("latin-1"))
+    assert read_bvh(latin).skeleton.joint_names[-1] == "ArmLinksÄ"
+    bom = tmp_path / "bom.bvh"
+    bom.write_bytes(b"\xef\xbb\xbf" + f.read_bytes())
+    assert read_bvh(bom).skeleton.joint_names == read_bvh(f).skeleton.joint_names
+    rows = [line.split() for line in lines[-3:]]
+    for t, r in enumerate(rows):
+        r[15] = f"{-9.0 - 2.0 * t:.5f}"  # RightUpLeg's Xposition moves by 2 cm per frame
+    moving = tmp_path / "moving.bvh"
+    moving.write_text("\n".join([*lines[:-3], *(" ".join(r) for r in rows)]) + "\n")
+    with pytest.warns(UserWarning, match=r"moving\.bvh: joint 'RightUpLeg': animated position channels .* 40 mm"):
+        clip = read_bvh(moving)
+    np.testing.assert_allclose(clip.skeleton.offsets[3], read_bvh(f).skeleton.offsets[3])

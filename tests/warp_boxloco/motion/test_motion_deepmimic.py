@@ -115,6 +115,10 @@ def test_bad_frame_size(tmp_path):
     f.write_text(json.dumps({"Loop": "wrap", "Frames": [[0.033] + [0.0] * 43, [0.033] * 40]}))
     with pytest.raises(DeepMimicError, match="bad.txt: frame 1 has 40 values, expected 44"):
         read_deepmimic(f)
+    f.write_text(json.dumps({"Loop": "wrap", "Frames": [[0.033] + [0.0] * 43, [0.033] + [0.0] * 6 + [float("nan")]
+                                                         + [0.0] * 36]}))
+    with pytest.raises(DeepMimicError, match="bad.txt: frame 1 value 7 is nan"):
+        read_deepmimic(f)
 
 
 @needs_pybullet
