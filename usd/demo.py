@@ -1,6 +1,7 @@
 """Plan an example (or given) scene and export a kinematic preview of the plan.
 
-    python -m usd.demo [--kind rearrange|stack|hanoi|cylinders | --scene S.usda] --out DIR [--no-video]
+    python -m usd.demo [--kind rearrange|stack|hanoi|cylinders | --scene S.usda [--goals G.usda]] --out DIR
+                       [--no-video]
 
 Writes DIR/scene.usda, plan.json, anim.usd (Xform animation), anim.skel.usd, anim.bvh, preview.mp4 and
 preview.png. The character is its rest pose carried along the planned waypoints (the motion itself is
@@ -119,18 +120,27 @@ def main(argv: list[str] | None = None) -> int:
     from usd.bvh import write_recording_bvh
     from usd.examples import KINDS, example_scene
     from usd.scene import read_scene, write_scene
+    from warp_boxloco.planner.grid import PlanningError
+    from warp_boxloco.scene import SceneError
 
     ap = argparse.ArgumentParser(prog="python -m usd.demo", description=__doc__.splitlines()[0])
     ap.add_argument("--kind", default="rearrange", choices=KINDS)
     ap.add_argument("--scene", default=None, help="plan this stage instead of an example")
+    ap.add_argument("--goals", default=None, help="with --scene: a stage of the goal arrangement (same box names)")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--no-video", action="store_true")
     args = ap.parse_args(argv)
+    if args.goals and not args.scene:
+        ap.error("--goals needs --scene")
+    try:
+        scene = read_scene(args.scene, goals=args.goals) if args.scene else example_scene(args.kind)
+        rec, steps = plan_recording(scene, args.fps)
+    except (SceneError, PlanningError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     os.makedirs(args.out, exist_ok=True)
-    scene = read_scene(args.scene) if args.scene else example_scene(args.kind)
     write_scene(scene, os.path.join(args.out, "scene.usda"))
-    rec, steps = plan_recording(scene, args.fps)
     with open(os.path.join(args.out, "plan.json"), "w") as f:
         json.dump({"primitives": [s.to_json() for s in steps]}, f)
     anim = os.path.join(args.out, "anim.usd")

@@ -288,12 +288,14 @@ def _name(prim) -> str:
     return str(_attr(prim, "name", prim.GetName()))
 
 
-def read_scene(path: str, convert: bool = True) -> Scene:
+def read_scene(path: str, convert: bool = True, goals: str | None = None) -> Scene:
     """Read a UsdPhysics stage into a Scene (and check it).
 
     Args:
         path: .usda/.usd/.usdc file.
         convert: convert Y-up, non-metre and non-kilogram stages; with False such stages are rejected.
+        goals: a second stage holding the goal arrangement (`read_goals`), e.g. the scene after an artist
+            moved the boxes where they belong; its goals replace the ones authored in `path`.
 
     Returns:
         The scene, in Z-up metres and kilograms.
@@ -302,6 +304,13 @@ def read_scene(path: str, convert: bool = True) -> Scene:
         UsdSceneError: naming the file and prim (unreadable file, unsupported units, missing mass,
             zero-size collider, goal inside an obstacle, ...).
     """
+    scene, bounds_authored = _read_stage(path, convert)
+    return scene if goals is None else read_goals(scene, goals, convert, grow_bounds=not bounds_authored)
+
+
+def _read_stage(path: str, convert: bool, objects_only: bool = False) -> tuple[Scene, bool]:
+    """The scene of one stage and whether its bounds were authored; `objects_only`: a goal stage (no
+    character needed, no checks)."""
     _pxr()
     from pxr import Usd, UsdGeom, UsdPhysics
 
@@ -352,18 +361,17 @@ def read_scene(path: str, convert: bool = True) -> Scene:
             character = CharacterStart(
                 pos, quat_yaw(quat) if heading is None else float(heading), None if qpos is None else np.array(qpos)
             )
-    if character is None:
+    if character is None and not objects_only:
         raise UsdSceneError(f"{path}: no character start (an Xform with boxloco:role = 'character')")
     wp = stage.GetDefaultPrim()
     bounds = _attr(wp, "bounds") if wp else None
-    if bounds is not None and frame.identity:
+    authored = bounds is not None and frame.identity
+    if authored:
         bounds = np.array([list(b) for b in bounds], dtype=np.float64)
     else:  # bounds are authored in Z-up metres only; otherwise take the contents plus a 2 m margin
-        pts = (
-            [o.position[:2] for o in objects] + [b.center[:2] for b in platforms + obstacles] + [character.position[:2]]
-        )
-        pts = np.array(pts)
-        bounds = np.array([pts.min(0) - 2.0, pts.max(0) + 2.0])
+        pts = [o.position[:2] for o in objects] + [o.goal_position[:2] for o in objects if o.has_goal]
+        pts += [b.center[:2] for b in platforms + obstacles] + ([character.position[:2]] if character else [])
+        bounds = _grown(None, pts) if pts else np.zeros((2, 2))
     scene = Scene(
         str(_attr(wp, "sceneName", root.identifier)) if wp else path,
         objects,
@@ -373,11 +381,56 @@ def read_scene(path: str, convert: bool = True) -> Scene:
         bounds,
         str(_attr(wp, "task", "rearrange")) if wp else "rearrange",
     )
+    if objects_only:
+        return scene, authored
     try:
         infer_supports(scene)  # where boxloco:support / goalSupport are not authored
         check_scene(scene)
     except SceneError as e:
         raise UsdSceneError(f"{path}: {e}") from None
+    return scene, authored
+
+
+def _grown(bounds: np.ndarray | None, points: list[np.ndarray], margin: float = 2.0) -> np.ndarray:
+    """(2, 2) xy bounds holding `bounds` and every point with `margin` [m] around it."""
+    pts = np.array(points)
+    lo, hi = pts.min(0) - margin, pts.max(0) + margin
+    if bounds is not None:
+        lo, hi = np.minimum(lo, bounds[0]), np.maximum(hi, bounds[1])
+    return np.array([lo, hi])
+
+
+def read_goals(scene: Scene, path: str, convert: bool = True, grow_bounds: bool = False) -> Scene:
+    """Set the goals of `scene` from a stage of the goal arrangement, in place, and check the result.
+
+    The goal stage holds the same movable objects (matched by name: `boxloco:name` or the prim name) at the
+    poses where they should end up; platforms, obstacles and the character in it are ignored. Objects
+    it does not hold keep their goals from the scene stage. Supports are inferred from the goal geometry.
+    `grow_bounds`: widen the scene's planning bounds to the goals (plus 2 m) where they were not authored.
+
+    Raises:
+        UsdSceneError: naming the goal file: an object unknown to the scene, a different shape or size, or
+            a goal arrangement that fails the scene's checks (floating, inside an obstacle, ...).
+    """
+    goal, _ = _read_stage(path, convert, objects_only=True)
+    if not goal.objects:
+        raise UsdSceneError(f"{path}: the goal stage holds no rigid bodies")
+    names = {o.name for o in scene.objects}
+    for g in goal.objects:
+        if g.name not in names:
+            raise UsdSceneError(f"{path}: object {g.name!r} of the goal stage is not in the scene ({sorted(names)})")
+        o = scene.object(g.name)
+        if g.shape != o.shape or np.abs(g.size - o.size).max() > 1e-3:
+            raise UsdSceneError(f"{path}: object {g.name!r} is a {g.shape} of {np.round(g.size, 3).tolist()} m here "
+                                f"but a {o.shape} of {np.round(o.size, 3).tolist()} m in the scene")
+        o.goal_position, o.goal_quat, o.goal_support = g.position.copy(), g.quat.copy(), None
+    if grow_bounds:
+        scene.bounds = _grown(scene.bounds, [g.position[:2] for g in goal.objects])
+    try:
+        infer_supports(scene)
+        check_scene(scene)
+    except SceneError as e:
+        raise UsdSceneError(f"{path}: goal arrangement: {e}") from None
     return scene
 
 

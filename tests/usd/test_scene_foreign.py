@@ -165,3 +165,74 @@ def test_non_box_mesh_collider_is_a_clear_error_unless_approximated(tmp_path):
     stage.GetRootLayer().Save()
     (ramp,) = read_scene(path).obstacles
     assert np.allclose(ramp.center, [1.0, 0.5, 0.25]) and np.allclose(ramp.size, [2.0, 1.0, 0.5])
+
+
+def _goal_stage_pair(tmp_path, kind="rearrange"):
+    """The example scene written twice: without its goals, and as the goal arrangement (boxes moved)."""
+    import dataclasses
+
+    from usd.examples import example_scene
+    from usd.scene import write_scene
+    from warp_boxloco.scene import infer_supports
+
+    scene = example_scene(kind)
+    bare = dataclasses.replace(scene, objects=[dataclasses.replace(o, goal_position=None, goal_quat=None,
+                                                                   goal_support=None) for o in scene.objects])
+    moved = dataclasses.replace(scene, objects=[
+        dataclasses.replace(o, position=o.goal_position if o.has_goal else o.position,
+                            quat=o.goal_quat if o.has_goal else o.quat, support=None, goal_position=None,
+                            goal_quat=None, goal_support=None) for o in scene.objects])
+    infer_supports(moved)
+    start, goals = str(tmp_path / "start.usda"), str(tmp_path / "goals.usda")
+    write_scene(bare, start)
+    write_scene(moved, goals)
+    return scene, start, goals
+
+
+@pytest.mark.parametrize("kind", ["rearrange", "stack"])
+def test_goal_arrangement_from_a_second_stage_plans_like_authored_goals(kind, tmp_path):
+    """Goals read from a stage of the moved boxes equal the authored ones, supports included, and plan the
+    same primitive path (`plan --goals` as well)."""
+    from usd.scene import read_scene
+    from warp_boxloco.planner import PlannerConfig, plan_task
+    from warp_boxloco.planner.cli import main as plan_main
+
+    scene, start, goals = _goal_stage_pair(tmp_path, kind)
+    got = read_scene(start, goals=goals)
+    for o in scene.objects:
+        g = got.object(o.name)
+        assert g.has_goal == o.has_goal
+        if o.has_goal:
+            assert np.allclose(g.goal_position, o.goal_position) and g.goal_support == o.goal_support
+    cfg = PlannerConfig()
+    want = [(s.type, s.objects, s.site) for s in plan_task(scene, cfg)]
+    assert [(s.type, s.objects, s.site) for s in plan_task(got, cfg)] == want
+    assert plan_main([start, "--goals", goals, "--json"]) == 0
+
+
+def test_goal_stage_errors_name_the_goal_file(tmp_path):
+    """An unknown box, a box of another size and a floating goal are errors naming the goal stage."""
+    from pxr import Gf, Usd, UsdGeom
+
+    from usd.scene import read_scene
+
+    scene, start, goals = _goal_stage_pair(tmp_path)
+    name = scene.objects[0].name
+    stage = Usd.Stage.Open(goals)
+    prim = stage.GetPrimAtPath(f"/World/Objects/{name}")
+    prim.GetAttribute("boxloco:name").Set("stranger")
+    stage.GetRootLayer().Save()
+    with pytest.raises(UsdSceneError, match=r"goals\.usda: object 'stranger' of the goal stage is not in the scene"):
+        read_scene(start, goals=goals)
+    prim.GetAttribute("boxloco:name").Set(name)
+    op = UsdGeom.Xformable(prim.GetChildren()[0]).GetOrderedXformOps()[-1]  # the collider's scale = extents
+    op.Set(op.Get() * 1.5)
+    stage.GetRootLayer().Save()
+    with pytest.raises(UsdSceneError, match=rf"goals\.usda: object '{name}' is a box of .* here but a box of"):
+        read_scene(start, goals=goals)
+    op.Set(op.Get() / 1.5)
+    top = UsdGeom.Xformable(prim).GetOrderedXformOps()[0]
+    top.Set(top.Get() + Gf.Vec3d(0, 0, 0.3))
+    stage.GetRootLayer().Save()
+    with pytest.raises(UsdSceneError, match=rf"goals\.usda: goal arrangement: .*'{name}' goal rests on nothing"):
+        read_scene(start, goals=goals)

@@ -1,4 +1,4 @@
-"""`python -m warp_boxloco plan SCENE.usda [--json]`: the primitive path and waypoints of a scene."""
+"""`python -m warp_boxloco plan SCENE.usda [--goals GOALS.usda] [--json]`: the primitive path and waypoints."""
 
 from __future__ import annotations
 
@@ -24,6 +24,8 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m warp_boxloco plan", description=__doc__.splitlines()[0])
     ap.add_argument("scene", help="scene stage (.usda/.usd), e.g. from `python -m usd.scene new`")
+    ap.add_argument("--goals", default=None, metavar="GOALS.usda",
+                    help="stage of the goal arrangement: the same boxes (by name) where they should end up")
     ap.add_argument("--json", action="store_true", help="print one JSON object on the last line")
     ap.add_argument("--resolution", type=float, default=PlannerConfig.resolution, help="grid cell [m]")
     args = ap.parse_args(argv)
@@ -31,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     read_scene = importlib.import_module("usd.scene").read_scene
     t0 = time.perf_counter()
     try:
-        scene = read_scene(args.scene)
+        scene = read_scene(args.scene, goals=args.goals)
         steps = plan_task(scene, PlannerConfig(resolution=args.resolution))
     except (SceneError, PlanningError) as e:
         print(f"error: {args.scene}: {e}" if args.scene not in str(e) else f"error: {e}", file=sys.stderr)

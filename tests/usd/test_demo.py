@@ -1,0 +1,43 @@
+"""`python -m usd.demo`: plan -> USD / UsdSkel / BVH files that their readers open; clear errors on bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip("pxr")
+
+from usd.demo import main  # noqa: E402
+
+
+def test_demo_writes_files_that_open(tmp_path, capsys):
+    """The stack example: the Xform animation and the UsdSkel stage are time-sampled over all frames, the BVH
+    reads back with as many frames, and plan.json holds the planned primitives."""
+    from pxr import Usd
+
+    from warp_boxloco.motion.bvh import read_bvh
+
+    out = tmp_path / "out"
+    assert main(["--kind", "stack", "--out", str(out), "--no-video"]) == 0
+    info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    frames = info["frames"]
+    assert info["moves"] == 3 and frames > 30
+    for name in ("anim.usd", "anim.skel.usd"):
+        stage = Usd.Stage.Open(str(out / name))
+        assert stage.GetEndTimeCode() - stage.GetStartTimeCode() + 1 == frames
+    assert read_bvh(out / "anim.bvh").num_frames == frames
+    plan = json.loads((out / "plan.json").read_text())["primitives"]
+    assert [p["type"] for p in plan] == ["walk", "pick", "carry", "put"] * 3
+
+
+def test_demo_bad_scene_and_goals(tmp_path, capsys):
+    """A broken stage exits 2 naming it (no traceback, nothing written); --goals without --scene is refused."""
+    bad = tmp_path / "broken.usda"
+    bad.write_text("#usda 1.0\n(\n  nonsense\n")
+    out = tmp_path / "out"
+    assert main(["--scene", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "broken.usda" in err and "Traceback" not in err and not out.exists()
+    with pytest.raises(SystemExit):
+        main(["--goals", str(bad), "--out", str(out)])
