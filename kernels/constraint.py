@@ -11,8 +11,8 @@ import warp as wp
 from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
 from kernels.math import orthonormal_tangents, point_velocity_column, quat_angle, quat_from_qpos, quat_log
-from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_eliminate,
-                            chain_scale)
+from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
+                            chain_eliminate, chain_scale)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -415,9 +415,11 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
     else:
         # the chain walks natively (`kernels.native`): Warp's per-access index code was most of their cost on the CPU
         for side in range(2):
-            chain_copy(x, s.efc_j, m.dof_parentid, w, r, nb, chain_start(m, bodies[side]))
+            chain_copy(x, s.efc_j, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r, nb,
+                       chain_start(m, bodies[side]))
         for side in range(2):
-            chain_eliminate(x, s.qLD, m.dof_parentid, m.dof_madr, w, r, nb, chain_start(m, bodies[side]))
+            chain_eliminate(x, s.qLD, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r, nb,
+                            chain_start(m, bodies[side]))
     # scaled by D^-1/2, so that the Delassus entries are plain dot products: A = X D^-1 X^T = Y Y^T
     if bodies[0] < 0:
         for i in range(m.nv):
@@ -426,7 +428,8 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
                 x[r + q, i, w] = x[r + q, i, w] * sc
     else:
         for side in range(2):
-            chain_scale(x, s.qLD, m.dof_parentid, m.dof_madr, w, r, nb, chain_start(m, bodies[side]))
+            chain_scale(x, s.qLD, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r, nb,
+                        chain_start(m, bodies[side]))
 
 
 @wp.func
@@ -467,6 +470,26 @@ def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, 
             continue
         i = chain_start(m, b)
         on = d < 0
+        if three:
+            # two contacts: from the first dof on both blocks' chains up, the nine sums natively
+            if not on:
+                while i >= 0:
+                    ab = m.dof_bodyid[i]
+                    if ab <= d and d < m.body_treeend[ab]:
+                        break
+                    i = m.dof_parentid[i]
+            blk = chain_dots3(x, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r, c, i,
+                              wp.mat33(a00, a01, a02, a10, a11, a12, a20, a21, a22))
+            a00 = blk[0, 0]
+            a01 = blk[0, 1]
+            a02 = blk[0, 2]
+            a10 = blk[1, 0]
+            a11 = blk[1, 1]
+            a12 = blk[1, 2]
+            a20 = blk[2, 0]
+            a21 = blk[2, 1]
+            a22 = blk[2, 2]
+            continue
         while i >= 0:
             if not on:
                 ab = m.dof_bodyid[i]
@@ -645,7 +668,8 @@ def yt_lambda_world(m: ModelArrays, s: StateArrays, w: int):
                 s.tmp_v[i, w] = s.tmp_v[i, w] + lam * s.efc_y[r, i, w]
         else:
             for side in range(2):
-                chain_add_row(s.tmp_v, s.efc_y, m.dof_parentid, w, r, chain_start(m, bodies[side]), lam)
+                chain_add_row(s.tmp_v, s.efc_y, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r,
+                              chain_start(m, bodies[side]), lam)
 
 
 @wp.func
@@ -671,7 +695,8 @@ def warm_velocity_world(m: ModelArrays, s: StateArrays, w: int):
                 acc += s.efc_y[r, i, w] * s.tmp_v[i, w]
         else:
             for side in range(2):
-                acc = chain_dot_row(s.efc_y, s.tmp_v, m.dof_parentid, w, r, chain_start(m, bodies[side]), acc)
+                acc = chain_dot_row(s.efc_y, s.tmp_v, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r,
+                                    chain_start(m, bodies[side]), acc)
         s.efc_v[r, w] = s.efc_v[r, w] + acc
 
 

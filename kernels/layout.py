@@ -78,6 +78,7 @@ class ModelArrays:
     # branch-parallel LTDL (kernels/tree.py branch_* / trunk_*): a branch is a maximal dof chain below the last
     # fork of its tree (a leg, an arm, the head, a whole box), the trunk is every other dof
     dof_depth: wp.array(dtype=int)  # number of dof ancestors (the row of dof i has dof_depth[i] + 1 entries)
+    dof_ancestor: wp.array(dtype=int)  # (nM,) dof of each tree-sparse entry: madr[i] + p holds i's p-th ancestor
     dof_treeend: wp.array(dtype=int)  # one past the last dof of i's subtree (dofs are depth-first)
     dof_branch: wp.array(dtype=int)  # branch of the dof, -1: trunk
     branch_dofs: wp.array(dtype=wp.vec2i)  # (nbranch,) first and last dof of each branch (a contiguous chain)

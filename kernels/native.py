@@ -1,17 +1,30 @@
 """Native C++ bodies for the innermost loops of the serial stages, written once for any memory order.
 
 Warp's generated code for `a[i, w]` wraps a negative index and multiplies it by the runtime stride on every
-access, which is most of the cost of the short contiguous loops of the LTDL factor and the PGS sweep on the
-CPU (one thread per world walks its own rows there). These loops compute the two end pointers once and step
-by the array's stride; where the stride is one element (the CPU's world-major scratch, `builder.make_state`)
-the compiler vectorises them. On a GPU the same code runs with the world-last strides. Each element sees the
-same float operations in the same order as the Warp loop it replaces (no fused multiply-adds either: the CPU
-build does not contract), so results are bit-identical.
+access, which is most of the cost of the short loops of the LTDL factor and solves, the Y rows, the Delassus
+blocks and the PGS sweep on the CPU (one thread per world walks its own rows there). These loops compute
+their base pointers once and step by the arrays' strides; where a stride is one element (the CPU's
+world-major scratch, `builder.make_state`) the compiler can vectorise. On a GPU the same code runs with the
+world-last strides. Each element sees the same float operations in the same order as the Warp loops they
+replaced (no fused multiply-adds either: the CPU build does not contract), so results are bit-identical.
+
+Dof chains (a dof, then its ancestors to the root) are walked through `dof_ancestor` (entry madr[k] + p: the
+p-th ancestor of k, the column of that entry of the tree-sparse matrix), not by chasing dof_parentid: the
+next dof is then an independent load, not one that waits for the previous one. The model's int arrays are
+contiguous (built from numpy), so they are indexed directly.
 """
 
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
+
+# the strided (GPU-layout) copy of a loop whose contiguous copy the CPU runs: kept simple, since unrolled its
+# pointers are spilled and stepped on every call even where the contiguous loop ran (the factor 1.5x slower)
+_SIMPLE_LOOP = """
+#if defined(__clang__) && !defined(__CUDA_ARCH__)
+#pragma clang loop unroll(disable) vectorize(disable)
+#endif
+"""
 
 
 @wp.func_native("""
@@ -19,46 +32,238 @@ const size_t st = ld.strides[0];
 char* base = reinterpret_cast<char*>(ld.data) + size_t(w) * ld.strides[1];
 const bool unit = st == sizeof(float);
 const size_t e = st / sizeof(float);
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-const int* adr = madr.data;
-const size_t sa = madr.strides[0] / sizeof(int);
-const int* dep = depth.data;
-const size_t sd = depth.strides[0] / sizeof(int);
-float* rk = reinterpret_cast<float*>(base + size_t(adr[size_t(k) * sa]) * st);
+const int adrk = madr.data[k];
+const int nk = depth.data[k];
+float* rk = reinterpret_cast<float*>(base + size_t(adrk) * st);
 const float dk = rk[0];
-int i = par[size_t(k) * sp];
-size_t pk = 1;
-while (i >= 0) {
+for (int pk = 1; pk <= nk; ++pk) {
+    const int i = anc.data[adrk + pk];
     const float a = rk[pk * e] / dk;
     if (i >= lo) {
-        float* d = reinterpret_cast<float*>(base + size_t(adr[size_t(i) * sa]) * st);
+        // row i (i and its ancestors) against the tail of row k from entry pk on: the same dofs
+        float* d = reinterpret_cast<float*>(base + size_t(madr.data[i]) * st);
         const float* s = rk + pk * e;
-        const int n = dep[size_t(i) * sd] + 1;
+        const int n = nk - pk + 1;
         if (unit) {
             for (int q = 0; q < n; ++q)
                 d[q] = d[q] - s[q] * a;
         } else {
-#if defined(__clang__) && !defined(__CUDA_ARCH__)
-            // one simple loop for the strided case: unrolled, its pointers spilled and stepped on every pair even
-            // where the contiguous loop ran (the whole factor 1.5x slower)
-            #pragma clang loop unroll(disable) vectorize(disable)
-#endif
+""" + _SIMPLE_LOOP + """
             for (int q = 0; q < n; ++q)
                 d[q * e] = d[q * e] - s[q * e] * a;
         }
     }
     rk[pk * e] = a;
-    i = par[size_t(i) * sp];
-    ++pk;
 }
 """)
-def factor_dof_rows(ld: wp.array2d(dtype=float), parent: wp.array(dtype=int), madr: wp.array(dtype=int),
+def factor_dof_rows(ld: wp.array2d(dtype=float), anc: wp.array(dtype=int), madr: wp.array(dtype=int),
                     depth: wp.array(dtype=int), w: int, k: int, lo: int):
     """LTDL step of dof k on the tree-sparse ld (row i at madr[i]: i and its depth[i] ancestors): row k's entries
     become L_ki = H_ki / D_k and each ancestor row i >= lo loses L_ki times the tail of row k (i's own ancestors,
     contiguous: no fill-in)."""
     ...
+
+
+@wp.func_native("""
+const char* lk = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1] + size_t(madr.data[k]) * ld.strides[0];
+const size_t sl = ld.strides[0];
+char* xb = reinterpret_cast<char*>(x.data) + size_t(col) * x.strides[1];
+const size_t sx = x.strides[0];
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+const float xk = *reinterpret_cast<const float*>(xb + size_t(k) * sx);
+for (int p = 1; p <= nk && ak[p] >= lo; ++p) {
+    float* xi = reinterpret_cast<float*>(xb + size_t(ak[p]) * sx);
+    *xi = *xi - *reinterpret_cast<const float*>(lk + p * sl) * xk;
+}
+""")
+def ancestors_sub(ld: wp.array2d(dtype=float), anc: wp.array(dtype=int), madr: wp.array(dtype=int),
+                  depth: wp.array(dtype=int), w: int, x: wp.array2d(dtype=float), col: int, k: int, lo: int):
+    """x[i, col] -= L_ki x[k, col] for dof k's ancestors i >= lo (a step of L^T z = b from the leaves up)."""
+    ...
+
+
+@wp.func_native("""
+const char* lk = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1] + size_t(madr.data[k]) * ld.strides[0];
+const size_t sl = ld.strides[0];
+const char* xb = reinterpret_cast<const char*>(x.data) + size_t(col) * x.strides[1];
+const size_t sx = x.strides[0];
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+float acc = *reinterpret_cast<const float*>(xb + size_t(k) * sx);
+for (int p = 1; p <= nk; ++p)
+    acc = acc - *reinterpret_cast<const float*>(lk + p * sl) * *reinterpret_cast<const float*>(xb + size_t(ak[p]) * sx);
+return acc;
+""")
+def ancestors_dot(ld: wp.array2d(dtype=float), anc: wp.array(dtype=int), madr: wp.array(dtype=int),
+                  depth: wp.array(dtype=int), w: int, x: wp.array2d(dtype=float), col: int, k: int) -> float:
+    """x[k, col] - sum over dof k's ancestors i of L_ki x[i, col] (a step of L x = y from the root down)."""
+    ...
+
+
+# ---- walks along the dof chain of dof k (k, then its ancestors; none for k < 0) over rows of a row-block array
+# (efc_j, efc_y: [row, dof, world]) ----
+
+
+@wp.func_native("""
+if (k < 0) return;
+const size_t sr = dst.strides[0], si = dst.strides[1];
+const size_t tr = src.strides[0], ti = src.strides[1];
+char* db = reinterpret_cast<char*>(dst.data) + size_t(w) * dst.strides[2] + size_t(r) * sr;
+const char* sb = reinterpret_cast<const char*>(src.data) + size_t(w) * src.strides[2] + size_t(r) * tr;
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+for (int p = 0; p <= nk; ++p) {
+    const size_t i = size_t(ak[p]);
+    for (int q = 0; q < nb; ++q)
+        *reinterpret_cast<float*>(db + q * sr + i * si) = *reinterpret_cast<const float*>(sb + q * tr + i * ti);
+}
+""")
+def chain_copy(dst: wp.array3d(dtype=float), src: wp.array3d(dtype=float), anc: wp.array(dtype=int),
+               madr: wp.array(dtype=int), depth: wp.array(dtype=int), w: int, r: int, nb: int, k: int):
+    """dst[r + q, i, w] = src[r + q, i, w] for q < nb along the chain of dof k."""
+    ...
+
+
+@wp.func_native("""
+if (k < 0) return;
+const size_t sr = y.strides[0], si = y.strides[1];
+char* yb = reinterpret_cast<char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * sr;
+const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
+const size_t sl = ld.strides[0];
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+for (int p = 0; p <= nk; ++p) {
+    const int i = ak[p];
+    const float sc = 1.0f / wp::sqrt(*reinterpret_cast<const float*>(lb + size_t(madr.data[i]) * sl));
+    for (int q = 0; q < nb; ++q) {
+        float* e = reinterpret_cast<float*>(yb + q * sr + size_t(i) * si);
+        *e = *e * sc;
+    }
+}
+""")
+def chain_scale(y: wp.array3d(dtype=float), ld: wp.array2d(dtype=float), anc: wp.array(dtype=int),
+                madr: wp.array(dtype=int), depth: wp.array(dtype=int), w: int, r: int, nb: int, k: int):
+    """y[r + q, i, w] *= D_i^-1/2 (D_i = ld[madr[i], w]) for q < nb along the chain of dof k."""
+    ...
+
+
+@wp.func_native("""
+if (k < 0) return;
+const size_t sr = y.strides[0], si = y.strides[1];
+char* yb = reinterpret_cast<char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * sr;
+const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
+const size_t sl = ld.strides[0];
+const int* ak0 = anc.data + madr.data[k];
+const int n0 = depth.data[k];
+for (int t = 0; t <= n0; ++t) {
+    const int kk = ak0[t];
+    const size_t ok = size_t(kk) * si;
+    const float x0 = *reinterpret_cast<const float*>(yb + ok);
+    float x1 = 0.0f, x2 = 0.0f;
+    if (nb == 3) {
+        x1 = *reinterpret_cast<const float*>(yb + sr + ok);
+        x2 = *reinterpret_cast<const float*>(yb + 2 * sr + ok);
+    }
+    const int adr = madr.data[kk];
+    const char* lk = lb + size_t(adr) * sl;
+    const int* ak = anc.data + adr;
+    const int nk = n0 - t;  // kk's depth: kk is k's t-th ancestor
+    for (int p = 1; p <= nk; ++p) {
+        const float lki = *reinterpret_cast<const float*>(lk + p * sl);
+        const size_t oi = size_t(ak[p]) * si;
+        float* y0 = reinterpret_cast<float*>(yb + oi);
+        *y0 = *y0 - lki * x0;
+        if (nb == 3) {
+            float* y1 = reinterpret_cast<float*>(yb + sr + oi);
+            float* y2 = reinterpret_cast<float*>(yb + 2 * sr + oi);
+            *y1 = *y1 - lki * x1;
+            *y2 = *y2 - lki * x2;
+        }
+    }
+}
+""")
+def chain_eliminate(y: wp.array3d(dtype=float), ld: wp.array2d(dtype=float), anc: wp.array(dtype=int),
+                    madr: wp.array(dtype=int), depth: wp.array(dtype=int), w: int, r: int, nb: int, k: int):
+    """L^T x = j on rows r .. r + nb - 1 (nb: 1 or 3) of y, in place, for dof k and each of its ancestors in turn
+    (leaves up): y[r + q, i] -= L_ki y[r + q, k] for every ancestor i of k."""
+    ...
+
+
+@wp.func_native("""
+if (i < 0) return acc;
+const size_t sr = x.strides[0], si = x.strides[1];
+const char* rb = reinterpret_cast<const char*>(x.data) + size_t(w) * x.strides[2] + size_t(r) * sr;
+const char* cb = reinterpret_cast<const char*>(x.data) + size_t(w) * x.strides[2] + size_t(c) * sr;
+const int* ai = anc.data + madr.data[i];
+const int ni = depth.data[i];
+float a00 = acc.data[0][0], a01 = acc.data[0][1], a02 = acc.data[0][2];
+float a10 = acc.data[1][0], a11 = acc.data[1][1], a12 = acc.data[1][2];
+float a20 = acc.data[2][0], a21 = acc.data[2][1], a22 = acc.data[2][2];
+for (int p = 0; p <= ni; ++p) {
+    const size_t o = size_t(ai[p]) * si;
+    const float r0 = *reinterpret_cast<const float*>(rb + o);
+    const float r1 = *reinterpret_cast<const float*>(rb + sr + o);
+    const float r2 = *reinterpret_cast<const float*>(rb + 2 * sr + o);
+    const float c0 = *reinterpret_cast<const float*>(cb + o);
+    const float c1 = *reinterpret_cast<const float*>(cb + sr + o);
+    const float c2 = *reinterpret_cast<const float*>(cb + 2 * sr + o);
+    a00 = a00 + r0 * c0; a01 = a01 + r0 * c1; a02 = a02 + r0 * c2;
+    a10 = a10 + r1 * c0; a11 = a11 + r1 * c1; a12 = a12 + r1 * c2;
+    a20 = a20 + r2 * c0; a21 = a21 + r2 * c1; a22 = a22 + r2 * c2;
+}
+return wp::mat33(a00, a01, a02, a10, a11, a12, a20, a21, a22);
+""")
+def chain_dots3(x: wp.array3d(dtype=float), anc: wp.array(dtype=int), madr: wp.array(dtype=int),
+                depth: wp.array(dtype=int), w: int, r: int, c: int, i: int, acc: wp.mat33) -> wp.mat33:
+    """acc + sum over the chain of dof i of x[r + q, k, w] x[c + p, k, w] at (q, p), q, p < 3: a 3 x 3 Delassus
+    block of two contacts along one dof chain, one walk for its nine sums."""
+    ...
+
+
+@wp.func_native("""
+if (k < 0) return;
+const size_t si = y.strides[1];
+const char* yb = reinterpret_cast<const char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * y.strides[0];
+char* tb = reinterpret_cast<char*>(t.data) + size_t(w) * t.strides[1];
+const size_t st = t.strides[0];
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+for (int p = 0; p <= nk; ++p) {
+    const size_t i = size_t(ak[p]);
+    float* e = reinterpret_cast<float*>(tb + i * st);
+    *e = *e + lam * *reinterpret_cast<const float*>(yb + i * si);
+}
+""")
+def chain_add_row(t: wp.array2d(dtype=float), y: wp.array3d(dtype=float), anc: wp.array(dtype=int),
+                  madr: wp.array(dtype=int), depth: wp.array(dtype=int), w: int, r: int, k: int, lam: float):
+    """t[i, w] += lam y[r, i, w] along the chain of dof k (Y^T lambda, row by row)."""
+    ...
+
+
+@wp.func_native("""
+if (k < 0) return acc;
+const size_t si = y.strides[1];
+const char* yb = reinterpret_cast<const char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * y.strides[0];
+const char* tb = reinterpret_cast<const char*>(t.data) + size_t(w) * t.strides[1];
+const size_t st = t.strides[0];
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+float a = acc;
+for (int p = 0; p <= nk; ++p) {
+    const size_t i = size_t(ak[p]);
+    a = a + *reinterpret_cast<const float*>(yb + i * si) * *reinterpret_cast<const float*>(tb + i * st);
+}
+return a;
+""")
+def chain_dot_row(y: wp.array3d(dtype=float), t: wp.array2d(dtype=float), anc: wp.array(dtype=int),
+                  madr: wp.array(dtype=int), depth: wp.array(dtype=int), w: int, r: int, k: int, acc: float) -> float:
+    """acc + sum of y[r, i, w] t[i, w] along the chain of dof k."""
+    ...
+
+
+# ---- PGS: a row's impulse change applied to the velocities of the rows it couples to (efc_a: [row, row, world],
+# efc_v: [row, world]) ----
 
 
 @wp.func_native("""
@@ -80,6 +285,7 @@ if (sk == sizeof(float) && v.strides[0] == sizeof(float)) {
             vf[q] = vf[q] + (x0 * d0 + x1 * d1 + x2 * d2);
     }
 } else {
+""" + _SIMPLE_LOOP + """
     for (int q = 0; q < n; ++q) {
         const float x0 = *reinterpret_cast<const float*>(a0 + q * sk);
         const float x1 = *reinterpret_cast<const float*>(a1 + q * sk);
@@ -112,182 +318,4 @@ for (int q = 0; q < n; ++q) {
 """)
 def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, lo: int, hi: int, d: float):
     """v[k, w] += a[r, k, w] d for lo <= k <= hi where the entry is non-zero (PGS: a limit row's change)."""
-    ...
-
-
-@wp.func_native("""
-const size_t sr = y.strides[0];
-const size_t si = y.strides[1];
-char* yb = reinterpret_cast<char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * sr;
-const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
-const size_t sl = ld.strides[0];
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-const int* adr = madr.data;
-const size_t sa = madr.strides[0] / sizeof(int);
-while (k >= 0) {
-    const size_t ok = size_t(k) * si;
-    const float x0 = *reinterpret_cast<const float*>(yb + ok);
-    float x1 = 0.0f, x2 = 0.0f;
-    if (nb == 3) {
-        x1 = *reinterpret_cast<const float*>(yb + sr + ok);
-        x2 = *reinterpret_cast<const float*>(yb + 2 * sr + ok);
-    }
-    const char* lk = lb + size_t(adr[size_t(k) * sa]) * sl;
-    int i = par[size_t(k) * sp];
-    size_t p = 1;
-    while (i >= 0) {
-        const float lki = *reinterpret_cast<const float*>(lk + p * sl);
-        const size_t oi = size_t(i) * si;
-        float* y0 = reinterpret_cast<float*>(yb + oi);
-        *y0 = *y0 - lki * x0;
-        if (nb == 3) {
-            float* y1 = reinterpret_cast<float*>(yb + sr + oi);
-            float* y2 = reinterpret_cast<float*>(yb + 2 * sr + oi);
-            *y1 = *y1 - lki * x1;
-            *y2 = *y2 - lki * x2;
-        }
-        i = par[size_t(i) * sp];
-        ++p;
-    }
-    k = par[size_t(k) * sp];
-}
-""")
-def chain_eliminate(y: wp.array3d(dtype=float), ld: wp.array2d(dtype=float), parent: wp.array(dtype=int),
-                    madr: wp.array(dtype=int), w: int, r: int, nb: int, k: int):
-    """L^T x = j on rows r .. r + nb - 1 (nb: 1 or 3) of y, in place, for dof k and each of its ancestors in turn
-    (leaves up): y[r + q, i] -= L_ki y[r + q, k] for every ancestor i of k, L_ki = ld[madr[k] + p] for the p-th."""
-    ...
-
-
-@wp.func_native("""
-const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
-const size_t sl = ld.strides[0];
-char* xb = reinterpret_cast<char*>(x.data) + size_t(col) * x.strides[1];
-const size_t sx = x.strides[0];
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-const float xk = *reinterpret_cast<const float*>(xb + size_t(k) * sx);
-const char* lk = lb + size_t(adr) * sl;
-int i = par[size_t(k) * sp];
-size_t p = 1;
-while (i >= lo) {
-    float* xi = reinterpret_cast<float*>(xb + size_t(i) * sx);
-    *xi = *xi - *reinterpret_cast<const float*>(lk + p * sl) * xk;
-    i = par[size_t(i) * sp];
-    ++p;
-}
-""")
-def ancestors_sub(ld: wp.array2d(dtype=float), parent: wp.array(dtype=int), w: int, x: wp.array2d(dtype=float),
-                  col: int, k: int, adr: int, lo: int):
-    """x[i, col] -= L_ki x[k, col] for dof k's ancestors i >= lo (L_ki = ld[adr + p, w] for the p-th ancestor)."""
-    ...
-
-
-@wp.func_native("""
-const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
-const size_t sl = ld.strides[0];
-const char* xb = reinterpret_cast<const char*>(x.data) + size_t(col) * x.strides[1];
-const size_t sx = x.strides[0];
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-const char* lk = lb + size_t(adr) * sl;
-float acc = *reinterpret_cast<const float*>(xb + size_t(k) * sx);
-int i = par[size_t(k) * sp];
-size_t p = 1;
-while (i >= 0) {
-    acc = acc - *reinterpret_cast<const float*>(lk + p * sl) * *reinterpret_cast<const float*>(xb + size_t(i) * sx);
-    i = par[size_t(i) * sp];
-    ++p;
-}
-return acc;
-""")
-def ancestors_dot(ld: wp.array2d(dtype=float), parent: wp.array(dtype=int), w: int, x: wp.array2d(dtype=float),
-                  col: int, k: int, adr: int) -> float:
-    """x[k, col] - sum over dof k's ancestors i of L_ki x[i, col] (L_ki = ld[adr + p, w] for the p-th ancestor)."""
-    ...
-
-
-# ---- walks along one dof chain (dof k, then its ancestors to the root) over rows of a row-block array
-# (efc_j, efc_y: [row, dof, world]); `parent` is dof_parentid ----
-
-
-@wp.func_native("""
-const size_t sr = dst.strides[0], si = dst.strides[1];
-const size_t tr = src.strides[0], ti = src.strides[1];
-char* db = reinterpret_cast<char*>(dst.data) + size_t(w) * dst.strides[2] + size_t(r) * sr;
-const char* sb = reinterpret_cast<const char*>(src.data) + size_t(w) * src.strides[2] + size_t(r) * tr;
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-while (k >= 0) {
-    for (int q = 0; q < nb; ++q)
-        *reinterpret_cast<float*>(db + q * sr + size_t(k) * si) = *reinterpret_cast<const float*>(sb + q * tr + size_t(k) * ti);
-    k = par[size_t(k) * sp];
-}
-""")
-def chain_copy(dst: wp.array3d(dtype=float), src: wp.array3d(dtype=float), parent: wp.array(dtype=int), w: int,
-               r: int, nb: int, k: int):
-    """dst[r + q, i, w] = src[r + q, i, w] for q < nb along the chain of dof k."""
-    ...
-
-
-@wp.func_native("""
-const size_t sr = y.strides[0], si = y.strides[1];
-char* yb = reinterpret_cast<char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * sr;
-const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-const int* adr = madr.data;
-const size_t sa = madr.strides[0] / sizeof(int);
-while (k >= 0) {
-    const float sc = 1.0f / wp::sqrt(*reinterpret_cast<const float*>(lb + size_t(adr[size_t(k) * sa]) * ld.strides[0]));
-    for (int q = 0; q < nb; ++q) {
-        float* e = reinterpret_cast<float*>(yb + q * sr + size_t(k) * si);
-        *e = *e * sc;
-    }
-    k = par[size_t(k) * sp];
-}
-""")
-def chain_scale(y: wp.array3d(dtype=float), ld: wp.array2d(dtype=float), parent: wp.array(dtype=int),
-                madr: wp.array(dtype=int), w: int, r: int, nb: int, k: int):
-    """y[r + q, i, w] *= D_i^-1/2 (D_i = ld[madr[i], w]) for q < nb along the chain of dof k."""
-    ...
-
-
-@wp.func_native("""
-const size_t si = y.strides[1];
-const char* yb = reinterpret_cast<const char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * y.strides[0];
-char* tb = reinterpret_cast<char*>(t.data) + size_t(w) * t.strides[1];
-const size_t st = t.strides[0];
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-while (k >= 0) {
-    float* e = reinterpret_cast<float*>(tb + size_t(k) * st);
-    *e = *e + lam * *reinterpret_cast<const float*>(yb + size_t(k) * si);
-    k = par[size_t(k) * sp];
-}
-""")
-def chain_add_row(t: wp.array2d(dtype=float), y: wp.array3d(dtype=float), parent: wp.array(dtype=int), w: int,
-                  r: int, k: int, lam: float):
-    """t[i, w] += lam y[r, i, w] along the chain of dof k (Y^T lambda, row by row)."""
-    ...
-
-
-@wp.func_native("""
-const size_t si = y.strides[1];
-const char* yb = reinterpret_cast<const char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * y.strides[0];
-const char* tb = reinterpret_cast<const char*>(t.data) + size_t(w) * t.strides[1];
-const size_t st = t.strides[0];
-const int* par = parent.data;
-const size_t sp = parent.strides[0] / sizeof(int);
-float a = acc;
-while (k >= 0) {
-    a = a + *reinterpret_cast<const float*>(yb + size_t(k) * si) * *reinterpret_cast<const float*>(tb + size_t(k) * st);
-    k = par[size_t(k) * sp];
-}
-return a;
-""")
-def chain_dot_row(y: wp.array3d(dtype=float), t: wp.array2d(dtype=float), parent: wp.array(dtype=int), w: int,
-                  r: int, k: int, acc: float) -> float:
-    """acc + sum of y[r, i, w] t[i, w] along the chain of dof k."""
     ...

@@ -229,7 +229,7 @@ def factor_dof(m: ModelArrays, s: StateArrays, w: int, k: int, lo: int):
     ancestors i >= lo receive their updates; ancestors below lo (the trunk, for a branch's dof) are left to
     `kernels.tree.trunk_rows_kernel`."""
     # native (`kernels.native`): Warp's per-access index code was more than half of the factor's cost on the CPU
-    factor_dof_rows(s.qLD, m.dof_parentid, m.dof_madr, m.dof_depth, w, k, lo)
+    factor_dof_rows(s.qLD, m.dof_ancestor, m.dof_madr, m.dof_depth, w, k, lo)
 
 
 @wp.func
@@ -243,13 +243,13 @@ def factor_world(m: ModelArrays, s: StateArrays, w: int):
 def solve_up_dof(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int, k: int,
                  lo: int):
     """Dof k's step of L^T z = b (leaves up): x_i -= L_ki x_k for its ancestors i >= lo."""
-    ancestors_sub(ld, m.dof_parentid, w, x, col, k, m.dof_madr[k], lo)
+    ancestors_sub(ld, m.dof_ancestor, m.dof_madr, m.dof_depth, w, x, col, k, lo)
 
 
 @wp.func
 def solve_down_dof(m: ModelArrays, ld: wp.array2d(dtype=float), w: int, x: wp.array2d(dtype=float), col: int, k: int):
     """Dof k's step of L x = y (root down, its ancestors done)."""
-    x[k, col] = ancestors_dot(ld, m.dof_parentid, w, x, col, k, m.dof_madr[k])
+    x[k, col] = ancestors_dot(ld, m.dof_ancestor, m.dof_madr, m.dof_depth, w, x, col, k)
 
 
 @wp.func

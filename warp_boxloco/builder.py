@@ -132,6 +132,19 @@ def contact_pairs(spec: ModelSpec, self_collision: bool = False) -> np.ndarray:
     return np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
 
+def _dof_ancestors(parent: np.ndarray, madr: np.ndarray) -> np.ndarray:
+    """The dof of every entry of the tree-sparse matrix: entry madr[i] + p of row i is i's p-th ancestor (p = 0: i
+    itself). Walks along a dof chain then read consecutive entries instead of chasing dof_parentid (whose
+    dependent loads set the pace of the serial CPU loops)."""
+    out = np.zeros(int(madr[-1]), dtype=np.int64)
+    for i in range(len(parent)):
+        j, p = i, 0
+        while j >= 0:
+            out[madr[i] + p] = j
+            j, p = parent[j], p + 1
+    return out
+
+
 def _dof_tree(spec: ModelSpec) -> tuple[np.ndarray, np.ndarray]:
     depth = np.zeros(spec.nv, dtype=np.int64)
     for i in range(spec.nv):
@@ -234,6 +247,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.dof_madr = iarr(madr)
     branches = dof_branches(spec.dof_parentid)
     m.dof_depth = iarr(np.diff(madr) - 1 if spec.nv else np.zeros(1))
+    m.dof_ancestor = iarr(_dof_ancestors(spec.dof_parentid, madr) if spec.nv else np.zeros(1))
     m.dof_treeend = iarr(branches["treeend"] if spec.nv else np.zeros(1))
     m.dof_branch = iarr(branches["branch"] if spec.nv else np.zeros(1))
     m.branch_dofs = arr(branches["range"].astype(np.int32).reshape(-1, 2) if len(branches["range"]) else
