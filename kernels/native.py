@@ -101,6 +101,31 @@ def ancestors_dot(ld: wp.array2d(dtype=float), anc: wp.array(dtype=int), madr: w
     ...
 
 
+@wp.func_native("""
+const int adr = madr.data[i];
+const int* ai = anc.data + adr;
+const int ni = depth.data[i];
+const char* cb = reinterpret_cast<const char*>(cdof.data) + size_t(w) * cdof.strides[1];
+const size_t sc = cdof.strides[0];
+char* mb = reinterpret_cast<char*>(qm.data) + size_t(w) * qm.strides[1] + size_t(adr) * qm.strides[0];
+char* lb = reinterpret_cast<char*>(ld.data) + size_t(w) * ld.strides[1] + size_t(adr) * ld.strides[0];
+for (int k = 0; k <= ni; ++k) {
+    const wp::spatial_vector& a = *reinterpret_cast<const wp::spatial_vector*>(cb + size_t(ai[k]) * sc);
+    float v = wp::add(wp::dot(wp::spatial_top(a), wp::spatial_top(f)), wp::dot(wp::spatial_bottom(a), wp::spatial_bottom(f)));
+    if (k == 0)
+        v = wp::add(v, armature);
+    *reinterpret_cast<float*>(mb + k * qm.strides[0]) = v;
+    *reinterpret_cast<float*>(lb + k * ld.strides[0]) = v;
+}
+""")
+def mass_row_entries(qm: wp.array2d(dtype=float), ld: wp.array2d(dtype=float), cdof: wp.array2d(dtype=wp.spatial_vector),
+                     anc: wp.array(dtype=int), madr: wp.array(dtype=int), depth: wp.array(dtype=int), w: int, i: int,
+                     f: wp.spatial_vector, armature: float):
+    """Row i of the tree-sparse M into qm and ld: entry p is cdof[j] . f for i's p-th ancestor j (`spatial_dot`'s
+    sums; f: the composite inertia of i's body times cdof[i]), armature added on the diagonal."""
+    ...
+
+
 # ---- walks along the dof chain of dof k (k, then its ancestors; none for k < 0) over rows of a row-block array
 # (efc_j, efc_y: [row, dof, world]) ----
 

@@ -12,7 +12,7 @@ import warp as wp
 from kernels.layout import (FRC_PD, FRC_STAGE, FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays,
                             ModelArrays, StateArrays)
 from kernels.math import force_cross, inertia_mul, motion_cross, quat_exp, quat_from_qpos, quat_log, spatial_dot
-from kernels.native import ancestors_dot, ancestors_sub, factor_dof_rows
+from kernels.native import ancestors_dot, ancestors_sub, factor_dof_rows, mass_row_entries
 
 wp.set_module_options({"enable_backward": False})
 
@@ -210,17 +210,8 @@ def mass_matrix_row(m: ModelArrays, s: StateArrays, w: int, i: int):
     where `system_row` adds the implicit terms (no separate copy pass)."""
     b = m.dof_bodyid[i]
     f = inertia_mul(s.crb_m[b, w], s.crb_h[b, w], s.crb_i[b, w], s.cdof[i, w])
-    adr = m.dof_madr[i]
-    j = i
-    k = int(0)
-    while j >= 0:
-        v = spatial_dot(s.cdof[j, w], f)
-        if k == 0:
-            v += m.dof_armature[i]
-        s.qM[adr + k, w] = v
-        s.qLD[adr + k, w] = v
-        j = m.dof_parentid[j]
-        k += 1
+    # the entries natively (`kernels.native`): Warp's per-access index code was most of their cost on the CPU
+    mass_row_entries(s.qM, s.qLD, s.cdof, m.dof_ancestor, m.dof_madr, m.dof_depth, w, i, f, m.dof_armature[i])
 
 
 @wp.func
