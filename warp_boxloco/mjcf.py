@@ -5,8 +5,9 @@
 inertias that `mujoco.MjModel.from_xml_path` produces for the same file, so MuJoCo C is an exact
 oracle for everything contact-free.
 
-Supported (dynamics): compiler (angle, eulerseq, inertiafromgeom, autolimits), option (timestep,
-gravity, integrator: Euler, RK4, and implicitfast, which loads as Euler because for the elements read
+Supported (dynamics): compiler (angle, eulerseq, inertiafromgeom, autolimits, boundmass, boundinertia,
+balanceinertia, settotalmass), option (timestep, gravity, the flags gravity, contact, constraint, limit,
+spring, damper and passive; integrator: Euler, RK4, and implicitfast, which loads as Euler because for the elements read
 here MuJoCo's implicitfast makes implicit exactly the joint damping that our Euler step treats
 implicitly; implicit, which also linearises the Coriolis forces, raises MJCFError), default classes,
 worldbody/body (pos, quat, euler, axisangle, xyaxes, zaxis, childclass), joint/freejoint (free, ball,
@@ -16,7 +17,10 @@ conaffinity), inertial (pos, orientation, mass, diaginertia, fullinertia), motor
 contact/exclude, custom numerics `pd_<joint>` = (kp, kd, torque limit).
 Accepted without effect, because they only style rendering or tune MuJoCo's own solver: visual,
 asset, statistic, size, light, camera, site, sensor, keyframe, tendon/fixed without limits or
-springs, and the attributes listed in `_INERT_ATTRS`. Anything else raises `MJCFError` naming the
+springs, the other option flags, and the attributes listed in `_INERT_ATTRS`. Settings that would
+change the dynamics and are not simulated raise `MJCFError` when they take effect (fluid density,
+viscosity or wind, gravcomp, springdamper, a joint spring resting away from its ref); joint
+frictionloss (dry friction) is not simulated and warns. Anything else raises `MJCFError` naming the
 file, line, element and attribute.
 """
 
@@ -25,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import warnings
 import xml.parsers.expat
 
 import numpy as np
@@ -230,8 +235,45 @@ class _Compiler:
         self.timestep = 0.002
         self.gravity = np.array([0.0, 0.0, -9.81])
         self.integrator = "Euler"
+        self.mass_rules: dict[str, float | bool] = {}  # compiler boundmass / boundinertia / ... (applied last)
+        self.flags: dict[str, bool] = {}  # option/flag name -> enabled
         self.defaults: dict[str, dict[str, dict[str, str]]] = {}
         self.default_parent: dict[str, str | None] = {}
+
+    def _apply_mass_rules(self, spec: ModelSpec) -> None:
+        """MuJoCo's compiler mass rules, in its order: per body (world excluded) the mass and principal
+        inertia lower bounds, then balanceinertia, then one scale of all masses and inertias to settotalmass."""
+        r = self.mass_rules
+        for b in range(1, len(spec.body_mass)):
+            if "boundmass" in r:
+                spec.body_mass[b] = max(spec.body_mass[b], r["boundmass"])
+            if "boundinertia" in r or r.get("balanceinertia"):
+                vals, vecs = np.linalg.eigh(spec.body_inertia[b])
+                if "boundinertia" in r:
+                    vals = np.maximum(vals, r["boundinertia"])
+                if r.get("balanceinertia") and vals[0] + vals[1] < vals[2] * (1 - 1e-12):
+                    vals = np.full(3, vals.mean())
+                spec.body_inertia[b] = (vecs * vals) @ vecs.T
+        total = float(r.get("settotalmass", 0.0))
+        if total > 0:
+            scale = total / spec.body_mass[1:].sum()
+            spec.body_mass[1:] *= scale
+            spec.body_inertia[1:] *= scale
+
+    def _apply_flags(self, spec: ModelSpec) -> None:
+        """Option flags that switch parts of the dynamics off (MuJoCo's names; both spellings of passive)."""
+        off = {k for k, on in self.flags.items() if not on}
+        if "gravity" in off:
+            spec.gravity[:] = 0.0
+        if off & {"contact", "constraint"}:
+            spec.geom_contype[:] = 0
+            spec.geom_conaffinity[:] = 0
+        if off & {"limit", "constraint"}:
+            spec.jnt_limited[:] = False
+        if off & {"spring", "passive"}:
+            spec.jnt_stiffness[:] = 0.0
+        if off & {"damper", "passive"}:
+            spec.dof_damping[:] = 0.0
 
     # ---- attribute access with default classes ----
     def _check_attrs(self, node: _Node, kind: str) -> None:
@@ -336,8 +378,27 @@ class _Compiler:
                 if self.inertiafromgeom not in ("true", "false", "auto"):
                     raise MJCFError(f"{child.where()}: attribute 'inertiafromgeom' must be true, false or auto")
                 self.autolimits = a.get("autolimits", "true") == "true"
+                for key in ("boundmass", "boundinertia", "settotalmass"):
+                    if key in a:
+                        self.mass_rules[key] = float(_floats(child, key, a[key], 1)[0])
+                if a.get("balanceinertia", "false") not in ("true", "false"):
+                    raise MJCFError(f"{child.where()}: attribute 'balanceinertia' must be true or false")
+                self.mass_rules["balanceinertia"] = a.get("balanceinertia", "false") == "true"
             elif child.tag == "option":
                 self._check_attrs(child, "option")
+                for key in ("density", "viscosity", "wind"):
+                    if key in child.attrib and np.any(_floats(child, key, child.attrib[key]) != 0):
+                        raise MJCFError(f"{child.where()}: attribute '{key}' turns on MuJoCo's fluid forces, which "
+                                        "this simulator does not model")
+                for f in child.children:
+                    if f.tag != "flag":
+                        raise MJCFError(f"{f.where()}: unsupported element in <option>")
+                    for key, val in f.attrib.items():
+                        if key not in _FLAGS:
+                            raise MJCFError(f"{f.where()}: unknown flag '{key}'")
+                        if val not in ("enable", "disable"):
+                            raise MJCFError(f"{f.where()}: flag '{key}' must be enable or disable, got '{val}'")
+                        self.flags[key] = val == "enable"
                 if "timestep" in child.attrib:
                     self.timestep = float(_floats(child, "timestep", child.attrib["timestep"], 1)[0])
                     if self.timestep <= 0:
@@ -394,6 +455,8 @@ class _Compiler:
         b = _Builder(self)
         b.add_world(worldbody)
         spec = b.finish(numerics)
+        self._apply_mass_rules(spec)
+        self._apply_flags(spec)
         name_to_body = {n: i for i, n in enumerate(spec.body_name)}
         for node in excludes:
             ids = []
@@ -420,6 +483,13 @@ class _Compiler:
             spec.actuator_ctrlrange = np.vstack([spec.actuator_ctrlrange, cr[None]])
         return spec
 
+
+# MuJoCo's option flags (and the pre-3.0 "passive"); the ones that change what is simulated here are applied
+_FLAGS = {
+    "constraint", "equality", "frictionloss", "limit", "contact", "spring", "damper", "gravity", "clampctrl",
+    "warmstart", "filterparent", "actuation", "refsafe", "sensor", "midphase", "eulerdamp", "autoreset",
+    "nativeccd", "island", "override", "energy", "fwdinv", "invdiscrete", "multiccd", "passive", "sleep",
+}
 
 _GEOM_TYPES = {"plane": GeomType.PLANE, "sphere": GeomType.SPHERE, "capsule": GeomType.CAPSULE,
                "cylinder": GeomType.CYLINDER, "box": GeomType.BOX, "ellipsoid": GeomType.ELLIPSOID}
@@ -520,6 +590,8 @@ class _Builder:
                 raise MJCFError(f"{node.where()}: unsupported attribute '{key}'")
         if a.get("mocap", "false") == "true":
             raise MJCFError(f"{node.where()}: mocap bodies are not supported")
+        if float(_floats(node, "gravcomp", a.get("gravcomp", "0"), 1)[0]) != 0:
+            raise MJCFError(f"{node.where()}: attribute 'gravcomp' (gravity compensation) is not simulated")
         cc = a.get("childclass", childclass)
         if cc not in self.c.defaults:
             raise MJCFError(f"{node.where()}: attribute 'childclass' names unknown default class '{cc}'")
@@ -574,8 +646,21 @@ class _Builder:
         if limited and rng[0] > rng[1]:
             raise MJCFError(f"{node.where()}: attribute 'range' has min > max")
         ref = float(_floats(node, "ref", a["ref"], 1)[0]) if "ref" in a else 0.0
+        springref = float(_floats(node, "springref", a["springref"], 1)[0]) if "springref" in a else 0.0
         if jtype == JointType.HINGE:
             ref *= self.c.angle_scale
+            springref *= self.c.angle_scale
+        stiffness = float(_floats(node, "stiffness", a.get("stiffness", "0"), 1)[0])
+        if stiffness != 0 and jtype in (JointType.HINGE, JointType.SLIDE) and abs(springref - ref) > 1e-12:
+            raise MJCFError(f"{node.where()}: the joint spring rests at springref = {a.get('springref', '0')}, away "
+                            f"from ref = {a.get('ref', '0')}: springs resting away from ref are not supported")
+        if "springdamper" in a and np.any(_floats(node, "springdamper", a["springdamper"], 2) != 0):
+            raise MJCFError(f"{node.where()}: attribute 'springdamper' is not supported (give stiffness and damping)")
+        if float(_floats(node, "frictionloss", a.get("frictionloss", "0"), 1)[0]) > 0 and self.c.flags.get(
+            "frictionloss", True
+        ):
+            warnings.warn(f"{node.where()}: joint frictionloss (dry friction) is not simulated; the joint moves "
+                          "without it", stacklevel=2)
         for k, v in (("name", a.get("name", f"joint{jid}")), ("type", jtype), ("body", bid),
                      ("qposadr", len(self.qpos0)), ("dofadr", self.nv),
                      ("pos", _floats(node, "pos", a["pos"], 3) if "pos" in a else np.zeros(3)), ("axis", axis),
@@ -678,8 +763,12 @@ class _Builder:
             inertia = r @ np.diag(_floats(node, "diaginertia", a["diaginertia"], 3)) @ r.T
         else:
             raise MJCFError(f"{node.where()}: <inertial> needs 'diaginertia' or 'fullinertia'")
-        if np.any(np.linalg.eigvalsh(inertia) < -1e-12):
+        ev = np.linalg.eigvalsh(inertia)
+        if np.any(ev < -1e-12):
             raise MJCFError(f"{node.where()}: inertia is not positive semi-definite")
+        if ev[0] + ev[1] < ev[2] * (1 - 1e-9) and not self.c.mass_rules.get("balanceinertia"):
+            raise MJCFError(f"{node.where()}: principal inertia {ev.tolist()} violates A + B >= C (as MuJoCo, "
+                            "set <compiler balanceinertia=\"true\"/> to replace it by the mean)")
         self.body["mass"][bid] = mass
         self.body["ipos"][bid] = _floats(node, "pos", a["pos"], 3)
         self.body["inertia"][bid] = inertia

@@ -1,0 +1,190 @@
+"""MJCF models that installed packages ship, and compiler/option settings that change the dynamics: the same
+mass matrix, bias forces and contact-free accelerations as MuJoCo, or a clear error where not simulated."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+import warp_boxloco as wb  # noqa: E402
+from warp_boxloco.mjcf import MJCFError, spec_from_string  # noqa: E402
+
+N = 6  # random states, one per world
+TOL = 1e-4
+
+
+def _package_models() -> list[str]:
+    out = []
+    try:
+        import gymnasium
+
+        d = os.path.join(os.path.dirname(gymnasium.__file__), "envs/mujoco/assets")
+        # half_cheetah: compiler settotalmass; the others: slide/hinge roots, springs, damping, armature
+        out += [os.path.join(d, f) for f in ("half_cheetah.xml", "hopper.xml", "walker2d.xml", "ant.xml",
+                                             "reacher.xml", "pusher.xml", "inverted_double_pendulum.xml")]
+    except ImportError:
+        pass
+    try:
+        import dm_control
+
+        d = os.path.join(os.path.dirname(dm_control.__file__), "suite")
+        out += [os.path.join(d, f) for f in ("cheetah.xml", "finger.xml", "acrobot.xml", "cartpole.xml")]  # finger:
+    except ImportError:  # gravity disabled by an option flag
+        pass
+    return out
+
+
+def _compare(path_or_xml: str, tmp_path=None) -> None:
+    """M, qfrc_bias and contact-free qacc at N random states against MuJoCo (constraints off there)."""
+    from test_dynamics_oracle import _random_states
+
+    path = path_or_xml
+    if tmp_path is not None:
+        path = str(tmp_path / "m.xml")
+        with open(path, "w") as f:
+            f.write(path_or_xml)
+    mjm = mujoco.MjModel.from_xml_path(path)
+    mjm.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+    mjd = mujoco.MjData(mjm)
+    q, v, f = _random_states(mjm, N, np.random.default_rng(3))
+    model = wb.load_model(path, nworld=N, device="cpu")
+    state, control = model.state(), model.control()
+    state.qpos.assign(q.astype(np.float32))
+    state.qvel.assign(v.astype(np.float32))
+    control.qfrc_applied.assign(f.astype(np.float32))
+    mass = wb.mass_matrix(model, state).numpy()
+    bias = wb.bias_forces(model, state).numpy().copy()
+    qacc = wb.forward(model, state, control).numpy()
+    for w in range(N):
+        mjd.qpos[:], mjd.qvel[:], mjd.qfrc_applied[:] = (x[w].astype(np.float32) for x in (q, v, f))
+        mujoco.mj_forward(mjm, mjd)
+        full = np.zeros((mjm.nv, mjm.nv))
+        mujoco.mj_fullM(mjm, full, mjd.qM) if hasattr(mjd, "qM") else mujoco.mj_fullM(mjm, mjd, full)
+        np.testing.assert_allclose(mass[w], full, atol=TOL * np.abs(full).max())
+        np.testing.assert_allclose(bias[w], mjd.qfrc_bias, atol=TOL * max(np.abs(mjd.qfrc_bias).max(), 1e-3))
+        np.testing.assert_allclose(qacc[w], mjd.qacc, atol=TOL * np.abs(mjd.qacc).max())
+
+
+@pytest.mark.parametrize("path", _package_models(), ids=os.path.basename)
+def test_package_models_match_mujoco(path):
+    """gymnasium's and dm_control's small models: the same smooth dynamics as MuJoCo."""
+    _compare(path)
+
+
+CHAIN_XML = """<mujoco><compiler {compiler}/><option {option}>{flag}</option>
+<worldbody><body pos="0 0 1"><joint name="a" type="hinge" axis="0 1 0" stiffness="20" damping="2" range="-30 30"/>
+<geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03"/>
+<body pos="0.3 0 0"><joint type="hinge" axis="1 0 0" damping="1"/>
+<inertial pos="0.1 0 0" mass="0.001" diaginertia="{inertia}"/></body>
+<body pos="0 0.1 0"><joint type="ball"/><geom type="box" size="0.1 0.02 0.01" mass="0.5"/></body></body>
+</worldbody></mujoco>"""
+
+
+class _Chain:
+    """CHAIN_XML with a valid light-body inertia unless `inertia` says otherwise."""
+
+    @staticmethod
+    def format(compiler="", option="", flag="", inertia="1e-3 2e-3 2.5e-3"):
+        return CHAIN_XML.format(compiler=compiler, option=option, flag=flag, inertia=inertia)
+
+
+CHAIN = _Chain()
+UNBALANCED = "1e-3 1e-3 1e-1"  # A + B < C: MuJoCo refuses it unless balanceinertia
+
+
+@pytest.mark.parametrize("compiler", ['boundmass="0.2" boundinertia="0.01"', 'balanceinertia="true"',
+                                      'settotalmass="7"', 'boundmass="0.3" balanceinertia="true" settotalmass="3"'])
+def test_compiler_mass_rules_match_mujoco(compiler, tmp_path):
+    """boundmass, boundinertia, balanceinertia (the light body violates the triangle inequality) and
+    settotalmass give MuJoCo's masses and principal inertias, and its dynamics."""
+    xml = CHAIN.format(compiler=compiler, inertia=UNBALANCED if "balanceinertia" in compiler else "1e-3 2e-3 2.5e-3")
+    spec = spec_from_string(xml)
+    (tmp_path / "m.xml").write_text(xml)
+    mjm = mujoco.MjModel.from_xml_path(str(tmp_path / "m.xml"))
+    np.testing.assert_allclose(spec.body_mass, mjm.body_mass, rtol=1e-9)
+    ours = np.sort([np.linalg.eigvalsh(i) for i in spec.body_inertia], axis=1)
+    np.testing.assert_allclose(ours, np.sort(mjm.body_inertia, axis=1), rtol=1e-9, atol=1e-15)
+    _compare(xml, tmp_path)
+
+
+@pytest.mark.parametrize("flag", ["gravity", "spring", "damper"])
+def test_disable_flags_change_the_dynamics_as_in_mujoco(flag, tmp_path):
+    """<flag gravity|spring|damper="disable"/> remove the same terms as in MuJoCo (contact-free qacc)."""
+    _compare(CHAIN.format(compiler="", option="", flag=f'<flag {flag}="disable"/>'), tmp_path)
+
+
+def test_contact_and_limit_flags(tmp_path):
+    """contact / limit / constraint disabled: a box on the plane falls through like MuJoCo's, a hinge
+    passes its range; enabled flags and inert ones change nothing."""
+    box = """<mujoco><option timestep="0.01">{flag}</option><worldbody><geom type="plane" size="5 5 .1"/>
+    <body pos="0 0 0.1"><freejoint/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body></worldbody></mujoco>"""
+    for flag, falls in (("", False), ('<flag contact="disable"/>', True), ('<flag constraint="disable"/>', True),
+                        ('<flag energy="enable" warmstart="disable"/>', False)):
+        xml = box.format(flag=flag)
+        path = tmp_path / "b.xml"
+        path.write_text(xml)
+        model = wb.load_model(path, nworld=1)
+        state, control = model.state(), model.control()
+        for _ in range(10):
+            wb.step(model, state, control)
+        mjm = mujoco.MjModel.from_xml_path(str(path))
+        mjd = mujoco.MjData(mjm)
+        for _ in range(10):
+            mujoco.mj_step(mjm, mjd)
+        z, zm = state.qpos.numpy()[0, 2], mjd.qpos[2]
+        assert (z < 0.09) == falls and (zm < 0.09) == falls
+        if falls:
+            assert z == pytest.approx(zm, abs=1e-4)  # free fall, both integrators semi-implicit Euler
+    for flag in ("limit", "constraint"):
+        assert not spec_from_string(CHAIN.format(compiler="", option="", flag=f'<flag {flag}="disable"/>')
+                                    ).jnt_limited.any()
+    assert spec_from_string(CHAIN.format(compiler="", option="", flag="")).jnt_limited[0]
+
+
+BAD = [
+    ("", 'density="1.2"', "", r"m\.xml:1: <option>: attribute 'density' turns on MuJoCo's fluid forces"),
+    ("", 'viscosity="0.1"', "", r"attribute 'viscosity' turns on MuJoCo's fluid forces"),
+    ("", 'wind="1 0 0"', "", r"attribute 'wind' turns on"),
+    ("", "", '<flag gravity="off"/>', r"flag 'gravity' must be enable or disable, got 'off'"),
+    ("", "", '<flag levitation="enable"/>', r"unknown flag 'levitation'"),
+]
+
+
+def test_unbalanced_inertia_is_refused_like_mujoco(tmp_path):
+    """A principal inertia violating A + B >= C is an error (MuJoCo's too) unless balanceinertia is on."""
+    path = tmp_path / "u.xml"
+    path.write_text(CHAIN.format(inertia=UNBALANCED))
+    with pytest.raises(MJCFError, match=r"u\.xml:5: <inertial>: principal inertia .* violates A \+ B >= C"):
+        wb.load_spec(path)
+    with pytest.raises(ValueError, match="A \+ B >= C"):
+        mujoco.MjModel.from_xml_path(str(path))
+
+
+@pytest.mark.parametrize("compiler,option,flag,pattern", BAD)
+def test_unsimulated_settings_are_clear_errors(compiler, option, flag, pattern, tmp_path):
+    """Fluid forces and malformed or unknown flags raise MJCFError naming file, line and setting."""
+    path = tmp_path / "m.xml"
+    path.write_text(CHAIN.format(compiler=compiler, option=option, flag=flag).replace("\n", " "))
+    with pytest.raises(MJCFError, match=pattern):
+        wb.load_spec(path)
+
+
+def test_unsimulated_joint_and_body_attributes(tmp_path):
+    """gravcomp, springdamper and a spring resting away from ref are errors; frictionloss warns."""
+    base = CHAIN.format(compiler="", option="", flag="")
+    cases = [
+        (base.replace('<body pos="0.3 0 0">', '<body pos="0.3 0 0" gravcomp="1">'), "'gravcomp'"),
+        (base.replace('damping="1"/>', 'damping="1" springdamper="0.1 1"/>'), "'springdamper' is not supported"),
+        (base.replace('stiffness="20"', 'stiffness="20" springref="10"'), "springref = 10, away from ref = 0"),
+        (base.replace('stiffness="20"', 'stiffness="20" ref="5"'), "springref = 0, away from ref = 5"),
+    ]
+    for xml, pattern in cases:
+        with pytest.raises(MJCFError, match=pattern):
+            spec_from_string(xml, "j.xml")
+    assert spec_from_string(base.replace('stiffness="20"', 'stiffness="20" ref="5" springref="5"')).nv == 5
+    with pytest.warns(UserWarning, match="frictionloss .* not simulated"):
+        spec_from_string(base.replace('damping="1"/>', 'damping="1" frictionloss="0.2"/>'))
