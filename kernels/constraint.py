@@ -10,9 +10,9 @@ import warp as wp
 
 from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
-from kernels.math import orthonormal_tangents, point_velocity_column, quat_angle, quat_from_qpos, quat_log
+from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
 from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
-                            chain_eliminate, chain_scale)
+                            chain_eliminate, chain_point_jacobian, chain_scale, chain_zero)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -110,13 +110,9 @@ def add_point_jacobian(m: ModelArrays, s: StateArrays, w: int, b: int, p: wp.vec
     contact's normal and tangent rows, one walk along b's dof chain)."""
     if b == 0:
         return
-    ref = s.subtree_com[m.body_rootid[b], w]
-    i = m.body_lastdof[b]
-    while i >= 0:
-        col = sign * (frame * point_velocity_column(s.cdof[i, w], p, ref))
-        for k in range(3):
-            s.efc_j[r0 + k, i, w] = s.efc_j[r0 + k, i, w] + col[k]
-        i = m.dof_parentid[i]
+    # natively (`kernels.native`): Warp's per-access index code was most of this walk's cost on the CPU
+    chain_point_jacobian(s.efc_j, s.cdof, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r0, m.body_lastdof[b], p,
+                         s.subtree_com[m.body_rootid[b], w], frame, sign)
 
 
 @wp.func
@@ -219,7 +215,13 @@ def contact_rows(m: ModelArrays, s: StateArrays, w: int, c: int, r0: int):
     warm = warm_start_impulse(s, w, c, p, pos)
     for k in range(3):
         set_row_bodies(m, s, w, r0 + k, b1, b2)
-        zero_jacobian_row(m, s, w, r0 + k)
+    bodies = s.efc_body[r0, w]
+    if bodies[0] < 0:
+        for k in range(3):
+            zero_jacobian_row(m, s, w, r0 + k)
+    else:  # the three rows share their chains: cleared together
+        for side in range(2):
+            chain_zero(s.efc_j, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r0, 3, chain_start(m, bodies[side]))
     add_point_jacobian(m, s, w, b2, pos, frame, 1.0, r0)
     add_point_jacobian(m, s, w, b1, pos, frame, -1.0, r0)
     for k in range(3):

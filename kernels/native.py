@@ -287,6 +287,49 @@ def chain_dot_row(y: wp.array3d(dtype=float), t: wp.array2d(dtype=float), anc: w
     ...
 
 
+@wp.func_native("""
+if (k < 0) return;
+const size_t sr = x.strides[0], si = x.strides[1];
+char* xb = reinterpret_cast<char*>(x.data) + size_t(w) * x.strides[2] + size_t(r) * sr;
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+for (int p = 0; p <= nk; ++p)
+    for (int q = 0; q < nb; ++q)
+        *reinterpret_cast<float*>(xb + q * sr + size_t(ak[p]) * si) = 0.0f;
+""")
+def chain_zero(x: wp.array3d(dtype=float), anc: wp.array(dtype=int), madr: wp.array(dtype=int),
+               depth: wp.array(dtype=int), w: int, r: int, nb: int, k: int):
+    """x[r + q, i, w] = 0 for q < nb along the chain of dof k."""
+    ...
+
+
+@wp.func_native("""
+if (k < 0) return;
+const size_t sr = j.strides[0], si = j.strides[1];
+char* jb = reinterpret_cast<char*>(j.data) + size_t(w) * j.strides[2] + size_t(r) * sr;
+const char* cb = reinterpret_cast<const char*>(cdof.data) + size_t(w) * cdof.strides[1];
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+for (int p = 0; p <= nk; ++p) {
+    const int i = ak[p];
+    const wp::spatial_vector& c = *reinterpret_cast<const wp::spatial_vector*>(cb + size_t(i) * cdof.strides[0]);
+    // sign * (frame * point_velocity_column(c, pos, ref)), as kernels.math computes it
+    const wp::vec3 col = wp::mul(sign, wp::mul(frame, wp::add(wp::spatial_bottom(c), wp::cross(wp::spatial_top(c),
+                                                                                               wp::sub(pos, ref)))));
+    for (int q = 0; q < 3; ++q) {
+        float* e = reinterpret_cast<float*>(jb + q * sr + size_t(i) * si);
+        *e = wp::add(*e, col[q]);
+    }
+}
+""")
+def chain_point_jacobian(j: wp.array3d(dtype=float), cdof: wp.array2d(dtype=wp.spatial_vector),
+                         anc: wp.array(dtype=int), madr: wp.array(dtype=int), depth: wp.array(dtype=int), w: int,
+                         r: int, k: int, pos: wp.vec3, ref: wp.vec3, frame: wp.mat33, sign: float):
+    """j[r + q, i, w] += sign frame[q] . (velocity of the point pos per unit velocity of dof i) along the chain of
+    dof k: a contact's normal and tangent Jacobian rows (cdof given at the tree's reference point ref)."""
+    ...
+
+
 # ---- PGS: a row's impulse change applied to the velocities of the rows it couples to (efc_a: [row, row, world],
 # efc_v: [row, world]) ----
 
