@@ -44,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
                    "cleanup that generation runs by default")
     p.add_argument("--no-cuda-graph", action="store_true", help="run the foot-contact cleanup eagerly on CUDA "
                    "(default: captured once as a CUDA graph and replayed, footlock.FootLock)")
+    p.add_argument("--no-sampler-graph", action="store_true", help="run the sampler eagerly on CUDA (default: "
+                   "the whole denoising loop captured once as a CUDA graph and replayed, cudagraph.GraphCache)")
     p.add_argument("--into", default="", help="diffusion.json whose seconds_per_10s_motion.<device> to replace")
     a = p.parse_args(argv)
     if a.threads > 0:
@@ -57,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
                                                               torch.ones(18)), device=a.device)
     if a.no_cuda_graph:
         gen._foot_lock = FootLock(cuda_graph=False)
+    gen._sampler_graphs.enabled = not a.no_sampler_graph
     sec = time_generation(gen, a.steps, a.guidance, a.repeats, a.bf16, foot_lock=not a.no_foot_lock)
     dev = gen.device
     card = torch.cuda.get_device_name(dev) if dev.type == "cuda" else _cpu_model()
@@ -66,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
               "command": "python -m training.diffusion.bench " + " ".join(argv)}
     if dev.type == "cuda":
         record["foot_lock_cuda_graph"] = not a.no_cuda_graph
+        record["sampler_cuda_graph"] = gen._sampler_graphs.enabled  # False also if the capture failed
     if a.into:
         if dev.type not in ("cpu", "cuda"):
             print(f"error: --into takes CPU or CUDA timings, not {dev.type}", file=sys.stderr)

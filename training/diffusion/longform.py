@@ -26,6 +26,7 @@ from typing import Literal
 import numpy as np
 import torch
 
+from .cudagraph import GraphCache
 from .footlock import FootLock, FootLockConfig
 from .model import DiffusionConfig, MotionDenoiser
 from .representation import (
@@ -419,6 +420,7 @@ class MotionGenerator:
         norm: Normalizer,
         limits: WaypointLimits | None = None,
         device: torch.device | str = "cpu",
+        cuda_graph: bool = True,
     ) -> None:
         """Wrap a model.
 
@@ -427,6 +429,8 @@ class MotionGenerator:
             norm: its feature normaliser.
             limits: admissible waypoint steps (None: `WaypointLimits()` defaults).
             device: where to sample.
+            cuda_graph: on CUDA, capture the whole sampler (every denoising step, guidance, merging and seam
+                repair) once per input shape and settings as a CUDA graph and replay it (`cudagraph.GraphCache`).
         """
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
@@ -437,6 +441,8 @@ class MotionGenerator:
         self.sched = CosineSchedule(self.cfg.timesteps).to(self.device)
         self._foot_lock: FootLock | None = None  # built on first use (needs the humanoid skeleton)
         self._seam_groups: list[tuple[torch.Tensor, int]] | None = None  # built on first use (`seam_groups`)
+        self._sampler_graphs = GraphCache(name="diffusion sampler CUDA graph")
+        self._sampler_graphs.enabled = cuda_graph
 
     @classmethod
     def load(cls, path: str | None = None, device: torch.device | str = "cpu") -> MotionGenerator:
@@ -538,24 +544,32 @@ class MotionGenerator:
         n, nrm, nn_ = self.cfg.n_seg, self.norm, self.layout.dim
         cond = (condition_from_waypoints(path) - nrm.c_mean) / nrm.c_std  # (B, K-1, 18)
         cond_flat = cond.reshape(b * (k - 1), -1)
-
-        def predict_x0(z: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            win = segments_to_windows(z).reshape(b * (k - 1), 2 * n, nn_)  # (B(K-1), 2N, D)
-            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
-                x0 = guided(self.model, win, t, cond_flat, guidance).float()
-            x0 = windows_to_segments(x0.reshape(b, k - 1, 2 * n, nn_), overlap)  # one value per overlap frame
-            if seam_width and seam_steps == "all":
-                x0 = nrm.normalize(self.repair_seams(nrm.denormalize(x0.reshape(b, k * n, nn_)).reshape(shape),
-                                                     seam_width).reshape(b, k * n, nn_)).reshape(shape)
-            return x0
-
         shape = (b, k, n, nn_)
+
+        def sample(noise: torch.Tensor, cond_flat: torch.Tensor) -> torch.Tensor:
+            def predict_x0(z: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+                win = segments_to_windows(z).reshape(b * (k - 1), 2 * n, nn_)  # (B(K-1), 2N, D)
+                # autocast's weight cache must stay off under graph capture
+                with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16, cache_enabled=False):
+                    x0 = guided(self.model, win, t, cond_flat, guidance).float()
+                x0 = windows_to_segments(x0.reshape(b, k - 1, 2 * n, nn_), overlap)  # one value per overlap frame
+                if seam_width and seam_steps == "all":
+                    x0 = nrm.normalize(self.repair_seams(nrm.denormalize(x0.reshape(b, k * n, nn_)).reshape(shape),
+                                                         seam_width).reshape(b, k * n, nn_)).reshape(shape)
+                return x0
+
+            return ddim_sample(predict_x0, self.sched, shape, steps, noise=noise)
+
         if noise is None:
             noise = torch.randn(shape, generator=generator)
         elif tuple(noise.shape) != shape:
             raise ValueError(f"noise must have shape {shape}, got {tuple(noise.shape)}")
         noise = noise.to(self.device)
-        seg = ddim_sample(predict_x0, self.sched, shape, steps, noise=noise)
+        if self.device.type == "cuda":
+            key = (steps, guidance, bf16, overlap, seam_width, seam_steps)
+            seg = self._sampler_graphs.run(key, sample, noise, cond_flat)
+        else:
+            seg = sample(noise, cond_flat)
         seg = nrm.denormalize(seg)  # (B, K, N, D)
         if seam_width and seam_steps == "final":
             seg = self.repair_seams(seg, seam_width)

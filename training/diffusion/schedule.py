@@ -133,11 +133,11 @@ def ddim_sample(
     """
     z = noise if noise is not None else torch.randn(shape, generator=generator, device=device)
     ts = ddim_timesteps(sched.timesteps, steps)
-    t_dev = torch.tensor(ts, device=z.device)  # one host-to-device copy, not one per step
     x0 = z
     for i, t in enumerate(ts):
         ab = sched.alpha_bar[t]
-        x0 = predict_x0(z, t_dev[i])
+        # a fill kernel, not a host-to-device copy: the loop can be captured as a CUDA graph
+        x0 = predict_x0(z, torch.full((), t, dtype=torch.long, device=z.device))
         if i + 1 == len(ts):
             break
         ab_prev = sched.alpha_bar[ts[i + 1]]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import warnings
 
@@ -278,3 +279,25 @@ def test_seam_repair_matrix_form_equals_the_loops(span: int, width: int):
     for sel in (feats, slice(2, 11)):
         torch.testing.assert_close(seam_repair(seg, sel, width, span), _seam_repair_loops(seg, sel, width, span),
                                    atol=2e-5, rtol=1e-5)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_sampler_graph_matches_eager_and_is_not_stale():
+    """On CUDA the captured sampler gives the eager sampler's motion (first call captures, later calls
+    replay), for new noise and new waypoints too; and both match the CPU result to float32 round-off."""
+    wps = np.column_stack([0.45 * np.arange(1, 6), 0.05 * np.arange(1, 6) ** 2, 0.08 * np.arange(1, 6)])
+    noise = torch.randn((1, 5, 15, CFG.layout.dim), generator=torch.Generator().manual_seed(5))
+    base = _generator(4)
+    cpu = base.generate(np.zeros(3), wps, steps=4, noise=noise, foot_lock=False)
+    graphed, eager = (MotionGenerator(copy.deepcopy(base.model), base.norm, device="cuda", cuda_graph=on)
+                      for on in (True, False))
+    for trial in range(3):
+        nz = noise if trial < 2 else noise.flip(-1)
+        w = wps if trial < 2 else wps * 0.9
+        a = graphed.generate(np.zeros(3), w, steps=4, noise=nz, foot_lock=False)
+        b = eager.generate(np.zeros(3), w, steps=4, noise=nz, foot_lock=False)
+        torch.testing.assert_close(a.joint_quat.cpu(), b.joint_quat.cpu(), atol=1e-5, rtol=0)
+        torch.testing.assert_close(a.root_pos.cpu(), b.root_pos.cpu(), atol=1e-5, rtol=0)
+        if trial < 2:
+            torch.testing.assert_close(a.root_pos.cpu(), cpu.root_pos, atol=1e-4, rtol=0)
+    assert graphed._sampler_graphs.enabled and graphed._sampler_graphs._graphs
