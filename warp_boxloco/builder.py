@@ -319,8 +319,9 @@ def _ntree(spec: ModelSpec, lastdof: np.ndarray) -> int:
     return max(len({int(spec.body_rootid[b]) for b in range(1, spec.nbody) if lastdof[b] >= 0}), 1)
 
 
-def make_state(model: Model) -> State:
-    """A fresh state of `model`: qpos0 everywhere, zero velocity."""
+def make_state(model: Model, world_last: bool | None = None) -> State:
+    """A fresh state of `model`: qpos0 everywhere, zero velocity. `world_last`: the memory order of the internal
+    scratch (see scratch() below; None: world-last on a GPU only), for tests of the other order."""
     nw, dev = model.nworld, model.device
     nb = model.nbody + 1
     nv = max(model.nv, 1)
@@ -328,7 +329,7 @@ def make_state(model: Model) -> State:
     def z(shape, dtype=float):
         return wp.zeros(shape, dtype=dtype, device=dev)
 
-    world_last_in_memory = wp.get_device(dev).is_cuda
+    world_last_in_memory = wp.get_device(dev).is_cuda if world_last is None else world_last
 
     def scratch(shape, dtype=float):
         """Internal scratch indexed [k, ..., w]. On a GPU the world axis is also last in memory, so that
