@@ -12,7 +12,7 @@ from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
 from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
 from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
-                            chain_eliminate, chain_point_jacobian, chain_scale, chain_zero)
+                            chain_eliminate, chain_point_jacobian, chain_scale, chain_zero, store_block3)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -587,25 +587,8 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
             blk = block_dots(m, s, w, r, nb, c, nc, cbodies, bodies, trees)
         else:
             blk = block_dots(m, s, w, r, nb, c, nc, bodies, cbodies, s.efc_tree[c, w])
-        if nb == 3 and nc == 3:  # two contacts: the whole block, unrolled
-            s.efc_a[r, c, w] = blk[0, 0]
-            s.efc_a[r, c + 1, w] = blk[0, 1]
-            s.efc_a[r, c + 2, w] = blk[0, 2]
-            s.efc_a[r + 1, c, w] = blk[1, 0]
-            s.efc_a[r + 1, c + 1, w] = blk[1, 1]
-            s.efc_a[r + 1, c + 2, w] = blk[1, 2]
-            s.efc_a[r + 2, c, w] = blk[2, 0]
-            s.efc_a[r + 2, c + 1, w] = blk[2, 1]
-            s.efc_a[r + 2, c + 2, w] = blk[2, 2]
-            s.efc_a[c, r, w] = blk[0, 0]
-            s.efc_a[c + 1, r, w] = blk[0, 1]
-            s.efc_a[c + 2, r, w] = blk[0, 2]
-            s.efc_a[c, r + 1, w] = blk[1, 0]
-            s.efc_a[c + 1, r + 1, w] = blk[1, 1]
-            s.efc_a[c + 2, r + 1, w] = blk[1, 2]
-            s.efc_a[c, r + 2, w] = blk[2, 0]
-            s.efc_a[c + 1, r + 2, w] = blk[2, 1]
-            s.efc_a[c + 2, r + 2, w] = blk[2, 2]
+        if nb == 3 and nc == 3:  # two contacts: the whole block and its mirror, natively
+            store_block3(s.efc_a, w, r, c, blk)
         else:
             for q in range(nb):
                 for p in range(nc):

@@ -330,6 +330,21 @@ def chain_point_jacobian(j: wp.array3d(dtype=float), cdof: wp.array2d(dtype=wp.s
     ...
 
 
+@wp.func_native("""
+const size_t s0 = a.strides[0], s1 = a.strides[1];
+char* base = reinterpret_cast<char*>(a.data) + size_t(w) * a.strides[2];
+for (int q = 0; q < 3; ++q)
+    for (int p = 0; p < 3; ++p)
+        *reinterpret_cast<float*>(base + size_t(r + q) * s0 + size_t(c + p) * s1) = blk.data[q][p];
+for (int q = 0; q < 3; ++q)  // the mirror last, as before (on the diagonal block it overwrites the block)
+    for (int p = 0; p < 3; ++p)
+        *reinterpret_cast<float*>(base + size_t(c + p) * s0 + size_t(r + q) * s1) = blk.data[q][p];
+""")
+def store_block3(a: wp.array3d(dtype=float), w: int, r: int, c: int, blk: wp.mat33):
+    """a[r + q, c + p, w] = a[c + p, r + q, w] = blk[q, p]: a 3 x 3 Delassus block and its mirror."""
+    ...
+
+
 # ---- PGS: a row's impulse change applied to the velocities of the rows it couples to (efc_a: [row, row, world],
 # efc_v: [row, world]) ----
 
