@@ -43,7 +43,9 @@ class RunConfig:
     checkpoint_minutes: float = 3.0
     """Write a checkpoint every this many minutes (and always at the end)."""
     corpus: str | None = None
-    """Motion corpus folder (python -m warp_boxloco.motion corpus); None: synthesize one in memory."""
+    """Motion corpus folder (python -m warp_boxloco.motion corpus), or a folder of your own BVH / AMASS /
+    DeepMimic / qpos files (retargeted onto the humanoid; a retarget.map there overrides the BVH name map);
+    None: synthesize one in memory."""
     corpus_minutes: float = 6.0
     """Minutes of motion to synthesize when no corpus folder is given."""
     corpus_seed: int = 0

@@ -177,3 +177,18 @@ def test_cpu_profile_fills_only_unset_fields_of_fresh_cpu_runs():
     assert cfg.ppo.std_lr is None and cfg.ppo.min_log_std is None
     plain = RunConfig(resume="x.pt")
     assert apply_cpu_profile(plain, []) == plain
+
+
+def test_trains_on_a_folder_of_the_users_bvh_files(tmp_path):
+    """`--corpus DIR` with plain BVH files (no index.json): the run samples them as reference clips."""
+    from warp_boxloco.motion.bvh import write_bvh
+    from warp_boxloco.motion.synth import synthesize_clip
+
+    clips = tmp_path / "mocap"
+    clips.mkdir()
+    for i in range(2):
+        write_bvh(synthesize_clip(12.0, 40 + i), clips / f"take_{i}.bvh")
+    out = tmp_path / "o"
+    assert main([*tiny_walk({"--corpus": str(clips)}), "--iterations", "1", "--out", str(out)]) == 0
+    state = ckpt.load(out / "checkpoint.pt", "walk")
+    assert state["iteration"] == 1 and state["corpus"]["path"] == str(clips)

@@ -82,7 +82,8 @@ class TrainConfig:
     init: str = ""
     """Start from the (EMA) weights, normaliser and limits of this diffusion.pt (fresh optimiser); empty: random."""
     corpus_dir: str = ""
-    """Load the corpus from this folder (warp_boxloco.motion.corpus.load_corpus); empty: synthesize one."""
+    """Load the corpus from this folder (warp_boxloco.motion.corpus.load_corpus: a built corpus or a folder of
+    your own BVH / AMASS / DeepMimic / qpos files); empty: synthesize one."""
     corpus_minutes: float = 20.0
     """Minutes of synthesized motion."""
     corpus_seed: int = 0

@@ -234,13 +234,58 @@ def load_corpus(path: str | pathlib.Path, box_width: float | str | None = None) 
     """Clips of a corpus folder, in index order (float64 humanoid clips with contacts and labels).
 
     Args:
-        path: corpus folder.
+        path: corpus folder (`python -m warp_boxloco.motion corpus`), or a folder of the user's own motion
+            files without index.json (`MOTION_SUFFIXES`: retargeted onto the humanoid, `_load_motion_files`).
         box_width: None = the walking clips; a width [m] = the walk-and-carry clips of that box width;
             "all" = every clip.
     """
     path = pathlib.Path(path)
+    if not path.is_dir():
+        raise CorpusError(f"{path / 'index.json'}: no corpus folder here (build one with `python -m "
+                          "warp_boxloco.motion corpus`, or give a folder of motion files)")
+    if not (path / "index.json").exists():
+        files = sorted(p for p in path.iterdir() if p.is_file() and p.name.lower().endswith(MOTION_SUFFIXES))
+        if files:
+            return _load_motion_files(path, files, box_width)
     index = _index(path)
     return [load_clip_npz(path / c["file"], c["name"]) for c in index["clips"] if _select(c, box_width)]
+
+
+MOTION_SUFFIXES = (".bvh", ".txt", ".json", ".npz", ".npy")
+"""Files a plain corpus folder (one without index.json) may hold: anything `io.read_clip` reads."""
+
+
+def _load_motion_files(folder: pathlib.Path, files: list[pathlib.Path], box_width: float | str | None
+                       ) -> list[MotionClip]:
+    """A folder of the user's own clips (BVH, DeepMimic, AMASS, our npz, qpos npy) as walking clips on the
+    humanoid: retargeted (a `retarget.map` in the folder overrides the built-in BVH map), resampled to 30 fps,
+    foot contacts from geometry (`metrics.height_contacts`) where the file has none. Such clips carry no
+    box labels, so a carry selection (`box_width` a width) is empty."""
+    from .io import read_clip
+    from .metrics import height_contacts
+
+    if box_width not in (None, "all"):
+        return []
+    map_file = folder / "retarget.map" if (folder / "retarget.map").exists() else None
+    names = humanoid_skeleton().joint_names
+    clips = []
+    for f in files:
+        try:
+            clip = read_clip(f, fps=30.0, retarget=True, map_file=map_file)
+        except (ValueError, OSError, KeyError) as exc:
+            msg = str(exc)
+            raise CorpusError(msg if str(f) in msg else f"{f}: {msg}") from None
+        if clip.skeleton.joint_names != names:
+            raise CorpusError(f"{f}: its skeleton ({len(clip.skeleton.joint_names)} joints) did not retarget onto "
+                              f"the humanoid: give a {folder / 'retarget.map'} (see retarget.RetargetMap.parse)")
+        if clip.num_frames < 2:
+            raise CorpusError(f"{f}: {clip.num_frames} frame(s): a clip needs at least 2")
+        if clip.contacts is None:
+            clip.contacts = height_contacts(clip)
+            clip.contact_names = ["lankle", "rankle"]
+        clip.name = clip.name or f.stem
+        clips.append(clip)
+    return clips
 
 
 def load_corpus_qpos(path: str | pathlib.Path, fps: float = 30.0, box_width: float | str | None = None
