@@ -12,7 +12,8 @@ from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
 from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
 from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
-                            chain_eliminate, chain_point_jacobian, chain_scale, chain_zero, store_block3)
+                            chain_eliminate, chain_point_jacobian, chain_scale, chain_zero, pgs_contact_step,
+                            store_block3)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -722,47 +723,30 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
             if t == EFC_FRICTION:
                 r += 1
                 continue
-            # unilateral row (contact normal or joint limit); A is symmetric, so row r's entries A[r, k] (contiguous
-            # in k on the CPU) stand for the column
+            span = s.efc_span[r, w]  # rows outside it share no tree with r: exact zeros in A
+            # A is symmetric, so row r's entries A[r, k] (contiguous in k on the CPU) stand for the column
+            if t == EFC_NORMAL:
+                # a contact: its normal row, then the two friction rows seeing the normal's change, an isotropic
+                # step, then projection onto the disk (natively, `pgs_contact_step`). The isotropic metric makes the
+                # fixed point of a sliding contact oppose its slip velocity (maximal dissipation); a full 2x2 block
+                # step would not.
+                res = pgs_contact_step(s.efc_a, s.efc_v, s.efc_lambda, s.efc_bias, s.efc_mu, w, r, change)
+                change = res[0]
+                if res[1] != 0.0 or res[2] != 0.0 or res[3] != 0.0:
+                    # one pass applies the contact's three changes (its rows share their bodies, hence their span)
+                    add_rows3_span(s.efc_a, s.efc_v, w, r, span[0], span[1], res[1], res[2], res[3])
+                r += 3
+                continue
+            # a joint-limit row: unilateral
             arr = s.efc_a[r, r, w] + 1.0e-9
             lam = s.efc_lambda[r, w]
             new = wp.max(0.0, lam - (s.efc_v[r, w] - s.efc_bias[r, w]) / arr)
             d = new - lam
             change = wp.max(change, wp.abs(d))
-            span = s.efc_span[r, w]  # rows outside it share no tree with r: exact zeros in A
             s.efc_lambda[r, w] = new
-            if t != EFC_NORMAL:
-                if d != 0.0:
-                    add_row_span(s.efc_a, s.efc_v, w, r, span[0], span[1], d)
-                r += 1
-                continue
-            # the two friction rows that follow, seeing the normal's change: an isotropic step, then projection
-            # onto the disk. The isotropic metric makes the fixed point of a sliding contact oppose its slip
-            # velocity (maximal dissipation); a full 2x2 block step would not.
-            r1 = r + 1
-            r2 = r + 2
-            aiso = wp.max(s.efc_a[r1, r1, w], s.efc_a[r2, r2, w]) + 1.0e-9
-            v1 = s.efc_v[r1, w] + s.efc_a[r, r1, w] * d
-            v2 = s.efc_v[r2, w] + s.efc_a[r, r2, w] * d
-            l1 = s.efc_lambda[r1, w]
-            l2 = s.efc_lambda[r2, w]
-            n1 = l1 - v1 / aiso
-            n2 = l2 - v2 / aiso
-            lim = s.efc_mu[r1, w] * new
-            norm = wp.sqrt(n1 * n1 + n2 * n2)
-            if norm > lim:
-                sc = lim / wp.max(norm, 1.0e-12)
-                n1 *= sc
-                n2 *= sc
-            d1 = n1 - l1
-            d2 = n2 - l2
-            change = wp.max(change, wp.max(wp.abs(d1), wp.abs(d2)))
-            s.efc_lambda[r1, w] = n1
-            s.efc_lambda[r2, w] = n2
-            if d != 0.0 or d1 != 0.0 or d2 != 0.0:
-                # one pass applies the contact's three changes (its rows share their bodies, hence their span)
-                add_rows3_span(s.efc_a, s.efc_v, w, r, span[0], span[1], d, d1, d2)
-            r += 3
+            if d != 0.0:
+                add_row_span(s.efc_a, s.efc_v, w, r, span[0], span[1], d)
+            r += 1
 
 
 @wp.func

@@ -350,6 +350,50 @@ def store_block3(a: wp.array3d(dtype=float), w: int, r: int, c: int, blk: wp.mat
 
 
 @wp.func_native("""
+const size_t s0 = a.strides[0], s1 = a.strides[1];
+const char* ab = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2];
+#define A_(i, k) (*reinterpret_cast<const float*>(ab + size_t(i) * s0 + size_t(k) * s1))
+#define ROW_(x, i) (*reinterpret_cast<float*>(reinterpret_cast<char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1]))
+const int r1 = r + 1, r2 = r + 2;
+// the normal row: a unilateral projection
+const float arr = wp::add(A_(r, r), 1.0e-9f);
+const float l0 = ROW_(lam, r);
+const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(ROW_(v, r), ROW_(bias, r)), arr)));
+const float d0 = wp::sub(n0, l0);
+float ch = wp::max(change, wp::abs(d0));
+ROW_(lam, r) = n0;
+// the two friction rows, seeing the normal's change: an isotropic step, then projection onto the disk
+const float aiso = wp::add(wp::max(A_(r1, r1), A_(r2, r2)), 1.0e-9f);
+const float v1 = wp::add(ROW_(v, r1), wp::mul(A_(r, r1), d0));
+const float v2 = wp::add(ROW_(v, r2), wp::mul(A_(r, r2), d0));
+const float l1 = ROW_(lam, r1), l2 = ROW_(lam, r2);
+float n1 = wp::sub(l1, wp::div(v1, aiso));
+float n2 = wp::sub(l2, wp::div(v2, aiso));
+const float lim = wp::mul(ROW_(mu, r1), n0);
+const float norm = wp::sqrt(wp::add(wp::mul(n1, n1), wp::mul(n2, n2)));
+if (norm > lim) {
+    const float sc = wp::div(lim, wp::max(norm, 1.0e-12f));
+    n1 = wp::mul(n1, sc);
+    n2 = wp::mul(n2, sc);
+}
+const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
+ch = wp::max(ch, wp::max(wp::abs(d1), wp::abs(d2)));
+ROW_(lam, r1) = n1;
+ROW_(lam, r2) = n2;
+#undef A_
+#undef ROW_
+return wp::vec4(ch, d0, d1, d2);
+""")
+def pgs_contact_step(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam: wp.array2d(dtype=float),
+                     bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), w: int, r: int,
+                     change: float) -> wp.vec4:
+    """One PGS step of the contact at rows r (normal), r + 1, r + 2 (friction): new impulses into lam; returns
+    (the largest change so far, including `change`; the three impulse changes). The row velocities are left to
+    `add_rows3_span`."""
+    ...
+
+
+@wp.func_native("""
 const size_t sk = a.strides[1];
 const char* base = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2] + size_t(lo) * sk;
 const char* a0 = base + size_t(r) * a.strides[0];
