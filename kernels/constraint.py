@@ -12,7 +12,7 @@ from kernels.geometry import collide_geoms
 from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
 from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
 from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
-                            chain_eliminate, chain_point_jacobian, chain_scale, chain_zero, pgs_contact_step,
+                            chain_eliminate, chain_jv, chain_point_jacobian, chain_scale, chain_zero, pgs_contact_step,
                             store_block3)
 from kernels.smooth import solve_root_down
 
@@ -475,13 +475,7 @@ def block_dots(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int, c: int, 
         on = d < 0
         if three:
             # two contacts: from the first dof on both blocks' chains up, the nine sums natively
-            if not on:
-                while i >= 0:
-                    ab = m.dof_bodyid[i]
-                    if ab <= d and d < m.body_treeend[ab]:
-                        break
-                    i = m.dof_parentid[i]
-            blk = chain_dots3(x, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r, c, i,
+            blk = chain_dots3(x, m.dof_ancestor, m.dof_madr, m.dof_depth, m.dof_bodyid, m.body_treeend, w, r, c, i, d,
                               wp.mat33(a00, a01, a02, a10, a11, a12, a20, a21, a22))
             a00 = blk[0, 0]
             a01 = blk[0, 1]
@@ -603,10 +597,8 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
             v += block_column(s.efc_j, w, r, nb, i) * s.qvel[w, i]
     else:
         for side in range(2):
-            i = chain_start(m, bodies[side])
-            while i >= 0:
-                v += block_column(s.efc_j, w, r, nb, i) * s.qvel[w, i]
-                i = m.dof_parentid[i]
+            v = chain_jv(s.efc_j, s.qvel, m.dof_ancestor, m.dof_madr, m.dof_depth, w, r, nb,
+                         chain_start(m, bodies[side]), v)
     for q in range(nb):
         s.efc_v[r + q, w] = v[q]
 

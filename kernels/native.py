@@ -222,10 +222,19 @@ const char* rb = reinterpret_cast<const char*>(x.data) + size_t(w) * x.strides[2
 const char* cb = reinterpret_cast<const char*>(x.data) + size_t(w) * x.strides[2] + size_t(c) * sr;
 const int* ai = anc.data + madr.data[i];
 const int ni = depth.data[i];
+int p0 = 0;
+if (d >= 0) {  // from the first dof whose body is an ancestor of body d (the other block's, on this tree)
+    while (p0 <= ni) {
+        const int ab = bodyid.data[ai[p0]];
+        if (ab <= d && d < treeend.data[ab])
+            break;
+        ++p0;
+    }
+}
 float a00 = acc.data[0][0], a01 = acc.data[0][1], a02 = acc.data[0][2];
 float a10 = acc.data[1][0], a11 = acc.data[1][1], a12 = acc.data[1][2];
 float a20 = acc.data[2][0], a21 = acc.data[2][1], a22 = acc.data[2][2];
-for (int p = 0; p <= ni; ++p) {
+for (int p = p0; p <= ni; ++p) {
     const size_t o = size_t(ai[p]) * si;
     const float r0 = *reinterpret_cast<const float*>(rb + o);
     const float r1 = *reinterpret_cast<const float*>(rb + sr + o);
@@ -240,9 +249,11 @@ for (int p = 0; p <= ni; ++p) {
 return wp::mat33(a00, a01, a02, a10, a11, a12, a20, a21, a22);
 """)
 def chain_dots3(x: wp.array3d(dtype=float), anc: wp.array(dtype=int), madr: wp.array(dtype=int),
-                depth: wp.array(dtype=int), w: int, r: int, c: int, i: int, acc: wp.mat33) -> wp.mat33:
+                depth: wp.array(dtype=int), bodyid: wp.array(dtype=int), treeend: wp.array(dtype=int), w: int, r: int,
+                c: int, i: int, d: int, acc: wp.mat33) -> wp.mat33:
     """acc + sum over the chain of dof i of x[r + q, k, w] x[c + p, k, w] at (q, p), q, p < 3: a 3 x 3 Delassus
-    block of two contacts along one dof chain, one walk for its nine sums."""
+    block of two contacts along one dof chain, one walk for its nine sums; with d >= 0 the chain starts at its
+    first dof whose body (`bodyid`) is an ancestor of body d (`treeend`: one past the last body of a subtree)."""
     ...
 
 
@@ -342,6 +353,30 @@ for (int q = 0; q < 3; ++q)  // the mirror last, as before (on the diagonal bloc
 """)
 def store_block3(a: wp.array3d(dtype=float), w: int, r: int, c: int, blk: wp.mat33):
     """a[r + q, c + p, w] = a[c + p, r + q, w] = blk[q, p]: a 3 x 3 Delassus block and its mirror."""
+    ...
+
+
+@wp.func_native("""
+if (k < 0) return acc;
+const size_t sr = j.strides[0], si = j.strides[1];
+const char* jb = reinterpret_cast<const char*>(j.data) + size_t(w) * j.strides[2] + size_t(r) * sr;
+const char* qb = reinterpret_cast<const char*>(qvel.data) + size_t(w) * qvel.strides[0];
+const int* ak = anc.data + madr.data[k];
+const int nk = depth.data[k];
+float v[3] = {acc[0], acc[1], acc[2]};
+for (int p = 0; p <= nk; ++p) {
+    const size_t i = size_t(ak[p]);
+    const float q = *reinterpret_cast<const float*>(qb + i * qvel.strides[1]);
+    for (int c = 0; c < nb; ++c)
+        v[c] = wp::add(v[c], wp::mul(*reinterpret_cast<const float*>(jb + c * sr + i * si), q));
+}
+return wp::vec3(v[0], v[1], v[2]);
+""")
+def chain_jv(j: wp.array3d(dtype=float), qvel: wp.array2d(dtype=float), anc: wp.array(dtype=int),
+             madr: wp.array(dtype=int), depth: wp.array(dtype=int), w: int, r: int, nb: int, k: int,
+             acc: wp.vec3) -> wp.vec3:
+    """acc + (j[r + q] . qvel[w]) for q < nb (components beyond nb: acc's) along the chain of dof k: the rows' free
+    velocities J qdot."""
     ...
 
 
