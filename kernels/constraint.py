@@ -13,7 +13,7 @@ from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, J
 from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
 from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
                             chain_eliminate, chain_jv, chain_point_jacobian, chain_scale, chain_zero, pgs_contact_step,
-                            store_block3)
+                            previous_impulse, store_block3)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -89,19 +89,9 @@ def warm_start_impulse(s: StateArrays, w: int, c: int, pair: int, pos: wp.vec3) 
     """Impulse of the same contact in the previous step, or zero: the k-th contact of a pair matches the
     previous step's k-th contact of that pair if it moved less than 2 cm. Resting contacts then start PGS
     converged and its sweeps stop after one or two."""
-    k = int(0)
-    for i in range(c):
-        if s.con_pair[w, i] == pair:
-            k += 1
-    seen = int(0)
-    for j in range(s.con_prev_n[w]):
-        if s.con_prev_pair[w, j] == pair:
-            if seen == k:
-                if wp.length(s.con_prev_pos[w, j] - pos) < 0.02:
-                    return s.con_prev_lambda[w, j]
-                return wp.vec3(0.0)
-            seen += 1
-    return wp.vec3(0.0)
+    # natively (`kernels.native`): two scans of the contact lists, Warp's per-access index code most of their cost
+    return previous_impulse(s.con_pair, s.con_prev_n, s.con_prev_pair, s.con_prev_pos, s.con_prev_lambda, w, c, pair,
+                            pos)
 
 
 @wp.func

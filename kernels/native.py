@@ -380,6 +380,38 @@ def chain_jv(j: wp.array3d(dtype=float), qvel: wp.array2d(dtype=float), anc: wp.
     ...
 
 
+@wp.func_native("""
+const char* cp = reinterpret_cast<const char*>(con_pair.data) + size_t(w) * con_pair.strides[0];
+const char* pp = reinterpret_cast<const char*>(prev_pair.data) + size_t(w) * prev_pair.strides[0];
+const char* px = reinterpret_cast<const char*>(prev_pos.data) + size_t(w) * prev_pos.strides[0];
+const char* pl = reinterpret_cast<const char*>(prev_lambda.data) + size_t(w) * prev_lambda.strides[0];
+int k = 0;  // contact c is the k-th of its pair
+for (int i = 0; i < c; ++i)
+    k += *reinterpret_cast<const int*>(cp + size_t(i) * con_pair.strides[1]) == pair;
+const int nprev = *reinterpret_cast<const int*>(reinterpret_cast<const char*>(prev_n.data) + size_t(w) * prev_n.strides[0]);
+const float dmax = 0.02;  // as Warp writes the constant
+int seen = 0;
+for (int j = 0; j < nprev; ++j) {
+    if (*reinterpret_cast<const int*>(pp + size_t(j) * prev_pair.strides[1]) == pair) {
+        if (seen == k) {
+            const wp::vec3& x = *reinterpret_cast<const wp::vec3*>(px + size_t(j) * prev_pos.strides[1]);
+            if (wp::length(wp::sub(x, pos)) < dmax)
+                return *reinterpret_cast<const wp::vec3*>(pl + size_t(j) * prev_lambda.strides[1]);
+            return wp::vec3(0.0f);
+        }
+        ++seen;
+    }
+}
+return wp::vec3(0.0f);
+""")
+def previous_impulse(con_pair: wp.array2d(dtype=int), prev_n: wp.array(dtype=int), prev_pair: wp.array2d(dtype=int),
+                     prev_pos: wp.array2d(dtype=wp.vec3), prev_lambda: wp.array2d(dtype=wp.vec3), w: int, c: int,
+                     pair: int, pos: wp.vec3) -> wp.vec3:
+    """`kernels.constraint.warm_start_impulse`'s search: the impulse of the previous step's contact that matches
+    contact c (the k-th of its pair against the previous k-th, if it moved less than 2 cm), else zero."""
+    ...
+
+
 # ---- PGS: a row's impulse change applied to the velocities of the rows it couples to (efc_a: [row, row, world],
 # efc_v: [row, world]) ----
 
@@ -391,14 +423,15 @@ const char* ab = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2
 #define ROW_(x, i) (*reinterpret_cast<float*>(reinterpret_cast<char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1]))
 const int r1 = r + 1, r2 = r + 2;
 // the normal row: a unilateral projection
-const float arr = wp::add(A_(r, r), 1.0e-9f);
+const float eps = 1e-09;  // as Warp writes the constant
+const float arr = wp::add(A_(r, r), eps);
 const float l0 = ROW_(lam, r);
 const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(ROW_(v, r), ROW_(bias, r)), arr)));
 const float d0 = wp::sub(n0, l0);
 float ch = wp::max(change, wp::abs(d0));
 ROW_(lam, r) = n0;
 // the two friction rows, seeing the normal's change: an isotropic step, then projection onto the disk
-const float aiso = wp::add(wp::max(A_(r1, r1), A_(r2, r2)), 1.0e-9f);
+const float aiso = wp::add(wp::max(A_(r1, r1), A_(r2, r2)), eps);
 const float v1 = wp::add(ROW_(v, r1), wp::mul(A_(r, r1), d0));
 const float v2 = wp::add(ROW_(v, r2), wp::mul(A_(r, r2), d0));
 const float l1 = ROW_(lam, r1), l2 = ROW_(lam, r2);
@@ -407,7 +440,8 @@ float n2 = wp::sub(l2, wp::div(v2, aiso));
 const float lim = wp::mul(ROW_(mu, r1), n0);
 const float norm = wp::sqrt(wp::add(wp::mul(n1, n1), wp::mul(n2, n2)));
 if (norm > lim) {
-    const float sc = wp::div(lim, wp::max(norm, 1.0e-12f));
+    const float tiny = 1e-12;
+    const float sc = wp::div(lim, wp::max(norm, tiny));
     n1 = wp::mul(n1, sc);
     n2 = wp::mul(n2, sc);
 }
