@@ -323,7 +323,8 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
                 if side == 1:
                     dist = rng[1] - q
                     sign = -1.0
-                if dist < limit_margin:
+                # a row whenever this step could reach the limit (a fixed margin lets a fast joint overshoot)
+                if dist < limit_margin + h * wp.abs(s.qvel[w, da]):
                     r = new_row(m, s, w)
                     if r >= 0:
                         s.efc_body[r, w] = wp.vec2i(m.jnt_bodyid[j], 0)
@@ -334,12 +335,13 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
                         s.efc_id[r, w] = j
                         s.efc_mu[r, w] = 0.0
                         s.efc_lambda[r, w] = 0.0
-                        s.efc_bias[r, w] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
+                        s.efc_bias[r, w] = wp.where(dist < 0.0, 0.0, -dist / h)  # violated: held, `limit_project_world` moves it back
         elif jt == JNT_BALL:
             qb = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
             ang = quat_angle(qb)
             dist = rng[1] - ang
-            if dist < limit_margin and ang > 1.0e-6:
+            omega = wp.vec3(s.qvel[w, da], s.qvel[w, da + 1], s.qvel[w, da + 2])
+            if dist < limit_margin + h * wp.length(omega) and ang > 1.0e-6:
                 axis = quat_log(qb) / ang
                 r = new_row(m, s, w)
                 if r >= 0:
@@ -352,7 +354,7 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
                     s.efc_id[r, w] = j
                     s.efc_mu[r, w] = 0.0
                     s.efc_lambda[r, w] = 0.0
-                    s.efc_bias[r, w] = wp.where(dist < 0.0, -m.contact_erp * dist / h, -dist / h)
+                    s.efc_bias[r, w] = wp.where(dist < 0.0, 0.0, -dist / h)  # violated: held, `limit_project_world` moves it back
 
 
 @wp.func

@@ -8,8 +8,8 @@ from kernels.constraint import (apply_impulses_world, clear_contacts, collide_pa
                                 make_rows_world, order_contact, pgs_group_world, pgs_world, row_groups_world,
                                 warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
-                            FRC_STEP, JNT_BALL, JNT_FREE, ControlArrays, ModelArrays, StateArrays)
-from kernels.math import quat_exp, quat_from_qpos, rotvec_rate
+                            FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays, StateArrays)
+from kernels.math import quat_angle, quat_exp, quat_from_qpos, quat_log, rotvec_rate
 from kernels.smooth import (bias_world, euler_kick_dof, factor_world, kinematics_world, mass_matrix_world,
                             smooth_acceleration_world, solve_vec, velocity_world)
 
@@ -105,6 +105,39 @@ def integrate_pos(m: ModelArrays, q_in: wp.array2d(dtype=float), v: wp.array2d(d
             q_out[w, qa + 3] = q[2]
         else:
             q_out[w, qa] = q_in[w, qa] + h * v[w, da]
+
+
+@wp.func
+def limit_project_world(m: ModelArrays, s: StateArrays, w: int):
+    """Move joints that are outside their limits a fraction `contact_erp` of the way back, in position only.
+
+    The limit rows only keep the velocity from deepening a violation; pushing out through the velocity
+    (Baumgarte) would leave that push in qvel once the joint is back inside, and a joint started far
+    outside its range (gymnasium's ant starts its ankles 30 degrees out) would swing through the range
+    instead of settling. Joint coordinates are independent, so this projection moves nothing else."""
+    erp = m.contact_erp
+    for j in range(m.njnt):
+        if m.jnt_limited[j] == 0:
+            continue
+        jt = m.jnt_type[j]
+        qa = m.jnt_qposadr[j]
+        rng = m.jnt_range[j]
+        if jt == JNT_HINGE or jt == JNT_SLIDE:
+            q = s.qpos[w, qa]
+            if q < rng[0]:
+                s.qpos[w, qa] = q + erp * (rng[0] - q)
+            elif q > rng[1]:
+                s.qpos[w, qa] = q - erp * (q - rng[1])
+        elif jt == JNT_BALL:
+            qb = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+            ang = quat_angle(qb)
+            if ang > rng[1] and ang > 1.0e-6:
+                axis = wp.normalize(quat_log(qb))
+                qn = wp.quat_from_axis_angle(axis, ang - erp * (ang - rng[1]))
+                s.qpos[w, qa] = qn[3]
+                s.qpos[w, qa + 1] = qn[0]
+                s.qpos[w, qa + 2] = qn[1]
+                s.qpos[w, qa + 3] = qn[2]
 
 
 @wp.func
@@ -345,6 +378,7 @@ def step_end_world(m: ModelArrays, s: StateArrays, w: int, solved: int):
         s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt
     # semi-implicit Euler: qpos advances with the new qvel
     integrate_pos(m, s.qpos, s.qvel, m.dt, w, s.qpos)
+    limit_project_world(m, s, w)
     check_world(m, s, w)
 
 
@@ -542,4 +576,5 @@ def rk4_end_kernel(m: ModelArrays, s: StateArrays):
         s.rk_vsum[w, i] = s.rk_vsum[w, i] + 0.5 * (s.qvel[w, i] - vstar)
     freeze_world(m, s.rk_vsum, w)
     integrate_pos(m, s.rk_qpos, s.rk_vsum, m.dt, w, s.qpos)
+    limit_project_world(m, s, w)
     check_world(m, s, w)
