@@ -89,6 +89,7 @@ class ModelArrays:
     dof_kd: wp.array2d(dtype=float)
     dof_taumax: wp.array2d(dtype=float)
     qpos0: wp.array(dtype=float)
+    qpos_spring: wp.array(dtype=float)  # (nq,) joint spring rest positions (MuJoCo's qpos_spring)
     # geoms and the explicit contact pair list (type1 <= type2)
     geom_type: wp.array(dtype=int)  # collision type (ellipsoids collide as spheres)
     geom_bodyid: wp.array(dtype=int)

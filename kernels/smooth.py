@@ -327,7 +327,7 @@ def dof_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, 
     kd = m.dof_kd[w % m.dof_kd.shape[0], i]
     if jt == JNT_HINGE or jt == JNT_SLIDE:
         if smooth and stiff != 0.0:
-            f -= stiff * (s.qpos[w, qa] - m.qpos0[qa])
+            f -= stiff * (s.qpos[w, qa] - m.qpos_spring[qa])
         if pd and kp > 0.0:
             qd = s.qvel[w, i]
             f += kp * (c.pd_target[w, qa] - (s.qpos[w, qa] + h * qd)) - kd * qd

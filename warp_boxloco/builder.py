@@ -260,6 +260,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.dof_kd = arr(spec.dof_kd[None].astype(f32))
     m.dof_taumax = arr(np.minimum(spec.dof_taumax, 1e30)[None].astype(f32))
     m.qpos0 = arr(spec.qpos0.astype(f32))
+    m.qpos_spring = arr((spec.qpos0 if spec.qpos_spring is None else spec.qpos_spring).astype(f32))
     m.geom_type = iarr(ctype)
     m.geom_bodyid = iarr(spec.geom_bodyid)
     m.geom_size = arr(csize[None].astype(f32), wp.vec3)

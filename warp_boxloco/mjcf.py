@@ -19,7 +19,7 @@ Accepted without effect, because they only style rendering or tune MuJoCo's own 
 asset, statistic, size, light, camera, site, sensor, keyframe, tendon/fixed without limits or
 springs, the other option flags, and the attributes listed in `_INERT_ATTRS`. Settings that would
 change the dynamics and are not simulated raise `MJCFError` when they take effect (fluid density,
-viscosity or wind, gravcomp, springdamper, a joint spring resting away from its ref); joint
+viscosity or wind, gravcomp, springdamper); joint
 frictionloss (dry friction) is not simulated and warns. Anything else raises `MJCFError` naming the
 file, line, element and attribute.
 """
@@ -536,6 +536,7 @@ class _Builder:
         self.geom: dict[str, list] = {k: [] for k in ("name", "type", "body", "size", "pos", "quat", "friction",
                                                       "contype", "conaffinity", "rgba")}
         self.qpos0: list[float] = []
+        self.qpos_spring: list[float] = []
         self.nv = 0
         self.jnt_nodes: list[_Node] = []
 
@@ -650,10 +651,6 @@ class _Builder:
         if jtype == JointType.HINGE:
             ref *= self.c.angle_scale
             springref *= self.c.angle_scale
-        stiffness = float(_floats(node, "stiffness", a.get("stiffness", "0"), 1)[0])
-        if stiffness != 0 and jtype in (JointType.HINGE, JointType.SLIDE) and abs(springref - ref) > 1e-12:
-            raise MJCFError(f"{node.where()}: the joint spring rests at springref = {a.get('springref', '0')}, away "
-                            f"from ref = {a.get('ref', '0')}: springs resting away from ref are not supported")
         if "springdamper" in a and np.any(_floats(node, "springdamper", a["springdamper"], 2) != 0):
             raise MJCFError(f"{node.where()}: attribute 'springdamper' is not supported (give stiffness and damping)")
         if float(_floats(node, "frictionloss", a.get("frictionloss", "0"), 1)[0]) > 0 and self.c.flags.get(
@@ -670,10 +667,13 @@ class _Builder:
             self.jnt[k].append(v)
         if jtype == JointType.FREE:
             self.qpos0 += list(self.body["pos"][bid]) + list(self.body["quat"][bid])
+            self.qpos_spring += list(self.body["pos"][bid]) + list(self.body["quat"][bid])
         elif jtype == JointType.BALL:
             self.qpos0 += [1.0, 0.0, 0.0, 0.0]
+            self.qpos_spring += [1.0, 0.0, 0.0, 0.0]
         else:
             self.qpos0.append(ref)
+            self.qpos_spring.append(springref)
         self.nv += JNT_NV[jtype]
         self.jnt_nodes.append(node)
 
@@ -852,6 +852,7 @@ class _Builder:
             dof_kd=kd,
             dof_taumax=taumax,
             qpos0=np.array(self.qpos0, dtype=float),
+            qpos_spring=np.array(self.qpos_spring, dtype=float),
             geom_name=list(G["name"]),
             geom_type=np.array(G["type"], dtype=int),
             geom_bodyid=np.array(G["body"], dtype=int),

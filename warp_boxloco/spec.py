@@ -69,7 +69,7 @@ class ModelSpec:
     jnt_axis: np.ndarray  # (njnt, 3) hinge/slide axis in body frame (unit)
     jnt_limited: np.ndarray  # (njnt,) bool
     jnt_range: np.ndarray  # (njnt, 2) rad (ball: [0, max swing]) or m
-    jnt_stiffness: np.ndarray  # (njnt,) N m/rad (spring to qpos0)
+    jnt_stiffness: np.ndarray  # (njnt,) N m/rad (spring to qpos_spring)
     # dofs
     dof_jntid: np.ndarray  # (nv,)
     dof_bodyid: np.ndarray  # (nv,)
@@ -98,6 +98,8 @@ class ModelSpec:
     actuator_ctrlrange: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
     # contact pairs excluded by <contact><exclude> (body ids)
     exclude_pairs: list[tuple[int, int]] = dataclasses.field(default_factory=list)
+    # (nq,) where joint springs rest (MuJoCo's qpos_spring: springref for hinges and slides); None: qpos0
+    qpos_spring: np.ndarray | None = None
     integrator: str = "Euler"  # <option integrator>: "Euler" or "RK4" ("implicitfast" loads as "Euler")
 
     @property

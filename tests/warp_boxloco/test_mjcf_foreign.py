@@ -111,6 +111,16 @@ def test_compiler_mass_rules_match_mujoco(compiler, tmp_path):
     _compare(xml, tmp_path)
 
 
+@pytest.mark.parametrize("attrs", ['springref="10"', 'ref="5"', 'ref="5" springref="-12"'])
+def test_springs_rest_at_springref_as_in_mujoco(attrs, tmp_path):
+    """A hinge spring rests at springref (default 0), wherever ref puts qpos0: MuJoCo's qpos_spring."""
+    xml = CHAIN.format().replace('stiffness="20"', f'stiffness="20" {attrs}')
+    _compare(xml, tmp_path)
+    spec = spec_from_string(xml)
+    want = np.radians(float(attrs.split('springref="')[1].split('"')[0])) if "springref" in attrs else 0.0
+    assert spec.qpos_spring[0] == pytest.approx(want)
+
+
 @pytest.mark.parametrize("flag", ["gravity", "spring", "damper"])
 def test_disable_flags_change_the_dynamics_as_in_mujoco(flag, tmp_path):
     """<flag gravity|spring|damper="disable"/> remove the same terms as in MuJoCo (contact-free qacc)."""
@@ -174,17 +184,14 @@ def test_unsimulated_settings_are_clear_errors(compiler, option, flag, pattern, 
 
 
 def test_unsimulated_joint_and_body_attributes(tmp_path):
-    """gravcomp, springdamper and a spring resting away from ref are errors; frictionloss warns."""
+    """gravcomp and springdamper are errors; frictionloss warns."""
     base = CHAIN.format(compiler="", option="", flag="")
     cases = [
         (base.replace('<body pos="0.3 0 0">', '<body pos="0.3 0 0" gravcomp="1">'), "'gravcomp'"),
         (base.replace('damping="1"/>', 'damping="1" springdamper="0.1 1"/>'), "'springdamper' is not supported"),
-        (base.replace('stiffness="20"', 'stiffness="20" springref="10"'), "springref = 10, away from ref = 0"),
-        (base.replace('stiffness="20"', 'stiffness="20" ref="5"'), "springref = 0, away from ref = 5"),
     ]
     for xml, pattern in cases:
         with pytest.raises(MJCFError, match=pattern):
             spec_from_string(xml, "j.xml")
-    assert spec_from_string(base.replace('stiffness="20"', 'stiffness="20" ref="5" springref="5"')).nv == 5
     with pytest.warns(UserWarning, match="frictionloss .* not simulated"):
         spec_from_string(base.replace('damping="1"/>', 'damping="1" frictionloss="0.2"/>'))
