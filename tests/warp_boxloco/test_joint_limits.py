@@ -13,10 +13,10 @@ HINGE = """<mujoco><option timestep="0.01"><flag gravity="disable"/></option><wo
 <geom type="capsule" fromto="0 0 0 0.4 0.4 0" size="0.08"/></body></worldbody></mujoco>"""
 
 
-def _run(tmp_path, xml: str, steps: int, qpos=None, qvel=None) -> np.ndarray:
+def _run(tmp_path, xml: str, steps: int, qpos=None, qvel=None, **options) -> np.ndarray:
     path = tmp_path / "m.xml"
     path.write_text(xml)
-    model = wb.load_model(path, nworld=1)
+    model = wb.load_model(path, nworld=1, options=wb.SimOptions(**options))
     state, control = model.state(), model.control()
     if qpos is not None:
         state.qpos.assign(np.asarray([qpos], dtype=np.float32))
@@ -29,11 +29,13 @@ def _run(tmp_path, xml: str, steps: int, qpos=None, qvel=None) -> np.ndarray:
     return np.array(out)
 
 
+@pytest.mark.parametrize("tree_parallel", [False, True], ids=["per_world", "tree_parallel"])
 @pytest.mark.parametrize("lo,hi,axis", [(30, 70, "-1 1 0"), (-70, -30, "1 1 0")])
-def test_hinge_started_outside_its_range_settles_at_the_nearest_limit(lo, hi, axis, tmp_path):
+def test_hinge_started_outside_its_range_settles_at_the_nearest_limit(lo, hi, axis, tree_parallel, tmp_path):
     """gymnasium's ant starts its ankles at 0 with ranges 30..70 and -70..-30 degrees: each comes back to
-    its nearest limit monotonically, 20 % of the remaining violation per step, and stops there."""
-    q = _run(tmp_path, HINGE.format(lo=lo, hi=hi, axis=axis), 60)[:, 0]
+    its nearest limit monotonically, 20 % of the remaining violation per step, and stops there (both the
+    one-thread-per-world step and the tree-parallel one the GPU runs)."""
+    q = _run(tmp_path, HINGE.format(lo=lo, hi=hi, axis=axis), 60, tree_parallel=tree_parallel)[:, 0]
     near = np.radians(lo if lo > 0 else hi)
     err = np.abs(q - near)
     assert np.all(np.diff(err) <= 1e-7) and err[-1] < 1e-4  # no overshoot into the range, no swing through
