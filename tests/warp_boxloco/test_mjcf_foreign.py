@@ -195,3 +195,16 @@ def test_unsimulated_joint_and_body_attributes(tmp_path):
             spec_from_string(xml, "j.xml")
     with pytest.warns(UserWarning, match="frictionloss .* not simulated"):
         spec_from_string(base.replace('damping="1"/>', 'damping="1" frictionloss="0.2"/>'))
+
+
+@pytest.mark.parametrize("path", _package_models(), ids=os.path.basename)
+def test_package_models_simulate_with_contacts(path):
+    """Each package model, kicked with random joint velocities, runs 1 s with contacts and limits on: finite,
+    no world flagged (NaN, overflow, fell through), no blow-up."""
+    model = wb.load_model(path, nworld=4, device="cpu")
+    state, control = model.state(), model.control()
+    state.qvel.assign((np.random.default_rng(0).normal(size=(4, model.nv)) * 0.5).astype(np.float32))
+    wb.step(model, state, control, nstep=int(round(1.0 / model.dt)))
+    qpos, qvel = state.qpos.numpy(), state.qvel.numpy()
+    assert np.isfinite(qpos).all() and np.isfinite(qvel).all()
+    assert not state.flags.numpy().any() and np.abs(qvel).max() < 50.0
