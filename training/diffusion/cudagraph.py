@@ -17,8 +17,10 @@ import torch
 class GraphCache:
     """`run(key, fn, *inputs)`: `fn(*inputs)` on CUDA through a graph captured the first time `key` is seen.
 
-    The output is a fresh tensor (a copy of the graph's static output). Up to `size` graphs are kept (each
-    holds its own memory pool). A capture that fails warns once and leaves the cache off: eager from then on.
+    The output is a fresh tensor (a copy of the graph's static output). A key is captured on its second call
+    (the first runs eagerly), so that shapes met once, as in an evaluation over trajectories of many lengths,
+    do not pay for a capture. Up to `size` graphs are kept (each holds its own memory pool). A capture that
+    fails warns once and leaves the cache off: eager from then on.
     """
 
     def __init__(self, size: int = 4, name: str = "CUDA graph") -> None:
@@ -26,12 +28,18 @@ class GraphCache:
         self.name = name
         self.enabled = True
         self._graphs: dict[Hashable, tuple[torch.cuda.CUDAGraph, tuple[torch.Tensor, ...], torch.Tensor]] = {}
+        self._seen: set[Hashable] = set()  # keys called once (captured on their next call)
 
     def run(self, key: Hashable, fn: Callable[..., torch.Tensor], *inputs: torch.Tensor) -> torch.Tensor:
         """`fn(*inputs)`, replayed from a graph where possible (inputs must be CUDA tensors)."""
         if not self.enabled:
             return fn(*inputs)
         key = (key, *((tuple(x.shape), x.dtype, str(x.device)) for x in inputs))
+        if key not in self._graphs and key not in self._seen:
+            if len(self._seen) > 256:
+                self._seen.clear()
+            self._seen.add(key)
+            return fn(*inputs)
         if key not in self._graphs:
             static = tuple(x.detach().clone() for x in inputs)
             try:

@@ -285,6 +285,7 @@ def test_seam_repair_matrix_form_equals_the_loops(span: int, width: int):
 def test_cuda_sampler_graph_matches_eager_and_is_not_stale():
     """On CUDA the captured sampler gives the eager sampler's motion (first call captures, later calls
     replay), for new noise and new waypoints too; and both match the CPU result to float32 round-off."""
+    # the cache captures a shape on its second call: trials 0 (eager), 1 (capture) and 2 (replay)
     wps = np.column_stack([0.45 * np.arange(1, 6), 0.05 * np.arange(1, 6) ** 2, 0.08 * np.arange(1, 6)])
     noise = torch.randn((1, 5, 15, CFG.layout.dim), generator=torch.Generator().manual_seed(5))
     base = _generator(4)
