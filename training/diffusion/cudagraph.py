@@ -8,34 +8,47 @@ on first use are built by the warm-up run before the capture).
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections.abc import Callable, Hashable
+from typing import Any
 
 import torch
 
 
-class GraphCache:
-    """`run(key, fn, *inputs)`: `fn(*inputs)` on CUDA through a graph captured the first time `key` is seen.
+def _clone(out: Any) -> Any:
+    """A copy of a graph's static output: a tensor, or a tuple or dataclass of tensors."""
+    if isinstance(out, torch.Tensor):
+        return out.clone()
+    if dataclasses.is_dataclass(out):
+        return type(out)(*(_clone(getattr(out, f.name)) for f in dataclasses.fields(out)))
+    return type(out)(_clone(x) for x in out)
 
-    The output is a fresh tensor (a copy of the graph's static output). A key is captured on its second call
-    (the first runs eagerly), so that shapes met once, as in an evaluation over trajectories of many lengths,
-    do not pay for a capture. Up to `size` graphs are kept (each holds its own memory pool). A capture that
-    fails warns once and leaves the cache off: eager from then on.
+
+class GraphCache:
+    """`run(key, fn, *inputs)`: `fn(*inputs)` on CUDA through a graph captured per key and input shapes.
+
+    The output is a fresh copy of the graph's static output (a tensor, or a tuple or dataclass of them). With
+    `eager_first`, a key is captured on its second call (the first runs eagerly), so that shapes met once, as
+    in an evaluation over trajectories of many lengths, do not pay for a capture; otherwise on its first.
+    Up to `size` graphs are kept (each holds its own memory pool). A capture that fails warns once and leaves
+    the cache off: eager from then on.
     """
 
-    def __init__(self, size: int = 4, name: str = "CUDA graph") -> None:
+    def __init__(self, size: int = 4, name: str = "CUDA graph", eager_first: bool = True) -> None:
         self.size = size
         self.name = name
+        self.eager_first = eager_first
         self.enabled = True
-        self._graphs: dict[Hashable, tuple[torch.cuda.CUDAGraph, tuple[torch.Tensor, ...], torch.Tensor]] = {}
+        self._graphs: dict[Hashable, tuple[torch.cuda.CUDAGraph, tuple[torch.Tensor, ...], Any]] = {}
         self._seen: set[Hashable] = set()  # keys called once (captured on their next call)
 
-    def run(self, key: Hashable, fn: Callable[..., torch.Tensor], *inputs: torch.Tensor) -> torch.Tensor:
+    def run(self, key: Hashable, fn: Callable[..., Any], *inputs: torch.Tensor) -> Any:
         """`fn(*inputs)`, replayed from a graph where possible (inputs must be CUDA tensors)."""
         if not self.enabled:
             return fn(*inputs)
         key = (key, *((tuple(x.shape), x.dtype, str(x.device)) for x in inputs))
-        if key not in self._graphs and key not in self._seen:
+        if self.eager_first and key not in self._graphs and key not in self._seen:
             if len(self._seen) > 256:
                 self._seen.clear()
             self._seen.add(key)
@@ -63,4 +76,4 @@ class GraphCache:
         for dst, src in zip(static, inputs, strict=True):
             dst.copy_(src)
         graph.replay()
-        return out.clone()
+        return _clone(out)

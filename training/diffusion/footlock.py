@@ -43,11 +43,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 
 import numpy as np
 import torch
 
+from .cudagraph import GraphCache
 from .motion_data import motion
 from .representation import FPS, matrix_to_quat, quat_to_matrix
 
@@ -601,8 +601,13 @@ class FootLock:
             self.chains.append(chain[::-1])
         self._joints = [j for leg in self.legs for j in (leg.hip, leg.knee, leg.ankle)]  # (L * 3) leg joints
         self._cache: dict[tuple[torch.dtype, str], dict] = {}  # constants per dtype and device (`_constants`)
-        self.cuda_graph = cuda_graph
-        self._graphs: dict[tuple, tuple] = {}  # input shape -> (graph, static inputs, static result), `_replay`
+        self._graphs = GraphCache(name="foot-lock CUDA graph", eager_first=False)  # one graph per input shape
+        self._graphs.enabled = cuda_graph
+
+    @property
+    def cuda_graph(self) -> bool:
+        """Whether the cleanup runs as a captured CUDA graph on CUDA (False after a failed capture)."""
+        return self._graphs.enabled
 
     def _constants(self, dtype: torch.dtype, device: torch.device) -> dict:
         """Leg geometry, sole corners and chain frames as tensors on `device`, built once (copying constants
@@ -680,31 +685,7 @@ class FootLock:
 
     def _replay(self, root_pos: torch.Tensor, root_quat: torch.Tensor, joint_quat: torch.Tensor) -> FootLockResult:
         """`_clean` on CUDA through a CUDA graph captured on the first call with these shapes (at most 4 kept)."""
-        key = (tuple(root_pos.shape), tuple(joint_quat.shape), root_pos.dtype, joint_quat.dtype, str(joint_quat.device))
-        if key not in self._graphs:
-            static = tuple(x.detach().clone() for x in (root_pos, root_quat, joint_quat))
-            try:
-                with torch.cuda.device(joint_quat.device):
-                    side = torch.cuda.Stream()
-                    side.wait_stream(torch.cuda.current_stream())
-                    with torch.cuda.stream(side):  # warm-up outside the capture (constants, library handles)
-                        self._clean(*static)
-                    torch.cuda.current_stream().wait_stream(side)
-                    graph = torch.cuda.CUDAGraph()
-                    with torch.cuda.graph(graph):
-                        result = self._clean(*static)
-            except RuntimeError as exc:  # a capture-unsafe op: run eagerly from now on
-                warnings.warn(f"foot-lock CUDA graph capture failed, running eagerly: {exc}", stacklevel=3)
-                self.cuda_graph = False
-                return self._clean(root_pos, root_quat, joint_quat)
-            if len(self._graphs) >= 4:
-                self._graphs.pop(next(iter(self._graphs)))
-            self._graphs[key] = (graph, static, result)
-        graph, static, result = self._graphs[key]
-        for dst, src in zip(static, (root_pos, root_quat, joint_quat), strict=True):
-            dst.copy_(src)
-        graph.replay()
-        return FootLockResult(*(x.clone() for x in (result.joint_quat, result.contacts, result.weight)))
+        return self._graphs.run("clean", self._clean, root_pos, root_quat, joint_quat)
 
     def _clean(self, root_pos: torch.Tensor, root_quat: torch.Tensor, joint_quat: torch.Tensor) -> FootLockResult:
         """Both legs of all clips in one pass: every (leg, clip) pair is one track of T frames (leg-major), so

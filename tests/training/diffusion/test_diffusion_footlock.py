@@ -537,6 +537,6 @@ def test_cuda_cleanup_graph_and_eager_match_the_reference():
                                        atol=1e-5, rtol=0)
             assert torch.equal(res.contacts.cpu(), torch.as_tensor(ref["out_contacts"]))
         if fl.cuda_graph:
-            assert fl._graphs, "the graph was not captured"
+            assert fl._graphs._graphs, "the graph was not captured"
             high = fl(cuda[0] + torch.tensor([0.0, 0.0, 1.0], device="cuda"), cuda[1], cuda[2])
             assert not high.contacts.any()
