@@ -57,13 +57,20 @@ def _random_states(mjm, n: int, rng: np.random.Generator) -> tuple[np.ndarray, n
 def test_smooth_dynamics_match_mujoco(path, device, tree_parallel):
     """xpos, xquat, full M, qfrc_bias and contact-free qacc agree with MuJoCo at 20 random states (rel 1e-4),
     for both the one-thread-per-world kernels and the tree-parallel ones."""
+    model = assert_matches_mujoco(path, NSTATE, seed=7, device=device, tree_parallel=tree_parallel)
+    assert model.tree_parallel == tree_parallel
+
+
+def assert_matches_mujoco(path: str, n: int, seed: int, device: str = "cpu", tree_parallel: bool = False,
+                          bias_floor: float = 0.0) -> wb.Model:
+    """xpos, xquat, full M, qfrc_bias and contact-free qacc of `path` at n random states (one per world)
+    agree with MuJoCo's (constraints off there) to REL_TOL of each quantity's largest entry (qfrc_bias: at
+    least `bias_floor`, for models whose bias is zero, e.g. without gravity). Returns our model."""
     mjm = mujoco.MjModel.from_xml_path(path)
     mjm.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
     mjd = mujoco.MjData(mjm)
-    rng = np.random.default_rng(7)
-    q, v, f = _random_states(mjm, NSTATE, rng)
-    model = wb.load_model(path, nworld=NSTATE, device=device, options=wb.SimOptions(tree_parallel=tree_parallel))
-    assert model.tree_parallel == tree_parallel
+    q, v, f = _random_states(mjm, n, np.random.default_rng(seed))
+    model = wb.load_model(path, nworld=n, device=device, options=wb.SimOptions(tree_parallel=tree_parallel))
     assert (model.nq, model.nv, model.nbody) == (mjm.nq, mjm.nv, mjm.nbody - 1)
     state, control = model.state(), model.control()
     state.qpos.assign(q.astype(np.float32))
@@ -74,7 +81,7 @@ def test_smooth_dynamics_match_mujoco(path, device, tree_parallel):
     mass = wb.mass_matrix(model, state).numpy()
     bias = wb.bias_forces(model, state).numpy().copy()
     qacc = wb.forward(model, state, control).numpy()
-    for w in range(NSTATE):
+    for w in range(n):
         # MuJoCo sees the float32-rounded state we simulate
         mjd.qpos[:] = q[w].astype(np.float32)
         mjd.qvel[:] = v[w].astype(np.float32)
@@ -87,8 +94,9 @@ def test_smooth_dynamics_match_mujoco(path, device, tree_parallel):
         sign = np.sign(np.sum(xquat[w] * mjd.xquat[1:], axis=1, keepdims=True))
         np.testing.assert_allclose(xquat[w] * sign, mjd.xquat[1:], atol=REL_TOL)
         np.testing.assert_allclose(mass[w], full, atol=REL_TOL * np.abs(full).max())
-        np.testing.assert_allclose(bias[w], mjd.qfrc_bias, atol=REL_TOL * np.abs(mjd.qfrc_bias).max())
+        np.testing.assert_allclose(bias[w], mjd.qfrc_bias, atol=REL_TOL * max(np.abs(mjd.qfrc_bias).max(), bias_floor))
         np.testing.assert_allclose(qacc[w], mjd.qacc, atol=REL_TOL * np.abs(mjd.qacc).max())
+    return model
 
 
 def test_humanoid_matches_the_contract():

@@ -14,7 +14,6 @@ import warp_boxloco as wb  # noqa: E402
 from warp_boxloco.mjcf import MJCFError, spec_from_string  # noqa: E402
 
 N = 6  # random states, one per world
-TOL = 1e-4
 
 
 def _package_models() -> list[str]:
@@ -39,34 +38,15 @@ def _package_models() -> list[str]:
 
 
 def _compare(path_or_xml: str, tmp_path=None) -> None:
-    """M, qfrc_bias and contact-free qacc at N random states against MuJoCo (constraints off there)."""
-    from test_dynamics_oracle import _random_states
+    """`test_dynamics_oracle.assert_matches_mujoco` on a file, or on MJCF text written to tmp_path."""
+    from test_dynamics_oracle import assert_matches_mujoco
 
     path = path_or_xml
     if tmp_path is not None:
         path = str(tmp_path / "m.xml")
         with open(path, "w") as f:
             f.write(path_or_xml)
-    mjm = mujoco.MjModel.from_xml_path(path)
-    mjm.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
-    mjd = mujoco.MjData(mjm)
-    q, v, f = _random_states(mjm, N, np.random.default_rng(3))
-    model = wb.load_model(path, nworld=N, device="cpu")
-    state, control = model.state(), model.control()
-    state.qpos.assign(q.astype(np.float32))
-    state.qvel.assign(v.astype(np.float32))
-    control.qfrc_applied.assign(f.astype(np.float32))
-    mass = wb.mass_matrix(model, state).numpy()
-    bias = wb.bias_forces(model, state).numpy().copy()
-    qacc = wb.forward(model, state, control).numpy()
-    for w in range(N):
-        mjd.qpos[:], mjd.qvel[:], mjd.qfrc_applied[:] = (x[w].astype(np.float32) for x in (q, v, f))
-        mujoco.mj_forward(mjm, mjd)
-        full = np.zeros((mjm.nv, mjm.nv))
-        mujoco.mj_fullM(mjm, full, mjd.qM) if hasattr(mjd, "qM") else mujoco.mj_fullM(mjm, mjd, full)
-        np.testing.assert_allclose(mass[w], full, atol=TOL * np.abs(full).max())
-        np.testing.assert_allclose(bias[w], mjd.qfrc_bias, atol=TOL * max(np.abs(mjd.qfrc_bias).max(), 1e-3))
-        np.testing.assert_allclose(qacc[w], mjd.qacc, atol=TOL * np.abs(mjd.qacc).max())
+    assert_matches_mujoco(path, N, seed=3, bias_floor=1e-3)
 
 
 @pytest.mark.parametrize("path", _package_models(), ids=os.path.basename)
