@@ -150,7 +150,7 @@ def test_unbalanced_inertia_is_refused_like_mujoco(tmp_path):
     path.write_text(CHAIN.format(inertia=UNBALANCED))
     with pytest.raises(MJCFError, match=r"u\.xml:5: <inertial>: principal inertia .* violates A \+ B >= C"):
         wb.load_spec(path)
-    with pytest.raises(ValueError, match="A \+ B >= C"):
+    with pytest.raises(ValueError, match=r"A \+ B >= C"):
         mujoco.MjModel.from_xml_path(str(path))
 
 
