@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# One device call of measurements after the warp/mujoco wheels are in /tmp/site (../shared/tools/gpu-pack.sh
+# --with-mujoco). Two parts, each sized to fit one 10-minute call after tools/gpu_walk.sh warmed the kernel cache:
+#   bash tools/gpu_measure.sh sim    the simulator benchmarks (humanoid standing; humanoid + 4 boxes) at 16384
+#                                    worlds with their per-stage profile, MuJoCo Warp beside, then the CUDA tests
+#                                    of the step (~6-8 min on a fresh cache). Writes $OUT/bench.jsonl, $OUT/sim.log.
+#   bash tools/gpu_measure.sh loop   the training-loop benchmark at 16384 worlds (tools/gpu_train_bench.sh), the
+#                                    diffusion sampler timing with and without its CUDA graph, and the diffusion
+#                                    CUDA tests (~5 min). Writes $OUT/train_bench.jsonl, $OUT/diffusion_bench.jsonl,
+#                                    $OUT/loop.log.
+# Each prints one JSON line per measurement; compare only numbers from the same card.
+set -u
+: "${OUT:?set OUT to the output folder}"
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warp_cache}
+nvidia-smi --query-gpu=name,clocks.max.sm,memory.total --format=csv,noheader
+case ${1:-sim} in
+  sim)
+    log=$OUT/sim.log
+    first=240
+    for bench in physics contact; do
+      timeout $first python3 -m warp_boxloco.bench $bench --nworld 16384 --tree-parallel on --pgs groups \
+        --factor branch --profile --device cuda --json 2>>"$log" | tail -1 | tee -a "$OUT/bench.jsonl"
+      first=150
+    done
+    timeout 150 python3 -m pytest tests/warp_boxloco/test_dynamics_oracle.py tests/warp_boxloco/test_tree_parallel.py \
+      tests/warp_boxloco/test_parallel_solver.py --device cuda -q -p no:cacheprovider >>"$log" 2>&1
+    echo "{\"sim_cuda_tests_rc\": $?, \"summary\": \"$(grep -E 'passed|failed|error' "$log" | tail -1)\"}"
+    ;;
+  loop)
+    log=$OUT/loop.log
+    SIZES=${SIZES:-16384:16} LIMIT=${LIMIT:-170} bash tools/gpu_train_bench.sh >/dev/null
+    cat "$OUT/train_bench.log" >> "$log" && rm -f "$OUT/train_bench.log"
+    cat "$OUT/train_bench.jsonl"
+    for flag in "" --no-sampler-graph; do
+      timeout 120 python3 -m training.diffusion.bench --checkpoint training/diffusion/checkpoints/diffusion.pt \
+        --device cuda --repeats 9 $flag 2>>"$log" | tail -1 | tee -a "$OUT/diffusion_bench.jsonl"
+    done
+    timeout 120 python3 -m pytest tests/training/diffusion/test_diffusion_longform.py \
+      tests/training/diffusion/test_diffusion_footlock.py -k cuda -q -p no:cacheprovider >>"$log" 2>&1
+    echo "{\"diffusion_cuda_tests_rc\": $?, \"summary\": \"$(grep -E 'passed|failed|error' "$log" | tail -1)\"}"
+    ;;
+  *) echo "usage: bash tools/gpu_measure.sh sim|loop" >&2; exit 2 ;;
+esac
