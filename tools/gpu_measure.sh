@@ -19,25 +19,27 @@ case ${1:-sim} in
     first=240
     for bench in physics contact; do
       timeout $first python3 -m warp_boxloco.bench $bench --nworld 16384 --tree-parallel on --pgs groups \
-        --factor branch --profile --device cuda --json 2>>"$log" | tail -1 | tee -a "$OUT/bench.jsonl"
+        --factor branch --profile --device cuda --json 2>>"$log" | grep '^{' | tail -1 | tee -a "$OUT/bench.jsonl"
       first=150
     done
+    [ "${TESTS:-1}" = 1 ] || exit 0
     timeout 150 python3 -m pytest tests/warp_boxloco/test_dynamics_oracle.py tests/warp_boxloco/test_tree_parallel.py \
       tests/warp_boxloco/test_parallel_solver.py --device cuda -q -p no:cacheprovider >>"$log" 2>&1
-    echo "{\"sim_cuda_tests_rc\": $?, \"summary\": \"$(grep -E 'passed|failed|error' "$log" | tail -1)\"}"
+    echo "{\"sim_cuda_tests_rc\": $?, \"summary\": \"$(grep -E '[0-9]+ (passed|failed)' "$log" | tail -1)\"}"
     ;;
   loop)
     log=$OUT/loop.log
     SIZES=${SIZES:-16384:16} LIMIT=${LIMIT:-170} bash tools/gpu_train_bench.sh >/dev/null
     cat "$OUT/train_bench.log" >> "$log" && rm -f "$OUT/train_bench.log"
     cat "$OUT/train_bench.jsonl"
+    [ "${DIFFUSION:-1}" = 1 ] || exit 0
     for flag in "" --no-sampler-graph; do
       timeout 120 python3 -m training.diffusion.bench --checkpoint training/diffusion/checkpoints/diffusion.pt \
-        --device cuda --repeats 9 $flag 2>>"$log" | tail -1 | tee -a "$OUT/diffusion_bench.jsonl"
+        --device cuda --repeats 9 $flag 2>>"$log" | grep '^{' | tail -1 | tee -a "$OUT/diffusion_bench.jsonl"
     done
     timeout 120 python3 -m pytest tests/training/diffusion/test_diffusion_longform.py \
       tests/training/diffusion/test_diffusion_footlock.py -k cuda -q -p no:cacheprovider >>"$log" 2>&1
-    echo "{\"diffusion_cuda_tests_rc\": $?, \"summary\": \"$(grep -E 'passed|failed|error' "$log" | tail -1)\"}"
+    echo "{\"diffusion_cuda_tests_rc\": $?, \"summary\": \"$(grep -E '[0-9]+ (passed|failed)' "$log" | tail -1)\"}"
     ;;
   *) echo "usage: bash tools/gpu_measure.sh sim|loop" >&2; exit 2 ;;
 esac

@@ -14,7 +14,7 @@ mixed=${MIXED:-"physics --nworld 16384 --tree-parallel on --pgs world --factor b
 bench() {  # the first run compiles our kernels and MuJoCo Warp's (2-4 min); later runs reuse the cache
   IFS=';' read -ra list <<< "$1"
   for args in "${list[@]}"; do
-    timeout $2 python3 -m warp_boxloco.bench $args --device cuda --json 2>>$OUT/log | tail -1 >> $OUT/bench.jsonl
+    timeout $2 python3 -m warp_boxloco.bench $args --device cuda --json 2>>$OUT/log | grep '^{' | tail -1 >> $OUT/bench.jsonl
     set -- "$1" 120
   done
 }

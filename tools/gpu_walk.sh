@@ -45,7 +45,7 @@ if [ "${BENCH:-0}" = 1 ]; then
   bench_ck=()
   [ -f "$resume_from" ] && bench_ck=(--checkpoint "$resume_from")
   timeout 240 python3 -m training.bench --device "$device" --nworld "$nworld" --num-minibatches ${MINIBATCHES:-8} \
-    ${bench_ck[@]+"${bench_ck[@]}"} --json 2>>"$log" | tail -1 > "$OUT/train_bench.json"
+    ${bench_ck[@]+"${bench_ck[@]}"} --json 2>>"$log" | grep '^{' | tail -1 > "$OUT/train_bench.json"
 fi
 timeout $(( ${minutes%.*} * 60 + 240 )) python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
 train_rc=$?

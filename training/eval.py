@@ -347,7 +347,8 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         "env_steps": state["env_steps"],
         "training_seconds": state["wall_seconds"],
         "trained_on": state.get("device"),
-        "corpus": state.get("corpus"),
+        # the corpus record's frame means (resume's tolerant corpus check) are no report material
+        "corpus": {k: v for k, v in (state.get("corpus") or {}).items() if k != "frame_means"} or None,
     }
     if "held_out_eval" in state:  # policy_best.pt: what training.run measured when it kept it
         report["checkpoint"]["held_out_eval"] = state["held_out_eval"]

@@ -28,7 +28,7 @@ import torch
 from training import checkpoint as ckpt
 from training.config import RunConfig
 from training.distributed import Dist, maybe_die, spawn
-from training.envs.reference import ReferenceLibrary, Topology, fingerprint, load_library
+from training.envs.reference import ReferenceLibrary, Topology, corpus_signature, fingerprint, load_library, same_corpus
 from training.envs.walk import WalkEnv
 from training.moe import ActorCritic, MoEConfig, parameter_count
 from training.ppo import PPO, EmpiricalNormalizer, PPOConfig
@@ -269,7 +269,7 @@ class Trainer:
                 "path": self.cfg.corpus,
                 "minutes": self.cfg.corpus_minutes,
                 "seed": self.cfg.corpus_seed,
-                "fingerprint": fingerprint(self.library),
+                **corpus_signature(self.library),
             },
             "device": torch.cuda.get_device_name(0) if self.device.startswith("cuda") else "cpu",
         }
@@ -325,8 +325,8 @@ class Trainer:
                 f"{path}: made for observations/actions of size {state['nobs']}/{state['nact']}, "
                 f"this environment has {self.env.nobs}/{self.env.nact}"
             )
-        same_corpus = state["corpus"]["fingerprint"] == fingerprint(self.library)
-        if not same_corpus and self.cfg.strict_corpus:
+        corpus_matches = same_corpus(state["corpus"], self.library)
+        if not corpus_matches and self.cfg.strict_corpus:
             raise ckpt.CheckpointError(
                 f"{path}: trained on another motion corpus (fingerprint "
                 f"{state['corpus']['fingerprint']}, this run {fingerprint(self.library)}); "
@@ -343,11 +343,11 @@ class Trainer:
         best = state.get("best_held_out")
         # a best measured on another held-out set size is not comparable: the next evaluation starts afresh
         eval_set = (self.cfg.eval_nworld, self.cfg.eval_seconds)
-        self.best = best if best is not None and (best["nworld"], best["seconds"]) == eval_set and same_corpus else None
+        self.best = best if best is not None and (best["nworld"], best["seconds"]) == eval_set and corpus_matches else None
         if "ppo" in state:
             self.ppo.load_state_dict(state["ppo"])
             ranks = state["ranks"]
-            if not same_corpus:
+            if not corpus_matches:
                 # other reference frames: keep weights and optimiser, restart episodes and sampler counts
                 self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
                 self.env.reset()

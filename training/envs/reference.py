@@ -232,10 +232,46 @@ def load_library(
 
 
 def fingerprint(lib: ReferenceLibrary) -> str:
-    """Short hash of a library's frames and split (a checkpoint records the corpus it was trained on)."""
+    """Short hash of a library's frames and split, bit-exact (shown in checkpoints and reports)."""
     import hashlib
 
     h = hashlib.sha1(lib.qpos.tobytes())
     h.update(lib.clip_end.tobytes())
     h.update(lib.heldout.tobytes())
     return h.hexdigest()[:16]
+
+
+# A synthesized corpus is not bit-identical across machines: numpy's SIMD sin/cos/exp differ in their last
+# bits between CPUs (an H100 host and the 2-core dev box hashed the same seed differently), so a resume
+# compares the layout exactly and the frames to a tolerance instead of trusting the exact hash.
+_BLOCK = 90  # frames per mean in `corpus_signature`
+_SIGNATURE_ATOL = 1e-4  # m / rad / quaternion component, on block means
+
+
+def corpus_signature(lib: ReferenceLibrary) -> dict:
+    """What a checkpoint records to recognise its corpus on another machine: `fingerprint`, a hash of the
+    layout (frames, clip ends, held-out split) and the mean qpos of every `_BLOCK` frames (float32, ~0.4 MB
+    per hour of motion)."""
+    import hashlib
+
+    h = hashlib.sha1(np.asarray(lib.qpos.shape, np.int64).tobytes())
+    h.update(lib.clip_end.tobytes())
+    h.update(lib.heldout.tobytes())
+    q = lib.qpos.astype(np.float64)
+    starts = np.arange(0, len(q), _BLOCK)
+    counts = np.diff(np.append(starts, len(q)))[:, None]
+    means = (np.add.reduceat(q, starts, axis=0) / counts).astype(np.float32)
+    return {"fingerprint": fingerprint(lib), "layout": h.hexdigest()[:16], "frame_means": means}
+
+
+def same_corpus(recorded: dict, lib: ReferenceLibrary) -> bool:
+    """Whether a checkpoint's `corpus` record (`corpus_signature` or, from older checkpoints, the exact
+    `fingerprint` alone) describes this library."""
+    if recorded.get("fingerprint") == fingerprint(lib):
+        return True
+    if "frame_means" not in recorded:
+        return False
+    mine = corpus_signature(lib)
+    theirs = np.asarray(recorded["frame_means"], np.float64)
+    return (recorded.get("layout") == mine["layout"] and theirs.shape == mine["frame_means"].shape
+            and bool(np.all(np.abs(theirs - mine["frame_means"]) <= _SIGNATURE_ATOL)))
