@@ -241,7 +241,9 @@ def run(b: BenchConfig) -> dict:
         state = ckpt.load(b.checkpoint, task="walk")
         base = config_from_dict(state["config"])
         ppo = dataclasses.replace(base.ppo, num_steps=b.num_steps, num_minibatches=b.num_minibatches)
-        cfg = dataclasses.replace(base, device=device, nworld=b.nworld, usd=False, resume=None, nproc=1, ppo=ppo)
+        # timing needs the weights and sampler, not the exact corpus: never refuse a checkpoint over it
+        cfg = dataclasses.replace(base, device=device, nworld=b.nworld, usd=False, resume=None, nproc=1, ppo=ppo,
+                                  strict_corpus=False)
     tr = Trainer(cfg, device)
     if state is not None:
         tr.load_state_dict(state, b.checkpoint)  # other world count: same weights and sampler, fresh episodes
