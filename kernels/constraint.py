@@ -693,8 +693,8 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
     """Projected Gauss-Seidel sweeps over rows lo..hi of group g (g < 0: every row)."""
     it = int(0)
     change = float(1.0e30)
-    # sweeps stop early once no impulse changes by more than 1e-6 N s (resting contact converges fast)
-    while it < m.solver_iterations and change > 1.0e-6:
+    # sweeps stop early once no row velocity changes by more than the tolerance (resting contact converges fast)
+    while it < m.solver_iterations and change > m.solver_tolerance:
         it += 1
         change = float(0.0)
         r = lo
@@ -726,11 +726,12 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
             lam = s.efc_lambda[r, w]
             new = wp.max(0.0, lam - (s.efc_v[r, w] - s.efc_bias[r, w]) / arr)
             d = new - lam
-            change = wp.max(change, wp.abs(d))
+            change = wp.max(change, arr * wp.abs(d))
             s.efc_lambda[r, w] = new
             if d != 0.0:
                 add_row_span(s.efc_a, s.efc_v, w, r, span[0], span[1], d)
             r += 1
+    s.group_sweeps[wp.max(g, 0), w] = it
 
 
 @wp.func

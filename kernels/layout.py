@@ -41,6 +41,7 @@ class ModelArrays:
     gravity: wp.vec3
     spd_kp_implicit: int  # 1: add dt^2 kp to the diagonal (fully implicit stable PD)
     solver_iterations: int
+    solver_tolerance: float  # [m/s | rad/s] PGS stops once no row's velocity changes by more than this in a sweep
     contact_erp: float  # fraction of penetration removed per step
     contact_slop: float  # penetration [m] left uncorrected (avoids jitter)
     contact_margin: float  # [m] contacts are made up to this distance apart
@@ -187,6 +188,7 @@ class StateArrays:
     efc_group: wp.array2d(dtype=int)  # (nefc_max, nworld) independent PGS sub-problem of the row
     group_span: wp.array2d(dtype=wp.vec2i)  # (nbody + 1, nworld) first and last row of each group
     ngroup: wp.array(dtype=int)  # (nworld,) groups in use
+    group_sweeps: wp.array2d(dtype=int)  # (nbody + 1, nworld) PGS sweeps each group took in the last solve
 
 
 @wp.struct

@@ -428,7 +428,8 @@ const float arr = wp::add(A_(r, r), eps);
 const float l0 = ROW_(lam, r);
 const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(ROW_(v, r), ROW_(bias, r)), arr)));
 const float d0 = wp::sub(n0, l0);
-float ch = wp::max(change, wp::abs(d0));
+// convergence is judged by the row velocity the change makes (A_rr |d|), so light and heavy bodies settle alike
+float ch = wp::max(change, wp::mul(arr, wp::abs(d0)));
 ROW_(lam, r) = n0;
 // the two friction rows, seeing the normal's change: an isotropic step, then projection onto the disk
 const float aiso = wp::add(wp::max(A_(r1, r1), A_(r2, r2)), eps);
@@ -446,7 +447,7 @@ if (norm > lim) {
     n2 = wp::mul(n2, sc);
 }
 const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
-ch = wp::max(ch, wp::max(wp::abs(d1), wp::abs(d2)));
+ch = wp::max(ch, wp::mul(aiso, wp::max(wp::abs(d1), wp::abs(d2))));
 ROW_(lam, r1) = n1;
 ROW_(lam, r2) = n2;
 #undef A_
@@ -457,7 +458,8 @@ def pgs_contact_step(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam
                      bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), w: int, r: int,
                      change: float) -> wp.vec4:
     """One PGS step of the contact at rows r (normal), r + 1, r + 2 (friction): new impulses into lam; returns
-    (the largest change so far, including `change`; the three impulse changes). The row velocities are left to
+    (the largest row-velocity change so far, A_rr |d| over the rows, including `change`; the three impulse
+    changes). The row velocities are left to
     `add_rows3_span`."""
     ...
 

@@ -6,7 +6,7 @@
 #                                    of the step (~6-8 min on a fresh cache). Writes $OUT/bench.jsonl, $OUT/sim.log.
 #   bash tools/gpu_measure.sh loop   the training-loop benchmark at 16384 worlds (tools/gpu_train_bench.sh), the
 #                                    diffusion sampler timing with and without its CUDA graph, and the diffusion
-#                                    CUDA tests (~5 min). Writes $OUT/train_bench.jsonl, $OUT/diffusion_bench.jsonl,
+#                                    CUDA tests (~8 min on a fresh machine). Writes $OUT/train_bench.jsonl, $OUT/diffusion_bench.jsonl,
 #                                    $OUT/loop.log.
 # Each prints one JSON line per measurement; compare only numbers from the same card.
 set -u
@@ -19,7 +19,7 @@ case ${1:-sim} in
     first=240
     for bench in physics contact; do
       timeout $first python3 -m warp_boxloco.bench $bench --nworld 16384 --tree-parallel on --pgs groups \
-        --factor branch --profile --device cuda --json 2>>"$log" | grep '^{' | tail -1 | tee -a "$OUT/bench.jsonl"
+        --factor branch --profile --device cuda --json 2>>"$log" | tee -a "$log" | grep '^{' | tail -1 | tee -a "$OUT/bench.jsonl"
       first=150
     done
     [ "${TESTS:-1}" = 1 ] || exit 0
@@ -29,7 +29,8 @@ case ${1:-sim} in
     ;;
   loop)
     log=$OUT/loop.log
-    SIZES=${SIZES:-16384:16} LIMIT=${LIMIT:-170} bash tools/gpu_train_bench.sh >/dev/null
+    # a fresh machine compiles the training kernels first (~2 min): 170 s was too short for 16384 worlds
+    SIZES=${SIZES:-16384:16} LIMIT=${LIMIT:-330} bash tools/gpu_train_bench.sh >/dev/null
     cat "$OUT/train_bench.log" >> "$log" && rm -f "$OUT/train_bench.log"
     cat "$OUT/train_bench.jsonl"
     [ "${DIFFUSION:-1}" = 1 ] || exit 0

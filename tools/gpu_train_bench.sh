@@ -26,5 +26,5 @@ for size in ${SIZES:-4096:8 16384:16}; do
   nworld=${size%%:*}
   mb=${size##*:}
   timeout "${LIMIT:-150}" python3 -m training.bench --device "$device" --nworld "$nworld" --num-steps "${NUM_STEPS:-32}" \
-    --num-minibatches "$mb" ${ck_args[@]+"${ck_args[@]}"} --json ${EXTRA:-} 2>>"$log" | grep '^{' | tail -1 | tee -a "$OUT/train_bench.jsonl"
+    --num-minibatches "$mb" ${ck_args[@]+"${ck_args[@]}"} --json ${EXTRA:-} 2>>"$log" | tee -a "$log" | grep '^{' | tail -1 | tee -a "$OUT/train_bench.jsonl"
 done

@@ -92,10 +92,14 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     ncon = state.ncon.numpy()
+    ngroup = state.arrays.ngroup.numpy()
+    sweeps = state.arrays.group_sweeps.numpy()  # the last step's, per group in use
+    used = np.concatenate([sweeps[: max(int(n), 1), w] for w, n in enumerate(ngroup)])
     out = {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "cpu_s": cpu,
            "steps_per_cpu_second": nworld * nstep / max(cpu, 1e-9), "contacts_mean": float(ncon.mean()),
            "rows_mean": float(state.arrays.nefc.numpy().mean()), "flags": int(state.flags.numpy().max()),
            "root_height_m": float(state.qpos.numpy()[:, 2].mean()), "tree_parallel": model.tree_parallel,
+           "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
            "pgs": "groups" if model.pgs_groups else "world",
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial"}
     if profile:

@@ -18,7 +18,11 @@ class SimOptions:
     """Solver settings that MJCF does not carry."""
 
     solver_iterations: int = 30
-    """Projected Gauss-Seidel sweeps per step."""
+    """Projected Gauss-Seidel sweeps per step (at most)."""
+    solver_tolerance: float = 1.0e-5
+    """[m/s | rad/s] PGS sweeps of a group stop once no row's velocity changes by more than this in a sweep
+    (A_rr |d lambda|: the same for light and heavy bodies). 1e-5 m/s creeps at most 0.1 mm in 10 s; the
+    standing humanoid needs 5 sweeps for it (1e-6: 8, 1e-7: 11)."""
     contact_erp: float = 0.2
     """Fraction of penetration (beyond the slop) removed per step."""
     contact_slop: float = 0.001
@@ -216,6 +220,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.gravity = wp.vec3(*spec.gravity.astype(f32))
     m.spd_kp_implicit = int(opt.spd_kp_implicit)
     m.solver_iterations = int(opt.solver_iterations)
+    m.solver_tolerance = float(opt.solver_tolerance)
     m.contact_erp, m.contact_slop, m.contact_margin = opt.contact_erp, opt.contact_slop, opt.contact_margin
     m.fall_height = opt.fall_height
     m.body_parentid = iarr(spec.body_parentid)
@@ -385,6 +390,7 @@ def make_state(model: Model, world_last: bool | None = None) -> State:
     s.tree_span, s.group_span = scratch((nb, nw), wp.vec2i), scratch((nb, nw), wp.vec2i)
     s.tree_comp, s.tree_group, s.efc_group = scratch((nb, nw), int), scratch((nb, nw), int), scratch((ne, nw), int)
     s.ngroup = z(nw, int)
+    s.group_sweeps = z((nb, nw), int)
     s.efc_j, s.efc_y = scratch((ne, nv, nw)), scratch((ne, nv, nw))
     s.efc_a = scratch((ne, ne, nw))
     return State(qpos=s.qpos, qvel=s.qvel, qacc=s.qacc, xpos=s.xpos, xquat=s.xquat, qfrc_bias=s.qfrc_bias,
