@@ -69,6 +69,11 @@ import csv, json, os, sys
 
 train_out, out, train_rc, eval_rc, resumed = sys.argv[1:]
 summary = {"train_rc": int(train_rc), "eval_rc": int(eval_rc), "resumed": resumed == "true"}
+if int(train_rc) != 0:  # say why at once: the end of the log (training.run reports its errors as "error: ...")
+    try:
+        summary["train_log_tail"] = [l.strip() for l in open(os.path.join(out, "run.log")) if l.strip()][-4:]
+    except OSError:
+        pass
 try:
     summary["train"] = json.loads(open(train_out).read().strip().splitlines()[-1])
 except (OSError, IndexError, ValueError):
