@@ -343,7 +343,8 @@ class Trainer:
         best = state.get("best_held_out")
         # a best measured on another held-out set size is not comparable: the next evaluation starts afresh
         eval_set = (self.cfg.eval_nworld, self.cfg.eval_seconds)
-        self.best = best if best is not None and (best["nworld"], best["seconds"]) == eval_set and corpus_matches else None
+        same_set = best is not None and (best["nworld"], best["seconds"]) == eval_set
+        self.best = best if same_set and corpus_matches else None
         if "ppo" in state:
             self.ppo.load_state_dict(state["ppo"])
             ranks = state["ranks"]
