@@ -35,7 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m training.diffusion.bench", description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", default="", help="diffusion.pt (default: untrained model of the default size)")
     p.add_argument("--steps", type=int, default=10, help="DDIM steps")
-    p.add_argument("--guidance", type=float, default=2.0, help="classifier-free guidance weight (2 passes when != 1)")
+    p.add_argument("--guidance", type=float, default=1.0, help="classifier-free guidance weight (2 passes when != 1; "
+                   "default 1 = longform.DEFAULT_GUIDANCE)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch default)")
     p.add_argument("--repeats", type=int, default=7)

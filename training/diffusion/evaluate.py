@@ -26,7 +26,7 @@ import warnings
 import numpy as np
 import torch
 
-from .longform import Generated, MotionGenerator, WaypointWarning
+from .longform import DEFAULT_GUIDANCE, Generated, MotionGenerator, WaypointWarning
 from .motion_data import motion
 from .representation import Layout, decode_segments, matrix_yaw, quat_to_matrix, waypoint_pose, wrap_angle
 
@@ -319,7 +319,7 @@ def motion_clips(g: Generated, raw: bool = False) -> list:
                        joint_quat=src.joint_quat[i].double().numpy()) for i in range(len(src.root_pos))]
 
 
-def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 10, guidance: float = 2.0,
+def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 10, guidance: float = DEFAULT_GUIDANCE,
              batch: int = 64, seed: int = 0, ego_gen: MotionGenerator | None = None,
              extras: bool = True, overlap: str = "ramp", foot_lock: bool = True) -> tuple[dict, dict, dict]:
     """All metrics of a generator on n reference trajectories.
@@ -548,8 +548,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ego-checkpoint", default="", help="separately trained egocentric model (default: same network)")
     p.add_argument("--n", type=int, default=297, help="reference trajectories")
     p.add_argument("--steps", type=int, default=10, help="DDIM sampler steps")
-    p.add_argument("--guidance", type=float, default=2.0, help="classifier-free guidance weight (1 = none; the "
-                   "default 2 measured better: 297 trajectories, bidirectional 3.9 vs 4.2 mm, skate 12.9 vs 13.0)")
+    p.add_argument("--guidance", type=float, default=DEFAULT_GUIDANCE, help="classifier-free guidance weight (1 = "
+                   "none, the default: on the shipped model it beats 2 on every metric, docs/diffusion.md)")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--batch", type=int, default=64, help="trajectories per generation batch")
     p.add_argument("--ref-minutes", type=float, default=12.0, help="minutes of held-out reference corpus")

@@ -39,6 +39,12 @@ from .representation import (
 )
 from .schedule import CosineSchedule, ddim_sample, guided
 
+# Classifier-free guidance weight of generation, evaluation and the bench (1: no guidance, one network pass per
+# step). Measured on the shipped 53 k-step model, 297 trajectories: 1 beats 2 on every metric (bidirectional
+# 0.99 vs 1.49 mm, skate 1.30 vs 1.42 cm/s, seams 10.92 vs 11.25 deg at seams) at half the network passes; on the
+# 13.7 k-step model 2 had been better (3.9 vs 4.2 mm). docs/diffusion.md "Guidance, sampler steps".
+DEFAULT_GUIDANCE = 1.0
+
 DEFAULT_CHECKPOINT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "checkpoints", "diffusion.pt")
 """The shipped checkpoint, loaded by `MotionGenerator.load()` without a path."""
 
@@ -493,7 +499,7 @@ class MotionGenerator:
         start: np.ndarray | torch.Tensor,
         waypoints: np.ndarray | torch.Tensor,
         steps: int = 10,
-        guidance: float = 2.0,
+        guidance: float = DEFAULT_GUIDANCE,
         bidirectional: bool = True,
         on_bad: Literal["clamp", "raise"] = "clamp",
         generator: torch.Generator | None = None,
