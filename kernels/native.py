@@ -459,8 +459,7 @@ def pgs_contact_step(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam
                      change: float) -> wp.vec4:
     """One PGS step of the contact at rows r (normal), r + 1, r + 2 (friction): new impulses into lam; returns
     (the largest row-velocity change so far, A_rr |d| over the rows, including `change`; the three impulse
-    changes). The row velocities are left to
-    `add_rows3_span`."""
+    changes). The row velocities are left to `add_rows3_span`."""
     ...
 
 

@@ -92,9 +92,10 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
     ncon = state.ncon.numpy()
-    ngroup = state.arrays.ngroup.numpy()
-    sweeps = state.arrays.group_sweeps.numpy()  # the last step's, per group in use
-    used = np.concatenate([sweeps[: max(int(n), 1), w] for w, n in enumerate(ngroup)])
+    # the last step's PGS sweeps per group in use (one problem per world, slot 0, without groups)
+    ngroup = state.arrays.ngroup.numpy() if model.pgs_groups else np.ones(nworld, int)
+    sweeps = state.arrays.group_sweeps.numpy()
+    used = np.concatenate([sweeps[:n, w] for w, n in enumerate(ngroup) if n > 0] or [np.zeros(1, int)])
     out = {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "cpu_s": cpu,
            "steps_per_cpu_second": nworld * nstep / max(cpu, 1e-9), "contacts_mean": float(ncon.mean()),
            "rows_mean": float(state.arrays.nefc.numpy().mean()), "flags": int(state.flags.numpy().max()),
