@@ -20,6 +20,18 @@ wp.set_module_options({"enable_backward": False})
 
 # the strided (GPU-layout) copy of a loop whose contiguous copy the CPU runs: kept simple, since unrolled its
 # pointers are spilled and stepped on every call even where the contiguous loop ran (the factor 1.5x slower)
+# The opening of the chain functions over rows r .. r + nb - 1 of y (world w) that also read world w's LDL
+# factor ld: the row block's and the factor column's addresses, and dof k's ancestor list (ak0, n0 + 1 entries).
+_Y_LD_CHAIN = """
+if (k < 0) return;
+const size_t sr = y.strides[0], si = y.strides[1];
+char* yb = reinterpret_cast<char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * sr;
+const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
+const size_t sl = ld.strides[0];
+const int* ak0 = anc.data + madr.data[k];
+const int n0 = depth.data[k];
+"""
+
 _SIMPLE_LOOP = """
 #if defined(__clang__) && !defined(__CUDA_ARCH__)
 #pragma clang loop unroll(disable) vectorize(disable)
@@ -150,16 +162,9 @@ def chain_copy(dst: wp.array3d(dtype=float), src: wp.array3d(dtype=float), anc: 
     ...
 
 
-@wp.func_native("""
-if (k < 0) return;
-const size_t sr = y.strides[0], si = y.strides[1];
-char* yb = reinterpret_cast<char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * sr;
-const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
-const size_t sl = ld.strides[0];
-const int* ak = anc.data + madr.data[k];
-const int nk = depth.data[k];
-for (int p = 0; p <= nk; ++p) {
-    const int i = ak[p];
+@wp.func_native(_Y_LD_CHAIN + """
+for (int p = 0; p <= n0; ++p) {
+    const int i = ak0[p];
     const float sc = 1.0f / wp::sqrt(*reinterpret_cast<const float*>(lb + size_t(madr.data[i]) * sl));
     for (int q = 0; q < nb; ++q) {
         float* e = reinterpret_cast<float*>(yb + q * sr + size_t(i) * si);
@@ -173,14 +178,7 @@ def chain_scale(y: wp.array3d(dtype=float), ld: wp.array2d(dtype=float), anc: wp
     ...
 
 
-@wp.func_native("""
-if (k < 0) return;
-const size_t sr = y.strides[0], si = y.strides[1];
-char* yb = reinterpret_cast<char*>(y.data) + size_t(w) * y.strides[2] + size_t(r) * sr;
-const char* lb = reinterpret_cast<const char*>(ld.data) + size_t(w) * ld.strides[1];
-const size_t sl = ld.strides[0];
-const int* ak0 = anc.data + madr.data[k];
-const int n0 = depth.data[k];
+@wp.func_native(_Y_LD_CHAIN + """
 for (int t = 0; t <= n0; ++t) {
     const int kk = ak0[t];
     const size_t ok = size_t(kk) * si;
