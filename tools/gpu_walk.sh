@@ -11,8 +11,8 @@
 # policies/walk/ and walk.json to reports/. Usage: bash tools/gpu_walk.sh [MINUTES]   (default 6)
 # Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8 --eval-iterations 1"
 #   RESUME=path (on CPU the in-training evaluation is off unless EXTRA asks for it)
-# 16384 worlds (a fresh run: the shipped checkpoint was made at 4096 and a resume must keep its world count):
-#   NWORLD=16384 MINIBATCHES=16 RESUME=none bash tools/gpu_walk.sh 6
+# 16384 worlds from the shipped 4096-world checkpoint (a warm start: a resume must keep its world count):
+#   NWORLD=16384 MINIBATCHES=16 INIT=policies/walk/checkpoint.pt bash tools/gpu_walk.sh 6
 set -u
 minutes=${1:-6}
 device=${DEVICE:-cuda}
@@ -32,7 +32,14 @@ args=(--device "$device" --nworld "$nworld" --minutes "$minutes" --out "$work" -
       --no-checkpoint-env --checkpoint-minutes 2 --ppo.num-minibatches ${MINIBATCHES:-8}
       --eval-nworld "$eval_nworld" ${EXTRA:-})
 resumed=false
-if [ -f "$resume_from" ]; then
+init_from=${INIT:-}
+if [ -n "$init_from" ]; then
+  # a warm start (--init): a new schedule (say, 16384 worlds) from that checkpoint's weights and sampler
+  args+=(--init "$init_from")
+  resumed=true
+  prev_log=$(dirname "$init_from")/log.csv
+  [ -f "$prev_log" ] && cp "$prev_log" "$work/log.csv"
+elif [ -f "$resume_from" ]; then
   args+=(--resume "$resume_from")
   resumed=true
   # the trainer appends to log.csv in --out: start from the resumed run's log so the shipped log stays whole

@@ -36,6 +36,10 @@ class RunConfig:
     """PPO iterations to run in this call (added to a resumed run's count)."""
     resume: str | None = None
     """Checkpoint to continue from (same schedule, bit for bit on the same device)."""
+    init: str | None = None
+    """Warm start: a new schedule from this checkpoint's policy, normaliser, optimisers and start-frame sampler
+    (fresh episodes; another world count, minibatch count or PPO setting allowed). Settings the command line
+    does not name come from the checkpoint; the counters (iterations, env steps, training time) continue."""
     out: str = "runs/walk"
     """Output folder: checkpoint.pt, policy.pt, log.csv, config.json, rollout.usd."""
     seed: int = 0
@@ -89,6 +93,8 @@ class RunConfig:
             raise ValueError(f"--iterations must be >= 0, got {self.iterations}")
         if self.nproc < 0:
             raise ValueError(f"--nproc must be >= 0 (0: auto), got {self.nproc}")
+        if self.init is not None and self.resume is not None:
+            raise ValueError("--init and --resume exclude each other (--resume continues the same schedule)")
         if self.eval_minutes is not None and self.eval_minutes < 0:
             raise ValueError(f"--eval-minutes must be >= 0 (0: off), got {self.eval_minutes}")
         if self.eval_iterations < 0 or self.eval_nworld < 1 or self.eval_seconds <= 0:
@@ -168,6 +174,30 @@ def _named_flags(argv: list[str]) -> set[str]:
     return out
 
 
+def warm_start_config(cfg: RunConfig, saved: dict, argv: list[str]) -> RunConfig:
+    """`cfg` for ``--init``: every field that `argv` does not name takes the checkpoint's saved value, except
+    the call's own budget fields (device, minutes, out, ...): the same corpus, held-out split, network and task
+    unless the command line changes them (so held-out scores stay comparable to the checkpoint's)."""
+    named = _named_flags(argv)
+    current = dataclasses.asdict(cfg)
+
+    def merge(cur: dict, old: dict, prefix: str) -> dict:
+        out = {}
+        for k, v in cur.items():
+            name = prefix + k
+            if isinstance(v, dict) and isinstance(old.get(k), dict):
+                out[k] = merge(v, old[k], name + ".")
+            elif k in old and name not in named and name not in BUDGET_FIELDS:
+                out[k] = old[k]
+            else:
+                out[k] = v
+        return out
+
+    from training.runner import config_from_dict
+
+    return config_from_dict(merge(current, saved, ""))
+
+
 def apply_cpu_profile(cfg: RunConfig, argv: list[str]) -> RunConfig:
     """`cfg` with `CPU_PROFILE` applied where ``--device cpu`` and `argv` does not name the field."""
     if cfg.device != "cpu" or cfg.resume is not None:
@@ -187,6 +217,7 @@ BUDGET_FIELDS = frozenset(
         "minutes",
         "iterations",
         "resume",
+        "init",
         "out",
         "checkpoint_minutes",
         "usd",

@@ -3,7 +3,7 @@
 With no flags it runs the README's CPU job: a walk-only tracking policy (MoE-PPO) on a small batch
 of worlds for a few minutes, logging to runs/walk/log.csv and writing runs/walk/checkpoint.pt,
 policy.pt and a USD animation of a rollout. ``--resume runs/walk/checkpoint.pt`` continues the same
-schedule. ``--task diffusion`` hands the remaining arguments to the motion-diffusion trainer
+schedule; ``--init runs/walk/checkpoint.pt`` starts a new one (say, more worlds) from its weights. ``--task diffusion`` hands the remaining arguments to the motion-diffusion trainer
 (`training.diffusion.train`; its ``--nproc N`` is data-parallel too, without importing warp).
 The last line printed is one JSON object summarising the run.
 """
@@ -50,6 +50,11 @@ def parse_walk(argv: list[str]) -> tuple[object, dict | None]:
         "python -m training.run --task walk",
         "Train the walk-only MoE tracking policy with PPO on the Warp simulator.",
     )
+    if cfg.init is not None:
+        from training.config import warm_start_config
+
+        state = ckpt.load(cfg.init, task="walk")
+        return warm_start_config(cfg, state["config"], argv), state
     if cfg.resume is None:
         return apply_cpu_profile(cfg, argv), None
     from training.runner import Trainer

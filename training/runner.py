@@ -314,8 +314,9 @@ class Trainer:
         )
         return out
 
-    def load_state_dict(self, state: dict[str, Any], path: str) -> None:
-        """Continue from `state_dict()` output.
+    def load_state_dict(self, state: dict[str, Any], path: str, warm: bool = False) -> None:
+        """Continue from `state_dict()` output (`warm`: a warm start, ``--init``: the same weights, optimisers
+        and sampler counts, fresh episodes and noise streams, whatever the world count).
 
         Raises:
             CheckpointError: sizes or corpus that do not match this run.
@@ -352,7 +353,8 @@ class Trainer:
                 # other reference frames: keep weights and optimiser, restart episodes and sampler counts
                 self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
                 self.env.reset()
-            elif len(ranks) == self.dist.world_size and ranks[self.dist.rank]["env"]["nworld"] == self.nworld:
+            elif (not warm and len(ranks) == self.dist.world_size
+                  and ranks[self.dist.rank]["env"]["nworld"] == self.nworld):
                 mine = ranks[self.dist.rank]
                 self.ppo.generator.set_state(mine["generator"])
                 self.env.load_state_dict(mine["env"])
@@ -468,7 +470,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         ckpt.write_json_atomic(ckpt.config_dict(cfg), out / "config.json")
     tr = Trainer(cfg, device, dist)
     if resume_state is not None:
-        tr.load_state_dict(resume_state, cfg.resume or "checkpoint")
+        tr.load_state_dict(resume_state, cfg.resume or cfg.init or "checkpoint", warm=cfg.init is not None)
     budget = cfg.budget_seconds()
     if lead:
         print(
@@ -486,7 +488,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         )
     best_path = out / "policy_best.pt"
     if lead:
-        _keep_best_file(tr, best_path, cfg.resume)
+        _keep_best_file(tr, best_path, cfg.resume or cfg.init)
     log_file, log = _log_writer(out / "log.csv") if lead else (None, None)
     bar = tqdm(
         total=cfg.iterations if budget is None else int(budget),
@@ -621,7 +623,10 @@ def _worker(rank: int, cfg: RunConfig) -> dict[str, Any]:
     """One rank of a data-parallel run: its own share of the worlds on its own device."""
     if cfg.device.startswith("cuda"):
         cfg = dataclasses.replace(cfg, device=f"cuda:{rank}")
-    state = Trainer.attach_worlds(ckpt.load(cfg.resume, task="walk"), cfg.resume) if cfg.resume else None
+    if cfg.resume:
+        state = Trainer.attach_worlds(ckpt.load(cfg.resume, task="walk"), cfg.resume)
+    else:
+        state = ckpt.load(cfg.init, task="walk") if cfg.init else None
     return train(cfg, state, Dist(rank, cfg.nproc))
 
 

@@ -46,6 +46,37 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert len(rows) == 5 and rows[-1].startswith("4,")  # header + 4 iterations, appended on resume
 
 
+def test_init_warm_starts_another_world_count(tmp_path, capsys):
+    """--init: a new schedule at another world count from a checkpoint's weights, optimisers and sampler;
+    settings the command line leaves unset come from the checkpoint; the counters continue."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    _run(["--iterations", "2", "--out", str(a), "--ppo.lr", "1e-4"])
+    src = ckpt.load(a / "checkpoint.pt", "walk")
+    # no --ppo.lr here: the checkpoint's 1e-4 must win over the default; 8 worlds instead of 4
+    assert main(tiny_walk({"--nworld": "8"}) + ["--iterations", "0",
+                "--out", str(b), "--init", str(a / "checkpoint.pt")]) == 0
+    warm = ckpt.load(b / "checkpoint.pt", "walk")
+    assert warm["config"]["nworld"] == 8 and warm["config"]["ppo"]["lr"] == 1e-4
+    assert warm["config"]["init"] == str(a / "checkpoint.pt") and warm["config"]["resume"] is None
+    assert warm["iteration"] == 2 and warm["env_steps"] == src["env_steps"]
+    for k, v in src["policy"].items():
+        assert torch.equal(v, warm["policy"][k]), k
+    for k, v in src["normalizer"].items():
+        assert torch.equal(v, warm["normalizer"][k]), k
+    assert torch.equal(src["ranks"][0]["env"]["counts"], warm["ranks"][0]["env"]["counts"])
+    assert warm["ranks"][0]["env"]["nworld"] == 8
+    ea, eb = src["ppo"]["actor_opt"]["state"], warm["ppo"]["actor_opt"]["state"]
+    assert all(torch.equal(ea[i]["exp_avg"], eb[i]["exp_avg"]) for i in ea)
+    # and it trains on from there
+    assert main(tiny_walk({"--nworld": "8"}) + ["--iterations", "1",
+                "--out", str(tmp_path / "c"), "--init", str(a / "checkpoint.pt")]) == 0
+    assert ckpt.load(tmp_path / "c" / "checkpoint.pt", "walk")["iteration"] == 3
+    # --init with --resume is refused, with a clear message
+    with pytest.raises(SystemExit) as exit_info:  # the parser's usage error
+        main(TINY + ["--init", str(a / "checkpoint.pt"), "--resume", str(a / "checkpoint.pt")])
+    assert exit_info.value.code == 2 and "--init and --resume exclude each other" in capsys.readouterr().err
+
+
 def test_bad_checkpoints_and_configs_give_clear_errors(tmp_path, capsys):
     """Corrupt file, foreign task and a conflicting config each end with one clear error line (exit 2)."""
     out = tmp_path / "r"
