@@ -116,7 +116,14 @@ def make_library(cfg: RunConfig) -> tuple[Topology, ReferenceLibrary]:
     from warp_boxloco.mjcf import load_spec
 
     topo = Topology.from_spec(load_spec())
-    lib = load_library(topo, cfg.corpus, cfg.corpus_minutes, cfg.corpus_seed, cfg.heldout_every)
+    extra = None
+    if cfg.diffusion_minutes > 0:
+        from training.envs.generated import generated_clips
+
+        def extra(train_clips: list) -> tuple[list[str], list]:
+            return generated_clips(train_clips, cfg.diffusion_minutes, cfg.diffusion_checkpoint, cfg.corpus_seed)
+
+    lib = load_library(topo, cfg.corpus, cfg.corpus_minutes, cfg.corpus_seed, cfg.heldout_every, extra=extra)
     return topo, lib
 
 
@@ -327,7 +334,9 @@ class Trainer:
                 f"this environment has {self.env.nobs}/{self.env.nact}"
             )
         corpus_matches = same_corpus(state["corpus"], self.library)
-        if not corpus_matches and self.cfg.strict_corpus:
+        if not corpus_matches and warm:  # --init may change the corpus (say, --diffusion-minutes) on purpose
+            print(f"walk: {path} was trained on another motion corpus: fresh start-frame sampler", file=sys.stderr)
+        elif not corpus_matches and self.cfg.strict_corpus:
             raise ckpt.CheckpointError(
                 f"{path}: trained on another motion corpus (fingerprint "
                 f"{state['corpus']['fingerprint']}, this run {fingerprint(self.library)}); "

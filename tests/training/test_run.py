@@ -71,6 +71,12 @@ def test_init_warm_starts_another_world_count(tmp_path, capsys):
     assert main(tiny_walk({"--nworld": "8"}) + ["--iterations", "1",
                 "--out", str(tmp_path / "c"), "--init", str(a / "checkpoint.pt")]) == 0
     assert ckpt.load(tmp_path / "c" / "checkpoint.pt", "walk")["iteration"] == 3
+    # --init onto another corpus (diffusion-generated clips added): same weights, a fresh sampler
+    assert main(TINY + ["--iterations", "1", "--out", str(tmp_path / "d"), "--init", str(a / "checkpoint.pt"),
+                "--diffusion-minutes", "0.2"]) == 0
+    other = ckpt.load(tmp_path / "d" / "checkpoint.pt", "walk")
+    assert other["config"]["diffusion_minutes"] == 0.2 and other["iteration"] == 3
+    assert other["ranks"][0]["env"]["counts"].shape != src["ranks"][0]["env"]["counts"].shape
     # --init with --resume is refused, with a clear message
     with pytest.raises(SystemExit) as exit_info:  # the parser's usage error
         main(TINY + ["--init", str(a / "checkpoint.pt"), "--resume", str(a / "checkpoint.pt")])

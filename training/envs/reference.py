@@ -9,7 +9,7 @@ the world frame, angular velocities in the child/body frame).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -108,6 +108,14 @@ def finite_difference_qvel(qpos: np.ndarray, fps: float, topo: Topology) -> np.n
     return qvel
 
 
+def heldout_pattern(nclip: int, every: int) -> np.ndarray:
+    """(nclip,) bool: every k-th clip (index % k == k - 1) held out; none for k <= 1 or fewer than k clips."""
+    heldout = np.zeros(nclip, bool)
+    if every > 1 and nclip >= every:
+        heldout[every - 1 :: every] = True
+    return heldout
+
+
 @dataclasses.dataclass
 class ReferenceLibrary:
     """All reference frames of a set of clips at one frame rate."""
@@ -159,9 +167,7 @@ class ReferenceLibrary:
                 )
         lengths = np.array([len(c) for c in clips])
         start = np.concatenate([[0], np.cumsum(lengths)[:-1]])
-        heldout = np.zeros(len(clips), bool)
-        if heldout_every > 1 and len(clips) >= heldout_every:
-            heldout[heldout_every - 1 :: heldout_every] = True
+        heldout = heldout_pattern(len(clips), heldout_every)
         qpos = np.concatenate([np.asarray(c, np.float64) for c in clips])
         qvel = np.concatenate([finite_difference_qvel(np.asarray(c, np.float64), fps, topo) for c in clips])
         return cls(
@@ -208,6 +214,7 @@ def load_library(
     seed: int = 0,
     heldout_every: int = 10,
     fps: float = 30.0,
+    extra: Callable[[list], tuple[list[str], list[np.ndarray]]] | None = None,
 ) -> ReferenceLibrary:
     """Reference library of the motion corpus (warp_boxloco.motion): a corpus folder or a synthesized one.
 
@@ -216,19 +223,25 @@ def load_library(
         corpus: folder written by ``python -m warp_boxloco.motion corpus``; None synthesizes in memory.
         minutes: length of the synthesized corpus.
         seed: seed of the synthesized corpus.
-        heldout_every: hold out every k-th clip for evaluation.
+        heldout_every: hold out every k-th clip of the corpus for evaluation.
         fps: frame rate the clips are resampled to.
+        extra: more training clips made from the corpus's training clips (MotionClips at `fps`), as names and
+            qpos tracks at `fps` (`training.envs.generated.generated_clips`); appended after the corpus, never
+            held out.
     """
     from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
 
     clips = load_corpus(corpus) if corpus is not None else synthesize_corpus(minutes, seed=seed)
-    qpos, names = [], []
-    for c in clips:
-        if abs(c.fps - fps) > 1e-9:
-            c = c.resample(fps)
-        qpos.append(c.to_qpos())
-        names.append(c.name)
-    return ReferenceLibrary.from_clips(qpos, fps, topo, names=names, heldout_every=heldout_every)
+    clips = [c if abs(c.fps - fps) <= 1e-9 else c.resample(fps) for c in clips]
+    qpos = [c.to_qpos() for c in clips]
+    names = [c.name for c in clips]
+    heldout = heldout_pattern(len(clips), heldout_every)
+    if extra is not None:
+        more_names, more_qpos = extra([c for c, h in zip(clips, heldout, strict=True) if not h])
+        names, qpos = names + list(more_names), qpos + list(more_qpos)
+    lib = ReferenceLibrary.from_clips(qpos, fps, topo, names=names)
+    lib.heldout[: len(clips)] = heldout
+    return lib
 
 
 def fingerprint(lib: ReferenceLibrary) -> str:

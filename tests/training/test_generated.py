@@ -1,0 +1,65 @@
+"""Diffusion-generated training clips (--diffusion-minutes): appended to the corpus, never held out, and
+walking where their waypoints say."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from training.config import RunConfig
+from training.envs.generated import generated_clips, straight_waypoints
+from training.runner import make_library
+
+
+def test_generated_clips_extend_the_training_set_only():
+    base = RunConfig(corpus_minutes=1.0, heldout_every=2)
+    _, lib0 = make_library(base)
+    _, lib = make_library(RunConfig(corpus_minutes=1.0, heldout_every=2, diffusion_minutes=0.5))
+    n0 = len(lib0.names)
+    assert lib0.heldout.any()
+    # the corpus part is the same table, split and all; 0.5 min = 3 trajectories of 10 s, 1 of them straight
+    np.testing.assert_array_equal(lib.qpos[: len(lib0.qpos)], lib0.qpos)
+    np.testing.assert_array_equal(lib.heldout[:n0], lib0.heldout)
+    assert len(lib.names) == n0 + 3 and not lib.heldout[n0:].any()
+    assert [n.rsplit("_", 1)[0] for n in lib.names[n0:]] == ["gen_waypoints"] * 2 + ["gen_straight"]
+    assert lib.seconds(True) == lib0.seconds(True)
+    added = lib.seconds() - lib0.seconds()
+    assert 29.0 < added < 31.0  # three 10 s clips at 30 fps
+    assert np.isfinite(lib.qpos).all() and np.isfinite(lib.qvel).all()
+
+
+def test_straight_walks_go_where_their_waypoints_say():
+    from warp_boxloco.motion.corpus import synthesize_corpus
+
+    clips = synthesize_corpus(0.5, seed=0)
+    rng = np.random.default_rng(3)
+    start, wps = straight_waypoints(4, 20, rng)
+    # the waypoint layout itself: a repeated start, then equal steps along the heading
+    np.testing.assert_allclose(wps[:, 0, :2], 0.0)
+    steps = np.linalg.norm(np.diff(wps[:, :, :2], axis=1), axis=2)
+    np.testing.assert_allclose(steps, np.broadcast_to(steps[:, :1], steps.shape), rtol=1e-12)
+    assert ((steps >= 0.25) & (steps <= 0.6)).all()
+    names, tracks = generated_clips(clips, 0.1, seed=5)  # 0.1 min: 1 trajectory, a random-waypoint one
+    assert names == ["gen_waypoints_0000"] and tracks[0].shape == (300, 77)
+    # a straight walk of the model: the root ends near the last waypoint and stays near the line
+    import torch
+
+    from training.diffusion.longform import MotionGenerator
+    from training.envs.generated import default_checkpoint
+
+    gen = MotionGenerator.load(str(default_checkpoint()), device="cpu")
+    start, wps = straight_waypoints(2, 20, np.random.default_rng(0))
+    wps[:, :, :2] *= (0.4 / np.linalg.norm(wps[:, 1, :2], axis=1))[:, None, None]  # 0.8 m/s: not clamped
+    out = gen.generate(start, wps, generator=torch.Generator().manual_seed(0))
+    for i in range(2):
+        root = out.clip(i).root_pos[:, :2]
+        heading = np.array([np.cos(wps[i, 1, 2]), np.sin(wps[i, 1, 2])])
+        lateral = root @ np.array([-heading[1], heading[0]])
+        assert np.linalg.norm(root[-1] - wps[i, -1, :2]) < 0.1
+        assert np.abs(lateral).max() < 0.15
+
+
+def test_a_missing_diffusion_checkpoint_is_named(tmp_path):
+    missing = tmp_path / "nope.pt"
+    with pytest.raises(ValueError, match="nope.pt: motion-diffusion checkpoint not found"):
+        make_library(RunConfig(corpus_minutes=0.5, diffusion_minutes=0.5, diffusion_checkpoint=str(missing)))
