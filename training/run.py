@@ -3,7 +3,8 @@
 With no flags it runs the README's CPU job: a walk-only tracking policy (MoE-PPO) on a small batch
 of worlds for a few minutes, logging to runs/walk/log.csv and writing runs/walk/checkpoint.pt,
 policy.pt and a USD animation of a rollout. ``--resume runs/walk/checkpoint.pt`` continues the same
-schedule; ``--init runs/walk/checkpoint.pt`` starts a new one (say, more worlds) from its weights. ``--task diffusion`` hands the remaining arguments to the motion-diffusion trainer
+schedule; ``--init runs/walk/checkpoint.pt`` starts a new one (say, more worlds) from its weights.
+``--task diffusion`` hands the remaining arguments to the motion-diffusion trainer
 (`training.diffusion.train`; its ``--nproc N`` is data-parallel too, without importing warp).
 The last line printed is one JSON object summarising the run.
 """

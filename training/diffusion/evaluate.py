@@ -375,7 +375,8 @@ def evaluate(gen: MotionGenerator, ref_clips: list, n: int = 297, steps: int = 1
         "joint_limit_violations": joint_limit_violations(clips),
     }
     penetration = motion("metrics").foot_metrics
-    parts = body_parts() if main_gen.joint_quat.shape[2] == len(motion("skeleton").humanoid_skeleton().joint_names) else None
+    njoint = len(motion("skeleton").humanoid_skeleton().joint_names)
+    parts = body_parts() if main_gen.joint_quat.shape[2] == njoint else None
     n_ref = main_gen.joint_quat.shape[1]
     extra = {
         "n_trajectories": len(start), "waypoints_per_trajectory": int(wps.shape[1]), "sampler_steps": steps,
