@@ -58,6 +58,10 @@ class EvalConfig:
     """Random trajectories of the fall test (paper: 10)."""
     seed: int = 0
     """Seed of the random trajectory choices."""
+    corpus_minutes: float | None = None
+    """Evaluate on a synthesized corpus of this length instead of the checkpoint's (same seed and split; None: the
+    checkpoint's). A longer synthesized corpus extends a shorter one clip for clip, so its held-out clips are
+    the checkpoint's plus clips it never trained on, and none of its training clips is held out."""
 
 
 def load_policy(path: str, device: str) -> tuple[Any, Any, Any, dict]:
@@ -263,6 +267,11 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         # torch ops on the env's tensors must be ordered after the Warp kernels that wrote them (as training.run)
         torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(device)))
     cfg, policy, norm, state = load_policy(e.checkpoint, device)
+    if e.corpus_minutes is not None:
+        if cfg.corpus is not None:
+            raise ValueError(f"{e.checkpoint}: trained on the corpus folder {cfg.corpus}; --corpus-minutes only "
+                             "changes a synthesized corpus")
+        cfg = dataclasses.replace(cfg, corpus_minutes=e.corpus_minutes)
     topo, lib = make_library(cfg)
     rng = np.random.default_rng(e.seed)
     keys = ("r_joint", "r_translation", "r_orientation")
@@ -272,7 +281,10 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
     if lib.heldout.any():
         held = HeldOutTracking(cfg, lib, e.nworld, e.seconds, device)
         res = held(policy, norm)
-        report["held_out_clips"] = held_out_clips(res)
+        report["held_out_clips"] = held_out_clips(res) | {
+            "clips": [lib.names[i] for i in np.nonzero(lib.heldout)[0]],
+            "corpus_minutes": cfg.corpus_minutes if cfg.corpus is None else None,
+        }
         fps = res["env_steps_per_second"]
         pool = held.pool
         fall_starts = rng.choice(pool, size=e.falls_trajectories, replace=len(pool) < e.falls_trajectories)

@@ -78,3 +78,11 @@ def test_eval_report_of_tiny_policy(tmp_path):
     for k in ("r_joint", "r_translation", "r_orientation"):
         assert 0.0 <= rep["held_out_clips"][k] <= 1.0
     assert rep["falls"]["trajectories"] == 2 and 0 <= rep["falls"]["falls"] <= 2
+    assert rep["held_out_clips"]["clips"] == ["clip_0001"] and rep["held_out_clips"]["corpus_minutes"] == 1.0
+    # a longer synthesized corpus: the same clips first, the same split, so more held-out clips and no trained one
+    longer = tmp_path / "walk_longer.json"
+    assert eval_main(["--task", "walk", "--checkpoint", str(out / "policy.pt"), "--nworld", "3", "--seconds", "1.0",
+                      "--falls-trajectories", "2", "--corpus-minutes", "2.0", "--out", str(longer), "--json"]) == 0
+    rep2 = json.loads(longer.read_text())
+    assert rep2["held_out_clips"]["clips"] == ["clip_0001", "clip_0003"]
+    assert rep2["held_out_clips"]["corpus_minutes"] == 2.0
