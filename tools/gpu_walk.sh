@@ -54,6 +54,8 @@ if [ "${BENCH:-0}" = 1 ]; then
   timeout 240 python3 -m training.bench --device "$device" --nworld "$nworld" --num-minibatches ${MINIBATCHES:-8} \
     ${bench_ck[@]+"${bench_ck[@]}"} --json 2>>"$log" | grep '^{' | tail -1 > "$OUT/train_bench.json"
 fi
+prev_rows=0  # iterations already in the log (a resumed or warm-started run's): this call's fps come after them
+[ -f "$work/log.csv" ] && prev_rows=$(( $(wc -l < "$work/log.csv") - 1 ))
 timeout $(( ${minutes%.*} * 60 + 240 )) python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
 train_rc=$?
 cat "$work/train.out" >> "$log"
@@ -71,10 +73,10 @@ if [ -f "$eval_policy" ]; then
   eval_rc=$?
   tail -c 4000 "$work/eval.out" >> "$log"
 fi
-python3 - "$work/train.out" "$OUT" "$train_rc" "$eval_rc" "$resumed" <<'EOF'
-import csv, json, os, sys
+python3 - "$work/train.out" "$OUT" "$train_rc" "$eval_rc" "$resumed" "$prev_rows" <<'EOF'
+import csv, json, os, statistics, sys
 
-train_out, out, train_rc, eval_rc, resumed = sys.argv[1:]
+train_out, out, train_rc, eval_rc, resumed, prev_rows = sys.argv[1:]
 summary = {"train_rc": int(train_rc), "eval_rc": int(eval_rc), "resumed": resumed == "true"}
 if int(train_rc) != 0:  # say why at once: the end of the log (training.run reports its errors as "error: ...")
     try:
@@ -92,6 +94,10 @@ try:
     summary["curve"] = [{k: rows[i][k] for k in keys} for i in pick]
     # every held-out evaluation of the run: iteration, r_joint, r_translation, r_orientation, falls, score
     ev = ("iteration", "eval_r_joint", "eval_r_trans", "eval_r_orient", "eval_falls", "eval_score")
+    # the whole loop's env-steps/s in this call's iterations (the first, with graph capture, left out)
+    fps = [float(r["fps"]) for r in rows[int(prev_rows) + 1 :]]
+    summary["loop_fps_this_call"] = {"median": statistics.median(fps), "min": min(fps), "max": max(fps),
+                                     "iterations": len(fps)} if fps else None
     summary["held_out_evals"] = [
         [int(r["iteration"])] + [round(float(r[k]), 4) for k in ev[1:]] for r in rows if r.get("eval_score")
     ]
