@@ -32,18 +32,19 @@ args=(--device "$device" --nworld "$nworld" --minutes "$minutes" --out "$work" -
       --no-checkpoint-env --checkpoint-minutes 2 --ppo.num-minibatches ${MINIBATCHES:-8}
       --eval-nworld "$eval_nworld" ${EXTRA:-})
 resumed=false
-init_from=${INIT:-}
-if [ -n "$init_from" ]; then
+from=""
+if [ -n "${INIT:-}" ]; then
   # a warm start (--init): a new schedule (say, 16384 worlds) from that checkpoint's weights and sampler
-  args+=(--init "$init_from")
-  resumed=true
-  prev_log=$(dirname "$init_from")/log.csv
-  [ -f "$prev_log" ] && cp "$prev_log" "$work/log.csv"
+  from=$INIT
+  args+=(--init "$from")
 elif [ -f "$resume_from" ]; then
-  args+=(--resume "$resume_from")
+  from=$resume_from
+  args+=(--resume "$from")
+fi
+if [ -n "$from" ]; then
   resumed=true
-  # the trainer appends to log.csv in --out: start from the resumed run's log so the shipped log stays whole
-  prev_log=$(dirname "$resume_from")/log.csv
+  # the trainer appends to log.csv in --out: start from the earlier run's log so the shipped log stays whole
+  prev_log=$(dirname "$from")/log.csv
   [ -f "$prev_log" ] && cp "$prev_log" "$work/log.csv"
 fi
 if [ "${BENCH:-0}" = 1 ]; then

@@ -217,6 +217,7 @@ def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, flo
 
 def _corpus_clips(cfg: Any, heldout: bool) -> list:
     """The run's corpus clips (MotionClips): the training ones or the held-out ones."""
+    from training.envs.reference import heldout_pattern
     from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
 
     clips = (
@@ -224,8 +225,7 @@ def _corpus_clips(cfg: Any, heldout: bool) -> list:
         if cfg.corpus is not None
         else synthesize_corpus(cfg.corpus_minutes, seed=cfg.corpus_seed)
     )
-    k = cfg.heldout_every
-    held = [k > 1 and len(clips) >= k and i % k == k - 1 for i in range(len(clips))]
+    held = heldout_pattern(len(clips), cfg.heldout_every)
     return [c for c, h in zip(clips, held, strict=True) if h == heldout]
 
 

@@ -45,9 +45,8 @@ def test_straight_walks_go_where_their_waypoints_say():
     import torch
 
     from training.diffusion.longform import MotionGenerator
-    from training.envs.generated import default_checkpoint
 
-    gen = MotionGenerator.load(str(default_checkpoint()), device="cpu")
+    gen = MotionGenerator.load(device="cpu")  # the shipped checkpoint
     start, wps = straight_waypoints(2, 20, np.random.default_rng(0))
     wps[:, :, :2] *= (0.4 / np.linalg.norm(wps[:, 1, :2], axis=1))[:, None, None]  # 0.8 m/s: not clamped
     out = gen.generate(start, wps, generator=torch.Generator().manual_seed(0))

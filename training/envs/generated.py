@@ -26,11 +26,6 @@ STRAIGHT_SPEED = (0.5, 1.2)  # m/s
 _BATCH = 32  # trajectories per generator call (bounds the sampler's memory)
 
 
-def default_checkpoint() -> pathlib.Path:
-    """The shipped motion-diffusion checkpoint."""
-    return pathlib.Path(__file__).resolve().parents[1] / "diffusion" / "checkpoints" / "diffusion.pt"
-
-
 def straight_waypoints(n: int, k: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Start poses (n, 3) at the origin and waypoints (n, k + 1, 3) of straight walks from a standing start.
 
@@ -65,9 +60,9 @@ def generated_clips(
     import torch
 
     from training.diffusion.evaluate import WAYPOINT_STRIDE, reference_trajectories
-    from training.diffusion.longform import MotionGenerator, WaypointWarning
+    from training.diffusion.longform import DEFAULT_CHECKPOINT, MotionGenerator, WaypointWarning
 
-    path = pathlib.Path(checkpoint) if checkpoint is not None else default_checkpoint()
+    path = pathlib.Path(checkpoint if checkpoint is not None else DEFAULT_CHECKPOINT)
     if not path.is_file():
         raise ValueError(f"{path}: motion-diffusion checkpoint not found (--diffusion-checkpoint)")
     n = max(1, math.ceil(minutes * 60.0 / CLIP_SECONDS))
