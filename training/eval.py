@@ -126,6 +126,7 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
         "r_translation": r[1],
         "r_orientation": r[2],
         "falls": int(fell.sum()),
+        "fell": fell.cpu().numpy(),
         "trajectories": n,
         "final_root": final.cpu().numpy(),
         "final_ref_root": final_ref.cpu().numpy(),
@@ -200,18 +201,25 @@ def _library_from_clips(clips: list, topo: Any) -> Any:
     return lib
 
 
-def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, float]:
-    """Forward/lateral final root error (max over trajectories) along each reference's travel direction."""
+def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, float | None]:
+    """Forward/lateral final root error (max over trajectories) along each reference's travel direction.
+
+    A fallen trajectory counts with its error at the fall (`track` keeps the root where it fell), so the max
+    is dominated by falls when there are any; ``*_not_fallen`` give the max over the trajectories that stayed
+    up for the whole horizon (None when every one fell), the paper's 7.6 figure for a walk that completes."""
     d = res["final_ref_root"][:, :2] - start[:, :2]  # (N, 2) travel of the reference
     fwd = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
     lat = np.stack([-fwd[:, 1], fwd[:, 0]], 1)
     e = res["final_root"][:, :2] - res["final_ref_root"][:, :2]
     ef, el = np.abs((e * fwd).sum(1)), np.abs((e * lat).sum(1))
+    up = ~np.asarray(res.get("fell", np.zeros(len(ef), dtype=bool)), dtype=bool)
     return {
         "forward": float(ef.max()),
         "lateral": float(el.max()),
         "forward_mean": float(ef.mean()),
         "lateral_mean": float(el.mean()),
+        "forward_not_fallen": float(ef[up].max()) if up.any() else None,
+        "lateral_not_fallen": float(el[up].max()) if up.any() else None,
     }
 
 

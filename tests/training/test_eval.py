@@ -24,6 +24,12 @@ def test_straight_walk_error_hand_computed():
     e = straight_walk_error(res, start)
     assert np.isclose(e["forward"], 0.5) and np.isclose(e["lateral"], 0.3)
     assert np.isclose(e["forward_mean"], 0.35) and np.isclose(e["lateral_mean"], 0.2)
+    # without falls the "not fallen" maxima are the maxima; with character 1 fallen only character 2 counts
+    assert e["forward_not_fallen"] == e["forward"] and e["lateral_not_fallen"] == e["lateral"]
+    e = straight_walk_error(res | {"fell": np.array([True, False])}, start)
+    assert np.isclose(e["forward"], 0.5) and np.isclose(e["forward_not_fallen"], 0.2)
+    assert np.isclose(e["lateral_not_fallen"], 0.3)
+    assert straight_walk_error(res | {"fell": np.array([True, True])}, start)["forward_not_fallen"] is None
 
 
 def test_eval_report_of_tiny_policy(tmp_path):
