@@ -420,23 +420,26 @@ const char* ab = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2
 #define A_(i, k) (*reinterpret_cast<const float*>(ab + size_t(i) * s0 + size_t(k) * s1))
 #define ROW_(x, i) (*reinterpret_cast<float*>(reinterpret_cast<char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1]))
 const int r1 = r + 1, r2 = r + 2;
+// every input first: a load after the store to lam could alias it for the compiler, so it would wait for the
+// previous one (on a GPU with a few warps per scheduler, one memory latency per load instead of one in all)
+const float a00 = A_(r, r), a11 = A_(r1, r1), a22 = A_(r2, r2), a01 = A_(r, r1), a02 = A_(r, r2);
+const float v0 = ROW_(v, r), vr1 = ROW_(v, r1), vr2 = ROW_(v, r2), b0 = ROW_(bias, r), mu1 = ROW_(mu, r1);
+const float l0 = ROW_(lam, r), l1 = ROW_(lam, r1), l2 = ROW_(lam, r2);
 // the normal row: a unilateral projection
 const float eps = 1e-09;  // as Warp writes the constant
-const float arr = wp::add(A_(r, r), eps);
-const float l0 = ROW_(lam, r);
-const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(ROW_(v, r), ROW_(bias, r)), arr)));
+const float arr = wp::add(a00, eps);
+const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(v0, b0), arr)));
 const float d0 = wp::sub(n0, l0);
 // convergence is judged by the row velocity the change makes (A_rr |d|), so light and heavy bodies settle alike
 float ch = wp::max(change, wp::mul(arr, wp::abs(d0)));
 ROW_(lam, r) = n0;
 // the two friction rows, seeing the normal's change: an isotropic step, then projection onto the disk
-const float aiso = wp::add(wp::max(A_(r1, r1), A_(r2, r2)), eps);
-const float v1 = wp::add(ROW_(v, r1), wp::mul(A_(r, r1), d0));
-const float v2 = wp::add(ROW_(v, r2), wp::mul(A_(r, r2), d0));
-const float l1 = ROW_(lam, r1), l2 = ROW_(lam, r2);
+const float aiso = wp::add(wp::max(a11, a22), eps);
+const float v1 = wp::add(vr1, wp::mul(a01, d0));
+const float v2 = wp::add(vr2, wp::mul(a02, d0));
 float n1 = wp::sub(l1, wp::div(v1, aiso));
 float n2 = wp::sub(l2, wp::div(v2, aiso));
-const float lim = wp::mul(ROW_(mu, r1), n0);
+const float lim = wp::mul(mu1, n0);
 const float norm = wp::sqrt(wp::add(wp::mul(n1, n1), wp::mul(n2, n2)));
 if (norm > lim) {
     const float tiny = 1e-12;
@@ -480,8 +483,31 @@ if (sk == sizeof(float) && v.strides[0] == sizeof(float)) {
             vf[q] = vf[q] + (x0 * d0 + x1 * d1 + x2 * d2);
     }
 } else {
+#if defined(__CUDA_ARCH__)
+    // GPU (world-last strides): chunks of 4 whose loads all come before their stores, so that they are in flight
+    // together; one at a time, each load waits behind the previous store to v (possibly the same memory to the
+    // compiler). The same operations per element as the loop below.
+    const size_t sv = v.strides[0];
+    int q = 0;
+    for (; q + 4 <= n; q += 4) {
+        float x0[4], x1[4], x2[4], vq[4];
+#pragma unroll
+        for (int j = 0; j < 4; ++j) {
+            x0[j] = *reinterpret_cast<const float*>(a0 + (q + j) * sk);
+            x1[j] = *reinterpret_cast<const float*>(a1 + (q + j) * sk);
+            x2[j] = *reinterpret_cast<const float*>(a2 + (q + j) * sk);
+            vq[j] = *reinterpret_cast<const float*>(vb + (q + j) * sv);
+        }
+#pragma unroll
+        for (int j = 0; j < 4; ++j)
+            if (x0[j] != 0.0f || x1[j] != 0.0f || x2[j] != 0.0f)
+                *reinterpret_cast<float*>(vb + (q + j) * sv) = vq[j] + (x0[j] * d0 + x1[j] * d1 + x2[j] * d2);
+    }
+    for (; q < n; ++q) {
+#else
 """ + _SIMPLE_LOOP + """
     for (int q = 0; q < n; ++q) {
+#endif
         const float x0 = *reinterpret_cast<const float*>(a0 + q * sk);
         const float x1 = *reinterpret_cast<const float*>(a1 + q * sk);
         const float x2 = *reinterpret_cast<const float*>(a2 + q * sk);
