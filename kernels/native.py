@@ -483,8 +483,7 @@ if (sk == sizeof(float) && v.strides[0] == sizeof(float)) {
             vf[q] = vf[q] + (x0 * d0 + x1 * d1 + x2 * d2);
     }
 } else {
-#if defined(__CUDA_ARCH__)
-    // GPU (world-last strides): chunks of 4 whose loads all come before their stores, so that they are in flight
+    // world-last strides (a GPU's): chunks of 4 whose loads all come before their stores, so that they are in flight
     // together; one at a time, each load waits behind the previous store to v (possibly the same memory to the
     // compiler). The same operations per element as the loop below.
     const size_t sv = v.strides[0];
@@ -503,11 +502,8 @@ if (sk == sizeof(float) && v.strides[0] == sizeof(float)) {
             if (x0[j] != 0.0f || x1[j] != 0.0f || x2[j] != 0.0f)
                 *reinterpret_cast<float*>(vb + (q + j) * sv) = vq[j] + (x0[j] * d0 + x1[j] * d1 + x2[j] * d2);
     }
-    for (; q < n; ++q) {
-#else
 """ + _SIMPLE_LOOP + """
-    for (int q = 0; q < n; ++q) {
-#endif
+    for (; q < n; ++q) {
         const float x0 = *reinterpret_cast<const float*>(a0 + q * sk);
         const float x1 = *reinterpret_cast<const float*>(a1 + q * sk);
         const float x2 = *reinterpret_cast<const float*>(a2 + q * sk);
