@@ -60,8 +60,29 @@ for (int pk = 1; pk <= nk; ++pk) {
             for (int q = 0; q < n; ++q)
                 d[q] = d[q] - s[q] * a;
         } else {
+#if defined(__CUDA_ARCH__)
+            // a GPU: chunks of 4 whose loads precede their stores (rows i and k are disjoint, but the compiler
+            // cannot know it, so one at a time each load would wait behind the store before it); the same
+            // operations per element. CUDA only: in the CPU build it slowed the contiguous loop above ~5 %
+            // (see _SIMPLE_LOOP), so the CPU's world-last test state runs the plain loop; the CUDA tests
+            // (test_dynamics_oracle, test_tree_parallel --device cuda) cover this one.
+            int q = 0;
+            for (; q + 4 <= n; q += 4) {
+                float dq[4], sq[4];
+#pragma unroll
+                for (int j = 0; j < 4; ++j) {
+                    dq[j] = d[(q + j) * e];
+                    sq[j] = s[(q + j) * e];
+                }
+#pragma unroll
+                for (int j = 0; j < 4; ++j)
+                    d[(q + j) * e] = dq[j] - sq[j] * a;
+            }
+#else
+            int q = 0;
+#endif
 """ + _SIMPLE_LOOP + """
-            for (int q = 0; q < n; ++q)
+            for (; q < n; ++q)
                 d[q * e] = d[q * e] - s[q * e] * a;
         }
     }
@@ -84,7 +105,33 @@ const size_t sx = x.strides[0];
 const int* ak = anc.data + madr.data[k];
 const int nk = depth.data[k];
 const float xk = *reinterpret_cast<const float*>(xb + size_t(k) * sx);
-for (int p = 1; p <= nk && ak[p] >= lo; ++p) {
+if (sx == sizeof(float)) {  // the CPU's world-major scratch: the plain loop (the chunked one was ~5 % slower there)
+""" + _SIMPLE_LOOP + """
+    for (int p = 1; p <= nk && ak[p] >= lo; ++p) {
+        float* xi = reinterpret_cast<float*>(xb + size_t(ak[p]) * sx);
+        *xi = *xi - *reinterpret_cast<const float*>(lk + p * sl) * xk;
+    }
+    return;
+}
+// world-last strides (a GPU's): ancestors descend in index, so those >= lo come first; counted before any store,
+// then updated in chunks of 4 whose loads precede their stores (one at a time, each load would wait behind the
+// previous store)
+int np = 0;
+while (np < nk && ak[np + 1] >= lo)
+    ++np;
+int p = 1;
+for (; p + 4 <= np + 1; p += 4) {
+    float xv[4], lv[4];
+#pragma unroll
+    for (int j = 0; j < 4; ++j) {
+        xv[j] = *reinterpret_cast<const float*>(xb + size_t(ak[p + j]) * sx);
+        lv[j] = *reinterpret_cast<const float*>(lk + (p + j) * sl);
+    }
+#pragma unroll
+    for (int j = 0; j < 4; ++j)
+        *reinterpret_cast<float*>(xb + size_t(ak[p + j]) * sx) = xv[j] - lv[j] * xk;
+}
+for (; p <= np; ++p) {
     float* xi = reinterpret_cast<float*>(xb + size_t(ak[p]) * sx);
     *xi = *xi - *reinterpret_cast<const float*>(lk + p * sl) * xk;
 }
