@@ -205,8 +205,8 @@ def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
     adri = m.dof_madr[i]
     di = m.dof_depth[i]
     end = m.dof_treeend[i]
-    # entry by entry, each a register sum over the branch dofs in the same order as k after k would: no store
-    # inside the sums, so their loads need not wait behind one (on a GPU one latency each otherwise)
+    # entry by entry, each a register sum over the branch dofs in the order the dof-by-dof updates had (same
+    # bits): no store inside a sum, so its loads need not wait behind one (on a GPU, a latency each otherwise)
     for q in range(di + 1):
         acc = s.qLD[adri + q, w]
         for k in range(i + 1, end):
