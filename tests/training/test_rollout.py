@@ -1,0 +1,54 @@
+"""`python -m training.rollout`: the shipped walk policy animated as USD, read back with pxr."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pxr")
+
+from training.rollout import main as rollout_main  # noqa: E402
+
+SHIPPED = pathlib.Path(__file__).resolve().parents[2] / "policies" / "walk" / "policy.pt"
+
+
+def test_shipped_policy_rollout_reads_back_and_tracks_its_clip(tmp_path, capsys):
+    """2 s of the first held-out clip: the stage holds every control step; frame 0 is the reference's start pose
+    (the episode starts on the reference) and the pelvis ends near the reference root (the policy tracks it)."""
+    from training.eval import load_policy
+    from training.runner import make_library
+    from usd.animation import read_animation
+    from warp_boxloco.recording import Recording
+
+    out = tmp_path / "walk.usda"
+    args = ["--checkpoint", str(SHIPPED), "--out", str(out), "--seconds", "2", "--start", "3", "--json"]
+    assert rollout_main(args) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["failed"] is False and summary["frames"] == 61 and "held out" in summary["reference"]
+
+    names, pos, _ = read_animation(str(out))
+    rec = Recording.load(str(out.with_suffix(".npz")))
+    assert names == rec.body_names and pos.shape[0] == 61
+    assert np.abs(pos - rec.body_pos).max() < 1e-6
+
+    cfg, _, _, _ = load_policy(str(SHIPPED), "cpu")
+    _, lib = make_library(cfg)
+    clip = int(np.nonzero(lib.heldout)[0][0])
+    frame = int(lib.clip_start[clip]) + 3 * 30
+    pelvis = names.index("pelvis")
+    assert np.abs(pos[0, pelvis] - lib.qpos[frame, :3]).max() < 1e-5
+    ref_end = lib.qpos[frame + 60, :3]
+    assert np.linalg.norm(ref_end[:2] - lib.qpos[frame, :2]) > 0.2  # the reference walks 0.34 m in these 2 s
+    assert np.linalg.norm(pos[-1, pelvis, :2] - ref_end[:2]) < 0.15  # 0.016 m with the shipped policy
+
+
+def test_bad_clip_and_missing_checkpoint_are_clear_errors(tmp_path, capsys):
+    out = tmp_path / "x.usda"
+    assert rollout_main(["--checkpoint", str(SHIPPED), "--out", str(out), "--clip", "no_such_clip"]) == 2
+    err = capsys.readouterr().err
+    assert "no_such_clip" in err and "clip_0000" in err and not out.exists()
+    assert rollout_main(["--checkpoint", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
+    assert "missing.pt" in capsys.readouterr().err
