@@ -96,20 +96,11 @@ def rollout(r: RolloutConfig) -> dict[str, Any]:
     rec, info = record_rollout(env, policy, norm, r.seconds, start_frames=torch.tensor([frame], device=env.obs.device))
     out = pathlib.Path(r.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    rec.save(os.fspath(out.with_suffix(".npz")))
+    from usd.animation import write_animation_files
+
     files = [os.fspath(out.with_suffix(".npz"))]
-    from usd.animation import write_animation, write_skel_animation
-
-    write_animation(rec, os.fspath(out))
-    files.append(os.fspath(out))
-    if r.skel:
-        files.append(os.fspath(out.with_name(f"{out.stem}.skel{out.suffix}")))
-        write_skel_animation(rec, files[-1])
-    if r.bvh:
-        from usd.bvh import write_recording_bvh
-
-        files.append(os.fspath(out.with_name(f"{out.stem}.bvh")))
-        write_recording_bvh(rec, files[-1])
+    rec.save(files[0])
+    files += write_animation_files(rec, os.fspath(out), skel=r.skel, bvh=r.bvh)
     if r.preview:
         from usd.preview import render
 

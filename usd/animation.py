@@ -238,6 +238,26 @@ def read_animation(path: str, prefix: str = "/World/Character") -> tuple[list[st
     return names, pos, quat
 
 
+def write_animation_files(rec: Recording, path: str, skel: bool = False, bvh: bool = False) -> list[str]:
+    """`write_animation` to `path`, plus `<stem>.skel<ext>` (UsdSkel) and `<stem>.bvh` (Y-up cm) if asked.
+
+    Returns:
+        The files written, `path` first.
+    """
+    stem, ext = os.path.splitext(path)
+    write_animation(rec, path)
+    files = [path]
+    if skel:
+        write_skel_animation(rec, f"{stem}.skel{ext}")
+        files.append(f"{stem}.skel{ext}")
+    if bvh:
+        from usd.bvh import write_recording_bvh
+
+        write_recording_bvh(rec, f"{stem}.bvh")
+        files.append(f"{stem}.bvh")
+    return files
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m usd.animation REC.npz --out anim.usd [--skel] [--bvh]`; prints JSON on the last line."""
     from warp_boxloco.recording import Recording
@@ -253,17 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    stem, ext = os.path.splitext(args.out)
-    write_animation(rec, args.out)
-    files = [args.out]
-    if args.skel:
-        write_skel_animation(rec, f"{stem}.skel{ext}")
-        files.append(f"{stem}.skel{ext}")
-    if args.bvh:
-        from usd.bvh import write_recording_bvh
-
-        write_recording_bvh(rec, f"{stem}.bvh")
-        files.append(f"{stem}.bvh")
+    files = write_animation_files(rec, args.out, skel=args.skel, bvh=args.bvh)
     print(json.dumps({"frames": rec.num_frames, "fps": rec.fps, "files": files}))
     return 0
 

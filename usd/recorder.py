@@ -27,16 +27,9 @@ class UsdRecorder(RecordingRecorder):
 
     def close(self) -> None:
         """Write the files (each atomically)."""
-        from usd.animation import write_animation, write_skel_animation
-        from usd.bvh import write_recording_bvh
+        from usd.animation import write_animation_files
 
-        rec = self.recording
-        stem, ext = os.path.splitext(self.path)
-        write_animation(rec, self.path)
-        if self.skel:
-            write_skel_animation(rec, f"{stem}.skel{ext}")
-        if self.bvh:
-            write_recording_bvh(rec, f"{stem}.bvh")
+        write_animation_files(self.recording, self.path, skel=self.skel, bvh=self.bvh)
 
 
 class PyvistaPreview(RecordingRecorder):
