@@ -53,8 +53,8 @@ class RolloutConfig:
     """Print only the JSON line."""
 
 
-def _start_frame(lib: Any, r: RolloutConfig) -> tuple[int, str]:
-    """Library frame to start from and the clip's name (ValueError naming the choices for a bad clip/start)."""
+def _start_frame(lib: Any, r: RolloutConfig) -> tuple[int, int]:
+    """Library frame to start from and the clip's index (ValueError naming the choices for a bad clip/start)."""
     names = list(lib.names)
     if r.clip is None:
         held = np.nonzero(lib.heldout)[0]
@@ -70,7 +70,7 @@ def _start_frame(lib: Any, r: RolloutConfig) -> tuple[int, str]:
         raise ValueError(
             f"--start {r.start} s is outside clip {names[c]} ({(last - first + 1) / lib.fps:.1f} s long)"
         )
-    return frame, names[c]
+    return frame, c
 
 
 @torch.no_grad()
@@ -89,9 +89,9 @@ def rollout(r: RolloutConfig) -> dict[str, Any]:
         lib = _library_from_clips([motion_matching_straight_walk(cfg, r.seconds)], topo)
         frame, source = int(lib.clip_start[0]), "motion-matching straight walk, 0.8 m/s"
     else:
-        frame, name = _start_frame(lib, r)
-        held = " (held out)" if lib.heldout[lib.names.index(name)] else ""
-        source = f"corpus clip {name} from {r.start:g} s{held}"
+        frame, c = _start_frame(lib, r)
+        held = " (held out)" if lib.heldout[c] else ""
+        source = f"corpus clip {lib.names[c]} from {r.start:g} s{held}"
     env = _make_env(cfg, lib, 1, device)
     rec, info = record_rollout(env, policy, norm, r.seconds, start_frames=torch.tensor([frame], device=env.obs.device))
     out = pathlib.Path(r.out)
