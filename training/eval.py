@@ -25,6 +25,7 @@ reference (> ~40 deg) or a diverged state; drifting away from the reference root
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import pathlib
 import subprocess
@@ -223,16 +224,25 @@ def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, flo
     }
 
 
+@functools.lru_cache(maxsize=2)
+def _load_corpus_clips(corpus: str | None, minutes: float, seed: int) -> tuple:
+    # an evaluation reads the corpus for the falls' waypoints and for motion matching: synthesized once (~5 s
+    # for 30 minutes); the clips are only read
+    from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
+
+    return tuple(load_corpus(corpus) if corpus is not None else synthesize_corpus(minutes, seed=seed))
+
+
+def _all_corpus_clips(cfg: Any) -> list:
+    """Every clip (MotionClips) of the run's corpus: its folder, or the synthesized corpus of its length and seed."""
+    return list(_load_corpus_clips(cfg.corpus, cfg.corpus_minutes, cfg.corpus_seed))
+
+
 def _corpus_clips(cfg: Any, heldout: bool) -> list:
     """The run's corpus clips (MotionClips): the training ones or the held-out ones."""
     from training.envs.reference import heldout_pattern
-    from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
 
-    clips = (
-        load_corpus(cfg.corpus)
-        if cfg.corpus is not None
-        else synthesize_corpus(cfg.corpus_minutes, seed=cfg.corpus_seed)
-    )
+    clips = _all_corpus_clips(cfg)
     held = heldout_pattern(len(clips), cfg.heldout_every)
     return [c for c, h in zip(clips, held, strict=True) if h == heldout]
 
@@ -325,14 +335,7 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         }
         straight = straight_walk_error(res, np.stack([c.root_pos[0] for c in clips])) | {"falls": res["falls"]}
         # falls on random waypoints taken from held-out (or all) corpus clips
-        from warp_boxloco.motion.corpus import synthesize_corpus
-
-        src = synthesize_corpus(cfg.corpus_minutes, seed=cfg.corpus_seed) if cfg.corpus is None else None
-        if src is None:
-            from warp_boxloco.motion.corpus import load_corpus
-
-            src = load_corpus(cfg.corpus)
-        st, wp_, _ = reference_trajectories(src, e.falls_trajectories, k=k, seed=e.seed)
+        st, wp_, _ = reference_trajectories(_all_corpus_clips(cfg), e.falls_trajectories, k=k, seed=e.seed)
         g2 = gen.generate(st, wp_, generator=torch.Generator().manual_seed(e.seed + 1))
         clips2 = [g2.clip(i) for i in range(e.falls_trajectories)]
         env2 = _make_env(cfg, _library_from_clips(clips2, topo), e.falls_trajectories, device)
