@@ -204,24 +204,16 @@ def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
     i = m.trunk_dof[t]
     adri = m.dof_madr[i]
     di = m.dof_depth[i]
-    end = m.dof_treeend[i]
-    # entry by entry, each a register sum over the branch dofs in the order the dof-by-dof updates had (same
-    # bits): no store inside a sum, so its loads need not wait behind one (on a GPU, a latency each otherwise)
-    for q in range(di + 1):
-        acc = s.qLD[adri + q, w]
-        for k in range(i + 1, end):
-            if m.dof_branch[k] < 0:
-                continue
-            adrk = m.dof_madr[k]
-            off = adrk + m.dof_depth[k] - di  # L_ki: i is the (depth_k - depth_i)-th entry of row k
-            lki = s.qLD[off, w]
-            acc = acc - (s.qLD[adrk, w] * lki) * s.qLD[off + q, w]
-        s.qLD[adri + q, w] = acc
     b = s.qfrc_smooth[i, w]
-    for k in range(i + 1, end):
+    for k in range(i + 1, m.dof_treeend[i]):
         if m.dof_branch[k] < 0:
             continue
-        lki = s.qLD[m.dof_madr[k] + m.dof_depth[k] - di, w]
+        adrk = m.dof_madr[k]
+        off = adrk + m.dof_depth[k] - di  # L_ki: i is the (depth_k - depth_i)-th entry of row k
+        lki = s.qLD[off, w]
+        dl = s.qLD[adrk, w] * lki
+        for q in range(di + 1):
+            s.qLD[adri + q, w] = s.qLD[adri + q, w] - dl * s.qLD[off + q, w]
         b -= lki * s.tmp_v[k, w]
     s.tmp_v[i, w] = b
 
