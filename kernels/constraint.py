@@ -610,15 +610,57 @@ def warm_velocity_row(s: StateArrays, w: int, r: int):
 
 
 @wp.func
+def row_has_dof(trees: wp.vec2i, bodies: wp.vec2i, tree: int, a: int, end: int) -> bool:
+    """`dof_on_row` for a dof of body `a` on kinematic tree `tree` (`body_tree`; `end`: a's `body_treeend`), from
+    the row's trees and bodies: rows on other trees have X[r, i] = 0."""
+    if trees[0] != tree and trees[1] != tree:
+        return False
+    if bodies[0] < 0:
+        return True
+    for side in range(2):
+        b = bodies[side]
+        if b > 0 and a <= b and b < end:
+            return True
+    return False
+
+
+@wp.func
 def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
     """tmp_v[i] = (D^-1/2 Y^T lambda)_i, the first half of M~^-1 J^T lambda = L^-1 D^-1/2 Y^T lambda."""
     u = float(0.0)
-    tree = body_tree(m, m.dof_bodyid[i])
-    for r in range(s.nefc[w]):
-        trees = s.efc_tree[r, w]
-        if trees[0] == tree or trees[1] == tree:  # rows on other trees have X[r, i] = 0
-            if dof_on_row(m, s, w, r, i):
-                u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
+    a = m.dof_bodyid[i]
+    tree = body_tree(m, a)
+    end = m.body_treeend[a]
+    n = s.nefc[w]
+    # four rows at a time, all of their loads issued before the first is used (on a GPU each row's loads
+    # otherwise waited behind the previous row's test); the sum keeps the row order, so the bits are the same
+    r = int(0)
+    while r + 4 <= n:
+        t0 = s.efc_tree[r, w]
+        t1 = s.efc_tree[r + 1, w]
+        t2 = s.efc_tree[r + 2, w]
+        t3 = s.efc_tree[r + 3, w]
+        b0 = s.efc_body[r, w]
+        b1 = s.efc_body[r + 1, w]
+        b2 = s.efc_body[r + 2, w]
+        b3 = s.efc_body[r + 3, w]
+        p0 = s.efc_lambda[r, w] * s.efc_y[r, i, w]
+        p1 = s.efc_lambda[r + 1, w] * s.efc_y[r + 1, i, w]
+        p2 = s.efc_lambda[r + 2, w] * s.efc_y[r + 2, i, w]
+        p3 = s.efc_lambda[r + 3, w] * s.efc_y[r + 3, i, w]
+        if row_has_dof(t0, b0, tree, a, end):
+            u += p0
+        if row_has_dof(t1, b1, tree, a, end):
+            u += p1
+        if row_has_dof(t2, b2, tree, a, end):
+            u += p2
+        if row_has_dof(t3, b3, tree, a, end):
+            u += p3
+        r += 4
+    while r < n:
+        if row_has_dof(s.efc_tree[r, w], s.efc_body[r, w], tree, a, end):
+            u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
+        r += 1
     s.tmp_v[i, w] = u / wp.sqrt(s.qLD[m.dof_madr[i], w])
 
 
@@ -746,12 +788,24 @@ def apply_impulses_world(m: ModelArrays, s: StateArrays, w: int, solved: int):
         for i in range(m.nv):
             s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[i, w]
     for r in range(n):
-        if s.efc_type[r, w] == EFC_NORMAL:
-            c = s.efc_id[r, w]
-            impulse = wp.vec3(s.efc_lambda[r, w], s.efc_lambda[r + 1, w], s.efc_lambda[r + 2, w])
-            s.con_force[w, c] = impulse / m.dt
-            s.con_prev_lambda[w, c] = impulse
+        keep_contact_force(m, s, w, r)
     for c in range(s.ncon[w]):
-        s.con_prev_pair[w, c] = s.con_pair[w, c]
-        s.con_prev_pos[w, c] = s.con_pos[w, c]
+        keep_contact(s, w, c)
     s.con_prev_n[w] = s.ncon[w]
+
+
+@wp.func
+def keep_contact_force(m: ModelArrays, s: StateArrays, w: int, r: int):
+    """Row r, if it is a contact's normal row: that contact's force out and its impulse kept for the warm start."""
+    if s.efc_type[r, w] == EFC_NORMAL:
+        c = s.efc_id[r, w]
+        impulse = wp.vec3(s.efc_lambda[r, w], s.efc_lambda[r + 1, w], s.efc_lambda[r + 2, w])
+        s.con_force[w, c] = impulse / m.dt
+        s.con_prev_lambda[w, c] = impulse
+
+
+@wp.func
+def keep_contact(s: StateArrays, w: int, c: int):
+    """Contact c's pair and position kept for the next step's warm start (`warm_start_impulse`)."""
+    s.con_prev_pair[w, c] = s.con_pair[w, c]
+    s.con_prev_pos[w, c] = s.con_pos[w, c]

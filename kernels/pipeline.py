@@ -4,7 +4,8 @@ Euler, and classic RK4 of the smooth dynamics with the stable-PD and constraint 
 import warp as wp
 
 from kernels.constraint import (apply_impulses_world, clear_contacts, collide_pair, collide_world, contact_rows,
-                                contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world, limit_rows_world,
+                                contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world, keep_contact,
+                                keep_contact_force, limit_rows_world,
                                 make_rows_world, order_contact, pgs_group_world, pgs_world, row_groups_world,
                                 warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
@@ -79,83 +80,106 @@ def forward_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
 
 
 @wp.func
+def integrate_joint(m: ModelArrays, q_in: wp.array2d(dtype=float), v: wp.array2d(dtype=float), h: float, w: int,
+                    j: int, q_out: wp.array2d(dtype=float)):
+    """`integrate_pos` for joint j alone (its qpos entries depend on its own dofs only)."""
+    jt = m.jnt_type[j]
+    qa = m.jnt_qposadr[j]
+    da = m.jnt_dofadr[j]
+    if jt == JNT_FREE:
+        for k in range(3):
+            q_out[w, qa + k] = q_in[w, qa + k] + h * v[w, da + k]
+        q = quat_from_qpos(q_in[w, qa + 3], q_in[w, qa + 4], q_in[w, qa + 5], q_in[w, qa + 6])
+        q = wp.normalize(q * quat_exp(wp.vec3(v[w, da + 3], v[w, da + 4], v[w, da + 5]), h))
+        q_out[w, qa + 3] = q[3]
+        q_out[w, qa + 4] = q[0]
+        q_out[w, qa + 5] = q[1]
+        q_out[w, qa + 6] = q[2]
+    elif jt == JNT_BALL:
+        q = quat_from_qpos(q_in[w, qa], q_in[w, qa + 1], q_in[w, qa + 2], q_in[w, qa + 3])
+        q = wp.normalize(q * quat_exp(wp.vec3(v[w, da], v[w, da + 1], v[w, da + 2]), h))
+        q_out[w, qa] = q[3]
+        q_out[w, qa + 1] = q[0]
+        q_out[w, qa + 2] = q[1]
+        q_out[w, qa + 3] = q[2]
+    else:
+        q_out[w, qa] = q_in[w, qa] + h * v[w, da]
+
+
+@wp.func
 def integrate_pos(m: ModelArrays, q_in: wp.array2d(dtype=float), v: wp.array2d(dtype=float), h: float, w: int,
                   q_out: wp.array2d(dtype=float)):
     """q_out <- q_in (+) h v for world w (MuJoCo's mj_integratePos): free/ball quaternions integrate exactly
     (rotation by |omega| h about omega, in the body frame); q_out may be q_in."""
     for j in range(m.njnt):
-        jt = m.jnt_type[j]
-        qa = m.jnt_qposadr[j]
-        da = m.jnt_dofadr[j]
-        if jt == JNT_FREE:
-            for k in range(3):
-                q_out[w, qa + k] = q_in[w, qa + k] + h * v[w, da + k]
-            q = quat_from_qpos(q_in[w, qa + 3], q_in[w, qa + 4], q_in[w, qa + 5], q_in[w, qa + 6])
-            q = wp.normalize(q * quat_exp(wp.vec3(v[w, da + 3], v[w, da + 4], v[w, da + 5]), h))
-            q_out[w, qa + 3] = q[3]
-            q_out[w, qa + 4] = q[0]
-            q_out[w, qa + 5] = q[1]
-            q_out[w, qa + 6] = q[2]
-        elif jt == JNT_BALL:
-            q = quat_from_qpos(q_in[w, qa], q_in[w, qa + 1], q_in[w, qa + 2], q_in[w, qa + 3])
-            q = wp.normalize(q * quat_exp(wp.vec3(v[w, da], v[w, da + 1], v[w, da + 2]), h))
-            q_out[w, qa] = q[3]
-            q_out[w, qa + 1] = q[0]
-            q_out[w, qa + 2] = q[1]
-            q_out[w, qa + 3] = q[2]
-        else:
-            q_out[w, qa] = q_in[w, qa] + h * v[w, da]
+        integrate_joint(m, q_in, v, h, w, j, q_out)
 
 
 @wp.func
-def limit_project_world(m: ModelArrays, s: StateArrays, w: int):
-    """Move joints that are outside their limits a fraction `contact_erp` of the way back, in position only.
+def limit_project_joint(m: ModelArrays, s: StateArrays, w: int, j: int):
+    """Move joint j, if it is outside its limits, a fraction `contact_erp` of the way back, in position only.
 
     The limit rows only keep the velocity from deepening a violation; pushing out through the velocity
     (Baumgarte) would leave that push in qvel once the joint is back inside, and a joint started far
     outside its range (gymnasium's ant starts its ankles 30 degrees out) would swing through the range
     instead of settling. Joint coordinates are independent, so this projection moves nothing else."""
+    if m.jnt_limited[j] == 0:
+        return
     erp = m.contact_erp
+    jt = m.jnt_type[j]
+    qa = m.jnt_qposadr[j]
+    rng = m.jnt_range[j]
+    if jt == JNT_HINGE or jt == JNT_SLIDE:
+        q = s.qpos[w, qa]
+        if q < rng[0]:
+            s.qpos[w, qa] = q + erp * (rng[0] - q)
+        elif q > rng[1]:
+            s.qpos[w, qa] = q - erp * (q - rng[1])
+    elif jt == JNT_BALL:
+        qb = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
+        ang = quat_angle(qb)
+        if ang > rng[1] and ang > 1.0e-6:
+            axis = wp.normalize(quat_log(qb))
+            qn = wp.quat_from_axis_angle(axis, ang - erp * (ang - rng[1]))
+            s.qpos[w, qa] = qn[3]
+            s.qpos[w, qa + 1] = qn[0]
+            s.qpos[w, qa + 2] = qn[1]
+            s.qpos[w, qa + 3] = qn[2]
+
+
+@wp.func
+def limit_project_world(m: ModelArrays, s: StateArrays, w: int):
+    """`limit_project_joint` for every joint of world w."""
     for j in range(m.njnt):
-        if m.jnt_limited[j] == 0:
-            continue
-        jt = m.jnt_type[j]
-        qa = m.jnt_qposadr[j]
-        rng = m.jnt_range[j]
-        if jt == JNT_HINGE or jt == JNT_SLIDE:
-            q = s.qpos[w, qa]
-            if q < rng[0]:
-                s.qpos[w, qa] = q + erp * (rng[0] - q)
-            elif q > rng[1]:
-                s.qpos[w, qa] = q - erp * (q - rng[1])
-        elif jt == JNT_BALL:
-            qb = quat_from_qpos(s.qpos[w, qa], s.qpos[w, qa + 1], s.qpos[w, qa + 2], s.qpos[w, qa + 3])
-            ang = quat_angle(qb)
-            if ang > rng[1] and ang > 1.0e-6:
-                axis = wp.normalize(quat_log(qb))
-                qn = wp.quat_from_axis_angle(axis, ang - erp * (ang - rng[1]))
-                s.qpos[w, qa] = qn[3]
-                s.qpos[w, qa + 1] = qn[0]
-                s.qpos[w, qa + 2] = qn[1]
-                s.qpos[w, qa + 3] = qn[2]
+        limit_project_joint(m, s, w, j)
+
+
+@wp.func
+def joint_ndof(m: ModelArrays, j: int) -> int:
+    """Degrees of freedom of joint j (free 6, ball 3, hinge and slide 1)."""
+    jt = m.jnt_type[j]
+    if jt == JNT_FREE:
+        return 6
+    if jt == JNT_BALL:
+        return 3
+    return 1
+
+
+@wp.func
+def freeze_joint(m: ModelArrays, v: wp.array2d(dtype=float), w: int, j: int):
+    """A parked (inactive) object keeps its pose: joint j's dofs get zero velocity in v (qvel or a position
+    velocity) when its body is parked in world w."""
+    if m.body_frozen[w % m.body_frozen.shape[0], m.jnt_bodyid[j]] != 0:
+        da = m.jnt_dofadr[j]
+        for k in range(joint_ndof(m, j)):
+            v[w, da + k] = 0.0
 
 
 @wp.func
 def freeze_world(m: ModelArrays, v: wp.array2d(dtype=float), w: int):
-    """Parked (inactive) objects keep their pose: their dofs get zero velocity in v (qvel or a position
-    velocity)."""
-    pw = w % m.body_frozen.shape[0]
+    """`freeze_joint` for every joint of world w."""
     for j in range(m.njnt):
-        b = m.jnt_bodyid[j]
-        if m.body_frozen[pw, b] != 0:
-            da = m.jnt_dofadr[j]
-            n = 1
-            if m.jnt_type[j] == JNT_FREE:
-                n = 6
-            elif m.jnt_type[j] == JNT_BALL:
-                n = 3
-            for k in range(n):
-                v[w, da + k] = 0.0
+        freeze_joint(m, v, w, j)
 
 
 @wp.func
@@ -386,6 +410,36 @@ def step_end_world(m: ModelArrays, s: StateArrays, w: int, solved: int):
 def step_end_kernel(m: ModelArrays, s: StateArrays, solved: int):
     """The constrained velocity (`solved` != 0: already in qvel), integration and the per-world health check."""
     step_end_world(m, s, wp.tid(), solved)
+
+
+@wp.kernel
+def step_end_joints_kernel(m: ModelArrays, s: StateArrays):
+    """`step_end_world` after a solve that left the constrained velocity in qvel, one thread per (joint | row |
+    contact, world): joint k's freeze, acceleration, integration and limit projection, row k's contact force,
+    contact k kept for the warm start. Each touches only its own entries, in the same order as the per-world loops
+    (same bits); on a GPU one thread walking all of them waited a memory latency at every load behind a store.
+    `step_end_check_kernel` follows."""
+    k, w = wp.tid()
+    if k < m.njnt:
+        freeze_joint(m, s.qvel, w, k)
+        da = m.jnt_dofadr[k]
+        for q in range(joint_ndof(m, k)):
+            s.qacc[w, da + q] = (s.qvel[w, da + q] - s.qacc[w, da + q]) / m.dt
+        integrate_joint(m, s.qpos, s.qvel, m.dt, w, k, s.qpos)
+        limit_project_joint(m, s, w, k)
+    if k < s.nefc[w]:
+        keep_contact_force(m, s, w, k)
+    if k < s.ncon[w]:
+        keep_contact(s, w, k)
+
+
+@wp.kernel
+def step_end_check_kernel(m: ModelArrays, s: StateArrays):
+    """The rest of `step_end_world` per world, after `step_end_joints_kernel`: the contact count kept, the health
+    check."""
+    w = wp.tid()
+    s.con_prev_n[w] = s.ncon[w]
+    check_world(m, s, w)
 
 
 @wp.kernel
