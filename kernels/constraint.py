@@ -601,6 +601,26 @@ def warm_velocity_row(s: StateArrays, w: int, r: int):
     span = s.efc_span[r, w]
     acc = float(0.0)
     c = span[0]
+    # four columns at a time, their loads issued together (a GPU thread otherwise waits a latency per column);
+    # the same terms in the same order as one by one
+    while c + 3 <= span[1]:
+        l0 = s.efc_lambda[c, w]
+        l1 = s.efc_lambda[c + 1, w]
+        l2 = s.efc_lambda[c + 2, w]
+        l3 = s.efc_lambda[c + 3, w]
+        a0 = s.efc_a[r, c, w]
+        a1 = s.efc_a[r, c + 1, w]
+        a2 = s.efc_a[r, c + 2, w]
+        a3 = s.efc_a[r, c + 3, w]
+        if l0 != 0.0:
+            acc += a0 * l0
+        if l1 != 0.0:
+            acc += a1 * l1
+        if l2 != 0.0:
+            acc += a2 * l2
+        if l3 != 0.0:
+            acc += a3 * l3
+        c += 4
     while c <= span[1]:
         lc = s.efc_lambda[c, w]
         if lc != 0.0:
