@@ -106,9 +106,13 @@ def config_from_dict(d: dict[str, Any]) -> RunConfig:
     top = {k: v for k, v in d.items() if k not in ("env", "ppo", "net")}
     from training.envs.walk import WalkEnvConfig
 
-    return RunConfig(
-        **top, env=fix(WalkEnvConfig, d["env"]), ppo=fix(PPOConfig, d["ppo"]), net=fix(MoEConfig, d["net"])
-    )
+    # configs saved before the env had its own solver settings ran the simulator's defaults: they keep them, so
+    # their resumes stay bit for bit and their evaluations reproduce (session 8's shipped policy is one)
+    env = {**LEGACY_ENV_SOLVER, **d["env"]}
+    return RunConfig(**top, env=fix(WalkEnvConfig, env), ppo=fix(PPOConfig, d["ppo"]), net=fix(MoEConfig, d["net"]))
+
+
+LEGACY_ENV_SOLVER = {"solver_iterations": 30, "solver_tolerance": 1.0e-5}
 
 
 def make_library(cfg: RunConfig) -> tuple[Topology, ReferenceLibrary]:

@@ -226,3 +226,31 @@ def test_captured_step_replays_the_eager_step():
             assert torch.equal(getattr(eager, name), getattr(graphed, name)), f"step {t}: {name}"
     assert list(graphed._graphs) == [(True, True)]
     assert eager.pop_stats() == graphed.pop_stats()
+
+
+def test_solver_settings_reach_the_model_and_older_configs_keep_theirs(env):
+    """The env's PGS cap and stop go to its model; sweeps never exceed the cap; a config saved before these
+    fields existed (session 8's shipped policy) rebuilds with the simulator defaults it was trained with."""
+    import dataclasses
+
+    from training.config import RunConfig
+    from training.runner import config_from_dict
+
+    cfg = env.cfg
+    assert (env.model.arrays.solver_iterations, env.model.arrays.solver_tolerance) == pytest.approx(
+        (cfg.solver_iterations, cfg.solver_tolerance))
+    env.reset(torch.tensor([10, 20, 30, 40]))
+    for _ in range(3):
+        env.step(torch.zeros(4, env.nact), auto_reset=False)
+    a = env.state.arrays
+    sweeps = a.group_sweeps.numpy()
+    used = np.concatenate([sweeps[:k, w] for w, k in enumerate(a.ngroup.numpy()) if k > 0])
+    assert used.size > 0 and 1 <= used.min() and used.max() <= cfg.solver_iterations
+    saved = dataclasses.asdict(RunConfig())
+    assert config_from_dict(saved).env.solver_iterations == WalkEnvConfig().solver_iterations
+    for k in ("solver_iterations", "solver_tolerance"):
+        del saved["env"][k]
+    old = config_from_dict(saved).env
+    assert (old.solver_iterations, old.solver_tolerance) == (30, 1.0e-5)
+    with pytest.raises(ValueError, match="solver_iterations"):
+        WalkEnvConfig(solver_iterations=0)

@@ -70,6 +70,14 @@ class WalkEnvConfig:
     """A |qvel| entry above this counts as a diverged (non-finite) world."""
     adaptive_sampling: bool = True
     """Start frames ∝ 1/count (released); False: uniform over the training frames."""
+    solver_iterations: int = 10
+    """Most PGS sweeps per physics step (`warp_boxloco.SimOptions.solver_iterations`). The simulator's 30 with
+    its 1e-5 m/s stop suit resting contact that must not creep; walking feet converge slowly: with the shipped
+    policy (32 worlds, 4 s, session 9) the 1e-5 stop took 18.5 sweeps on average and a third of the humanoid's
+    row groups ran all 30, and on a GPU a warp of worlds runs as long as its slowest. At 10 sweeps and 1e-4 m/s
+    the same rollouts score the same reward terms (0.9734 vs 0.9736 per step)."""
+    solver_tolerance: float = 1.0e-4
+    """PGS stop [m/s] (`warp_boxloco.SimOptions.solver_tolerance`)."""
 
     def __post_init__(self) -> None:
         if self.policy_hz <= 0 or self.episode_seconds <= 0:
@@ -78,6 +86,9 @@ class WalkEnvConfig:
             raise ValueError(f"WalkEnvConfig.gain_scale must be positive, got {self.gain_scale}")
         if not 0.0 <= self.action_filter < 1.0:
             raise ValueError(f"WalkEnvConfig.action_filter must be in [0, 1), got {self.action_filter}")
+        if self.solver_iterations < 1 or self.solver_tolerance < 0:
+            raise ValueError("WalkEnvConfig: solver_iterations must be >= 1 and solver_tolerance >= 0, got "
+                             f"{self.solver_iterations} and {self.solver_tolerance}")
 
 
 def _wp(a: np.ndarray, dtype: type, device: str) -> wp.array:
@@ -109,7 +120,8 @@ class WalkEnv:
         self.wb = wb
         spec = load_spec(model_path)
         self.topo = topo = Topology.from_spec(spec)
-        self.model = wb.load_model(model_path, nworld=nworld, device=device)
+        options = wb.SimOptions(solver_iterations=cfg.solver_iterations, solver_tolerance=cfg.solver_tolerance)
+        self.model = wb.load_model(model_path, nworld=nworld, device=device, options=options)
         if cfg.gain_scale != 1.0:
             for name in ("dof_kp", "dof_kd"):
                 self.model.set_per_world(name, np.asarray(getattr(spec, name), np.float32)[None] * cfg.gain_scale)
