@@ -797,16 +797,14 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
 
 
 @wp.func
-def apply_impulses_world(m: ModelArrays, s: StateArrays, w: int, solved: int):
-    """qvel += L^-1 tmp_v (tmp_v from `impulse_dof`; `solved` != 0: qvel already has it, from
-    kernels.tree.impulse_trunk_kernel / impulse_branch_kernel), contact forces out, contacts kept for the warm
-    start."""
+def apply_impulses_world(m: ModelArrays, s: StateArrays, w: int):
+    """qvel += L^-1 tmp_v (tmp_v from `impulse_dof`), contact forces out, contacts kept for the warm start (the
+    branch-parallel path does the same in kernels.tree.impulse_*_kernel and `step_end_joints_kernel`)."""
     n = s.nefc[w]
-    if solved == 0:
-        if n > 0:
-            solve_root_down(m, s.qLD, w, s.tmp_v, w)
-        for i in range(m.nv):
-            s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[i, w]
+    if n > 0:
+        solve_root_down(m, s.qLD, w, s.tmp_v, w)
+    for i in range(m.nv):
+        s.qvel[w, i] = s.qvel[w, i] + s.tmp_v[i, w]
     for r in range(n):
         keep_contact_force(m, s, w, r)
     for c in range(s.ncon[w]):

@@ -394,9 +394,9 @@ def impulse_kernel(m: ModelArrays, s: StateArrays):
 
 
 @wp.func
-def step_end_world(m: ModelArrays, s: StateArrays, w: int, solved: int):
+def step_end_world(m: ModelArrays, s: StateArrays, w: int):
     """`step_end_kernel` for world w."""
-    apply_impulses_world(m, s, w, solved)
+    apply_impulses_world(m, s, w)
     freeze_world(m, s.qvel, w)
     for i in range(m.nv):
         s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt
@@ -407,9 +407,9 @@ def step_end_world(m: ModelArrays, s: StateArrays, w: int, solved: int):
 
 
 @wp.kernel
-def step_end_kernel(m: ModelArrays, s: StateArrays, solved: int):
-    """The constrained velocity (`solved` != 0: already in qvel), integration and the per-world health check."""
-    step_end_world(m, s, wp.tid(), solved)
+def step_end_kernel(m: ModelArrays, s: StateArrays):
+    """The constrained velocity, integration and the per-world health check."""
+    step_end_world(m, s, wp.tid())
 
 
 @wp.kernel
@@ -462,7 +462,7 @@ def step_world_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, nstep: i
         else:
             pgs_world(m, s, w)
         impulse_world(m, s, w)
-        step_end_world(m, s, w, 0)
+        step_end_world(m, s, w)
 
 
 # ---- RK4 (MuJoCo's mj_RungeKutta with N = 4) of the smooth dynamics ----
@@ -621,7 +621,7 @@ def rk4_kick_solve_kernel(m: ModelArrays, s: StateArrays):
 def rk4_end_kernel(m: ModelArrays, s: StateArrays):
     """The constrained velocity, the RK4 position update and the per-world health check."""
     w = wp.tid()
-    apply_impulses_world(m, s, w, 0)
+    apply_impulses_world(m, s, w)
     freeze_world(m, s.qvel, w)
     for i in range(m.nv):
         s.qacc[w, i] = (s.qvel[w, i] - s.qacc[w, i]) / m.dt

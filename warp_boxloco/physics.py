@@ -230,7 +230,7 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
         out += [("integrate", pipeline.step_end_joints_kernel, ends, args),
                 ("end_check", pipeline.step_end_check_kernel, (nw,), args)]
     else:
-        out.append(("integrate", pipeline.step_end_kernel, (nw,), args + [0]))
+        out.append(("integrate", pipeline.step_end_kernel, (nw,), args))
     return out
 
 
