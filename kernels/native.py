@@ -168,7 +168,27 @@ const char* cb = reinterpret_cast<const char*>(cdof.data) + size_t(w) * cdof.str
 const size_t sc = cdof.strides[0];
 char* mb = reinterpret_cast<char*>(qm.data) + size_t(w) * qm.strides[1] + size_t(adr) * qm.strides[0];
 char* lb = reinterpret_cast<char*>(ld.data) + size_t(w) * ld.strides[1] + size_t(adr) * ld.strides[0];
-for (int k = 0; k <= ni; ++k) {
+int k = 0;
+#if defined(__CUDA_ARCH__)
+// a GPU: four ancestors at a time, their motion subspaces loaded before the four entries are stored (the
+// compiler cannot know qM, qLD and cdof apart, so one at a time each load would wait behind the stores before
+// it); the same operations per entry. CUDA only, as in factor_dof_rows; the CUDA tests cover it.
+for (; k + 4 <= ni + 1; k += 4) {
+    wp::spatial_vector a[4];
+#pragma unroll
+    for (int j = 0; j < 4; ++j)
+        a[j] = *reinterpret_cast<const wp::spatial_vector*>(cb + size_t(ai[k + j]) * sc);
+#pragma unroll
+    for (int j = 0; j < 4; ++j) {
+        float v = wp::add(wp::dot(wp::spatial_top(a[j]), wp::spatial_top(f)), wp::dot(wp::spatial_bottom(a[j]), wp::spatial_bottom(f)));
+        if (k + j == 0)
+            v = wp::add(v, armature);
+        *reinterpret_cast<float*>(mb + (k + j) * qm.strides[0]) = v;
+        *reinterpret_cast<float*>(lb + (k + j) * ld.strides[0]) = v;
+    }
+}
+#endif
+for (; k <= ni; ++k) {
     const wp::spatial_vector& a = *reinterpret_cast<const wp::spatial_vector*>(cb + size_t(ai[k]) * sc);
     float v = wp::add(wp::dot(wp::spatial_top(a), wp::spatial_top(f)), wp::dot(wp::spatial_bottom(a), wp::spatial_bottom(f)));
     if (k == 0)
