@@ -25,7 +25,6 @@ reference (> ~40 deg) or a diverged state; drifting away from the reference root
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import pathlib
 import subprocess
@@ -224,18 +223,12 @@ def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, flo
     }
 
 
-@functools.lru_cache(maxsize=2)
-def _load_corpus_clips(corpus: str | None, minutes: float, seed: int) -> tuple:
-    # an evaluation reads the corpus for the falls' waypoints and for motion matching: synthesized once (~5 s
-    # for 30 minutes); the clips are only read
-    from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
-
-    return tuple(load_corpus(corpus) if corpus is not None else synthesize_corpus(minutes, seed=seed))
-
-
 def _all_corpus_clips(cfg: Any) -> list:
-    """Every clip (MotionClips) of the run's corpus: its folder, or the synthesized corpus of its length and seed."""
-    return list(_load_corpus_clips(cfg.corpus, cfg.corpus_minutes, cfg.corpus_seed))
+    """Every clip (MotionClips) of the run's corpus: its folder, or the synthesized corpus of its length and seed
+    (synthesized once per process, shared with the reference library)."""
+    from training.envs.reference import corpus_clips
+
+    return corpus_clips(cfg.corpus, cfg.corpus_minutes, cfg.corpus_seed)
 
 
 def _corpus_clips(cfg: Any, heldout: bool) -> list:

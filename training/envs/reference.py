@@ -9,6 +9,7 @@ the world frame, angular velocities in the child/body frame).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -207,6 +208,24 @@ class ReferenceLibrary:
         return float((self.clip_end[sel] - self.clip_start[sel] + 1).sum() / self.fps)
 
 
+def corpus_clips(corpus: str | None, minutes: float, seed: int) -> list:
+    """The corpus's MotionClips: read from the folder `corpus`, or synthesized (`minutes`, `seed`) — once per
+    process: an evaluation needs them for the library, the falls' waypoints and motion matching (~5 s each for
+    30 minutes). The clips are shared, so callers only read them."""
+    if corpus is not None:
+        from warp_boxloco.motion.corpus import load_corpus
+
+        return load_corpus(corpus)
+    return list(_synthesized(float(minutes), int(seed)))
+
+
+@functools.lru_cache(maxsize=2)
+def _synthesized(minutes: float, seed: int) -> tuple:
+    from warp_boxloco.motion.corpus import synthesize_corpus
+
+    return tuple(synthesize_corpus(minutes, seed=seed))
+
+
 def load_library(
     topo: Topology,
     corpus: str | None = None,
@@ -229,9 +248,7 @@ def load_library(
             qpos tracks at `fps` (`training.envs.generated.generated_clips`); appended after the corpus, never
             held out.
     """
-    from warp_boxloco.motion.corpus import load_corpus, synthesize_corpus
-
-    clips = load_corpus(corpus) if corpus is not None else synthesize_corpus(minutes, seed=seed)
+    clips = corpus_clips(corpus, minutes, seed)
     clips = [c if abs(c.fps - fps) <= 1e-9 else c.resample(fps) for c in clips]
     qpos = [c.to_qpos() for c in clips]
     names = [c.name for c in clips]
