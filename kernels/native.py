@@ -386,7 +386,31 @@ char* jb = reinterpret_cast<char*>(j.data) + size_t(w) * j.strides[2] + size_t(r
 const char* cb = reinterpret_cast<const char*>(cdof.data) + size_t(w) * cdof.strides[1];
 const int* ak = anc.data + madr.data[k];
 const int nk = depth.data[k];
-for (int p = 0; p <= nk; ++p) {
+int p = 0;
+#if defined(__CUDA_ARCH__)
+// a GPU: four chain dofs at a time, their motion subspaces and Jacobian entries loaded before the twelve
+// stores (one at a time, each load waited behind the stores before it: the compiler cannot know cdof and
+// efc_j apart); the same operations per entry. CUDA only, as in mass_row_entries; the CUDA tests cover it.
+for (; p + 4 <= nk + 1; p += 4) {
+    wp::spatial_vector c[4];
+    float old[4][3];
+#pragma unroll
+    for (int u = 0; u < 4; ++u) {
+        const int i = ak[p + u];
+        c[u] = *reinterpret_cast<const wp::spatial_vector*>(cb + size_t(i) * cdof.strides[0]);
+        for (int q = 0; q < 3; ++q)
+            old[u][q] = *reinterpret_cast<const float*>(jb + q * sr + size_t(i) * si);
+    }
+#pragma unroll
+    for (int u = 0; u < 4; ++u) {
+        const wp::vec3 col = wp::mul(sign, wp::mul(frame, wp::add(wp::spatial_bottom(c[u]),
+                                                                  wp::cross(wp::spatial_top(c[u]), wp::sub(pos, ref)))));
+        for (int q = 0; q < 3; ++q)
+            *reinterpret_cast<float*>(jb + q * sr + size_t(ak[p + u]) * si) = wp::add(old[u][q], col[q]);
+    }
+}
+#endif
+for (; p <= nk; ++p) {
     const int i = ak[p];
     const wp::spatial_vector& c = *reinterpret_cast<const wp::spatial_vector*>(cb + size_t(i) * cdof.strides[0]);
     // sign * (frame * point_velocity_column(c, pos, ref)), as kernels.math computes it

@@ -3,7 +3,7 @@
 # --with-mujoco). Two parts, each sized to fit one 10-minute call after tools/gpu_walk.sh warmed the kernel cache:
 #   bash tools/gpu_measure.sh sim    the simulator benchmarks (humanoid standing; humanoid + 4 boxes) at 16384
 #                                    worlds with their per-stage profile, MuJoCo Warp beside, then the CUDA tests
-#                                    of the step (~6-8 min on a fresh cache). Writes $OUT/bench.jsonl, $OUT/sim.log.
+#                                    of the step and of contact physics (~5-8 min on a warm cache). Writes $OUT/bench.jsonl, $OUT/sim.log.
 #   bash tools/gpu_measure.sh loop   the training-loop benchmark at 16384 worlds (tools/gpu_train_bench.sh), the
 #                                    diffusion sampler timing with and without its CUDA graph, and the diffusion
 #                                    CUDA tests (~8 min on a fresh machine). Writes $OUT/train_bench.jsonl, $OUT/diffusion_bench.jsonl,
@@ -23,8 +23,12 @@ case ${1:-sim} in
       first=150
     done
     [ "${TESTS:-1}" = 1 ] || exit 0
-    timeout 150 python3 -m pytest tests/warp_boxloco/test_dynamics_oracle.py tests/warp_boxloco/test_tree_parallel.py \
-      tests/warp_boxloco/test_parallel_solver.py --device cuda -q -p no:cacheprovider >>"$log" 2>&1
+    # the step against MuJoCo and against its per-world path, then the contact physics (rest heights and sliding
+    # against MuJoCo, stacks, grasps, projectiles, the standing statue, the slopes): native loops that run in a
+    # CUDA-only form are checked by these alone (pyproject's -q once: the summary line stays)
+    timeout 300 python3 -m pytest tests/warp_boxloco/test_dynamics_oracle.py tests/warp_boxloco/test_tree_parallel.py \
+      tests/warp_boxloco/test_parallel_solver.py tests/warp_boxloco/test_objects.py \
+      tests/warp_boxloco/test_physics_verification.py --device cuda -p no:cacheprovider >>"$log" 2>&1
     echo "{\"sim_cuda_tests_rc\": $?, \"summary\": \"$(grep -E '[0-9]+ (passed|failed)' "$log" | tail -1)\"}"
     ;;
   loop)
