@@ -147,7 +147,7 @@ def chain_start(m: ModelArrays, body: int) -> int:
 @wp.func
 def zero_jacobian_row(m: ModelArrays, s: StateArrays, w: int, r: int):
     """Zero row r of efc_j where it can be non-zero: on the dof chains of its bodies (efc_body set), every dof
-    of a dense row. Entries off the chains are never read (`dof_on_row`), so they are not cleared."""
+    of a dense row. Entries off the chains are never read (`row_has_dof`), so they are not cleared."""
     bodies = s.efc_body[r, w]
     if bodies[0] < 0:
         for i in range(m.nv):
@@ -158,23 +158,6 @@ def zero_jacobian_row(m: ModelArrays, s: StateArrays, w: int, r: int):
             while k >= 0:
                 s.efc_j[r, k, w] = 0.0
                 k = m.dof_parentid[k]
-
-
-@wp.func
-def dof_on_row(m: ModelArrays, s: StateArrays, w: int, r: int, i: int) -> bool:
-    """Whether dof i lies on row r's dof chains (every dof for a dense row): elsewhere its efc_j and efc_y
-    entries are stale. A chain holds the dofs of the body's ancestors, which depth-first numbering makes an
-    index test."""
-    bodies = s.efc_body[r, w]
-    if bodies[0] < 0:
-        return True
-    a = m.dof_bodyid[i]
-    end = m.body_treeend[a]
-    for side in range(2):
-        b = bodies[side]
-        if b > 0 and a <= b and b < end:
-            return True
-    return False
 
 
 @wp.func
@@ -399,7 +382,7 @@ def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
     nb = row_block(s, w, r)
     if nb == 0:
         return
-    x = s.efc_y  # (nefc_max, nv, nworld); entries off the row's chains stay stale (`dof_on_row`)
+    x = s.efc_y  # (nefc_max, nv, nworld); entries off the row's chains stay stale (`row_has_dof`)
     bodies = s.efc_body[r, w]
     if bodies[0] < 0:
         for q in range(nb):
@@ -631,8 +614,10 @@ def warm_velocity_row(s: StateArrays, w: int, r: int):
 
 @wp.func
 def row_has_dof(trees: wp.vec2i, bodies: wp.vec2i, tree: int, a: int, end: int) -> bool:
-    """`dof_on_row` for a dof of body `a` on kinematic tree `tree` (`body_tree`; `end`: a's `body_treeend`), from
-    the row's trees and bodies: rows on other trees have X[r, i] = 0."""
+    """Whether a dof of body `a` (on kinematic tree `tree`, `body_tree`; `end`: a's `body_treeend`) lies on the dof
+    chains of a row with these trees and bodies (every dof of its trees for a dense row): elsewhere its efc_j and
+    efc_y entries are stale, and rows on other trees have X[r, i] = 0. A chain holds the dofs of the body's
+    ancestors, which depth-first numbering makes an index test."""
     if trees[0] != tree and trees[1] != tree:
         return False
     if bodies[0] < 0:
