@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -340,7 +339,7 @@ def run(b: BenchConfig) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; the last printed line is the JSON result."""
-    from training.config import parse_cli
+    from training.config import parse_cli, report_cli
 
     b = parse_cli(
         BenchConfig,
@@ -348,16 +347,7 @@ def main(argv: list[str] | None = None) -> int:
         "python -m training.bench",
         "Training-throughput benchmark (JSON on the last line).",
     )
-    try:
-        res = run(b)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if not b.json:
-        for k, v in res.items():
-            print(f"{k:36s} {v}")
-    print(json.dumps(res))
-    return 0
+    return report_cli(lambda: run(b), b.json, line="{k:36s} {v}")
 
 
 if __name__ == "__main__":

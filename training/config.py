@@ -14,6 +14,7 @@ docs/walk_cpu_tuning.md.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 from training.envs.walk import WalkEnvConfig
 from training.moe import MoEConfig
@@ -254,6 +255,31 @@ def parse_cli(cls: type, args: list[str], prog: str, description: str) -> object
     except ImportError:
         return _argparse_cli(cls, args, prog, description)
     return tyro.cli(cls, args=args, prog=prog, description=description)
+
+
+def report_cli(
+    run: Callable[[], dict],
+    json_only: bool,
+    errors: tuple[type[BaseException], ...] = (ValueError,),
+    line: str = "{k}: {v}",
+    default: Callable[[object], object] | None = None,
+) -> int:
+    """The tail of a command-line `main`: `run()`; one of `errors` (bad input: a clear message, not a
+    traceback) is printed as ``error: ...`` and gives exit status 2; otherwise the result is printed key by key
+    (`line`, unless `json_only`) and then as one JSON line, the last line of output, and the status is 0."""
+    import json
+    import sys
+
+    try:
+        result = run()
+    except errors as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not json_only:
+        for k, v in result.items():
+            print(line.format(k=k, v=v))
+    print(json.dumps(result, default=default))
+    return 0
 
 
 def _argparse_cli(cls: type, args: list[str], prog: str, description: str) -> object:

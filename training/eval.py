@@ -25,7 +25,6 @@ reference (> ~40 deg) or a diverged state; drifting away from the reference root
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import subprocess
 import sys
@@ -382,22 +381,14 @@ def main(argv: list[str] | None = None) -> int:
         from training.diffusion.evaluate import main as diffusion_main
 
         return int(diffusion_main(rest) or 0)
-    from training.config import parse_cli
+    from training.config import parse_cli, report_cli
 
     if task != "walk":
         print(f"error: unknown task {task!r}; choose from walk, diffusion", file=sys.stderr)
         return 2
     e = parse_cli(EvalConfig, rest, "python -m training.eval --task walk", "Evaluate a walk-only tracking policy.")
-    try:
-        report = evaluate_walk(e)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if not e.json:
-        for k, v in report.items():
-            print(f"{k}: {v}")
-    print(json.dumps(report, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x)))
-    return 0
+    return report_cli(lambda: evaluate_walk(e), e.json,
+                      default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x))
 
 
 if __name__ == "__main__":

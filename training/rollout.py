@@ -15,7 +15,6 @@ or heading); the printed summary says so. The last printed line is that summary 
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import pathlib
 import sys
@@ -112,20 +111,11 @@ def rollout(r: RolloutConfig) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; the last printed line is the summary as JSON."""
     from training import checkpoint as ckpt
-    from training.config import parse_cli
+    from training.config import parse_cli, report_cli
 
     argv = list(sys.argv[1:] if argv is None else argv)
     r = parse_cli(RolloutConfig, argv, "python -m training.rollout", "Animate a trained walk policy as USD.")
-    try:
-        summary = rollout(r)
-    except (ValueError, ckpt.CheckpointError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if not r.json:
-        for k, v in summary.items():
-            print(f"{k}: {v}")
-    print(json.dumps(summary))
-    return 0
+    return report_cli(lambda: rollout(r), r.json, (ValueError, ckpt.CheckpointError, OSError))
 
 
 if __name__ == "__main__":
