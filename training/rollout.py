@@ -83,11 +83,14 @@ def rollout(r: RolloutConfig) -> dict[str, Any]:
         raise ValueError(f"--seconds must be positive, got {r.seconds}")
     device = resolve_device(r.device)
     cfg, policy, norm, _ = load_policy(r.checkpoint, device)
-    topo, lib = make_library(cfg)
-    if r.straight:
-        lib = _library_from_clips([motion_matching_straight_walk(cfg, r.seconds)], topo)
+    if r.straight:  # the walk comes from the corpus's training clips: no reference library of the corpus
+        from training.envs.reference import Topology
+        from warp_boxloco.mjcf import load_spec
+
+        lib = _library_from_clips([motion_matching_straight_walk(cfg, r.seconds)], Topology.from_spec(load_spec()))
         frame, source = int(lib.clip_start[0]), "motion-matching straight walk, 0.8 m/s"
     else:
+        _, lib = make_library(cfg)
         frame, c = _start_frame(lib, r)
         held = " (held out)" if lib.heldout[c] else ""
         source = f"corpus clip {lib.names[c]} from {r.start:g} s{held}"
