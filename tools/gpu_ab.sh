@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# One device call: the simulator benchmarks' per-stage profile of an older commit's kernels (A) against the
+# working tree's (B), alternating A B A B on the same card, so a kernel change is judged against its own
+# baseline in the same call rather than against another session's machine.
+# Here, first (the old tree's CUDA kernels compiled ahead of time, as tools/gpu_aot.sh does for the current ones):
+#   bash tools/gpu_ab.sh --prepare COMMIT     -> .old/ (git-ignored): kernels/ and warp_boxloco/ of COMMIT
+#                                                plus .old/.gpucache (the sm_90 CUBINs of its kernel modules)
+# Then on the device (wheels in /tmp/site; carry ".old" and ".gpucache"):
+#   bash tools/gpu_ab.sh [ROUNDS]             -> $OUT/ab.jsonl: one line per run, {"side": "A"|"B", ...}
+# Last line printed: per scenario and side, the median steps/s and per-stage ns over the rounds.
+# A CPU check of the script itself: DEVICE=cpu NWORLD=4 OUT=/tmp/ab bash tools/gpu_ab.sh 1
+set -u
+if [ "${1:-}" = --prepare ]; then
+  set -e
+  commit=${2:?commit}
+  grep -qx '/.old/' .git/info/exclude 2>/dev/null || echo '/.old/' >> .git/info/exclude
+  rm -rf .old && mkdir -p .old && git archive "$commit" kernels warp_boxloco | tar -x -C .old
+  git rev-parse "$commit" > .old/COMMIT
+  (cd .old && WARP_CACHE_PATH=$PWD/.gpucache python3 - <<'EOF'
+import importlib, pathlib
+import warp as wp
+wp.config.quiet = True
+wp.init()
+for path in sorted(pathlib.Path("kernels").glob("*.py")):
+    if "@wp.kernel" in path.read_text():
+        out = wp.compile_aot_module(importlib.import_module(f"kernels.{path.stem}"), arch=90)
+        print(path.stem, [p.name for p in out], flush=True)
+EOF
+  )
+  du -sh .old
+  exit 0
+fi
+: "${OUT:?set OUT to the output folder}"
+rounds=${1:-2}
+export PYTHONUNBUFFERED=1
+args="--nworld ${NWORLD:-16384} --tree-parallel on --pgs groups --factor branch --profile --no-baseline --device ${DEVICE:-cuda} --json"
+for ((r = 0; r < rounds; r++)); do
+  for side in A B; do
+    if [ $side = A ]; then dir=$PWD/.old cache=$PWD/.old/.gpucache; else dir=$PWD cache=$PWD/.gpucache; fi
+    for bench in physics contact; do
+      (cd "$dir" && PYTHONPATH=/tmp/site:$dir WARP_CACHE_PATH=$cache timeout 200 python3 -m warp_boxloco.bench \
+        $bench $args 2>>"$OUT/ab.log") | grep '^{' | tail -1 | sed "s/^{/{\"side\": \"$side\", /" >> "$OUT/ab.jsonl"
+    done
+  done
+done
+python3 - "$OUT/ab.jsonl" <<'PY'
+import collections, json, statistics, sys
+runs = collections.defaultdict(list)
+for line in open(sys.argv[1]):
+    try:
+        d = json.loads(line)
+    except ValueError:
+        continue
+    runs[(d["benchmark"], d["side"])].append(d)
+summary = {}
+for (bench, side), ds in sorted(runs.items()):
+    prof = collections.defaultdict(list)
+    for d in ds:
+        for k, v in d["ours"].get("profile_ns_per_world_step", {}).items():
+            prof[k].append(v)
+    summary[f"{bench}_{side}"] = {"steps_s": round(statistics.median(d["steps_per_second"] for d in ds)),
+                                  "runs": len(ds), "prof": {k: round(statistics.median(v), 1) for k, v in prof.items()}}
+for bench in sorted({b for b, _ in runs}):
+    a, b = summary.get(f"{bench}_A"), summary.get(f"{bench}_B")
+    if a and b:  # B - A per stage, ns per world-step: negative where the working tree is faster
+        summary[f"{bench}_B_minus_A"] = {k: round(b["prof"][k] - a["prof"].get(k, 0.0), 1) for k in b["prof"]}
+print(json.dumps(summary))
+PY
