@@ -4,11 +4,14 @@
 # baseline in the same call rather than against another session's machine.
 # Here, first (the old tree's CUDA kernels compiled ahead of time, as tools/gpu_aot.sh does for the current ones):
 #   bash tools/gpu_ab.sh --prepare COMMIT     -> .old/ (git-ignored): kernels/ and warp_boxloco/ of COMMIT
-#                                                plus .old/.gpucache (the sm_90 CUBINs of its kernel modules)
+#                                                plus .old/.gpucache: the sm_90 CUBINs of the modules the
+#                                                benchmarks launch (kernels.pipeline, kernels.tree; ~9 MB)
 # Then on the device (wheels in /tmp/site; carry ".old" and ".gpucache"):
 #   bash tools/gpu_ab.sh [ROUNDS]             -> $OUT/ab.jsonl: one line per run, {"side": "A"|"B", ...}
 # Last line printed: per scenario and side, the median steps/s and per-stage ns over the rounds.
-# A CPU check of the script itself: DEVICE=cpu NWORLD=4 OUT=/tmp/ab bash tools/gpu_ab.sh 1
+# A CPU check of the script itself (its own caches, so .old/.gpucache keeps CUBINs only):
+#   DEVICE=cpu NWORLD=4 CACHE_A=/tmp/ab_a CACHE_B=/tmp/ab_b OUT=/tmp/ab bash tools/gpu_ab.sh 1
+# Carry ".old" in a call of its own (with ".gpucache"): beside a wheel part it passes the 64 MiB a call takes.
 set -u
 if [ "${1:-}" = --prepare ]; then
   set -e
@@ -17,14 +20,13 @@ if [ "${1:-}" = --prepare ]; then
   rm -rf .old && mkdir -p .old && git archive "$commit" kernels warp_boxloco | tar -x -C .old
   git rev-parse "$commit" > .old/COMMIT
   (cd .old && WARP_CACHE_PATH=$PWD/.gpucache python3 - <<'EOF'
-import importlib, pathlib
+import importlib
 import warp as wp
 wp.config.quiet = True
 wp.init()
-for path in sorted(pathlib.Path("kernels").glob("*.py")):
-    if "@wp.kernel" in path.read_text():
-        out = wp.compile_aot_module(importlib.import_module(f"kernels.{path.stem}"), arch=90)
-        print(path.stem, [p.name for p in out], flush=True)
+for name in ("pipeline", "tree"):  # what warp_boxloco.bench launches
+    out = wp.compile_aot_module(importlib.import_module(f"kernels.{name}"), arch=90)
+    print(name, [p.name for p in out], flush=True)
 EOF
   )
   du -sh .old
@@ -36,7 +38,7 @@ export PYTHONUNBUFFERED=1
 args="--nworld ${NWORLD:-16384} --tree-parallel on --pgs groups --factor branch --profile --no-baseline --device ${DEVICE:-cuda} --json"
 for ((r = 0; r < rounds; r++)); do
   for side in A B; do
-    if [ $side = A ]; then dir=$PWD/.old cache=$PWD/.old/.gpucache; else dir=$PWD cache=$PWD/.gpucache; fi
+    if [ $side = A ]; then dir=$PWD/.old cache=${CACHE_A:-$PWD/.old/.gpucache}; else dir=$PWD cache=${CACHE_B:-$PWD/.gpucache}; fi
     for bench in physics contact; do
       (cd "$dir" && PYTHONPATH=/tmp/site:$dir WARP_CACHE_PATH=$cache timeout 200 python3 -m warp_boxloco.bench \
         $bench $args 2>>"$OUT/ab.log") | grep '^{' | tail -1 | sed "s/^{/{\"side\": \"$side\", /" >> "$OUT/ab.jsonl"
