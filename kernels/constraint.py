@@ -637,8 +637,9 @@ def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
     tree = body_tree(m, a)
     end = m.body_treeend[a]
     n = s.nefc[w]
-    # four rows at a time, all of their loads issued before the first is used (on a GPU each row's loads
-    # otherwise waited behind the previous row's test); the sum keeps the row order, so the bits are the same
+    # four rows at a time: their trees and bodies loaded together, then lambda and Y only for the rows that pass
+    # (loading them for every row, as aefe2e7 did, cost 3 ns per world-step where most rows belong to boxes:
+    # H200, session 11); the sum keeps the row order, so the bits are the same
     r = int(0)
     while r + 4 <= n:
         t0 = s.efc_tree[r, w]
@@ -649,18 +650,18 @@ def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
         b1 = s.efc_body[r + 1, w]
         b2 = s.efc_body[r + 2, w]
         b3 = s.efc_body[r + 3, w]
-        p0 = s.efc_lambda[r, w] * s.efc_y[r, i, w]
-        p1 = s.efc_lambda[r + 1, w] * s.efc_y[r + 1, i, w]
-        p2 = s.efc_lambda[r + 2, w] * s.efc_y[r + 2, i, w]
-        p3 = s.efc_lambda[r + 3, w] * s.efc_y[r + 3, i, w]
-        if row_has_dof(t0, b0, tree, a, end):
-            u += p0
-        if row_has_dof(t1, b1, tree, a, end):
-            u += p1
-        if row_has_dof(t2, b2, tree, a, end):
-            u += p2
-        if row_has_dof(t3, b3, tree, a, end):
-            u += p3
+        h0 = row_has_dof(t0, b0, tree, a, end)
+        h1 = row_has_dof(t1, b1, tree, a, end)
+        h2 = row_has_dof(t2, b2, tree, a, end)
+        h3 = row_has_dof(t3, b3, tree, a, end)
+        if h0:
+            u += s.efc_lambda[r, w] * s.efc_y[r, i, w]
+        if h1:
+            u += s.efc_lambda[r + 1, w] * s.efc_y[r + 1, i, w]
+        if h2:
+            u += s.efc_lambda[r + 2, w] * s.efc_y[r + 2, i, w]
+        if h3:
+            u += s.efc_lambda[r + 3, w] * s.efc_y[r + 3, i, w]
         r += 4
     while r < n:
         if row_has_dof(s.efc_tree[r, w], s.efc_body[r, w], tree, a, end):
