@@ -60,6 +60,10 @@ class BenchConfig:
     """Interleaved rounds of plain / --nproc 1 timing with --compare-nproc1 (medians reported)."""
     profile: bool = True
     """Time one extra iteration phase by phase (--no-profile: skip it)."""
+    update_graph: bool = False
+    """Replay each PPO minibatch update as a CUDA graph (PPOConfig.update_graph) in the timed loop."""
+    compare_update_graph: bool = False
+    """Also time the loop with the other update (eager against graphed), interleaved, same weights and worlds."""
     checkpoint: str | None = None
     """Start from this training checkpoint (e.g. policies/walk/checkpoint.pt): its network, config, weights,
     normaliser and sampler, with this benchmark's worlds, rollout length and minibatches, so the states
@@ -204,6 +208,31 @@ def _compare_nproc1(cfg: object, plain: object, b: BenchConfig, device: str) -> 
     }
 
 
+def _compare_update_graph(cfg: object, plain: object, state: dict | None, b: BenchConfig, device: str) -> dict:
+    """The loop with the eager minibatch update against the graphed one (PPOConfig.update_graph), interleaved."""
+    import statistics
+
+    from training.runner import Trainer
+
+    other_cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, update_graph=not cfg.ppo.update_graph))
+    other = Trainer(other_cfg, device)
+    if state is not None:
+        other.load_state_dict(state, b.checkpoint)
+    other.iterate()  # warm-up (and, graphed, the capture)
+    mine, theirs = [], []
+    for _ in range(b.repeats):
+        mine.append(_time_loop(plain, b.iterations, device))
+        theirs.append(_time_loop(other, b.iterations, device))
+    graphed, eager = (mine, theirs) if cfg.ppo.update_graph else (theirs, mine)
+    mg, me = statistics.median(graphed), statistics.median(eager)
+    return {
+        "update_graph_env_steps_per_second": round(mg, 1),
+        "update_eager_env_steps_per_second": round(me, 1),
+        "update_graph_ratio": round(mg / me, 4),
+        "update_graph_rounds": b.repeats,
+    }
+
+
 def run(b: BenchConfig) -> dict:
     """Run the benchmark and return its figures."""
     import torch
@@ -230,7 +259,7 @@ def run(b: BenchConfig) -> dict:
             corpus_minutes=2.0,
             heldout_every=0,
             usd=False,
-            ppo=PPOConfig(num_steps=b.num_steps, num_minibatches=b.num_minibatches),
+            ppo=PPOConfig(num_steps=b.num_steps, num_minibatches=b.num_minibatches, update_graph=b.update_graph),
             net=MoEConfig(kind=b.net),
         )
     else:
@@ -239,7 +268,8 @@ def run(b: BenchConfig) -> dict:
 
         state = ckpt.load(b.checkpoint, task="walk")
         base = config_from_dict(state["config"])
-        ppo = dataclasses.replace(base.ppo, num_steps=b.num_steps, num_minibatches=b.num_minibatches)
+        ppo = dataclasses.replace(base.ppo, num_steps=b.num_steps, num_minibatches=b.num_minibatches,
+                                  update_graph=b.update_graph)
         # timing needs the weights and sampler, not the exact corpus: never refuse a checkpoint over it
         cfg = dataclasses.replace(base, device=device, nworld=b.nworld, usd=False, resume=None, nproc=1, ppo=ppo,
                                   strict_corpus=False)
@@ -249,6 +279,8 @@ def run(b: BenchConfig) -> dict:
     tr.iterate()  # warm-up: kernel loads, graph capture, allocator
     loop = _time_loop(tr, b.iterations, device)
     compare = _compare_nproc1(cfg, tr, b, device) if b.compare_nproc1 else {}
+    if b.compare_update_graph:
+        compare |= _compare_update_graph(cfg, tr, state, b, device)
     import warp as wp
 
     env = tr.env
@@ -318,6 +350,7 @@ def run(b: BenchConfig) -> dict:
         "checkpoint": b.checkpoint,
         "num_steps": b.num_steps,
         "num_minibatches": b.num_minibatches,
+        "update_graph": bool(tr.ppo.graphed),
         "substeps": env.substeps,
         "env_steps_per_second": round(loop, 1),
         "env_only_env_steps_per_second": round(env_only, 1),

@@ -70,6 +70,12 @@ class PPOConfig:
     Off by default: at 32 worlds the KL target pins the actor's rate to its 1e-5 floor within the first update,
     which took the critic from 1e-3 to 3e-5 as well (value loss 11 vs 8 after 200 iterations)."""
 
+    update_graph: bool = False
+    """Replay each minibatch update (gather, forward, backward, KL-adaptive rate, clipping, both AdamW steps) as
+    one captured CUDA graph instead of issuing its ~250 torch ops from Python (`training.graphed_update`):
+    CUDA and one process only (the CPU runs the eager update), and num_minibatches must divide
+    num_steps * nworld. The learning rates then live on the device as float32 tensors."""
+
     def __post_init__(self) -> None:
         if self.schedule not in ("fixed", "adaptive"):
             raise ValueError(f"PPOConfig.schedule must be 'fixed' or 'adaptive', got {self.schedule!r}")
@@ -222,10 +228,17 @@ class PPO:
                 groups.append({"params": [policy.log_std], "lr": cfg.std_lr, "fixed_lr": True})
         self.actor_params = actor_params
         self.critic_params = list(policy.critic.parameters())
-        self.actor_opt = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        # a captured update keeps its step counts and adaptive rates on the device (capturable AdamW)
+        self.graphed = cfg.update_graph and self.device.type == "cuda"
+        if self.graphed and (cfg.num_steps * nworld) % cfg.num_minibatches:
+            raise ValueError(f"PPOConfig.update_graph: {cfg.num_minibatches} minibatches do not divide "
+                             f"{cfg.num_steps} steps x {nworld} worlds (a graph replays one minibatch size)")
+        opt_kw = {"capturable": True} if self.graphed else {}
+        self.actor_opt = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay, **opt_kw)
         self.critic_opt = torch.optim.AdamW(
-            self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay
+            self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay, **opt_kw
         )
+        self._fit_optimizers()
         self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
         self.generator = torch.Generator(device=self.device)
         # set by distributed runs: average the gradients over ranks and sum the optional (K,) extra values
@@ -233,6 +246,7 @@ class PPO:
         self.grad_reduce: Callable[[list[torch.Tensor], torch.Tensor | None], torch.Tensor | None] | None = None
         self.world_size = 1
         self._pending: dict[str, torch.Tensor] = {}
+        self._graph: object | None = None  # training.graphed_update.GraphedUpdate, made by the first update
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
@@ -272,53 +286,70 @@ class PPO:
         """Fill advantages and returns of the full storage; last_obs (N, nobs) normalised."""
         s, c = self.storage, self.cfg
         last_values = self.policy.value(last_obs)  # (N,)
+        # into the storage's own tensors: a captured update reads them at fixed addresses
         if c.returns == "gae":
-            s.advantages, s.returns = compute_gae(s.rewards, s.values, s.dones, last_values, c.gamma, c.lam)
+            adv, ret = compute_gae(s.rewards, s.values, s.dones, last_values, c.gamma, c.lam)
+            s.advantages.copy_(adv)
+            s.returns.copy_(ret)
         else:
-            s.returns = compute_mc_returns(s.rewards, s.dones, last_values, c.gamma)
-            s.advantages = s.returns - s.values  # released: A = G - V_old, not normalised
+            s.returns.copy_(compute_mc_returns(s.rewards, s.dones, last_values, c.gamma))
+            s.advantages.copy_(s.returns - s.values)  # released: A = G - V_old, not normalised
 
     def update(self) -> dict[str, float]:
         """Clipped-surrogate and value updates over minibatches; returns mean losses."""
-        c, pol = self.cfg, self.policy
-        sums = {"loss/surrogate": 0.0, "loss/value": 0.0, "loss/mean_penalty": 0.0, "approx_kl": 0.0}
+        c = self.cfg
         stats = []
-        nmb = 0
-        for mb in self.storage.minibatches(c.num_minibatches, c.num_epochs, self.generator):
-            mean, value = pol(mb["obs"])  # (B, nact), (B,)
-            log_prob = pol.log_prob(mean, mb["actions"])  # (B,)
-            adv = mb["advantages"]
-            if c.normalize_advantages:
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            surrogate = clipped_surrogate(log_prob, mb["log_probs"], adv, c.clip)
-            v_loss = value_loss(value, mb["values"], mb["returns"], c.clip if c.clip_value else None)
-            mean_penalty = mean.square().mean()
-            adapt = c.schedule == "adaptive"
-            kl = self._kl(mb["means"], mean.detach()) if adapt else None
-            loss = surrogate + c.value_coef * v_loss + c.mean_penalty * mean_penalty - c.entropy_coef * pol.entropy()
-            self.actor_opt.zero_grad(set_to_none=False)
-            self.critic_opt.zero_grad(set_to_none=False)
-            loss.backward()
+        if self.graphed:
             if self.grad_reduce is not None:
-                summed = self.grad_reduce(self.actor_params + self.critic_params, kl[None] if adapt else None)
-                kl = summed[0] / self.world_size if adapt else None
-            if adapt:
-                self._adapt_lr(float(kl))  # before this minibatch's step, as rsl_rl
-            nn.utils.clip_grad_norm_(self.actor_params, c.max_grad_norm)
-            nn.utils.clip_grad_norm_(self.critic_params, c.max_grad_norm)
-            self.actor_opt.step()
-            self.critic_opt.step()
-            if c.min_log_std is not None and isinstance(pol.log_std, nn.Parameter):
-                with torch.no_grad():
-                    pol.log_std.clamp_(min=c.min_log_std)
-            with torch.no_grad():
-                stats.append(
-                    torch.stack([surrogate, v_loss, mean_penalty, (mb["log_probs"] - log_prob).mean()]).detach()
-                )
-            nmb += 1
+                raise RuntimeError("PPOConfig.update_graph runs in one process: it cannot average gradients over ranks")
+            if self._graph is None:
+                from training.graphed_update import GraphedUpdate
+
+                self._graph = GraphedUpdate(self)
+            for idx in self.storage.minibatch_indices(c.num_minibatches, c.num_epochs, self.generator):
+                stats.append(self._graph(idx))
+        else:
+            for mb in self.storage.minibatches(c.num_minibatches, c.num_epochs, self.generator):
+                stats.append(self.minibatch_step(mb))
         self.storage.clear()
         means = torch.stack(stats).mean(0).tolist()  # one host sync per update
-        return {**dict(zip(sums, means, strict=True)), "lr": self.lr}
+        keys = ("loss/surrogate", "loss/value", "loss/mean_penalty", "approx_kl")
+        return {**dict(zip(keys, means, strict=True)), "lr": self.lr}
+
+    def minibatch_step(self, mb: dict[str, torch.Tensor]) -> torch.Tensor:
+        """One minibatch (`RolloutStorage.minibatches`' dict): losses, backward, the KL-adaptive rate, clipping,
+        both AdamW steps. Returns the (4,) surrogate, value loss, mean penalty and approximate KL, detached."""
+        c, pol = self.cfg, self.policy
+        mean, value = pol(mb["obs"])  # (B, nact), (B,)
+        log_prob = pol.log_prob(mean, mb["actions"])  # (B,)
+        adv = mb["advantages"]
+        if c.normalize_advantages:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        surrogate = clipped_surrogate(log_prob, mb["log_probs"], adv, c.clip)
+        v_loss = value_loss(value, mb["values"], mb["returns"], c.clip if c.clip_value else None)
+        mean_penalty = mean.square().mean()
+        adapt = c.schedule == "adaptive"
+        kl = self._kl(mb["means"], mean.detach()) if adapt else None
+        loss = surrogate + c.value_coef * v_loss + c.mean_penalty * mean_penalty - c.entropy_coef * pol.entropy()
+        self.actor_opt.zero_grad(set_to_none=False)
+        self.critic_opt.zero_grad(set_to_none=False)
+        loss.backward()
+        if self.grad_reduce is not None:
+            summed = self.grad_reduce(self.actor_params + self.critic_params, kl[None] if adapt else None)
+            kl = summed[0] / self.world_size if adapt else None
+        if adapt:  # before this minibatch's step, as rsl_rl
+            if self.graphed:
+                self._adapt_lr_on_device(kl)
+            else:
+                self._adapt_lr(float(kl))
+        nn.utils.clip_grad_norm_(self.actor_params, c.max_grad_norm)
+        nn.utils.clip_grad_norm_(self.critic_params, c.max_grad_norm)
+        self.actor_opt.step()
+        self.critic_opt.step()
+        with torch.no_grad():
+            if c.min_log_std is not None and isinstance(pol.log_std, nn.Parameter):
+                pol.log_std.clamp_(min=c.min_log_std)
+            return torch.stack([surrogate, v_loss, mean_penalty, (mb["log_probs"] - log_prob).mean()]).detach()
 
     @torch.no_grad()
     def _kl(self, old_mean: torch.Tensor, new_mean: torch.Tensor) -> torch.Tensor:
@@ -340,6 +371,32 @@ class PPO:
                 if not g.get("fixed_lr", False):
                     g["lr"] = g["lr"] * new / lr
 
+    @torch.no_grad()
+    def _adapt_lr_on_device(self, kl: torch.Tensor) -> None:
+        """`_adapt_lr` on the device, without reading the KL back (the rates are float32 tensors there)."""
+        d = self.cfg.desired_kl
+        lr = self.actor_opt.param_groups[0]["lr"].clone()
+        new = torch.where(kl > 2.0 * d, (lr / 1.5).clamp(min=1e-5),
+                          torch.where(kl < 0.5 * d, (lr * 1.5).clamp(max=1e-2), lr))
+        for opt in (self.actor_opt, self.critic_opt) if self.cfg.adapt_value_lr else (self.actor_opt,):
+            for g in opt.param_groups:
+                if not g.get("fixed_lr", False):
+                    g["lr"].copy_(g["lr"] * new / lr)
+
+    def _fit_optimizers(self) -> None:
+        """Rates, step counts and the capturable flag as this learner runs them, whichever kind of run saved
+        the optimiser state: device tensors for a captured update, Python floats and host step counts else."""
+        for opt in (self.actor_opt, self.critic_opt):
+            for g in opt.param_groups:
+                g["capturable"] = self.graphed
+                if g.get("fixed_lr", False) or not self.graphed:
+                    g["lr"] = float(g["lr"])
+                elif not isinstance(g["lr"], torch.Tensor) or g["lr"].device != self.device:
+                    g["lr"] = torch.tensor(float(g["lr"]), dtype=torch.float32, device=self.device)
+            for st in opt.state.values():
+                if isinstance(st.get("step"), torch.Tensor):
+                    st["step"] = st["step"].to(self.device if self.graphed else "cpu", torch.float32)
+
     @property
     def lr(self) -> float:
         """Current learning rate."""
@@ -357,6 +414,7 @@ class PPO:
         """Restore what `state_dict` saved."""
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
+        self._fit_optimizers()
         try:
             self.generator.set_state(state["generator"])
         except RuntimeError:  # a generator of another device type (a CUDA run continued on the CPU): reseed

@@ -139,6 +139,9 @@ class Trainer:
         if cfg.nworld % self.dist.world_size:
             raise ValueError(f"--nworld {cfg.nworld} is not divisible by --nproc {self.dist.world_size}")
         self.nworld = cfg.nworld // self.dist.world_size
+        if self.dist.world_size > 1 and cfg.ppo.update_graph and str(device).startswith("cuda"):
+            raise ValueError("--ppo.update-graph runs in one process (its graph cannot average gradients over "
+                             f"ranks): drop it or --nproc {self.dist.world_size}")
         torch.manual_seed(cfg.seed)  # identical initial networks on every rank
         _, self.library = make_library(cfg)
         self.env = WalkEnv(cfg.env, self.library, self.nworld, device, seed=cfg.seed * 1009 + self.dist.rank)

@@ -70,21 +70,32 @@ class RolloutStorage:
             Dicts of flattened tensors: obs (B, nobs), means and actions (B, nact), log_probs, values,
             advantages, returns (B,).
         """
+        flat = self.flat()
+        for idx in self.minibatch_indices(num_minibatches, num_epochs, generator):
+            yield {k: v[idx] for k, v in flat.items()}
+
+    def minibatch_indices(
+        self, num_minibatches: int, num_epochs: int, generator: torch.Generator
+    ) -> Iterator[torch.Tensor]:
+        """The flat sample indices (B,) of `minibatches`, in the same order from the same generator state."""
         total = self.num_steps * self.nworld
-        flat = {
-            "obs": self.obs.reshape(total, -1),
-            "means": self.means.reshape(total, -1),
-            "actions": self.actions.reshape(total, -1),
-            "log_probs": self.log_probs.reshape(total),
-            "values": self.values.reshape(total),
-            "advantages": self.advantages.reshape(total),
-            "returns": self.returns.reshape(total),
-        }
         size = total // num_minibatches
         if size < 1:
             raise ValueError(f"{num_minibatches} minibatches for only {total} samples")
         for _ in range(num_epochs):
             perm = torch.randperm(total, generator=generator, device=generator.device)
             for i in range(num_minibatches):
-                idx = perm[i * size : total if i == num_minibatches - 1 else (i + 1) * size]
-                yield {k: v[idx] for k, v in flat.items()}
+                yield perm[i * size : total if i == num_minibatches - 1 else (i + 1) * size]
+
+    def flat(self) -> dict[str, torch.Tensor]:
+        """Views of the rollout with the (T, N) axes flattened to T * N samples (the keys of `minibatches`)."""
+        total = self.num_steps * self.nworld
+        return {
+            "obs": self.obs.view(total, -1),
+            "means": self.means.view(total, -1),
+            "actions": self.actions.view(total, -1),
+            "log_probs": self.log_probs.view(total),
+            "values": self.values.view(total),
+            "advantages": self.advantages.view(total),
+            "returns": self.returns.view(total),
+        }
