@@ -97,6 +97,7 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
     obs = env.reset(torch.tensor(starts, device=env.obs.device))
     alive = torch.ones(n, dtype=torch.bool, device=obs.device)
     fell = torch.zeros(n, dtype=torch.bool, device=obs.device)
+    fall_step = torch.full((n,), -1, dtype=torch.long, device=obs.device)
     sums = torch.zeros(3, dtype=torch.float64, device=obs.device)
     final = torch.zeros(n, 3, device=obs.device)
     final_ref = torch.zeros(n, 3, device=obs.device)
@@ -110,7 +111,9 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
         active = alive & (t < horizon)
         sums += (extras["terms"][:, :3] * active[:, None]).sum(0).double()
         code = extras["code"]
-        fell |= active & ((code == 1) | (code == 3))
+        falls_now = active & ((code == 1) | (code == 3))
+        fall_step = torch.where(falls_now & ~fell, t + 1, fall_step)
+        fell |= falls_now
         keep = active & ((t == horizon - 1) | done)
         final = torch.where(keep[:, None], qpos[:, 0:3], final)
         final_ref = torch.where(keep[:, None], env.ref_next_t[:, 0:3], final_ref)
@@ -126,6 +129,8 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
         "r_orientation": r[2],
         "falls": int(fell.sum()),
         "fell": fell.cpu().numpy(),
+        # per trajectory, seconds into it when it fell (None: stayed up)
+        "fall_seconds": [None if k < 0 else round(k / env.cfg.policy_hz, 3) for k in fall_step.tolist()],
         "trajectories": n,
         "final_root": final.cpu().numpy(),
         "final_ref_root": final_ref.cpu().numpy(),
@@ -324,6 +329,7 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         report["diffusion"] = {k2: res[k2] for k2 in keys} | {
             "falls": res["falls"],
             "trajectories": res["trajectories"],
+            "fall_seconds": sorted(x for x in res["fall_seconds"] if x is not None),
         }
         straight = straight_walk_error(res, np.stack([c.root_pos[0] for c in clips])) | {"falls": res["falls"]}
         # falls on random waypoints taken from held-out (or all) corpus clips
@@ -349,7 +355,8 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
     report["falls"] = (
         None
         if falls is None
-        else {"falls": falls["falls"], "trajectories": falls["trajectories"], "source": falls_source}
+        else {"falls": falls["falls"], "trajectories": falls["trajectories"], "source": falls_source,
+              "fall_seconds": sorted(x for x in falls["fall_seconds"] if x is not None)}
     )
     report["straight_walk_error_m"] = straight
     report["env_steps_per_second"] = fps

@@ -84,6 +84,8 @@ def test_eval_report_of_tiny_policy(tmp_path):
     for k in ("r_joint", "r_translation", "r_orientation"):
         assert 0.0 <= rep["held_out_clips"][k] <= 1.0
     assert rep["falls"]["trajectories"] == 2 and 0 <= rep["falls"]["falls"] <= 2
+    assert len(rep["falls"]["fall_seconds"]) == rep["falls"]["falls"]
+    assert all(0.0 < t <= 1.0 for t in rep["falls"]["fall_seconds"])  # inside the 1-s horizon
     assert rep["held_out_clips"]["clips"] == ["clip_0001"] and rep["held_out_clips"]["corpus_minutes"] == 1.0
     # a longer synthesized corpus: the same clips first, the same split, so more held-out clips and no trained one
     longer = tmp_path / "walk_longer.json"
