@@ -47,7 +47,9 @@ class GraphedUpdate:
         if idx.shape != self.idx.shape:
             raise ValueError(f"GraphedUpdate: a minibatch of {idx.shape[0]} samples, captured for {self.idx.shape[0]}")
         self.idx.copy_(idx)
-        if self.graph is not None:
+        if not self.idx.is_cuda:  # no graphs on the CPU: the same body on the same buffers (tests its data path)
+            self._body()
+        elif self.graph is not None:
             self.graph.replay()
         elif self.eager_steps < self.warmup:
             side = torch.cuda.Stream(device=self.idx.device)

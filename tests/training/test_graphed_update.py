@@ -92,6 +92,30 @@ def test_update_graph_on_the_cpu_is_the_eager_update():
         assert torch.equal(pa, pb)
 
 
+def test_graphed_data_path_equals_the_eager_minibatches():
+    """The graphed update's plumbing on the CPU (where its body runs without a graph): minibatches gathered
+    through the fixed index buffer from the storage's own tensors, over several rollouts, give bit for bit the
+    eager loop's result with the same device-side rate rule."""
+    eager, graphed = _learner("cpu"), _learner("cpu")
+    for ppo in (eager, graphed):
+        ppo.graphed = True  # as on CUDA, minus the capturable optimiser the CPU lacks
+        for g in ppo.actor_opt.param_groups + ppo.critic_opt.param_groups:
+            g["lr"] = torch.tensor(g["lr"], dtype=torch.float32)
+    for it in range(3):
+        for ppo in (eager, graphed):
+            _fill(ppo, 30 + it)
+        c = eager.cfg
+        stats = [eager.minibatch_step(mb) for mb in eager.storage.minibatches(c.num_minibatches, c.num_epochs,
+                                                                               eager.generator)]
+        eager.storage.clear()
+        got = graphed.update()
+        want = torch.stack(stats).mean(0).tolist()
+        assert [got[k] for k in ("loss/surrogate", "loss/value", "loss/mean_penalty", "approx_kl")] == want
+    for pe, pg in zip(eager.policy.parameters(), graphed.policy.parameters(), strict=True):
+        assert torch.equal(pe, pg)
+    assert eager.lr == graphed.lr and eager.lr != 3e-4  # the schedule moved, the same way
+
+
 @pytest.mark.cuda
 def test_graphed_update_matches_the_eager_update_on_cuda():
     """Same weights, same rollouts: the graphed learner (3 eager warm-up minibatches, then the capture and its
