@@ -15,6 +15,7 @@ the capture; warm-up and replay run the same ops on the same buffers, so the tra
 
 from __future__ import annotations
 
+import warnings
 from typing import TYPE_CHECKING
 
 import torch
@@ -37,6 +38,7 @@ class GraphedUpdate:
         self.stats = torch.zeros(4, device=ppo.device)  # surrogate, value loss, mean penalty, approx KL
         self.graph: torch.cuda.CUDAGraph | None = None
         self.eager_steps = 0
+        self.failed = False  # the capture raised: every minibatch runs eagerly (same ops, launched one by one)
 
     def _body(self) -> None:
         mb = {k: v[self.idx] for k, v in self.flat.items()}
@@ -47,7 +49,7 @@ class GraphedUpdate:
         if idx.shape != self.idx.shape:
             raise ValueError(f"GraphedUpdate: a minibatch of {idx.shape[0]} samples, captured for {self.idx.shape[0]}")
         self.idx.copy_(idx)
-        if not self.idx.is_cuda:  # no graphs on the CPU: the same body on the same buffers (tests its data path)
+        if not self.idx.is_cuda or self.failed:  # the CPU has no graphs: the same body on the same buffers
             self._body()
         elif self.graph is not None:
             self.graph.replay()
@@ -60,8 +62,15 @@ class GraphedUpdate:
             self.eager_steps += 1
         else:
             graph = torch.cuda.CUDAGraph()
-            with torch.cuda.graph(graph):  # records only: the replay below runs this minibatch
+            try:
+                with torch.cuda.graph(graph):  # records only: the replay below runs this minibatch
+                    self._body()
+            except RuntimeError as exc:  # nothing ran while recording, so the minibatch runs eagerly instead
+                warnings.warn(f"PPOConfig.update_graph: the capture failed, updates run eagerly ({exc})", stacklevel=2)
+                self.failed = True
+                torch.cuda.synchronize(self.idx.device)
                 self._body()
-            self.graph = graph
-            graph.replay()
+            else:
+                self.graph = graph
+                graph.replay()
         return self.stats.clone()
