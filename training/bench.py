@@ -280,7 +280,10 @@ def run(b: BenchConfig) -> dict:
     loop = _time_loop(tr, b.iterations, device)
     compare = _compare_nproc1(cfg, tr, b, device) if b.compare_nproc1 else {}
     if b.compare_update_graph:
-        compare |= _compare_update_graph(cfg, tr, state, b, device)
+        try:
+            compare |= _compare_update_graph(cfg, tr, state, b, device)
+        except Exception as exc:  # noqa: BLE001 - device time is scarce: keep the rest of the figures
+            compare["update_graph_error"] = f"{type(exc).__name__}: {exc}"
     import warp as wp
 
     env = tr.env
