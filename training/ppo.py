@@ -415,6 +415,7 @@ class PPO:
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
         self._fit_optimizers()
+        self._graph = None  # a capture holds the replaced state tensors' addresses: the next update captures anew
         try:
             self.generator.set_state(state["generator"])
         except RuntimeError:  # a generator of another device type (a CUDA run continued on the CPU): reseed
