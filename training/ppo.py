@@ -72,7 +72,7 @@ class PPOConfig:
 
     update_graph: bool = False
     """Replay each minibatch update (gather, forward, backward, KL-adaptive rate, clipping, both AdamW steps) as
-    one captured CUDA graph instead of issuing its ~250 torch ops from Python (`training.graphed_update`):
+    one captured CUDA graph instead of issuing its few hundred torch ops from Python (`training.graphed_update`):
     CUDA and one process only (the CPU runs the eager update), and num_minibatches must divide
     num_steps * nworld. The learning rates then live on the device as float32 tensors."""
 
