@@ -171,10 +171,19 @@ def _time_loop(tr: object, iterations: int, device: str) -> float:
     return iterations * tr.cfg.ppo.num_steps * tr.nworld / (time.perf_counter() - t0)
 
 
-def _compare_nproc1(cfg: object, plain: object, b: BenchConfig, device: str) -> dict:
-    """Plain loop vs the --nproc 1 loop (one-rank process group), interleaved; medians and their ratio."""
+def _interleaved_medians(first: object, second: object, b: BenchConfig, device: str) -> tuple[float, float]:
+    """Median env-steps/s of two warmed-up trainers over `b.repeats` alternating rounds of `b.iterations`."""
     import statistics
 
+    a, c = [], []
+    for _ in range(b.repeats):
+        a.append(_time_loop(first, b.iterations, device))
+        c.append(_time_loop(second, b.iterations, device))
+    return statistics.median(a), statistics.median(c)
+
+
+def _compare_nproc1(cfg: object, plain: object, b: BenchConfig, device: str) -> dict:
+    """Plain loop vs the --nproc 1 loop (one-rank process group), interleaved; medians and their ratio."""
     import torch.distributed as tdist
 
     from training.distributed import Dist, free_port
@@ -191,14 +200,10 @@ def _compare_nproc1(cfg: object, plain: object, b: BenchConfig, device: str) -> 
     try:
         ranked = Trainer(cfg, device, Dist(0, 1, device))
         ranked.iterate()  # warm-up
-        a, p = [], []
-        for _ in range(b.repeats):
-            a.append(_time_loop(plain, b.iterations, device))
-            p.append(_time_loop(ranked, b.iterations, device))
+        ma, mp = _interleaved_medians(plain, ranked, b, device)
     finally:
         if own:
             tdist.destroy_process_group()
-    ma, mp = statistics.median(a), statistics.median(p)
     return {
         "plain_env_steps_per_second": round(ma, 1),
         "nproc1_env_steps_per_second": round(mp, 1),
@@ -210,8 +215,6 @@ def _compare_nproc1(cfg: object, plain: object, b: BenchConfig, device: str) -> 
 
 def _compare_update_graph(cfg: object, plain: object, state: dict | None, b: BenchConfig, device: str) -> dict:
     """The loop with the eager minibatch update against the graphed one (PPOConfig.update_graph), interleaved."""
-    import statistics
-
     from training.runner import Trainer
 
     other_cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, update_graph=not cfg.ppo.update_graph))
@@ -219,12 +222,8 @@ def _compare_update_graph(cfg: object, plain: object, state: dict | None, b: Ben
     if state is not None:
         other.load_state_dict(state, b.checkpoint)
     other.iterate()  # warm-up (and, graphed, the capture)
-    mine, theirs = [], []
-    for _ in range(b.repeats):
-        mine.append(_time_loop(plain, b.iterations, device))
-        theirs.append(_time_loop(other, b.iterations, device))
-    graphed, eager = (mine, theirs) if cfg.ppo.update_graph else (theirs, mine)
-    mg, me = statistics.median(graphed), statistics.median(eager)
+    mine, theirs = _interleaved_medians(plain, other, b, device)
+    mg, me = (mine, theirs) if cfg.ppo.update_graph else (theirs, mine)
     return {
         "update_graph_env_steps_per_second": round(mg, 1),
         "update_eager_env_steps_per_second": round(me, 1),

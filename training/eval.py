@@ -129,8 +129,8 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
         "r_orientation": r[2],
         "falls": int(fell.sum()),
         "fell": fell.cpu().numpy(),
-        # per trajectory, seconds into it when it fell (None: stayed up)
-        "fall_seconds": [None if k < 0 else round(k / env.cfg.policy_hz, 3) for k in fall_step.tolist()],
+        # seconds into each trajectory that fell, in order
+        "fall_seconds": sorted(round(k / env.cfg.policy_hz, 3) for k in fall_step.tolist() if k >= 0),
         "trajectories": n,
         "final_root": final.cpu().numpy(),
         "final_ref_root": final_ref.cpu().numpy(),
@@ -329,7 +329,7 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         report["diffusion"] = {k2: res[k2] for k2 in keys} | {
             "falls": res["falls"],
             "trajectories": res["trajectories"],
-            "fall_seconds": sorted(x for x in res["fall_seconds"] if x is not None),
+            "fall_seconds": res["fall_seconds"],
         }
         straight = straight_walk_error(res, np.stack([c.root_pos[0] for c in clips])) | {"falls": res["falls"]}
         # falls on random waypoints taken from held-out (or all) corpus clips
@@ -356,7 +356,7 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         None
         if falls is None
         else {"falls": falls["falls"], "trajectories": falls["trajectories"], "source": falls_source,
-              "fall_seconds": sorted(x for x in falls["fall_seconds"] if x is not None)}
+              "fall_seconds": falls["fall_seconds"]}
     )
     report["straight_walk_error_m"] = straight
     report["env_steps_per_second"] = fps

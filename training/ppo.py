@@ -228,15 +228,15 @@ class PPO:
                 groups.append({"params": [policy.log_std], "lr": cfg.std_lr, "fixed_lr": True})
         self.actor_params = actor_params
         self.critic_params = list(policy.critic.parameters())
-        # a captured update keeps its step counts and adaptive rates on the device (capturable AdamW)
+        # a captured update keeps its step counts and adaptive rates on the device (capturable AdamW:
+        # `_fit_optimizers` sets the flag and the rates)
         self.graphed = cfg.update_graph and self.device.type == "cuda"
         if self.graphed and (cfg.num_steps * nworld) % cfg.num_minibatches:
             raise ValueError(f"PPOConfig.update_graph: {cfg.num_minibatches} minibatches do not divide "
                              f"{cfg.num_steps} steps x {nworld} worlds (a graph replays one minibatch size)")
-        opt_kw = {"capturable": True} if self.graphed else {}
-        self.actor_opt = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay, **opt_kw)
+        self.actor_opt = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.critic_opt = torch.optim.AdamW(
-            self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay, **opt_kw
+            self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay
         )
         self._fit_optimizers()
         self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
