@@ -259,6 +259,10 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                         np.zeros((1, 2), np.int32), wp.vec2i)
     m.trunk_dof = iarr(branches["trunk"] if len(branches["trunk"]) else np.zeros(1))
     m.ntrunk = len(branches["trunk"])
+    depth = np.diff(madr) - 1 if spec.nv else np.zeros(0, int)
+    entries = [(t, q) for t, i in enumerate(branches["trunk"]) for q in range(int(depth[i]) + 2)]
+    m.trunk_entry = arr(np.asarray(entries or [(0, 0)], np.int32).reshape(-1, 2), wp.vec2i)
+    m.ntrunk_entry = len(entries)
     m.dof_armature = arr(spec.dof_armature.astype(f32))
     m.dof_damping = arr(spec.dof_damping.astype(f32))
     m.dof_kp = arr(spec.dof_kp[None].astype(f32))
@@ -286,7 +290,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                  nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                  tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                  integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
-                 nbranch=len(branches["range"]), ntrunk=m.ntrunk, branch_factor=bool(opt.branch_factor))
+                 nbranch=len(branches["range"]), ntrunk=m.ntrunk, ntrunk_entry=m.ntrunk_entry,
+                 branch_factor=bool(opt.branch_factor))
 
 
 def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:
