@@ -48,14 +48,14 @@ const int adrk = madr.data[k];
 const int nk = depth.data[k];
 float* rk = reinterpret_cast<float*>(base + size_t(adrk) * st);
 const float dk = rk[0];
-for (int pk = 1; pk <= nk; ++pk) {
+for (int pk = 1; pk <= nk - tail; ++pk) {
     const int i = anc.data[adrk + pk];
     const float a = rk[pk * e] / dk;
     if (i >= lo) {
         // row i (i and its ancestors) against the tail of row k from entry pk on: the same dofs
         float* d = reinterpret_cast<float*>(base + size_t(madr.data[i]) * st);
         const float* s = rk + pk * e;
-        const int n = nk - pk + 1;
+        const int n = nk - pk + 1 - tail;
         if (unit) {
             for (int q = 0; q < n; ++q)
                 d[q] = d[q] - s[q] * a;
@@ -90,10 +90,11 @@ for (int pk = 1; pk <= nk; ++pk) {
 }
 """)
 def factor_dof_rows(ld: wp.array2d(dtype=float), anc: wp.array(dtype=int), madr: wp.array(dtype=int),
-                    depth: wp.array(dtype=int), w: int, k: int, lo: int):
+                    depth: wp.array(dtype=int), w: int, k: int, lo: int, tail: int):
     """LTDL step of dof k on the tree-sparse ld (row i at madr[i]: i and its depth[i] ancestors): row k's entries
     become L_ki = H_ki / D_k and each ancestor row i >= lo loses L_ki times the tail of row k (i's own ancestors,
-    contiguous: no fill-in)."""
+    contiguous: no fill-in). The last `tail` columns of every row (a branch's trunk ancestors) are left alone,
+    entries and normalisation both (`kernels.tree.branch_columns_kernel` does them; 0: none left)."""
     ...
 
 

@@ -215,19 +215,19 @@ def mass_matrix_row(m: ModelArrays, s: StateArrays, w: int, i: int):
 
 
 @wp.func
-def factor_dof(m: ModelArrays, s: StateArrays, w: int, k: int, lo: int):
+def factor_dof(m: ModelArrays, s: StateArrays, w: int, k: int, lo: int, tail: int):
     """LTDL step of dof k on qLD (all of k's descendants done): its row becomes L (entries over D_k) and its
     ancestors i >= lo receive their updates; ancestors below lo (the trunk, for a branch's dof) are left to
-    `kernels.tree.trunk_rows_kernel`."""
+    `kernels.tree.trunk_rows_kernel`, the last `tail` columns of the rows to `kernels.tree.branch_columns_kernel`."""
     # native (`kernels.native`): Warp's per-access index code was more than half of the factor's cost on the CPU
-    factor_dof_rows(s.qLD, m.dof_ancestor, m.dof_madr, m.dof_depth, w, k, lo)
+    factor_dof_rows(s.qLD, m.dof_ancestor, m.dof_madr, m.dof_depth, w, k, lo, tail)
 
 
 @wp.func
 def factor_world(m: ModelArrays, s: StateArrays, w: int):
     """In-place LTDL of qLD (Featherstone's sparse factorisation: M = L^T D L, no fill-in)."""
     for kk in range(m.nv):
-        factor_dof(m, s, w, m.nv - 1 - kk, 0)
+        factor_dof(m, s, w, m.nv - 1 - kk, 0, 0)
 
 
 @wp.func

@@ -181,17 +181,46 @@ def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
 
 @wp.kernel
 def branch_factor_kernel(m: ModelArrays, s: StateArrays):
-    """Per (branch, world): LTDL of the branch's rows and L^T z = b along the branch (tmp_v, before D^-1)."""
+    """Per (branch, world): LTDL of the branch's rows in the branch's own columns, and L^T z = b along the
+    branch (tmp_v, before D^-1); the rows' trunk columns follow in `branch_columns_kernel`."""
     br, w = wp.tid()
     span = m.branch_dofs[br]
     first = span[0]
     n = span[1] - first + 1
     for kk in range(n):
-        factor_dof(m, s, w, span[1] - kk, first)
+        factor_dof(m, s, w, span[1] - kk, first, m.dof_depth[first])  # trunk columns: branch_columns_kernel
     for k in range(first, first + n):
         s.tmp_v[k, w] = s.qfrc_smooth[k, w]
     for kk in range(n):
         solve_up_dof(m, s.qLD, w, s.tmp_v, w, span[1] - kk, first)
+
+
+@wp.kernel
+def branch_columns_kernel(m: ModelArrays, s: StateArrays):
+    """Per (branch, trunk column, world): the LTDL of the branch rows' entries in one column j of the trunk
+    (the branch's c-th trunk ancestor), after `branch_factor_kernel` has done the branch's own columns.
+
+    Those entries take no part in the branch's own columns, and each depends only on the branch's L and D and
+    its own column: for k from the branch's last dof up, each branch ancestor i of k loses H_kj L_ki, then
+    H_kj becomes L_kj = H_kj / D_k -- the serial factor's operations on them, in its order. A leg's rows carry
+    6 such columns, an arm's 15 of their up to 25 entries: one thread per column instead of the branch's one."""
+    e, w = wp.tid()
+    if e >= m.nbranch_column:
+        return
+    bc = m.branch_column[e]
+    span = m.branch_dofs[bc[0]]
+    c = bc[1]
+    df = m.dof_depth[span[0]] - 1  # depth of the fork (the branch's parent dof): column c sits nb + c into row k
+    for kk in range(span[1] - span[0] + 1):
+        k = span[1] - kk
+        adrk = m.dof_madr[k]
+        nb = m.dof_depth[k] - df  # row k's entries in the branch (k and its branch ancestors)
+        h = s.qLD[adrk + nb + c, w]
+        for pk in range(1, nb):
+            i = m.dof_ancestor[adrk + pk]
+            at = m.dof_madr[i] + m.dof_depth[i] - df + c
+            s.qLD[at, w] = s.qLD[at, w] - h * s.qLD[adrk + pk, w]
+        s.qLD[adrk + nb + c, w] = h / s.qLD[adrk, w]
 
 
 @wp.kernel
@@ -233,7 +262,7 @@ def trunk_factor_kernel(m: ModelArrays, s: StateArrays):
     w = wp.tid()
     nt = m.ntrunk
     for tt in range(nt):
-        factor_dof(m, s, w, m.trunk_dof[nt - 1 - tt], 0)
+        factor_dof(m, s, w, m.trunk_dof[nt - 1 - tt], 0, 0)
     for tt in range(nt):
         solve_up_dof(m, s.qLD, w, s.tmp_v, w, m.trunk_dof[nt - 1 - tt], 0)
     for t in range(nt):

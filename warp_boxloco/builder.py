@@ -263,6 +263,9 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     entries = [(t, q) for t, i in enumerate(branches["trunk"]) for q in range(int(depth[i]) + 2)]
     m.trunk_entry = arr(np.asarray(entries or [(0, 0)], np.int32).reshape(-1, 2), wp.vec2i)
     m.ntrunk_entry = len(entries)
+    columns = [(b, c) for b, (first, _) in enumerate(branches["range"]) for c in range(int(depth[first]))]
+    m.branch_column = arr(np.asarray(columns or [(0, 0)], np.int32).reshape(-1, 2), wp.vec2i)
+    m.nbranch_column = len(columns)
     m.dof_armature = arr(spec.dof_armature.astype(f32))
     m.dof_damping = arr(spec.dof_damping.astype(f32))
     m.dof_kp = arr(spec.dof_kp[None].astype(f32))
@@ -291,7 +294,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                  tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                  integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
                  nbranch=len(branches["range"]), ntrunk=m.ntrunk, ntrunk_entry=m.ntrunk_entry,
-                 branch_factor=bool(opt.branch_factor))
+                 nbranch_column=m.nbranch_column, branch_factor=bool(opt.branch_factor))
 
 
 def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:

@@ -71,6 +71,8 @@ class Model:
     """Dof chains below the last fork of their tree (SimOptions.branch_factor; builder.dof_branches)."""
     ntrunk: int = 0
     """Dofs outside the branches."""
+    nbranch_column: int = 0
+    """Trunk columns of the branch rows, all branches (the threads of kernels.tree.branch_columns_kernel)."""
     ntrunk_entry: int = 0
     """Trunk-row entries plus one right-hand side per trunk row (the threads of kernels.tree.trunk_rows_kernel)."""
     branch_factor: bool = True
