@@ -151,16 +151,25 @@ def body_force_kernel(m: ModelArrays, s: StateArrays):
 
 
 @wp.kernel
+def subtree_force_kernel(m: ModelArrays, s: StateArrays):
+    """The RNE force of b's subtree (cfrc), summed over its contiguous body range once per body: the dof
+    threads of a ball joint, and the root's six, each summed it themselves before."""
+    b, w = wp.tid()
+    if b == 0:
+        return
+    fsub = wp.spatial_vector()
+    for d in range(b, m.body_treeend[b]):
+        fsub = fsub + s.cfrc_body[d, w]
+    s.cfrc[b, w] = fsub
+
+
+@wp.kernel
 def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
     """Dof i's bias force, mass-matrix row, smooth force of kind `mode` (FRC_*) and system-matrix row
     (factorised per world next)."""
     i, w = wp.tid()
-    b = m.dof_bodyid[i]
-    fsub = wp.spatial_vector()
-    for d in range(b, m.body_treeend[b]):
-        fsub = fsub + s.cfrc_body[d, w]
     cd = s.cdof[i, w]
-    bias = spatial_dot(cd, fsub)
+    bias = spatial_dot(cd, s.cfrc[m.dof_bodyid[i], w])
     s.qfrc_bias[w, i] = bias
     s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, bias, mode)
     mass_matrix_row(m, s, w, i)

@@ -60,8 +60,8 @@ def validate_state(model: Model, state: State) -> None:
         raise StateError(f"non-finite state in {bad.size} world(s), first: {what}")
 
 
-def _tree_stages(model: Model, state: State, control: Control | None, mode: int, last: int = 6) -> None:
-    """The first `last` tree-parallel smooth stages (kernels/tree.py); all six leave qfrc_bias, qM, the
+def _tree_stages(model: Model, state: State, control: Control | None, mode: int, last: int | None = None) -> None:
+    """The first `last` tree-parallel smooth stages (kernels/tree.py); all of them leave qfrc_bias, qM, the
     smooth force of kind `mode` (FRC_*) and the unfactorised system matrix."""
     if control is None:
         control = _zero_control(model)
@@ -163,7 +163,7 @@ def _tree_launches(model: Model, state: State, control: Control, mode: int, pref
     out = [(prefix + name, kernel, bodies, args)
            for name, kernel in (("pose", tree.pose_kernel), ("subtree", tree.subtree_kernel),
                                 ("inertia", tree.inertia_kernel), ("velocity", tree.velocity_kernel),
-                                ("body_force", tree.body_force_kernel))]
+                                ("body_force", tree.body_force_kernel), ("subtree_force", tree.subtree_force_kernel))]
     if model.nv > 0:
         out.append((prefix + "dof", tree.dof_kernel, (model.nv, model.nworld), args + [control.arrays, mode]))
     return out
