@@ -516,8 +516,8 @@ class MotionGenerator:
             start: (3,) or (B, 3) start poses (x, y, yaw).
             waypoints: (K, 3) or (B, K, 3) waypoints, 0.5 s apart, K >= 2.
             steps: DDIM steps (network evaluations; doubled in cost when guidance != 1).
-            guidance: classifier-free guidance weight (default 2, as evaluated in reports/diffusion.json;
-                1 = plain conditioning at half the cost).
+            guidance: classifier-free guidance weight (default DEFAULT_GUIDANCE = 1, plain conditioning, as
+                evaluated in reports/diffusion.json; another weight doubles the network passes).
             bidirectional: blend egocentric and goal-centric roots (False: egocentric only, the ablation).
             on_bad: clamp (with a `WaypointWarning`) or raise `WaypointError` on inadmissible waypoints.
             generator: noise source (CPU generator; the noise is moved to the device).
