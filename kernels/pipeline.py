@@ -232,8 +232,11 @@ def step_begin_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays):
 
 @wp.kernel
 def check_kernel(m: ModelArrays, s: StateArrays):
-    """The step's opening health check alone (the tree-parallel path's smooth stages follow it)."""
-    check_world(m, s, wp.tid())
+    """The step's opening health check alone (the tree-parallel Euler path's smooth stages follow it); the
+    contact count is reset here for the pair-parallel narrow phase, which may run beside the smooth stages."""
+    w = wp.tid()
+    check_world(m, s, w)
+    clear_contacts(s, w)
 
 
 @wp.func
@@ -256,12 +259,10 @@ def forward_solve_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def step_solve_kernel(m: ModelArrays, s: StateArrays):
-    """The tree-parallel step: factor, solve and the unconstrained velocity; the contact count is reset
-    for the pair-parallel narrow phase that follows."""
+    """The tree-parallel step: factor, solve and the unconstrained velocity (`check_kernel` reset the contacts)."""
     w = wp.tid()
     factor_and_solve_world(m, s, w)
     euler_kick_world(m, s, w)
-    clear_contacts(s, w)
 
 
 @wp.kernel

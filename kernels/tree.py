@@ -14,7 +14,6 @@ summation order differs); tests run both against MuJoCo.
 
 import warp as wp
 
-from kernels.constraint import clear_contacts
 from kernels.layout import ControlArrays, ModelArrays, StateArrays
 from kernels.math import force_cross, inertia_mul, spatial_dot
 from kernels.smooth import (
@@ -266,8 +265,7 @@ def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def trunk_factor_kernel(m: ModelArrays, s: StateArrays):
-    """Per world: LTDL of the trunk rows, the trunk's solve, the trunk dofs' unconstrained velocity; the
-    contact count is reset for the pair-parallel narrow phase that follows."""
+    """Per world: LTDL of the trunk rows, the trunk's solve, the trunk dofs' unconstrained velocity."""
     w = wp.tid()
     nt = m.ntrunk
     for tt in range(nt):
@@ -279,7 +277,6 @@ def trunk_factor_kernel(m: ModelArrays, s: StateArrays):
         s.tmp_v[k, w] = s.tmp_v[k, w] / s.qLD[m.dof_madr[k], w]
         solve_down_dof(m, s.qLD, w, s.tmp_v, w, k)  # ascending: k's (trunk) ancestors are done
         euler_kick_dof(m, s, w, k)
-    clear_contacts(s, w)
 
 
 @wp.kernel

@@ -60,9 +60,12 @@ def baseline_xml(path: str | None = None) -> str:
 
 
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
-               profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True) -> dict:
-    """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage."""
-    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, branch_factor=branch_factor)
+               profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
+               concurrent_contacts: bool = True) -> dict:
+    """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
+    at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
+    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, branch_factor=branch_factor,
+                            concurrent_contacts=concurrent_contacts)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
@@ -102,7 +105,8 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "root_height_m": float(state.qpos.numpy()[:, 2].mean()), "tree_parallel": model.tree_parallel,
            "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
            "pgs": "groups" if model.pgs_groups else "world",
-           "factor": "branch" if model.tree_parallel and model.branch_factor else "serial"}
+           "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
+           "concurrent_contacts": model.concurrent_contacts}
     if profile:
         out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
     return out
@@ -202,6 +206,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="PGS per independent row group (one thread each on the tree-parallel path) or per world")
     parser.add_argument("--factor", choices=["branch", "serial"], default="branch",
                         help="tree-parallel path: branch-parallel LTDL of the system matrix, or one thread per world")
+    parser.add_argument("--concurrent", choices=["on", "off"], default="on",
+                        help="GPU, tree-parallel Euler path: contact stages on a second stream beside the smooth "
+                             "stages and the factor (SimOptions.concurrent_contacts)")
     parser.add_argument("--profile", action="store_true", help="also time every stage (ns per world-step)")
     args = parser.parse_args(argv)
     wp.config.quiet = True
@@ -209,7 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     args.model = _scene_path(args.what, args.model)
     tree_parallel = {"auto": None, "on": True, "off": False}[args.tree_parallel]
     ours = bench_ours(args.device, args.nworld, args.nstep, args.model, tree_parallel, args.profile,
-                      pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch")
+                      pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch",
+                      concurrent_contacts=args.concurrent == "on")
     out = {"benchmark": args.what, "device": str(wp.get_device(args.device)), "device_name": wp.get_device(args.device).name,
            "nworld": args.nworld, "nstep": args.nstep, "dt": 1.0 / 120.0, "steps_per_second": ours["steps_per_second"],
            "ns_per_world_step": 1e9 / ours["steps_per_second"], "ours": ours}

@@ -47,6 +47,10 @@ class SimOptions:
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
     thread per world walks every dof. The per-world path always factorises serially."""
+    concurrent_contacts: bool = True
+    """On a GPU (tree-parallel Euler path), run the narrow phase and the contact rows on a second stream beside
+    the smooth stages and the factor, which they do not depend on (`physics.step`); False: all in one stream.
+    The same kernels either way, so the same results."""
     tree_parallel: bool | None = None
     """Smooth dynamics with one thread per (body | dof, world) rather than one per world; None: on CUDA
     devices only (a GPU needs the threads; the single-threaded CPU backend only pays the extra flops)."""
@@ -294,7 +298,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                  tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                  integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
                  nbranch=len(branches["range"]), ntrunk=m.ntrunk, ntrunk_entry=m.ntrunk_entry,
-                 nbranch_column=m.nbranch_column, branch_factor=bool(opt.branch_factor))
+                 nbranch_column=m.nbranch_column, branch_factor=bool(opt.branch_factor),
+                 concurrent_contacts=bool(opt.concurrent_contacts))
 
 
 def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:

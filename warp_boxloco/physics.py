@@ -178,6 +178,9 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     rows = (model.nefc_max, nw)  # row-parallel stages (tree-parallel path): one thread per (constraint row, world)
     if model.tree_parallel:
         contacts = (model.ncon_max, nw)
+        narrow = [("collide", pipeline.collide_pairs_kernel, (model.npair, nw), args)] if model.npair > 0 else []
+        narrow += [("order_contacts", pipeline.order_contacts_kernel, contacts, args),
+                   ("contact_rows", pipeline.contact_rows_kernel, contacts, args)]
         if rk4:
             out = [("rk4_init", pipeline.rk4_init_kernel, (nw,), args)]
             for k in range(4):
@@ -187,7 +190,12 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
             out.append(("rk4_kick_solve", pipeline.rk4_kick_solve_kernel, (nw,), args))
         else:
             out = [("check", pipeline.check_kernel, (nw,), args)]
-            out += _tree_launches(model, state, control, FRC_STEP)
+            smooth = _tree_launches(model, state, control, FRC_STEP)
+            # the narrow phase and the contact Jacobians need only the poses, COMs and motion axes (the first
+            # three smooth stages), and nothing after them reads what they write until the joint-limit rows:
+            # listed here, they run beside the rest of the smooth stages and the factor on a GPU (`step`)
+            fork = [name for name, *_ in smooth].index("inertia") + 1
+            out += smooth[:fork] + narrow + smooth[fork:]
             if model.branch_factor and model.nbranch > 0:
                 per_branch = (model.nbranch, nw)
                 out += [("branch_factor", tree.branch_factor_kernel, per_branch, args),
@@ -197,11 +205,9 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
                         ("branch_solve", tree.branch_solve_kernel, per_branch, args)]
             else:
                 out.append(("factor_solve", pipeline.step_solve_kernel, (nw,), args))
-        if model.npair > 0:
-            out.append(("collide", pipeline.collide_pairs_kernel, (model.npair, nw), args))
-        out += [("order_contacts", pipeline.order_contacts_kernel, contacts, args),
-                ("contact_rows", pipeline.contact_rows_kernel, contacts, args),
-                ("limit_rows", pipeline.limit_rows_kernel, (nw,), args)]
+        if rk4:
+            out += narrow  # after rk4_kick_solve, which resets the contacts
+        out.append(("limit_rows", pipeline.limit_rows_kernel, (nw,), args))  # reads the kicked qvel
     elif rk4:
         out = [("rk4_begin", pipeline.rk4_begin_kernel, (nw,), args + [control.arrays])]
     else:
@@ -257,6 +263,44 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
                   device=model.device)
         return
     launches = step_launches(model, state, control)
+    side = _contact_stream(model)
+    if side is None:
+        for _ in range(nstep):
+            for _name, kernel, dim, inputs in launches:
+                wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
+        return
+    # on a GPU the contact stages run on a second stream beside the smooth stages and the factor, most of
+    # which keep only a few threads per world busy (the trunk factor one): forked after the motion axes,
+    # joined before the joint-limit rows (captured into a CUDA graph, the two become parallel branches)
+    main = wp.get_stream(model.device)
     for _ in range(nstep):
-        for _name, kernel, dim, inputs in launches:
-            wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
+        forked = False
+        for name, kernel, dim, inputs in launches:
+            if name in CONTACT_STAGES:
+                if not forked:
+                    side.wait_stream(main)
+                    forked = True
+                wp.launch(kernel, dim=dim, inputs=inputs, device=model.device, stream=side)
+                continue
+            if forked and name == "limit_rows":
+                main.wait_stream(side)
+                forked = False
+            wp.launch(kernel, dim=dim, inputs=inputs, device=model.device, stream=main)
+        if forked:
+            main.wait_stream(side)
+
+
+# the stages `step` may run on a second stream (the tree-parallel Euler path on a GPU, SimOptions.concurrent_contacts)
+CONTACT_STAGES = ("collide", "order_contacts", "contact_rows")
+
+
+def _contact_stream(model: Model) -> wp.Stream | None:
+    """The model's second stream for the contact stages, or None where they run in line (CPU, RK4, the
+    per-world path, SimOptions.concurrent_contacts off)."""
+    if not (model.concurrent_contacts and model.tree_parallel and model.integrator != "RK4"
+            and wp.get_device(model.device).is_cuda):
+        return None
+    stream = model.__dict__.get("_contact_stream")
+    if stream is None:
+        stream = model.__dict__["_contact_stream"] = wp.Stream(model.device)
+    return stream

@@ -77,6 +77,8 @@ class Model:
     """Trunk-row entries plus one right-hand side per trunk row (the threads of kernels.tree.trunk_rows_kernel)."""
     branch_factor: bool = True
     """Branch-parallel LTDL on the tree-parallel Euler path (SimOptions.branch_factor)."""
+    concurrent_contacts: bool = True
+    """Contact stages on a second stream beside the smooth stages, on a GPU (SimOptions.concurrent_contacts)."""
 
     @property
     def body_names(self) -> list[str]:

@@ -94,3 +94,31 @@ def test_delassus_zero_between_uncoupled_rows_in_a_span(device):
             for k in range(span[r][0], span[r][1] + 1):
                 if not set(trees[r][trees[r] >= 0]) & set(trees[k][trees[k] >= 0]):
                     assert amat[k, r] == 0.0 and amat[r, k] == 0.0
+
+
+def test_concurrent_contact_stages_match_in_line(device):
+    """The contact stages run on a second stream beside the smooth stages and the factor on a GPU (forked after
+    the motion axes, joined before the joint-limit rows): the same bits as one stream, eager and as a CUDA graph.
+    On the CPU only the launch order is at stake (one stream): it must put them where the fork and join are."""
+    import warp as wp
+
+    out = {}
+    for concurrent in (False, True):
+        model = _model(contact_scene_xml(), device, tree_parallel=True, concurrent_contacts=concurrent)
+        state, control = _dropped(model, seed=4)
+        names = [name for name, *_ in step_launches(model, state, control)]
+        fork, join = names.index("inertia") + 1, names.index("limit_rows")
+        assert names[fork:fork + 3] == ["collide", "order_contacts", "contact_rows"]
+        assert names.index("branch_solve") < join < names.index("efc_x")
+        wb.step(model, state, control, nstep=20)
+        eager = [a.numpy().copy() for a in (state.qpos, state.qvel, state.arrays.con_force)]
+        if wp.get_device(model.device).is_cuda:
+            with wp.ScopedCapture(device=model.device) as cap:
+                wb.step(model, state, control, nstep=5)
+            wp.capture_launch(cap.graph)
+        else:
+            wb.step(model, state, control, nstep=5)
+        out[concurrent] = eager + [a.numpy() for a in (state.qpos, state.qvel, state.arrays.con_force)]
+        assert state.ncon.numpy().min() > 0
+    for a, b in zip(out[False], out[True], strict=True):
+        np.testing.assert_array_equal(b, a)
