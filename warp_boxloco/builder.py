@@ -292,14 +292,18 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.actuator_gear = arr((spec.actuator_gear if len(spec.actuator_name) else np.zeros(nu)).astype(f32))
     cr = spec.actuator_ctrlrange if len(spec.actuator_name) else np.zeros((nu, 2))
     m.actuator_ctrlrange = arr(np.clip(cr, -1e30, 1e30).astype(f32), wp.vec2)
-    return Model(spec=spec, nworld=nworld, device=device, nq=spec.nq, nv=spec.nv, nbody=spec.nbody - 1,
-                 njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
-                 nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
-                 tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
-                 integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
-                 nbranch=len(branches["range"]), ntrunk=m.ntrunk, ntrunk_entry=m.ntrunk_entry,
-                 nbranch_column=m.nbranch_column, branch_factor=bool(opt.branch_factor),
-                 concurrent_contacts=bool(opt.concurrent_contacts))
+    model = Model(spec=spec, nworld=nworld, device=device, nq=spec.nq, nv=spec.nv, nbody=spec.nbody - 1,
+                  njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
+                  nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
+                  tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
+                  integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
+                  nbranch=len(branches["range"]), ntrunk=m.ntrunk, ntrunk_entry=m.ntrunk_entry,
+                  nbranch_column=m.nbranch_column, branch_factor=bool(opt.branch_factor),
+                  concurrent_contacts=bool(opt.concurrent_contacts))
+    if model.concurrent_contacts and wp.get_device(device).is_cuda:
+        # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
+        model.__dict__["_contact_stream"] = wp.Stream(device)
+    return model
 
 
 def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:

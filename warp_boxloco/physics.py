@@ -300,7 +300,7 @@ def _contact_stream(model: Model) -> wp.Stream | None:
     if not (model.concurrent_contacts and model.tree_parallel and model.integrator != "RK4"
             and wp.get_device(model.device).is_cuda):
         return None
-    stream = model.__dict__.get("_contact_stream")
-    if stream is None:
+    stream = model.__dict__.get("_contact_stream")  # made by builder.finalize
+    if stream is None and not wp.get_device(model.device).is_capturing:
         stream = model.__dict__["_contact_stream"] = wp.Stream(model.device)
     return stream
