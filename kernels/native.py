@@ -575,11 +575,26 @@ if (sk == sizeof(float) && v.strides[0] == sizeof(float)) {
             vf[q] = vf[q] + (x0 * d0 + x1 * d1 + x2 * d2);
     }
 } else {
-    // world-last strides (a GPU's): chunks of 4 whose loads all come before their stores, so that they are in flight
+    // world-last strides (a GPU's): chunks whose loads all come before their stores, so that they are in flight
     // together; one at a time, each load waits behind the previous store to v (possibly the same memory to the
-    // compiler). The same operations per element as the loop below.
+    // compiler). Chunks of 8 first (32 loads in flight: a humanoid contact's 24-row span in three round trips
+    // instead of six), then of 4. The same operations per element as the loop below.
     const size_t sv = v.strides[0];
     int q = 0;
+    for (; q + 8 <= n; q += 8) {
+        float x0[8], x1[8], x2[8], vq[8];
+#pragma unroll
+        for (int j = 0; j < 8; ++j) {
+            x0[j] = *reinterpret_cast<const float*>(a0 + (q + j) * sk);
+            x1[j] = *reinterpret_cast<const float*>(a1 + (q + j) * sk);
+            x2[j] = *reinterpret_cast<const float*>(a2 + (q + j) * sk);
+            vq[j] = *reinterpret_cast<const float*>(vb + (q + j) * sv);
+        }
+#pragma unroll
+        for (int j = 0; j < 8; ++j)
+            if (x0[j] != 0.0f || x1[j] != 0.0f || x2[j] != 0.0f)
+                *reinterpret_cast<float*>(vb + (q + j) * sv) = vq[j] + (x0[j] * d0 + x1[j] * d1 + x2[j] * d2);
+    }
     for (; q + 4 <= n; q += 4) {
         float x0[4], x1[4], x2[4], vq[4];
 #pragma unroll
