@@ -102,7 +102,10 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
     out = {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "cpu_s": cpu,
            "steps_per_cpu_second": nworld * nstep / max(cpu, 1e-9), "contacts_mean": float(ncon.mean()),
            "rows_mean": float(state.arrays.nefc.numpy().mean()), "flags": int(state.flags.numpy().max()),
-           "root_height_m": float(state.qpos.numpy()[:, 2].mean()), "tree_parallel": model.tree_parallel,
+           "root_height_m": float(state.qpos.numpy()[:, 2].mean()),
+           # the humanoid sways over the timed second (qpos0 under the paper's gains does not balance it for long)
+           "root_speed_m_s": float(np.linalg.norm(state.qvel.numpy()[:, :3], axis=1).mean()),
+           "tree_parallel": model.tree_parallel,
            "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
            "pgs": "groups" if model.pgs_groups else "world",
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
