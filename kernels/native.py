@@ -502,6 +502,26 @@ def previous_impulse(con_pair: wp.array2d(dtype=int), prev_n: wp.array(dtype=int
     ...
 
 
+def _span3_chunks(size: int) -> str:
+    """`add_rows3_span`'s strided loop over chunks of `size` rows (q, n, a0..a2, vb, sk, sv, d0..d2 in scope): the
+    chunk's 4 * size loads, then its stores."""
+    return f"""    for (; q + {size} <= n; q += {size}) {{
+        float x0[{size}], x1[{size}], x2[{size}], vq[{size}];
+#pragma unroll
+        for (int j = 0; j < {size}; ++j) {{
+            x0[j] = *reinterpret_cast<const float*>(a0 + (q + j) * sk);
+            x1[j] = *reinterpret_cast<const float*>(a1 + (q + j) * sk);
+            x2[j] = *reinterpret_cast<const float*>(a2 + (q + j) * sk);
+            vq[j] = *reinterpret_cast<const float*>(vb + (q + j) * sv);
+        }}
+#pragma unroll
+        for (int j = 0; j < {size}; ++j)
+            if (x0[j] != 0.0f || x1[j] != 0.0f || x2[j] != 0.0f)
+                *reinterpret_cast<float*>(vb + (q + j) * sv) = vq[j] + (x0[j] * d0 + x1[j] * d1 + x2[j] * d2);
+    }}
+"""
+
+
 # ---- PGS: a row's impulse change applied to the velocities of the rows it couples to (efc_a: [row, row, world],
 # efc_v: [row, world]) ----
 
@@ -581,35 +601,7 @@ if (sk == sizeof(float) && v.strides[0] == sizeof(float)) {
     // instead of six), then of 4. The same operations per element as the loop below.
     const size_t sv = v.strides[0];
     int q = 0;
-    for (; q + 8 <= n; q += 8) {
-        float x0[8], x1[8], x2[8], vq[8];
-#pragma unroll
-        for (int j = 0; j < 8; ++j) {
-            x0[j] = *reinterpret_cast<const float*>(a0 + (q + j) * sk);
-            x1[j] = *reinterpret_cast<const float*>(a1 + (q + j) * sk);
-            x2[j] = *reinterpret_cast<const float*>(a2 + (q + j) * sk);
-            vq[j] = *reinterpret_cast<const float*>(vb + (q + j) * sv);
-        }
-#pragma unroll
-        for (int j = 0; j < 8; ++j)
-            if (x0[j] != 0.0f || x1[j] != 0.0f || x2[j] != 0.0f)
-                *reinterpret_cast<float*>(vb + (q + j) * sv) = vq[j] + (x0[j] * d0 + x1[j] * d1 + x2[j] * d2);
-    }
-    for (; q + 4 <= n; q += 4) {
-        float x0[4], x1[4], x2[4], vq[4];
-#pragma unroll
-        for (int j = 0; j < 4; ++j) {
-            x0[j] = *reinterpret_cast<const float*>(a0 + (q + j) * sk);
-            x1[j] = *reinterpret_cast<const float*>(a1 + (q + j) * sk);
-            x2[j] = *reinterpret_cast<const float*>(a2 + (q + j) * sk);
-            vq[j] = *reinterpret_cast<const float*>(vb + (q + j) * sv);
-        }
-#pragma unroll
-        for (int j = 0; j < 4; ++j)
-            if (x0[j] != 0.0f || x1[j] != 0.0f || x2[j] != 0.0f)
-                *reinterpret_cast<float*>(vb + (q + j) * sv) = vq[j] + (x0[j] * d0 + x1[j] * d1 + x2[j] * d2);
-    }
-""" + _SIMPLE_LOOP + """
+""" + _span3_chunks(8) + _span3_chunks(4) + """""" + _SIMPLE_LOOP + """
     for (; q < n; ++q) {
         const float x0 = *reinterpret_cast<const float*>(a0 + q * sk);
         const float x1 = *reinterpret_cast<const float*>(a1 + q * sk);

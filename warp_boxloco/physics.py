@@ -297,10 +297,7 @@ CONTACT_STAGES = ("collide", "order_contacts", "contact_rows")
 def _contact_stream(model: Model) -> wp.Stream | None:
     """The model's second stream for the contact stages, or None where they run in line (CPU, RK4, the
     per-world path, SimOptions.concurrent_contacts off)."""
-    if not (model.concurrent_contacts and model.tree_parallel and model.integrator != "RK4"
-            and wp.get_device(model.device).is_cuda):
+    if not model.tree_parallel or model.integrator == "RK4":
         return None
-    stream = model.__dict__.get("_contact_stream")  # made by builder.finalize
-    if stream is None and not wp.get_device(model.device).is_capturing:
-        stream = model.__dict__["_contact_stream"] = wp.Stream(model.device)
-    return stream
+    # made by builder.finalize on CUDA with concurrent_contacts, outside any graph capture
+    return model.__dict__.get("_contact_stream")
