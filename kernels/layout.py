@@ -38,7 +38,6 @@ class ModelArrays:
     nu: int
     ntrunk: int  # dofs outside the branches
     nbranch_column: int  # trunk columns of the branches' rows, all branches (branch_column)
-    ntrunk_entry: int  # entries of the trunk rows plus one rhs per trunk row (trunk_entry)
     dt: float
     gravity: wp.vec3
     spd_kp_implicit: int  # 1: add dt^2 kp to the diagonal (fully implicit stable PD)
@@ -87,7 +86,6 @@ class ModelArrays:
     branch_dofs: wp.array(dtype=wp.vec2i)  # (nbranch,) first and last dof of each branch (a contiguous chain)
     trunk_dof: wp.array(dtype=int)  # (ntrunk,) the trunk dofs, ascending
     branch_column: wp.array(dtype=wp.vec2i)  # (nbranch_column,) (branch, c): the branch rows' column of its c-th trunk ancestor
-    trunk_entry: wp.array(dtype=wp.vec2i)  # (ntrunk_entry,) (trunk index t, q): row t's q-th entry, q = depth + 1: its rhs
     dof_armature: wp.array(dtype=float)
     dof_damping: wp.array(dtype=float)
     dof_kp: wp.array2d(dtype=float)  # (1 | nworld, nv)

@@ -233,34 +233,26 @@ def branch_columns_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
-    """Per (trunk-row entry, world): entry q of trunk row i of qLD less the branches' share, the sum over branch
-    dofs k below i of D_k L_ki L_k(i's q-th entry); the extra entry q = depth_i + 1 is b_i less sum L_ki z_k.
-
-    One thread per entry rather than per row: a row's entries are independent sums (each its own sequence of
-    subtractions, in the order the row's thread took them), and the longest row (15 entries below 26 branch dofs)
-    made one thread walk ~400 dependent loads while the GPU held only ntrunk threads per world."""
-    e, w = wp.tid()
-    if e >= m.ntrunk_entry:
+    """Per (trunk dof i, world): row i of qLD and b_i less the branches' share, sum over branch dofs k below i
+    of D_k L_ki L_k(i's row) and L_ki z_k."""
+    t, w = wp.tid()
+    if t >= m.ntrunk:
         return
-    tq = m.trunk_entry[e]
-    i = m.trunk_dof[tq[0]]
-    q = tq[1]
+    i = m.trunk_dof[t]
+    adri = m.dof_madr[i]
     di = m.dof_depth[i]
-    if q > di:
-        b = s.qfrc_smooth[i, w]
-        for k in range(i + 1, m.dof_treeend[i]):
-            if m.dof_branch[k] >= 0:
-                b -= s.qLD[m.dof_madr[k] + m.dof_depth[k] - di, w] * s.tmp_v[k, w]
-        s.tmp_v[i, w] = b
-        return
-    a = s.qLD[m.dof_madr[i] + q, w]
+    b = s.qfrc_smooth[i, w]
     for k in range(i + 1, m.dof_treeend[i]):
         if m.dof_branch[k] < 0:
             continue
         adrk = m.dof_madr[k]
         off = adrk + m.dof_depth[k] - di  # L_ki: i is the (depth_k - depth_i)-th entry of row k
-        a = a - s.qLD[adrk, w] * s.qLD[off, w] * s.qLD[off + q, w]
-    s.qLD[m.dof_madr[i] + q, w] = a
+        lki = s.qLD[off, w]
+        dl = s.qLD[adrk, w] * lki
+        for q in range(di + 1):
+            s.qLD[adri + q, w] = s.qLD[adri + q, w] - dl * s.qLD[off + q, w]
+        b -= lki * s.tmp_v[k, w]
+    s.tmp_v[i, w] = b
 
 
 @wp.kernel

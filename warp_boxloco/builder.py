@@ -264,9 +264,6 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.trunk_dof = iarr(branches["trunk"] if len(branches["trunk"]) else np.zeros(1))
     m.ntrunk = len(branches["trunk"])
     depth = np.diff(madr) - 1 if spec.nv else np.zeros(0, int)
-    entries = [(t, q) for t, i in enumerate(branches["trunk"]) for q in range(int(depth[i]) + 2)]
-    m.trunk_entry = arr(np.asarray(entries or [(0, 0)], np.int32).reshape(-1, 2), wp.vec2i)
-    m.ntrunk_entry = len(entries)
     columns = [(b, c) for b, (first, _) in enumerate(branches["range"]) for c in range(int(depth[first]))]
     m.branch_column = arr(np.asarray(columns or [(0, 0)], np.int32).reshape(-1, 2), wp.vec2i)
     m.nbranch_column = len(columns)
@@ -297,8 +294,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                   tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
-                  nbranch=len(branches["range"]), ntrunk=m.ntrunk, ntrunk_entry=m.ntrunk_entry,
-                  nbranch_column=m.nbranch_column, branch_factor=bool(opt.branch_factor),
+                  nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
+                  branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts))
     if model.concurrent_contacts and wp.get_device(device).is_cuda:
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it

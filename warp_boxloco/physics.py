@@ -200,7 +200,7 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
                 per_branch = (model.nbranch, nw)
                 out += [("branch_factor", tree.branch_factor_kernel, per_branch, args),
                         ("branch_columns", tree.branch_columns_kernel, (max(model.nbranch_column, 1), nw), args),
-                        ("trunk_rows", tree.trunk_rows_kernel, (max(model.ntrunk_entry, 1), nw), args),
+                        ("trunk_rows", tree.trunk_rows_kernel, (max(model.ntrunk, 1), nw), args),
                         ("trunk_factor", tree.trunk_factor_kernel, (nw,), args),
                         ("branch_solve", tree.branch_solve_kernel, per_branch, args)]
             else:

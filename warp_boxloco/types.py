@@ -73,8 +73,6 @@ class Model:
     """Dofs outside the branches."""
     nbranch_column: int = 0
     """Trunk columns of the branch rows, all branches (the threads of kernels.tree.branch_columns_kernel)."""
-    ntrunk_entry: int = 0
-    """Trunk-row entries plus one right-hand side per trunk row (the threads of kernels.tree.trunk_rows_kernel)."""
     branch_factor: bool = True
     """Branch-parallel LTDL on the tree-parallel Euler path (SimOptions.branch_factor)."""
     concurrent_contacts: bool = True
