@@ -376,16 +376,12 @@ def eliminate_to_ancestors(m: ModelArrays, s: StateArrays, w: int, r: int, nb: i
 
 @wp.func
 def efc_x_row(m: ModelArrays, s: StateArrays, w: int, r: int):
-    """Row r of Y, one thread per (row, world): a contact's rows share their chains but not their sums, so each
-    row's thread solves its own (on a GPU the normal row's thread did all three while the tangent rows' idled)."""
-    efc_x_rows(m, s, w, r, 1)
-
-
-@wp.func
-def efc_x_rows(m: ModelArrays, s: StateArrays, w: int, r: int, nb: int):
-    """Rows r .. r + nb - 1 (nb 1, or 3 for a contact's rows from its normal row: one walk of their shared dof
-    chains) of Y = J L^-1 D^-1/2: solve L^T x = j from the leaves up along the rows' dof chains (Y keeps J's
-    sparsity), then scale by D^-1/2. Each row's values are the same for either nb."""
+    """Rows r .. r + nb - 1 (`row_block`: a contact's three rows, which share their dof chains, or a limit row)
+    of Y = J L^-1 D^-1/2: solve L^T x = j from the leaves up along the rows' dof chains (Y keeps J's sparsity),
+    then scale by D^-1/2. Tangent rows are done by their normal row's call."""
+    nb = row_block(s, w, r)
+    if nb == 0:
+        return
     x = s.efc_y  # (nefc_max, nv, nworld); entries off the row's chains stay stale (`row_has_dof`)
     bodies = s.efc_body[r, w]
     if bodies[0] < 0:
