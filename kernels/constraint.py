@@ -511,29 +511,12 @@ def block_outer(x: wp.array3d(dtype=float), w: int, r: int, nb: int, c: int, nc:
 
 @wp.func
 def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
-    """Row r's share of the Delassus matrix, one thread per (row, world): a contact's three rows split their
-    block row between them, every third block each (on a GPU its normal row's thread alone ran the whole block
-    row while the tangent rows' threads idled); a limit row does its own."""
-    t = s.efc_type[r, w]
-    if t == EFC_FRICTION:
-        h = r - 1
-        if s.efc_type[h, w] != EFC_NORMAL:
-            h = r - 2
-        efc_a_block(m, s, w, h, r - h, 3)
-    elif t == EFC_NORMAL:
-        efc_a_block(m, s, w, r, 0, 3)
-    else:
-        efc_a_block(m, s, w, r, 0, 1)
-
-
-@wp.func
-def efc_a_block(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, parts: int):
-    """Rows r .. r + nb - 1 (`row_block`: a contact's three rows or a limit row; r is the block's first row) of
-    the Delassus matrix A = Y Y^T (blocks c >= r, mirrored) and their free velocities J qdot: the blocks
-    k = part, part + parts, ... of the block row (counted from the span's start), the velocities with part 0.
-    Blocks share their bodies, so one walk along the shared chains gives a 3 x 3 block; every block's entries
-    come from the same sums whichever call computes them."""
+    """Rows r .. r + nb - 1 (`row_block`: a contact's three rows or a limit row; a contact's tangent rows are
+    done by its normal row's call) of the Delassus matrix A = Y Y^T (blocks c >= r, mirrored) and their free
+    velocities J qdot. Blocks share their bodies, so one walk along the shared chains gives a 3 x 3 block."""
     nb = row_block(s, w, r)
+    if nb == 0:
+        return
     x = s.efc_y
     n = s.nefc[w]
     bodies = s.efc_body[r, w]
@@ -548,20 +531,11 @@ def efc_a_block(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, parts
             sp = s.tree_span[t, w]
             lo = wp.min(lo, sp[0])
             hi = wp.max(hi, sp[1])
-    if parts == 1:
-        for q in range(nb):
-            s.efc_span[r + q, w] = wp.vec2i(lo, hi)
-    else:
-        s.efc_span[r + part, w] = wp.vec2i(lo, hi)
+    for q in range(nb):
+        s.efc_span[r + q, w] = wp.vec2i(lo, hi)
     c = lo
-    k = int(0)
     while c <= hi:
         nc = row_block(s, w, c)
-        mine = k % parts == part
-        k += 1
-        if not mine:  # another of the block's rows computes this one
-            c += nc
-            continue
         if not rows_coupled(trees, s.efc_tree[c, w]):
             # exact zeros on both sides of the diagonal: an uncoupled block c < r whose own span ends before r
             # would not write them (block c writes the same zeros where its span reaches r)
@@ -591,8 +565,6 @@ def efc_a_block(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, parts
                     s.efc_a[r + q, c + p, w] = blk[q, p]
                     s.efc_a[c + p, r + q, w] = blk[q, p]
         c += nc
-    if part != 0:
-        return
     # the rows' free velocities J qdot, one walk for the block
     v = wp.vec3(0.0)
     if bodies[0] < 0:

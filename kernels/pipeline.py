@@ -4,9 +4,9 @@ Euler, and classic RK4 of the smooth dynamics with the stable-PD and constraint 
 import warp as wp
 
 from kernels.constraint import (apply_impulses_world, clear_contacts, collide_pair, collide_world, contact_rows,
-                                contact_rows_fit, efc_a_block, efc_a_row, efc_x_row, impulse_dof, impulse_world,
-                                keep_contact, keep_contact_force, limit_rows_world,
-                                make_rows_world, order_contact, pgs_group_world, pgs_world, row_block, row_groups_world,
+                                contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world, keep_contact,
+                                keep_contact_force, limit_rows_world,
+                                make_rows_world, order_contact, pgs_group_world, pgs_world, row_groups_world,
                                 warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
                             FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays, StateArrays)
@@ -351,8 +351,7 @@ def efc_x_world(m: ModelArrays, s: StateArrays, w: int):
 @wp.func
 def efc_a_world(m: ModelArrays, s: StateArrays, w: int):
     for r in range(s.nefc[w]):
-        if row_block(s, w, r) > 0:  # a block's first row: its whole block row in one call
-            efc_a_block(m, s, w, r, 0, 1)
+        efc_a_row(m, s, w, r)
 
 
 @wp.kernel
