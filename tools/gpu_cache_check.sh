@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Before a device call that carries .gpucache: does it hold this tree's kernel modules? Warp names each compiled
+# module by the hash of its source; a cache built before the last change to kernels/ misses, and the lent machine
+# then compiles kernels.pipeline for ~3 minutes of device time (session 13). Prints one line per module and exits 1
+# on a miss (rebuild with: bash tools/gpu_aot.sh).   Usage: bash tools/gpu_cache_check.sh [CACHE_DIR]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+CACHE=${1:-$PWD/.gpucache} PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} python3 - <<'PYEOF'
+import importlib, os, pathlib, sys
+import warp as wp
+wp.config.quiet = True
+wp.init()
+cache = pathlib.Path(os.environ["CACHE"]) / wp.config.version
+missing = 0
+for path in sorted(pathlib.Path("kernels").glob("*.py")):
+    if "@wp.kernel" not in path.read_text():
+        continue
+    name = f"kernels.{path.stem}"
+    importlib.import_module(name)
+    digest = wp.get_module(name).hash_module().hex()[:7]
+    found = (cache / f"wp_kernels.{path.stem}_{digest}").is_dir()
+    missing += not found
+    print(f"{name} {digest}: {'cached' if found else 'MISSING'}")
+sys.exit(1 if missing else 0)
+PYEOF
