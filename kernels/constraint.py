@@ -636,11 +636,14 @@ def impulse_dof(m: ModelArrays, s: StateArrays, w: int, i: int):
     a = m.dof_bodyid[i]
     tree = body_tree(m, a)
     end = m.body_treeend[a]
-    n = s.nefc[w]
+    # only the rows of the dof's tree can hold it, and they lie in its span (`row_groups_world`): with boxes most
+    # rows are theirs, and every dof thread used to test all of a world's rows
+    span = s.tree_span[tree, w]
+    n = span[1] + 1
     # four rows at a time: their trees and bodies loaded together, then lambda and Y only for the rows that pass
     # (loading them for every row, as aefe2e7 did, cost 3 ns per world-step where most rows belong to boxes:
     # H200, session 11); the sum keeps the row order, so the bits are the same
-    r = int(0)
+    r = span[0]
     while r + 4 <= n:
         t0 = s.efc_tree[r, w]
         t1 = s.efc_tree[r + 1, w]
