@@ -415,11 +415,12 @@ def step_end_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def step_end_joints_kernel(m: ModelArrays, s: StateArrays):
-    """`step_end_world` after a solve that left the constrained velocity in qvel, one thread per (joint | row |
-    contact, world): joint k's freeze, acceleration, integration and limit projection, row k's contact force,
-    contact k kept for the warm start. Each touches only its own entries, in the same order as the per-world loops
-    (same bits); on a GPU one thread walking all of them waited a memory latency at every load behind a store.
-    `step_end_check_kernel` follows."""
+    """`step_end_world` after a solve that left the constrained velocity in qvel, one thread per (joint |
+    contact, world): joint k's freeze, acceleration, integration and limit projection; contact k's force from its
+    normal row 3k (the only rows that give one) and the contact kept for the warm start. Each touches only its
+    own entries, in the same order as the per-world loops (same bits); on a GPU one thread walking all of them
+    waited a memory latency at every load behind a store, and one thread per row launched nefc_max threads a
+    world for ncon_max normal rows. `step_end_check_kernel` follows."""
     k, w = wp.tid()
     if k < m.njnt:
         freeze_joint(m, s.qvel, w, k)
@@ -428,8 +429,8 @@ def step_end_joints_kernel(m: ModelArrays, s: StateArrays):
             s.qacc[w, da + q] = (s.qvel[w, da + q] - s.qacc[w, da + q]) / m.dt
         integrate_joint(m, s.qpos, s.qvel, m.dt, w, k, s.qpos)
         limit_project_joint(m, s, w, k)
-    if k < s.nefc[w]:
-        keep_contact_force(m, s, w, k)
+    if 3 * k < s.nefc[w]:
+        keep_contact_force(m, s, w, 3 * k)
     if k < s.ncon[w]:
         keep_contact(s, w, k)
 

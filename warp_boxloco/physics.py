@@ -233,7 +233,7 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     if rk4:
         out.append(("rk4_end", pipeline.rk4_end_kernel, (nw,), args))
     elif branches:  # qvel is solved: integration joint by joint, then the per-world check
-        ends = (max(model.njnt, model.nefc_max, model.ncon_max, 1), nw)
+        ends = (max(model.njnt, model.ncon_max, 1), nw)
         out += [("integrate", pipeline.step_end_joints_kernel, ends, args),
                 ("end_check", pipeline.step_end_check_kernel, (nw,), args)]
     else:
