@@ -56,11 +56,12 @@ class TrainConfig:
     minutes: float = 5.0
     """Wall-clock budget of this invocation [min]."""
     max_steps: int = 0
-    """Stop after this many optimiser steps in total (0 = no limit)."""
+    """Stop after this many optimiser steps in total (0 = no limit); when set, the learning rate decays over the
+    steps rather than the time budget, so a run's result does not depend on how fast the machine is."""
     batch_size: int = 256
     """Windows per step."""
     lr: float = 4e-4
-    """Peak AdamW learning rate (linear warm-up, then cosine decay over the time budget to 10 %)."""
+    """Peak AdamW learning rate (linear warm-up, then cosine decay to 10 % over --max-steps, or the time budget)."""
     warmup_steps: int = 300
     """Learning-rate warm-up steps."""
     weight_decay: float = 0.01
@@ -337,8 +338,12 @@ def train(cfg: TrainConfig, clips: list, command: str, reducer: Dist | None = No
     stop = cfg.max_steps > 0 and step >= cfg.max_steps
     try:
         while not stop:
-            frac = min((time.time() - t0) / budget, 1.0)
-            # warm-up, then cosine from 1 to 0.1 over the time budget
+            # warm-up, then cosine from 1 to 0.1 over the step limit or else the time budget (a clock-driven
+            # schedule made the same seeded run give another model on a busier machine)
+            if cfg.max_steps > 0:
+                frac = min(step / cfg.max_steps, 1.0)
+            else:
+                frac = min((time.time() - t0) / budget, 1.0)
             lr = cfg.lr * min(1.0, (step + 1) / cfg.warmup_steps) * (0.55 + 0.45 * math.cos(math.pi * frac))
             for g in opt.param_groups:
                 g["lr"] = lr
