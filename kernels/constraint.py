@@ -341,6 +341,20 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
 
 
 @wp.func
+def block_row(s: StateArrays, w: int, b: int) -> int:
+    """First row of world w's row block b, -1 past its last: contact b's normal row 3 b for the contacts with rows,
+    then the joint-limit rows one by one (`make_rows_world`'s order). The block-parallel stages launch one thread
+    per block, since a contact's tangent rows are done by its normal row's thread."""
+    nfit = contact_rows_fit(s, w)
+    r = 3 * b
+    if b >= nfit:
+        r = 3 * nfit + (b - nfit)
+    if r >= s.nefc[w]:
+        return -1
+    return r
+
+
+@wp.func
 def row_block(s: StateArrays, w: int, r: int) -> int:
     """Rows that share row r's bodies and are handled with it: 3 from a contact's normal row (its tangent
     rows follow), 0 for those tangent rows, 1 for a joint-limit row."""

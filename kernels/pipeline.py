@@ -3,11 +3,10 @@ Euler, and classic RK4 of the smooth dynamics with the stable-PD and constraint 
 
 import warp as wp
 
-from kernels.constraint import (apply_impulses_world, clear_contacts, collide_pair, collide_world, contact_rows,
-                                contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world, keep_contact,
-                                keep_contact_force, limit_rows_world,
-                                make_rows_world, order_contact, pgs_group_world, pgs_world, row_groups_world,
-                                warm_velocity_row, warm_velocity_world)
+from kernels.constraint import (apply_impulses_world, block_row, clear_contacts, collide_pair, collide_world,
+                                contact_rows, contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world,
+                                keep_contact, keep_contact_force, limit_rows_world, make_rows_world, order_contact,
+                                pgs_group_world, pgs_world, row_groups_world, warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
                             FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays, StateArrays)
 from kernels.math import quat_angle, quat_exp, quat_from_qpos, quat_log, rotvec_rate
@@ -303,17 +302,20 @@ def limit_rows_kernel(m: ModelArrays, s: StateArrays):
 
 @wp.kernel
 def efc_x_kernel(m: ModelArrays, s: StateArrays):
-    """One thread per (row, world): rows of Y = J L^-1 D^-1/2 are independent."""
-    r, w = wp.tid()
-    if r < s.nefc[w]:
+    """One thread per (row block, world): rows of Y = J L^-1 D^-1/2 are independent, a contact's three done
+    together (`block_row`)."""
+    b, w = wp.tid()
+    r = block_row(s, w, b)
+    if r >= 0:
         efc_x_row(m, s, w, r)
 
 
 @wp.kernel
 def efc_a_kernel(m: ModelArrays, s: StateArrays):
-    """One thread per (row, world): Delassus entries (r, c >= r) and the row's free velocity."""
-    r, w = wp.tid()
-    if r < s.nefc[w]:
+    """One thread per (row block, world): the block's Delassus entries (r, c >= r) and free velocities."""
+    b, w = wp.tid()
+    r = block_row(s, w, b)
+    if r >= 0:
         efc_a_row(m, s, w, r)
 
 

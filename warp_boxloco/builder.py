@@ -291,7 +291,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.actuator_ctrlrange = arr(np.clip(cr, -1e30, 1e30).astype(f32), wp.vec2)
     model = Model(spec=spec, nworld=nworld, device=device, nq=spec.nq, nv=spec.nv, nbody=spec.nbody - 1,
                   njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
-                  nefc_max=nefc_max, nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
+                  nefc_max=nefc_max, nblock_max=_block_max(spec, ncon_max, nefc_max), nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                   tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
@@ -301,6 +301,15 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
         model.__dict__["_contact_stream"] = wp.Stream(device)
     return model
+
+
+def _block_max(spec: ModelSpec, ncon_max: int, nefc_max: int) -> int:
+    """The most row blocks of a world: contacts with rows (three each) plus joint-limit rows (two for a limited
+    hinge or slide, one for a ball), within the row capacity."""
+    limited = spec.jnt_limited.astype(bool)
+    ball = np.asarray(spec.jnt_type) == JointType.BALL
+    nlimit_rows = int(2 * (limited & ~ball).sum() + (limited & ball).sum())
+    return max(1, min(nefc_max, min(ncon_max, nefc_max // 3) + nlimit_rows))
 
 
 def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:

@@ -216,7 +216,8 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     if model.tree_parallel or wp.get_device(model.device).is_cuda:
         # one thread per (row | row group | dof, world): the tree-parallel path, and any path on a GPU
         pgs = (pipeline.pgs_group_kernel, (model.ntree, nw)) if model.pgs_groups else (pipeline.pgs_kernel, (nw,))
-        out += [("efc_x", pipeline.efc_x_kernel, rows, args), ("efc_a", pipeline.efc_a_kernel, rows, args),
+        blocks = (model.nblock_max, nw)  # a contact's three rows are one thread's (kernels.constraint.block_row)
+        out += [("efc_x", pipeline.efc_x_kernel, blocks, args), ("efc_a", pipeline.efc_a_kernel, blocks, args),
                 ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pgs[0], pgs[1], args)]
         if model.nv > 0:
             out.append(("impulse", pipeline.impulse_kernel, (model.nv, nw), args))

@@ -73,6 +73,9 @@ class Model:
     """Dofs outside the branches."""
     nbranch_column: int = 0
     """Trunk columns of the branch rows, all branches (the threads of kernels.tree.branch_columns_kernel)."""
+    nblock_max: int = 0
+    """Most row blocks a world can have (a contact's three rows, or one joint-limit row): the threads per world
+    of the block-parallel stages (kernels.constraint.block_row)."""
     branch_factor: bool = True
     """Branch-parallel LTDL on the tree-parallel Euler path (SimOptions.branch_factor)."""
     concurrent_contacts: bool = True

@@ -10,6 +10,7 @@ import warp_boxloco as wb
 from warp_boxloco.bench import contact_scene_xml
 from warp_boxloco.builder import finalize
 from warp_boxloco.mjcf import spec_from_string
+from warp_boxloco.spec import JointType
 
 NWORLD = 6
 NSTEP = 90
@@ -79,3 +80,51 @@ def test_staged_contacts_are_sorted_by_pair_then_slot():
         expect = sorted(range(n), key=lambda k: (pairs[w, k], k))
         np.testing.assert_array_equal(state.con_pair.numpy()[w, :n], pairs[w, expect])
         np.testing.assert_allclose(state.con_depth.numpy()[w, :n], depth[w, expect])
+
+
+
+@pytest.mark.parametrize("nefc_max", [30, 80])
+def test_row_blocks_at_the_row_capacity_match_per_world_step(nefc_max):
+    """The block-parallel stages (one thread per contact or joint-limit row, `block_row`) against the per-world
+    loops with every joint bent past its limit: 30 rows hold 10 of the contacts and no limit row (overflow
+    flagged); 80 hold every contact's rows and the limit rows after them. Same row counts, flags and qpos."""
+    spec = spec_from_string(contact_scene_xml())
+    out = []
+    for tree_parallel in (False, True):
+        model = finalize(spec, nworld=NWORLD, device="cpu",
+                         options=wb.SimOptions(tree_parallel=tree_parallel, nefc_max=nefc_max))
+        state, control = model.state(), model.control()
+        rng = np.random.default_rng(5)
+        q = state.qpos.numpy()
+        q[:, 2] += 0.01
+        for j in range(spec.njnt):
+            if not spec.jnt_limited[j]:
+                continue
+            a = spec.jnt_qposadr[j]
+            if spec.jnt_type[j] == JointType.BALL:  # 2.5 rad about a random axis: past every ball's range
+                axis = rng.standard_normal((NWORLD, 3))
+                axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+                q[:, a : a + 4] = np.concatenate([np.full((NWORLD, 1), np.cos(1.25)), np.sin(1.25) * axis], axis=1)
+            else:
+                q[:, a] = spec.jnt_range[j][1] + 0.5
+        state.qpos.assign(q)
+        control.pd_target.assign(np.tile(spec.qpos0, (NWORLD, 1)).astype(np.float32))
+        wb.step(model, state, control, nstep=1)
+        a = state.arrays
+        out.append((state.qpos.numpy(), state.flags.numpy(), a.nefc.numpy(), state.ncon.numpy(), a.efc_a.numpy(),
+                    a.efc_v.numpy(), a.efc_lambda.numpy()))
+    (q0, f0, n0, c0, a0, v0, l0), (q1, f1, n1, *_, a1, v1, l1) = out
+    if nefc_max == 30:
+        assert (n0 == 30).all() and (c0 > 10).all() and (f0 & wb.FLAG_CONSTRAINT_OVERFLOW).all()
+    else:
+        assert (n0 - 3 * c0 >= 8).all()  # limit-row blocks after the contacts' (block_row's second part)
+    np.testing.assert_array_equal(n0, n1)
+    np.testing.assert_array_equal(f0, f1)
+    # every row's Delassus entries, velocity and impulse (rows past nefc are stale), to the float32 round-off of
+    # the two factorisations' different summation orders
+    for w in range(NWORLD):
+        n = n0[w]
+        np.testing.assert_allclose(a1[:n, :n, w], a0[:n, :n, w], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(v1[:n, w], v0[:n, w], rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(l1[:n, w], l0[:n, w], rtol=1e-3, atol=1e-5)
+    np.testing.assert_allclose(q1, q0, atol=1e-5)
