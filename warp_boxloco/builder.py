@@ -291,7 +291,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.actuator_ctrlrange = arr(np.clip(cr, -1e30, 1e30).astype(f32), wp.vec2)
     model = Model(spec=spec, nworld=nworld, device=device, nq=spec.nq, nv=spec.nv, nbody=spec.nbody - 1,
                   njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
-                  nefc_max=nefc_max, nblock_max=_block_max(spec, ncon_max, nefc_max), nM=int(madr[-1]), dt=float(spec.timestep), arrays=m, pair_geom=pairs,
+                  nefc_max=nefc_max, nblock_max=_block_max(spec, ncon_max, nefc_max), nM=int(madr[-1]),
+                  dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                   tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
