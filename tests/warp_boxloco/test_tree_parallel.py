@@ -84,14 +84,15 @@ def test_staged_contacts_are_sorted_by_pair_then_slot():
 
 
 @pytest.mark.parametrize("nefc_max", [30, 80])
-def test_row_blocks_at_the_row_capacity_match_per_world_step(nefc_max):
+def test_row_blocks_at_the_row_capacity_match_per_world_step(nefc_max, device):
     """The block-parallel stages (one thread per contact or joint-limit row, `block_row`) against the per-world
     loops with every joint bent past its limit: 30 rows hold 10 of the contacts and no limit row (overflow
-    flagged); 80 hold every contact's rows and the limit rows after them. Same row counts, flags and qpos."""
+    flagged); 80 hold every contact's rows and the limit rows after them. Same row counts, flags and qpos. The
+    reference is the CPU's per-world step; the block-parallel one runs on the test's device."""
     spec = spec_from_string(contact_scene_xml())
     out = []
-    for tree_parallel in (False, True):
-        model = finalize(spec, nworld=NWORLD, device="cpu",
+    for tree_parallel, dev in ((False, "cpu"), (True, device)):
+        model = finalize(spec, nworld=NWORLD, device=dev,
                          options=wb.SimOptions(tree_parallel=tree_parallel, nefc_max=nefc_max))
         state, control = model.state(), model.control()
         rng = np.random.default_rng(5)
