@@ -601,7 +601,7 @@ if (sk == sizeof(float) && v.strides[0] == sizeof(float)) {
     // instead of six), then of 4. The same operations per element as the loop below.
     const size_t sv = v.strides[0];
     int q = 0;
-""" + _span3_chunks(8) + _span3_chunks(4) + """""" + _SIMPLE_LOOP + """
+""" + _span3_chunks(8) + _span3_chunks(4) + _SIMPLE_LOOP + """
     for (; q < n; ++q) {
         const float x0 = *reinterpret_cast<const float*>(a0 + q * sk);
         const float x1 = *reinterpret_cast<const float*>(a1 + q * sk);
