@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import time
 
@@ -142,8 +143,9 @@ def profile_stages(model, state, control, nstep: int) -> dict:
     return {name: 1e9 * s / (nstep * model.nworld) for name, s in total.items()}
 
 
-def bench_mujoco_c(nstep: int, path: str | None = None) -> dict:
-    """MuJoCo C, one thread, same scenario: world-steps/s of one world."""
+def bench_mujoco_c(nstep: int, path: str | None = None, nworld: int = 1) -> dict:
+    """MuJoCo C, one thread, same scenario: the `nstep`-step drop of every one of our `nworld` worlds, run one
+    world after another (the same work as ours; one world's 120 steps alone take a few ms, too short to time)."""
     import mujoco
 
     m = mujoco.MjModel.from_xml_string(baseline_xml(path))
@@ -153,14 +155,17 @@ def bench_mujoco_c(nstep: int, path: str | None = None) -> dict:
     q0 = d.qpos.copy()
     for _ in range(10):
         mujoco.mj_step(m, d)
-    d.qpos[:] = q0
-    d.qvel[:] = 0
-    t0, c0 = time.perf_counter(), time.process_time()
-    for _ in range(nstep):
-        mujoco.mj_step(m, d)
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - c0
-    return {"steps_per_second": nstep / wall, "steps_per_cpu_second": nstep / max(cpu, 1e-9),
+    wall = cpu = 0.0
+    for _ in range(max(nworld, 1)):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = q0
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(nstep):
+            mujoco.mj_step(m, d)
+        wall += time.perf_counter() - t0
+        cpu += time.process_time() - c0
+    n = nstep * max(nworld, 1)
+    return {"steps_per_second": n / wall, "steps_per_cpu_second": n / max(cpu, 1e-9), "wall_s": wall,
             "contacts_end": int(d.ncon), "root_height_m": float(d.qpos[2])}
 
 
@@ -193,6 +198,45 @@ def bench_mujoco_warp(nworld: int, nstep: int, path: str | None = None) -> dict:
     return {"steps_per_second": nworld * nstep / wall, "wall_s": wall}
 
 
+def _run(args, scene: str | None) -> dict:
+    """Ours and the baseline `args.repeat` times, one after the other (noise on a shared machine hits both
+    alike); the figures are the medians, the ratio the median of the runs' ratios."""
+    tree_parallel = {"auto": None, "on": True, "off": False}[args.tree_parallel]
+    runs = []
+    for k in range(max(args.repeat, 1)):
+        ours = bench_ours(args.device, args.nworld, args.nstep, scene, tree_parallel, args.profile and k == 0,
+                          pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch",
+                          concurrent_contacts=args.concurrent == "on")
+        base = None
+        if not args.no_baseline:
+            if wp.get_device(args.device).is_cuda:
+                base = bench_mujoco_warp(args.nworld, args.nstep, scene)
+            else:
+                base = bench_mujoco_c(args.nstep, scene, args.nworld)
+        runs.append((ours, base))
+    ours = dict(runs[0][0])
+    ours["steps_per_second"] = float(np.median([o["steps_per_second"] for o, _ in runs]))
+    ours["steps_per_cpu_second"] = float(np.median([o["steps_per_cpu_second"] for o, _ in runs]))
+    out = {"benchmark": args.what, "device": str(wp.get_device(args.device)), "device_name": wp.get_device(args.device).name,
+           "nworld": args.nworld, "nstep": args.nstep, "dt": 1.0 / 120.0, "steps_per_second": ours["steps_per_second"],
+           "ns_per_world_step": 1e9 / ours["steps_per_second"], "repeat": len(runs), "ours": ours}
+    if args.no_baseline:
+        out.update(baseline=None, baseline_steps_per_second=None, ratio=None)
+        return out
+    out["baseline"] = "mujoco_warp" if wp.get_device(args.device).is_cuda else "mujoco_c_1_thread"
+    base = dict(runs[0][1])
+    base["steps_per_second"] = float(np.median([b["steps_per_second"] for _, b in runs]))
+    out["baseline_steps_per_second"] = base["steps_per_second"]
+    out["baseline_detail"] = base
+    out["ratio"] = float(np.median([o["steps_per_second"] / b["steps_per_second"] for o, b in runs]))
+    if len(runs) > 1:
+        out["ratios"] = [o["steps_per_second"] / b["steps_per_second"] for o, b in runs]
+    if "steps_per_cpu_second" in base:
+        # process CPU time: robust to other jobs sharing the cores, since both sides run on one thread
+        out["ratio_cpu_time"] = float(np.median([o["steps_per_cpu_second"] / b["steps_per_cpu_second"] for o, b in runs]))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m warp_boxloco.bench", description=__doc__.splitlines()[0])
     parser.add_argument("what", choices=["physics", "contact"],
@@ -213,33 +257,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="GPU, tree-parallel Euler path: contact stages on a second stream beside the smooth "
                              "stages and the factor (SimOptions.concurrent_contacts)")
     parser.add_argument("--profile", action="store_true", help="also time every stage (ns per world-step)")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="run ours and the baseline this many times, alternating; report medians")
     args = parser.parse_args(argv)
     wp.config.quiet = True
     wp.init()
-    args.model = _scene_path(args.what, args.model)
-    tree_parallel = {"auto": None, "on": True, "off": False}[args.tree_parallel]
-    ours = bench_ours(args.device, args.nworld, args.nstep, args.model, tree_parallel, args.profile,
-                      pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch",
-                      concurrent_contacts=args.concurrent == "on")
-    out = {"benchmark": args.what, "device": str(wp.get_device(args.device)), "device_name": wp.get_device(args.device).name,
-           "nworld": args.nworld, "nstep": args.nstep, "dt": 1.0 / 120.0, "steps_per_second": ours["steps_per_second"],
-           "ns_per_world_step": 1e9 / ours["steps_per_second"], "ours": ours}
-    if not args.no_baseline:
-        if wp.get_device(args.device).is_cuda:
-            base = bench_mujoco_warp(args.nworld, args.nstep, args.model)
-            out["baseline"] = "mujoco_warp"
-        else:
-            base = bench_mujoco_c(args.nstep, args.model)
-            out["baseline"] = "mujoco_c_1_thread"
-        out["baseline_steps_per_second"] = base["steps_per_second"]
-        out["baseline_detail"] = base
-        out["ratio"] = ours["steps_per_second"] / base["steps_per_second"]
-        if "steps_per_cpu_second" in base:
-            # process CPU time: robust to other jobs sharing the cores, since both sides run on one thread
-            out["ratio_cpu_time"] = ours["steps_per_cpu_second"] / base["steps_per_cpu_second"]
-    else:
-        out.update(baseline=None, baseline_steps_per_second=None, ratio=None)
+    scene = _scene_path(args.what, args.model)
+    try:
+        out = _run(args, scene)
+    finally:
+        if scene != args.model:
+            os.unlink(scene)
     if not args.json:
+        ours = out["ours"]
         print(f"ours: {ours['steps_per_second']:.0f} steps/s on {out['device']} ({args.nworld} worlds)")
         for name, ns in ours.get("profile_ns_per_world_step", {}).items():
             print(f"  {name:16s} {ns:10.1f} ns per world-step")

@@ -1,0 +1,23 @@
+"""The simulator benchmark's command line: its JSON contract, the alternating repeats and no leftover files."""
+
+import glob
+import json
+import os
+import tempfile
+
+import numpy as np
+
+from warp_boxloco import bench
+
+
+def test_contact_bench_json_repeats_and_cleans_up(capsys):
+    pattern = os.path.join(tempfile.gettempdir(), "boxloco_contact_*.xml")
+    before = set(glob.glob(pattern))
+    assert bench.main(["contact", "--device", "cpu", "--nworld", "2", "--nstep", "4", "--repeat", "3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("device", "nworld", "steps_per_second", "baseline", "baseline_steps_per_second", "ratio"):
+        assert key in out
+    assert out["baseline"] == "mujoco_c_1_thread" and out["nworld"] == 2 and out["repeat"] == 3
+    assert len(out["ratios"]) == 3 and np.isclose(out["ratio"], np.median(out["ratios"]))
+    assert out["ours"]["flags"] == 0 and out["ours"]["contacts_mean"] > 0
+    assert set(glob.glob(pattern)) == before  # the scene file written for the run is gone
