@@ -31,6 +31,10 @@ log=$OUT/run.log
 args=(--device "$device" --nworld "$nworld" --minutes "$minutes" --out "$work" --no-usd --no-progress
       --no-checkpoint-env --checkpoint-minutes 2 --ppo.num-minibatches ${MINIBATCHES:-8}
       --eval-nworld "$eval_nworld" ${EXTRA:-})
+# a warm start (INIT) takes the PPO settings its command line does not name from the checkpoint, and runs
+# before session 14 saved the eager update: name the graphed one (1.45x the loop on an H100) unless EXTRA does
+# (a RESUME keeps its checkpoint's update either way: same schedule)
+case "${EXTRA:-}" in *update-graph*) ;; *) [ "$device" = cpu ] || args+=(--ppo.update-graph) ;; esac
 resumed=false
 from=""
 if [ -n "${INIT:-}" ]; then

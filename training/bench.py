@@ -60,8 +60,9 @@ class BenchConfig:
     """Interleaved rounds of plain / --nproc 1 timing with --compare-nproc1 (medians reported)."""
     profile: bool = True
     """Time one extra iteration phase by phase (--no-profile: skip it)."""
-    update_graph: bool = False
-    """Replay each PPO minibatch update as a CUDA graph (PPOConfig.update_graph) in the timed loop."""
+    update_graph: bool = True
+    """Replay each PPO minibatch update as a CUDA graph (PPOConfig.update_graph, the trainer's CUDA default) in
+    the timed loop (--no-update-graph: the eager update)."""
     compare_update_graph: bool = False
     """Also time the loop with the other update (eager against graphed), interleaved, same weights and worlds."""
     checkpoint: str | None = None

@@ -9,6 +9,7 @@ truncated step, so both estimators only need one `dones` mask (failure = zero fu
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable
 
 import torch
@@ -70,11 +71,13 @@ class PPOConfig:
     Off by default: at 32 worlds the KL target pins the actor's rate to its 1e-5 floor within the first update,
     which took the critic from 1e-3 to 3e-5 as well (value loss 11 vs 8 after 200 iterations)."""
 
-    update_graph: bool = False
+    update_graph: bool = True
     """Replay each minibatch update (gather, forward, backward, KL-adaptive rate, clipping, both AdamW steps) as
-    one captured CUDA graph instead of issuing its few hundred torch ops from Python (`training.graphed_update`):
-    CUDA and one process only (the CPU runs the eager update), and num_minibatches must divide
-    num_steps * nworld. The learning rates then live on the device as float32 tensors."""
+    one captured CUDA graph instead of issuing its few hundred torch ops from Python (`training.graphed_update`;
+    1.43x the whole loop's env-steps/s at 16384 worlds on an H200, `training.bench --compare-update-graph`).
+    Used on CUDA in one process where num_minibatches divides num_steps * nworld; the CPU, `--nproc` > 1 and
+    other minibatch counts run the eager update (the last with a warning). The learning rates then live on
+    the device as float32 tensors."""
 
     def __post_init__(self) -> None:
         if self.schedule not in ("fixed", "adaptive"):
@@ -232,8 +235,10 @@ class PPO:
         # `_fit_optimizers` sets the flag and the rates)
         self.graphed = cfg.update_graph and self.device.type == "cuda"
         if self.graphed and (cfg.num_steps * nworld) % cfg.num_minibatches:
-            raise ValueError(f"PPOConfig.update_graph: {cfg.num_minibatches} minibatches do not divide "
-                             f"{cfg.num_steps} steps x {nworld} worlds (a graph replays one minibatch size)")
+            warnings.warn(f"PPOConfig.update_graph: {cfg.num_minibatches} minibatches do not divide {cfg.num_steps} "
+                          f"steps x {nworld} worlds (a graph replays one minibatch size): the update runs eagerly",
+                          stacklevel=2)
+            self.graphed = False
         self.actor_opt = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.critic_opt = torch.optim.AdamW(
             self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay

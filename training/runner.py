@@ -139,9 +139,6 @@ class Trainer:
         if cfg.nworld % self.dist.world_size:
             raise ValueError(f"--nworld {cfg.nworld} is not divisible by --nproc {self.dist.world_size}")
         self.nworld = cfg.nworld // self.dist.world_size
-        if self.dist.world_size > 1 and cfg.ppo.update_graph and str(device).startswith("cuda"):
-            raise ValueError("--ppo.update-graph runs in one process (its graph cannot average gradients over "
-                             f"ranks): drop it or --nproc {self.dist.world_size}")
         torch.manual_seed(cfg.seed)  # identical initial networks on every rank
         _, self.library = make_library(cfg)
         self.env = WalkEnv(cfg.env, self.library, self.nworld, device, seed=cfg.seed * 1009 + self.dist.rank)
@@ -150,6 +147,7 @@ class Trainer:
         self.ppo = PPO(self.policy, cfg.ppo, self.nworld, device)
         self.ppo.generator.manual_seed(cfg.seed * 7919 + 17 + self.dist.rank)
         if self.dist.world_size > 1:
+            self.ppo.graphed = False  # a captured update cannot average gradients over ranks
             self.ppo.grad_reduce = self.dist.average_grads
             self.ppo.world_size = self.dist.world_size
         self.iteration, self.env_steps, self.wall = 0, 0, 0.0

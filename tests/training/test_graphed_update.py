@@ -83,7 +83,7 @@ def test_graphed_optimiser_state_loads_into_an_eager_learner():
 
 def test_update_graph_on_the_cpu_is_the_eager_update():
     """The option only acts on CUDA: on the CPU the learner and its result are the eager ones, bit for bit."""
-    a, b = _learner("cpu"), _learner("cpu", update_graph=True)
+    a, b = _learner("cpu", update_graph=False), _learner("cpu", update_graph=True)
     assert not b.graphed
     for ppo in (a, b):
         _fill(ppo, 3)
@@ -120,7 +120,7 @@ def test_graphed_data_path_equals_the_eager_minibatches():
 def test_graphed_update_matches_the_eager_update_on_cuda():
     """Same weights, same rollouts: the graphed learner (3 eager warm-up minibatches, then the capture and its
     replays) ends where the eager one does, to float32 rounding of the device-side rates, and it did replay."""
-    eager, graphed = _learner("cuda"), _learner("cuda", update_graph=True)
+    eager, graphed = _learner("cuda", update_graph=False), _learner("cuda", update_graph=True)
     assert graphed.graphed
     for it in range(3):  # 12 minibatches per update: the capture happens in the first
         for ppo in (eager, graphed):
@@ -137,5 +137,6 @@ def test_graphed_update_matches_the_eager_update_on_cuda():
     assert all(isinstance(g["lr"], torch.Tensor) for g in again.actor_opt.param_groups)
     _fill(again, 20)
     again.update()
-    with pytest.raises(ValueError, match="do not divide"):
-        _learner("cuda", num_minibatches=3, update_graph=True)  # 4 x 64 samples
+    with pytest.warns(UserWarning, match="do not divide"):
+        odd = _learner("cuda", num_minibatches=3, update_graph=True)  # 4 x 64 samples
+    assert not odd.graphed
