@@ -447,13 +447,13 @@ def step_end_check_kernel(m: ModelArrays, s: StateArrays):
 
 
 @wp.kernel
-def step_world_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, nstep: int, groups: int):
+def step_world_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, nstep: int, groups: int, w0: int):
     """`nstep` whole Euler steps of one world in one thread (the serial CPU path): the same stages, in the same
     order, as its separate launches step_begin .. integrate (`groups` != 0: PGS per row group), but a world's
     state, rows and Delassus matrix stay in cache from stage to stage and step to step, where separate launches
     sweep all worlds' data through the cache once per stage (worlds are independent, so the results are the
-    same bit for bit)."""
-    w = wp.tid()
+    same bit for bit). Thread i steps world w0 + i: `physics.step` splits the worlds over CPU threads."""
+    w = w0 + wp.tid()
     for step in range(nstep):
         if step == 0:
             check_world(m, s, w)  # later steps start where the previous one's closing check left the state

@@ -62,11 +62,11 @@ def baseline_xml(path: str | None = None) -> str:
 
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
-               concurrent_contacts: bool = True) -> dict:
+               concurrent_contacts: bool = True, cpu_threads: int = 1) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
     options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, branch_factor=branch_factor,
-                            concurrent_contacts=concurrent_contacts)
+                            concurrent_contacts=concurrent_contacts, cpu_threads=cpu_threads)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
@@ -110,7 +110,7 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
            "pgs": "groups" if model.pgs_groups else "world",
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
-           "concurrent_contacts": model.concurrent_contacts}
+           "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads}
     if profile:
         out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
     return out
@@ -206,7 +206,7 @@ def _run(args, scene: str | None) -> dict:
     for k in range(max(args.repeat, 1)):
         ours = bench_ours(args.device, args.nworld, args.nstep, scene, tree_parallel, args.profile and k == 0,
                           pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch",
-                          concurrent_contacts=args.concurrent == "on")
+                          concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads)
         base = None
         if not args.no_baseline:
             if wp.get_device(args.device).is_cuda:
@@ -257,6 +257,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="GPU, tree-parallel Euler path: contact stages on a second stream beside the smooth "
                              "stages and the factor (SimOptions.concurrent_contacts)")
     parser.add_argument("--profile", action="store_true", help="also time every stage (ns per world-step)")
+    parser.add_argument("--cpu-threads", type=int, default=1,
+                        help="CPU threads of our step (SimOptions.cpu_threads; default 1, as the MuJoCo C baseline: "
+                             "the ratio compares one core with one core)")
     parser.add_argument("--repeat", type=int, default=1,
                         help="run ours and the baseline this many times, alternating; report medians")
     args = parser.parse_args(argv)

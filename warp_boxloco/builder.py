@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import warp as wp
@@ -51,6 +52,11 @@ class SimOptions:
     """On a GPU (tree-parallel Euler path), run the narrow phase and the contact rows on a second stream beside
     the smooth stages and the factor, which they do not depend on (`physics.step`); False: all in one stream.
     The same kernels either way, so the same results."""
+    cpu_threads: int | None = None
+    """CPU threads of the per-world step (`physics.step`): the worlds are split into contiguous chunks, one
+    Warp launch each, run side by side (Warp's CPU launches release the GIL). The worlds are independent,
+    so the results are the same bits for any count. None: the cores this process may run on; 1: one launch
+    in the calling thread. Only the fused per-world Euler path (the CPU default) uses it."""
     tree_parallel: bool | None = None
     """Smooth dynamics with one thread per (body | dof, world) rather than one per world; None: on CUDA
     devices only (a GPU needs the threads; the single-threaded CPU backend only pays the extra flops)."""
@@ -297,11 +303,23 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
-                  concurrent_contacts=bool(opt.concurrent_contacts))
+                  concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads))
     if model.concurrent_contacts and wp.get_device(device).is_cuda:
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
         model.__dict__["_contact_stream"] = wp.Stream(device)
     return model
+
+
+def _cpu_threads(n: int | None) -> int:
+    """SimOptions.cpu_threads resolved: None gives the cores this process may run on."""
+    if n is None:
+        try:
+            return max(len(os.sched_getaffinity(0)), 1)
+        except AttributeError:  # not on Linux
+            return max(os.cpu_count() or 1, 1)
+    if int(n) < 1:
+        raise ValueError(f"SimOptions.cpu_threads must be >= 1 or None, got {n}")
+    return int(n)
 
 
 def _block_max(spec: ModelSpec, ncon_max: int, nefc_max: int) -> int:

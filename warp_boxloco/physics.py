@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import warp as wp
@@ -252,6 +253,39 @@ def _fused_cpu_step(model: Model) -> bool:
             and os.environ.get("BOXLOCO_FUSED_STEP", "1") != "0")
 
 
+def world_chunks(nworld: int, nthread: int) -> list[tuple[int, int]]:
+    """Contiguous (first, count) world ranges for `nthread` CPU threads, as even as 16-world granules allow: the
+    state arrays keep the world index last (or per-world rows), so chunk edges on multiples of 16 worlds keep
+    two threads off each other's cache lines."""
+    nthread = max(1, min(nthread, nworld))
+    granule = 16 if nworld >= 16 * nthread else 1
+    units = -(-nworld // granule)
+    edges = [min(nworld, granule * (units * k // nthread)) for k in range(nthread + 1)]
+    return [(a, b - a) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _fused_step(model: Model, state: State, control: Control, nstep: int) -> None:
+    """`pipeline.step_world_kernel` over all worlds, in model.cpu_threads launches side by side."""
+    args = [model.arrays, state.arrays, control.arrays, nstep, int(model.pgs_groups)]
+    chunks = world_chunks(model.nworld, model.cpu_threads)
+    # a graph capture (Warp's CPU capture) records the launches of its own thread only
+    if len(chunks) == 1 or wp.get_device(model.device).is_capturing:
+        wp.launch(pipeline.step_world_kernel, dim=model.nworld, inputs=args + [0], device=model.device)
+        return
+    pool = _POOLS.get(len(chunks))
+    if pool is None:
+        pool = _POOLS[len(chunks)] = ThreadPoolExecutor(len(chunks), thread_name_prefix="boxloco-step")
+
+    def run(chunk: tuple[int, int]) -> None:
+        wp.launch(pipeline.step_world_kernel, dim=chunk[1], inputs=args + [chunk[0]], device=model.device)
+
+    for f in [pool.submit(run, c) for c in chunks]:
+        f.result()
+
+
 def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     """Advance every world by `nstep` steps of model.dt: smooth dynamics, stable PD, contacts, limits, with
     model.integrator (semi-implicit "Euler" or "RK4"; see SimOptions.integrator).
@@ -261,9 +295,7 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     """
     if _fused_cpu_step(model):
         # the serial CPU path: the whole step of a world (all nstep of them) in one thread, its data hot in cache
-        wp.launch(pipeline.step_world_kernel, dim=model.nworld,
-                  inputs=[model.arrays, state.arrays, control.arrays, nstep, int(model.pgs_groups)],
-                  device=model.device)
+        _fused_step(model, state, control, nstep)
         return
     launches = step_launches(model, state, control)
     side = _contact_stream(model)
