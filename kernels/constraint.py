@@ -9,7 +9,8 @@ Rows:  J qdot_new >= bias (normal, limit)  and  |lambda_t| <= mu lambda_n  (Coul
 import warp as wp
 
 from kernels.geometry import collide_geoms
-from kernels.layout import FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays, StateArrays
+from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays,
+                            StateArrays, param_row)
 from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
 from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
                             chain_eliminate, chain_jv, chain_point_jacobian, chain_scale, chain_zero, pgs_contact_step,
@@ -31,16 +32,16 @@ def collide_pair(m: ModelArrays, s: StateArrays, w: int, p: int, ncon: wp.array(
     """Narrow phase of pair p with a bounding-sphere pre-test; contacts take slots atomically."""
     g1 = m.pair_geom1[p]
     g2 = m.pair_geom2[p]
-    pa = w % m.geom_active.shape[0]
+    pa = param_row(w, m.geom_active.shape[0])
     if m.geom_active[pa, g1] == 0 or m.geom_active[pa, g2] == 0:
         return
-    pg = w % m.geom_size.shape[0]
+    pg = param_row(w, m.geom_size.shape[0])
     b1 = m.geom_bodyid[g1]
     b2 = m.geom_bodyid[g2]
-    pos1 = s.bxpos[b1, w] + wp.quat_rotate(s.bxquat[b1, w], m.geom_pos[w % m.geom_pos.shape[0], g1])
-    pos2 = s.bxpos[b2, w] + wp.quat_rotate(s.bxquat[b2, w], m.geom_pos[w % m.geom_pos.shape[0], g2])
-    r1 = m.geom_rbound[w % m.geom_rbound.shape[0], g1]
-    r2 = m.geom_rbound[w % m.geom_rbound.shape[0], g2]
+    pos1 = s.bxpos[b1, w] + wp.quat_rotate(s.bxquat[b1, w], m.geom_pos[param_row(w, m.geom_pos.shape[0]), g1])
+    pos2 = s.bxpos[b2, w] + wp.quat_rotate(s.bxquat[b2, w], m.geom_pos[param_row(w, m.geom_pos.shape[0]), g2])
+    r1 = m.geom_rbound[param_row(w, m.geom_rbound.shape[0]), g1]
+    r2 = m.geom_rbound[param_row(w, m.geom_rbound.shape[0]), g2]
     if r1 > 0.0 and r2 > 0.0:
         if wp.length(pos2 - pos1) > r1 + r2 + m.contact_margin:
             return
@@ -176,7 +177,7 @@ def new_row(m: ModelArrays, s: StateArrays, w: int) -> int:
 def contact_rows(m: ModelArrays, s: StateArrays, w: int, c: int, r0: int):
     """The normal and two friction rows of contact c at rows r0, r0 + 1, r0 + 2."""
     h = m.dt
-    pg = w % m.geom_friction.shape[0]
+    pg = param_row(w, m.geom_friction.shape[0])
     p = s.con_pair[w, c]
     g1 = m.pair_geom1[p]
     g2 = m.pair_geom2[p]

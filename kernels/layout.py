@@ -1,13 +1,23 @@
 """Device-side layout of the batched model and state: Warp structs of arrays passed to every kernel.
 
 Per-world randomisable model fields have a leading axis of 1 or nworld and are read with
-`arr[worldid % arr.shape[0], i]`. State arrays have the world axis first. Body index 0 is MuJoCo's
+`arr[param_row(worldid, arr.shape[0]), i]`. State arrays have the world axis first. Body index 0 is MuJoCo's
 world body in the internal arrays (`bx*`, `cinert_*`, `cvel`, ...); the public `xpos`/`xquat` drop it.
 """
 
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
+
+
+
+@wp.func
+def param_row(w: int, n: int) -> int:
+    """Row of world w in a per-world model field whose leading axis is n = 1 (shared) or nworld (its own): the
+    same as w % n for both, without an integer division at every read in the per-world CPU loops (the narrow
+    phase's pre-test spent 30 % of its time in them)."""
+    return wp.min(w, n - 1)
+
 
 JNT_FREE = wp.constant(0)
 JNT_BALL = wp.constant(1)

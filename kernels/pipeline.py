@@ -8,7 +8,8 @@ from kernels.constraint import (apply_impulses_world, block_row, clear_contacts,
                                 keep_contact, keep_contact_force, limit_rows_world, make_rows_world, order_contact,
                                 pgs_group_world, pgs_world, row_groups_world, warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
-                            FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays, StateArrays)
+                            FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays,
+                            StateArrays, param_row)
 from kernels.math import quat_angle, quat_exp, quat_from_qpos, quat_log, rotvec_rate
 from kernels.smooth import (bias_world, euler_kick_dof, factor_world, kinematics_world, mass_matrix_world,
                             smooth_acceleration_world, solve_vec, velocity_world)
@@ -168,7 +169,7 @@ def joint_ndof(m: ModelArrays, j: int) -> int:
 def freeze_joint(m: ModelArrays, v: wp.array2d(dtype=float), w: int, j: int):
     """A parked (inactive) object keeps its pose: joint j's dofs get zero velocity in v (qvel or a position
     velocity) when its body is parked in world w."""
-    if m.body_frozen[w % m.body_frozen.shape[0], m.jnt_bodyid[j]] != 0:
+    if m.body_frozen[param_row(w, m.body_frozen.shape[0]), m.jnt_bodyid[j]] != 0:
         da = m.jnt_dofadr[j]
         for k in range(joint_ndof(m, j)):
             v[w, da + k] = 0.0
@@ -199,7 +200,7 @@ def check_world(m: ModelArrays, s: StateArrays, w: int):
             s.qvel[w, i] = 0.0
             s.qacc[w, i] = 0.0
     for b in range(1, m.nbody):
-        if s.bxpos[b, w][2] < m.fall_height and m.body_frozen[w % m.body_frozen.shape[0], b] == 0:
+        if s.bxpos[b, w][2] < m.fall_height and m.body_frozen[param_row(w, m.body_frozen.shape[0]), b] == 0:
             s.flags[w] = s.flags[w] | FLAG_FELL_THROUGH
 
 

@@ -10,7 +10,7 @@ RBDA section 6.3): 839 entries for the 59-DoF humanoid instead of 3481.
 import warp as wp
 
 from kernels.layout import (FRC_PD, FRC_STAGE, FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays,
-                            ModelArrays, StateArrays)
+                            ModelArrays, StateArrays, param_row)
 from kernels.math import force_cross, inertia_mul, motion_cross, quat_exp, quat_from_qpos, quat_log, spatial_dot
 from kernels.native import ancestors_dot, ancestors_sub, factor_dof_rows, mass_row_entries
 
@@ -54,12 +54,12 @@ def body_frame(m: ModelArrays, s: StateArrays, w: int, b: int, parent: wp.transf
 @wp.func
 def body_inertia(m: ModelArrays, s: StateArrays, w: int, b: int):
     """Body b's inertia about its tree's reference point (world orientation) and the motion axes of its dofs."""
-    pw = w % m.body_mass.shape[0]
+    pw = param_row(w, m.body_mass.shape[0])
     ref = s.subtree_com[m.body_rootid[b], w]
     mb = m.body_mass[pw, b]
     c = s.xipos[b, w] - ref
     r = wp.quat_to_matrix(s.bxquat[b, w])
-    inertia = r * m.body_inertia[w % m.body_inertia.shape[0], b] * wp.transpose(r) + mb * (
+    inertia = r * m.body_inertia[param_row(w, m.body_inertia.shape[0]), b] * wp.transpose(r) + mb * (
         wp.dot(c, c) * wp.identity(3, dtype=float) - wp.outer(c, c))
     s.cinert_m[b, w] = mb
     s.cinert_h[b, w] = mb * c
@@ -117,7 +117,7 @@ def body_velocity(m: ModelArrays, s: StateArrays, w: int, b: int, vparent: wp.sp
 @wp.func
 def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
     """Body poses, joint anchors/axes, COMs, subtree COMs, cinert and cdof from qpos."""
-    pw = w % m.body_mass.shape[0]
+    pw = param_row(w, m.body_mass.shape[0])
     s.bxpos[0, w] = wp.vec3(0.0)
     s.bxquat[0, w] = wp.quat_identity()
     s.xipos[0, w] = wp.vec3(0.0)
@@ -130,7 +130,7 @@ def kinematics_world(m: ModelArrays, s: StateArrays, w: int):
         s.bxquat[b, w] = rot
         s.xpos[w, b - 1] = pos
         s.xquat[w, b - 1] = wp.vec4(rot[3], rot[0], rot[1], rot[2])
-        s.xipos[b, w] = pos + wp.quat_rotate(rot, m.body_ipos[w % m.body_ipos.shape[0], b])
+        s.xipos[b, w] = pos + wp.quat_rotate(rot, m.body_ipos[param_row(w, m.body_ipos.shape[0]), b])
     # subtree centres of mass (the reference point of each tree is its root's subtree COM)
     for b in range(m.nbody):
         mb = m.body_mass[pw, b]
@@ -275,7 +275,7 @@ def ball_errors(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, j: int
     """The rotation vectors a ball joint j's dofs need, once per joint: row 0 the joint's log map (its spring),
     row 1 the stable-PD error log((q exp(h omega))^-1 q_target) against the predicted pose (zero where the
     force kind `mode` or the gains leave them out)."""
-    pw = w % m.dof_kp.shape[0]
+    pw = param_row(w, m.dof_kp.shape[0])
     qa = m.jnt_qposadr[j]
     da = m.jnt_dofadr[j]
     out = wp.mat33()
@@ -304,7 +304,7 @@ def dof_smooth_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i
 def dof_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, bias: float, mode: int,
               berr: wp.mat33) -> float:
     """`dof_smooth_force` given its ball joint's `ball_errors` (ignored for other joints)."""
-    pw = w % m.dof_kp.shape[0]
+    pw = param_row(w, m.dof_kp.shape[0])
     h = m.dt
     smooth = mode != FRC_PD
     pd = mode == FRC_STEP or mode == FRC_PD
@@ -316,7 +316,7 @@ def dof_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, 
                 cr = m.actuator_ctrlrange[a]
                 f += m.actuator_gear[a] * wp.clamp(c.ctrl[w, a], cr[0], cr[1])
     if mode == FRC_STEP or mode == FRC_STAGE:
-        tmax = m.dof_taumax[w % m.dof_taumax.shape[0], i]
+        tmax = m.dof_taumax[param_row(w, m.dof_taumax.shape[0]), i]
         f += wp.clamp(c.tau_residual[w, i], -tmax, tmax)
     j = m.dof_jntid[i]
     jt = m.jnt_type[j]
@@ -324,7 +324,7 @@ def dof_force(m: ModelArrays, s: StateArrays, c: ControlArrays, w: int, i: int, 
     da = m.jnt_dofadr[j]
     stiff = m.jnt_stiffness[j]
     kp = m.dof_kp[pw, i]
-    kd = m.dof_kd[w % m.dof_kd.shape[0], i]
+    kd = m.dof_kd[param_row(w, m.dof_kd.shape[0]), i]
     if jt == JNT_HINGE or jt == JNT_SLIDE:
         if smooth and stiff != 0.0:
             f -= stiff * (s.qpos[w, qa] - m.qpos_spring[qa])
@@ -369,11 +369,11 @@ def system_diag(m: ModelArrays, w: int, i: int, mode: int) -> float:
     damping) terms dt (Kd + D) + dt^2 Kp; nothing for the explicit kinds."""
     extra = float(0.0)
     if mode == FRC_STEP or mode == FRC_PD:
-        extra = m.dt * m.dof_kd[w % m.dof_kd.shape[0], i]
+        extra = m.dt * m.dof_kd[param_row(w, m.dof_kd.shape[0]), i]
         if mode == FRC_STEP:
             extra += m.dt * m.dof_damping[i]
         if m.spd_kp_implicit != 0:
-            extra += m.dt * m.dt * m.dof_kp[w % m.dof_kp.shape[0], i]
+            extra += m.dt * m.dt * m.dof_kp[param_row(w, m.dof_kp.shape[0]), i]
     return extra
 
 

@@ -14,7 +14,7 @@ summation order differs); tests run both against MuJoCo.
 
 import warp as wp
 
-from kernels.layout import ControlArrays, ModelArrays, StateArrays
+from kernels.layout import ControlArrays, ModelArrays, StateArrays, param_row
 from kernels.math import force_cross, inertia_mul, spatial_dot
 from kernels.smooth import (
     body_frame,
@@ -62,14 +62,14 @@ def pose_kernel(m: ModelArrays, s: StateArrays):
     s.bxquat[b, w] = rot
     s.xpos[w, b - 1] = pos
     s.xquat[w, b - 1] = wp.vec4(rot[3], rot[0], rot[1], rot[2])
-    s.xipos[b, w] = pos + wp.quat_rotate(rot, m.body_ipos[w % m.body_ipos.shape[0], b])
+    s.xipos[b, w] = pos + wp.quat_rotate(rot, m.body_ipos[param_row(w, m.body_ipos.shape[0]), b])
 
 
 @wp.kernel
 def subtree_kernel(m: ModelArrays, s: StateArrays):
     """Subtree masses and centres of mass (the tree reference points)."""
     b, w = wp.tid()
-    pw = w % m.body_mass.shape[0]
+    pw = param_row(w, m.body_mass.shape[0])
     if b == 0:
         s.subtree_mass[0, w] = m.body_mass[pw, 0]
         s.subtree_com[0, w] = wp.vec3(0.0)
