@@ -25,30 +25,48 @@ EFC_LIMIT = wp.constant(2)
 
 
 @wp.func
-def collide_pair(m: ModelArrays, s: StateArrays, w: int, p: int, ncon: wp.array(dtype=int),
-                 overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
-                 con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float),
-                 con_pair: wp.array2d(dtype=int)):
-    """Narrow phase of pair p with a bounding-sphere pre-test; contacts take slots atomically."""
+def geom_frame(m: ModelArrays, s: StateArrays, w: int, g: int) -> wp.transform:
+    """World position and orientation of geom g."""
+    b = m.geom_bodyid[g]
+    pos = s.bxpos[b, w] + wp.quat_rotate(s.bxquat[b, w], m.geom_pos[param_row(w, m.geom_pos.shape[0]), g])
+    return wp.transform(pos, s.bxquat[b, w] * m.geom_quat[g])
+
+
+@wp.func
+def collide_posed(m: ModelArrays, s: StateArrays, w: int, p: int, frame1: wp.transform, ncon: wp.array(dtype=int),
+                  overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+                  con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float),
+                  con_pair: wp.array2d(dtype=int)):
+    """Narrow phase of pair p given its first geom's frame (`geom_frame`), with a bounding-sphere pre-test on
+    the second's position; contacts take slots atomically."""
     g1 = m.pair_geom1[p]
     g2 = m.pair_geom2[p]
     pa = param_row(w, m.geom_active.shape[0])
     if m.geom_active[pa, g1] == 0 or m.geom_active[pa, g2] == 0:
         return
     pg = param_row(w, m.geom_size.shape[0])
-    b1 = m.geom_bodyid[g1]
     b2 = m.geom_bodyid[g2]
-    pos1 = s.bxpos[b1, w] + wp.quat_rotate(s.bxquat[b1, w], m.geom_pos[param_row(w, m.geom_pos.shape[0]), g1])
+    pos1 = wp.transform_get_translation(frame1)
     pos2 = s.bxpos[b2, w] + wp.quat_rotate(s.bxquat[b2, w], m.geom_pos[param_row(w, m.geom_pos.shape[0]), g2])
     r1 = m.geom_rbound[param_row(w, m.geom_rbound.shape[0]), g1]
     r2 = m.geom_rbound[param_row(w, m.geom_rbound.shape[0]), g2]
     if r1 > 0.0 and r2 > 0.0:
         if wp.length(pos2 - pos1) > r1 + r2 + m.contact_margin:
             return
-    rot1 = s.bxquat[b1, w] * m.geom_quat[g1]
     rot2 = s.bxquat[b2, w] * m.geom_quat[g2]
-    collide_geoms(w, m.geom_type[g1], pos1, rot1, m.geom_size[pg, g1], m.geom_type[g2], pos2, rot2,
-                  m.geom_size[pg, g2], m.contact_margin, p, ncon, overflow, con_pos, con_normal, con_depth, con_pair)
+    collide_geoms(w, m.geom_type[g1], pos1, wp.transform_get_rotation(frame1), m.geom_size[pg, g1], m.geom_type[g2],
+                  pos2, rot2, m.geom_size[pg, g2], m.contact_margin, p, ncon, overflow, con_pos, con_normal, con_depth,
+                  con_pair)
+
+
+@wp.func
+def collide_pair(m: ModelArrays, s: StateArrays, w: int, p: int, ncon: wp.array(dtype=int),
+                 overflow: wp.array(dtype=int), con_pos: wp.array2d(dtype=wp.vec3),
+                 con_normal: wp.array2d(dtype=wp.vec3), con_depth: wp.array2d(dtype=float),
+                 con_pair: wp.array2d(dtype=int)):
+    """`collide_posed` of pair p alone (one thread per pair)."""
+    collide_posed(m, s, w, p, geom_frame(m, s, w, m.pair_geom1[p]), ncon, overflow, con_pos, con_normal, con_depth,
+                  con_pair)
 
 
 @wp.func
@@ -62,8 +80,14 @@ def clear_contacts(s: StateArrays, w: int):
 def collide_world(m: ModelArrays, s: StateArrays, w: int):
     """Narrow phase over the model's explicit pair list, one pair after the other."""
     clear_contacts(s, w)
+    # consecutive pairs that share their first geom reuse its frame (builder.contact_pairs lists them geom by geom)
+    g1 = int(-1)
+    frame1 = wp.transform_identity()
     for p in range(m.npair):
-        collide_pair(m, s, w, p, s.ncon, s.con_overflow, s.con_pos, s.con_normal, s.con_depth, s.con_pair)
+        if m.pair_geom1[p] != g1:
+            g1 = m.pair_geom1[p]
+            frame1 = geom_frame(m, s, w, g1)
+        collide_posed(m, s, w, p, frame1, s.ncon, s.con_overflow, s.con_pos, s.con_normal, s.con_depth, s.con_pair)
     if s.con_overflow[w] > 0:
         s.flags[w] = s.flags[w] | FLAG_CONTACT_OVERFLOW
 
