@@ -142,6 +142,9 @@ class Trainer:
         torch.manual_seed(cfg.seed)  # identical initial networks on every rank
         _, self.library = make_library(cfg)
         self.env = WalkEnv(cfg.env, self.library, self.nworld, device, seed=cfg.seed * 1009 + self.dist.rank)
+        if self.dist.world_size > 1 and not str(device).startswith("cuda"):
+            # CPU ranks share the machine's cores: each steps its worlds on its share (SimOptions.cpu_threads)
+            self.env.model.cpu_threads = max(1, self.env.model.cpu_threads // self.dist.world_size)
         self.policy = ActorCritic(self.env.nobs, self.env.nact, cfg.net).to(device)
         self.normalizer = EmpiricalNormalizer(self.env.nobs).to(device)
         self.ppo = PPO(self.policy, cfg.ppo, self.nworld, device)

@@ -265,6 +265,9 @@ def world_chunks(nworld: int, nthread: int) -> list[tuple[int, int]]:
 
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}
+if hasattr(os, "register_at_fork"):
+    # a forked child has none of the parent's pool threads: it makes its own pools
+    os.register_at_fork(after_in_child=_POOLS.clear)
 
 
 def _fused_step(model: Model, state: State, control: Control, nstep: int) -> None:

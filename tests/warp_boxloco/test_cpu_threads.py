@@ -43,3 +43,27 @@ def test_threaded_step_matches_one_thread_bit_for_bit(tmp_path):
 def test_cpu_threads_must_be_positive():
     with pytest.raises(ValueError, match="cpu_threads"):
         wb.load_model(nworld=2, device="cpu", options=wb.SimOptions(cpu_threads=0))
+
+
+def _step_in_child(model, state, control, queue):
+    wb.step(model, state, control, nstep=3)
+    queue.put(state.qpos.numpy())
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs fork")
+def test_threaded_step_runs_in_a_forked_child():
+    """A child forked after the thread pool exists (a fork-based data loader, say) steps with pools of its own,
+    rather than waiting on the parent's threads, which it does not have."""
+    import multiprocessing as mp
+
+    model = wb.load_model(nworld=4, device="cpu", options=wb.SimOptions(cpu_threads=2))
+    state, control = model.state(), model.control()
+    wb.step(model, state, control, nstep=2)  # the parent's pool is made here
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_step_in_child, args=(model, state, control, queue), daemon=True)
+    child.start()
+    got = queue.get(timeout=60)  # without pools of its own the child waits forever
+    child.join(timeout=60)
+    wb.step(model, state, control, nstep=3)
+    assert child.exitcode == 0 and np.array_equal(got, state.qpos.numpy())
