@@ -10,7 +10,6 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 
-
 @wp.func
 def param_row(w: int, n: int) -> int:
     """Row of world w in a per-world model field whose leading axis is n = 1 (shared) or nworld (its own): the

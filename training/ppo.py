@@ -74,7 +74,8 @@ class PPOConfig:
     update_graph: bool = True
     """Replay each minibatch update (gather, forward, backward, KL-adaptive rate, clipping, both AdamW steps) as
     one captured CUDA graph instead of issuing its few hundred torch ops from Python (`training.graphed_update`;
-    1.43x the whole loop's env-steps/s at 16384 worlds on an H200, `training.bench --compare-update-graph`).
+    1.45x the whole loop's env-steps/s at 16384 worlds on an H100, 1.64x at 4096, `training.bench
+    --compare-update-graph`).
     Used on CUDA in one process where num_minibatches divides num_steps * nworld; the CPU, `--nproc` > 1 and
     other minibatch counts run the eager update (the last with a warning). The learning rates then live on
     the device as float32 tensors."""
