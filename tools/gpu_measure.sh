@@ -17,10 +17,13 @@ case ${1:-sim} in
   sim)
     log=$OUT/sim.log
     first=240
-    for bench in physics contact; do
-      timeout $first python3 -m warp_boxloco.bench $bench --nworld 16384 --tree-parallel on --pgs groups \
-        --factor branch --profile --device cuda --json 2>>"$log" | tee -a "$log" | grep '^{' | tail -1 | tee -a "$OUT/bench.jsonl"
-      first=150
+    # NWORLDS="1024 4096 16384": issue 2's table of world counts (each size ~30 s more; default the 16384 alone)
+    for nworld in ${NWORLDS:-16384}; do
+      for bench in physics contact; do
+        timeout $first python3 -m warp_boxloco.bench $bench --nworld $nworld --tree-parallel on --pgs groups \
+          --factor branch --profile --device cuda --json 2>>"$log" | tee -a "$log" | grep '^{' | tail -1 | tee -a "$OUT/bench.jsonl"
+        first=150
+      done
     done
     [ "${TESTS:-1}" = 1 ] || exit 0
     # the step against MuJoCo and against its per-world path, then the contact physics (rest heights and sliding
