@@ -635,3 +635,87 @@ for (int q = 0; q < n; ++q) {
 def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, lo: int, hi: int, d: float):
     """v[k, w] += a[r, k, w] d for lo <= k <= hi where the entry is non-zero (PGS: a limit row's change)."""
     ...
+
+
+# ---- PGS with one block of lanes per row group (`kernels.pipeline.pgs_tiled_kernel`): lane k owns the group's
+# rows lo + k, lo + k + block, ...; a row's velocity and impulse are read and written by its owner only, and the
+# contact step runs on every lane from the owners' values gathered through a tile ----
+
+
+@wp.func_native("""
+const size_t s0 = a.strides[0], s1 = a.strides[1];
+const char* ab = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2];
+#define A_(i, k) (*reinterpret_cast<const float*>(ab + size_t(i) * s0 + size_t(k) * s1))
+#define ROW_(x, i) (*reinterpret_cast<const float*>(reinterpret_cast<const char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1]))
+const int r1 = r + 1, r2 = r + 2;
+const float a00 = A_(r, r), a11 = A_(r1, r1), a22 = A_(r2, r2), a01 = A_(r, r1), a02 = A_(r, r2);
+const float b0 = ROW_(bias, r), mu1 = ROW_(mu, r1);
+const float v0 = got[0], vr1 = got[1], vr2 = got[2], l0 = got[3], l1 = got[4], l2 = got[5];
+// from here the operations of pgs_contact_step, one for one
+const float eps = 1e-09;
+const float arr = wp::add(a00, eps);
+const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(v0, b0), arr)));
+const float d0 = wp::sub(n0, l0);
+float ch = wp::max(change, wp::mul(arr, wp::abs(d0)));
+const float aiso = wp::add(wp::max(a11, a22), eps);
+const float v1 = wp::add(vr1, wp::mul(a01, d0));
+const float v2 = wp::add(vr2, wp::mul(a02, d0));
+float n1 = wp::sub(l1, wp::div(v1, aiso));
+float n2 = wp::sub(l2, wp::div(v2, aiso));
+const float lim = wp::mul(mu1, n0);
+const float norm = wp::sqrt(wp::add(wp::mul(n1, n1), wp::mul(n2, n2)));
+if (norm > lim) {
+    const float tiny = 1e-12;
+    const float sc = wp::div(lim, wp::max(norm, tiny));
+    n1 = wp::mul(n1, sc);
+    n2 = wp::mul(n2, sc);
+}
+const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
+ch = wp::max(ch, wp::mul(aiso, wp::max(wp::abs(d1), wp::abs(d2))));
+#undef A_
+#undef ROW_
+return wp::mat33(ch, d0, d1, d2, n0, n1, n2, 0.0f, 0.0f);
+""")
+def pgs_contact_values(a: wp.array3d(dtype=float), bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), w: int,
+                       r: int, got: wp.spatial_vector, change: float) -> wp.mat33:
+    """`pgs_contact_step` on gathered values: `got` = (v_r, v_r+1, v_r+2, lambda_r, lambda_r+1, lambda_r+2);
+    returns rows (change, d0, d1), (d2, n0, n1), (n2, 0, 0): the same floats, nothing written."""
+    ...
+
+
+@wp.func_native("""
+const size_t sk = a.strides[1];
+const char* a0 = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2] + size_t(r) * a.strides[0];
+const char* a1 = a0 + a.strides[0];
+const char* a2 = a1 + a.strides[0];
+char* vb = reinterpret_cast<char*>(v.data) + size_t(w) * v.strides[1];
+for (int q = first; q <= last; q += step) {
+    const float x0 = *reinterpret_cast<const float*>(a0 + size_t(q) * sk);
+    const float x1 = *reinterpret_cast<const float*>(a1 + size_t(q) * sk);
+    const float x2 = *reinterpret_cast<const float*>(a2 + size_t(q) * sk);
+    float* vq = reinterpret_cast<float*>(vb + size_t(q) * v.strides[0]);
+    if (x0 != 0.0f || x1 != 0.0f || x2 != 0.0f)
+        *vq = *vq + (x0 * d0 + x1 * d1 + x2 * d2);
+}
+""")
+def add_rows3_strided(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, first: int, last: int,
+                      step: int, d0: float, d1: float, d2: float):
+    """`add_rows3_span` over the rows first, first + step, ... <= last (a lane's own rows of the span)."""
+    ...
+
+
+@wp.func_native("""
+const size_t sk = a.strides[1];
+const char* ar = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2] + size_t(r) * a.strides[0];
+char* vb = reinterpret_cast<char*>(v.data) + size_t(w) * v.strides[1];
+for (int q = first; q <= last; q += step) {
+    const float x = *reinterpret_cast<const float*>(ar + size_t(q) * sk);
+    float* vq = reinterpret_cast<float*>(vb + size_t(q) * v.strides[0]);
+    if (x != 0.0f)
+        *vq = *vq + x * d;
+}
+""")
+def add_row_strided(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, first: int, last: int,
+                    step: int, d: float):
+    """`add_row_span` over the rows first, first + step, ... <= last."""
+    ...
