@@ -780,6 +780,15 @@ def pgs_group_world(m: ModelArrays, s: StateArrays, w: int, g: int):
 
 
 @wp.func
+def limit_row_step(arr: float, lam: float, v: float, bias: float, change: float) -> wp.vec3:
+    """A joint-limit row's projected step from its diagonal entry `arr`, impulse, velocity and bias: (the new
+    impulse, its change, the sweep's largest row-velocity change including `change`)."""
+    new = wp.max(0.0, lam - (v - bias) / arr)
+    d = new - lam
+    return wp.vec3(new, d, wp.max(change, arr * wp.abs(d)))
+
+
+@wp.func
 def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
     """Projected Gauss-Seidel sweeps over rows lo..hi of group g (g < 0: every row)."""
     it = int(0)
@@ -814,11 +823,10 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
                 continue
             # a joint-limit row: unilateral
             arr = s.efc_a[r, r, w] + 1.0e-9
-            lam = s.efc_lambda[r, w]
-            new = wp.max(0.0, lam - (s.efc_v[r, w] - s.efc_bias[r, w]) / arr)
-            d = new - lam
-            change = wp.max(change, arr * wp.abs(d))
-            s.efc_lambda[r, w] = new
+            step = limit_row_step(arr, s.efc_lambda[r, w], s.efc_v[r, w], s.efc_bias[r, w], change)
+            d = step[1]
+            change = step[2]
+            s.efc_lambda[r, w] = step[0]
             if d != 0.0:
                 add_row_span(s.efc_a, s.efc_v, w, r, span[0], span[1], d)
             r += 1
@@ -885,12 +893,11 @@ def pgs_rows_tiled(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: 
                 continue
             # a joint-limit row: as `pgs_rows`
             arr = s.efc_a[r, r, w] + 1.0e-9
-            lam = got[3]
-            new = wp.max(0.0, lam - (got[0] - s.efc_bias[r, w]) / arr)
-            d = new - lam
-            change = wp.max(change, arr * wp.abs(d))
+            step = limit_row_step(arr, got[3], got[0], s.efc_bias[r, w], change)
+            d = step[1]
+            change = step[2]
             if owned_row(lo, lane, nl, r):
-                s.efc_lambda[r, w] = new
+                s.efc_lambda[r, w] = step[0]
             if d != 0.0:
                 add_row_strided(s.efc_a, s.efc_v, w, r, first, span[1], nl, d)
             r += 1

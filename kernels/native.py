@@ -526,25 +526,16 @@ def _span3_chunks(size: int) -> str:
 # efc_v: [row, world]) ----
 
 
-@wp.func_native("""
-const size_t s0 = a.strides[0], s1 = a.strides[1];
-const char* ab = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2];
-#define A_(i, k) (*reinterpret_cast<const float*>(ab + size_t(i) * s0 + size_t(k) * s1))
-#define ROW_(x, i) (*reinterpret_cast<float*>(reinterpret_cast<char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1]))
-const int r1 = r + 1, r2 = r + 2;
-// every input first: a load after the store to lam could alias it for the compiler, so it would wait for the
-// previous one (on a GPU with a few warps per scheduler, one memory latency per load instead of one in all)
-const float a00 = A_(r, r), a11 = A_(r1, r1), a22 = A_(r2, r2), a01 = A_(r, r1), a02 = A_(r, r2);
-const float v0 = ROW_(v, r), vr1 = ROW_(v, r1), vr2 = ROW_(v, r2), b0 = ROW_(bias, r), mu1 = ROW_(mu, r1);
-const float l0 = ROW_(lam, r), l1 = ROW_(lam, r1), l2 = ROW_(lam, r2);
-// the normal row: a unilateral projection
+# The projected step of a contact's three rows (normal, then the two friction rows), from its Delassus entries
+# a00 a11 a22 a01 a02, row velocities v0 vr1 vr2, impulses l0 l1 l2, bias b0, friction mu1 and the sweep's change
+# so far: new impulses n0 n1 n2, their changes d0 d1 d2 and the change ch (`pgs_contact_step`, `pgs_contact_values`).
+_CONTACT_STEP = """// the normal row: a unilateral projection
 const float eps = 1e-09;  // as Warp writes the constant
 const float arr = wp::add(a00, eps);
 const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(v0, b0), arr)));
 const float d0 = wp::sub(n0, l0);
 // convergence is judged by the row velocity the change makes (A_rr |d|), so light and heavy bodies settle alike
 float ch = wp::max(change, wp::mul(arr, wp::abs(d0)));
-ROW_(lam, r) = n0;
 // the two friction rows, seeing the normal's change: an isotropic step, then projection onto the disk
 const float aiso = wp::add(wp::max(a11, a22), eps);
 const float v1 = wp::add(vr1, wp::mul(a01, d0));
@@ -561,6 +552,21 @@ if (norm > lim) {
 }
 const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
 ch = wp::max(ch, wp::mul(aiso, wp::max(wp::abs(d1), wp::abs(d2))));
+"""
+
+
+@wp.func_native("""
+const size_t s0 = a.strides[0], s1 = a.strides[1];
+const char* ab = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2];
+#define A_(i, k) (*reinterpret_cast<const float*>(ab + size_t(i) * s0 + size_t(k) * s1))
+#define ROW_(x, i) (*reinterpret_cast<float*>(reinterpret_cast<char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1]))
+const int r1 = r + 1, r2 = r + 2;
+// every input first: a load after the store to lam could alias it for the compiler, so it would wait for the
+// previous one (on a GPU with a few warps per scheduler, one memory latency per load instead of one in all)
+const float a00 = A_(r, r), a11 = A_(r1, r1), a22 = A_(r2, r2), a01 = A_(r, r1), a02 = A_(r, r2);
+const float v0 = ROW_(v, r), vr1 = ROW_(v, r1), vr2 = ROW_(v, r2), b0 = ROW_(bias, r), mu1 = ROW_(mu, r1);
+const float l0 = ROW_(lam, r), l1 = ROW_(lam, r1), l2 = ROW_(lam, r2);
+""" + _CONTACT_STEP + """ROW_(lam, r) = n0;
 ROW_(lam, r1) = n1;
 ROW_(lam, r2) = n2;
 #undef A_
@@ -637,7 +643,7 @@ def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int,
     ...
 
 
-# ---- PGS with one block of lanes per row group (`kernels.pipeline.pgs_tiled_kernel`): lane k owns the group's
+# ---- PGS with one block of lanes per row group (`kernels.pgs_block`): lane k owns the group's
 # rows lo + k, lo + k + block, ...; a row's velocity and impulse are read and written by its owner only, and the
 # contact step runs on every lane from the owners' values gathered through a tile ----
 
@@ -651,28 +657,7 @@ const int r1 = r + 1, r2 = r + 2;
 const float a00 = A_(r, r), a11 = A_(r1, r1), a22 = A_(r2, r2), a01 = A_(r, r1), a02 = A_(r, r2);
 const float b0 = ROW_(bias, r), mu1 = ROW_(mu, r1);
 const float v0 = got[0], vr1 = got[1], vr2 = got[2], l0 = got[3], l1 = got[4], l2 = got[5];
-// from here the operations of pgs_contact_step, one for one
-const float eps = 1e-09;
-const float arr = wp::add(a00, eps);
-const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(v0, b0), arr)));
-const float d0 = wp::sub(n0, l0);
-float ch = wp::max(change, wp::mul(arr, wp::abs(d0)));
-const float aiso = wp::add(wp::max(a11, a22), eps);
-const float v1 = wp::add(vr1, wp::mul(a01, d0));
-const float v2 = wp::add(vr2, wp::mul(a02, d0));
-float n1 = wp::sub(l1, wp::div(v1, aiso));
-float n2 = wp::sub(l2, wp::div(v2, aiso));
-const float lim = wp::mul(mu1, n0);
-const float norm = wp::sqrt(wp::add(wp::mul(n1, n1), wp::mul(n2, n2)));
-if (norm > lim) {
-    const float tiny = 1e-12;
-    const float sc = wp::div(lim, wp::max(norm, tiny));
-    n1 = wp::mul(n1, sc);
-    n2 = wp::mul(n2, sc);
-}
-const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
-ch = wp::max(ch, wp::mul(aiso, wp::max(wp::abs(d1), wp::abs(d2))));
-#undef A_
+""" + _CONTACT_STEP + """#undef A_
 #undef ROW_
 return wp::mat33(ch, d0, d1, d2, n0, n1, n2, 0.0f, 0.0f);
 """)
