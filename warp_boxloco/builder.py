@@ -47,8 +47,10 @@ class SimOptions:
     pgs_tiled: bool = False
     """With pgs_groups on the tree-parallel path, sweep each row group with a block of 32 lanes (one warp) rather
     than one thread (`kernels.pgs_block`): each lane owns rows of the group, a row's step is
-    gathered through a tile and its change applied to the span one row per lane. The same floats as one thread;
-    off until measured on a GPU (on the CPU it needs `wp.config.enable_cpu_blocks`)."""
+    gathered through a tile and its change applied to the span one row per lane. The same floats as one thread,
+    but measured 4.6-5.1x slower on an H100 at 16384 worlds (a lane's loads of the world-last A are not coalesced;
+    `docs/benchmarks.md` "Session 15"): kept off, as an experiment (on the CPU it needs
+    `wp.config.enable_cpu_blocks`)."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
