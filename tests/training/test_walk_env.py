@@ -254,3 +254,25 @@ def test_solver_settings_reach_the_model_and_older_configs_keep_theirs(env):
     assert (old.solver_iterations, old.solver_tolerance) == (30, 1.0e-5)
     with pytest.raises(ValueError, match="solver_iterations"):
         WalkEnvConfig(solver_iterations=0)
+
+
+def test_sixty_hz_control_steps_half_a_reference_frame(env):
+    """At 60 Hz (the paper's rate) a control step is 2 physics steps and half a 30-fps frame: the target after a
+    reset is the midpoint of two frames (root position linear, hand-computed), after one step the next frame
+    exactly; a rate that is no whole fraction of the 120-Hz physics is refused."""
+    import warp as wp
+
+    fast = WalkEnv(WalkEnvConfig(policy_hz=60.0), env.library, nworld=2, device="cpu", seed=0)
+    assert fast.substeps == 2 and fast.frames_per_step == 0.5 and env.substeps == 4
+    starts = torch.tensor([10, 50])
+    fast.reset(starts)
+    q = env.library.qpos
+    mid = 0.5 * (q[[10, 50], 0:3] + q[[11, 51], 0:3])
+    np.testing.assert_allclose(fast.ref_next_t[:, 0:3].numpy(), mid, rtol=0, atol=1e-6)
+    t0 = wp.to_torch(fast.state.qpos)[:, 0:3].clone()
+    fast.step(torch.zeros(2, fast.nact), auto_reset=False)
+    np.testing.assert_allclose(fast.ref_time.numpy() - starts.numpy(), 0.5, atol=1e-6)
+    np.testing.assert_allclose(fast.ref_next_t[:, 0:3].numpy(), q[[11, 51], 0:3], rtol=0, atol=1e-6)
+    assert int(fast.ep_step[0]) == 1 and not torch.equal(wp.to_torch(fast.state.qpos)[:, 0:3], t0)
+    with pytest.raises(ValueError, match="not a whole fraction"):
+        WalkEnv(WalkEnvConfig(policy_hz=50.0), env.library, nworld=2, device="cpu", seed=0)
