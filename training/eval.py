@@ -356,7 +356,10 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         None
         if falls is None
         else {"falls": falls["falls"], "trajectories": falls["trajectories"], "source": falls_source,
-              "fall_seconds": falls["fall_seconds"]}
+              "fall_seconds": falls["fall_seconds"],
+              # the trajectories are drawn from this corpus: reports of policies trained on other corpora compare
+              # only with the same --corpus-minutes (session 15 compared two sets by mistake)
+              "corpus_minutes": cfg.corpus_minutes if cfg.corpus is None else None}
     )
     report["straight_walk_error_m"] = straight
     report["env_steps_per_second"] = fps

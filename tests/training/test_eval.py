@@ -87,10 +87,11 @@ def test_eval_report_of_tiny_policy(tmp_path):
     assert len(rep["falls"]["fall_seconds"]) == rep["falls"]["falls"]
     assert all(0.0 < t <= 1.0 for t in rep["falls"]["fall_seconds"])  # inside the 1-s horizon
     assert rep["held_out_clips"]["clips"] == ["clip_0001"] and rep["held_out_clips"]["corpus_minutes"] == 1.0
+    assert rep["falls"]["corpus_minutes"] == 1.0  # the corpus the fall trajectories come from
     # a longer synthesized corpus: the same clips first, the same split, so more held-out clips and no trained one
     longer = tmp_path / "walk_longer.json"
     assert eval_main(["--task", "walk", "--checkpoint", str(out / "policy.pt"), "--nworld", "3", "--seconds", "1.0",
                       "--falls-trajectories", "2", "--corpus-minutes", "2.0", "--out", str(longer), "--json"]) == 0
     rep2 = json.loads(longer.read_text())
-    assert rep2["held_out_clips"]["clips"] == ["clip_0001", "clip_0003"]
+    assert rep2["held_out_clips"]["clips"] == ["clip_0001", "clip_0003"] and rep2["falls"]["corpus_minutes"] == 2.0
     assert rep2["held_out_clips"]["corpus_minutes"] == 2.0
