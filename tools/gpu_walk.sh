@@ -11,6 +11,7 @@
 # policies/walk/ and walk.json to reports/. Usage: bash tools/gpu_walk.sh [MINUTES]   (default 6)
 # Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8 --eval-iterations 1"
 #   RESUME=path (on CPU the in-training evaluation is off unless EXTRA asks for it)
+#   EVAL_EXTRA="--corpus-minutes 30": walk.json on the shipped report's sets (training.eval options)
 # 16384 worlds from the shipped 4096-world checkpoint (a warm start: a resume must keep its world count):
 #   NWORLD=16384 MINIBATCHES=16 INIT=policies/walk/checkpoint.pt bash tools/gpu_walk.sh 6
 set -u
@@ -74,7 +75,7 @@ eval_policy=$work/policy_best.pt
 [ -f "$eval_policy" ] || eval_policy=$work/policy.pt
 if [ -f "$eval_policy" ]; then
   timeout 300 python3 -m training.eval --task walk --checkpoint "$eval_policy" --device "$device" \
-    --nworld "$eval_nworld" --out "$OUT/walk.json" "${diff_args[@]}" --json > "$work/eval.out" 2>>"$log"
+    --nworld "$eval_nworld" --out "$OUT/walk.json" "${diff_args[@]}" ${EVAL_EXTRA:-} --json > "$work/eval.out" 2>>"$log"
   eval_rc=$?
   tail -c 4000 "$work/eval.out" >> "$log"
 fi
