@@ -357,8 +357,8 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         if falls is None
         else {"falls": falls["falls"], "trajectories": falls["trajectories"], "source": falls_source,
               "fall_seconds": falls["fall_seconds"],
-              # the trajectories are drawn from this corpus: reports of policies trained on other corpora compare
-              # only with the same --corpus-minutes (session 15 compared two sets by mistake)
+              # the trajectories are drawn from this corpus, so reports of policies trained on different corpora
+              # compare only when evaluated with the same --corpus-minutes
               "corpus_minutes": cfg.corpus_minutes if cfg.corpus is None else None}
     )
     report["straight_walk_error_m"] = straight

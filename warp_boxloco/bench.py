@@ -256,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="smooth dynamics one thread per body/dof and world (auto: on for CUDA)")
     parser.add_argument("--pgs", choices=["groups", "world", "tiled"], default="groups",
                         help="PGS per independent row group (one thread each on the tree-parallel path), per world, or "
-                             "per row group with a block of 32 lanes each (SimOptions.pgs_tiled; GPU; measured ~5x slower)")
+                             "per row group with a block of 32 lanes each (SimOptions.pgs_tiled; GPU; ~5x slower)")
     parser.add_argument("--factor", choices=["branch", "serial"], default="branch",
                         help="tree-parallel path: branch-parallel LTDL of the system matrix, or one thread per world")
     parser.add_argument("--concurrent", choices=["on", "off"], default="on",
