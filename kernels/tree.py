@@ -242,16 +242,45 @@ def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
     adri = m.dof_madr[i]
     di = m.dof_depth[i]
     b = s.qfrc_smooth[i, w]
-    for k in range(i + 1, m.dof_treeend[i]):
-        if m.dof_branch[k] < 0:
-            continue
-        adrk = m.dof_madr[k]
-        off = adrk + m.dof_depth[k] - di  # L_ki: i is the (depth_k - depth_i)-th entry of row k
-        lki = s.qLD[off, w]
-        dl = s.qLD[adrk, w] * lki
-        for q in range(di + 1):
-            s.qLD[adri + q, w] = s.qLD[adri + q, w] - dl * s.qLD[off + q, w]
-        b -= lki * s.tmp_v[k, w]
+    # row i's entries four at a time in registers, each updated by the branch dofs k in order as when row i was
+    # read, changed and written back per k (the same operations per entry, so the same bits): written in place,
+    # every k waited for the previous k's stores, since row k's loads may alias them for the compiler
+    q0 = int(0)
+    while q0 <= di:
+        a0 = s.qLD[adri + q0, w]
+        a1 = float(0.0)
+        a2 = float(0.0)
+        a3 = float(0.0)
+        if q0 + 1 <= di:
+            a1 = s.qLD[adri + q0 + 1, w]
+        if q0 + 2 <= di:
+            a2 = s.qLD[adri + q0 + 2, w]
+        if q0 + 3 <= di:
+            a3 = s.qLD[adri + q0 + 3, w]
+        for k in range(i + 1, m.dof_treeend[i]):
+            if m.dof_branch[k] < 0:
+                continue
+            adrk = m.dof_madr[k]
+            off = adrk + m.dof_depth[k] - di  # L_ki: i is the (depth_k - depth_i)-th entry of row k
+            lki = s.qLD[off, w]
+            dl = s.qLD[adrk, w] * lki
+            a0 = a0 - dl * s.qLD[off + q0, w]
+            if q0 + 1 <= di:
+                a1 = a1 - dl * s.qLD[off + q0 + 1, w]
+            if q0 + 2 <= di:
+                a2 = a2 - dl * s.qLD[off + q0 + 2, w]
+            if q0 + 3 <= di:
+                a3 = a3 - dl * s.qLD[off + q0 + 3, w]
+            if q0 == 0:
+                b -= lki * s.tmp_v[k, w]
+        s.qLD[adri + q0, w] = a0
+        if q0 + 1 <= di:
+            s.qLD[adri + q0 + 1, w] = a1
+        if q0 + 2 <= di:
+            s.qLD[adri + q0 + 2, w] = a2
+        if q0 + 3 <= di:
+            s.qLD[adri + q0 + 3, w] = a3
+        q0 += 4
     s.tmp_v[i, w] = b
 
 
