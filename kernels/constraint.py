@@ -825,15 +825,16 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
         change = float(0.0)
         r = lo
         while r <= hi:
+            # the row's group, type and span loaded together before any test of them: tested one after the other,
+            # each load waited for the previous test (a GPU thread pays a memory latency per row for each)
+            grp = g
             if g >= 0:
-                if s.efc_group[r, w] != g:
-                    r += 1
-                    continue
+                grp = s.efc_group[r, w]
             t = s.efc_type[r, w]
-            if t == EFC_FRICTION:
+            span = s.efc_span[r, w]  # rows outside it share no tree with r: exact zeros in A
+            if grp != g or t == EFC_FRICTION:
                 r += 1
                 continue
-            span = s.efc_span[r, w]  # rows outside it share no tree with r: exact zeros in A
             # A is symmetric, so row r's entries A[r, k] (contiguous in k on the CPU) stand for the column
             if t == EFC_NORMAL:
                 # a contact: its normal row, then the two friction rows seeing the normal's change, an isotropic
