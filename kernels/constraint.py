@@ -367,14 +367,27 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
 
 
 @wp.func
+def row_of_block(nfit: int, b: int) -> int:
+    """First row of row block b with nfit contacts in rows (`block_row` without the bound check)."""
+    if b >= nfit:
+        return 3 * nfit + (b - nfit)
+    return 3 * b
+
+
+@wp.func
+def block_of_row(nfit: int, r: int) -> int:
+    """The row block (`block_row`'s index) that holds row r, with nfit contacts in rows."""
+    if r < 3 * nfit:
+        return r // 3
+    return nfit + (r - 3 * nfit)
+
+
+@wp.func
 def block_row(s: StateArrays, w: int, b: int) -> int:
     """First row of world w's row block b, -1 past its last: contact b's normal row 3 b for the contacts with rows,
     then the joint-limit rows one by one (`make_rows_world`'s order). The block-parallel stages launch one thread
     per block, since a contact's tangent rows are done by its normal row's thread."""
-    nfit = contact_rows_fit(s, w)
-    r = 3 * b
-    if b >= nfit:
-        r = 3 * nfit + (b - nfit)
+    r = row_of_block(contact_rows_fit(s, w), b)
     if r >= s.nefc[w]:
         return -1
     return r
@@ -550,14 +563,6 @@ def block_outer(x: wp.array3d(dtype=float), w: int, r: int, nb: int, c: int, nc:
 
 
 @wp.func
-def block_of_row(nfit: int, r: int) -> int:
-    """The row block (`block_row`'s index) that holds row r, with nfit contacts in rows."""
-    if r < 3 * nfit:
-        return r // 3
-    return nfit + (r - 3 * nfit)
-
-
-@wp.func
 def efc_a_row_part(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, nsplit: int):
     """`efc_a_row`'s share `part` of `nsplit`: the blocks c of the span whose block index is part, part +
     nsplit, ... from the span's first (part 0 also writes the rows' span and free velocities). Every block c is
@@ -588,9 +593,7 @@ def efc_a_row_part(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, ns
     j = block_of_row(nfit, lo) + part
     jhi = block_of_row(nfit, hi)
     while j <= jhi:
-        c = 3 * j
-        if j >= nfit:
-            c = 3 * nfit + (j - nfit)
+        c = row_of_block(nfit, j)
         nc = row_block(s, w, c)
         if not rows_coupled(trees, s.efc_tree[c, w]):
             # exact zeros on both sides of the diagonal: an uncoupled block c < r whose own span ends before r
