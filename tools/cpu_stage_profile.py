@@ -31,14 +31,14 @@ def kinematics_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
     smooth.velocity_world(m, s, w)
 
 
-@wp.kernel
-def bias_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    smooth.bias_world(m, s, wp.tid())
+def world_stage(fn):
+    """A kernel of one thread per world running `fn(m, s, w)` (most stages are one such call)."""
 
+    @wp.kernel
+    def stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
+        fn(m, s, wp.tid())
 
-@wp.kernel
-def mass_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    smooth.mass_matrix_world(m, s, wp.tid())
+    return stage
 
 
 @wp.kernel
@@ -60,50 +60,13 @@ def solve_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
     pipeline.euler_kick_world(m, s, w)
 
 
-@wp.kernel
-def collide_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    constraint.collide_world(m, s, wp.tid())
-
-
-@wp.kernel
-def rows_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    constraint.make_rows_world(m, s, wp.tid())
-
-
-@wp.kernel
-def efc_x_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    pipeline.efc_x_world(m, s, wp.tid())
-
-
-@wp.kernel
-def efc_a_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    pipeline.efc_a_world(m, s, wp.tid())
-
-
-@wp.kernel
-def warm_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    constraint.warm_velocity_world(m, s, wp.tid())
-
-
-@wp.kernel
-def pgs_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    pipeline.pgs_groups_world(m, s, wp.tid())
-
-
-@wp.kernel
-def impulse_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    constraint.impulse_world(m, s, wp.tid())
-
-
-@wp.kernel
-def end_stage(m: ModelArrays, s: StateArrays, c: ControlArrays):
-    pipeline.step_end_world(m, s, wp.tid())
-
-
-STAGES = [("kinematics", kinematics_stage), ("bias", bias_stage), ("mass", mass_stage), ("passive_pd", passive_stage),
-          ("system_factor", system_stage), ("solve_kick", solve_stage), ("collide", collide_stage),
-          ("rows", rows_stage), ("efc_x", efc_x_stage), ("efc_a", efc_a_stage), ("efc_warm", warm_stage),
-          ("pgs", pgs_stage), ("impulse", impulse_stage), ("end", end_stage)]
+STAGES = [("kinematics", kinematics_stage), ("bias", world_stage(smooth.bias_world)),
+          ("mass", world_stage(smooth.mass_matrix_world)), ("passive_pd", passive_stage),
+          ("system_factor", system_stage), ("solve_kick", solve_stage),
+          ("collide", world_stage(constraint.collide_world)), ("rows", world_stage(constraint.make_rows_world)),
+          ("efc_x", world_stage(pipeline.efc_x_world)), ("efc_a", world_stage(pipeline.efc_a_world)),
+          ("efc_warm", world_stage(constraint.warm_velocity_world)), ("pgs", world_stage(pipeline.pgs_groups_world)),
+          ("impulse", world_stage(constraint.impulse_world)), ("end", world_stage(pipeline.step_end_world))]
 
 
 def main() -> None:
