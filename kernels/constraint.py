@@ -367,27 +367,14 @@ def limit_rows_world(m: ModelArrays, s: StateArrays, w: int, contact_overflow: i
 
 
 @wp.func
-def row_of_block(nfit: int, b: int) -> int:
-    """First row of row block b with nfit contacts in rows (`block_row` without the bound check)."""
-    if b >= nfit:
-        return 3 * nfit + (b - nfit)
-    return 3 * b
-
-
-@wp.func
-def block_of_row(nfit: int, r: int) -> int:
-    """The row block (`block_row`'s index) that holds row r, with nfit contacts in rows."""
-    if r < 3 * nfit:
-        return r // 3
-    return nfit + (r - 3 * nfit)
-
-
-@wp.func
 def block_row(s: StateArrays, w: int, b: int) -> int:
     """First row of world w's row block b, -1 past its last: contact b's normal row 3 b for the contacts with rows,
     then the joint-limit rows one by one (`make_rows_world`'s order). The block-parallel stages launch one thread
     per block, since a contact's tangent rows are done by its normal row's thread."""
-    r = row_of_block(contact_rows_fit(s, w), b)
+    nfit = contact_rows_fit(s, w)
+    r = 3 * b
+    if b >= nfit:
+        r = 3 * nfit + (b - nfit)
     if r >= s.nefc[w]:
         return -1
     return r
@@ -563,10 +550,10 @@ def block_outer(x: wp.array3d(dtype=float), w: int, r: int, nb: int, c: int, nc:
 
 
 @wp.func
-def efc_a_row_part(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, nsplit: int):
-    """`efc_a_row`'s share `part` of `nsplit`: the blocks c of the span whose block index is part, part +
-    nsplit, ... from the span's first (part 0 also writes the rows' span and free velocities). Every block c is
-    computed (or zeroed) by one share exactly as by the whole call, so any split writes the same entries."""
+def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
+    """Rows r .. r + nb - 1 (`row_block`: a contact's three rows or a limit row; a contact's tangent rows are
+    done by its normal row's call) of the Delassus matrix A = Y Y^T (blocks c >= r, mirrored) and their free
+    velocities J qdot. Blocks share their bodies, so one walk along the shared chains gives a 3 x 3 block."""
     nb = row_block(s, w, r)
     if nb == 0:
         return
@@ -584,16 +571,10 @@ def efc_a_row_part(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, ns
             sp = s.tree_span[t, w]
             lo = wp.min(lo, sp[0])
             hi = wp.max(hi, sp[1])
-    if part == 0:
-        for q in range(nb):
-            s.efc_span[r + q, w] = wp.vec2i(lo, hi)
-    # the span's blocks by index (contacts' rows come first, three each, then the limit rows one by one), so that
-    # a share finds its blocks without walking the others'
-    nfit = contact_rows_fit(s, w)
-    j = block_of_row(nfit, lo) + part
-    jhi = block_of_row(nfit, hi)
-    while j <= jhi:
-        c = row_of_block(nfit, j)
+    for q in range(nb):
+        s.efc_span[r + q, w] = wp.vec2i(lo, hi)
+    c = lo
+    while c <= hi:
         nc = row_block(s, w, c)
         if not rows_coupled(trees, s.efc_tree[c, w]):
             # exact zeros on both sides of the diagonal: an uncoupled block c < r whose own span ends before r
@@ -602,10 +583,10 @@ def efc_a_row_part(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, ns
                 for p in range(nc):
                     s.efc_a[r + q, c + p, w] = 0.0
                     s.efc_a[c + p, r + q, w] = 0.0
-            j += nsplit
+            c += nc
             continue
         if c < r:
-            j += nsplit  # coupled, below r: block c computes the entries
+            c += nc  # coupled, below r: block c computes the entries
             continue
         cbodies = s.efc_body[c, w]
         blk = wp.mat33()
@@ -623,9 +604,7 @@ def efc_a_row_part(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, ns
                 for p in range(nc):
                     s.efc_a[r + q, c + p, w] = blk[q, p]
                     s.efc_a[c + p, r + q, w] = blk[q, p]
-        j += nsplit
-    if part != 0:
-        return
+        c += nc
     # the rows' free velocities J qdot, one walk for the block
     v = wp.vec3(0.0)
     if bodies[0] < 0:
@@ -637,14 +616,6 @@ def efc_a_row_part(m: ModelArrays, s: StateArrays, w: int, r: int, part: int, ns
                          chain_start(m, bodies[side]), v)
     for q in range(nb):
         s.efc_v[r + q, w] = v[q]
-
-
-@wp.func
-def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
-    """Rows r .. r + nb - 1 (`row_block`: a contact's three rows or a limit row; a contact's tangent rows are
-    done by its normal row's call) of the Delassus matrix A = Y Y^T (blocks c >= r, mirrored) and their free
-    velocities J qdot. Blocks share their bodies, so one walk along the shared chains gives a 3 x 3 block."""
-    efc_a_row_part(m, s, w, r, 0, 1)
 
 
 @wp.func

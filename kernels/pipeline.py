@@ -4,10 +4,9 @@ Euler, and classic RK4 of the smooth dynamics with the stable-PD and constraint 
 import warp as wp
 
 from kernels.constraint import (apply_impulses_world, block_row, clear_contacts, collide_pair, collide_world,
-                                contact_rows, contact_rows_fit, efc_a_row, efc_a_row_part, efc_x_row, impulse_dof,
-                                impulse_world, keep_contact, keep_contact_force, limit_rows_world, make_rows_world,
-                                order_contact, pgs_group_world, pgs_world, row_groups_world, warm_velocity_row,
-                                warm_velocity_world)
+                                contact_rows, contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world,
+                                keep_contact, keep_contact_force, limit_rows_world, make_rows_world, order_contact,
+                                pgs_group_world, pgs_world, row_groups_world, warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
                             FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays,
                             StateArrays, param_row)
@@ -312,19 +311,13 @@ def efc_x_kernel(m: ModelArrays, s: StateArrays):
         efc_x_row(m, s, w, r)
 
 
-EFC_A_SPLIT = wp.constant(4)
-"""Threads per row block in `efc_a_kernel`: the block pairs of a span are dealt out among them."""
-
-
 @wp.kernel
 def efc_a_kernel(m: ModelArrays, s: StateArrays):
-    """EFC_A_SPLIT threads per (row block, world): the block's Delassus entries (r, c >= r), every EFC_A_SPLIT-th
-    block c of its span to each, and its free velocities. One thread per block walked up to a span's every block
-    in turn (a stack of three boxes: 12) while most threads had one or none; a GPU waited on the longest."""
-    b, k, w = wp.tid()
+    """One thread per (row block, world): the block's Delassus entries (r, c >= r) and free velocities."""
+    b, w = wp.tid()
     r = block_row(s, w, b)
     if r >= 0:
-        efc_a_row_part(m, s, w, r, k, EFC_A_SPLIT)
+        efc_a_row(m, s, w, r)
 
 
 @wp.kernel

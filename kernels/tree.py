@@ -224,36 +224,10 @@ def branch_columns_kernel(m: ModelArrays, s: StateArrays):
         adrk = m.dof_madr[k]
         nb = m.dof_depth[k] - df  # row k's entries in the branch (k and its branch ancestors)
         h = s.qLD[adrk + nb + c, w]
-        # the ancestors' entries (each in another row, none in row k) four at a time, every load of a chunk before
-        # its stores: one at a time, each load waited behind the previous store (the same memory, for the compiler)
-        pk = int(1)
-        while pk + 3 < nb:
-            i0 = m.dof_ancestor[adrk + pk]
-            i1 = m.dof_ancestor[adrk + pk + 1]
-            i2 = m.dof_ancestor[adrk + pk + 2]
-            i3 = m.dof_ancestor[adrk + pk + 3]
-            at0 = m.dof_madr[i0] + m.dof_depth[i0] - df + c
-            at1 = m.dof_madr[i1] + m.dof_depth[i1] - df + c
-            at2 = m.dof_madr[i2] + m.dof_depth[i2] - df + c
-            at3 = m.dof_madr[i3] + m.dof_depth[i3] - df + c
-            x0 = s.qLD[at0, w]
-            x1 = s.qLD[at1, w]
-            x2 = s.qLD[at2, w]
-            x3 = s.qLD[at3, w]
-            l0 = s.qLD[adrk + pk, w]
-            l1 = s.qLD[adrk + pk + 1, w]
-            l2 = s.qLD[adrk + pk + 2, w]
-            l3 = s.qLD[adrk + pk + 3, w]
-            s.qLD[at0, w] = x0 - h * l0
-            s.qLD[at1, w] = x1 - h * l1
-            s.qLD[at2, w] = x2 - h * l2
-            s.qLD[at3, w] = x3 - h * l3
-            pk += 4
-        while pk < nb:
+        for pk in range(1, nb):
             i = m.dof_ancestor[adrk + pk]
             at = m.dof_madr[i] + m.dof_depth[i] - df + c
             s.qLD[at, w] = s.qLD[at, w] - h * s.qLD[adrk + pk, w]
-            pk += 1
         s.qLD[adrk + nb + c, w] = h / s.qLD[adrk, w]
 
 

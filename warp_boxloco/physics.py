@@ -226,8 +226,7 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
         # a contact's three rows are one thread's (kernels.constraint.block_row); a Model made without the block
         # count launches one thread per row, which block_row also covers (the blocks past the last are idle)
         blocks = (model.nblock_max if model.nblock_max > 0 else model.nefc_max, nw)
-        split = (blocks[0], int(pipeline.EFC_A_SPLIT), nw)
-        out += [("efc_x", pipeline.efc_x_kernel, blocks, args), ("efc_a", pipeline.efc_a_kernel, split, args),
+        out += [("efc_x", pipeline.efc_x_kernel, blocks, args), ("efc_a", pipeline.efc_a_kernel, blocks, args),
                 ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pgs[0], pgs[1], args)]
         if model.nv > 0:
             out.append(("impulse", pipeline.impulse_kernel, (model.nv, nw), args))
