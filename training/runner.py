@@ -66,6 +66,11 @@ EVAL_FIELDS = {
 LOG_FIELDS += list(EVAL_FIELDS)
 
 
+def _on_cpu(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A module's state_dict with its tensors copied to the CPU."""
+    return {k: v.detach().cpu() for k, v in state.items()}
+
+
 def _no_mark(name: str) -> None:
     """The phase mark of an untimed iteration."""
 
@@ -269,14 +274,15 @@ class Trainer:
 
     # ------------------------------------------------------------------ checkpoints
     def policy_dict(self) -> dict[str, Any]:
-        """What inference needs: config, sizes, weights, normaliser, provenance."""
+        """What inference needs: config, sizes, weights, normaliser, provenance; tensors on the CPU, so that
+        `torch.load` reads a policy trained on a GPU on a machine without one."""
         return {
             "task": "walk",
             "config": ckpt.config_dict(self.cfg),
             "nobs": self.env.nobs,
             "nact": self.env.nact,
-            "policy": self.policy.state_dict(),
-            "normalizer": self.normalizer.state_dict(),
+            "policy": _on_cpu(self.policy.state_dict()),
+            "normalizer": _on_cpu(self.normalizer.state_dict()),
             "iteration": self.iteration,
             "env_steps": self.env_steps,
             "wall_seconds": self.wall,

@@ -16,25 +16,32 @@ SHIPPED = pathlib.Path(__file__).resolve().parents[2] / "policies" / "walk" / "p
 
 
 def test_shipped_policy_rollout_reads_back_and_tracks_its_clip(tmp_path, capsys):
-    """2 s of the first held-out clip: the stage holds every control step; frame 0 is the reference's start pose
-    (the episode starts on the reference) and the pelvis ends near the reference root (the policy tracks it)."""
+    """2 s of the first held-out clip: the stage holds every control step (one frame each at the policy's rate,
+    60 Hz for the shipped one) and plays at that rate; frame 0 is the reference's start pose (the episode starts
+    on the reference) and the pelvis ends near the reference root (the policy tracks it)."""
+    from pxr import Usd
+
     from training.eval import load_policy
     from training.runner import make_library
     from usd.animation import read_animation
     from warp_boxloco.recording import Recording
 
+    cfg, _, _, _ = load_policy(str(SHIPPED), "cpu")
+    hz = cfg.env.policy_hz
+    frames = int(round(2 * hz)) + 1
     out = tmp_path / "walk.usda"
     args = ["--checkpoint", str(SHIPPED), "--out", str(out), "--seconds", "2", "--start", "3", "--json"]
     assert rollout_main(args) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert summary["failed"] is False and summary["frames"] == 61 and "held out" in summary["reference"]
+    assert summary["failed"] is False and summary["frames"] == frames and "held out" in summary["reference"]
 
     names, pos, _ = read_animation(str(out))
     rec = Recording.load(str(out.with_suffix(".npz")))
-    assert names == rec.body_names and pos.shape[0] == 61
+    assert names == rec.body_names and pos.shape[0] == frames
     assert np.abs(pos - rec.body_pos).max() < 1e-6
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetTimeCodesPerSecond() == hz and stage.GetEndTimeCode() - stage.GetStartTimeCode() == frames - 1
 
-    cfg, _, _, _ = load_policy(str(SHIPPED), "cpu")
     _, lib = make_library(cfg)
     clip = int(np.nonzero(lib.heldout)[0][0])
     frame = int(lib.clip_start[clip]) + 3 * 30
@@ -42,7 +49,7 @@ def test_shipped_policy_rollout_reads_back_and_tracks_its_clip(tmp_path, capsys)
     assert np.abs(pos[0, pelvis] - lib.qpos[frame, :3]).max() < 1e-5
     ref_end = lib.qpos[frame + 60, :3]
     assert np.linalg.norm(ref_end[:2] - lib.qpos[frame, :2]) > 0.2  # the reference walks 0.34 m in these 2 s
-    assert np.linalg.norm(pos[-1, pelvis, :2] - ref_end[:2]) < 0.15  # 0.016 m with the shipped policy
+    assert np.linalg.norm(pos[-1, pelvis, :2] - ref_end[:2]) < 0.15  # 0.011 m with the shipped policy (iteration 3665)
 
 
 def test_bad_clip_and_missing_checkpoint_are_clear_errors(tmp_path, capsys):
