@@ -12,10 +12,9 @@ from kernels.geometry import collide_geoms
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, JNT_HINGE, JNT_SLIDE, ModelArrays,
                             StateArrays, param_row)
 from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
-from kernels.native import (add_row_span, add_row_strided, add_rows3_span, add_rows3_strided, chain_add_row,
-                            chain_copy, chain_dot_row, chain_dots3, chain_eliminate, chain_jv, chain_point_jacobian,
-                            chain_scale, chain_zero, pgs_contact_step, pgs_contact_values, previous_impulse,
-                            store_block3)
+from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
+                            chain_eliminate, chain_jv, chain_point_jacobian, chain_scale, chain_zero, pgs_contact_step,
+                            previous_impulse, store_block3)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -832,78 +831,6 @@ def pgs_rows(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int):
                 add_row_span(s.efc_a, s.efc_v, w, r, span[0], span[1], d)
             r += 1
     s.group_sweeps[wp.max(g, 0), w] = it
-
-
-@wp.func
-def owned_row(lo: int, lane: int, nl: int, r: int) -> bool:
-    """Whether lane `lane` of a block of `nl` owns row r of a group starting at row lo (`pgs_rows_tiled`)."""
-    return (r - lo) % nl == lane
-
-
-@wp.func
-def first_owned_row(lo: int, lane: int, nl: int, start: int) -> int:
-    """The lowest row >= start that lane `lane` owns."""
-    return start + (lane - (start - lo) % nl + nl) % nl
-
-
-@wp.func
-def pgs_rows_tiled(m: ModelArrays, s: StateArrays, w: int, g: int, lo: int, hi: int, lane: int, nl: int):
-    """`pgs_rows` of group g by a block of nl lanes (every lane of the block calls it): lane k owns the rows
-    lo + k, lo + k + nl, ... — only it reads and writes their velocity and impulse. Each contact or limit row is
-    stepped on every lane from its rows' values gathered through a tile (the same floats, so the same result on
-    every lane, and the same as `pgs_rows`), and each lane then adds the change to its own rows of the span:
-    the serial part of a row is one tile reduction, its span update one row per lane."""
-    it = int(0)
-    change = float(1.0e30)
-    while it < m.solver_iterations and change > m.solver_tolerance:
-        it += 1
-        change = float(0.0)
-        r = lo
-        while r <= hi:
-            if s.efc_group[r, w] != g:
-                r += 1
-                continue
-            t = s.efc_type[r, w]
-            if t == EFC_FRICTION:
-                r += 1
-                continue
-            nb = int(1)
-            if t == EFC_NORMAL:
-                nb = 3
-            mine = wp.spatial_vector()
-            for q in range(nb):
-                if owned_row(lo, lane, nl, r + q):
-                    mine[q] = s.efc_v[r + q, w]
-                    mine[3 + q] = s.efc_lambda[r + q, w]
-            # one lane holds each entry and the others add zeros: the sum is the owner's value, on every lane
-            got = wp.tile_extract(wp.tile_sum(wp.tile(mine, preserve_type=True)), 0)
-            span = s.efc_span[r, w]
-            first = first_owned_row(lo, lane, nl, span[0])
-            if t == EFC_NORMAL:
-                res = pgs_contact_values(s.efc_a, s.efc_bias, s.efc_mu, w, r, got, change)
-                change = res[0, 0]
-                for q in range(3):
-                    if owned_row(lo, lane, nl, r + q):
-                        s.efc_lambda[r + q, w] = res[(4 + q) // 3, (4 + q) % 3]
-                d0 = res[0, 1]
-                d1 = res[0, 2]
-                d2 = res[1, 0]
-                if d0 != 0.0 or d1 != 0.0 or d2 != 0.0:
-                    add_rows3_strided(s.efc_a, s.efc_v, w, r, first, span[1], nl, d0, d1, d2)
-                r += 3
-                continue
-            # a joint-limit row: as `pgs_rows`
-            arr = s.efc_a[r, r, w] + 1.0e-9
-            step = limit_row_step(arr, got[3], got[0], s.efc_bias[r, w], change)
-            d = step[1]
-            change = step[2]
-            if owned_row(lo, lane, nl, r):
-                s.efc_lambda[r, w] = step[0]
-            if d != 0.0:
-                add_row_strided(s.efc_a, s.efc_v, w, r, first, span[1], nl, d)
-            r += 1
-    if lane == 0:
-        s.group_sweeps[wp.max(g, 0), w] = it
 
 
 @wp.func

@@ -528,7 +528,7 @@ def _span3_chunks(size: int) -> str:
 
 # The projected step of a contact's three rows (normal, then the two friction rows), from its Delassus entries
 # a00 a11 a22 a01 a02, row velocities v0 vr1 vr2, impulses l0 l1 l2, bias b0, friction mu1 and the sweep's change
-# so far: new impulses n0 n1 n2, their changes d0 d1 d2 and the change ch (`pgs_contact_step`, `pgs_contact_values`).
+# so far: new impulses n0 n1 n2, their changes d0 d1 d2 and the change ch (`pgs_contact_step`).
 _CONTACT_STEP = """// the normal row: a unilateral projection
 const float eps = 1e-09;  // as Warp writes the constant
 const float arr = wp::add(a00, eps);
@@ -640,67 +640,4 @@ for (int q = 0; q < n; ++q) {
 """)
 def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, lo: int, hi: int, d: float):
     """v[k, w] += a[r, k, w] d for lo <= k <= hi where the entry is non-zero (PGS: a limit row's change)."""
-    ...
-
-
-# ---- PGS with one block of lanes per row group (`kernels.pgs_block`): lane k owns the group's
-# rows lo + k, lo + k + block, ...; a row's velocity and impulse are read and written by its owner only, and the
-# contact step runs on every lane from the owners' values gathered through a tile ----
-
-
-@wp.func_native("""
-const size_t s0 = a.strides[0], s1 = a.strides[1];
-const char* ab = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2];
-#define A_(i, k) (*reinterpret_cast<const float*>(ab + size_t(i) * s0 + size_t(k) * s1))
-#define ROW_(x, i) (*reinterpret_cast<const float*>(reinterpret_cast<const char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1]))
-const int r1 = r + 1, r2 = r + 2;
-const float a00 = A_(r, r), a11 = A_(r1, r1), a22 = A_(r2, r2), a01 = A_(r, r1), a02 = A_(r, r2);
-const float b0 = ROW_(bias, r), mu1 = ROW_(mu, r1);
-const float v0 = got[0], vr1 = got[1], vr2 = got[2], l0 = got[3], l1 = got[4], l2 = got[5];
-""" + _CONTACT_STEP + """#undef A_
-#undef ROW_
-return wp::mat33(ch, d0, d1, d2, n0, n1, n2, 0.0f, 0.0f);
-""")
-def pgs_contact_values(a: wp.array3d(dtype=float), bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), w: int,
-                       r: int, got: wp.spatial_vector, change: float) -> wp.mat33:
-    """`pgs_contact_step` on gathered values: `got` = (v_r, v_r+1, v_r+2, lambda_r, lambda_r+1, lambda_r+2);
-    returns rows (change, d0, d1), (d2, n0, n1), (n2, 0, 0): the same floats, nothing written."""
-    ...
-
-
-@wp.func_native("""
-const size_t sk = a.strides[1];
-const char* a0 = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2] + size_t(r) * a.strides[0];
-const char* a1 = a0 + a.strides[0];
-const char* a2 = a1 + a.strides[0];
-char* vb = reinterpret_cast<char*>(v.data) + size_t(w) * v.strides[1];
-for (int q = first; q <= last; q += step) {
-    const float x0 = *reinterpret_cast<const float*>(a0 + size_t(q) * sk);
-    const float x1 = *reinterpret_cast<const float*>(a1 + size_t(q) * sk);
-    const float x2 = *reinterpret_cast<const float*>(a2 + size_t(q) * sk);
-    float* vq = reinterpret_cast<float*>(vb + size_t(q) * v.strides[0]);
-    if (x0 != 0.0f || x1 != 0.0f || x2 != 0.0f)
-        *vq = *vq + (x0 * d0 + x1 * d1 + x2 * d2);
-}
-""")
-def add_rows3_strided(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, first: int, last: int,
-                      step: int, d0: float, d1: float, d2: float):
-    """`add_rows3_span` over the rows first, first + step, ... <= last (a lane's own rows of the span)."""
-    ...
-
-
-@wp.func_native("""
-const size_t sk = a.strides[1];
-const char* ar = reinterpret_cast<const char*>(a.data) + size_t(w) * a.strides[2] + size_t(r) * a.strides[0];
-char* vb = reinterpret_cast<char*>(v.data) + size_t(w) * v.strides[1];
-for (int q = first; q <= last; q += step) {
-    const float x = *reinterpret_cast<const float*>(ar + size_t(q) * sk);
-    float* vq = reinterpret_cast<float*>(vb + size_t(q) * v.strides[0]);
-    if (x != 0.0f)
-        *vq = *vq + x * d;
-}
-""")
-def add_row_strided(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, first: int, last: int,
-                    step: int, d: float):
-    """`add_row_span` over the rows first, first + step, ... <= last."""
     ...

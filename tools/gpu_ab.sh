@@ -8,8 +8,7 @@
 #                                                benchmarks launch (kernels.pipeline, kernels.tree; ~9 MB)
 # Then on the device (wheels in /tmp/site; carry ".old" and ".gpucache"):
 #   bash tools/gpu_ab.sh [ROUNDS]             -> $OUT/ab.jsonl: one line per run, {"side": "A"|"B", ...}
-#   SIDES="A B C" adds C: the working tree with --concurrent off (its contact stages in line, one stream);
-#   SIDES="A B T" adds T: the working tree with --pgs tiled (SimOptions.pgs_tiled: a warp per PGS row group)
+#   SIDES="A B C" adds C: the working tree with --concurrent off (its contact stages in line, one stream)
 # Last line printed: A's commit, then per scenario and side the median steps/s and per-stage ns over the rounds.
 # A CPU check of the script itself (its own caches, so .old/.gpucache keeps CUBINs only):
 #   DEVICE=cpu NWORLD=4 CACHE_A=/tmp/ab_a CACHE_B=/tmp/ab_b OUT=/tmp/ab bash tools/gpu_ab.sh 1
@@ -34,7 +33,6 @@ for ((r = 0; r < rounds; r++)); do
     extra=""
     if [ $side = A ]; then dir=$PWD/.old cache=${CACHE_A:-$PWD/.old/.gpucache}; else dir=$PWD cache=${CACHE_B:-$PWD/.gpucache}; fi
     [ $side = C ] && extra="--concurrent off"
-    [ $side = T ] && extra="--pgs tiled"
     for bench in physics contact; do
       (cd "$dir" && PYTHONPATH=/tmp/site:$dir WARP_CACHE_PATH=$cache timeout 200 python3 -m warp_boxloco.bench \
         $bench $args $extra 2>>"$OUT/ab.log") | grep '^{' | tail -1 | sed "s/^{/{\"side\": \"$side\", /" >> "$OUT/ab.jsonl"

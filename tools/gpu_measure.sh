@@ -30,7 +30,7 @@ case ${1:-sim} in
     # against MuJoCo, stacks, grasps, projectiles, the standing statue, the slopes): native loops that run in a
     # CUDA-only form are checked by these alone (pyproject's -q once: the summary line stays)
     timeout 300 python3 -m pytest tests/warp_boxloco/test_dynamics_oracle.py tests/warp_boxloco/test_tree_parallel.py \
-      tests/warp_boxloco/test_parallel_solver.py tests/warp_boxloco/test_objects.py tests/warp_boxloco/test_pgs_block.py \
+      tests/warp_boxloco/test_parallel_solver.py tests/warp_boxloco/test_objects.py \
       tests/warp_boxloco/test_physics_verification.py --device cuda -p no:cacheprovider >>"$log" 2>&1
     echo "{\"sim_cuda_tests_rc\": $?, \"summary\": \"$(grep -E '[0-9]+ (passed|failed)' "$log" | tail -1)\"}"
     ;;

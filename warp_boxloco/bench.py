@@ -61,12 +61,11 @@ def baseline_xml(path: str | None = None) -> str:
 
 
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
-               profile: bool = False, pgs_groups: bool = True, pgs_tiled: bool = False, branch_factor: bool = True,
+               profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
                concurrent_contacts: bool = True, cpu_threads: int = 1) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
-    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_tiled=pgs_tiled,
-                            branch_factor=branch_factor,
+    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, branch_factor=branch_factor,
                             concurrent_contacts=concurrent_contacts, cpu_threads=cpu_threads)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
@@ -101,9 +100,6 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
     ngroup = state.arrays.ngroup.numpy() if model.pgs_groups else np.ones(nworld, int)
     sweeps = state.arrays.group_sweeps.numpy()
     used = np.concatenate([sweeps[:n, w] for w, n in enumerate(ngroup) if n > 0] or [np.zeros(1, int)])
-    # the block PGS runs on the tree-parallel path, on a CPU only with Warp's CPU blocks (physics.step_launches)
-    tiled = model.pgs_tiled and model.tree_parallel and (wp.config.enable_cpu_blocks
-                                                        or wp.get_device(model.device).is_cuda)
     out = {"steps_per_second": nworld * nstep / wall, "wall_s": wall, "cpu_s": cpu,
            "steps_per_cpu_second": nworld * nstep / max(cpu, 1e-9), "contacts_mean": float(ncon.mean()),
            "rows_mean": float(state.arrays.nefc.numpy().mean()), "flags": int(state.flags.numpy().max()),
@@ -112,7 +108,7 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "root_speed_m_s": float(np.linalg.norm(state.qvel.numpy()[:, :3], axis=1).mean()),
            "tree_parallel": model.tree_parallel,
            "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
-           "pgs": ("tiled" if tiled else "groups") if model.pgs_groups else "world",
+           "pgs": "groups" if model.pgs_groups else "world",
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
            "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads}
     if profile:
@@ -124,7 +120,7 @@ def profile_stages(model, state, control, nstep: int) -> dict:
     """Time every launch of the step separately (CUDA events on GPU, wall clock on CPU), ns per world-step.
 
     Launches run one by one here, without the graph, so the stages add up to a little more than the step."""
-    from warp_boxloco.physics import launch, step_launches
+    from warp_boxloco.physics import step_launches
 
     launches = step_launches(model, state, control)
     dev = wp.get_device(model.device)
@@ -134,7 +130,7 @@ def profile_stages(model, state, control, nstep: int) -> dict:
             events = [wp.Event(device=dev, enable_timing=True) for _ in range(len(launches) + 1)]
             wp.record_event(events[0])
             for i, (_name, kernel, dim, inputs) in enumerate(launches):
-                launch(kernel, dim, inputs, dev)
+                wp.launch(kernel, dim=dim, inputs=inputs, device=dev)
                 wp.record_event(events[i + 1])
             wp.synchronize_device(dev)
             for i, (name, *_rest) in enumerate(launches):
@@ -142,7 +138,7 @@ def profile_stages(model, state, control, nstep: int) -> dict:
         else:
             for name, kernel, dim, inputs in launches:
                 t0 = time.perf_counter()
-                launch(kernel, dim, inputs, dev)
+                wp.launch(kernel, dim=dim, inputs=inputs, device=dev)
                 total[name] += time.perf_counter() - t0
     return {name: 1e9 * s / (nstep * model.nworld) for name, s in total.items()}
 
@@ -209,8 +205,7 @@ def _run(args, scene: str | None) -> dict:
     runs = []
     for k in range(max(args.repeat, 1)):
         ours = bench_ours(args.device, args.nworld, args.nstep, scene, tree_parallel, args.profile and k == 0,
-                          pgs_groups=args.pgs != "world", pgs_tiled=args.pgs == "tiled",
-                          branch_factor=args.factor == "branch",
+                          pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads)
         base = None
         if not args.no_baseline:
@@ -254,9 +249,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print only the JSON line")
     parser.add_argument("--tree-parallel", choices=["auto", "on", "off"], default="auto",
                         help="smooth dynamics one thread per body/dof and world (auto: on for CUDA)")
-    parser.add_argument("--pgs", choices=["groups", "world", "tiled"], default="groups",
-                        help="PGS per independent row group (one thread each on the tree-parallel path), per world, or "
-                             "per row group with a block of 32 lanes each (SimOptions.pgs_tiled; GPU; ~5x slower)")
+    parser.add_argument("--pgs", choices=["groups", "world"], default="groups",
+                        help="PGS per independent row group (one thread each on the tree-parallel path) or per world")
     parser.add_argument("--factor", choices=["branch", "serial"], default="branch",
                         help="tree-parallel path: branch-parallel LTDL of the system matrix, or one thread per world")
     parser.add_argument("--concurrent", choices=["on", "off"], default="on",

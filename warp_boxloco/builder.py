@@ -44,13 +44,6 @@ class SimOptions:
     """Solve independent groups of constraint rows (kinematic trees linked by rows: the humanoid, a box stack,
     a lone box) as separate PGS problems, each stopping when its own impulses settle; on the tree-parallel
     path one thread per (group, world). False: one PGS over all rows of a world, stopped together."""
-    pgs_tiled: bool = False
-    """With pgs_groups on the tree-parallel path, sweep each row group with a block of 32 lanes (one warp) rather
-    than one thread (`kernels.pgs_block`): each lane owns rows of the group, a row's step is
-    gathered through a tile and its change applied to the span one row per lane. The same floats as one thread,
-    but measured 4.6-5.1x slower on an H100 at 16384 worlds (a lane's loads of the world-last A are not coalesced;
-    `docs/benchmarks.md` "Session 15"): kept off, as an experiment (on the CPU it needs
-    `wp.config.enable_cpu_blocks`)."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
@@ -310,8 +303,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
-                  concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),
-                  pgs_tiled=bool(opt.pgs_tiled))
+                  concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads))
     if model.concurrent_contacts and wp.get_device(device).is_cuda:
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
         model.__dict__["_contact_stream"] = wp.Stream(device)

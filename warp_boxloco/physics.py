@@ -6,14 +6,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import warp as wp
 
-from kernels import pgs_block, pipeline, tree
+from kernels import pipeline, tree
 from kernels.layout import FRC_FORWARD, FRC_PD, FRC_STAGE, FRC_STEP
 from warp_boxloco.builder import SimOptions, finalize
 from warp_boxloco.mjcf import load_spec
@@ -218,11 +217,6 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     if model.tree_parallel or wp.get_device(model.device).is_cuda:
         # one thread per (row | row group | dof, world): the tree-parallel path, and any path on a GPU
         pgs = (pipeline.pgs_group_kernel, (model.ntree, nw)) if model.pgs_groups else (pipeline.pgs_kernel, (nw,))
-        # one block of PGS_LANES lanes per (row group, world); a CPU runs blocks of one lane unless Warp is asked for
-        # more, and this kernel's lanes must share a block, so there it needs wp.config.enable_cpu_blocks
-        cpu_lanes = wp.config.enable_cpu_blocks or wp.get_device(model.device).is_cuda
-        if model.pgs_groups and model.pgs_tiled and cpu_lanes:
-            pgs = (TiledKernel(pgs_block.pgs_tiled_kernel, PGS_LANES), (model.ntree, nw, PGS_LANES))
         # a contact's three rows are one thread's (kernels.constraint.block_row); a Model made without the block
         # count launches one thread per row, which block_row also covers (the blocks past the last are idle)
         blocks = (model.nblock_max if model.nblock_max > 0 else model.nefc_max, nw)
@@ -257,27 +251,6 @@ def _fused_cpu_step(model: Model) -> bool:
     per world. Off with BOXLOCO_FUSED_STEP=0."""
     return (not wp.get_device(model.device).is_cuda and not model.tree_parallel and model.integrator != "RK4"
             and os.environ.get("BOXLOCO_FUSED_STEP", "1") != "0")
-
-
-# lanes of a PGS block (SimOptions.pgs_tiled): one warp, the block size kernels.pgs_block is compiled for
-PGS_LANES = pgs_block.LANES
-
-
-@dataclasses.dataclass(frozen=True)
-class TiledKernel:
-    """A kernel of `step_launches` that runs in blocks of `block_dim` lanes (its launch dim ends with them)."""
-
-    kernel: wp.Kernel
-    block_dim: int
-
-
-def launch(kernel: wp.Kernel | TiledKernel, dim: tuple, inputs: list, device: str,
-           stream: wp.Stream | None = None) -> None:
-    """One launch of `step_launches`: a TiledKernel with its block size."""
-    if isinstance(kernel, TiledKernel):
-        wp.launch(kernel.kernel, dim=dim, inputs=inputs, device=device, stream=stream, block_dim=kernel.block_dim)
-    else:
-        wp.launch(kernel, dim=dim, inputs=inputs, device=device, stream=stream)
 
 
 def world_chunks(nworld: int, nthread: int) -> list[tuple[int, int]]:
@@ -332,7 +305,7 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     if side is None:
         for _ in range(nstep):
             for _name, kernel, dim, inputs in launches:
-                launch(kernel, dim, inputs, model.device)
+                wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
         return
     # on a GPU the contact stages run on a second stream beside the smooth stages and the factor, most of
     # which keep only a few threads per world busy (the trunk factor one): forked after the motion axes,
@@ -345,12 +318,12 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
                 if not forked:
                     side.wait_stream(main)
                     forked = True
-                launch(kernel, dim, inputs, model.device, stream=side)
+                wp.launch(kernel, dim=dim, inputs=inputs, device=model.device, stream=side)
                 continue
             if forked and name == "limit_rows":
                 main.wait_stream(side)
                 forked = False
-            launch(kernel, dim, inputs, model.device, stream=main)
+            wp.launch(kernel, dim=dim, inputs=inputs, device=model.device, stream=main)
         if forked:
             main.wait_stream(side)
 

@@ -80,8 +80,6 @@ class Model:
     """Branch-parallel LTDL on the tree-parallel Euler path (SimOptions.branch_factor)."""
     concurrent_contacts: bool = True
     """Contact stages on a second stream beside the smooth stages, on a GPU (SimOptions.concurrent_contacts)."""
-    pgs_tiled: bool = False
-    """PGS one block of lanes per (row group, world) on the tree-parallel path (SimOptions.pgs_tiled)."""
     cpu_threads: int = 1
     """CPU threads the per-world step splits the worlds over (SimOptions.cpu_threads, resolved)."""
 
