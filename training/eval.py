@@ -287,7 +287,7 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
             raise ValueError(f"{e.checkpoint}: trained on the corpus folder {cfg.corpus}; --corpus-minutes only "
                              "changes a synthesized corpus")
         cfg = dataclasses.replace(cfg, corpus_minutes=e.corpus_minutes)
-    topo, lib = make_library(cfg)
+    topo, lib = make_library(cfg, generated=False)  # the corpus clips: held-out set and fall segments
     rng = np.random.default_rng(e.seed)
     keys = ("r_joint", "r_translation", "r_orientation")
     report: dict[str, Any] = {}

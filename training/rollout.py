@@ -90,7 +90,7 @@ def rollout(r: RolloutConfig) -> dict[str, Any]:
         lib = _library_from_clips([motion_matching_straight_walk(cfg, r.seconds)], Topology.from_spec(load_spec()))
         frame, source = int(lib.clip_start[0]), "motion-matching straight walk, 0.8 m/s"
     else:
-        _, lib = make_library(cfg)
+        _, lib = make_library(cfg, generated=False)  # corpus clips (--clip names one of them)
         frame, c = _start_frame(lib, r)
         held = " (held out)" if lib.heldout[c] else ""
         source = f"corpus clip {lib.names[c]} from {r.start:g} s{held}"

@@ -120,13 +120,17 @@ def config_from_dict(d: dict[str, Any]) -> RunConfig:
 LEGACY_ENV_SOLVER = {"solver_iterations": 30, "solver_tolerance": 1.0e-5}
 
 
-def make_library(cfg: RunConfig) -> tuple[Topology, ReferenceLibrary]:
-    """Topology of the shipped humanoid and the reference library of the run's corpus."""
+def make_library(cfg: RunConfig, generated: bool = True) -> tuple[Topology, ReferenceLibrary]:
+    """Topology of the shipped humanoid and the reference library of the run's corpus.
+
+    `generated`: also the diffusion-generated training walks of --diffusion-minutes (appended after the corpus
+    clips). Evaluation and rollouts track corpus clips only and leave them out: generating 60 minutes of walks
+    takes ~30 s on a CPU."""
     from warp_boxloco.mjcf import load_spec
 
     topo = Topology.from_spec(load_spec())
     extra = None
-    if cfg.diffusion_minutes > 0:
+    if generated and cfg.diffusion_minutes > 0:
         from training.envs.generated import generated_clips
 
         def extra(train_clips: list) -> tuple[list[str], list]:

@@ -26,6 +26,11 @@ def test_generated_clips_extend_the_training_set_only():
     added = lib.seconds() - lib0.seconds()
     assert 29.0 < added < 31.0  # three 10 s clips at 30 fps
     assert np.isfinite(lib.qpos).all() and np.isfinite(lib.qvel).all()
+    # evaluation's library (generated=False) of the same run is the corpus alone
+    _, lib_eval = make_library(RunConfig(corpus_minutes=1.0, heldout_every=2, diffusion_minutes=0.5), generated=False)
+    assert lib_eval.names == lib0.names
+    np.testing.assert_array_equal(lib_eval.qpos, lib0.qpos)
+    np.testing.assert_array_equal(lib_eval.heldout, lib0.heldout)
 
 
 def test_straight_walks_go_where_their_waypoints_say():

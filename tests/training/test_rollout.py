@@ -42,7 +42,7 @@ def test_shipped_policy_rollout_reads_back_and_tracks_its_clip(tmp_path, capsys)
     stage = Usd.Stage.Open(str(out))
     assert stage.GetTimeCodesPerSecond() == hz and stage.GetEndTimeCode() - stage.GetStartTimeCode() == frames - 1
 
-    _, lib = make_library(cfg)
+    _, lib = make_library(cfg, generated=False)
     clip = int(np.nonzero(lib.heldout)[0][0])
     frame = int(lib.clip_start[clip]) + 3 * 30
     pelvis = names.index("pelvis")
