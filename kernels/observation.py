@@ -20,7 +20,10 @@ nq_joint = 70 joint coordinates and nv_joint = 53 joint velocities), in order:
 | nq_joint | joint errors: q^-1 * q_ref per ball joint (w >= 0), angle differences per hinge | joint |
 | 6 | reference root linear and angular velocity | reference heading |
 
-The reference is the interpolated frame the policy should reach at the next control step.
+The reference is the interpolated frame the policy should reach at the next control step. With
+`WalkEnvConfig.lookahead_points` K > 0, 4 K slots follow (`observation_lookahead`): for k = 1 .. K, the
+reference root k spacings beyond that frame (clamped to the clip's last), as its xy offset from the root in the
+heading frame [m] and the cosine and sine of its heading relative to the character's.
 Non-finite inputs (a diverged world) produce zeros, never NaN, so no NaN reaches the networks.
 """
 
@@ -250,3 +253,60 @@ def observation_walk_after_reset(
         return
     reference_frame(w, ref_qpos, ref_qvel, quat_qadr, ref_time_in, clip_end_in, offset, ref_next_out, ref_next_qvel_out)
     observation_row(w, ball_qadr, hinge_qadr, qpos_in, qvel_in, ref_next_out, ref_next_qvel_out, obs_out)
+
+
+@wp.kernel
+def observation_lookahead(
+    # Reference (whole corpus, frames stacked):
+    ref_qpos: wp.array2d[float],
+    # World in:
+    ref_time_in: wp.array[float],
+    clip_end_in: wp.array[int],
+    qpos_in: wp.array2d[float],
+    offset: float,
+    spacing: float,
+    npoints: int,
+    first: int,
+    # Out:
+    obs_out: wp.array2d[float],
+):
+    """Slots first .. first + 4 npoints - 1 of the walk observation: the reference root at frame positions
+    ref_time + offset + k spacing (k = 1 .. npoints; clamped to the clip's last frame), so the policy sees a
+    start or a turn coming before the next frame shows it."""
+    w = wp.tid()
+    q_root = wp.normalize(qget(qpos_in, w, 3))
+    h = heading(q_root)
+    h_inv = wp.quat_inverse(h)
+    p = wp.vec3(qpos_in[w, 0], qpos_in[w, 1], 0.0)
+    f = wp.quat_rotate(h, wp.vec3(1.0, 0.0, 0.0))
+    yaw = wp.atan2(f[1], f[0])
+    for k in range(npoints):
+        t = wp.min(ref_time_in[w] + offset + float(k + 1) * spacing, float(clip_end_in[w]))
+        f0 = int(wp.floor(t))
+        f1 = wp.min(f0 + 1, clip_end_in[w])
+        a = t - float(f0)
+        x = (1.0 - a) * ref_qpos[f0, 0] + a * ref_qpos[f1, 0]
+        y = (1.0 - a) * ref_qpos[f0, 1] + a * ref_qpos[f1, 1]
+        q0 = qget(ref_qpos, f0, 3)
+        q1 = qget(ref_qpos, f1, 3)
+        if wp.dot(q0, q1) < 0.0:
+            q1 = wp.quat(-q1[0], -q1[1], -q1[2], -q1[3])
+        qr = wp.normalize(
+            wp.quat(
+                (1.0 - a) * q0[0] + a * q1[0],
+                (1.0 - a) * q0[1] + a * q1[1],
+                (1.0 - a) * q0[2] + a * q1[2],
+                (1.0 - a) * q0[3] + a * q1[3],
+            )
+        )
+        fr = wp.quat_rotate(qr, wp.vec3(1.0, 0.0, 0.0))
+        dyaw = wp.atan2(fr[1], fr[0]) - yaw
+        dp = wp.quat_rotate(h_inv, wp.vec3(x, y, 0.0) - p)
+        j = first + 4 * k
+        obs_out[w, j] = dp[0]
+        obs_out[w, j + 1] = dp[1]
+        obs_out[w, j + 2] = wp.cos(dyaw)
+        obs_out[w, j + 3] = wp.sin(dyaw)
+        for i in range(4):
+            if not wp.isfinite(obs_out[w, j + i]):
+                obs_out[w, j + i] = 0.0

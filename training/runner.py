@@ -346,11 +346,16 @@ class Trainer:
         Raises:
             CheckpointError: sizes or corpus that do not match this run.
         """
-        if (state["nobs"], state["nact"]) != (self.env.nobs, self.env.nact):
+        wider = warm and state["nact"] == self.env.nact and self.env.nobs_base <= state["nobs"] < self.env.nobs
+        if (state["nobs"], state["nact"]) != (self.env.nobs, self.env.nact) and not wider:
             raise ckpt.CheckpointError(
                 f"{path}: made for observations/actions of size {state['nobs']}/{state['nact']}, "
                 f"this environment has {self.env.nobs}/{self.env.nact}"
             )
+        if wider:  # --init with more lookahead points: the new inputs start with zero weights
+            print(f"walk: {path} observed {state['nobs']} values, this run {self.env.nobs}: the new inputs' "
+                  "weights start at zero (the same actions and values at first)", file=sys.stderr)
+            state = _widen_observations(state, self)
         corpus_matches = same_corpus(state["corpus"], self.library)
         if not corpus_matches and warm:  # --init may change the corpus (say, --diffusion-minutes) on purpose
             print(f"walk: {path} was trained on another motion corpus: fresh start-frame sampler", file=sys.stderr)
@@ -392,6 +397,43 @@ class Trainer:
                 self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
                 self.env.seed(self.cfg.seed * 1009 + self.iteration * 131 + self.dist.rank)
                 self.env.load_state_dict(dict(ranks[0]["env"], nworld=-1))
+
+
+def _widen(t: torch.Tensor, shape: torch.Size, fill: float = 0.0) -> torch.Tensor:
+    """`t` grown to `shape` by `fill` at the end of the axes where it is smaller (the observation axis)."""
+    if t.shape == shape:
+        return t
+    if t.dim() != len(shape) or any(a > b for a, b in zip(t.shape, shape, strict=True)):
+        return t  # not a widened tensor: load_state_dict reports the mismatch
+    out = torch.full(shape, fill, dtype=t.dtype, device=t.device)
+    out[tuple(slice(0, n) for n in t.shape)] = t
+    return out
+
+
+def _widen_observations(state: dict[str, Any], tr: Trainer) -> dict[str, Any]:
+    """A checkpoint of a narrower observation (fewer lookahead slots, appended at the end) made to fit `tr`:
+    weights and optimiser moments of the new inputs zero, their normaliser mean 0 and variance 1, so the
+    networks compute what they did; training then learns to use them."""
+    state = dict(state)
+    own = tr.policy.state_dict()
+    state["policy"] = {k: _widen(v, own[k].shape) if k in own else v for k, v in state["policy"].items()}
+    norm = dict(state["normalizer"])
+    norm["mean"] = _widen(norm["mean"], tr.normalizer.mean.shape, 0.0)
+    norm["var"] = _widen(norm["var"], tr.normalizer.var.shape, 1.0)
+    state["normalizer"] = norm
+    if "ppo" in state:
+        ppo = dict(state["ppo"])
+        for name in ("actor_opt", "critic_opt"):
+            params = [p for g in getattr(tr.ppo, name).param_groups for p in g["params"]]
+            opt = dict(ppo[name])
+            opt["state"] = {
+                i: {k: _widen(v, params[i].shape) if torch.is_tensor(v) and v.dim() else v for k, v in st.items()}
+                for i, st in opt["state"].items()
+            }
+            ppo[name] = opt
+        state["ppo"] = ppo
+    state["nobs"] = tr.env.nobs
+    return state
 
 
 def _keep_best_file(tr: Trainer, path: pathlib.Path, resume: str | None) -> None:

@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 from scipy.spatial.transform import Rotation, Slerp
 
-from kernels.observation import observation_walk, reference_frames
+from kernels.observation import observation_lookahead, observation_walk, reference_frames
 from kernels.reset import reset_worlds
 from kernels.reward import reward_walk
 from training.envs.reference import ReferenceLibrary, Topology
@@ -334,3 +334,48 @@ def test_finite_difference_velocity_of_constant_spin(topo):
     for da in [3, *topo.ball_dadr]:
         np.testing.assert_allclose(lib.qvel[:, da : da + 3], np.tile(omega, (n, 1)), atol=1e-4)
     np.testing.assert_allclose(lib.qvel[:, topo.hinge_dadr], 0.7, atol=1e-4)
+
+
+def test_lookahead_matches_numpy(topo):
+    """observation_lookahead: the reference root k spacings ahead (lerp / slerp between frames, clamped at the
+    clip end) as an xy offset in the character's heading frame and the cos / sin of the relative heading."""
+    rng = np.random.default_rng(7)
+    nf = 40
+    frames = _random_qpos(rng, topo, 1, 0.3).repeat(nf, 0)
+    yaw = np.cumsum(rng.normal(0.0, 0.05, nf))  # a winding walk: ~3 deg per frame
+    tilt = Rotation.from_rotvec(0.15 * np.sin(np.arange(nf)[:, None] * 0.2 + rng.uniform(0, 6, 3)))  # sways, as mocap
+    frames[:, 3:7] = _wxyz(Rotation.from_euler("z", yaw[:, None]) * tilt)
+    frames[:, 0] = np.cumsum(0.03 * np.cos(yaw))
+    frames[:, 1] = np.cumsum(0.03 * np.sin(yaw))
+    lib = ReferenceLibrary.from_clips([frames], 30.0, topo)
+    qpos = _random_qpos(rng, topo, NW, 1.0)
+    times = np.array([0.0, 3.25, 10.5, 20.0, 30.7, 36.0])
+    clip_end = np.array([39, 39, 39, 25, 39, 39])  # world 3's clip "ends" at 25: its far points clamp
+    offset, spacing, npoints, first = 0.5, 7.5, 3, 2
+    obs = wp.full((NW, first + 4 * npoints + 1), np.inf, dtype=wp.float32, device="cpu")
+    wp.launch(
+        observation_lookahead,
+        dim=NW,
+        device="cpu",
+        inputs=[_arr(lib.qpos), _arr(times), _arr(clip_end, wp.int32), _arr(qpos), offset, spacing, npoints, first],
+        outputs=[obs],
+    )
+    o = obs.numpy()
+    assert np.isinf(o[:, :first]).all() and np.isinf(o[:, -1]).all()  # writes its own slots only
+    hc = _heading(_rot(qpos[:, 3:7]))
+    yaw_c = hc.as_euler("zyx")[:, 0]
+    for w in range(NW):
+        for k in range(npoints):
+            t = min(times[w] + offset + (k + 1) * spacing, clip_end[w])
+            f0 = int(np.floor(t))
+            f1 = min(f0 + 1, clip_end[w])
+            a = t - f0
+            p = (1 - a) * frames[f0, :2] + a * frames[f1, :2]
+            key = Rotation.concatenate([_rot(frames[f0, 3:7]), _rot(frames[f1, 3:7])])
+            fr = Slerp([0.0, 1.0], key)([a]).apply([1.0, 0.0, 0.0])[0]
+            dyaw = np.arctan2(fr[1], fr[0]) - yaw_c[w]
+            d = hc[w].inv().apply([*(p - qpos[w, :2]), 0.0])
+            want = [d[0], d[1], np.cos(dyaw), np.sin(dyaw)]
+            np.testing.assert_allclose(o[w, first + 4 * k : first + 4 * k + 4], want, atol=2e-4)
+    # the clamp: world 3's second and third points are both the clip's last frame
+    np.testing.assert_array_equal(o[3, first + 4 : first + 8], o[3, first + 8 : first + 12])

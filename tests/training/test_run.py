@@ -83,6 +83,41 @@ def test_init_warm_starts_another_world_count(tmp_path, capsys):
     assert exit_info.value.code == 2 and "--init and --resume exclude each other" in capsys.readouterr().err
 
 
+def test_init_with_lookahead_widens_the_networks_and_keeps_their_outputs(tmp_path, capsys):
+    """--init with --env.lookahead-points: the checkpoint's networks, normaliser and optimiser moments grown to
+    the wider observation, the new inputs' weights zero, so actor and critic compute what they did; it trains on.
+    A resume cannot change the observation."""
+    from training.eval import load_policy
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    _run(["--iterations", "2", "--out", str(a)])
+    assert main(TINY + ["--iterations", "0", "--out", str(b), "--init", str(a / "checkpoint.pt"),
+                "--env.lookahead-points", "2"]) == 0
+    assert "the new inputs' weights start at zero" in capsys.readouterr().err
+    src, warm = ckpt.load(a / "checkpoint.pt", "walk"), ckpt.load(b / "checkpoint.pt", "walk")
+    n0, n1 = src["nobs"], warm["nobs"]
+    assert n1 == n0 + 8 and warm["config"]["env"]["lookahead_points"] == 2
+    w0, w1 = src["policy"]["actor.layers.0.weight"], warm["policy"]["actor.layers.0.weight"]
+    assert torch.equal(w1[:, :n0], w0) and not w1[:, n0:].any()
+    assert torch.equal(warm["normalizer"]["var"][n0:], torch.ones(8, dtype=torch.float64))
+    moments = warm["ppo"]["actor_opt"]["state"]
+    assert any(v["exp_avg"].shape[-2:] == w1.shape[-2:] for v in moments.values())
+    _, pa, na, _ = load_policy(str(a / "policy.pt"), "cpu")
+    _, pb, nb, _ = load_policy(str(b / "policy.pt"), "cpu")
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(5, n0, generator=g)
+    x1 = torch.cat([x, torch.randn(5, 8, generator=g)], 1)  # anything in the new slots
+    with torch.no_grad():
+        torch.testing.assert_close(pb.actor(nb(x1)), pa.actor(na(x)), rtol=0, atol=1e-6)
+        torch.testing.assert_close(pb.critic(nb(x1)), pa.critic(na(x)), rtol=0, atol=1e-5)
+    _run(["--iterations", "1", "--out", str(tmp_path / "c"), "--init", str(a / "checkpoint.pt"),
+          "--env.lookahead-points", "2"])
+    trained = ckpt.load(tmp_path / "c" / "checkpoint.pt", "walk")
+    assert trained["iteration"] == 3 and trained["policy"]["actor.layers.0.weight"][:, n0:].any()
+    assert main(TINY + ["--resume", str(a / "checkpoint.pt"), "--env.lookahead-points", "2"]) == 2
+    assert "lookahead_points" in capsys.readouterr().err
+
+
 def test_bad_checkpoints_and_configs_give_clear_errors(tmp_path, capsys):
     """Corrupt file, foreign task and a conflicting config each end with one clear error line (exit 2)."""
     out = tmp_path / "r"

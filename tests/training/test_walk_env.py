@@ -276,3 +276,45 @@ def test_sixty_hz_control_steps_half_a_reference_frame(env):
     assert int(fast.ep_step[0]) == 1 and not torch.equal(wp.to_torch(fast.state.qpos)[:, 0:3], t0)
     with pytest.raises(ValueError, match="not a whole fraction"):
         WalkEnv(WalkEnvConfig(policy_hz=50.0), env.library, nworld=2, device="cpu", seed=0)
+
+
+def test_lookahead_slots_follow_the_reference_after_resets_and_steps(env):
+    """With lookahead points the first slots are the plain observation, bit for bit, and the 4 K slots after
+    them the reference root 0.5 s, 1 s, ... beyond the next control step's frame (hand-computed from the
+    library at 30 Hz control: start + 1 + 15 k frames), after a reset and after a step, also for a world
+    that the step restarted."""
+    import warp as wp
+
+    cfg = WalkEnvConfig(lookahead_points=2, lookahead_spacing=0.5)
+    look = WalkEnv(cfg, env.library, nworld=4, device="cpu", seed=0)
+    assert look.nobs == env.nobs + 8 and look.nobs_base == env.nobs
+    q = env.library.qpos
+
+    def expected(frames: np.ndarray) -> np.ndarray:
+        root = wp.to_torch(look.state.qpos)[:, :7].numpy().astype(np.float64)
+        out = []
+        for w, f in enumerate(frames):
+            fw = np.array([1 - 2 * (root[w, 5] ** 2 + root[w, 6] ** 2), 2 * (root[w, 4] * root[w, 5] + root[w, 3] * root[w, 6])])
+            yaw = np.arctan2(fw[1], fw[0])
+            row = []
+            for k in (1, 2):
+                g = min(f + 1 + 15 * k, int(env.library.frame_clip_end[f]))
+                r = q[g]
+                fr = np.array([1 - 2 * (r[5] ** 2 + r[6] ** 2), 2 * (r[4] * r[5] + r[3] * r[6])])
+                d = r[:2] - root[w, :2]
+                c, s = np.cos(-yaw), np.sin(-yaw)
+                dyaw = np.arctan2(fr[1], fr[0]) - yaw
+                row += [c * d[0] - s * d[1], s * d[0] + c * d[1], np.cos(dyaw), np.sin(dyaw)]
+            out.append(row)
+        return np.array(out)
+
+    starts = torch.tensor([10, 40, 70, 100])
+    obs_plain, obs_look = env.reset(starts), look.reset(starts)
+    assert torch.equal(obs_look[:, : env.nobs], obs_plain)
+    np.testing.assert_allclose(obs_look[:, env.nobs :].numpy(), expected(starts.numpy()), atol=1e-4)
+    wp.to_torch(look.state.qvel)[2, 10] = float("nan")  # world 2 is restarted by the step
+    obs, _, done, _ = look.step(torch.zeros(4, look.nact))
+    assert bool(done[2]) and not bool(done[0])
+    frames = np.floor(look.ref_time.numpy() + 1e-6).astype(int)  # whole frames at 30 Hz control
+    np.testing.assert_allclose(look.ref_time.numpy(), frames, atol=1e-5)
+    np.testing.assert_allclose(obs[:, env.nobs :].numpy(), expected(frames), atol=1e-4)

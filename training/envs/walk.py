@@ -29,7 +29,8 @@ import torch
 import warp as wp
 
 from kernels.episode import NSTAT, action_filter, episode_stats, rng_init, sample_starts
-from kernels.observation import observation_walk, observation_walk_after_reset, reference_frames
+from kernels.observation import (observation_lookahead, observation_walk, observation_walk_after_reset,
+                                 reference_frames)
 from kernels.reset import reset_worlds
 from kernels.reward import reward_walk
 from training.envs.reference import ReferenceLibrary, Topology
@@ -78,6 +79,12 @@ class WalkEnvConfig:
     the same rollouts score the same reward terms (0.9734 vs 0.9736 per step)."""
     solver_tolerance: float = 1.0e-4
     """PGS stop [m/s] (`warp_boxloco.SimOptions.solver_tolerance`)."""
+    lookahead_points: int = 0
+    """Reference root positions and headings beyond the next control step's frame in the observation, 4 slots
+    each (`kernels.observation.observation_lookahead`); 0: the next frame alone, as the released code. The
+    next frame is 1/60 s ahead at 60 Hz: a policy that sees only it starts walking after the reference does."""
+    lookahead_spacing: float = 0.5
+    """Time between those points [s] (the first lies this far beyond the next frame)."""
 
     def __post_init__(self) -> None:
         if self.policy_hz <= 0 or self.episode_seconds <= 0:
@@ -86,6 +93,9 @@ class WalkEnvConfig:
             raise ValueError(f"WalkEnvConfig.gain_scale must be positive, got {self.gain_scale}")
         if not 0.0 <= self.action_filter < 1.0:
             raise ValueError(f"WalkEnvConfig.action_filter must be in [0, 1), got {self.action_filter}")
+        if self.lookahead_points < 0 or (self.lookahead_points and self.lookahead_spacing <= 0):
+            raise ValueError("WalkEnvConfig: lookahead_points must be >= 0 and lookahead_spacing positive, got "
+                             f"{self.lookahead_points} and {self.lookahead_spacing}")
         if self.solver_iterations < 1 or self.solver_tolerance < 0:
             raise ValueError("WalkEnvConfig: solver_iterations must be >= 1 and solver_tolerance >= 0, got "
                              f"{self.solver_iterations} and {self.solver_tolerance}")
@@ -138,7 +148,8 @@ class WalkEnv:
         self.max_steps = int(round(cfg.episode_seconds * cfg.policy_hz))
         nq, nv = topo.nq, topo.nv
         self.nact = nv - 6
-        self.nobs = 23 + 2 * (nq - 7) + self.nact
+        self.nobs_base = 23 + 2 * (nq - 7) + self.nact  # the next frame's slots; lookahead slots after them
+        self.nobs = self.nobs_base + 4 * cfg.lookahead_points
         taumax = np.asarray(spec.dof_taumax[6:], np.float64)
         # dofs without a finite limit get the arm group's 100 N m (none in the shipped humanoid)
         self.tau_scale = torch.tensor(np.where(np.isfinite(taumax), taumax, 100.0), dtype=torch.float32, device=device)
@@ -294,6 +305,28 @@ class WalkEnv:
             ],
             outputs=[self.obs_wp if out is None else out],
         )
+        self._observe_lookahead(self.obs_wp if out is None else out)
+
+    def _observe_lookahead(self, out: wp.array) -> None:
+        """The lookahead slots of `out` (every world: they depend on the state and the reference time only)."""
+        if not self.cfg.lookahead_points:
+            return
+        wp.launch(
+            observation_lookahead,
+            dim=self.nworld,
+            device=self.device,
+            inputs=[
+                self.ref_qpos,
+                self.ref_time_wp,
+                self.clip_end_wp,
+                self.state.qpos,
+                float(self.frames_per_step),
+                float(self.cfg.lookahead_spacing * self.library.fps),
+                int(self.cfg.lookahead_points),
+                int(self.nobs_base),
+            ],
+            outputs=[out],
+        )
 
     def _observe_after_reset(self) -> None:
         """`_observe` after `_reset_done`, computed for the restarted worlds only (the others keep final_obs)."""
@@ -317,6 +350,7 @@ class WalkEnv:
             ],
             outputs=[self.ref_next, self.ref_next_qvel, self.obs_wp],
         )
+        self._observe_lookahead(self.obs_wp)
 
     def _reset_done(self) -> None:
         wp.launch(
