@@ -352,9 +352,10 @@ class Trainer:
                 f"{path}: made for observations/actions of size {state['nobs']}/{state['nact']}, "
                 f"this environment has {self.env.nobs}/{self.env.nact}"
             )
-        if wider:  # --init with more lookahead points: the new inputs start with zero weights
+        if wider and self.dist.rank == 0:  # --init with more lookahead points: the new inputs start at zero
             print(f"walk: {path} observed {state['nobs']} values, this run {self.env.nobs}: the new inputs' "
                   "weights start at zero (the same actions and values at first)", file=sys.stderr)
+        if wider:
             state = _widen_observations(state, self)
         corpus_matches = same_corpus(state["corpus"], self.library)
         if not corpus_matches and warm:  # --init may change the corpus (say, --diffusion-minutes) on purpose
