@@ -63,6 +63,9 @@ class RunConfig:
     clips); 0: the corpus alone, as the paper."""
     diffusion_checkpoint: str | None = None
     """Motion-diffusion checkpoint of --diffusion-minutes (None: training/diffusion/checkpoints/diffusion.pt)."""
+    diffusion_straight_share: float = 1.0 / 3.0
+    """Share of those minutes that are straight walks from a standing start (the rest follow random waypoints
+    of the training clips); each has one gait start, the motion the shipped policy tracks worst."""
     usd: bool = True
     """Write a USD animation of a rollout of the final policy."""
     usd_seconds: float = 6.0
@@ -102,6 +105,8 @@ class RunConfig:
             raise ValueError(f"--nproc must be >= 0 (0: auto), got {self.nproc}")
         if self.diffusion_minutes < 0:
             raise ValueError(f"--diffusion-minutes must be >= 0, got {self.diffusion_minutes}")
+        if not 0.0 <= self.diffusion_straight_share <= 1.0:
+            raise ValueError(f"--diffusion-straight-share must be in [0, 1], got {self.diffusion_straight_share}")
         if self.init is not None and self.resume is not None:
             raise ValueError("--init and --resume exclude each other (--resume continues the same schedule)")
         if self.eval_minutes is not None and self.eval_minutes < 0:

@@ -31,6 +31,12 @@ def test_generated_clips_extend_the_training_set_only():
     assert lib_eval.names == lib0.names
     np.testing.assert_array_equal(lib_eval.qpos, lib0.qpos)
     np.testing.assert_array_equal(lib_eval.heldout, lib0.heldout)
+    # --diffusion-straight-share 1: every generated trajectory a straight walk from standing; out of range refused
+    _, lib_s = make_library(RunConfig(corpus_minutes=1.0, heldout_every=2, diffusion_minutes=0.5,
+                                      diffusion_straight_share=1.0))
+    assert [n.rsplit("_", 1)[0] for n in lib_s.names[n0:]] == ["gen_straight"] * 3
+    with pytest.raises(ValueError, match="diffusion-straight-share"):
+        RunConfig(diffusion_straight_share=1.5)
 
 
 def test_straight_walks_go_where_their_waypoints_say():
