@@ -95,3 +95,21 @@ def test_eval_report_of_tiny_policy(tmp_path):
     rep2 = json.loads(longer.read_text())
     assert rep2["held_out_clips"]["clips"] == ["clip_0001", "clip_0003"] and rep2["falls"]["corpus_minutes"] == 2.0
     assert rep2["held_out_clips"]["corpus_minutes"] == 2.0
+
+
+def test_policy_with_lookahead_evaluates_and_animates(tmp_path):
+    """A policy trained with reference lookahead (wider observation) goes through training.eval and
+    training.rollout: both build its environment from the checkpoint's config."""
+    from training.rollout import main as rollout_main
+
+    out = tmp_path / "r"
+    flags = tiny_walk({"--ppo.num-epochs": None, "--corpus-minutes": "1.0", "--heldout-every": "2"})
+    assert run_main([*flags, "--env.lookahead-points", "2", "--iterations", "1", "--out", str(out)]) == 0
+    report = tmp_path / "walk.json"
+    args = ["--task", "walk", "--checkpoint", str(out / "policy.pt"), "--nworld", "2", "--seconds", "0.5",
+            "--falls-trajectories", "2", "--out", str(report), "--json"]
+    assert eval_main(args) == 0
+    rep = json.loads(report.read_text())
+    assert 0.0 <= rep["held_out_clips"]["r_joint"] <= 1.0
+    assert rollout_main(["--checkpoint", str(out / "policy.pt"), "--out", str(tmp_path / "a.usda"), "--seconds",
+                         "0.5", "--json"]) == 0
