@@ -401,12 +401,12 @@ class Trainer:
                 self.env.load_state_dict(dict(ranks[0]["env"], nworld=-1))
 
 
-def _widen(t: torch.Tensor, shape: torch.Size, fill: float = 0.0) -> torch.Tensor:
-    """`t` grown to `shape` by `fill` at the end of the axes where it is smaller (the observation axis)."""
+def _widen(t: torch.Tensor, shape: torch.Size, nobs: tuple[int, int], fill: float = 0.0) -> torch.Tensor:
+    """`t` grown to `shape` by `fill` at the end of its observation axes (size nobs[0] -> nobs[1])."""
     if t.shape == shape:
         return t
-    if t.dim() != len(shape) or any(a > b for a, b in zip(t.shape, shape, strict=True)):
-        return t  # not a widened tensor: load_state_dict reports the mismatch
+    if t.dim() != len(shape) or any(a != b and (a, b) != nobs for a, b in zip(t.shape, shape, strict=True)):
+        return t  # another mismatch than the observation's: load_state_dict reports it
     out = torch.full(shape, fill, dtype=t.dtype, device=t.device)
     out[tuple(slice(0, n) for n in t.shape)] = t
     return out
@@ -417,11 +417,12 @@ def _widen_observations(state: dict[str, Any], tr: Trainer) -> dict[str, Any]:
     weights and optimiser moments of the new inputs zero, their normaliser mean 0 and variance 1, so the
     networks compute what they did; training then learns to use them."""
     state = dict(state)
+    nobs = (state["nobs"], tr.env.nobs)
     own = tr.policy.state_dict()
-    state["policy"] = {k: _widen(v, own[k].shape) if k in own else v for k, v in state["policy"].items()}
+    state["policy"] = {k: _widen(v, own[k].shape, nobs) if k in own else v for k, v in state["policy"].items()}
     norm = dict(state["normalizer"])
-    norm["mean"] = _widen(norm["mean"], tr.normalizer.mean.shape, 0.0)
-    norm["var"] = _widen(norm["var"], tr.normalizer.var.shape, 1.0)
+    norm["mean"] = _widen(norm["mean"], tr.normalizer.mean.shape, nobs, 0.0)
+    norm["var"] = _widen(norm["var"], tr.normalizer.var.shape, nobs, 1.0)
     state["normalizer"] = norm
     if "ppo" in state:
         ppo = dict(state["ppo"])
@@ -429,7 +430,8 @@ def _widen_observations(state: dict[str, Any], tr: Trainer) -> dict[str, Any]:
             params = [p for g in getattr(tr.ppo, name).param_groups for p in g["params"]]
             opt = dict(ppo[name])
             opt["state"] = {
-                i: {k: _widen(v, params[i].shape) if torch.is_tensor(v) and v.dim() else v for k, v in st.items()}
+                i: {k: _widen(v, params[i].shape, nobs) if torch.is_tensor(v) and v.dim() else v
+                    for k, v in st.items()}
                 for i, st in opt["state"].items()
             }
             ppo[name] = opt

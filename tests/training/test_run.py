@@ -116,6 +116,10 @@ def test_init_with_lookahead_widens_the_networks_and_keeps_their_outputs(tmp_pat
     assert trained["iteration"] == 3 and trained["policy"]["actor.layers.0.weight"][:, n0:].any()
     assert main(TINY + ["--resume", str(a / "checkpoint.pt"), "--env.lookahead-points", "2"]) == 2
     assert "lookahead_points" in capsys.readouterr().err
+    # widening fills the observation axis only: a wider network besides is still a clear mismatch
+    assert main(tiny_walk({"--net.expert-hidden": "32"}) + ["--iterations", "0", "--out", str(tmp_path / "e"),
+                "--init", str(a / "checkpoint.pt"), "--env.lookahead-points", "2"]) == 2
+    assert "network does not match the config" in capsys.readouterr().err
 
 
 def test_bad_checkpoints_and_configs_give_clear_errors(tmp_path, capsys):
