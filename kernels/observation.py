@@ -55,10 +55,42 @@ def qdiff(q: wp.quat, q_ref: wp.quat) -> wp.quat:
 
 
 @wp.func
+def yaw(q: wp.quat) -> float:
+    """Yaw of the body x axis about world z [rad]."""
+    f = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))
+    return wp.atan2(f[1], f[0])
+
+
+@wp.func
 def heading(q: wp.quat) -> wp.quat:
     """Rotation about world z by the yaw of the body x axis."""
-    f = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))
-    return wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), wp.atan2(f[1], f[0]))
+    return wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), yaw(q))
+
+
+@wp.func
+def frame_position(ref_time: float, offset: float, clip_end: int):
+    """Frames f0, f1 = f0 + 1 (both clamped to the clip's last) and weight a of f1 at ref_time + offset."""
+    t = wp.min(ref_time + offset, float(clip_end))
+    f0 = int(wp.floor(t))
+    return f0, wp.min(f0 + 1, clip_end), t - float(f0)
+
+
+@wp.func
+def qlerp(ref_qpos: wp.array2d[float], f0: int, f1: int, adr: int, a: float) -> wp.quat:
+    """Quaternion at ref_qpos[:, adr:adr + 4] between frames f0 and f1: normalised lerp in the same hemisphere
+    (slerp-accurate at 30 fps)."""
+    q0 = qget(ref_qpos, f0, adr)
+    q1 = qget(ref_qpos, f1, adr)
+    if wp.dot(q0, q1) < 0.0:
+        q1 = wp.quat(-q1[0], -q1[1], -q1[2], -q1[3])
+    return wp.normalize(
+        wp.quat(
+            (1.0 - a) * q0[0] + a * q1[0],
+            (1.0 - a) * q0[1] + a * q1[1],
+            (1.0 - a) * q0[2] + a * q1[2],
+            (1.0 - a) * q0[3] + a * q1[3],
+        )
+    )
 
 
 @wp.func
@@ -74,29 +106,14 @@ def reference_frame(
     qvel_out: wp.array2d[float],
 ):
     """Reference pose of world w at frame position ref_time + offset (clamped to the clip's last frame)."""
-    t = wp.min(ref_time_in[w] + offset, float(clip_end_in[w]))
-    f0 = int(wp.floor(t))
-    f1 = wp.min(f0 + 1, clip_end_in[w])
-    a = t - float(f0)
+    f0, f1, a = frame_position(ref_time_in[w], offset, clip_end_in[w])
     for i in range(ref_qpos.shape[1]):
         qpos_out[w, i] = (1.0 - a) * ref_qpos[f0, i] + a * ref_qpos[f1, i]
     for i in range(ref_qvel.shape[1]):
         qvel_out[w, i] = (1.0 - a) * ref_qvel[f0, i] + a * ref_qvel[f1, i]
-    # quaternions: normalised lerp in the same hemisphere (slerp-accurate at 30 fps)
     for j in range(quat_qadr.shape[0]):
         adr = quat_qadr[j]
-        q0 = qget(ref_qpos, f0, adr)
-        q1 = qget(ref_qpos, f1, adr)
-        if wp.dot(q0, q1) < 0.0:
-            q1 = wp.quat(-q1[0], -q1[1], -q1[2], -q1[3])
-        q = wp.normalize(
-            wp.quat(
-                (1.0 - a) * q0[0] + a * q1[0],
-                (1.0 - a) * q0[1] + a * q1[1],
-                (1.0 - a) * q0[2] + a * q1[2],
-                (1.0 - a) * q0[3] + a * q1[3],
-            )
-        )
+        q = qlerp(ref_qpos, f0, f1, adr, a)
         qpos_out[w, adr] = q[3]
         qpos_out[w, adr + 1] = q[0]
         qpos_out[w, adr + 2] = q[1]
@@ -275,32 +292,14 @@ def observation_lookahead(
     start or a turn coming before the next frame shows it."""
     w = wp.tid()
     q_root = wp.normalize(qget(qpos_in, w, 3))
-    h = heading(q_root)
-    h_inv = wp.quat_inverse(h)
+    yaw_root = yaw(q_root)
+    h_inv = wp.quat_inverse(heading(q_root))
     p = wp.vec3(qpos_in[w, 0], qpos_in[w, 1], 0.0)
-    f = wp.quat_rotate(h, wp.vec3(1.0, 0.0, 0.0))
-    yaw = wp.atan2(f[1], f[0])
     for k in range(npoints):
-        t = wp.min(ref_time_in[w] + offset + float(k + 1) * spacing, float(clip_end_in[w]))
-        f0 = int(wp.floor(t))
-        f1 = wp.min(f0 + 1, clip_end_in[w])
-        a = t - float(f0)
+        f0, f1, a = frame_position(ref_time_in[w], offset + float(k + 1) * spacing, clip_end_in[w])
         x = (1.0 - a) * ref_qpos[f0, 0] + a * ref_qpos[f1, 0]
         y = (1.0 - a) * ref_qpos[f0, 1] + a * ref_qpos[f1, 1]
-        q0 = qget(ref_qpos, f0, 3)
-        q1 = qget(ref_qpos, f1, 3)
-        if wp.dot(q0, q1) < 0.0:
-            q1 = wp.quat(-q1[0], -q1[1], -q1[2], -q1[3])
-        qr = wp.normalize(
-            wp.quat(
-                (1.0 - a) * q0[0] + a * q1[0],
-                (1.0 - a) * q0[1] + a * q1[1],
-                (1.0 - a) * q0[2] + a * q1[2],
-                (1.0 - a) * q0[3] + a * q1[3],
-            )
-        )
-        fr = wp.quat_rotate(qr, wp.vec3(1.0, 0.0, 0.0))
-        dyaw = wp.atan2(fr[1], fr[0]) - yaw
+        dyaw = yaw(qlerp(ref_qpos, f0, f1, 3, a)) - yaw_root
         dp = wp.quat_rotate(h_inv, wp.vec3(x, y, 0.0) - p)
         j = first + 4 * k
         obs_out[w, j] = dp[0]
