@@ -15,6 +15,7 @@ import datetime
 import os
 import socket
 import sys
+import threading
 from collections.abc import Callable
 from typing import Any, NoReturn
 
@@ -155,6 +156,12 @@ def _entry(rank: int, worker: Callable[..., Any], args: tuple, nproc: int, cuda:
            parent: int) -> None:
     global _PARENT_PID
     _PARENT_PID = parent
+    # tqdm's default lock holds a multiprocessing RLock, whose named semaphores a rank leaving by os._exit never
+    # unlinks: the launcher's resource tracker then warned of "leaked semaphore objects" after every run. The
+    # ranks share no bar, so a thread lock is all a rank's tqdm needs.
+    from tqdm import tqdm
+
+    tqdm.set_lock(threading.RLock())
     init_rank(rank, nproc, port, cuda)
     try:
         summary = worker(rank, *args)

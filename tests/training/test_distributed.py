@@ -140,3 +140,33 @@ def test_dead_rank_stops_the_job(tmp_path):
     )
     assert proc.returncode == 3, proc.stderr[-2000:]
     assert "rank 1 of 2 died (exit code 17)" in proc.stderr
+
+
+LAUNCHER = '''
+from training.distributed import spawn
+
+
+def bar(rank):
+    from tqdm import tqdm
+
+    for _ in tqdm(range(3), disable=rank != 0):
+        pass
+    return {"rank": rank}
+
+
+if __name__ == "__main__":
+    print(spawn(bar, (), 2, False, "."))
+'''
+
+
+def test_ranks_leave_no_semaphores(tmp_path):
+    """Ranks that draw a tqdm bar and leave by os._exit leave the launcher no leaked semaphores to warn about
+    (tqdm's default lock is a multiprocessing one; a rank never unlinks it)."""
+    script = tmp_path / "launch.py"
+    script.write_text(LAUNCHER)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(__file__)))
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, PYTHONPATH=root), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "{'rank': 0}" in proc.stdout
+    assert "leaked semaphore" not in proc.stderr, proc.stderr
