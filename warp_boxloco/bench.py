@@ -17,12 +17,14 @@ import argparse
 import json
 import os
 import re
+import sys
 import time
 
 import numpy as np
 import warp as wp
 
 import warp_boxloco as wb
+from warp_boxloco.mjcf import MJCFError
 
 DROP = 0.02
 
@@ -268,6 +270,9 @@ def main(argv: list[str] | None = None) -> int:
     scene = _scene_path(args.what, args.model)
     try:
         out = _run(args, scene)
+    except MJCFError as exc:  # a malformed or missing --model: the message names the file, line and problem
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     finally:
         if scene != args.model:
             os.unlink(scene)

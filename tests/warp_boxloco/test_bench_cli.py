@@ -21,3 +21,15 @@ def test_contact_bench_json_repeats_and_cleans_up(capsys):
     assert len(out["ratios"]) == 3 and np.isclose(out["ratio"], np.median(out["ratios"]))
     assert out["ours"]["flags"] == 0 and out["ours"]["contacts_mean"] > 0
     assert set(glob.glob(pattern)) == before  # the scene file written for the run is gone
+
+
+def test_bench_bad_model_is_a_clear_error(tmp_path, capsys):
+    """A malformed or missing --model ends the benchmark with one line naming the file and the problem."""
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body><joint type='weird'/></body></worldbody></mujoco>\n")
+    assert bench.main(["physics", "--device", "cpu", "--nworld", "2", "--model", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {bad}:1: <joint>: unknown joint type 'weird'" in err and "Traceback" not in err
+    missing = tmp_path / "missing.xml"
+    assert bench.main(["physics", "--device", "cpu", "--nworld", "2", "--model", str(missing)]) == 2
+    assert f"error: {missing}: cannot read MJCF file" in capsys.readouterr().err
