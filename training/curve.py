@@ -29,10 +29,23 @@ KEYS = ("ep_return", "ep_return_uniform", "reward", "r_track", "r_smooth", "ep_l
 def read_log(path: str | pathlib.Path) -> dict[str, np.ndarray]:
     """Columns of a training log as float arrays (r_track added where r_smooth was logged)."""
     path = pathlib.Path(path)
-    rows = list(csv.DictReader(open(path, newline="")))
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read the training log ({e.strerror or e})") from None
     if not rows:
         raise ValueError(f"{path}: no iterations logged")
-    cols = {k: np.array([float(r[k]) if r.get(k) not in (None, "") else np.nan for r in rows]) for k in rows[0]}
+    missing = [k for k in ("iteration", "env_steps", "wall_s") if k not in rows[0]]
+    if missing:
+        raise ValueError(f"{path}: not a training.run log (no column {', '.join(missing)})")
+    cols = {}
+    for k in rows[0]:
+        try:
+            cols[k] = np.array([float(r[k]) if r.get(k) not in (None, "") else np.nan for r in rows])
+        except ValueError:
+            bad = next(i for i, r in enumerate(rows) if not _is_number(r.get(k)))
+            raise ValueError(f"{path}: row {bad + 2}, column {k}: {rows[bad][k]!r} is not a number") from None
     w_smooth = 1.0
     cfg = path.with_name("config.json")
     if cfg.is_file():
@@ -40,6 +53,16 @@ def read_log(path: str | pathlib.Path) -> dict[str, np.ndarray]:
     if "r_smooth" in cols:
         cols["r_track"] = cols["reward"] - w_smooth * cols["r_smooth"]
     return cols
+
+
+def _is_number(x: str | None) -> bool:
+    if x in (None, ""):
+        return True
+    try:
+        float(x)
+        return True
+    except ValueError:
+        return False
 
 
 def summary(cols: dict[str, np.ndarray], window: int = 20) -> dict[str, object]:
@@ -110,7 +133,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--window", type=int, default=20, help="iterations of the first/last means and the moving average")
     p.add_argument("--title")
     a = p.parse_args(argv)
-    cols = read_log(a.log)
+    try:
+        cols = read_log(a.log)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if a.out:
         plot(cols, a.out, a.window, a.title)
     print(json.dumps(summary(cols, a.window)))
