@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import logging
 import os
 import socket
 import sys
@@ -152,6 +153,14 @@ def exit_rank() -> NoReturn:
     os._exit(0)
 
 
+@dataclasses.dataclass
+class _InputError:
+    """A rank's ValueError (bad input, not a crash), sent to the launcher to raise as its own."""
+
+    rank: int
+    message: str
+
+
 def _entry(rank: int, worker: Callable[..., Any], args: tuple, nproc: int, cuda: bool, port: int, results: Any,
            parent: int) -> None:
     global _PARENT_PID
@@ -167,6 +176,10 @@ def _entry(rank: int, worker: Callable[..., Any], args: tuple, nproc: int, cuda:
         summary = worker(rank, *args)
         if rank == 0:
             results.put(summary)
+    except ValueError as exc:  # bad input (config, checkpoint, corpus, MJCF): the launcher reports it as its own
+        results.put(_InputError(rank, str(exc)))
+        leave(False)
+        raise
     except BaseException:
         leave(False)
         raise
@@ -180,14 +193,19 @@ def spawn(worker: Callable[..., Any], args: tuple, nproc: int, cuda: bool, out: 
     output folder, named in the error.
 
     Raises:
-        ValueError: more CUDA ranks than GPUs.
-        RankError: a rank exited abnormally or raised (the others are terminated, the last checkpoint is intact).
+        ValueError: more CUDA ranks than GPUs, or a rank's own ValueError (bad input: its message as it is).
+        RankError: a rank exited abnormally or raised anything else (the others are terminated, the last checkpoint is intact).
     """
     import torch.multiprocessing as mp
 
     if cuda and torch.cuda.device_count() < nproc:
         raise ValueError(f"--nproc {nproc} needs as many GPUs, this machine has {torch.cuda.device_count()}")
     results = mp.get_context("spawn").SimpleQueue()
+    # torch logs "Terminating process ... via signal SIGTERM" for the ranks it stops after one failed; the error
+    # raised below says so already
+    spawn_log = logging.getLogger("torch.multiprocessing.spawn")
+    level = spawn_log.level
+    spawn_log.setLevel(logging.ERROR)
     try:
         mp.spawn(_entry, args=(worker, args, nproc, cuda, free_port(), results, os.getpid()), nprocs=nproc,
                  join=True)
@@ -195,5 +213,11 @@ def spawn(worker: Callable[..., Any], args: tuple, nproc: int, cuda: bool, out: 
         raise RankError(f"rank {exc.error_index} of {nproc} died (exit code {exc.exit_code}); the job was "
                         f"stopped, the last checkpoint in {out} is intact") from None
     except mp.ProcessRaisedException as exc:
+        while not results.empty():
+            item = results.get()
+            if isinstance(item, _InputError):
+                raise ValueError(item.message) from None
         raise RankError(f"rank {exc.error_index} of {nproc} failed:\n{str(exc).strip().splitlines()[-1]}") from None
+    finally:
+        spawn_log.setLevel(level)
     return results.get()

@@ -142,6 +142,18 @@ def test_dead_rank_stops_the_job(tmp_path):
     assert "rank 1 of 2 died (exit code 17)" in proc.stderr
 
 
+
+def test_bad_input_on_two_ranks_is_the_same_clear_error(tmp_path, capsys):
+    """A rank's ValueError (here a corpus folder that is not there) is reported as the launcher's own error, exit
+    status 2, as on one process: not as a failed rank."""
+    missing = tmp_path / "no_corpus"
+    rc = main([*TINY, "--corpus", str(missing), "--nworld", "4", "--nproc", "2", "--iterations", "1",
+               "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert f"error: {missing}/index.json: no corpus folder here" in err, err
+    assert "of 2 failed" not in err and "Terminating process" not in err, err
+
 LAUNCHER = '''
 from training.distributed import spawn
 
