@@ -157,7 +157,6 @@ def exit_rank() -> NoReturn:
 class _InputError:
     """A rank's ValueError (bad input, not a crash), sent to the launcher to raise as its own."""
 
-    rank: int
     message: str
 
 
@@ -177,7 +176,7 @@ def _entry(rank: int, worker: Callable[..., Any], args: tuple, nproc: int, cuda:
         if rank == 0:
             results.put(summary)
     except ValueError as exc:  # bad input (config, checkpoint, corpus, MJCF): the launcher reports it as its own
-        results.put(_InputError(rank, str(exc)))
+        results.put(_InputError(str(exc)))
         leave(False)
         raise
     except BaseException:
@@ -194,7 +193,8 @@ def spawn(worker: Callable[..., Any], args: tuple, nproc: int, cuda: bool, out: 
 
     Raises:
         ValueError: more CUDA ranks than GPUs, or a rank's own ValueError (bad input: its message as it is).
-        RankError: a rank exited abnormally or raised anything else (the others are terminated, the last checkpoint is intact).
+        RankError: a rank exited abnormally or raised anything else (the others are terminated, the last
+            checkpoint is intact).
     """
     import torch.multiprocessing as mp
 
