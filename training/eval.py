@@ -282,6 +282,14 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         # torch ops on the env's tensors must be ordered after the Warp kernels that wrote them (as training.run)
         torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(device)))
     cfg, policy, norm, state = load_policy(e.checkpoint, device)
+    gen = None
+    if e.diffusion_checkpoint is not None:  # read first: a bad file stops the run before any trajectory is tracked
+        from training.diffusion.longform import MotionGenerator
+
+        try:
+            gen = MotionGenerator.load(e.diffusion_checkpoint, device=device)
+        except FileNotFoundError as exc:
+            raise ValueError(str(exc)) from None
     if e.corpus_minutes is not None:
         if cfg.corpus is not None:
             raise ValueError(f"{e.checkpoint}: trained on the corpus folder {cfg.corpus}; --corpus-minutes only "
@@ -313,11 +321,9 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
     # (b) diffusion trajectories; straight walk at 0.8 m/s and random-waypoint falls
     report["diffusion"] = None
     straight = None
-    if e.diffusion_checkpoint is not None:
+    if gen is not None:
         from training.diffusion.evaluate import reference_trajectories
-        from training.diffusion.longform import MotionGenerator
 
-        gen = MotionGenerator.load(e.diffusion_checkpoint, device=device)
         k = int(round(e.seconds / 0.5))
         wps = np.zeros((e.nworld, k + 1, 3))
         wps[:, 1:, 0] = 0.4 * np.arange(1, k + 1)  # first two waypoints equal, then 0.4 m apart

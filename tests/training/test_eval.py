@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 from tiny_run import tiny_walk
@@ -113,3 +114,24 @@ def test_policy_with_lookahead_evaluates_and_animates(tmp_path):
     assert 0.0 <= rep["held_out_clips"]["r_joint"] <= 1.0
     assert rollout_main(["--checkpoint", str(out / "policy.pt"), "--out", str(tmp_path / "a.usda"), "--seconds",
                          "0.5", "--json"]) == 0
+
+
+def test_bad_diffusion_checkpoint_stops_before_any_tracking(tmp_path, capsys, monkeypatch):
+    """A missing or unreadable --diffusion-checkpoint is one error line, found before the held-out clips are
+    tracked (not a traceback after them)."""
+    import training.eval as ev
+
+    def no_tracking(*args, **kwargs):
+        raise AssertionError("tracked trajectories before reading the diffusion checkpoint")
+
+    monkeypatch.setattr(ev, "HeldOutTracking", no_tracking)
+    policy = os.path.join(os.path.dirname(__file__), "..", "..", "policies", "walk", "policy.pt")
+    missing = tmp_path / "none.pt"
+    junk = tmp_path / "junk.pt"
+    junk.write_text("<mujoco/>\n")
+    for path, message in ((missing, f"diffusion checkpoint {missing} not found"),
+                          (junk, f"{junk}: not a readable diffusion checkpoint (UnpicklingError")):
+        assert eval_main(["--task", "walk", "--checkpoint", policy, "--device", "cpu", "--nworld", "2",
+                          "--diffusion-checkpoint", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: {message}"), err

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import pickle
 import warnings
 from typing import Literal
 
@@ -456,12 +457,16 @@ class MotionGenerator:
 
         Raises:
             FileNotFoundError: no checkpoint at `path`.
-            ValueError: the file is not a diffusion checkpoint (names the file and the missing entry).
+            ValueError: the file is not a diffusion checkpoint (names the file and the missing entry or why
+                it cannot be read).
         """
         path = path or DEFAULT_CHECKPOINT
         if not os.path.exists(path):
             raise FileNotFoundError(f"diffusion checkpoint {path} not found")
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        try:
+            ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        except (pickle.UnpicklingError, RuntimeError, EOFError) as exc:
+            raise ValueError(f"{path}: not a readable diffusion checkpoint ({type(exc).__name__}: {exc})") from None
         missing = [k for k in ("config", "model", "norm") if not isinstance(ckpt, dict) or k not in ckpt]
         if missing:
             raise ValueError(f"{path}: not a diffusion checkpoint (missing {', '.join(missing)})")
