@@ -39,13 +39,14 @@ def read_log(path: str | pathlib.Path) -> dict[str, np.ndarray]:
     missing = [k for k in ("iteration", "env_steps", "wall_s") if k not in rows[0]]
     if missing:
         raise ValueError(f"{path}: not a training.run log (no column {', '.join(missing)})")
-    cols = {}
-    for k in rows[0]:
-        try:
-            cols[k] = np.array([float(r[k]) if r.get(k) not in (None, "") else np.nan for r in rows])
-        except ValueError:
-            bad = next(i for i, r in enumerate(rows) if not _is_number(r.get(k)))
-            raise ValueError(f"{path}: row {bad + 2}, column {k}: {rows[bad][k]!r} is not a number") from None
+    cols = {k: np.full(len(rows), np.nan) for k in rows[0]}
+    for i, r in enumerate(rows):
+        for k, col in cols.items():
+            if r.get(k) not in (None, ""):
+                try:
+                    col[i] = float(r[k])
+                except ValueError:
+                    raise ValueError(f"{path}: row {i + 2}, column {k}: {r[k]!r} is not a number") from None
     w_smooth = 1.0
     cfg = path.with_name("config.json")
     if cfg.is_file():
@@ -53,16 +54,6 @@ def read_log(path: str | pathlib.Path) -> dict[str, np.ndarray]:
     if "r_smooth" in cols:
         cols["r_track"] = cols["reward"] - w_smooth * cols["r_smooth"]
     return cols
-
-
-def _is_number(x: str | None) -> bool:
-    if x in (None, ""):
-        return True
-    try:
-        float(x)
-        return True
-    except ValueError:
-        return False
 
 
 def summary(cols: dict[str, np.ndarray], window: int = 20) -> dict[str, object]:
