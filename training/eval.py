@@ -121,6 +121,7 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
     if env.obs.is_cuda:
         torch.cuda.synchronize()
     fps = steps * n / max(time.perf_counter() - t0, 1e-9)
+    end_ref = reference_root_at(lib, starts + horizon.cpu().numpy() * env.frames_per_step)
     total = float(horizon.sum())
     r = (sums / total).tolist()
     return {
@@ -134,8 +135,22 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
         "trajectories": n,
         "final_root": final.cpu().numpy(),
         "final_ref_root": final_ref.cpu().numpy(),
+        # where each reference is at the end of its horizon, fallen or not
+        "end_ref_root": end_ref,
         "env_steps_per_second": fps,
     }
+
+
+def reference_root_at(lib: Any, frames: np.ndarray) -> np.ndarray:
+    """(N, 3) reference root positions at fractional library frames (linear between frames, held at each
+    frame's clip end), as the environment reads its reference."""
+    frames = np.asarray(frames, dtype=np.float64)
+    f0 = np.floor(frames).astype(np.int64)
+    f1 = np.minimum(f0 + 1, lib.frame_clip_end[np.minimum(f0, lib.nframe - 1)])
+    f0 = np.minimum(f0, f1)
+    a = (frames - f0)[:, None]
+    root = lib.qpos[:, 0:3].astype(np.float64)
+    return (1.0 - a) * root[f0] + a * root[f1]
 
 
 def _eval_env_config(cfg: Any) -> Any:
@@ -208,13 +223,16 @@ def _library_from_clips(clips: list, topo: Any) -> Any:
 def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, float | None]:
     """Forward/lateral final root error (max over trajectories) along each reference's travel direction.
 
-    A fallen trajectory counts with its error at the fall (`track` keeps the root where it fell), so the max
-    is dominated by falls when there are any; ``*_not_fallen`` give the max over the trajectories that stayed
-    up for the whole horizon (None when every one fell), the paper's 7.6 figure for a walk that completes."""
-    d = res["final_ref_root"][:, :2] - start[:, :2]  # (N, 2) travel of the reference
+    The error is to where the reference is at the end of the horizon (``end_ref_root``; ``final_ref_root``
+    where a result has no such key). A fallen character stays where it fell (`track` keeps its root there), so
+    a fall counts with the whole distance it did not walk: the max is dominated by falls when there are any.
+    ``*_not_fallen`` give the max over the trajectories that stayed up for the whole horizon (None when every
+    one fell), the paper's 7.6 figure for a walk that completes."""
+    ref = res.get("end_ref_root", res["final_ref_root"])[:, :2]
+    d = ref - start[:, :2]  # (N, 2) travel of the reference
     fwd = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
     lat = np.stack([-fwd[:, 1], fwd[:, 0]], 1)
-    e = res["final_root"][:, :2] - res["final_ref_root"][:, :2]
+    e = res["final_root"][:, :2] - ref
     ef, el = np.abs((e * fwd).sum(1)), np.abs((e * lat).sum(1))
     up = ~np.asarray(res.get("fell", np.zeros(len(ef), dtype=bool)), dtype=bool)
     return {

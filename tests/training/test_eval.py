@@ -31,6 +31,52 @@ def test_straight_walk_error_hand_computed():
     assert np.isclose(e["forward"], 0.5) and np.isclose(e["forward_not_fallen"], 0.2)
     assert np.isclose(e["lateral_not_fallen"], 0.3)
     assert straight_walk_error(res | {"fell": np.array([True, True])}, start)["forward_not_fallen"] is None
+    # character 1 fell at x = 2 m, 1.5 s in, when its reference was at x = 2.1 m: its final error is to where
+    # the reference is at the end (8 m), not to where it was at the fall
+    fell = res | {"final_root": np.array([[2.0, 0.4, 0.2], [0.3, 8.2, 0.9]]),
+                  "final_ref_root": np.array([[2.1, 0.0, 0.9], [0.0, 8.0, 0.9]]),
+                  "end_ref_root": np.array([[8.0, 0.0, 0.9], [0.0, 8.0, 0.9]]), "fell": np.array([True, False])}
+    e = straight_walk_error(fell, start)
+    assert np.isclose(e["forward"], 6.0) and np.isclose(e["lateral"], 0.4)
+    assert np.isclose(e["forward_not_fallen"], 0.2) and np.isclose(e["lateral_not_fallen"], 0.3)
+
+
+def test_reference_root_at_interpolates_and_holds_clip_ends():
+    """Fractional frames interpolate the root linearly; a frame at a clip's last frame stays in that clip."""
+    from types import SimpleNamespace
+
+    from training.eval import reference_root_at
+
+    qpos = np.zeros((5, 7))
+    qpos[:, 0] = [0.0, 1.0, 3.0, 10.0, 20.0]  # clip A: frames 0-2, clip B: frames 3-4
+    lib = SimpleNamespace(qpos=qpos, frame_clip_end=np.array([2, 2, 2, 4, 4]), nframe=5)
+    got = reference_root_at(lib, np.array([0.0, 0.5, 1.25, 2.0, 3.5, 4.0]))[:, 0]
+    np.testing.assert_allclose(got, [0.0, 0.5, 1.5, 3.0, 15.0, 20.0])
+
+
+def test_track_end_reference_is_the_environments(tmp_path):
+    """`track`'s end-of-horizon reference root (from the library) is the environment's own reference at the
+    character's last time. The environment's observed reference runs one control step ahead (the next action's
+    target), so a horizon one step shorter ends with its reference there; a horizon cut short by its clip ends at
+    the clip's last frame either way."""
+    from training.eval import _make_env, load_policy, track
+    from training.runner import make_library
+
+    out = tmp_path / "r"
+    assert run_main([*tiny_walk({"--corpus-minutes": "1.0", "--heldout-every": "2"}), "--iterations", "1", "--out",
+                     str(out)]) == 0
+    cfg, policy, norm, _ = load_policy(str(out / "policy.pt"), "cpu")
+    _, lib = make_library(cfg, generated=False)
+    # two starts with 0.3 s of reference ahead and one 3 frames before its clip's end (a 3-step horizon at 30 Hz)
+    starts = np.array([lib.clip_start[0] + 10, lib.clip_start[1] + 40, lib.clip_end[0] - 3])
+    res = track(_make_env(cfg, lib, 3, "cpu"), policy, norm, starts, 0.3)
+    shorter = track(_make_env(cfg, lib, 3, "cpu"), policy, norm, starts, 0.3 - 1.0 / cfg.env.policy_hz)
+    up = ~res["fell"] & ~shorter["fell"]
+    assert up.sum() >= 2
+    np.testing.assert_allclose(res["end_ref_root"][up], shorter["final_ref_root"][up], atol=1e-5)
+    np.testing.assert_allclose(res["end_ref_root"][2], lib.qpos[lib.clip_end[0], :3], atol=1e-6)
+    # the full horizons' reference moved over that last step (the check above is not a stationary one)
+    assert np.linalg.norm(res["final_ref_root"][0] - shorter["final_ref_root"][0]) > 1e-3
 
 
 def test_eval_report_of_tiny_policy(tmp_path):
