@@ -239,6 +239,14 @@ def check_kernel(m: ModelArrays, s: StateArrays):
     clear_contacts(s, w)
 
 
+@wp.kernel
+def clear_contacts_kernel(m: ModelArrays, s: StateArrays):
+    """`check_kernel` without the health check, for the steps of one `physics.step` call after its first: the
+    previous step's closing check already ran on the same state (nothing writes qpos, qvel or the body poses
+    between the two), so the opening check there would flag nothing new and park nothing."""
+    clear_contacts(s, wp.tid())
+
+
 @wp.func
 def factor_and_solve_world(m: ModelArrays, s: StateArrays, w: int):
     """tmp_v <- qLD^-1 qfrc_smooth, factorising qLD (filled by kernels.tree.dof_kernel) first."""

@@ -300,20 +300,21 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
         # the serial CPU path: the whole step of a world (all nstep of them) in one thread, its data hot in cache
         _fused_step(model, state, control, nstep)
         return
-    launches = step_launches(model, state, control)
+    first = step_launches(model, state, control)
+    later = _without_opening_check(first)
     side = _contact_stream(model)
     if side is None:
-        for _ in range(nstep):
-            for _name, kernel, dim, inputs in launches:
+        for k in range(nstep):
+            for _name, kernel, dim, inputs in first if k == 0 else later:
                 wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
         return
     # on a GPU the contact stages run on a second stream beside the smooth stages and the factor, most of
     # which keep only a few threads per world busy (the trunk factor one): forked after the motion axes,
     # joined before the joint-limit rows (captured into a CUDA graph, the two become parallel branches)
     main = wp.get_stream(model.device)
-    for _ in range(nstep):
+    for k in range(nstep):
         forked = False
-        for name, kernel, dim, inputs in launches:
+        for name, kernel, dim, inputs in first if k == 0 else later:
             if name in CONTACT_STAGES:
                 if not forked:
                     side.wait_stream(main)
@@ -326,6 +327,21 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
             wp.launch(kernel, dim=dim, inputs=inputs, device=model.device, stream=main)
         if forked:
             main.wait_stream(side)
+
+
+def _without_opening_check(launches: list) -> list:
+    """The launches of a step that follows another in the same `step` call: where the step opens with the
+    health check alone (`pipeline.check_kernel`) and closes with one (`step_end_check_kernel` or
+    `step_end_kernel`), the opening one only repeats the closing one of the step before on the same state, so
+    it gives way to the contact reset it also does (~5 ns of the ~210 ns world-step with boxes on an H100, a
+    serial walk over qpos, qvel and the body heights). A NaN written between two `step` calls is still
+    caught, by the first step of the second call."""
+    if not launches or launches[0][1] is not pipeline.check_kernel:
+        return launches
+    if launches[-1][1] not in (pipeline.step_end_check_kernel, pipeline.step_end_kernel):
+        return launches
+    _name, _kernel, dim, inputs = launches[0]
+    return [("clear_contacts", pipeline.clear_contacts_kernel, dim, inputs), *launches[1:]]
 
 
 # the stages `step` may run on a second stream (the tree-parallel Euler path on a GPU, SimOptions.concurrent_contacts)

@@ -129,3 +129,30 @@ def test_row_blocks_at_the_row_capacity_match_per_world_step(nefc_max, device):
         np.testing.assert_allclose(v1[:n, w], v0[:n, w], rtol=1e-4, atol=1e-5)
         np.testing.assert_allclose(l1[:n, w], l0[:n, w], rtol=1e-3, atol=1e-5)
     np.testing.assert_allclose(q1, q0, atol=1e-5)
+
+
+def test_later_steps_of_a_call_skip_only_the_repeated_check(device):
+    """The steps of one `step` call after its first open with the contact reset alone (the health check ran at
+    the close of the step before, on the same state): n steps in one call give the same bits as n calls of one
+    step, with a world under a NaN applied force flagged and parked at every step and no other world touched."""
+    from warp_boxloco.physics import _without_opening_check, step_launches
+
+    spec = spec_from_string(contact_scene_xml())
+    runs = []
+    for calls, nstep in ((1, 12), (12, 1)):
+        model = finalize(spec, nworld=3, device=device, options=wb.SimOptions(tree_parallel=True))
+        state, control = model.state(), model.control()
+        control.pd_target.assign(np.tile(spec.qpos0, (3, 1)).astype(np.float32))
+        force = np.zeros((3, model.nv), np.float32)
+        force[2, 8] = np.nan  # goes non-finite inside every step, after its opening
+        control.qfrc_applied.assign(force)
+        for _ in range(calls):
+            wb.step(model, state, control, nstep=nstep)
+        runs.append((state.qpos.numpy(), state.qvel.numpy(), state.flags.numpy(), state.ncon.numpy()))
+    later = _without_opening_check(step_launches(model, state, control))
+    assert later[0][0] == "clear_contacts" and "check" not in [name for name, *_ in later]
+    for a, b in zip(runs[0], runs[1], strict=True):
+        np.testing.assert_array_equal(a, b)
+    flags = runs[0][2]
+    assert flags[2] & wb.FLAG_NAN and flags[0] == 0 and flags[1] == 0
+    assert np.isfinite(runs[0][0]).all() and (runs[0][3][:2] >= 8).all()

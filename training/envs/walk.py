@@ -382,8 +382,8 @@ class WalkEnv:
         )
 
     def _physics(self) -> None:
-        for _ in range(self.substeps):
-            self.wb.step(self.model, self.state, self.control)
+        # one call for the substeps: its later steps skip the opening health check the step before just did
+        self.wb.step(self.model, self.state, self.control, nstep=self.substeps)
 
     def _reward(self) -> None:
         c = self.cfg
