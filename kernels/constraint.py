@@ -277,20 +277,27 @@ def row_groups_world(m: ModelArrays, s: StateArrays, w: int):
         s.tree_comp[b, w] = b
         s.tree_group[b, w] = -1
         s.tree_span[b, w] = wp.vec2i(n, -1)
-    for r in range(n):
+    # a contact's three rows share their trees: both walks go by row block (a contact, or one limit row), which
+    # gives the spans and groups a walk row by row would, with a third of the loads and union-finds
+    r = int(0)
+    while r < n:
+        last = r + wp.where(s.efc_type[r, w] == EFC_NORMAL, 2, 0)
         t = s.efc_tree[r, w]
         for side in range(2):
             ts = t[side]
             if ts >= 0:
                 sp = s.tree_span[ts, w]
-                s.tree_span[ts, w] = wp.vec2i(wp.min(sp[0], r), wp.max(sp[1], r))
+                s.tree_span[ts, w] = wp.vec2i(wp.min(sp[0], r), wp.max(sp[1], last))
         if t[0] >= 0 and t[1] >= 0:
             a = tree_find(s, w, t[0])
             c = tree_find(s, w, t[1])
             if a != c:
                 s.tree_comp[wp.max(a, c), w] = wp.min(a, c)
+        r = last + 1
     ngroup = int(0)
-    for r in range(n):
+    r = int(0)
+    while r < n:
+        last = r + wp.where(s.efc_type[r, w] == EFC_NORMAL, 2, 0)
         t = s.efc_tree[r, w]
         ts = t[0]
         if ts < 0:
@@ -300,11 +307,13 @@ def row_groups_world(m: ModelArrays, s: StateArrays, w: int):
         if g < 0:
             g = ngroup
             s.tree_group[root, w] = g
-            s.group_span[g, w] = wp.vec2i(r, r)
+            s.group_span[g, w] = wp.vec2i(r, last)
             ngroup += 1
         else:
-            s.group_span[g, w] = wp.vec2i(s.group_span[g, w][0], r)
-        s.efc_group[r, w] = g
+            s.group_span[g, w] = wp.vec2i(s.group_span[g, w][0], last)
+        for q in range(r, last + 1):
+            s.efc_group[q, w] = g
+        r = last + 1
     s.ngroup[w] = ngroup
 
 

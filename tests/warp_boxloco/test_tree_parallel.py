@@ -156,3 +156,47 @@ def test_later_steps_of_a_call_skip_only_the_repeated_check(device):
     flags = runs[0][2]
     assert flags[2] & wb.FLAG_NAN and flags[0] == 0 and flags[1] == 0
     assert np.isfinite(runs[0][0]).all() and (runs[0][3][:2] >= 8).all()
+
+
+@pytest.mark.parametrize("tree_parallel", [False, True])
+def test_row_spans_and_groups_match_a_union_find_over_the_rows(tree_parallel, device):
+    """Each tree's first and last row, and PGS's groups (trees linked by rows, numbered by first row, each with
+    its first and last row), against a plain union-find over the rows' trees: the humanoid's feet, the stack
+    on the platform and the box on the ground are three groups."""
+    spec = spec_from_string(contact_scene_xml())
+    model = finalize(spec, nworld=3, device=device, options=wb.SimOptions(tree_parallel=tree_parallel))
+    state, control = model.state(), model.control()
+    control.pd_target.assign(np.tile(spec.qpos0, (3, 1)).astype(np.float32))
+    wb.step(model, state, control, nstep=30)
+    a = state.arrays
+    nefc, ngroup = a.nefc.numpy(), a.ngroup.numpy()
+    efc_tree, efc_group = a.efc_tree.numpy(), a.efc_group.numpy()
+    tree_span, group_span = a.tree_span.numpy(), a.group_span.numpy()
+    for w in range(3):
+        n = int(nefc[w])
+        trees = efc_tree[:n, w]
+        parent = {}
+
+        def find(t):
+            while parent.setdefault(t, t) != t:
+                t = parent[t]
+            return t
+
+        for t1, t2 in trees:
+            if t1 >= 0 and t2 >= 0:
+                parent[max(find(t1), find(t2))] = min(find(t1), find(t2))
+        order, rows_of = [], {}
+        for r, (t1, t2) in enumerate(trees):
+            root = find(t1 if t1 >= 0 else t2)
+            if root not in rows_of:
+                order.append(root)
+                rows_of[root] = []
+            rows_of[root].append(r)
+        assert ngroup[w] == len(order) == 3
+        for g, root in enumerate(order):
+            rows = rows_of[root]
+            assert tuple(group_span[g, w]) == (rows[0], rows[-1])
+            assert (efc_group[rows, w] == g).all()
+        for b in range(model.nbody):
+            rows = [r for r, t in enumerate(trees) if b in t]
+            assert tuple(tree_span[b, w]) == ((rows[0], rows[-1]) if rows else (n, -1))
