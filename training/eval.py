@@ -223,12 +223,12 @@ def _library_from_clips(clips: list, topo: Any) -> Any:
 def straight_walk_error(res: dict[str, Any], start: np.ndarray) -> dict[str, float | None]:
     """Forward/lateral final root error (max over trajectories) along each reference's travel direction.
 
-    The error is to where the reference is at the end of the horizon (``end_ref_root``; ``final_ref_root``
-    where a result has no such key). A fallen character stays where it fell (`track` keeps its root there), so
-    a fall counts with the whole distance it did not walk: the max is dominated by falls when there are any.
+    The error is to where the reference is at the end of the horizon (``end_ref_root``). A fallen character
+    stays where it fell (`track` keeps its root there), so a fall counts with the whole distance it did not
+    walk: the max is dominated by falls when there are any.
     ``*_not_fallen`` give the max over the trajectories that stayed up for the whole horizon (None when every
     one fell), the paper's 7.6 figure for a walk that completes."""
-    ref = res.get("end_ref_root", res["final_ref_root"])[:, :2]
+    ref = res["end_ref_root"][:, :2]
     d = ref - start[:, :2]  # (N, 2) travel of the reference
     fwd = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
     lat = np.stack([-fwd[:, 1], fwd[:, 0]], 1)

@@ -18,7 +18,7 @@ def test_straight_walk_error_hand_computed():
     start = np.zeros((2, 3))
     res = {
         # reference 1 walks 8 m along +x, reference 2 walks 8 m along +y
-        "final_ref_root": np.array([[8.0, 0.0, 0.9], [0.0, 8.0, 0.9]]),
+        "end_ref_root": np.array([[8.0, 0.0, 0.9], [0.0, 8.0, 0.9]]),
         # character 1 is 0.5 m short and 0.1 m to the left; character 2 is 0.2 m long and 0.3 m to the right
         "final_root": np.array([[7.5, 0.1, 0.9], [0.3, 8.2, 0.9]]),
     }
