@@ -66,6 +66,10 @@ class RunConfig:
     diffusion_straight_share: float = 1.0 / 3.0
     """Share of those minutes that are straight walks from a standing start (the rest follow random waypoints
     of the training clips); each has one gait start, the motion the shipped policy tracks worst."""
+    diffusion_seed: int | None = None
+    """Seed of those walks' waypoints and sampler noise (None: --corpus-seed). Another seed draws a fresh set of
+    generated walks over the same corpus: more variety for a warm start (--init), which the changed clip set
+    needs (a --resume checks the set is the same)."""
     usd: bool = True
     """Write a USD animation of a rollout of the final policy."""
     usd_seconds: float = 6.0

@@ -134,7 +134,8 @@ def make_library(cfg: RunConfig, generated: bool = True) -> tuple[Topology, Refe
         from training.envs.generated import generated_clips
 
         def extra(train_clips: list) -> tuple[list[str], list]:
-            return generated_clips(train_clips, cfg.diffusion_minutes, cfg.diffusion_checkpoint, cfg.corpus_seed,
+            seed = cfg.corpus_seed if cfg.diffusion_seed is None else cfg.diffusion_seed
+            return generated_clips(train_clips, cfg.diffusion_minutes, cfg.diffusion_checkpoint, seed,
                                    straight_share=cfg.diffusion_straight_share)
 
     lib = load_library(topo, cfg.corpus, cfg.corpus_minutes, cfg.corpus_seed, cfg.heldout_every, extra=extra)

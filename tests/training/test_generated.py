@@ -39,6 +39,21 @@ def test_generated_clips_extend_the_training_set_only():
         RunConfig(diffusion_straight_share=1.5)
 
 
+def test_diffusion_seed_redraws_the_generated_walks_alone():
+    cfg = dict(corpus_minutes=1.0, heldout_every=2, diffusion_minutes=0.2, corpus_seed=3)
+    _, lib = make_library(RunConfig(**cfg))
+    _, same = make_library(RunConfig(**cfg, diffusion_seed=3))  # the default is the corpus seed
+    _, other = make_library(RunConfig(**cfg, diffusion_seed=4))
+    np.testing.assert_array_equal(same.qpos, lib.qpos)
+    n0 = int(lib.clip_end[-3])  # 0.2 min: two generated trajectories after the corpus clips
+    assert lib.names == other.names and lib.names[-2].startswith("gen_")
+    np.testing.assert_array_equal(other.qpos[:n0], lib.qpos[:n0])
+    np.testing.assert_array_equal(other.heldout, lib.heldout)
+    gen_lib, gen_other = lib.qpos[n0:], other.qpos[n0:]
+    assert gen_lib.shape == gen_other.shape
+    assert np.abs(gen_lib[:, :2] - gen_other[:, :2]).max() > 0.1  # other waypoints: the roots go elsewhere
+
+
 def test_straight_walks_go_where_their_waypoints_say():
     from warp_boxloco.motion.corpus import synthesize_corpus
 
