@@ -9,6 +9,10 @@
 # Then on the device (wheels in /tmp/site; carry ".old" and ".gpucache"):
 #   bash tools/gpu_ab.sh [ROUNDS]             -> $OUT/ab.jsonl: one line per run, {"side": "A"|"B", ...}
 #   SIDES="A B C" adds C: the working tree with --concurrent off (its contact stages in line, one stream)
+#   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
+#                 (BOXLOCO_WORLD_MAJOR=contacts,state; B stores them world-fastest on a GPU), and S: the
+#                 same with only the state and control arrays world-major (B - S: their share; S - L: the
+#                 contact arrays')
 # Last line printed: A's commit, then per scenario and side the median steps/s and per-stage ns over the rounds.
 # A CPU check of the script itself (its own caches, so .old/.gpucache keeps CUBINs only):
 #   DEVICE=cpu NWORLD=4 CACHE_A=/tmp/ab_a CACHE_B=/tmp/ab_b OUT=/tmp/ab bash tools/gpu_ab.sh 1
@@ -33,8 +37,11 @@ for ((r = 0; r < rounds; r++)); do
     extra=""
     if [ $side = A ]; then dir=$PWD/.old cache=${CACHE_A:-$PWD/.old/.gpucache}; else dir=$PWD cache=${CACHE_B:-$PWD/.gpucache}; fi
     [ $side = C ] && extra="--concurrent off"
+    major=""
+    [ $side = L ] && major=contacts,state
+    [ $side = S ] && major=state
     for bench in physics contact; do
-      (cd "$dir" && PYTHONPATH=/tmp/site:$dir WARP_CACHE_PATH=$cache timeout 200 python3 -m warp_boxloco.bench \
+      (cd "$dir" && BOXLOCO_WORLD_MAJOR=$major PYTHONPATH=/tmp/site:$dir WARP_CACHE_PATH=$cache timeout 200 python3 -m warp_boxloco.bench \
         $bench $args $extra 2>>"$OUT/ab.log") | grep '^{' | tail -1 | sed "s/^{/{\"side\": \"$side\", /" >> "$OUT/ab.jsonl"
     done
   done
@@ -57,8 +64,11 @@ for (bench, side), ds in sorted(runs.items()):
     summary[f"{bench}_{side}"] = {"steps_s": round(statistics.median(d["steps_per_second"] for d in ds)),
                                   "runs": len(ds), "prof": {k: round(statistics.median(v), 1) for k, v in prof.items()}}
 for bench in sorted({b for b, _ in runs}):
-    a, b = summary.get(f"{bench}_A"), summary.get(f"{bench}_B")
-    if a and b:  # B - A per stage, ns per world-step: negative where the working tree is faster
-        summary[f"{bench}_B_minus_A"] = {k: round(b["prof"][k] - a["prof"].get(k, 0.0), 1) for k in b["prof"]}
+    # X - Y per stage, ns per world-step: negative where X is faster. B - A: the working tree against the old
+    # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes
+    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A")):
+        sx, sy = summary.get(f"{bench}_{x}"), summary.get(f"{bench}_{y}")
+        if sx and sy:
+            summary[f"{bench}_{x}_minus_{y}"] = {k: round(sx["prof"][k] - sy["prof"].get(k, 0.0), 1) for k in sx["prof"]}
 print(json.dumps(summary))
 PY

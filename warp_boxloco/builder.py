@@ -367,6 +367,35 @@ def _ntree(spec: ModelSpec, lastdof: np.ndarray) -> int:
     return max(len({int(spec.body_rootid[b]) for b in range(1, spec.nbody) if lastdof[b] >= 0}), 1)
 
 
+WORLD_MAJOR_GROUPS = ("contacts", "state")
+
+
+def _world_fastest(device: str, world_last: bool | None, group: str) -> bool:
+    """Whether a per-world array of `group` ("contacts" or "state") is stored world-fastest in memory.
+
+    The arrays are indexed [w, k] either way (the public shapes). On a GPU the stages launch one thread per (k,
+    world) with neighbouring threads in neighbouring worlds, so k-major memory makes a warp's 32 loads of one
+    entry one to four sectors instead of 32 (order_contacts and the warm start scan whole contact lists that
+    way); on the CPU one thread walks a world's entries, which world-major keeps contiguous. `world_last`
+    overrides the device's choice (tests run the GPU's order on the CPU); BOXLOCO_WORLD_MAJOR (a comma list of
+    groups) keeps those world-major on a GPU too, for the A/B of tools/gpu_ab.sh (sides L and S)."""
+    fastest = wp.get_device(device).is_cuda if world_last is None else world_last
+    keep = {g.strip() for g in os.environ.get("BOXLOCO_WORLD_MAJOR", "").split(",") if g.strip()}
+    unknown = keep - set(WORLD_MAJOR_GROUPS)
+    if unknown:
+        raise ValueError(f"BOXLOCO_WORLD_MAJOR: unknown group(s) {sorted(unknown)}; known: {WORLD_MAJOR_GROUPS}")
+    return fastest and group not in keep
+
+
+def _per_world(shape: tuple[int, int], dtype, device: str, fastest: bool, value: np.ndarray | None = None):
+    """A (nworld, n) array, zeros or `value`, stored world-fastest when `fastest` (a transposed view)."""
+    arr = wp.zeros((shape[1], shape[0]), dtype=dtype, device=device).transpose() if fastest else \
+        wp.zeros(shape, dtype=dtype, device=device)
+    if value is not None and value.size:
+        arr.assign(wp.array(value, dtype=dtype, device=device))
+    return arr
+
+
 def make_state(model: Model, world_last: bool | None = None) -> State:
     """A fresh state of `model`: qpos0 everywhere, zero velocity. `world_last`: the memory order of the internal
     scratch (see scratch() below; None: world-last on a GPU only), for tests of the other order."""
@@ -378,6 +407,15 @@ def make_state(model: Model, world_last: bool | None = None) -> State:
         return wp.zeros(shape, dtype=dtype, device=dev)
 
     world_last_in_memory = wp.get_device(dev).is_cuda if world_last is None else world_last
+    nc, ne = model.ncon_max, model.nefc_max
+    by_contact = _world_fastest(dev, world_last, "contacts")
+    by_entry = _world_fastest(dev, world_last, "state")
+
+    def per_contact(dtype=float):
+        return _per_world((nw, nc), dtype, dev, by_contact)
+
+    def per_entry(n, dtype=float, value=None):
+        return _per_world((nw, n), dtype, dev, by_entry, value)
 
     def scratch(shape, dtype=float):
         """Internal scratch indexed [k, ..., w]. On a GPU the world axis is also last in memory, so that
@@ -388,11 +426,11 @@ def make_state(model: Model, world_last: bool | None = None) -> State:
         return z((shape[-1],) + tuple(shape[:-1]), dtype).transpose(tuple(range(1, len(shape))) + (0,))
 
     s = StateArrays()
-    s.qpos = wp.array(np.tile(model.spec.qpos0.astype(np.float32), (nw, 1)), dtype=float, device=dev)
-    s.qvel = z((nw, nv))
-    s.qacc = z((nw, nv))
-    s.xpos = z((nw, max(model.nbody, 1)), wp.vec3)
-    s.xquat = z((nw, max(model.nbody, 1)), wp.vec4)
+    s.qpos = per_entry(model.spec.qpos0.size, value=np.tile(model.spec.qpos0.astype(np.float32), (nw, 1)))
+    s.qvel = per_entry(nv)
+    s.qacc = per_entry(nv)
+    s.xpos = per_entry(max(model.nbody, 1), wp.vec3)
+    s.xquat = per_entry(max(model.nbody, 1), wp.vec4)
     s.flags = z(nw, int)
     # internal scratch, indexed world-last ([k, w]); see scratch() for its memory order
     s.bxpos = scratch((nb, nw), wp.vec3)
@@ -408,22 +446,21 @@ def make_state(model: Model, world_last: bool | None = None) -> State:
     s.cdof, s.cdof_dot = scratch((nv, nw), wp.spatial_vector), scratch((nv, nw), wp.spatial_vector)
     s.cvel, s.cacc, s.cfrc, s.cfrc_body = (scratch((nb, nw), wp.spatial_vector) for _ in range(4))
     s.qM, s.qLD = scratch((max(model.nM, 1), nw)), scratch((max(model.nM, 1), nw))
-    s.qfrc_bias = z((nw, nv))
+    s.qfrc_bias = per_entry(nv)
     s.qfrc_smooth, s.qacc_smooth, s.tmp_v = (scratch((nv, nw)) for _ in range(3))
     # RK4 start state and stage sums, world axis first like qpos/qvel (a placeholder under Euler)
     nq_rk, nv_rk = (max(model.nq, 1), nv) if model.integrator == "RK4" else (1, 1)
     s.rk_qpos = z((nw, nq_rk))
     s.rk_qvel, s.rk_k, s.rk_vsum, s.rk_asum = (z((nw, nv_rk)) for _ in range(4))
-    nc, ne = model.ncon_max, model.nefc_max
     s.ncon, s.con_overflow = z(nw, int), z(nw, int)
-    s.con_pos, s.con_normal, s.con_force = (z((nw, nc), wp.vec3) for _ in range(3))
-    s.con_depth = z((nw, nc))
-    s.con_pair = z((nw, nc), int)
-    s.scon_pos, s.scon_normal, s.scon_depth, s.scon_pair = (z((nw, nc), wp.vec3), z((nw, nc), wp.vec3), z((nw, nc)),
-                                                            z((nw, nc), int))
+    s.con_pos, s.con_normal, s.con_force = (per_contact(wp.vec3) for _ in range(3))
+    s.con_depth = per_contact()
+    s.con_pair = per_contact(int)
+    s.scon_pos, s.scon_normal, s.scon_depth, s.scon_pair = (per_contact(wp.vec3), per_contact(wp.vec3), per_contact(),
+                                                            per_contact(int))
     s.con_prev_n = z(nw, int)
-    s.con_prev_pair = z((nw, nc), int)
-    s.con_prev_pos, s.con_prev_lambda = z((nw, nc), wp.vec3), z((nw, nc), wp.vec3)
+    s.con_prev_pair = per_contact(int)
+    s.con_prev_pos, s.con_prev_lambda = per_contact(wp.vec3), per_contact(wp.vec3)
     s.nefc, s.efc_overflow = z(nw, int), z(nw, int)
     s.efc_type, s.efc_id = scratch((ne, nw), int), scratch((ne, nw), int)
     s.efc_body, s.efc_tree = scratch((ne, nw), wp.vec2i), scratch((ne, nw), wp.vec2i)
@@ -440,13 +477,17 @@ def make_state(model: Model, world_last: bool | None = None) -> State:
                  con_depth=s.con_depth, con_pair=s.con_pair, con_force=s.con_force, arrays=s)
 
 
-def make_control(model: Model) -> Control:
-    """A fresh control of `model`: zero forces, PD targets at qpos0."""
+def make_control(model: Model, world_last: bool | None = None) -> Control:
+    """A fresh control of `model`: zero forces, PD targets at qpos0. `world_last`: the memory order, as
+    `make_state`'s (None: world-fastest on a GPU only)."""
     nw, dev = model.nworld, model.device
+    fastest = _world_fastest(dev, world_last, "state")
+    nv = max(model.nv, 1)
     c = ControlArrays()
-    c.qfrc_applied = wp.zeros((nw, max(model.nv, 1)), dtype=float, device=dev)
-    c.pd_target = wp.array(np.tile(model.spec.qpos0.astype(np.float32), (nw, 1)), dtype=float, device=dev)
-    c.tau_residual = wp.zeros((nw, max(model.nv, 1)), dtype=float, device=dev)
-    c.ctrl = wp.zeros((nw, max(model.nu, 1)), dtype=float, device=dev)
+    c.qfrc_applied = _per_world((nw, nv), float, dev, fastest)
+    c.pd_target = _per_world((nw, model.spec.qpos0.size), float, dev, fastest,
+                             np.tile(model.spec.qpos0.astype(np.float32), (nw, 1)))
+    c.tau_residual = _per_world((nw, nv), float, dev, fastest)
+    c.ctrl = _per_world((nw, max(model.nu, 1)), float, dev, fastest)
     return Control(qfrc_applied=c.qfrc_applied, pd_target=c.pd_target, tau_residual=c.tau_residual, ctrl=c.ctrl,
                    arrays=c)

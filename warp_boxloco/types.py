@@ -144,7 +144,11 @@ class Model:
 
 @dataclasses.dataclass
 class State:
-    """Per-step state of every world. Public arrays are float32 with the world axis first."""
+    """Per-step state of every world. Public arrays are float32, indexed with the world axis first.
+
+    On a GPU they are stored world-fastest (neighbouring worlds in neighbouring words, what the kernels' one
+    thread per (entry, world) reads best): `wp.to_torch` gives a strided tensor of the same shape, `.numpy()`
+    and `.assign` the usual (nworld, n) arrays. Control arrays likewise."""
 
     qpos: wp.array
     """Generalised positions, shape (nworld, nq); MuJoCo layout, quaternions (w, x, y, z)."""
