@@ -398,7 +398,8 @@ def _per_world(shape: tuple[int, int], dtype, device: str, fastest: bool, value:
 
 def make_state(model: Model, world_last: bool | None = None) -> State:
     """A fresh state of `model`: qpos0 everywhere, zero velocity. `world_last`: the memory order of the internal
-    scratch (see scratch() below; None: world-last on a GPU only), for tests of the other order."""
+    scratch (see scratch() below) and of the per-world arrays (`_world_fastest`); None: world-last on a GPU only.
+    Tests pass it to run the other order."""
     nw, dev = model.nworld, model.device
     nb = model.nbody + 1
     nv = max(model.nv, 1)
