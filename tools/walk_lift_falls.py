@@ -42,7 +42,7 @@ def main() -> None:
     wp.config.quiet = True
     import warp_boxloco as wb
     from training.diffusion.longform import MotionGenerator
-    from training.eval import _library_from_clips, _make_env, load_policy
+    from training.eval import _library_from_clips, _make_env, load_policy, straight_walk_clips, track
     from training.runner import make_library
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -57,15 +57,12 @@ def main() -> None:
     cfg = dataclasses.replace(cfg, corpus_minutes=30.0)
     topo, _ = make_library(cfg, generated=False)
     gen = MotionGenerator.load(args.diffusion_checkpoint, device="cpu")
-    n, k = 32, 20  # training.eval's straight set: 32 walks, a waypoint every 0.5 s, 0.4 m apart
+    n, seconds = 32, 10.0  # training.eval's straight set and horizon
     rows, kin, state, ankles_idx = [], None, None, None
     for seed in range(args.seeds):
-        wps = np.zeros((n, k + 1, 3))
-        wps[:, 1:, 0] = 0.4 * np.arange(1, k + 1)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            g = gen.generate(np.zeros((n, 3)), wps, generator=torch.Generator().manual_seed(seed))
-        clips = [g.clip(i) for i in range(n)]
+            clips = straight_walk_clips(gen, n, seconds, seed)
         qs = [c.to_qpos().astype(np.float32) for c in clips]
         if kin is None or kin.nworld != qs[0].shape[0]:
             kin = wb.load_model(nworld=qs[0].shape[0])  # one world per frame
@@ -78,18 +75,14 @@ def main() -> None:
             wb.kinematics(kin, state)
             lifts.append(worst_lift(state.xpos.numpy()[:, ankles_idx].copy(), clips[0].fps))
         env = _make_env(cfg, _library_from_clips(clips, topo), n, "cpu")
-        obs = env.reset(torch.tensor(env.library.clip_start.copy()))
-        fell: dict[int, float] = {}
-        for t in range(int(10 * env.cfg.policy_hz)):
-            obs, _, _, ex = env.step(policy.actor(norm(obs)), auto_reset=False)
-            code = ex["code"]
-            for i in torch.nonzero((code == 1) | (code == 3)).flatten().tolist():
-                fell.setdefault(i, (t + 1) / env.cfg.policy_hz)
+        fall_time = track(env, policy, norm, env.library.clip_start.copy(), seconds)["fall_time"]
         for i in range(n):
+            fell = bool(np.isfinite(fall_time[i]))
             rows.append({"seed": seed, "walk": i, "lift_m": round(lifts[i][0], 4), "lift_window_end_s": lifts[i][1],
-                         "fall_s": fell.get(i)})
-        print(f"seed {seed}: falls " + ", ".join(f"walk {i} at {s:.2f} s (lift {lifts[i][0]:.3f} m, window to "
-                                                  f"{lifts[i][1]:.2f} s)" for i, s in sorted(fell.items())), flush=True)
+                         "fall_s": round(float(fall_time[i]), 3) if fell else None})
+        print(f"seed {seed}: falls " + ", ".join(
+            f"walk {i} at {fall_time[i]:.2f} s (lift {lifts[i][0]:.3f} m, window to {lifts[i][1]:.2f} s)"
+            for i in np.argsort(fall_time) if np.isfinite(fall_time[i])), flush=True)
     lift = np.array([r["lift_m"] for r in rows])
     falls = np.array([r["fall_s"] is not None for r in rows])
     summary = {"checkpoint": args.checkpoint, "walks": len(rows), "falls": int(falls.sum()),

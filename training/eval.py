@@ -132,6 +132,8 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
         "fell": fell.cpu().numpy(),
         # seconds into each trajectory that fell, in order
         "fall_seconds": sorted(round(k / env.cfg.policy_hz, 3) for k in fall_step.tolist() if k >= 0),
+        # per trajectory: seconds to its fall, NaN where it stayed up
+        "fall_time": np.where(fall_step.cpu().numpy() >= 0, fall_step.cpu().numpy() / env.cfg.policy_hz, np.nan),
         "trajectories": n,
         "final_root": final.cpu().numpy(),
         "final_ref_root": final_ref.cpu().numpy(),
@@ -139,6 +141,16 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
         "end_ref_root": end_ref,
         "env_steps_per_second": fps,
     }
+
+
+def straight_walk_clips(gen: Any, n: int, seconds: float, seed: int) -> list:
+    """The evaluation's straight walks (paper 7.4): `n` diffusion walks from a standing start along +x at 0.8 m/s
+    for `seconds` (the first two waypoints equal, then 0.4 m apart every 0.5 s), sampler noise from `seed`."""
+    k = int(round(seconds / 0.5))
+    wps = np.zeros((n, k + 1, 3))
+    wps[:, 1:, 0] = 0.4 * np.arange(1, k + 1)
+    g = gen.generate(np.zeros((n, 3)), wps, generator=torch.Generator().manual_seed(seed))
+    return [g.clip(i) for i in range(n)]
 
 
 def reference_root_at(lib: Any, frames: np.ndarray) -> np.ndarray:
@@ -343,11 +355,7 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
         from training.diffusion.evaluate import reference_trajectories
 
         k = int(round(e.seconds / 0.5))
-        wps = np.zeros((e.nworld, k + 1, 3))
-        wps[:, 1:, 0] = 0.4 * np.arange(1, k + 1)  # first two waypoints equal, then 0.4 m apart
-        start = np.zeros((e.nworld, 3))
-        g = gen.generate(start, wps, generator=torch.Generator().manual_seed(e.seed))
-        clips = [g.clip(i) for i in range(e.nworld)]
+        clips = straight_walk_clips(gen, e.nworld, e.seconds, e.seed)
         env = _make_env(cfg, _library_from_clips(clips, topo), e.nworld, device)
         res = track(env, policy, norm, env.library.clip_start.copy(), e.seconds)
         report["diffusion"] = {k2: res[k2] for k2 in keys} | {

@@ -77,6 +77,10 @@ def test_track_end_reference_is_the_environments(tmp_path):
     np.testing.assert_allclose(res["end_ref_root"][2], lib.qpos[lib.clip_end[0], :3], atol=1e-6)
     # the full horizons' reference moved over that last step (the check above is not a stationary one)
     assert np.linalg.norm(res["final_ref_root"][0] - shorter["final_ref_root"][0]) > 1e-3
+    # per-trajectory fall times: finite exactly where a trajectory fell, the sorted list's entries
+    for r in (res, shorter):
+        np.testing.assert_array_equal(np.isfinite(r["fall_time"]), r["fell"])
+        assert sorted(round(float(t), 3) for t in r["fall_time"][r["fell"]]) == r["fall_seconds"]
 
 
 def test_eval_report_of_tiny_policy(tmp_path):
