@@ -8,7 +8,9 @@ pyvista preview (``--preview walk.mp4`` or ``.png``).
 
 The reference is a clip of the checkpoint's corpus (default: its first held-out clip, one it never trained on),
 from ``--start`` seconds in, or with ``--straight`` the motion-matching straight walk of paper 7.4 (1 s standing,
-then 0.8 m/s along +x). The rollout stops early where the character falls (as in training: root height, tilt
+then 0.8 m/s along +x), or with ``--diffusion-walk SEED:INDEX`` one of the diffusion straight walks the report
+tracks (`training.eval.straight_walk_clips`: the 32 walks of ``training.eval --seed SEED``), to watch a walk the
+evaluation counts as a fall. The rollout stops early where the character falls (as in training: root height, tilt
 or heading); the printed summary says so. The last printed line is that summary as JSON.
 """
 
@@ -40,6 +42,11 @@ class RolloutConfig:
     """Longest rollout [s]."""
     straight: bool = False
     """Track the motion-matching straight walk at 0.8 m/s (paper 7.4) instead of a corpus clip."""
+    diffusion_walk: str | None = None
+    """SEED:INDEX: track walk INDEX (0-31) of the evaluation's diffusion straight walks at 0.8 m/s with sampler
+    seed SEED (training.eval --seed SEED, 32 walks of 10 s) instead of a corpus clip."""
+    diffusion_checkpoint: str | None = None
+    """Motion-diffusion checkpoint of --diffusion-walk (None: training/diffusion/checkpoints/diffusion.pt)."""
     skel: bool = False
     """Also write <stem>.skel<ext> (UsdSkel)."""
     bvh: bool = False
@@ -50,6 +57,30 @@ class RolloutConfig:
     """cpu, cuda or cuda:N."""
     json: bool = False
     """Print only the JSON line."""
+
+
+EVAL_STRAIGHT_WALKS = 32  # training.eval's default --nworld: the size of the straight set its report tracks
+EVAL_SECONDS = 10.0
+
+
+def _diffusion_walk(r: RolloutConfig) -> tuple[Any, str]:
+    """The --diffusion-walk reference clip and its description (ValueError naming the problem)."""
+    from training.diffusion.longform import DEFAULT_CHECKPOINT, MotionGenerator
+    from training.eval import straight_walk_clips
+
+    try:
+        seed, index = (int(v) for v in str(r.diffusion_walk).split(":"))
+    except ValueError:
+        raise ValueError(f"--diffusion-walk {r.diffusion_walk!r}: expected SEED:INDEX, say 0:11") from None
+    if not 0 <= index < EVAL_STRAIGHT_WALKS:
+        raise ValueError(f"--diffusion-walk {r.diffusion_walk}: INDEX must be in 0..{EVAL_STRAIGHT_WALKS - 1}")
+    path = pathlib.Path(r.diffusion_checkpoint or DEFAULT_CHECKPOINT)
+    if not path.is_file():
+        raise ValueError(f"{path}: motion-diffusion checkpoint not found (--diffusion-checkpoint)")
+    gen = MotionGenerator.load(str(path), device="cpu")
+    # the whole set, as the evaluation draws it: a walk's sampler noise depends on the batch it was drawn in
+    clip = straight_walk_clips(gen, EVAL_STRAIGHT_WALKS, EVAL_SECONDS, seed)[index]
+    return clip, f"diffusion straight walk {index} of seed {seed}, 0.8 m/s"
 
 
 def _start_frame(lib: Any, r: RolloutConfig) -> tuple[int, int]:
@@ -81,14 +112,22 @@ def rollout(r: RolloutConfig) -> dict[str, Any]:
 
     if not r.seconds > 0:
         raise ValueError(f"--seconds must be positive, got {r.seconds}")
+    chosen = [flag for flag, on in (("--straight", r.straight), ("--diffusion-walk", r.diffusion_walk is not None),
+                                    ("--clip", r.clip is not None)) if on]
+    if len(chosen) > 1:
+        raise ValueError(f"{' and '.join(chosen)} each choose the reference: pass one of them")
     device = resolve_device(r.device)
     cfg, policy, norm, _ = load_policy(r.checkpoint, device)
-    if r.straight:  # the walk comes from the corpus's training clips: no reference library of the corpus
+    if r.straight or r.diffusion_walk is not None:  # a generated walk: no reference library of the corpus
         from training.envs.reference import Topology
         from warp_boxloco.mjcf import load_spec
 
-        lib = _library_from_clips([motion_matching_straight_walk(cfg, r.seconds)], Topology.from_spec(load_spec()))
-        frame, source = int(lib.clip_start[0]), "motion-matching straight walk, 0.8 m/s"
+        if r.straight:
+            clip, source = motion_matching_straight_walk(cfg, r.seconds), "motion-matching straight walk, 0.8 m/s"
+        else:
+            clip, source = _diffusion_walk(r)
+        lib = _library_from_clips([clip], Topology.from_spec(load_spec()))
+        frame = int(lib.clip_start[0])
     else:
         _, lib = make_library(cfg, generated=False)  # corpus clips (--clip names one of them)
         frame, c = _start_frame(lib, r)

@@ -59,3 +59,35 @@ def test_bad_clip_and_missing_checkpoint_are_clear_errors(tmp_path, capsys):
     assert "no_such_clip" in err and "clip_0000" in err and not out.exists()
     assert rollout_main(["--checkpoint", str(tmp_path / "missing.pt"), "--out", str(out)]) == 2
     assert "missing.pt" in capsys.readouterr().err
+
+
+def test_diffusion_walk_rollout_tracks_the_evaluations_walk(tmp_path, capsys):
+    """--diffusion-walk SEED:INDEX animates walk INDEX of the evaluation's straight set for that seed: frame 0 is
+    that walk's first pose and the pelvis follows it (2 s of the shipped policy on walk 3 of seed 0)."""
+    from training.diffusion.longform import MotionGenerator
+    from training.eval import straight_walk_clips
+    from usd.animation import read_animation
+
+    out = tmp_path / "dwalk.usda"
+    args = ["--checkpoint", str(SHIPPED), "--out", str(out), "--seconds", "2", "--diffusion-walk", "0:3", "--json"]
+    assert rollout_main(args) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["reference"].startswith("diffusion straight walk 3 of seed 0") and summary["failed"] is False
+    walk = straight_walk_clips(MotionGenerator.load(device="cpu"), 32, 10.0, 0)[3].to_qpos()
+    names, pos, _ = read_animation(str(out))
+    pelvis = names.index("pelvis")
+    np.testing.assert_allclose(pos[0, pelvis], walk[0, :3], atol=1e-5)
+    assert walk[60, 0] - walk[0, 0] > 1.0  # 2 s of the reference at 30 fps: it walks 1.2 m
+    assert np.linalg.norm(pos[-1, pelvis, :2] - walk[60, :2]) < 0.3  # the policy follows it (lags ~0.1 m)
+
+
+def test_diffusion_walk_bad_input_is_a_clear_error(tmp_path, capsys):
+    out = tmp_path / "x.usda"
+    for bad, says in (("11", "SEED:INDEX"), ("0:32", "0..31"), ("a:b", "SEED:INDEX")):
+        assert rollout_main(["--checkpoint", str(SHIPPED), "--out", str(out), "--diffusion-walk", bad]) == 2
+        assert says in capsys.readouterr().err
+    assert rollout_main(["--checkpoint", str(SHIPPED), "--out", str(out), "--diffusion-walk", "0:1",
+                         "--diffusion-checkpoint", str(tmp_path / "none.pt")]) == 2
+    assert "none.pt" in capsys.readouterr().err
+    assert rollout_main(["--checkpoint", str(SHIPPED), "--out", str(out), "--diffusion-walk", "0:1", "--straight"]) == 2
+    assert "pass one of them" in capsys.readouterr().err and not out.exists()
