@@ -560,8 +560,9 @@ def block_outer(x: wp.array3d(dtype=float), w: int, r: int, nb: int, c: int, nc:
 @wp.func
 def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
     """Rows r .. r + nb - 1 (`row_block`: a contact's three rows or a limit row; a contact's tangent rows are
-    done by its normal row's call) of the Delassus matrix A = Y Y^T (blocks c >= r, mirrored) and their free
-    velocities J qdot. Blocks share their bodies, so one walk along the shared chains gives a 3 x 3 block."""
+    done by its normal row's call) of the Delassus matrix A = Y Y^T (its diagonal block and half of the coupled
+    blocks of its span, each with its mirror) and their free velocities J qdot. Blocks share their bodies, so
+    one walk along the shared chains gives a 3 x 3 block."""
     nb = row_block(s, w, r)
     if nb == 0:
         return
@@ -593,8 +594,13 @@ def efc_a_row(m: ModelArrays, s: StateArrays, w: int, r: int):
                     s.efc_a[c + p, r + q, w] = 0.0
             c += nc
             continue
-        if c < r:
-            c += nc  # coupled, below r: block c computes the entries
+        if c != r and (c > r) != ((c - r) % 2 != 0):
+            # a coupled pair is computed by one of its two blocks: the lower one when they are an odd number of
+            # rows apart, the upper one when even (a contact being 3 rows, rows and blocks are apart by the same
+            # parity). Each block takes about half of its span's pairs, where the lower one took all of them: in
+            # a stack of three boxes the first contact computed 12 blocks and the last 1. The same products in
+            # the same order along the shared chains as from the other block (`block_dots`), so the same bits.
+            c += nc
             continue
         cbodies = s.efc_body[c, w]
         blk = wp.mat33()

@@ -122,3 +122,49 @@ def test_concurrent_contact_stages_match_in_line(device):
         assert state.ncon.numpy().min() > 0
     for a, b in zip(out[False], out[True], strict=True):
         np.testing.assert_array_equal(b, a)
+
+
+GRIP_STACK = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" size="10 10 0.1"/>
+  <body name="left" pos="0 0.225 1"><joint type="slide" axis="0 1 0"/><geom type="box" size="0.15 0.025 0.15"/></body>
+  <body name="right" pos="0 -0.225 1"><joint type="slide" axis="0 1 0"/><geom type="box" size="0.15 0.025 0.15"/></body>
+  <body name="box0" pos="0 0 1"><freejoint/><geom type="box" size="0.1 0.2 0.1" mass="1"/></body>
+  <body name="box1" pos="0 0 1.201"><freejoint/><geom type="box" size="0.1 0.2 0.1" mass="1"/></body>
+  <body name="box2" pos="0 0 1.402"><freejoint/><geom type="box" size="0.1 0.2 0.1" mass="1"/></body>
+  </worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize("tree_parallel", [False, True])
+@pytest.mark.parametrize("scene", ["humanoid_stack", "grip_stack"])
+def test_delassus_blocks_all_written_and_symmetric(scene, tree_parallel, device):
+    """`efc_a` writes each coupled pair of row blocks from one of the two blocks (half the span's pairs each):
+    with A filled with NaN before that stage, every entry of a row's span comes out finite, coupled entries are
+    symmetric bit for bit with a positive diagonal, and the rest of the step gives the bits of an ordinary step."""
+    import warp as wp
+
+    xml = contact_scene_xml() if scene == "humanoid_stack" else GRIP_STACK
+    runs = []
+    for poisoned in (False, True):
+        model = _model(xml, device, tree_parallel=tree_parallel)
+        state, control = _dropped(model, seed=2) if scene == "humanoid_stack" else (model.state(), model.control())
+        wb.step(model, state, control, nstep=6)
+        for name, kernel, dim, inputs in step_launches(model, state, control):
+            if name == "efc_a" and poisoned:
+                state.arrays.efc_a.fill_(float("nan"))
+            wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
+            if name == "efc_a" and poisoned:
+                a = state.arrays
+                for w in range(NWORLD):
+                    n = int(a.nefc.numpy()[w])
+                    trees, span = a.efc_tree.numpy()[:n, w], a.efc_span.numpy()[:n, w]
+                    amat = a.efc_a.numpy()[:n, :n, w]
+                    assert n >= 30
+                    for r in range(n):
+                        lo, hi = span[r]
+                        assert np.isfinite(amat[r, lo : hi + 1]).all(), (w, r)
+                        for k in range(lo, hi + 1):
+                            if set(trees[r][trees[r] >= 0]) & set(trees[k][trees[k] >= 0]):
+                                assert amat[r, k] == amat[k, r]
+                        assert amat[r, r] > 0.0
+        runs.append([x.numpy().copy() for x in (state.qpos, state.qvel, state.con_force)])
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
