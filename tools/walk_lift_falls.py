@@ -42,7 +42,7 @@ def main() -> None:
     wp.config.quiet = True
     import warp_boxloco as wb
     from training.diffusion.longform import MotionGenerator
-    from training.eval import _library_from_clips, _make_env, load_policy, straight_walk_clips, track
+    from training.eval import EvalConfig, _library_from_clips, _make_env, load_policy, straight_walk_clips, track
     from training.runner import make_library
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -57,7 +57,7 @@ def main() -> None:
     cfg = dataclasses.replace(cfg, corpus_minutes=30.0)
     topo, _ = make_library(cfg, generated=False)
     gen = MotionGenerator.load(args.diffusion_checkpoint, device="cpu")
-    n, seconds = 32, 10.0  # training.eval's straight set and horizon
+    n, seconds = EvalConfig.nworld, EvalConfig.seconds  # training.eval's straight set and horizon
     rows, kin, state, ankles_idx = [], None, None, None
     for seed in range(args.seeds):
         with warnings.catch_warnings():

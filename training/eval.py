@@ -121,6 +121,7 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
     if env.obs.is_cuda:
         torch.cuda.synchronize()
     fps = steps * n / max(time.perf_counter() - t0, 1e-9)
+    fall_step = fall_step.cpu().numpy()
     end_ref = reference_root_at(lib, starts + horizon.cpu().numpy() * env.frames_per_step)
     total = float(horizon.sum())
     r = (sums / total).tolist()
@@ -133,7 +134,7 @@ def track(env: Any, policy: Any, norm: Any, starts: np.ndarray, seconds: float) 
         # seconds into each trajectory that fell, in order
         "fall_seconds": sorted(round(k / env.cfg.policy_hz, 3) for k in fall_step.tolist() if k >= 0),
         # per trajectory: seconds to its fall, NaN where it stayed up
-        "fall_time": np.where(fall_step.cpu().numpy() >= 0, fall_step.cpu().numpy() / env.cfg.policy_hz, np.nan),
+        "fall_time": np.where(fall_step >= 0, fall_step / env.cfg.policy_hz, np.nan),
         "trajectories": n,
         "final_root": final.cpu().numpy(),
         "final_ref_root": final_ref.cpu().numpy(),

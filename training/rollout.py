@@ -59,27 +59,22 @@ class RolloutConfig:
     """Print only the JSON line."""
 
 
-EVAL_STRAIGHT_WALKS = 32  # training.eval's default --nworld: the size of the straight set its report tracks
-EVAL_SECONDS = 10.0
-
-
 def _diffusion_walk(r: RolloutConfig) -> tuple[Any, str]:
-    """The --diffusion-walk reference clip and its description (ValueError naming the problem)."""
-    from training.diffusion.longform import DEFAULT_CHECKPOINT, MotionGenerator
-    from training.eval import straight_walk_clips
+    """The --diffusion-walk reference clip and its description (ValueError naming the problem; a missing
+    diffusion checkpoint is `MotionGenerator.load`'s FileNotFoundError, naming the file)."""
+    from training.diffusion.longform import MotionGenerator
+    from training.eval import EvalConfig, straight_walk_clips
 
+    n, seconds = EvalConfig.nworld, EvalConfig.seconds  # the set the evaluation's report tracks by default
     try:
         seed, index = (int(v) for v in str(r.diffusion_walk).split(":"))
     except ValueError:
         raise ValueError(f"--diffusion-walk {r.diffusion_walk!r}: expected SEED:INDEX, say 0:11") from None
-    if not 0 <= index < EVAL_STRAIGHT_WALKS:
-        raise ValueError(f"--diffusion-walk {r.diffusion_walk}: INDEX must be in 0..{EVAL_STRAIGHT_WALKS - 1}")
-    path = pathlib.Path(r.diffusion_checkpoint or DEFAULT_CHECKPOINT)
-    if not path.is_file():
-        raise ValueError(f"{path}: motion-diffusion checkpoint not found (--diffusion-checkpoint)")
-    gen = MotionGenerator.load(str(path), device="cpu")
+    if not 0 <= index < n:
+        raise ValueError(f"--diffusion-walk {r.diffusion_walk}: INDEX must be in 0..{n - 1}")
+    gen = MotionGenerator.load(r.diffusion_checkpoint, device="cpu")
     # the whole set, as the evaluation draws it: a walk's sampler noise depends on the batch it was drawn in
-    clip = straight_walk_clips(gen, EVAL_STRAIGHT_WALKS, EVAL_SECONDS, seed)[index]
+    clip = straight_walk_clips(gen, n, seconds, seed)[index]
     return clip, f"diffusion straight walk {index} of seed {seed}, 0.8 m/s"
 
 
