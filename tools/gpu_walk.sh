@@ -51,6 +51,21 @@ if [ -n "$from" ]; then
   # the trainer appends to log.csv in --out: start from the earlier run's log so the shipped log stays whole
   prev_log=$(dirname "$from")/log.csv
   [ -f "$prev_log" ] && cp "$prev_log" "$work/log.csv"
+  if [ -n "${INIT:-}" ] && [ -f "$work/log.csv" ]; then
+    # a warm start from an earlier iteration than the log's last (say, the shipped policy.pt beside a
+    # checkpoint that trained on): keep the rows up to it, so the log reads as one history
+    python3 - "$from" "$work/log.csv" <<'PY'
+import csv, sys, torch
+it = int(torch.load(sys.argv[1], map_location="cpu", weights_only=False)["iteration"])
+with open(sys.argv[2], newline="") as f:
+    r = csv.DictReader(f)
+    header, rows = r.fieldnames, [row for row in r if int(row["iteration"]) <= it]
+with open(sys.argv[2], "w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=header)
+    w.writeheader()
+    w.writerows(rows)
+PY
+  fi
 fi
 if [ "${BENCH:-0}" = 1 ]; then
   # the loop as trained below (same worlds, minibatches and starting checkpoint), with its per-phase breakdown

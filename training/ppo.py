@@ -53,6 +53,13 @@ class PPOConfig:
     """Learning rate of the critic (None: the actor's); fixed unless adapt_value_lr."""
     weight_decay: float = 0.0
     """AdamW weight decay."""
+    adam_eps: float = 1e-5
+    """AdamW's epsilon, both optimisers (the common PPO choice; torch's default is 1e-8). With 1e-8, the critic's
+    second-moment estimates of weights that get no gradient for long (dead units) had decayed to ~1e-42 after
+    366 k updates of the walk run, where the next gradient through one moves it by ~3 learning rates at once:
+    the likely start of that critic's drift (value loss 4 -> 50 over 400 iterations, ~1e4 after a warm start on
+    new clips; `docs/walk_gpu.md` "Session 20"). 1e-5 caps such a step for gradients below ~3e-4.
+    Configs saved without this field ran 1e-8 and keep it (`training.runner.config_from_dict`)."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip, applied to actor and critic separately (released 1.0)."""
     schedule: str = "adaptive"
@@ -240,9 +247,9 @@ class PPO:
                           f"steps x {nworld} worlds (a graph replays one minibatch size): the update runs eagerly",
                           stacklevel=2)
             self.graphed = False
-        self.actor_opt = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.actor_opt = torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay, eps=cfg.adam_eps)
         self.critic_opt = torch.optim.AdamW(
-            self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay
+            self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay, eps=cfg.adam_eps
         )
         self._fit_optimizers()
         self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
@@ -317,10 +324,21 @@ class PPO:
         else:
             for mb in self.storage.minibatches(c.num_minibatches, c.num_epochs, self.generator):
                 stats.append(self.minibatch_step(mb))
+        critic = self.critic_health()
         self.storage.clear()
-        means = torch.stack(stats).mean(0).tolist()  # one host sync per update
-        keys = ("loss/surrogate", "loss/value", "loss/mean_penalty", "approx_kl")
+        means = torch.cat([torch.stack(stats).mean(0), critic]).tolist()  # one host sync per update
+        keys = ("loss/surrogate", "loss/value", "loss/mean_penalty", "approx_kl", "value/explained_variance",
+                "value/mean", "return/mean")
         return {**dict(zip(keys, means, strict=True)), "lr": self.lr}
+
+    @torch.no_grad()
+    def critic_health(self) -> torch.Tensor:
+        """(3,) tensor: the explained variance 1 - Var(G - V) / Var(G) of the stored rollout's value predictions
+        V_old against its returns G (1: exact; 0: no better than their mean; below 0: worse), the mean V_old
+        and the mean G. A critic that drifts off shows here iterations before the policy degrades."""
+        ret, val = self.storage.returns.flatten(), self.storage.values.flatten()
+        ev = 1.0 - (ret - val).var() / ret.var().clamp_min(1e-12)
+        return torch.stack([ev, val.mean(), ret.mean()])
 
     def minibatch_step(self, mb: dict[str, torch.Tensor]) -> torch.Tensor:
         """One minibatch (`RolloutStorage.minibatches`' dict): losses, backward, the KL-adaptive rate, clipping,
@@ -394,6 +412,7 @@ class PPO:
         the optimiser state: device tensors for a captured update, Python floats and host step counts else."""
         for opt in (self.actor_opt, self.critic_opt):
             for g in opt.param_groups:
+                g["eps"] = self.cfg.adam_eps  # a loaded state brings its run's epsilon: this run's config decides
                 g["capturable"] = self.graphed
                 if g.get("fixed_lr", False) or not self.graphed:
                     g["lr"] = float(g["lr"])

@@ -54,6 +54,9 @@ LOG_FIELDS = [
     "loss/mean_penalty",
     "approx_kl",
     "lr",
+    "value/explained_variance",
+    "value/mean",
+    "return/mean",
 ]
 EVAL_FIELDS = {
     "eval_r_joint": "r_joint",
@@ -114,10 +117,13 @@ def config_from_dict(d: dict[str, Any]) -> RunConfig:
     # configs saved before the env had its own solver settings ran the simulator's defaults: they keep them, so
     # their resumes stay bit for bit and their evaluations reproduce (session 8's shipped policy is one)
     env = {**LEGACY_ENV_SOLVER, **d["env"]}
-    return RunConfig(**top, env=fix(WalkEnvConfig, env), ppo=fix(PPOConfig, d["ppo"]), net=fix(MoEConfig, d["net"]))
+    # and configs saved before PPOConfig.adam_eps ran torch's 1e-8: resumes keep it
+    ppo = {**LEGACY_PPO, **d["ppo"]}
+    return RunConfig(**top, env=fix(WalkEnvConfig, env), ppo=fix(PPOConfig, ppo), net=fix(MoEConfig, d["net"]))
 
 
 LEGACY_ENV_SOLVER = {"solver_iterations": 30, "solver_tolerance": 1.0e-5}
+LEGACY_PPO = {"adam_eps": 1.0e-8}
 
 
 def make_library(cfg: RunConfig, generated: bool = True) -> tuple[Topology, ReferenceLibrary]:

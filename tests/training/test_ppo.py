@@ -141,3 +141,35 @@ def test_std_learns_at_its_own_rate_down_to_its_floor():
     assert len(groups) == 2 and groups[1]["params"][0] is ac.log_std
     assert len(lrs) > 1 and groups[1]["lr"] == 2e-2  # the schedule moved the actor's rate only
     assert torch.allclose(ac.log_std.detach(), torch.full((3,), -1.3))  # lowered to the floor, not past it
+
+
+def test_critic_health_hand_computed():
+    """The update reports the stored rollout's explained variance 1 - Var(G - V) / Var(G) (unbiased variances),
+    mean V and mean G: worked by hand on a 2-step, 2-world rollout."""
+    ac = ActorCritic(2, 1, MoEConfig(num_experts=2, expert_hidden=(8,), gate_hidden=(8,)))
+    ppo = PPO(ac, PPOConfig(num_steps=2, num_minibatches=1, num_epochs=1), nworld=2, device="cpu")
+    ppo.storage.returns.copy_(torch.tensor([[1.0, 2.0], [3.0, 6.0]]))  # mean 3, Var = (4+1+0+9)/3 = 14/3
+    ppo.storage.values.copy_(torch.tensor([[1.0, 3.0], [3.0, 5.0]]))  # G - V = 0, -1, 0, 1: Var = 2/3
+    ev, v_mean, g_mean = ppo.critic_health().tolist()
+    assert abs(ev - (1.0 - (2.0 / 3.0) / (14.0 / 3.0))) < 1e-6  # 6/7
+    assert abs(v_mean - 3.0) < 1e-6 and abs(g_mean - 3.0) < 1e-6
+
+
+def test_adam_eps_follows_the_config_and_old_configs_keep_torchs():
+    """Both optimisers run PPOConfig.adam_eps, also after loading a state saved with another epsilon; a config
+    saved before the field existed resumes with the 1e-8 it ran."""
+    import dataclasses
+
+    from training.config import RunConfig
+    from training.runner import config_from_dict
+
+    ac = ActorCritic(2, 1, MoEConfig(num_experts=2, expert_hidden=(8,), gate_hidden=(8,)))
+    old = PPO(ac, PPOConfig(adam_eps=1e-8), nworld=4, device="cpu")
+    new = PPO(ac, PPOConfig(), nworld=4, device="cpu")
+    assert PPOConfig().adam_eps == 1e-5
+    new.load_state_dict(old.state_dict())
+    assert {g["eps"] for opt in (new.actor_opt, new.critic_opt) for g in opt.param_groups} == {1e-5}
+    saved = dataclasses.asdict(RunConfig())
+    del saved["ppo"]["adam_eps"]
+    assert config_from_dict(saved).ppo.adam_eps == 1e-8
+    assert config_from_dict(dataclasses.asdict(RunConfig())).ppo.adam_eps == 1e-5
