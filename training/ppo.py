@@ -19,6 +19,10 @@ from training.moe import ActorCritic
 from training.storage import RolloutStorage
 
 
+ADAPTIVE_LR_MIN, ADAPTIVE_LR_MAX = 1e-5, 1e-2
+"""Bounds of the KL-adaptive learning rate (rsl_rl's)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
     """PPO hyper-parameters (released values in REFERENCE.md 1.10 where they exist)."""
@@ -385,9 +389,9 @@ class PPO:
         """rsl_rl-style KL-adaptive step size from the (rank-averaged) KL of this minibatch."""
         lr = self.actor_opt.param_groups[0]["lr"]
         if kl > 2.0 * self.cfg.desired_kl:
-            new = max(1e-5, lr / 1.5)
+            new = max(ADAPTIVE_LR_MIN, lr / 1.5)
         elif kl < 0.5 * self.cfg.desired_kl:
-            new = min(1e-2, lr * 1.5)
+            new = min(ADAPTIVE_LR_MAX, lr * 1.5)
         else:
             return
         for opt in (self.actor_opt, self.critic_opt) if self.cfg.adapt_value_lr else (self.actor_opt,):
@@ -400,8 +404,8 @@ class PPO:
         """`_adapt_lr` on the device, without reading the KL back (the rates are float32 tensors there)."""
         d = self.cfg.desired_kl
         lr = self.actor_opt.param_groups[0]["lr"].clone()
-        new = torch.where(kl > 2.0 * d, (lr / 1.5).clamp(min=1e-5),
-                          torch.where(kl < 0.5 * d, (lr * 1.5).clamp(max=1e-2), lr))
+        new = torch.where(kl > 2.0 * d, (lr / 1.5).clamp(min=ADAPTIVE_LR_MIN),
+                          torch.where(kl < 0.5 * d, (lr * 1.5).clamp(max=ADAPTIVE_LR_MAX), lr))
         for opt in (self.actor_opt, self.critic_opt) if self.cfg.adapt_value_lr else (self.actor_opt,):
             for g in opt.param_groups:
                 if not g.get("fixed_lr", False):
@@ -421,6 +425,16 @@ class PPO:
             for st in opt.state.values():
                 if isinstance(st.get("step"), torch.Tensor):
                     st["step"] = st["step"].to(self.device if self.graphed else "cpu", torch.float32)
+
+    def set_actor_lr(self, lr: float) -> None:
+        """Set the actor's scheduled learning rate (its fixed-rate groups, a learned std's, keep theirs)."""
+        for g in self.actor_opt.param_groups:
+            if g.get("fixed_lr", False):
+                continue
+            if isinstance(g["lr"], torch.Tensor):  # a captured update reads it at its address
+                g["lr"].fill_(lr)
+            else:
+                g["lr"] = lr
 
     @property
     def lr(self) -> float:

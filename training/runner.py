@@ -31,7 +31,7 @@ from training.distributed import Dist, maybe_die, spawn
 from training.envs.reference import ReferenceLibrary, Topology, corpus_signature, fingerprint, load_library, same_corpus
 from training.envs.walk import WalkEnv
 from training.moe import ActorCritic, MoEConfig, parameter_count
-from training.ppo import PPO, EmpiricalNormalizer, PPOConfig
+from training.ppo import ADAPTIVE_LR_MIN, PPO, EmpiricalNormalizer, PPOConfig
 
 LOG_FIELDS = [
     "iteration",
@@ -406,6 +406,14 @@ class Trainer:
                 self.ppo.generator.manual_seed(self.cfg.seed * 7919 + 17 + self.iteration * 131 + self.dist.rank)
                 self.env.seed(self.cfg.seed * 1009 + self.iteration * 131 + self.dist.rank)
                 self.env.load_state_dict(dict(ranks[0]["env"], nworld=-1))
+        elif warm and self.cfg.ppo.schedule == "adaptive":
+            # a policy file (no optimiser state): fresh Adam moments take steps of about the full rate per
+            # weight at first, which on a trained policy of small noise is a leap (session 20: KL 3.7 in the first
+            # update from the walk policy at 3e-4); start at the schedule's floor and let the KL raise it
+            self.ppo.set_actor_lr(ADAPTIVE_LR_MIN)
+            if self.dist.rank == 0:
+                print(f"walk: {path} holds no optimiser state: fresh optimisers, the actor's learning rate "
+                      f"starting at {ADAPTIVE_LR_MIN:g} (the adaptive schedule raises it)", file=sys.stderr)
 
 
 def _widen(t: torch.Tensor, shape: torch.Size, nobs: tuple[int, int], fill: float = 0.0) -> torch.Tensor:

@@ -77,6 +77,14 @@ def test_init_warm_starts_another_world_count(tmp_path, capsys):
     other = ckpt.load(tmp_path / "d" / "checkpoint.pt", "walk")
     assert other["config"]["diffusion_minutes"] == 0.2 and other["iteration"] == 3
     assert other["ranks"][0]["env"]["counts"].shape != src["ranks"][0]["env"]["counts"].shape
+    # --init from a policy file (no optimiser state): fresh optimisers, the actor's rate at the adaptive floor
+    assert main(TINY + ["--iterations", "0", "--out", str(tmp_path / "e"), "--init", str(a / "policy.pt")]) == 0
+    assert "holds no optimiser state" in capsys.readouterr().err
+    fresh = ckpt.load(tmp_path / "e" / "checkpoint.pt", "walk")
+    assert float(fresh["ppo"]["actor_opt"]["param_groups"][0]["lr"]) == 1e-5 and not fresh["ppo"]["actor_opt"]["state"]
+    assert float(fresh["ppo"]["critic_opt"]["param_groups"][0]["lr"]) == warm["config"]["ppo"]["value_lr"]
+    for k, v in torch.load(a / "policy.pt", weights_only=False)["policy"].items():
+        assert torch.equal(v, fresh["policy"][k]), k
     # --init with --resume is refused, with a clear message
     with pytest.raises(SystemExit) as exit_info:  # the parser's usage error
         main(TINY + ["--init", str(a / "checkpoint.pt"), "--resume", str(a / "checkpoint.pt")])
