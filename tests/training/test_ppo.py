@@ -173,3 +173,18 @@ def test_adam_eps_follows_the_config_and_old_configs_keep_torchs():
     del saved["ppo"]["adam_eps"]
     assert config_from_dict(saved).ppo.adam_eps == 1e-8
     assert config_from_dict(dataclasses.asdict(RunConfig())).ppo.adam_eps == 1e-5
+
+
+def test_set_actor_lr_keeps_a_captured_rate_tensor_and_fixed_groups():
+    """set_actor_lr writes into the device tensor a captured update reads (same object) and leaves a learned
+    std's fixed-rate group and the critic alone."""
+    ac = ActorCritic(2, 1, MoEConfig(num_experts=2, expert_hidden=(8,), gate_hidden=(8,), learn_std=True))
+    ppo = PPO(ac, PPOConfig(std_lr=3e-3), nworld=4, device="cpu")
+    g0, g_std = ppo.actor_opt.param_groups
+    g0["lr"] = rate = torch.tensor(3e-4)  # as `_fit_optimizers` leaves it for a captured update
+    ppo.set_actor_lr(1e-5)
+    assert g0["lr"] is rate and abs(float(rate) - 1e-5) < 1e-12
+    assert g_std["lr"] == 3e-3 and ppo.critic_opt.param_groups[0]["lr"] == 1e-3
+    g0["lr"] = 3e-4  # an eager update's float rate is replaced
+    ppo.set_actor_lr(2e-5)
+    assert g0["lr"] == 2e-5
