@@ -5,8 +5,9 @@ Reads the CSV log written by `training.run` (one row per PPO iteration) and
 * prints the means of the first and the last ``--window`` iterations (default 20) of the episode
   return, the per-step reward and its tracking / smoothness parts, the episode length and r_joint
   (the numbers quoted in README and docs/walk_cpu_tuning.md), as one JSON object;
-* with ``--out``, plots episode return, per-step reward and episode length against the iteration,
-  each with a centred moving average (matplotlib, Agg backend).
+* with ``--out``, plots episode return, per-step reward, episode length and the critic's health (value loss on a
+  log scale, and its explained variance where the log has it) against the iteration, each with a centred moving
+  average (matplotlib, Agg backend). A critic that drifts off shows there before the policy degrades.
 
 The tracking part of the reward is ``reward - w_smooth * r_smooth`` (w_smooth from the run's
 config.json beside the log, 1 by default): the per-step reward is linear in its terms, so their
@@ -23,7 +24,8 @@ import sys
 
 import numpy as np
 
-KEYS = ("ep_return", "ep_return_uniform", "reward", "r_track", "r_smooth", "ep_len", "r_joint")
+KEYS = ("ep_return", "ep_return_uniform", "reward", "r_track", "r_smooth", "ep_len", "r_joint", "loss/value",
+        "value/explained_variance")
 
 
 def read_log(path: str | pathlib.Path) -> dict[str, np.ndarray]:
@@ -66,8 +68,10 @@ def summary(cols: dict[str, np.ndarray], window: int = 20) -> dict[str, object]:
     }
     for k in KEYS:
         if k in cols:
-            first, last = float(np.mean(cols[k][:window])), float(np.mean(cols[k][-window:]))
-            out[k] = [round(first, 3), round(last, 3)]
+            head, tail = cols[k][:window], cols[k][-window:]
+            if np.isnan(head).all() or np.isnan(tail).all():
+                continue  # a column that older versions of the log did not fill
+            out[k] = [round(float(np.nanmean(head)), 3), round(float(np.nanmean(tail)), 3)]
     return out
 
 
@@ -81,8 +85,16 @@ def moving_average(x: np.ndarray, width: int) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)
 
 
+def _plot_series(ax, it: np.ndarray, y: np.ndarray, color: str, key: str, width: int) -> None:
+    """Raw values faintly, their moving average over the logged iterations boldly (unlogged rows left out)."""
+    ok = ~np.isnan(y)
+    ax.plot(it[ok], y[ok], color=color, alpha=0.25, lw=0.8)
+    ax.plot(it[ok], moving_average(y[ok], width), color=color, lw=2.0, label=f"{key} ({width}-it. mean)")
+
+
 def plot(cols: dict[str, np.ndarray], out: str | pathlib.Path, width: int = 20, title: str | None = None) -> None:
-    """Episode return, per-step reward (with its tracking and smoothness parts) and episode length."""
+    """Episode return, per-step reward (with its tracking and smoothness parts), episode length and, where logged,
+    the critic's value loss and explained variance."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -94,16 +106,27 @@ def plot(cols: dict[str, np.ndarray], out: str | pathlib.Path, width: int = 20, 
         ("per-step reward", [("reward", "C1"), ("r_track", "C2"), ("r_smooth", "C3")]),
         ("episode length [s]", [("ep_len", "C4")]),
     ]
-    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 8), sharex=True)
+    critic = "loss/value" in cols and not np.isnan(cols["loss/value"]).all()
+    if critic:
+        panels.append(("value loss (log)", [("loss/value", "C5")]))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 2.7 * len(panels)), sharex=True)
     for ax, (label, series) in zip(axes, panels, strict=True):
+        shown = [key for key, _ in series if key in cols]
         for key, color in series:
-            if key not in cols:
-                continue
-            ax.plot(it, cols[key], color=color, alpha=0.25, lw=0.8)
-            ax.plot(it, moving_average(cols[key], width), color=color, lw=2.0, label=f"{key} ({width}-it. mean)")
+            if key in shown:
+                _plot_series(ax, it, cols[key], color, key, width)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        if shown:
+            ax.legend(loc="upper left", fontsize=8)
+    if critic:
+        axes[-1].set_yscale("log")
+        ev = cols.get("value/explained_variance")
+        if ev is not None and not np.isnan(ev).all():
+            twin = axes[-1].twinx()
+            _plot_series(twin, it, ev, "C6", "value/explained_variance", width)
+            twin.set_ylabel("explained variance")
+            twin.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("PPO iteration")
     s = summary(cols, width)
     fig.suptitle(

@@ -35,3 +35,18 @@ def test_curve_summary_of_a_small_log(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["iterations"] == 2 and out["env_steps"] == 20 and out["reward"] == [1.0, 3.0]
     assert out["ep_return"] == [2.0, 6.0]
+
+
+def test_curve_plots_the_critic_and_skips_columns_an_older_log_left_empty(tmp_path, capsys):
+    """A log whose explained-variance column starts empty (rows written before the column existed): the summary
+    gives the value loss and leaves out a column empty in its first window; the plot is written."""
+    log = tmp_path / "log.csv"
+    log.write_text("iteration,env_steps,wall_s,reward,loss/value,value/explained_variance\n"
+                   "1,10,0.5,1.0,4.0,\n2,20,1.0,2.0,8.0,\n3,30,1.5,3.0,16.0,0.5\n")
+    assert curve.main([str(log), "--window", "1", "--out", str(tmp_path / "c.png")]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["loss/value"] == [4.0, 16.0] and "value/explained_variance" not in out
+    assert (tmp_path / "c.png").stat().st_size > 10_000
+    assert curve.main([str(log), "--window", "2"]) == 0  # the first window of the EV column is still all empty
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["loss/value"] == [6.0, 12.0] and "value/explained_variance" not in out
