@@ -62,7 +62,7 @@ class PPOConfig:
     second-moment estimates of weights that get no gradient for long (dead units) had decayed to ~1e-42 after
     366 k updates of the walk run, where the next gradient through one moves it by ~3 learning rates at once:
     the likely start of that critic's drift (value loss 4 -> 50 over 400 iterations, ~1e4 after a warm start on
-    new clips; `docs/walk_gpu.md` "Session 20"). 1e-5 caps such a step for gradients below ~3e-4.
+    new clips; `docs/walk_gpu.md` "Session 20"). 1e-5 damps such steps for gradients below ~3e-4.
     Configs saved without this field ran 1e-8 and keep it (`training.runner.config_from_dict`)."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip, applied to actor and critic separately (released 1.0)."""
