@@ -653,6 +653,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
                     reward=f"{row['reward']:.3f}",
                     ret=f"{row['ep_return_uniform']:.1f}",
                     ep=f"{row['ep_len']:.2f}s",
+                    ev=f"{row['value/explained_variance']:.2f}",  # the critic's health: near 1, not drifting down
                     fps=f"{row['fps']:.0f}",
                 )
                 bar.n = done_iters if budget is None else min(int(time.perf_counter() - start), int(budget))
