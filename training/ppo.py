@@ -64,6 +64,14 @@ class PPOConfig:
     the likely start of that critic's drift (value loss 4 -> 50 over 400 iterations, ~1e4 after a warm start on
     new clips; `docs/walk_gpu.md` "Session 20"). 1e-5 damps such steps for gradients below ~3e-4.
     Configs saved without this field ran 1e-8 and keep it (`training.runner.config_from_dict`)."""
+    bound_values: bool = True
+    """Clamp the critic's predictions where they enter the returns and advantages (the time-limit bootstrap, the
+    rollout end, GAE's V(s_t)) to the discounted range of the task's per-step reward, [r_min, r_max] / (1 - gamma)
+    (`PPO`'s `reward_range`), which every true value lies in. Unclamped, an over-estimate at the bootstrap feeds
+    its own target: session 21's walk run (rewards in [0, 2], gamma 0.995, so values <= 400) logged a mean
+    return of 450 and a value loss 4 -> 1700 within 800 iterations (`docs/walk_gpu.md` "Session 21"). The stored
+    V_old (value clipping, explained variance) stays the raw prediction. Configs saved without this field ran
+    unclamped and keep that (`training.runner.config_from_dict`)."""
     max_grad_norm: float = 1.0
     """Gradient-norm clip, applied to actor and critic separately (released 1.0)."""
     schedule: str = "adaptive"
@@ -231,8 +239,23 @@ class EmpiricalNormalizer(nn.Module):
 class PPO:
     """PPO learner around an `ActorCritic`, with separate AdamW optimisers for actor and critic."""
 
-    def __init__(self, policy: ActorCritic, cfg: PPOConfig, nworld: int, device: torch.device | str) -> None:
+    def __init__(
+        self,
+        policy: ActorCritic,
+        cfg: PPOConfig,
+        nworld: int,
+        device: torch.device | str,
+        reward_range: tuple[float, float] | None = None,
+    ) -> None:
+        """`reward_range`: (min, max) of one step's reward, which bounds the values under `cfg.bound_values`
+        (None: unbounded)."""
         self.policy, self.cfg, self.device = policy, cfg, torch.device(device)
+        self.value_range: tuple[float, float] | None = None
+        if cfg.bound_values and reward_range is not None:
+            lo, hi = reward_range
+            if not lo <= hi:
+                raise ValueError(f"PPO reward_range must be (min, max) with min <= max, got {reward_range}")
+            self.value_range = (lo / (1.0 - cfg.gamma), hi / (1.0 - cfg.gamma))
         actor_params = list(policy.actor.parameters())
         groups: list[dict] = [{"params": list(actor_params)}]
         if isinstance(policy.log_std, nn.Parameter):
@@ -292,7 +315,7 @@ class PPO:
             truncated: (N,) bool, ended by the time limit only.
             final_obs: (N, nobs) normalised observation before the reset (used where truncated).
         """
-        bootstrap = self.cfg.gamma * self.policy.value(final_obs) * truncated.float()  # (N,)
+        bootstrap = self.cfg.gamma * self._bounded(self.policy.value(final_obs)) * truncated.float()  # (N,)
         p = self._pending
         self.storage.add(
             p["obs"], p["means"], p["actions"], p["log_probs"], p["values"], rewards + bootstrap, dones.float()
@@ -302,15 +325,21 @@ class PPO:
     def compute_returns(self, last_obs: torch.Tensor) -> None:
         """Fill advantages and returns of the full storage; last_obs (N, nobs) normalised."""
         s, c = self.storage, self.cfg
-        last_values = self.policy.value(last_obs)  # (N,)
+        last_values = self._bounded(self.policy.value(last_obs))  # (N,)
         # into the storage's own tensors: a captured update reads them at fixed addresses
         if c.returns == "gae":
-            adv, ret = compute_gae(s.rewards, s.values, s.dones, last_values, c.gamma, c.lam)
+            adv, ret = compute_gae(s.rewards, self._bounded(s.values), s.dones, last_values, c.gamma, c.lam)
             s.advantages.copy_(adv)
             s.returns.copy_(ret)
         else:
             s.returns.copy_(compute_mc_returns(s.rewards, s.dones, last_values, c.gamma))
-            s.advantages.copy_(s.returns - s.values)  # released: A = G - V_old, not normalised
+            s.advantages.copy_(s.returns - self._bounded(s.values))  # released: A = G - V_old, not normalised
+
+    def _bounded(self, values: torch.Tensor) -> torch.Tensor:
+        """Values clamped to `value_range` (unchanged without one)."""
+        if self.value_range is None:
+            return values
+        return values.clamp(*self.value_range)
 
     def update(self) -> dict[str, float]:
         """Clipped-surrogate and value updates over minibatches; returns mean losses."""

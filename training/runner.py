@@ -117,13 +117,13 @@ def config_from_dict(d: dict[str, Any]) -> RunConfig:
     # configs saved before the env had its own solver settings ran the simulator's defaults: they keep them, so
     # their resumes stay bit for bit and their evaluations reproduce (session 8's shipped policy is one)
     env = {**LEGACY_ENV_SOLVER, **d["env"]}
-    # and configs saved before PPOConfig.adam_eps ran torch's 1e-8: resumes keep it
+    # and configs saved before PPOConfig.adam_eps / bound_values ran torch's 1e-8 / unclamped values: resumes keep them
     ppo = {**LEGACY_PPO, **d["ppo"]}
     return RunConfig(**top, env=fix(WalkEnvConfig, env), ppo=fix(PPOConfig, ppo), net=fix(MoEConfig, d["net"]))
 
 
 LEGACY_ENV_SOLVER = {"solver_iterations": 30, "solver_tolerance": 1.0e-5}
-LEGACY_PPO = {"adam_eps": 1.0e-8}
+LEGACY_PPO = {"adam_eps": 1.0e-8, "bound_values": False}
 
 
 def make_library(cfg: RunConfig, generated: bool = True) -> tuple[Topology, ReferenceLibrary]:
@@ -164,7 +164,7 @@ class Trainer:
             self.env.model.cpu_threads = max(1, self.env.model.cpu_threads // self.dist.world_size)
         self.policy = ActorCritic(self.env.nobs, self.env.nact, cfg.net).to(device)
         self.normalizer = EmpiricalNormalizer(self.env.nobs).to(device)
-        self.ppo = PPO(self.policy, cfg.ppo, self.nworld, device)
+        self.ppo = PPO(self.policy, cfg.ppo, self.nworld, device, reward_range=self.env.reward_range)
         self.ppo.generator.manual_seed(cfg.seed * 7919 + 17 + self.dist.rank)
         if self.dist.world_size > 1:
             self.ppo.graphed = False  # a captured update cannot average gradients over ranks

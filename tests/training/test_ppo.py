@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from training.moe import ActorCritic, MoEConfig
@@ -188,3 +189,46 @@ def test_set_actor_lr_keeps_a_captured_rate_tensor_and_fixed_groups():
     g0["lr"] = 3e-4  # an eager update's float rate is replaced
     ppo.set_actor_lr(2e-5)
     assert g0["lr"] == 2e-5
+
+
+def test_values_are_bounded_by_the_discounted_reward_range_where_they_enter_returns():
+    """With rewards in [0, 1] and gamma 0.9 every value lies in [0, 10]: a critic that predicts 50 bootstraps a
+    time limit with 0.9 * 10 and ends the rollout at 10; GAE runs on the clamped V(s_t) while the stored V_old
+    stays raw; returns never leave [0, 10]. Unbounded (and for configs saved before the field) all stay raw."""
+    import dataclasses
+
+    from training.config import RunConfig
+    from training.runner import config_from_dict
+
+    ac = ActorCritic(4, 2, MoEConfig(kind="mlp", mlp_hidden=(8,)))
+    ac.value = lambda obs: torch.full((obs.shape[0],), 50.0)  # an over-estimating critic
+    raw = torch.tensor([[-3.0, 20.0], [4.0, 50.0], [12.0, 1.0]])  # V_old of 3 steps x 2 worlds
+    rewards = torch.tensor([[1.0, 0.5], [0.0, 1.0], [1.0, 1.0]])
+    out = {}
+    for bound in (True, False):
+        ppo = PPO(ac, PPOConfig(num_steps=3, gamma=0.9, lam=0.8, bound_values=bound), nworld=2, device="cpu",
+                  reward_range=(0.0, 1.0))
+        assert ppo.value_range == (pytest.approx((0.0, 10.0)) if bound else None)
+        for t in range(3):
+            ppo.act(torch.randn(2, 4))
+            ppo._pending["values"] = raw[t]
+            trunc = torch.tensor([t == 1, False])
+            ppo.process_env_step(rewards[t], trunc, trunc, torch.randn(2, 4))
+        ppo.compute_returns(torch.randn(2, 4))
+        out[bound] = ppo.storage
+        torch.testing.assert_close(ppo.storage.values, raw)
+    folded = rewards.clone()
+    folded[1, 0] += 0.9 * 10.0  # the truncated step: r + gamma * min(50, 10)
+    dones = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
+    adv, ret = compute_gae(folded, raw.clamp(0.0, 10.0), dones, torch.tensor([10.0, 10.0]), 0.9, 0.8)
+    torch.testing.assert_close(out[True].advantages, adv)
+    torch.testing.assert_close(out[True].returns, ret)
+    assert float(out[True].returns.min()) >= 0.0 and float(out[True].returns.max()) <= 10.0 + 1e-5
+    folded[1, 0] = rewards[1, 0] + 0.9 * 50.0
+    adv, ret = compute_gae(folded, raw, dones, torch.tensor([50.0, 50.0]), 0.9, 0.8)
+    torch.testing.assert_close(out[False].returns, ret)
+    assert float(out[False].returns.max()) > 10.0
+    saved = dataclasses.asdict(RunConfig())
+    assert PPOConfig().bound_values and config_from_dict(saved).ppo.bound_values
+    del saved["ppo"]["bound_values"]
+    assert not config_from_dict(saved).ppo.bound_values

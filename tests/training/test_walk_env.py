@@ -318,3 +318,15 @@ def test_lookahead_slots_follow_the_reference_after_resets_and_steps(env):
     frames = np.floor(look.ref_time.numpy() + 1e-6).astype(int)  # whole frames at 30 Hz control
     np.testing.assert_allclose(look.ref_time.numpy(), frames, atol=1e-5)
     np.testing.assert_allclose(obs[:, env.nobs :].numpy(), expected(frames), atol=1e-4)
+
+
+def test_reward_range_holds_the_rewards_of_random_actions(env):
+    """The per-step reward bound the critic's values are clamped by (`PPOConfig.bound_values`): [0, 1 + w_smooth]
+    for the paper's non-negative weight; random actions (rough tracking, jerky residuals) stay inside it."""
+    assert env.reward_range == (0.0, 1.0 + env.cfg.w_smooth)
+    g = torch.Generator().manual_seed(5)
+    env.reset(torch.tensor([3, 40, 77, 120]))
+    for _ in range(4):
+        _, reward, _, _ = env.step(torch.rand(4, env.nact, generator=g) * 2 - 1)
+        lo, hi = env.reward_range
+        assert bool(((reward >= lo) & (reward <= hi)).all()), reward

@@ -110,6 +110,8 @@ class WalkEnv:
 
     Attributes:
         nworld, nobs, nact: batch size, observation width, action width.
+        reward_range: (min, max) of one step's reward: each tracking term and r_smooth lies in [0, 1], so
+            [min(0, w_smooth), 1 + max(0, w_smooth)] (bounds the values, `PPOConfig.bound_values`).
         obs: (nworld, nobs) torch view of the observation array (updated in place by `step`).
     """
 
@@ -150,6 +152,7 @@ class WalkEnv:
         self.nact = nv - 6
         self.nobs_base = 23 + 2 * (nq - 7) + self.nact  # the next frame's slots; lookahead slots after them
         self.nobs = self.nobs_base + 4 * cfg.lookahead_points
+        self.reward_range = (min(0.0, cfg.w_smooth), 1.0 + max(0.0, cfg.w_smooth))
         taumax = np.asarray(spec.dof_taumax[6:], np.float64)
         # dofs without a finite limit get the arm group's 100 N m (none in the shipped humanoid)
         self.tau_scale = torch.tensor(np.where(np.isfinite(taumax), taumax, 100.0), dtype=torch.float32, device=device)
