@@ -641,3 +641,109 @@ for (int q = 0; q < n; ++q) {
 def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int, r: int, lo: int, hi: int, d: float):
     """v[k, w] += a[r, k, w] d for lo <= k <= hi where the entry is non-zero (PGS: a limit row's change)."""
     ...
+
+
+# ---- PGS with the 32 lanes of one GPU warp per (row group, world) ----
+# Lane q keeps row lo + q's velocity, impulse and Delassus entries A[q, q], A[q - 1, q], A[q - 2, q] in registers;
+# each step's inputs come from the lanes that hold them (shuffles), every lane computes the same projected step
+# (the same operations as `pgs_contact_step` / `limit_row_step`), and the lanes of the step's span update their
+# own row velocities at once — the loop that one thread walks row by row in `add_rows3_span`. The sweeps, the
+# order of the rows and each element's float operations are the serial kernel's; only who runs them changes.
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+const int n = hi - lo + 1;
+if (n > 32) return -1;
+const unsigned full = 0xffffffffu;
+const bool own = lane < n;
+const int row = lo + (own ? lane : 0);
+#define PTR_(x, i) (reinterpret_cast<char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1])
+#define AT_(i, k) (*reinterpret_cast<const float*>(reinterpret_cast<const char*>(a.data) + size_t(i) * a.strides[0] + size_t(k) * a.strides[1] + size_t(w) * a.strides[2]))
+// the lane's row, loaded once: its type, group and span, velocity, impulse, bias, friction and diagonal
+const int t_q = own ? *reinterpret_cast<const int*>(PTR_(typ, row)) : 1;
+const int g_q = own ? *reinterpret_cast<const int*>(PTR_(grp, row)) : -1;
+const int* sp = reinterpret_cast<const int*>(PTR_(span, row));
+const int s0_q = own ? sp[0] : 0, s1_q = own ? sp[1] : -1;
+float v_q = own ? *reinterpret_cast<const float*>(PTR_(v, row)) : 0.0f;
+float l_q = own ? *reinterpret_cast<const float*>(PTR_(lam, row)) : 0.0f;
+const float b_q = own ? *reinterpret_cast<const float*>(PTR_(bias, row)) : 0.0f;
+const float m_q = own ? *reinterpret_cast<const float*>(PTR_(mu, row)) : 0.0f;
+const float d_q = own ? AT_(row, row) : 0.0f;
+const float o1_q = (own && lane >= 1) ? AT_(row - 1, row) : 0.0f;
+const float o2_q = (own && lane >= 2) ? AT_(row - 2, row) : 0.0f;
+int it = 0;
+float change = 1.0e30f;
+while (it < iterations && change > tolerance) {
+    it += 1;
+    change = 0.0f;
+    int r = lo;
+    while (r <= hi) {
+        const int j = r - lo;
+        const int t = __shfl_sync(full, t_q, j);
+        const int gr = __shfl_sync(full, g_q, j);
+        if (gr != g || t == 1) {  // another group's row, or a friction row (its normal's step takes it)
+            r += 1;
+            continue;
+        }
+        const int s0 = __shfl_sync(full, s0_q, j), s1 = __shfl_sync(full, s1_q, j);
+        const bool in_span = own && row >= s0 && row <= s1;
+        if (t == 0) {
+            // this lane's three entries of the contact's rows, loaded while the step is computed
+            float x0 = 0.0f, x1 = 0.0f, x2 = 0.0f;
+            if (in_span) {
+                x0 = AT_(r, row);
+                x1 = AT_(r + 1, row);
+                x2 = AT_(r + 2, row);
+            }
+            const float a00 = __shfl_sync(full, d_q, j), a11 = __shfl_sync(full, d_q, j + 1);
+            const float a22 = __shfl_sync(full, d_q, j + 2);
+            const float a01 = __shfl_sync(full, o1_q, j + 1), a02 = __shfl_sync(full, o2_q, j + 2);
+            const float v0 = __shfl_sync(full, v_q, j), vr1 = __shfl_sync(full, v_q, j + 1);
+            const float vr2 = __shfl_sync(full, v_q, j + 2);
+            const float l0 = __shfl_sync(full, l_q, j), l1 = __shfl_sync(full, l_q, j + 1);
+            const float l2 = __shfl_sync(full, l_q, j + 2);
+            const float b0 = __shfl_sync(full, b_q, j), mu1 = __shfl_sync(full, m_q, j + 1);
+""" + "\n".join("            " + line for line in _CONTACT_STEP.strip().splitlines()) + """
+            change = ch;
+            if (lane == j) l_q = n0;
+            if (lane == j + 1) l_q = n1;
+            if (lane == j + 2) l_q = n2;
+            if ((d0 != 0.0f || d1 != 0.0f || d2 != 0.0f) && (x0 != 0.0f || x1 != 0.0f || x2 != 0.0f))
+                v_q = v_q + (x0 * d0 + x1 * d1 + x2 * d2);
+            r += 3;
+            continue;
+        }
+        // a joint-limit row: unilateral (`limit_row_step`)
+        float x = 0.0f;
+        if (in_span) x = AT_(r, row);
+        const float arr = wp::add(__shfl_sync(full, d_q, j), 1e-09f);
+        const float vl = __shfl_sync(full, v_q, j), ll = __shfl_sync(full, l_q, j), bl = __shfl_sync(full, b_q, j);
+        const float nl = wp::max(0.0f, wp::sub(ll, wp::div(wp::sub(vl, bl), arr)));
+        const float dl = wp::sub(nl, ll);
+        change = wp::max(change, wp::mul(arr, wp::abs(dl)));
+        if (lane == j) l_q = nl;
+        if (dl != 0.0f && x != 0.0f)
+            v_q = v_q + x * dl;
+        r += 1;
+    }
+}
+// back to memory: this group's rows only (another group's warp owns the rest of the span)
+if (own && g_q == g) {
+    *reinterpret_cast<float*>(PTR_(lam, row)) = l_q;
+    *reinterpret_cast<float*>(PTR_(v, row)) = v_q;
+}
+#undef PTR_
+#undef AT_
+return it;
+#else
+return -1;
+#endif
+""")
+def pgs_rows_lanes(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam: wp.array2d(dtype=float),
+                   bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), typ: wp.array2d(dtype=int),
+                   grp: wp.array2d(dtype=int), span: wp.array2d(dtype=wp.vec2i), w: int, g: int, lo: int, hi: int,
+                   lane: int, iterations: int, tolerance: float) -> int:
+    """PGS sweeps of rows lo..hi of group g of world w by the 32 lanes of one GPU warp (lane = this thread's):
+    the same sweeps, steps and results as `kernels.constraint.pgs_rows` in one thread. Every lane of the warp
+    must call it together. Returns the sweeps taken, or -1 where it cannot run: on the CPU, or a span of more
+    than 32 rows (the caller runs `pgs_rows` in one lane then)."""
+    ...

@@ -194,7 +194,8 @@ def test_set_actor_lr_keeps_a_captured_rate_tensor_and_fixed_groups():
 def test_values_are_bounded_by_the_discounted_reward_range_where_they_enter_returns():
     """With rewards in [0, 1] and gamma 0.9 every value lies in [0, 10]: a critic that predicts 50 bootstraps a
     time limit with 0.9 * 10 and ends the rollout at 10; GAE runs on the clamped V(s_t) while the stored V_old
-    stays raw; returns never leave [0, 10]. Unbounded (and for resumes of configs saved before the field; not their warm starts) all stay raw."""
+    stays raw; returns never leave [0, 10]. Unbounded (and for resumes of configs saved before the field; not
+    their warm starts) all stay raw."""
     import dataclasses
 
     from training.config import RunConfig, warm_start_config
