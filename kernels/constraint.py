@@ -14,7 +14,7 @@ from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, 
 from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
 from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
                             chain_eliminate, chain_jv, chain_point_jacobian, chain_scale, chain_zero, pgs_contact_step,
-                            pgs_rows_lanes, previous_impulse, store_block3)
+                            pgs_rows_lanes, pgs_rows_lanes_staged, previous_impulse, store_block3)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -802,6 +802,21 @@ def pgs_group_lanes(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
         span = s.group_span[g, w]
         it = pgs_rows_lanes(s.efc_a, s.efc_v, s.efc_lambda, s.efc_bias, s.efc_mu, s.efc_type, s.efc_group,
                             s.efc_span, w, g, span[0], span[1], lane, m.solver_iterations, m.solver_tolerance)
+        if it >= 0:
+            if lane == 0:
+                s.group_sweeps[g, w] = it
+        elif lane == 0:
+            pgs_rows(m, s, w, g, span[0], span[1])
+
+
+@wp.func
+def pgs_group_lanes_staged(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
+    """`pgs_group_lanes` with the group's block of the Delassus matrix staged in shared memory
+    (`kernels.native.pgs_rows_lanes_staged`); a kernel of its own, as the shared memory is the kernel's."""
+    if g < s.ngroup[w]:
+        span = s.group_span[g, w]
+        it = pgs_rows_lanes_staged(s.efc_a, s.efc_v, s.efc_lambda, s.efc_bias, s.efc_mu, s.efc_type, s.efc_group,
+                                   s.efc_span, w, g, span[0], span[1], lane, m.solver_iterations, m.solver_tolerance)
         if it >= 0:
             if lane == 0:
                 s.group_sweeps[g, w] = it

@@ -649,7 +649,11 @@ def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int,
 # (the same operations as `pgs_contact_step` / `limit_row_step`), and the lanes of the step's span update their
 # own row velocities at once — the loop that one thread walks row by row in `add_rows3_span`. The sweeps, the
 # order of the rows and each element's float operations are the serial kernel's; only who runs them changes.
-@wp.func_native("""
+# X_(r, j): lane q's entry A[r, lo + q] of row r = lo + j in the span update. Read from memory in the sweeps
+# (`pgs_rows_lanes`), a warp's lanes load 32 sectors where one thread per world loads one line for 32 worlds
+# (the 8 worlds of a sector are the 8 warps of one 256-thread block, so L1 may serve the other 7); staged, each
+# lane copies its column of the group's block of A into shared memory once per solve (`pgs_rows_lanes_staged`).
+_LANES_BODY = """
 #if defined(__CUDA_ARCH__)
 const int n = hi - lo + 1;
 if (n > 32) return -1;
@@ -670,6 +674,7 @@ const float m_q = own ? *reinterpret_cast<const float*>(PTR_(mu, row)) : 0.0f;
 const float d_q = own ? AT_(row, row) : 0.0f;
 const float o1_q = (own && lane >= 1) ? AT_(row - 1, row) : 0.0f;
 const float o2_q = (own && lane >= 2) ? AT_(row - 2, row) : 0.0f;
+STAGE_
 int it = 0;
 float change = 1.0e30f;
 while (it < iterations && change > tolerance) {
@@ -690,9 +695,9 @@ while (it < iterations && change > tolerance) {
             // this lane's three entries of the contact's rows, loaded while the step is computed
             float x0 = 0.0f, x1 = 0.0f, x2 = 0.0f;
             if (in_span) {
-                x0 = AT_(r, row);
-                x1 = AT_(r + 1, row);
-                x2 = AT_(r + 2, row);
+                x0 = X_(r, j);
+                x1 = X_(r + 1, j + 1);
+                x2 = X_(r + 2, j + 2);
             }
             const float a00 = __shfl_sync(full, d_q, j), a11 = __shfl_sync(full, d_q, j + 1);
             const float a22 = __shfl_sync(full, d_q, j + 2);
@@ -714,7 +719,7 @@ while (it < iterations && change > tolerance) {
         }
         // a joint-limit row: unilateral (`limit_row_step`)
         float x = 0.0f;
-        if (in_span) x = AT_(r, row);
+        if (in_span) x = X_(r, j);
         const float arr = wp::add(__shfl_sync(full, d_q, j), 1e-09f);
         const float vl = __shfl_sync(full, v_q, j), ll = __shfl_sync(full, l_q, j), bl = __shfl_sync(full, b_q, j);
         const float nl = wp::max(0.0f, wp::sub(ll, wp::div(wp::sub(vl, bl), arr)));
@@ -733,11 +738,27 @@ if (own && g_q == g) {
 }
 #undef PTR_
 #undef AT_
+#undef X_
 return it;
 #else
 return -1;
 #endif
-""")
+"""
+
+_LANES_GLOBAL = "#define X_(r, j) AT_(r, row)\n"
+# [warp of the block][row of the group][lane]: consecutive lanes in consecutive banks; 32 KB for 256 threads
+_LANES_STAGED = """#define X_(r, j) sh_a[wi][j][lane]
+"""
+_LANES_STAGE = """if (blockDim.x > 256 || (blockDim.x & 31u) != 0) return -1;
+__shared__ float sh_a[8][32][32];
+const int wi = static_cast<int>(threadIdx.x >> 5);
+for (int k = 0; k < n; ++k) sh_a[wi][k][lane] = own ? AT_(lo + k, row) : 0.0f;
+__syncwarp();
+"""
+
+
+@wp.func_native(_LANES_BODY.replace("STAGE_\n", "").replace("#if defined(__CUDA_ARCH__)\n",
+                                                              "#if defined(__CUDA_ARCH__)\n" + _LANES_GLOBAL, 1))
 def pgs_rows_lanes(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam: wp.array2d(dtype=float),
                    bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), typ: wp.array2d(dtype=int),
                    grp: wp.array2d(dtype=int), span: wp.array2d(dtype=wp.vec2i), w: int, g: int, lo: int, hi: int,
@@ -746,4 +767,15 @@ def pgs_rows_lanes(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam: 
     the same sweeps, steps and results as `kernels.constraint.pgs_rows` in one thread. Every lane of the warp
     must call it together. Returns the sweeps taken, or -1 where it cannot run: on the CPU, or a span of more
     than 32 rows (the caller runs `pgs_rows` in one lane then)."""
+    ...
+
+
+@wp.func_native(_LANES_BODY.replace("STAGE_\n", _LANES_STAGE).replace("#if defined(__CUDA_ARCH__)\n",
+                                                                     "#if defined(__CUDA_ARCH__)\n" + _LANES_STAGED, 1))
+def pgs_rows_lanes_staged(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam: wp.array2d(dtype=float),
+                          bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), typ: wp.array2d(dtype=int),
+                          grp: wp.array2d(dtype=int), span: wp.array2d(dtype=wp.vec2i), w: int, g: int, lo: int,
+                          hi: int, lane: int, iterations: int, tolerance: float) -> int:
+    """`pgs_rows_lanes` with the group's block of A staged in shared memory (each lane its column, once per
+    solve) instead of read from memory at every step; also -1 for a block of more than 256 threads."""
     ...

@@ -133,21 +133,23 @@ BALLS_WALL = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plan
   </worldbody></mujoco>"""
 
 
+@pytest.mark.parametrize("lanes", ["global", "staged"])
 @pytest.mark.parametrize("scene", ["humanoid_boxes", "balls_wall"])
-def test_pgs_lanes_match_one_thread_pgs(scene, device):
+def test_pgs_lanes_match_one_thread_pgs(scene, lanes, device):
     """A row group's PGS by the 32 lanes of a GPU warp (SimOptions.pgs_lanes) follows the one-thread PGS: the
     humanoid with a box stack and a lone box (groups of <= 32 rows on the lanes, the stack's larger one in one
     lane), and two balls whose groups' rows interleave (each warp writes back its own group's rows only). On
     the CPU lane 0 runs the one-thread sweep, so the bits are the same; on a GPU the same operations in another
-    thread, to round-off, with the same sweep counts."""
+    thread, to round-off, with the same sweep counts. "staged" reads the Delassus entries from shared memory."""
     import warp as wp
 
     from kernels import pipeline
 
+    kernel = pipeline.pgs_group_lanes_staged_kernel if lanes == "staged" else pipeline.pgs_group_lanes_kernel
     out = {}
-    for lanes in (False, True):
+    for on in (False, True):
         model = _model(contact_scene_xml() if scene == "humanoid_boxes" else BALLS_WALL, device, tree_parallel=True,
-                       pgs_lanes=lanes)
+                       pgs_lanes=lanes if on else "off")
         if scene == "humanoid_boxes":
             state, control = _dropped(model, seed=2)
         else:
@@ -157,12 +159,11 @@ def test_pgs_lanes_match_one_thread_pgs(scene, device):
             frc[:, 7] = -1.0  # ball b rolls away from it
             control.qfrc_applied.assign(frc)
         launches = {name: (kernel, dims) for name, kernel, dims, *_ in step_launches(model, state, control)}
-        want = (pipeline.pgs_group_lanes_kernel, (model.ntree, NWORLD, 32)) if lanes else (
-            pipeline.pgs_group_kernel, (model.ntree, NWORLD))
+        want = (kernel, (model.ntree, NWORLD, 32)) if on else (pipeline.pgs_group_kernel, (model.ntree, NWORLD))
         assert launches["pgs"][0] is want[0] and tuple(launches["pgs"][1]) == want[1]
         wb.step(model, state, control, nstep=60)
         a = state.arrays
-        out[lanes] = (state.qpos.numpy(), state.qvel.numpy(), a.group_sweeps.numpy(), a.ngroup.numpy(),
+        out[on] = (state.qpos.numpy(), state.qvel.numpy(), a.group_sweeps.numpy(), a.ngroup.numpy(),
                       a.group_span.numpy(), a.efc_group.numpy())
     ngroup, spans, group = out[True][3:]
     assert ngroup.min() >= 2
@@ -180,6 +181,8 @@ def test_pgs_lanes_match_one_thread_pgs(scene, device):
     else:
         for a, b in zip(out[False][:3], out[True][:3], strict=True):
             np.testing.assert_array_equal(b, a)
+    with pytest.raises(ValueError, match="pgs_lanes"):
+        _model(BALLS_WALL, device, pgs_lanes="warp")
 
 
 GRIP_STACK = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" size="10 10 0.1"/>
