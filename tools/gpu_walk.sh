@@ -119,6 +119,14 @@ try:
     fps = [float(r["fps"]) for r in rows[int(prev_rows) + 1 :]]
     summary["loop_fps_this_call"] = {"median": statistics.median(fps), "min": min(fps), "max": max(fps),
                                      "iterations": len(fps)} if fps else None
+    # the critic over this call (a drift shows as a climbing value loss, or a mean return past the values' bound)
+    new = rows[int(prev_rows):]
+    if new and new[0].get("return/mean"):
+        vl = [float(r["loss/value"]) for r in new]
+        summary["critic_this_call"] = {
+            "value_loss_first_last_max": [round(vl[0], 2), round(vl[-1], 2), round(max(vl), 2)],
+            "explained_variance_min": round(min(float(r["value/explained_variance"]) for r in new), 3),
+            "return_mean_max": round(max(float(r["return/mean"]) for r in new), 1)}
     summary["held_out_evals"] = [
         [int(r["iteration"])] + [round(float(r[k]), 4) for k in ev[1:]] for r in rows if r.get("eval_score")
     ]
