@@ -6,8 +6,8 @@ import warp as wp
 from kernels.constraint import (apply_impulses_world, block_row, clear_contacts, collide_pair, collide_world,
                                 contact_rows, contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world,
                                 keep_contact, keep_contact_force, limit_rows_world, make_rows_world, order_contact,
-                                pgs_group_lanes, pgs_group_lanes_staged, pgs_group_world, pgs_world, row_groups_world, warm_velocity_row,
-                                warm_velocity_world)
+                                pgs_group_lanes, pgs_group_lanes_staged, pgs_group_world, pgs_world, row_groups_world,
+                                warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
                             FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays,
                             StateArrays, param_row)
