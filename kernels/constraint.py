@@ -796,7 +796,7 @@ def pgs_group_world(m: ModelArrays, s: StateArrays, w: int, g: int):
 @wp.func
 def pgs_group_lanes(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
     """PGS of group g of world w by the 32 threads (lanes) of one GPU warp (`kernels.native.pgs_rows_lanes`:
-    the same sweeps and results as `pgs_group_world`); on the CPU, or for a group of more than 32 rows, lane 0
+    the same sweeps and results as `pgs_group_world`); on the CPU, or for a group of more than 96 rows, lane 0
     runs `pgs_rows` alone. Every lane of the warp calls it with the same (w, g)."""
     if g < s.ngroup[w]:
         span = s.group_span[g, w]
@@ -812,7 +812,8 @@ def pgs_group_lanes(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
 @wp.func
 def pgs_group_lanes_staged(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
     """`pgs_group_lanes` with the group's block of the Delassus matrix staged in shared memory
-    (`kernels.native.pgs_rows_lanes_staged`); a kernel of its own, as the shared memory is the kernel's."""
+    (`kernels.native.pgs_rows_lanes_staged`, groups of up to 32 rows); a kernel of its own, as the shared memory
+    is the kernel's."""
     if g < s.ngroup[w]:
         span = s.group_span[g, w]
         it = pgs_rows_lanes_staged(s.efc_a, s.efc_v, s.efc_lambda, s.efc_bias, s.efc_mu, s.efc_type, s.efc_group,

@@ -644,36 +644,53 @@ def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int,
 
 
 # ---- PGS with the 32 lanes of one GPU warp per (row group, world) ----
-# Lane q keeps row lo + q's velocity, impulse and Delassus entries A[q, q], A[q - 1, q], A[q - 2, q] in registers;
-# each step's inputs come from the lanes that hold them (shuffles), every lane computes the same projected step
-# (the same operations as `pgs_contact_step` / `limit_row_step`), and the lanes of the step's span update their
-# own row velocities at once — the loop that one thread walks row by row in `add_rows3_span`. The sweeps, the
-# order of the rows and each element's float operations are the serial kernel's; only who runs them changes.
-# X_(r, j): lane q's entry A[r, lo + q] of row r = lo + j in the span update. Read from memory in the sweeps
-# (`pgs_rows_lanes`), a warp's lanes load 32 sectors where one thread per world loads one line for 32 worlds
-# (the 8 worlds of a sector are the 8 warps of one 256-thread block, so L1 may serve the other 7); staged, each
-# lane copies its column of the group's block of A into shared memory once per solve (`pgs_rows_lanes_staged`).
+# Lane q keeps rows lo + q, lo + q + 32, ... (K_ slots) with their velocity, impulse and the Delassus entries the
+# steps need (A[q, q], A[q - 1, q], A[q - 2, q]) in registers; each step's inputs come from the lanes that hold them
+# (shuffles), every lane computes the same projected step (the operations of `pgs_contact_step` /
+# `limit_row_step`), and each lane adds the step's changes to those of its rows in the step's span at once — the
+# loop that one thread walks row by row in `add_rows3_span`. The sweeps, the order of the rows and each element's
+# float operations are the serial kernel's; only who runs them changes. Slots are indexed by a warp-uniform
+# value, through selects with constant indices (SEL_ / SET_), so the arrays stay in registers.
+# X_(r, rowu, jj): lane's entry A[r, rowu] (jj: r's index in the group) of the span update. Read from memory in
+# the sweeps (`pgs_rows_lanes`, up to 3 slots: 96 rows), a warp's lanes load 32 sectors where one thread per world
+# loads one line for 32 worlds (the 8 worlds of a sector are the 8 warps of one 256-thread block, so L1 may serve
+# the other 7); staged, each lane copies its column of the group's block of A into shared memory once per solve
+# (`pgs_rows_lanes_staged`, one slot: 32 rows, as 32 KB a block is what static shared memory allows for more).
 _LANES_BODY = """
 #if defined(__CUDA_ARCH__)
+PRELUDE_
 const int n = hi - lo + 1;
-if (n > 32) return -1;
+if (n > 32 * K_) return -1;
 const unsigned full = 0xffffffffu;
-const bool own = lane < n;
-const int row = lo + (own ? lane : 0);
 #define PTR_(x, i) (reinterpret_cast<char*>(x.data) + size_t(i) * x.strides[0] + size_t(w) * x.strides[1])
 #define AT_(i, k) (*reinterpret_cast<const float*>(reinterpret_cast<const char*>(a.data) + size_t(i) * a.strides[0] + size_t(k) * a.strides[1] + size_t(w) * a.strides[2]))
-// the lane's row, loaded once: its type, group and span, velocity, impulse, bias, friction and diagonal
-const int t_q = own ? *reinterpret_cast<const int*>(PTR_(typ, row)) : 1;
-const int g_q = own ? *reinterpret_cast<const int*>(PTR_(grp, row)) : -1;
-const int* sp = reinterpret_cast<const int*>(PTR_(span, row));
-const int s0_q = own ? sp[0] : 0, s1_q = own ? sp[1] : -1;
-float v_q = own ? *reinterpret_cast<const float*>(PTR_(v, row)) : 0.0f;
-float l_q = own ? *reinterpret_cast<const float*>(PTR_(lam, row)) : 0.0f;
-const float b_q = own ? *reinterpret_cast<const float*>(PTR_(bias, row)) : 0.0f;
-const float m_q = own ? *reinterpret_cast<const float*>(PTR_(mu, row)) : 0.0f;
-const float d_q = own ? AT_(row, row) : 0.0f;
-const float o1_q = (own && lane >= 1) ? AT_(row - 1, row) : 0.0f;
-const float o2_q = (own && lane >= 2) ? AT_(row - 2, row) : 0.0f;
+#define SEL_(x, k) ((K_ > 2 && (k) == 2) ? x[K_ > 2 ? 2 : 0] : ((K_ > 1 && (k) == 1) ? x[K_ > 1 ? 1 : 0] : x[0]))
+#define SET_(x, k, val) { if ((k) == 0) x[0] = (val); else if (K_ > 1 && (k) == 1) x[K_ > 1 ? 1 : 0] = (val); else if (K_ > 2) x[K_ > 2 ? 2 : 0] = (val); }
+#define SH_(x, idx) __shfl_sync(full, SEL_(x, (idx) >> 5), (idx) & 31)
+// the lane's rows, loaded once: type, group and span, velocity, impulse, bias, friction and three entries of A
+int t_q[K_], g_q[K_], s0_q[K_], s1_q[K_], row_q[K_];
+bool own_q[K_];
+float v_q[K_], l_q[K_], b_q[K_], m_q[K_], d_q[K_], o1_q[K_], o2_q[K_];
+#pragma unroll
+for (int u = 0; u < K_; ++u) {
+    const int q = lane + 32 * u;
+    const bool own = q < n;
+    const int row = lo + (own ? q : 0);
+    own_q[u] = own;
+    row_q[u] = row;
+    t_q[u] = own ? *reinterpret_cast<const int*>(PTR_(typ, row)) : 1;
+    g_q[u] = own ? *reinterpret_cast<const int*>(PTR_(grp, row)) : -1;
+    const int* sp = reinterpret_cast<const int*>(PTR_(span, row));
+    s0_q[u] = own ? sp[0] : 0;
+    s1_q[u] = own ? sp[1] : -1;
+    v_q[u] = own ? *reinterpret_cast<const float*>(PTR_(v, row)) : 0.0f;
+    l_q[u] = own ? *reinterpret_cast<const float*>(PTR_(lam, row)) : 0.0f;
+    b_q[u] = own ? *reinterpret_cast<const float*>(PTR_(bias, row)) : 0.0f;
+    m_q[u] = own ? *reinterpret_cast<const float*>(PTR_(mu, row)) : 0.0f;
+    d_q[u] = own ? AT_(row, row) : 0.0f;
+    o1_q[u] = (own && q >= 1) ? AT_(row - 1, row) : 0.0f;
+    o2_q[u] = (own && q >= 2) ? AT_(row - 2, row) : 0.0f;
+}
 STAGE_
 int it = 0;
 float change = 1.0e30f;
@@ -683,82 +700,117 @@ while (it < iterations && change > tolerance) {
     int r = lo;
     while (r <= hi) {
         const int j = r - lo;
-        const int t = __shfl_sync(full, t_q, j);
-        const int gr = __shfl_sync(full, g_q, j);
+        const int t = SH_(t_q, j);
+        const int gr = SH_(g_q, j);
         if (gr != g || t == 1) {  // another group's row, or a friction row (its normal's step takes it)
             r += 1;
             continue;
         }
-        const int s0 = __shfl_sync(full, s0_q, j), s1 = __shfl_sync(full, s1_q, j);
-        const bool in_span = own && row >= s0 && row <= s1;
+        const int s0 = SH_(s0_q, j), s1 = SH_(s1_q, j);
         if (t == 0) {
-            // this lane's three entries of the contact's rows, loaded while the step is computed
-            float x0 = 0.0f, x1 = 0.0f, x2 = 0.0f;
-            if (in_span) {
-                x0 = X_(r, j);
-                x1 = X_(r + 1, j + 1);
-                x2 = X_(r + 2, j + 2);
+            // this lane's entries of the contact's three rows, loaded while the step is computed
+            float x0[K_], x1[K_], x2[K_];
+#pragma unroll
+            for (int u = 0; u < K_; ++u) {
+                const bool in_span = own_q[u] && row_q[u] >= s0 && row_q[u] <= s1;
+                x0[u] = in_span ? X_(r, row_q[u], j) : 0.0f;
+                x1[u] = in_span ? X_(r + 1, row_q[u], j + 1) : 0.0f;
+                x2[u] = in_span ? X_(r + 2, row_q[u], j + 2) : 0.0f;
             }
-            const float a00 = __shfl_sync(full, d_q, j), a11 = __shfl_sync(full, d_q, j + 1);
-            const float a22 = __shfl_sync(full, d_q, j + 2);
-            const float a01 = __shfl_sync(full, o1_q, j + 1), a02 = __shfl_sync(full, o2_q, j + 2);
-            const float v0 = __shfl_sync(full, v_q, j), vr1 = __shfl_sync(full, v_q, j + 1);
-            const float vr2 = __shfl_sync(full, v_q, j + 2);
-            const float l0 = __shfl_sync(full, l_q, j), l1 = __shfl_sync(full, l_q, j + 1);
-            const float l2 = __shfl_sync(full, l_q, j + 2);
-            const float b0 = __shfl_sync(full, b_q, j), mu1 = __shfl_sync(full, m_q, j + 1);
-""" + "\n".join("            " + line for line in _CONTACT_STEP.strip().splitlines()) + """
+            const float a00 = SH_(d_q, j), a11 = SH_(d_q, j + 1), a22 = SH_(d_q, j + 2);
+            const float a01 = SH_(o1_q, j + 1), a02 = SH_(o2_q, j + 2);
+            const float v0 = SH_(v_q, j), vr1 = SH_(v_q, j + 1), vr2 = SH_(v_q, j + 2);
+            const float l0 = SH_(l_q, j), l1 = SH_(l_q, j + 1), l2 = SH_(l_q, j + 2);
+            const float b0 = SH_(b_q, j), mu1 = SH_(m_q, j + 1);
+            // the normal row: a unilateral projection
+            const float eps = 1e-09;  // as Warp writes the constant
+            const float arr = wp::add(a00, eps);
+            const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(v0, b0), arr)));
+            const float d0 = wp::sub(n0, l0);
+            // convergence is judged by the row velocity the change makes (A_rr |d|), so light and heavy bodies settle alike
+            float ch = wp::max(change, wp::mul(arr, wp::abs(d0)));
+            // the two friction rows, seeing the normal's change: an isotropic step, then projection onto the disk
+            const float aiso = wp::add(wp::max(a11, a22), eps);
+            const float v1 = wp::add(vr1, wp::mul(a01, d0));
+            const float v2 = wp::add(vr2, wp::mul(a02, d0));
+            float n1 = wp::sub(l1, wp::div(v1, aiso));
+            float n2 = wp::sub(l2, wp::div(v2, aiso));
+            const float lim = wp::mul(mu1, n0);
+            const float norm = wp::sqrt(wp::add(wp::mul(n1, n1), wp::mul(n2, n2)));
+            if (norm > lim) {
+                const float tiny = 1e-12;
+                const float sc = wp::div(lim, wp::max(norm, tiny));
+                n1 = wp::mul(n1, sc);
+                n2 = wp::mul(n2, sc);
+            }
+            const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
+            ch = wp::max(ch, wp::mul(aiso, wp::max(wp::abs(d1), wp::abs(d2))));
             change = ch;
-            if (lane == j) l_q = n0;
-            if (lane == j + 1) l_q = n1;
-            if (lane == j + 2) l_q = n2;
-            if ((d0 != 0.0f || d1 != 0.0f || d2 != 0.0f) && (x0 != 0.0f || x1 != 0.0f || x2 != 0.0f))
-                v_q = v_q + (x0 * d0 + x1 * d1 + x2 * d2);
+            if (lane == (j & 31)) SET_(l_q, j >> 5, n0);
+            if (lane == ((j + 1) & 31)) SET_(l_q, (j + 1) >> 5, n1);
+            if (lane == ((j + 2) & 31)) SET_(l_q, (j + 2) >> 5, n2);
+            if (d0 != 0.0f || d1 != 0.0f || d2 != 0.0f) {
+#pragma unroll
+                for (int u = 0; u < K_; ++u)
+                    if (x0[u] != 0.0f || x1[u] != 0.0f || x2[u] != 0.0f)
+                        v_q[u] = v_q[u] + (x0[u] * d0 + x1[u] * d1 + x2[u] * d2);
+            }
             r += 3;
             continue;
         }
         // a joint-limit row: unilateral (`limit_row_step`)
-        float x = 0.0f;
-        if (in_span) x = X_(r, j);
-        const float arr = wp::add(__shfl_sync(full, d_q, j), 1e-09f);
-        const float vl = __shfl_sync(full, v_q, j), ll = __shfl_sync(full, l_q, j), bl = __shfl_sync(full, b_q, j);
+        float x[K_];
+#pragma unroll
+        for (int u = 0; u < K_; ++u)
+            x[u] = (own_q[u] && row_q[u] >= s0 && row_q[u] <= s1) ? X_(r, row_q[u], j) : 0.0f;
+        const float arr = wp::add(SH_(d_q, j), 1e-09f);
+        const float vl = SH_(v_q, j), ll = SH_(l_q, j), bl = SH_(b_q, j);
         const float nl = wp::max(0.0f, wp::sub(ll, wp::div(wp::sub(vl, bl), arr)));
         const float dl = wp::sub(nl, ll);
         change = wp::max(change, wp::mul(arr, wp::abs(dl)));
-        if (lane == j) l_q = nl;
-        if (dl != 0.0f && x != 0.0f)
-            v_q = v_q + x * dl;
+        if (lane == (j & 31)) SET_(l_q, j >> 5, nl);
+        if (dl != 0.0f) {
+#pragma unroll
+            for (int u = 0; u < K_; ++u)
+                if (x[u] != 0.0f)
+                    v_q[u] = v_q[u] + x[u] * dl;
+        }
         r += 1;
     }
 }
 // back to memory: this group's rows only (another group's warp owns the rest of the span)
-if (own && g_q == g) {
-    *reinterpret_cast<float*>(PTR_(lam, row)) = l_q;
-    *reinterpret_cast<float*>(PTR_(v, row)) = v_q;
+#pragma unroll
+for (int u = 0; u < K_; ++u) {
+    if (own_q[u] && g_q[u] == g) {
+        *reinterpret_cast<float*>(PTR_(lam, row_q[u])) = l_q[u];
+        *reinterpret_cast<float*>(PTR_(v, row_q[u])) = v_q[u];
+    }
 }
 #undef PTR_
 #undef AT_
+#undef SEL_
+#undef SET_
+#undef SH_
 #undef X_
+#undef K_
 return it;
 #else
 return -1;
 #endif
 """
 
-_LANES_GLOBAL = "#define X_(r, j) AT_(r, row)\n"
+_LANES_GLOBAL = "#define K_ 3\n#define X_(r, rowu, jj) AT_(r, rowu)\n"
 # [warp of the block][row of the group][lane]: consecutive lanes in consecutive banks; 32 KB for 256 threads
-_LANES_STAGED = """#define X_(r, j) sh_a[wi][j][lane]
-"""
+_LANES_STAGED = "#define K_ 1\n#define X_(r, rowu, jj) sh_a[wi][jj][lane]\n"
 _LANES_STAGE = """if (blockDim.x > 256 || (blockDim.x & 31u) != 0) return -1;
 __shared__ float sh_a[8][32][32];
 const int wi = static_cast<int>(threadIdx.x >> 5);
-for (int k = 0; k < n; ++k) sh_a[wi][k][lane] = own ? AT_(lo + k, row) : 0.0f;
+for (int k = 0; k < n; ++k) sh_a[wi][k][lane] = own_q[0] ? AT_(lo + k, row_q[0]) : 0.0f;
 __syncwarp();
 """
 
 
-@wp.func_native(_LANES_BODY.replace("STAGE_\n", "").replace("#if defined(__CUDA_ARCH__)\n",
-                                                              "#if defined(__CUDA_ARCH__)\n" + _LANES_GLOBAL, 1))
+@wp.func_native(_LANES_BODY.replace("PRELUDE_\n", _LANES_GLOBAL).replace("STAGE_\n", ""))
 def pgs_rows_lanes(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam: wp.array2d(dtype=float),
                    bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), typ: wp.array2d(dtype=int),
                    grp: wp.array2d(dtype=int), span: wp.array2d(dtype=wp.vec2i), w: int, g: int, lo: int, hi: int,
@@ -766,16 +818,16 @@ def pgs_rows_lanes(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam: 
     """PGS sweeps of rows lo..hi of group g of world w by the 32 lanes of one GPU warp (lane = this thread's):
     the same sweeps, steps and results as `kernels.constraint.pgs_rows` in one thread. Every lane of the warp
     must call it together. Returns the sweeps taken, or -1 where it cannot run: on the CPU, or a span of more
-    than 32 rows (the caller runs `pgs_rows` in one lane then)."""
+    than 96 rows (the caller runs `pgs_rows` in one lane then)."""
     ...
 
 
-@wp.func_native(_LANES_BODY.replace("STAGE_\n", _LANES_STAGE).replace("#if defined(__CUDA_ARCH__)\n",
-                                                                     "#if defined(__CUDA_ARCH__)\n" + _LANES_STAGED, 1))
+@wp.func_native(_LANES_BODY.replace("PRELUDE_\n", _LANES_STAGED).replace("STAGE_\n", _LANES_STAGE))
 def pgs_rows_lanes_staged(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), lam: wp.array2d(dtype=float),
                           bias: wp.array2d(dtype=float), mu: wp.array2d(dtype=float), typ: wp.array2d(dtype=int),
                           grp: wp.array2d(dtype=int), span: wp.array2d(dtype=wp.vec2i), w: int, g: int, lo: int,
                           hi: int, lane: int, iterations: int, tolerance: float) -> int:
     """`pgs_rows_lanes` with the group's block of A staged in shared memory (each lane its column, once per
-    solve) instead of read from memory at every step; also -1 for a block of more than 256 threads."""
+    solve) instead of read from memory at every step; spans of up to 32 rows, and -1 for a block of more than
+    256 threads."""
     ...

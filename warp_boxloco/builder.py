@@ -49,9 +49,10 @@ class SimOptions:
     one thread — a lane per row keeps the row's velocity and impulse in registers, every lane takes the same
     projected step from values shuffled between the lanes, and the lanes of the step's span update their rows at
     once (`kernels/native.py` `pgs_rows_lanes`). "global": the lanes read the Delassus entries of the span update
-    from memory at every step; "staged": each lane first copies its column of the group's block to shared memory;
-    "off": one thread per group. The same sweeps and operations, so the same results up to the compiler's
-    contraction; groups of more than 32 rows, and the CPU, run the one-thread sweep. Off until timed against it
+    from memory at every step (up to 3 rows a lane: groups of 96 rows, a humanoid carrying a stack); "staged":
+    each lane first copies its column of the group's block to shared memory (groups of 32 rows); "off": one
+    thread per group. The same sweeps and operations, so the same results up to the compiler's contraction;
+    larger groups, and the CPU, run the one-thread sweep. Off until timed against it
     on a GPU (`python -m warp_boxloco.bench physics --pgs lanes|lanes-staged`): session 15's warp per group with
     Warp tiles (a block-wide tile sum per contact, one world per 32-thread block) was 4.6x slower."""
     branch_factor: bool = True

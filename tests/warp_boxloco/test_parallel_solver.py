@@ -137,8 +137,8 @@ BALLS_WALL = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plan
 @pytest.mark.parametrize("scene", ["humanoid_boxes", "balls_wall"])
 def test_pgs_lanes_match_one_thread_pgs(scene, lanes, device):
     """A row group's PGS by the 32 lanes of a GPU warp (SimOptions.pgs_lanes) follows the one-thread PGS: the
-    humanoid with a box stack and a lone box (groups of <= 32 rows on the lanes, the stack's larger one in one
-    lane), and two balls whose groups' rows interleave (each warp writes back its own group's rows only). On
+    humanoid with a box stack and a lone box (groups of <= 32 rows one row a lane; the stack's 36 two a lane
+    from memory, one lane staged), and two balls whose groups' rows interleave (each warp writes back its own group's rows only). On
     the CPU lane 0 runs the one-thread sweep, so the bits are the same; on a GPU the same operations in another
     thread, to round-off, with the same sweep counts. "staged" reads the Delassus entries from shared memory."""
     import warp as wp
@@ -170,7 +170,7 @@ def test_pgs_lanes_match_one_thread_pgs(scene, lanes, device):
     size = [spans[g, w][1] - spans[g, w][0] + 1 for w in range(NWORLD) for g in range(ngroup[w])]
     assert min(size) <= 32  # groups on the lanes
     if scene == "humanoid_boxes":
-        assert max(size) > 32  # and one in a single lane
+        assert max(size) > 32  # and one over a lane each
     else:  # another group's row inside a group's span, in every world
         assert all(any((group[spans[g, w][0] : spans[g, w][1] + 1, w] != g).any() for g in range(ngroup[w]))
                    for w in range(NWORLD))
