@@ -111,7 +111,8 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "root_speed_m_s": float(np.linalg.norm(state.qvel.numpy()[:, :3], axis=1).mean()),
            "tree_parallel": model.tree_parallel,
            "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
-           "pgs": ("groups" if model.pgs_lanes == "off" else f"lanes-{model.pgs_lanes}") if model.pgs_groups else "world",
+           "pgs": ("world" if not model.pgs_groups else
+                   "groups" if model.pgs_lanes == "off" else f"lanes-{model.pgs_lanes}"),
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
            "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads}
     if profile:
