@@ -138,9 +138,10 @@ BALLS_WALL = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plan
 def test_pgs_lanes_match_one_thread_pgs(scene, lanes, device):
     """A row group's PGS by the 32 lanes of a GPU warp (SimOptions.pgs_lanes) follows the one-thread PGS: the
     humanoid with a box stack and a lone box (groups of <= 32 rows one row a lane; the stack's 36 two a lane
-    from memory, one lane staged), and two balls whose groups' rows interleave (each warp writes back its own group's rows only). On
-    the CPU lane 0 runs the one-thread sweep, so the bits are the same; on a GPU the same operations in another
-    thread, to round-off, with the same sweep counts. "staged" reads the Delassus entries from shared memory."""
+    from memory, one lane staged), and two balls whose groups' rows interleave (each warp writes back its own
+    group's rows only). On the CPU lane 0 runs the one-thread sweep, so the bits are the same; on a GPU the same
+    operations in another thread, to round-off, with the same sweep counts. "staged" reads the Delassus entries
+    from shared memory."""
     import warp as wp
 
     from kernels import pipeline
@@ -158,13 +159,13 @@ def test_pgs_lanes_match_one_thread_pgs(scene, lanes, device):
             frc[:, 0] = 5.0 + np.arange(NWORLD)  # ball a pressed against the wall [N]
             frc[:, 7] = -1.0  # ball b rolls away from it
             control.qfrc_applied.assign(frc)
-        launches = {name: (kernel, dims) for name, kernel, dims, *_ in step_launches(model, state, control)}
+        launches = {name: (k, dims) for name, k, dims, *_ in step_launches(model, state, control)}
         want = (kernel, (model.ntree, NWORLD, 32)) if on else (pipeline.pgs_group_kernel, (model.ntree, NWORLD))
         assert launches["pgs"][0] is want[0] and tuple(launches["pgs"][1]) == want[1]
         wb.step(model, state, control, nstep=60)
         a = state.arrays
         out[on] = (state.qpos.numpy(), state.qvel.numpy(), a.group_sweeps.numpy(), a.ngroup.numpy(),
-                      a.group_span.numpy(), a.efc_group.numpy())
+                   a.group_span.numpy(), a.efc_group.numpy())
     ngroup, spans, group = out[True][3:]
     assert ngroup.min() >= 2
     size = [spans[g, w][1] - spans[g, w][0] + 1 for w in range(NWORLD) for g in range(ngroup[w])]
