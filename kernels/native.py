@@ -656,6 +656,11 @@ def add_row_span(a: wp.array3d(dtype=float), v: wp.array2d(dtype=float), w: int,
 # loads one line for 32 worlds (the 8 worlds of a sector are the 8 warps of one 256-thread block, so L1 may serve
 # the other 7); staged, each lane copies its column of the group's block of A into shared memory once per solve
 # (`pgs_rows_lanes_staged`, one slot: 32 rows, as 32 KB a block is what static shared memory allows for more).
+def _indented(code: str, spaces: int) -> str:
+    """`code`'s lines indented by `spaces` (a shared C snippet pasted into a deeper block)."""
+    return "\n".join(" " * spaces + line for line in code.strip().splitlines())
+
+
 _LANES_BODY = """
 #if defined(__CUDA_ARCH__)
 PRELUDE_
@@ -722,29 +727,7 @@ while (it < iterations && change > tolerance) {
             const float v0 = SH_(v_q, j), vr1 = SH_(v_q, j + 1), vr2 = SH_(v_q, j + 2);
             const float l0 = SH_(l_q, j), l1 = SH_(l_q, j + 1), l2 = SH_(l_q, j + 2);
             const float b0 = SH_(b_q, j), mu1 = SH_(m_q, j + 1);
-            // the normal row: a unilateral projection
-            const float eps = 1e-09;  // as Warp writes the constant
-            const float arr = wp::add(a00, eps);
-            const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(v0, b0), arr)));
-            const float d0 = wp::sub(n0, l0);
-            // convergence is judged by the row velocity the change makes (A_rr |d|), so light and heavy bodies settle alike
-            float ch = wp::max(change, wp::mul(arr, wp::abs(d0)));
-            // the two friction rows, seeing the normal's change: an isotropic step, then projection onto the disk
-            const float aiso = wp::add(wp::max(a11, a22), eps);
-            const float v1 = wp::add(vr1, wp::mul(a01, d0));
-            const float v2 = wp::add(vr2, wp::mul(a02, d0));
-            float n1 = wp::sub(l1, wp::div(v1, aiso));
-            float n2 = wp::sub(l2, wp::div(v2, aiso));
-            const float lim = wp::mul(mu1, n0);
-            const float norm = wp::sqrt(wp::add(wp::mul(n1, n1), wp::mul(n2, n2)));
-            if (norm > lim) {
-                const float tiny = 1e-12;
-                const float sc = wp::div(lim, wp::max(norm, tiny));
-                n1 = wp::mul(n1, sc);
-                n2 = wp::mul(n2, sc);
-            }
-            const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
-            ch = wp::max(ch, wp::mul(aiso, wp::max(wp::abs(d1), wp::abs(d2))));
+""" + _indented(_CONTACT_STEP, 12) + """
             change = ch;
             if (lane == (j & 31)) SET_(l_q, j >> 5, n0);
             if (lane == ((j + 1) & 31)) SET_(l_q, (j + 1) >> 5, n1);
