@@ -794,6 +794,17 @@ def pgs_group_world(m: ModelArrays, s: StateArrays, w: int, g: int):
 
 
 @wp.func
+def pgs_lanes_finish(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int, lo: int, hi: int, it: int):
+    """After a lanes PGS of group g (rows lo..hi) that returned `it`: lane 0 records the sweeps, or, where the lanes
+    could not run (-1: the CPU, a group too large), runs the one-thread `pgs_rows` itself."""
+    if lane == 0:
+        if it >= 0:
+            s.group_sweeps[g, w] = it
+        else:
+            pgs_rows(m, s, w, g, lo, hi)
+
+
+@wp.func
 def pgs_group_lanes(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
     """PGS of group g of world w by the 32 threads (lanes) of one GPU warp (`kernels.native.pgs_rows_lanes`:
     the same sweeps and results as `pgs_group_world`); on the CPU, or for a group of more than 96 rows, lane 0
@@ -802,27 +813,19 @@ def pgs_group_lanes(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
         span = s.group_span[g, w]
         it = pgs_rows_lanes(s.efc_a, s.efc_v, s.efc_lambda, s.efc_bias, s.efc_mu, s.efc_type, s.efc_group,
                             s.efc_span, w, g, span[0], span[1], lane, m.solver_iterations, m.solver_tolerance)
-        if it >= 0:
-            if lane == 0:
-                s.group_sweeps[g, w] = it
-        elif lane == 0:
-            pgs_rows(m, s, w, g, span[0], span[1])
+        pgs_lanes_finish(m, s, w, g, lane, span[0], span[1], it)
 
 
 @wp.func
 def pgs_group_lanes_staged(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
     """`pgs_group_lanes` with the group's block of the Delassus matrix staged in shared memory
-    (`kernels.native.pgs_rows_lanes_staged`, groups of up to 32 rows); a kernel of its own, as the shared memory
-    is the kernel's."""
+    (`kernels.native.pgs_rows_lanes_staged`, groups of up to 32 rows); a function and kernel of its own, as the
+    shared memory is reserved by every kernel that could call it."""
     if g < s.ngroup[w]:
         span = s.group_span[g, w]
         it = pgs_rows_lanes_staged(s.efc_a, s.efc_v, s.efc_lambda, s.efc_bias, s.efc_mu, s.efc_type, s.efc_group,
                                    s.efc_span, w, g, span[0], span[1], lane, m.solver_iterations, m.solver_tolerance)
-        if it >= 0:
-            if lane == 0:
-                s.group_sweeps[g, w] = it
-        elif lane == 0:
-            pgs_rows(m, s, w, g, span[0], span[1])
+        pgs_lanes_finish(m, s, w, g, lane, span[0], span[1], it)
 
 
 @wp.func
