@@ -14,7 +14,7 @@ from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_EFC_OVERFLOW, JNT_BALL, 
 from kernels.math import orthonormal_tangents, quat_angle, quat_from_qpos, quat_log
 from kernels.native import (add_row_span, add_rows3_span, chain_add_row, chain_copy, chain_dot_row, chain_dots3,
                             chain_eliminate, chain_jv, chain_point_jacobian, chain_scale, chain_zero, pgs_contact_step,
-                            pgs_rows_lanes, pgs_rows_lanes_staged, previous_impulse, store_block3)
+                            previous_impulse, store_block3)
 from kernels.smooth import solve_root_down
 
 wp.set_module_options({"enable_backward": False})
@@ -791,41 +791,6 @@ def pgs_group_world(m: ModelArrays, s: StateArrays, w: int, g: int):
     if g < s.ngroup[w]:
         span = s.group_span[g, w]
         pgs_rows(m, s, w, g, span[0], span[1])
-
-
-@wp.func
-def pgs_lanes_finish(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int, lo: int, hi: int, it: int):
-    """After a lanes PGS of group g (rows lo..hi) that returned `it`: lane 0 records the sweeps, or, where the lanes
-    could not run (-1: the CPU, a group too large), runs the one-thread `pgs_rows` itself."""
-    if lane == 0:
-        if it >= 0:
-            s.group_sweeps[g, w] = it
-        else:
-            pgs_rows(m, s, w, g, lo, hi)
-
-
-@wp.func
-def pgs_group_lanes(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
-    """PGS of group g of world w by the 32 threads (lanes) of one GPU warp (`kernels.native.pgs_rows_lanes`:
-    the same sweeps and results as `pgs_group_world`); on the CPU, or for a group of more than 96 rows, lane 0
-    runs `pgs_rows` alone. Every lane of the warp calls it with the same (w, g)."""
-    if g < s.ngroup[w]:
-        span = s.group_span[g, w]
-        it = pgs_rows_lanes(s.efc_a, s.efc_v, s.efc_lambda, s.efc_bias, s.efc_mu, s.efc_type, s.efc_group,
-                            s.efc_span, w, g, span[0], span[1], lane, m.solver_iterations, m.solver_tolerance)
-        pgs_lanes_finish(m, s, w, g, lane, span[0], span[1], it)
-
-
-@wp.func
-def pgs_group_lanes_staged(m: ModelArrays, s: StateArrays, w: int, g: int, lane: int):
-    """`pgs_group_lanes` with the group's block of the Delassus matrix staged in shared memory
-    (`kernels.native.pgs_rows_lanes_staged`, groups of up to 32 rows); a function and kernel of its own, as the
-    shared memory is reserved by every kernel that could call it."""
-    if g < s.ngroup[w]:
-        span = s.group_span[g, w]
-        it = pgs_rows_lanes_staged(s.efc_a, s.efc_v, s.efc_lambda, s.efc_bias, s.efc_mu, s.efc_type, s.efc_group,
-                                   s.efc_span, w, g, span[0], span[1], lane, m.solver_iterations, m.solver_tolerance)
-        pgs_lanes_finish(m, s, w, g, lane, span[0], span[1], it)
 
 
 @wp.func

@@ -6,8 +6,7 @@ import warp as wp
 from kernels.constraint import (apply_impulses_world, block_row, clear_contacts, collide_pair, collide_world,
                                 contact_rows, contact_rows_fit, efc_a_row, efc_x_row, impulse_dof, impulse_world,
                                 keep_contact, keep_contact_force, limit_rows_world, make_rows_world, order_contact,
-                                pgs_group_lanes, pgs_group_lanes_staged, pgs_group_world, pgs_world, row_groups_world,
-                                warm_velocity_row, warm_velocity_world)
+                                pgs_group_world, pgs_world, row_groups_world, warm_velocity_row, warm_velocity_world)
 from kernels.layout import (FLAG_CONTACT_OVERFLOW, FLAG_FELL_THROUGH, FLAG_NAN, FRC_FORWARD, FRC_PD, FRC_STAGE,
                             FRC_STEP, JNT_BALL, JNT_FREE, JNT_HINGE, JNT_SLIDE, ControlArrays, ModelArrays,
                             StateArrays, param_row)
@@ -348,21 +347,6 @@ def pgs_group_kernel(m: ModelArrays, s: StateArrays):
     """Projected Gauss-Seidel, one thread per (row group, world): groups share no tree (`row_groups_world`)."""
     g, w = wp.tid()
     pgs_group_world(m, s, w, g)
-
-
-@wp.kernel
-def pgs_group_lanes_kernel(m: ModelArrays, s: StateArrays):
-    """Projected Gauss-Seidel, one GPU warp (32 threads, the lanes) per (row group, world): the lanes hold the
-    group's rows and update their velocities together (`pgs_group_lanes`); launched (ntree, nworld, 32)."""
-    g, w, lane = wp.tid()
-    pgs_group_lanes(m, s, w, g, lane)
-
-
-@wp.kernel
-def pgs_group_lanes_staged_kernel(m: ModelArrays, s: StateArrays):
-    """`pgs_group_lanes_kernel` with each group's block of the Delassus matrix in shared memory."""
-    g, w, lane = wp.tid()
-    pgs_group_lanes_staged(m, s, w, g, lane)
 
 
 # ---- the same constraint stages with one thread per world (the serial CPU path): the row loops run inside

@@ -9,8 +9,6 @@
 # Then on the device (wheels in /tmp/site; carry ".old" and ".gpucache"):
 #   bash tools/gpu_ab.sh [ROUNDS]             -> $OUT/ab.jsonl: one line per run, {"side": "A"|"B", ...}
 #   SIDES="A B C" adds C: the working tree with --concurrent off (its contact stages in line, one stream)
-#   SIDES="B P Q": P is the working tree with --pgs lanes (each row group's PGS on the 32 lanes of a warp),
-#                 Q with --pgs lanes-staged (the same with the group's Delassus block in shared memory)
 #   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
 #                 (BOXLOCO_WORLD_MAJOR=contacts,state; B stores them world-fastest on a GPU), and S: the
 #                 same with only the state and control arrays world-major (B - S: their share; S - L: the
@@ -39,8 +37,6 @@ for ((r = 0; r < rounds; r++)); do
     extra=""
     if [ $side = A ]; then dir=$PWD/.old cache=${CACHE_A:-$PWD/.old/.gpucache}; else dir=$PWD cache=${CACHE_B:-$PWD/.gpucache}; fi
     [ $side = C ] && extra="--concurrent off"
-    [ $side = P ] && extra="--pgs lanes"
-    [ $side = Q ] && extra="--pgs lanes-staged"
     major=""
     [ $side = L ] && major=contacts,state
     [ $side = S ] && major=state
@@ -69,9 +65,8 @@ for (bench, side), ds in sorted(runs.items()):
                                   "runs": len(ds), "prof": {k: round(statistics.median(v), 1) for k, v in prof.items()}}
 for bench in sorted({b for b, _ in runs}):
     # X - Y per stage, ns per world-step: negative where X is faster. B - A: the working tree against the old
-    # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes;
-    # P - B, Q - B: the lanes PGS, from memory and staged
-    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("Q", "B")):
+    # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes
+    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A")):
         sx, sy = summary.get(f"{bench}_{x}"), summary.get(f"{bench}_{y}")
         if sx and sy:
             summary[f"{bench}_{x}_minus_{y}"] = {k: round(sx["prof"][k] - sy["prof"].get(k, 0.0), 1) for k in sx["prof"]}

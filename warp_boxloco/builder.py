@@ -44,17 +44,6 @@ class SimOptions:
     """Solve independent groups of constraint rows (kinematic trees linked by rows: the humanoid, a box stack,
     a lone box) as separate PGS problems, each stopping when its own impulses settle; on the tree-parallel
     path one thread per (group, world). False: one PGS over all rows of a world, stopped together."""
-    pgs_lanes: str = "off"
-    """With pgs_groups, on the tree-parallel path: each group's PGS by the 32 threads of one GPU warp instead of
-    one thread — a lane per row keeps the row's velocity and impulse in registers, every lane takes the same
-    projected step from values shuffled between the lanes, and the lanes of the step's span update their rows at
-    once (`kernels/native.py` `pgs_rows_lanes`). "global": the lanes read the Delassus entries of the span update
-    from memory at every step (up to 3 rows a lane: groups of 96 rows, a humanoid carrying a stack); "staged":
-    each lane first copies its column of the group's block to shared memory (groups of 32 rows); "off": one
-    thread per group. The same sweeps and operations, so the same results up to the compiler's contraction;
-    larger groups, and the CPU, run the one-thread sweep. Off until timed against it
-    on a GPU (`python -m warp_boxloco.bench physics --pgs lanes|lanes-staged`): session 15's warp per group with
-    Warp tiles (a block-wide tile sum per contact, one world per 32-thread block) was 4.6x slower."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
@@ -127,12 +116,6 @@ def _static(spec: ModelSpec) -> np.ndarray:
     for b in range(1, spec.nbody):
         static[b] = spec.body_jntnum[b] == 0 and static[spec.body_parentid[b]]
     return static
-
-
-def _pgs_lanes(opt: SimOptions) -> str:
-    if opt.pgs_lanes not in ("off", "global", "staged"):
-        raise ValueError(f"SimOptions.pgs_lanes must be 'off', 'global' or 'staged', got {opt.pgs_lanes!r}")
-    return opt.pgs_lanes
 
 
 def contact_pairs(spec: ModelSpec, self_collision: bool = False) -> np.ndarray:
@@ -318,7 +301,6 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                   tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
-                  pgs_lanes=_pgs_lanes(opt) if opt.pgs_groups else "off",
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads))

@@ -217,10 +217,6 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     if model.tree_parallel or wp.get_device(model.device).is_cuda:
         # one thread per (row | row group | dof, world): the tree-parallel path, and any path on a GPU
         pgs = (pipeline.pgs_group_kernel, (model.ntree, nw)) if model.pgs_groups else (pipeline.pgs_kernel, (nw,))
-        if model.pgs_groups and model.pgs_lanes != "off":
-            staged = model.pgs_lanes == "staged"
-            pgs = (pipeline.pgs_group_lanes_staged_kernel if staged else pipeline.pgs_group_lanes_kernel,
-                   (model.ntree, nw, 32))
         # a contact's three rows are one thread's (kernels.constraint.block_row); a Model made without the block
         # count launches one thread per row, which block_row also covers (the blocks past the last are idle)
         blocks = (model.nblock_max if model.nblock_max > 0 else model.nefc_max, nw)

@@ -67,8 +67,6 @@ class Model:
     """Kinematic trees that can carry constraint rows (the most PGS row groups of a world)."""
     pgs_groups: bool = True
     """PGS per independent row group (SimOptions.pgs_groups)."""
-    pgs_lanes: str = "off"
-    """PGS of a row group by the 32 lanes of one GPU warp: "off", "global" or "staged" (SimOptions.pgs_lanes)."""
     nbranch: int = 0
     """Dof chains below the last fork of their tree (SimOptions.branch_factor; builder.dof_branches)."""
     ntrunk: int = 0

@@ -124,68 +124,6 @@ def test_concurrent_contact_stages_match_in_line(device):
         np.testing.assert_array_equal(b, a)
 
 
-# Two balls on the ground, one pushed against a wall: its rows come before and after the other's (pairs in geom
-# order: ground-a, ground-b, wall-a), so two groups' spans interleave.
-BALLS_WALL = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" size="10 10 0.1"/>
-  <geom name="wall" type="box" pos="0.2 0 0.5" size="0.05 1 0.5"/>
-  <body name="a" pos="0 0 0.1"><freejoint/><geom type="sphere" size="0.1" mass="1"/></body>
-  <body name="b" pos="-1 0 0.1"><freejoint/><geom type="sphere" size="0.1" mass="1"/></body>
-  </worldbody></mujoco>"""
-
-
-@pytest.mark.parametrize("lanes", ["global", "staged"])
-@pytest.mark.parametrize("scene", ["humanoid_boxes", "balls_wall"])
-def test_pgs_lanes_match_one_thread_pgs(scene, lanes, device):
-    """A row group's PGS by the 32 lanes of a GPU warp (SimOptions.pgs_lanes) follows the one-thread PGS: the
-    humanoid with a box stack and a lone box (groups of <= 32 rows one row a lane; the stack's 36 two a lane
-    from memory, one lane staged), and two balls whose groups' rows interleave (each warp writes back its own
-    group's rows only). On the CPU lane 0 runs the one-thread sweep, so the bits are the same; on a GPU the same
-    operations in another thread, to round-off, with the same sweep counts. "staged" reads the Delassus entries
-    from shared memory."""
-    import warp as wp
-
-    from kernels import pipeline
-
-    kernel = pipeline.pgs_group_lanes_staged_kernel if lanes == "staged" else pipeline.pgs_group_lanes_kernel
-    out = {}
-    for on in (False, True):
-        model = _model(contact_scene_xml() if scene == "humanoid_boxes" else BALLS_WALL, device, tree_parallel=True,
-                       pgs_lanes=lanes if on else "off")
-        if scene == "humanoid_boxes":
-            state, control = _dropped(model, seed=2)
-        else:
-            state, control = model.state(), model.control()
-            frc = np.zeros((NWORLD, model.nv), np.float32)
-            frc[:, 0] = 5.0 + np.arange(NWORLD)  # ball a pressed against the wall [N]
-            frc[:, 7] = -1.0  # ball b rolls away from it
-            control.qfrc_applied.assign(frc)
-        launches = {name: (k, dims) for name, k, dims, *_ in step_launches(model, state, control)}
-        want = (kernel, (model.ntree, NWORLD, 32)) if on else (pipeline.pgs_group_kernel, (model.ntree, NWORLD))
-        assert launches["pgs"][0] is want[0] and tuple(launches["pgs"][1]) == want[1]
-        wb.step(model, state, control, nstep=60)
-        a = state.arrays
-        out[on] = (state.qpos.numpy(), state.qvel.numpy(), a.group_sweeps.numpy(), a.ngroup.numpy(),
-                   a.group_span.numpy(), a.efc_group.numpy())
-    ngroup, spans, group = out[True][3:]
-    assert ngroup.min() >= 2
-    size = [spans[g, w][1] - spans[g, w][0] + 1 for w in range(NWORLD) for g in range(ngroup[w])]
-    assert min(size) <= 32  # groups on the lanes
-    if scene == "humanoid_boxes":
-        assert max(size) > 32  # and one over a lane each
-    else:  # another group's row inside a group's span, in every world
-        assert all(any((group[spans[g, w][0] : spans[g, w][1] + 1, w] != g).any() for g in range(ngroup[w]))
-                   for w in range(NWORLD))
-    if wp.get_device(device).is_cuda:
-        for a, b in zip(out[False][:2], out[True][:2], strict=True):
-            np.testing.assert_allclose(b, a, atol=1e-4)
-        assert np.abs(out[True][2].astype(int) - out[False][2]).max() <= 1
-    else:
-        for a, b in zip(out[False][:3], out[True][:3], strict=True):
-            np.testing.assert_array_equal(b, a)
-    with pytest.raises(ValueError, match="pgs_lanes"):
-        _model(BALLS_WALL, device, pgs_lanes="warp")
-
-
 GRIP_STACK = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" size="10 10 0.1"/>
   <body name="left" pos="0 0.225 1"><joint type="slide" axis="0 1 0"/><geom type="box" size="0.15 0.025 0.15"/></body>
   <body name="right" pos="0 -0.225 1"><joint type="slide" axis="0 1 0"/><geom type="box" size="0.15 0.025 0.15"/></body>
