@@ -49,8 +49,8 @@ class RunConfig:
     """Write a checkpoint every this many minutes (and always at the end)."""
     corpus: str | None = None
     """Motion corpus folder (python -m warp_boxloco.motion corpus), or a folder of your own BVH / AMASS /
-    DeepMimic / qpos files (retargeted onto the humanoid; a retarget.map there overrides the BVH name map);
-    None: synthesize one in memory."""
+    DeepMimic / qpos files (retargeted onto the humanoid; a retarget.map there overrides the BVH name map),
+    or one such file; None: synthesize one in memory."""
     corpus_minutes: float = 6.0
     """Minutes of motion to synthesize when no corpus folder is given."""
     corpus_seed: int = 0

@@ -234,12 +234,18 @@ def load_corpus(path: str | pathlib.Path, box_width: float | str | None = None) 
     """Clips of a corpus folder, in index order (float64 humanoid clips with contacts and labels).
 
     Args:
-        path: corpus folder (`python -m warp_boxloco.motion corpus`), or a folder of the user's own motion
-            files without index.json (`MOTION_SUFFIXES`: retargeted onto the humanoid, `_load_motion_files`).
+        path: corpus folder (`python -m warp_boxloco.motion corpus`), a folder of the user's own motion
+            files without index.json (`MOTION_SUFFIXES`: retargeted onto the humanoid, `_load_motion_files`),
+            or one such file.
         box_width: None = the walking clips; a width [m] = the walk-and-carry clips of that box width;
             "all" = every clip.
     """
     path = pathlib.Path(path)
+    if path.is_file() and path.name.lower().endswith(MOTION_SUFFIXES):
+        return _load_motion_files(path.parent, [path], box_width)
+    if path.is_file():
+        raise CorpusError(f"{path}: not a corpus folder or a motion file (a folder, or one of "
+                          f"{', '.join(MOTION_SUFFIXES)})")
     if not path.is_dir():
         raise CorpusError(f"{path / 'index.json'}: no corpus folder here (build one with `python -m "
                           "warp_boxloco.motion corpus`, or give a folder of motion files)")

@@ -40,3 +40,18 @@ def test_bad_files_in_a_plain_folder_name_the_file(tmp_path):
         load_corpus(tmp_path)
     with pytest.raises(CorpusError, match=r"empty/index\.json: no corpus folder here"):
         load_corpus(tmp_path / "empty")
+
+
+def test_one_motion_file_is_a_corpus_of_one_clip(tmp_path):
+    """`--corpus walk.bvh` takes the file alone (the same clip as from its folder); a file of another kind is
+    an error naming it, not a missing index.json inside it."""
+    src = synthesize_clip(3.0, 5)
+    write_bvh(src, tmp_path / "walk.bvh")
+    np.save(tmp_path / "other.npy", src.to_qpos())
+    (one,) = load_corpus(tmp_path / "walk.bvh")
+    from_folder = {c.name: c for c in load_corpus(tmp_path)}["walk"]
+    assert one.name == "walk" and one.num_frames == from_folder.num_frames
+    np.testing.assert_array_equal(one.to_qpos(), from_folder.to_qpos())
+    (tmp_path / "notes.md").write_text("not motion")
+    with pytest.raises(CorpusError, match=r"notes\.md: not a corpus folder or a motion file"):
+        load_corpus(tmp_path / "notes.md")
