@@ -64,10 +64,11 @@ def baseline_xml(path: str | None = None) -> str:
 
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
-               concurrent_contacts: bool = True, cpu_threads: int = 1) -> dict:
+               concurrent_contacts: bool = True, cpu_threads: int = 1, pgs_shared: bool = False) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
-    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, branch_factor=branch_factor,
+    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
+                            branch_factor=branch_factor,
                             concurrent_contacts=concurrent_contacts, cpu_threads=cpu_threads)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
@@ -110,7 +111,7 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "root_speed_m_s": float(np.linalg.norm(state.qvel.numpy()[:, :3], axis=1).mean()),
            "tree_parallel": model.tree_parallel,
            "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
-           "pgs": "groups" if model.pgs_groups else "world",
+           "pgs": "shared" if model.pgs_shared else "groups" if model.pgs_groups else "world",
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
            "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads}
     if profile:
@@ -122,7 +123,7 @@ def profile_stages(model, state, control, nstep: int) -> dict:
     """Time every launch of the step separately (CUDA events on GPU, wall clock on CPU), ns per world-step.
 
     Launches run one by one here, without the graph, so the stages add up to a little more than the step."""
-    from warp_boxloco.physics import step_launches
+    from warp_boxloco.physics import launch_stage, step_launches
 
     launches = step_launches(model, state, control)
     dev = wp.get_device(model.device)
@@ -132,7 +133,7 @@ def profile_stages(model, state, control, nstep: int) -> dict:
             events = [wp.Event(device=dev, enable_timing=True) for _ in range(len(launches) + 1)]
             wp.record_event(events[0])
             for i, (_name, kernel, dim, inputs) in enumerate(launches):
-                wp.launch(kernel, dim=dim, inputs=inputs, device=dev)
+                launch_stage(kernel, dim, inputs, dev)
                 wp.record_event(events[i + 1])
             wp.synchronize_device(dev)
             for i, (name, *_rest) in enumerate(launches):
@@ -140,7 +141,7 @@ def profile_stages(model, state, control, nstep: int) -> dict:
         else:
             for name, kernel, dim, inputs in launches:
                 t0 = time.perf_counter()
-                wp.launch(kernel, dim=dim, inputs=inputs, device=dev)
+                launch_stage(kernel, dim, inputs, dev)
                 total[name] += time.perf_counter() - t0
     return {name: 1e9 * s / (nstep * model.nworld) for name, s in total.items()}
 
@@ -207,7 +208,8 @@ def _run(args, scene: str | None) -> dict:
     runs = []
     for k in range(max(args.repeat, 1)):
         ours = bench_ours(args.device, args.nworld, args.nstep, scene, tree_parallel, args.profile and k == 0,
-                          pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch",
+                          pgs_groups=args.pgs != "world", pgs_shared=args.pgs == "shared",
+                          branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads)
         base = None
         if not args.no_baseline:
@@ -251,8 +253,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print only the JSON line")
     parser.add_argument("--tree-parallel", choices=["auto", "on", "off"], default="auto",
                         help="smooth dynamics one thread per body/dof and world (auto: on for CUDA)")
-    parser.add_argument("--pgs", choices=["groups", "world"], default="groups",
-                        help="PGS per independent row group (one thread each on the tree-parallel path) or per world")
+    parser.add_argument("--pgs", choices=["groups", "shared", "world"], default="groups",
+                        help="PGS per independent row group (one thread each on the tree-parallel path; shared: "
+                             "sweeping in GPU shared memory, SimOptions.pgs_shared) or per world")
     parser.add_argument("--factor", choices=["branch", "serial"], default="branch",
                         help="tree-parallel path: branch-parallel LTDL of the system matrix, or one thread per world")
     parser.add_argument("--concurrent", choices=["on", "off"], default="on",

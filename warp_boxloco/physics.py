@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
-from kernels import pipeline, tree
+from kernels import pgs_shared, pipeline, tree
 from kernels.layout import FRC_FORWARD, FRC_PD, FRC_STAGE, FRC_STEP
 from warp_boxloco.builder import SimOptions, finalize
 from warp_boxloco.mjcf import load_spec
@@ -217,6 +217,8 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     if model.tree_parallel or wp.get_device(model.device).is_cuda:
         # one thread per (row | row group | dof, world): the tree-parallel path, and any path on a GPU
         pgs = (pipeline.pgs_group_kernel, (model.ntree, nw)) if model.pgs_groups else (pipeline.pgs_kernel, (nw,))
+        if model.pgs_shared:  # (on the CPU the same kernel sweeps from memory)
+            pgs = (pgs_shared.pgs_group_shared_kernel, (model.ntree, nw))
         # a contact's three rows are one thread's (kernels.constraint.block_row); a Model made without the block
         # count launches one thread per row, which block_row also covers (the blocks past the last are idle)
         blocks = (model.nblock_max if model.nblock_max > 0 else model.nefc_max, nw)
@@ -306,7 +308,7 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     if side is None:
         for k in range(nstep):
             for _name, kernel, dim, inputs in first if k == 0 else later:
-                wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
+                launch_stage(kernel, dim, inputs, model.device)
         return
     # on a GPU the contact stages run on a second stream beside the smooth stages and the factor, most of
     # which keep only a few threads per world busy (the trunk factor one): forked after the motion axes,
@@ -319,14 +321,22 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
                 if not forked:
                     side.wait_stream(main)
                     forked = True
-                wp.launch(kernel, dim=dim, inputs=inputs, device=model.device, stream=side)
+                launch_stage(kernel, dim, inputs, model.device, stream=side)
                 continue
             if forked and name == "limit_rows":
                 main.wait_stream(side)
                 forked = False
-            wp.launch(kernel, dim=dim, inputs=inputs, device=model.device, stream=main)
+            launch_stage(kernel, dim, inputs, model.device, stream=main)
         if forked:
             main.wait_stream(side)
+
+
+def launch_stage(kernel, dim, inputs, device, stream=None) -> None:
+    """Launch one stage of `step_launches` with its module's block size: 256 threads (Warp's default) but for
+    `kernels.pgs_shared`, whose 32-thread blocks size its shared memory (the compiled module is the one for
+    that block size, so a launch with another would compile another); on the CPU, one thread a block."""
+    block = kernel.module.options.get("block_dim", 256) if wp.get_device(device).is_cuda else None
+    wp.launch(kernel, dim=dim, inputs=inputs, device=device, stream=stream, block_dim=block)
 
 
 def _without_opening_check(launches: list) -> list:
