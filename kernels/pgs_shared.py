@@ -47,7 +47,8 @@ for (int i = 0; i < n; ++i) {
     const int ri = lo + i;
     const int* spi = reinterpret_cast<const int*>(ROWP_(span, ri));
     const int s0 = spi[0], s1 = spi[1];
-    sh_t[i][ln] = *reinterpret_cast<const int*>(ROWP_(grp, ri)) == g ? *reinterpret_cast<const int*>(ROWP_(typ, ri)) : -1;
+    const int gi = *reinterpret_cast<const int*>(ROWP_(grp, ri));
+    sh_t[i][ln] = gi == g ? *reinterpret_cast<const int*>(ROWP_(typ, ri)) : -1;
     sh_v[i][ln] = F_(v, ri);
     sh_l[i][ln] = F_(lam, ri);
     for (int k = i; k < n; ++k) {

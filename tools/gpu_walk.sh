@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One device call: train the walk-only tracking policy on CUDA for MINUTES (resuming RESUME, default
-# policies/walk_scratch/checkpoint.pt, when it exists; a missing one starts a fresh run), then evaluate its best policy into $OUT/walk.json (issue 7).
+# policies/walk_scratch/checkpoint.pt, when it exists; a missing one starts a fresh run), then evaluate its
+# best policy into $OUT/walk.json (issue 7).
 # training.run evaluates the held-out clips every 2 minutes and at the end of the call and keeps the best
 # as policy_best.pt (the resumed run's best is carried over from beside RESUME); walk.json is that policy's
 # report (its "checkpoint" field names the iteration), or policy.pt's where there is no policy_best.pt.

@@ -48,8 +48,8 @@ class SimOptions:
     """With pgs_groups, on a GPU: each group's sweeps run in shared memory (`kernels/pgs_shared.py`: the thread
     copies its group's Delassus block, row velocities and impulses there first; groups of up to 24 rows, larger
     ones from memory as before). The same sweeps and operations as one thread from memory, so the same results up
-    to the compiler's contraction; on the CPU the same kernel sweeps from memory. Off until timed against it on a GPU (`python -m
-    warp_boxloco.bench physics --pgs shared`)."""
+    to the compiler's contraction; on the CPU the same kernel sweeps from memory. Off until timed against it on a
+    GPU (`python -m warp_boxloco.bench physics --pgs shared`)."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
