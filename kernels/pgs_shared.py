@@ -1,7 +1,7 @@
 """PGS of a row group with its Delassus block in the GPU's shared memory: one thread per (group, world), as
 `kernels.pipeline.pgs_group_kernel`, launched in blocks of 32 threads (this module's `block_dim`).
 
-One thread per (group, world) leaves a standing humanoid's 16384 worlds ~1 warp per scheduler, and every
+One thread per (group, world) gives a standing humanoid's 16384 worlds 64 blocks of 256, and every
 contact step of its sweeps waits on the L2 for the Delassus entries and row velocities it reads (a
 24-row span update in three round trips, after the step's own inputs): that latency chain, 40 contact steps
 long, is the PGS stage's ~20 ns a world-step. Here each thread first copies its group's block of A (the upper

@@ -3,6 +3,7 @@
 # module by the hash of its source; a cache built before the last change to kernels/ misses, and the lent machine
 # then compiles kernels.pipeline for ~3 minutes of device time (session 13). Prints one line per module and exits 1
 # on a miss (rebuild with: bash tools/gpu_aot.sh).   Usage: bash tools/gpu_cache_check.sh [CACHE_DIR]
+# BLOCK_DIM=N: the modules' variants for launches of N threads a block (SimOptions.block_dim) instead.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CACHE=${1:-$PWD/.gpucache} PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} python3 - <<'PYEOF'
@@ -17,7 +18,12 @@ for path in sorted(pathlib.Path("kernels").glob("*.py")):
         continue
     name = f"kernels.{path.stem}"
     importlib.import_module(name)
-    digest = wp.get_module(name).hash_module().hex()[:7]
+    module = wp.get_module(name)
+    block = int(os.environ.get("BLOCK_DIM", "0"))
+    if block > 0 and module.options["block_dim"] == 256:  # the variant of tools/gpu_aot.sh's BLOCK_DIM=N
+        digest = module.get_module_hash(block).hex()[:7]
+    else:
+        digest = module.hash_module().hex()[:7]
     found = (cache / f"wp_kernels.{path.stem}_{digest}").is_dir()
     missing += not found
     print(f"{name} {digest}: {'cached' if found else 'MISSING'}")

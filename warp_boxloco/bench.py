@@ -64,12 +64,13 @@ def baseline_xml(path: str | None = None) -> str:
 
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
-               concurrent_contacts: bool = True, cpu_threads: int = 1, pgs_shared: bool = False) -> dict:
+               concurrent_contacts: bool = True, cpu_threads: int = 1, pgs_shared: bool = False,
+               block_dim: int = 0) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
     options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
                             branch_factor=branch_factor,
-                            concurrent_contacts=concurrent_contacts, cpu_threads=cpu_threads)
+                            concurrent_contacts=concurrent_contacts, cpu_threads=cpu_threads, block_dim=block_dim)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
@@ -113,7 +114,8 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
            "pgs": "shared" if model.pgs_shared else "groups" if model.pgs_groups else "world",
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
-           "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads}
+           "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads,
+           "block_dim": model.block_dim}
     if profile:
         out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
     return out
@@ -133,7 +135,7 @@ def profile_stages(model, state, control, nstep: int) -> dict:
             events = [wp.Event(device=dev, enable_timing=True) for _ in range(len(launches) + 1)]
             wp.record_event(events[0])
             for i, (_name, kernel, dim, inputs) in enumerate(launches):
-                launch_stage(kernel, dim, inputs, dev)
+                launch_stage(kernel, dim, inputs, dev, block_dim=model.block_dim)
                 wp.record_event(events[i + 1])
             wp.synchronize_device(dev)
             for i, (name, *_rest) in enumerate(launches):
@@ -141,7 +143,7 @@ def profile_stages(model, state, control, nstep: int) -> dict:
         else:
             for name, kernel, dim, inputs in launches:
                 t0 = time.perf_counter()
-                launch_stage(kernel, dim, inputs, dev)
+                launch_stage(kernel, dim, inputs, dev, block_dim=model.block_dim)
                 total[name] += time.perf_counter() - t0
     return {name: 1e9 * s / (nstep * model.nworld) for name, s in total.items()}
 
@@ -210,7 +212,8 @@ def _run(args, scene: str | None) -> dict:
         ours = bench_ours(args.device, args.nworld, args.nstep, scene, tree_parallel, args.profile and k == 0,
                           pgs_groups=args.pgs != "world", pgs_shared=args.pgs == "shared",
                           branch_factor=args.factor == "branch",
-                          concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads)
+                          concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads,
+                          block_dim=args.block_dim)
         base = None
         if not args.no_baseline:
             if wp.get_device(args.device).is_cuda:
@@ -267,6 +270,9 @@ def main(argv: list[str] | None = None) -> int:
                              "the ratio compares one core with one core)")
     parser.add_argument("--repeat", type=int, default=1,
                         help="run ours and the baseline this many times, alternating; report medians")
+    parser.add_argument("--block-dim", type=int, default=0,
+                        help="GPU threads per block of the step's launches (SimOptions.block_dim; 0: each kernel "
+                             "module's own, 256 but for the shared-memory PGS's 32)")
     args = parser.parse_args(argv)
     wp.config.quiet = True
     wp.init()

@@ -54,6 +54,12 @@ class SimOptions:
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
     thread per world walks every dof. The per-world path always factorises serially."""
+    block_dim: int = 0
+    """CUDA threads per block of the step's launches; 0: each kernel module's own (Warp's 256, 32 for
+    `kernels.pgs_shared`). The per-world stages launch 16384 threads at 16384 worlds: 64 blocks of 256 fill 64 of
+    an H100's 132 SMs, where blocks of 64 spread the same warps over all of them. A module runs compiled for the
+    block size of its launch (`bash tools/gpu_aot.sh` with BLOCK_DIM=N builds that variant). Off (0) until timed
+    (`python -m warp_boxloco.bench physics --block-dim 64`). The results do not depend on it."""
     concurrent_contacts: bool = True
     """On a GPU (tree-parallel Euler path), run the narrow phase and the contact rows on a second stream beside
     the smooth stages and the factor, which they do not depend on (`physics.step`); False: all in one stream.
@@ -122,6 +128,12 @@ def _static(spec: ModelSpec) -> np.ndarray:
     for b in range(1, spec.nbody):
         static[b] = spec.body_jntnum[b] == 0 and static[spec.body_parentid[b]]
     return static
+
+
+def _block_dim(n: int) -> int:
+    if n != 0 and (n < 32 or n > 1024 or n % 32 != 0):
+        raise ValueError(f"SimOptions.block_dim must be 0 or a multiple of 32 from 32 to 1024, got {n}")
+    return int(n)
 
 
 def contact_pairs(spec: ModelSpec, self_collision: bool = False) -> np.ndarray:
@@ -310,7 +322,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   pgs_shared=bool(opt.pgs_shared and opt.pgs_groups),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
-                  concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads))
+                  concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),
+                  block_dim=_block_dim(opt.block_dim))
     if model.concurrent_contacts and wp.get_device(device).is_cuda:
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
         model.__dict__["_contact_stream"] = wp.Stream(device)

@@ -308,7 +308,7 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
     if side is None:
         for k in range(nstep):
             for _name, kernel, dim, inputs in first if k == 0 else later:
-                launch_stage(kernel, dim, inputs, model.device)
+                launch_stage(kernel, dim, inputs, model.device, block_dim=model.block_dim)
         return
     # on a GPU the contact stages run on a second stream beside the smooth stages and the factor, most of
     # which keep only a few threads per world busy (the trunk factor one): forked after the motion axes,
@@ -321,21 +321,26 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
                 if not forked:
                     side.wait_stream(main)
                     forked = True
-                launch_stage(kernel, dim, inputs, model.device, stream=side)
+                launch_stage(kernel, dim, inputs, model.device, stream=side, block_dim=model.block_dim)
                 continue
             if forked and name == "limit_rows":
                 main.wait_stream(side)
                 forked = False
-            launch_stage(kernel, dim, inputs, model.device, stream=main)
+            launch_stage(kernel, dim, inputs, model.device, stream=main, block_dim=model.block_dim)
         if forked:
             main.wait_stream(side)
 
 
-def launch_stage(kernel, dim, inputs, device, stream=None) -> None:
+def launch_stage(kernel, dim, inputs, device, stream=None, block_dim: int = 0) -> None:
     """Launch one stage of `step_launches` with its module's block size: 256 threads (Warp's default) but for
     `kernels.pgs_shared`, whose 32-thread blocks size its shared memory (the compiled module is the one for
-    that block size, so a launch with another would compile another); on the CPU, one thread a block."""
-    block = kernel.module.options.get("block_dim", 256) if wp.get_device(device).is_cuda else None
+    that block size, so a launch with another would compile another); `block_dim` > 0 (SimOptions.block_dim)
+    replaces Warp's default, not a module's own. On the CPU, one thread a block."""
+    block = None
+    if wp.get_device(device).is_cuda:
+        block = kernel.module.options.get("block_dim", 256)
+        if block_dim > 0 and block == 256:
+            block = block_dim
     wp.launch(kernel, dim=dim, inputs=inputs, device=device, stream=stream, block_dim=block)
 
 

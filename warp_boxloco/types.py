@@ -82,6 +82,8 @@ class Model:
     """Branch-parallel LTDL on the tree-parallel Euler path (SimOptions.branch_factor)."""
     concurrent_contacts: bool = True
     """Contact stages on a second stream beside the smooth stages, on a GPU (SimOptions.concurrent_contacts)."""
+    block_dim: int = 0
+    """CUDA threads per block of the step's launches, 0: each kernel module's own (SimOptions.block_dim)."""
     cpu_threads: int = 1
     """CPU threads the per-world step splits the worlds over (SimOptions.cpu_threads, resolved)."""
 

@@ -225,3 +225,23 @@ def test_pgs_in_shared_memory_matches_one_thread_pgs(scene, device):
     else:
         for a, b in zip(out[False][:3], out[True][:3], strict=True):
             np.testing.assert_array_equal(b, a)
+
+
+def test_block_dim_changes_the_launch_not_the_results(device):
+    """SimOptions.block_dim (threads per block of the step's launches) leaves every thread's work as it was: the
+    same bits after a second of the humanoid with boxes; the shared-memory PGS keeps its own 32-thread blocks. A
+    size that is not a multiple of a warp is refused."""
+    from kernels import pgs_shared
+
+    out = []
+    for block in (0, 64):
+        model = _model(contact_scene_xml(), device, tree_parallel=True, block_dim=block, pgs_shared=True)
+        assert model.block_dim == block
+        state, control = _dropped(model, seed=4)
+        wb.step(model, state, control, nstep=120)
+        out.append((state.qpos.numpy(), state.qvel.numpy(), state.arrays.group_sweeps.numpy()))
+    for a, b in zip(*out, strict=True):
+        np.testing.assert_array_equal(b, a)
+    assert pgs_shared.pgs_group_shared_kernel.module.options["block_dim"] == 32
+    with pytest.raises(ValueError, match="block_dim"):
+        _model(BALLS_WALL, device, block_dim=48)
