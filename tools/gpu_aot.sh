@@ -30,8 +30,9 @@ for path in sorted(pathlib.Path("kernels").glob("*.py")):
     t0 = time.perf_counter()
     module = importlib.import_module(name)
     block = int(os.environ["BLOCK_DIM"])
-    if block > 0 and wp.get_module(name).options["block_dim"] == 256:
-        wp.set_module_options({"block_dim": block}, module=module)  # as a launch with block_dim=N resolves it
+    if block > 0:  # the variant a launch with SimOptions.block_dim = N loads
+        from warp_boxloco.physics import module_block_dim
+        wp.set_module_options({"block_dim": module_block_dim(wp.get_module(name), block)}, module=module)
     out = wp.compile_aot_module(module, arch=arch)
     if os.environ["PTX"] != "0":
         out += wp.compile_aot_module(module, arch=75, use_ptx=True)

@@ -20,8 +20,9 @@ for path in sorted(pathlib.Path("kernels").glob("*.py")):
     importlib.import_module(name)
     module = wp.get_module(name)
     block = int(os.environ.get("BLOCK_DIM", "0"))
-    if block > 0 and module.options["block_dim"] == 256:  # the variant of tools/gpu_aot.sh's BLOCK_DIM=N
-        digest = module.get_module_hash(block).hex()[:7]
+    if block > 0:  # the variant of tools/gpu_aot.sh's BLOCK_DIM=N
+        from warp_boxloco.physics import module_block_dim
+        digest = module.get_module_hash(module_block_dim(module, block)).hex()[:7]
     else:
         digest = module.hash_module().hex()[:7]
     found = (cache / f"wp_kernels.{path.stem}_{digest}").is_dir()

@@ -331,16 +331,18 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
             main.wait_stream(side)
 
 
+def module_block_dim(module, block_dim: int = 0) -> int:
+    """CUDA threads per block with which the stages of Warp module `module` launch: its own block size, 256
+    (Warp's default) but for `kernels.pgs_shared`, whose 32-thread blocks size its shared memory; `block_dim` > 0
+    (SimOptions.block_dim) replaces Warp's default, not a module's own. A module runs compiled for that size, so
+    `tools/gpu_aot.sh` and `tools/gpu_cache_check.sh` build and look up the variant this names."""
+    block = module.options.get("block_dim", 256)
+    return block_dim if block_dim > 0 and block == 256 else block
+
+
 def launch_stage(kernel, dim, inputs, device, stream=None, block_dim: int = 0) -> None:
-    """Launch one stage of `step_launches` with its module's block size: 256 threads (Warp's default) but for
-    `kernels.pgs_shared`, whose 32-thread blocks size its shared memory (the compiled module is the one for
-    that block size, so a launch with another would compile another); `block_dim` > 0 (SimOptions.block_dim)
-    replaces Warp's default, not a module's own. On the CPU, one thread a block."""
-    block = None
-    if wp.get_device(device).is_cuda:
-        block = kernel.module.options.get("block_dim", 256)
-        if block_dim > 0 and block == 256:
-            block = block_dim
+    """Launch one stage of `step_launches` with `module_block_dim` threads a block; on the CPU, one."""
+    block = module_block_dim(kernel.module, block_dim) if wp.get_device(device).is_cuda else None
     wp.launch(kernel, dim=dim, inputs=inputs, device=device, stream=stream, block_dim=block)
 
 
