@@ -241,9 +241,9 @@ def load_corpus(path: str | pathlib.Path, box_width: float | str | None = None) 
             "all" = every clip.
     """
     path = pathlib.Path(path)
-    if path.is_file() and path.name.lower().endswith(MOTION_SUFFIXES):
-        return _load_motion_files(path.parent, [path], box_width)
     if path.is_file():
+        if path.name.lower().endswith(MOTION_SUFFIXES):
+            return _load_motion_files(path.parent, [path], box_width)
         raise CorpusError(f"{path}: not a corpus folder or a motion file (a folder, or one of "
                           f"{', '.join(MOTION_SUFFIXES)})")
     if not path.is_dir():
