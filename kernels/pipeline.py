@@ -14,7 +14,10 @@ from kernels.math import quat_angle, quat_exp, quat_from_qpos, quat_log, rotvec_
 from kernels.smooth import (bias_world, euler_kick_dof, factor_world, kinematics_world, mass_matrix_world,
                             smooth_acceleration_world, solve_vec, velocity_world)
 
-wp.set_module_options({"enable_backward": False})
+# Blocks of 64 threads: at 16384 worlds a per-world stage is 16384 threads, 64 blocks of 256 on 64 of an H100's
+# 132 SMs, where blocks of 64 spread them over all (session 23 on an H200: 4 % less profiled time a step, 0.6 %
+# more steps/s standing, 1.9 % with boxes; docs/benchmarks.md). Threads do the same work at any size.
+wp.set_module_options({"enable_backward": False, "block_dim": 64})
 
 
 @wp.kernel

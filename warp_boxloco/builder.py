@@ -44,22 +44,16 @@ class SimOptions:
     """Solve independent groups of constraint rows (kinematic trees linked by rows: the humanoid, a box stack,
     a lone box) as separate PGS problems, each stopping when its own impulses settle; on the tree-parallel
     path one thread per (group, world). False: one PGS over all rows of a world, stopped together."""
-    pgs_shared: bool = False
-    """With pgs_groups, on a GPU: each group's sweeps run in shared memory (`kernels/pgs_shared.py`: the thread
-    copies its group's Delassus block, row velocities and impulses there first; groups of up to 24 rows, larger
-    ones from memory as before). The same sweeps and operations as one thread from memory, so the same results up
-    to the compiler's contraction; on the CPU the same kernel sweeps from memory. Off until timed against it on a
-    GPU (`python -m warp_boxloco.bench physics --pgs shared`)."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
     thread per world walks every dof. The per-world path always factorises serially."""
     block_dim: int = 0
-    """CUDA threads per block of the step's launches; 0: each kernel module's own (Warp's 256, 32 for
-    `kernels.pgs_shared`). The per-world stages launch 16384 threads at 16384 worlds: 64 blocks of 256 fill 64 of
-    an H100's 132 SMs, where blocks of 64 spread the same warps over all of them. A module runs compiled for the
-    block size of its launch (`bash tools/gpu_aot.sh` with BLOCK_DIM=N builds that variant). Off (0) until timed
-    (`python -m warp_boxloco.bench physics --block-dim 64`). The results do not depend on it."""
+    """CUDA threads per block of the step's launches; 0: the kernel modules' own, 64 (`kernels.pipeline`,
+    `kernels.tree`: at 16384 worlds a per-world stage's 16384 threads in blocks of 256 fill 64 of an H100's 132
+    SMs, in blocks of 64 all of them). For tuning on other cards (`python -m warp_boxloco.bench physics
+    --block-dim 128`); a module runs compiled for the block size of its launch (`bash tools/gpu_aot.sh` with
+    BLOCK_DIM=N builds that variant). The results do not depend on it."""
     concurrent_contacts: bool = True
     """On a GPU (tree-parallel Euler path), run the narrow phase and the contact rows on a second stream beside
     the smooth stages and the factor, which they do not depend on (`physics.step`); False: all in one stream.
@@ -319,7 +313,6 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                   tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
-                  pgs_shared=bool(opt.pgs_shared and opt.pgs_groups),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),
