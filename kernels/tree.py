@@ -29,9 +29,7 @@ from kernels.smooth import (
     system_row,
 )
 
-# Blocks of 64 threads, as in kernels.pipeline: at 16384 worlds a per-world stage is 16384 threads, 64 blocks of 256 on 64 of an H100's
-# 132 SMs, where blocks of 64 spread them over all (session 23 on an H200: 4 % less profiled time a step, 0.6 %
-# more steps/s standing, 1.9 % with boxes; docs/benchmarks.md). Threads do the same work at any size.
+# Blocks of 64 threads, as kernels.pipeline's (the reason and the measurement are there).
 wp.set_module_options({"enable_backward": False, "block_dim": 64})
 
 
