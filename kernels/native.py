@@ -554,6 +554,9 @@ const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
 ch = wp::max(ch, wp::mul(aiso, wp::max(wp::abs(d1), wp::abs(d2))));
 """
 
+CONTACT_STEP = _CONTACT_STEP
+"""The contact step's C snippet, for the other PGS sweeps (`kernels.pgs_shared`)."""
+
 
 @wp.func_native("""
 const size_t s0 = a.strides[0], s1 = a.strides[1];

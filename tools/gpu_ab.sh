@@ -9,6 +9,7 @@
 # Then on the device (wheels in /tmp/site; carry ".old" and ".gpucache"):
 #   bash tools/gpu_ab.sh [ROUNDS]             -> $OUT/ab.jsonl: one line per run, {"side": "A"|"B", ...}
 #   SIDES="A B C" adds C: the working tree with --concurrent off (its contact stages in line, one stream)
+#   SIDES="B P": P is the working tree with --pgs shared (each row group's PGS sweeps in shared memory)
 #   SIDES="B K": K is the working tree with --block-dim $K_BLOCK (default 256, Warp's, against the modules' 64;
 #                 needs that build: BLOCK_DIM=$K_BLOCK MODULES="pipeline tree" PTX=0 bash tools/gpu_aot.sh)
 #   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
@@ -39,6 +40,7 @@ for ((r = 0; r < rounds; r++)); do
     extra=""
     if [ $side = A ]; then dir=$PWD/.old cache=${CACHE_A:-$PWD/.old/.gpucache}; else dir=$PWD cache=${CACHE_B:-$PWD/.gpucache}; fi
     [ $side = C ] && extra="--concurrent off"
+    [ $side = P ] && extra="--pgs shared"
     [ $side = K ] && extra="--block-dim ${K_BLOCK:-256}"
     major=""
     [ $side = L ] && major=contacts,state
@@ -69,8 +71,8 @@ for (bench, side), ds in sorted(runs.items()):
 for bench in sorted({b for b, _ in runs}):
     # X - Y per stage, ns per world-step: negative where X is faster. B - A: the working tree against the old
     # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes;
-    # K - B: the step's launches in blocks of K_BLOCK threads
-    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("K", "B")):
+    # P - B: the PGS sweeps in shared memory; K - B: the step's launches in blocks of K_BLOCK threads
+    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("K", "B")):
         sx, sy = summary.get(f"{bench}_{x}"), summary.get(f"{bench}_{y}")
         if sx and sy:
             summary[f"{bench}_{x}_minus_{y}"] = {k: round(sx["prof"][k] - sy["prof"].get(k, 0.0), 1) for k in sx["prof"]}

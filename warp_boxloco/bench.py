@@ -64,10 +64,12 @@ def baseline_xml(path: str | None = None) -> str:
 
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
-               concurrent_contacts: bool = True, cpu_threads: int = 1, block_dim: int = 0) -> dict:
+               concurrent_contacts: bool = True, cpu_threads: int = 1, block_dim: int = 0,
+               pgs_shared: bool = False) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
-    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, branch_factor=branch_factor,
+    options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
+                            branch_factor=branch_factor,
                             concurrent_contacts=concurrent_contacts, cpu_threads=cpu_threads, block_dim=block_dim)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
@@ -110,7 +112,7 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "root_speed_m_s": float(np.linalg.norm(state.qvel.numpy()[:, :3], axis=1).mean()),
            "tree_parallel": model.tree_parallel,
            "pgs_sweeps_mean": float(used.mean()), "pgs_sweeps_max": int(used.max()),
-           "pgs": "groups" if model.pgs_groups else "world",
+           "pgs": "shared" if model.pgs_shared else "groups" if model.pgs_groups else "world",
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
            "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads,
            "block_dim": model.block_dim}
@@ -208,7 +210,8 @@ def _run(args, scene: str | None) -> dict:
     runs = []
     for k in range(max(args.repeat, 1)):
         ours = bench_ours(args.device, args.nworld, args.nstep, scene, tree_parallel, args.profile and k == 0,
-                          pgs_groups=args.pgs == "groups", branch_factor=args.factor == "branch",
+                          pgs_groups=args.pgs != "world", pgs_shared=args.pgs == "shared",
+                          branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads,
                           block_dim=args.block_dim)
         base = None
@@ -253,8 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print only the JSON line")
     parser.add_argument("--tree-parallel", choices=["auto", "on", "off"], default="auto",
                         help="smooth dynamics one thread per body/dof and world (auto: on for CUDA)")
-    parser.add_argument("--pgs", choices=["groups", "world"], default="groups",
-                        help="PGS per independent row group (one thread each on the tree-parallel path) or per world")
+    parser.add_argument("--pgs", choices=["groups", "shared", "world"], default="groups",
+                        help="PGS per independent row group (one thread each on the tree-parallel path; shared: "
+                             "sweeping in GPU shared memory, SimOptions.pgs_shared) or per world")
     parser.add_argument("--factor", choices=["branch", "serial"], default="branch",
                         help="tree-parallel path: branch-parallel LTDL of the system matrix, or one thread per world")
     parser.add_argument("--concurrent", choices=["on", "off"], default="on",

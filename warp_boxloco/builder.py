@@ -44,6 +44,12 @@ class SimOptions:
     """Solve independent groups of constraint rows (kinematic trees linked by rows: the humanoid, a box stack,
     a lone box) as separate PGS problems, each stopping when its own impulses settle; on the tree-parallel
     path one thread per (group, world). False: one PGS over all rows of a world, stopped together."""
+    pgs_shared: bool = False
+    """With pgs_groups, on a GPU: each group's sweeps run in shared memory (`kernels/pgs_shared.py`: the thread
+    copies its group's Delassus block, row velocities, impulses, biases and friction there first; groups of up to
+    24 rows, larger ones from memory as before). The same sweeps and operations as one thread from memory, so the
+    same results up to the compiler's contraction; on the CPU the same kernel sweeps from memory. Off until timed
+    against it on a GPU (`python -m warp_boxloco.bench physics --pgs shared`)."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
@@ -313,6 +319,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                   tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
+                  pgs_shared=bool(opt.pgs_shared and opt.pgs_groups),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),

@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
-from kernels import pipeline, tree
+from kernels import pgs_shared, pipeline, tree
 from kernels.layout import FRC_FORWARD, FRC_PD, FRC_STAGE, FRC_STEP
 from warp_boxloco.builder import SimOptions, finalize
 from warp_boxloco.mjcf import load_spec
@@ -217,6 +217,8 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     if model.tree_parallel or wp.get_device(model.device).is_cuda:
         # one thread per (row | row group | dof, world): the tree-parallel path, and any path on a GPU
         pgs = (pipeline.pgs_group_kernel, (model.ntree, nw)) if model.pgs_groups else (pipeline.pgs_kernel, (nw,))
+        if model.pgs_shared:  # (on the CPU the same kernel sweeps from memory)
+            pgs = (pgs_shared.pgs_group_shared_kernel, (model.ntree, nw))
         # a contact's three rows are one thread's (kernels.constraint.block_row); a Model made without the block
         # count launches one thread per row, which block_row also covers (the blocks past the last are idle)
         blocks = (model.nblock_max if model.nblock_max > 0 else model.nefc_max, nw)
@@ -332,9 +334,10 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
 def module_block_dim(module, block_dim: int = 0) -> int:
     """CUDA threads per block with which the stages of Warp module `module` launch: `block_dim` > 0
     (SimOptions.block_dim), else the module's own (64 for `kernels.pipeline` and `kernels.tree`, Warp's 256 for
-    the rest). A module runs compiled for that size, so `tools/gpu_aot.sh` and `tools/gpu_cache_check.sh` build
-    and look up the variant this names."""
-    return block_dim if block_dim > 0 else module.options.get("block_dim", 256)
+    the rest); `kernels.pgs_shared` keeps its 32 always, which size its shared memory. A module runs compiled for
+    that size, so `tools/gpu_aot.sh` and `tools/gpu_cache_check.sh` build and look up the variant this names."""
+    own = module.options.get("block_dim", 256)
+    return block_dim if block_dim > 0 and module.name != pgs_shared.__name__ else own
 
 
 def launch_stage(kernel, dim, inputs, device, stream=None, block_dim: int = 0) -> None:

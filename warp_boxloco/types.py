@@ -67,6 +67,8 @@ class Model:
     """Kinematic trees that can carry constraint rows (the most PGS row groups of a world)."""
     pgs_groups: bool = True
     """PGS per independent row group (SimOptions.pgs_groups)."""
+    pgs_shared: bool = False
+    """Row groups' PGS sweeps in GPU shared memory (SimOptions.pgs_shared)."""
     nbranch: int = 0
     """Dof chains below the last fork of their tree (SimOptions.branch_factor; builder.dof_branches)."""
     ntrunk: int = 0

@@ -170,20 +170,79 @@ def test_delassus_blocks_all_written_and_symmetric(scene, tree_parallel, device)
         np.testing.assert_array_equal(a, b)
 
 
+# Two balls on the ground, one pushed against a wall: its rows come before and after the other's (pairs in geom
+# order: ground-a, ground-b, wall-a), so two groups' spans interleave.
+BALLS_WALL = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" size="10 10 0.1"/>
+  <geom name="wall" type="box" pos="0.2 0 0.5" size="0.05 1 0.5"/>
+  <body name="a" pos="0 0 0.1"><freejoint/><geom type="sphere" size="0.1" mass="1"/></body>
+  <body name="b" pos="-1 0 0.1"><freejoint/><geom type="sphere" size="0.1" mass="1"/></body>
+  </worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize("scene", ["humanoid_boxes", "balls_wall"])
+def test_pgs_in_shared_memory_matches_one_thread_pgs(scene, device):
+    """The row groups' PGS sweeping in GPU shared memory (SimOptions.pgs_shared) follows the sweeps from memory:
+    the humanoid with a box stack and a lone box (the humanoid's and the lone box's groups staged, the stack's 36
+    rows past the 24 that fit, from memory), and two balls whose groups' rows interleave (each thread writes back
+    its own group's rows only). On the CPU the kernel sweeps from memory, so the bits are the same; on a GPU the
+    same operations on staged copies, to round-off, with the same sweep counts."""
+    import warp as wp
+
+    from kernels import pgs_shared, pipeline
+
+    out = {}
+    for on in (False, True):
+        model = _model(contact_scene_xml() if scene == "humanoid_boxes" else BALLS_WALL, device, tree_parallel=True,
+                       pgs_shared=on)
+        if scene == "humanoid_boxes":
+            state, control = _dropped(model, seed=2)
+        else:
+            state, control = model.state(), model.control()
+            frc = np.zeros((NWORLD, model.nv), np.float32)
+            frc[:, 0] = 5.0 + np.arange(NWORLD)  # ball a pressed against the wall [N]
+            frc[:, 7] = -1.0  # ball b rolls away from it
+            control.qfrc_applied.assign(frc)
+        launches = {name: (k, dims) for name, k, dims, *_ in step_launches(model, state, control)}
+        want = pgs_shared.pgs_group_shared_kernel if on else pipeline.pgs_group_kernel
+        assert launches["pgs"][0] is want and tuple(launches["pgs"][1]) == (model.ntree, NWORLD)
+        wb.step(model, state, control, nstep=60)
+        a = state.arrays
+        out[on] = (state.qpos.numpy(), state.qvel.numpy(), a.group_sweeps.numpy(), a.ngroup.numpy(),
+                   a.group_span.numpy(), a.efc_group.numpy())
+    ngroup, spans, group = out[True][3:]
+    assert ngroup.min() >= 2
+    size = [spans[g, w][1] - spans[g, w][0] + 1 for w in range(NWORLD) for g in range(ngroup[w])]
+    assert min(size) <= pgs_shared.ROWS  # groups staged
+    if scene == "humanoid_boxes":
+        assert max(size) > pgs_shared.ROWS  # and one from memory
+    else:  # another group's row inside a group's span, in every world
+        assert all(any((group[spans[g, w][0] : spans[g, w][1] + 1, w] != g).any() for g in range(ngroup[w]))
+                   for w in range(NWORLD))
+    if wp.get_device(device).is_cuda:
+        for a, b in zip(out[False][:2], out[True][:2], strict=True):
+            np.testing.assert_allclose(b, a, atol=1e-4)
+        assert np.abs(out[True][2].astype(int) - out[False][2]).max() <= 1
+    else:
+        for a, b in zip(out[False][:3], out[True][:3], strict=True):
+            np.testing.assert_array_equal(b, a)
+
+
 def test_block_dim_changes_the_launch_not_the_results(device):
     """SimOptions.block_dim (threads per block of the step's launches) leaves every thread's work as it was: the
     same bits after a second of the humanoid with boxes in the modules' own blocks of 64 and in Warp's 256, which
-    the launches ask for. A size that is not a multiple of a warp is refused."""
-    from kernels import pipeline, tree
+    the launches ask for; the shared-memory PGS keeps its own 32-thread blocks. A size that is not a multiple of
+    a warp is refused."""
+    from kernels import pgs_shared, pipeline, tree
     from warp_boxloco.physics import module_block_dim
 
     assert pipeline.pgs_group_kernel.module.options["block_dim"] == 64
     assert tree.pose_kernel.module.options["block_dim"] == 64
     out = []
     for block in (0, 256):
-        model = _model(contact_scene_xml(), device, tree_parallel=True, block_dim=block)
+        model = _model(contact_scene_xml(), device, tree_parallel=True, block_dim=block, pgs_shared=True)
         assert model.block_dim == block
         assert module_block_dim(pipeline.pgs_group_kernel.module, model.block_dim) == (block or 64)
+        assert module_block_dim(pgs_shared.pgs_group_shared_kernel.module, model.block_dim) == 32
         state, control = _dropped(model, seed=4)
         wb.step(model, state, control, nstep=120)
         out.append((state.qpos.numpy(), state.qvel.numpy(), state.arrays.group_sweeps.numpy()))
