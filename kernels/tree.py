@@ -204,6 +204,13 @@ def branch_factor_kernel(m: ModelArrays, s: StateArrays):
         solve_up_dof(m, s.qLD, w, s.tmp_v, w, span[1] - kk, first)
 
 
+BRANCH_CHUNK = 8
+"""Entries `branch_columns_kernel` loads before writing any back."""
+
+_branch_chunk = wp.types.vector(length=BRANCH_CHUNK, dtype=float)
+_branch_index = wp.types.vector(length=BRANCH_CHUNK, dtype=int)
+
+
 @wp.kernel
 def branch_columns_kernel(m: ModelArrays, s: StateArrays):
     """Per (branch, trunk column, world): the LTDL of the branch rows' entries in one column j of the trunk
@@ -225,11 +232,26 @@ def branch_columns_kernel(m: ModelArrays, s: StateArrays):
         adrk = m.dof_madr[k]
         nb = m.dof_depth[k] - df  # row k's entries in the branch (k and its branch ancestors)
         h = s.qLD[adrk + nb + c, w]
-        for pk in range(1, nb):
-            i = m.dof_ancestor[adrk + pk]
-            at = m.dof_madr[i] + m.dof_depth[i] - df + c
-            s.qLD[at, w] = s.qLD[at, w] - h * s.qLD[adrk + pk, w]
-        s.qLD[adrk + nb + c, w] = h / s.qLD[adrk, w]
+        dk = s.qLD[adrk, w]
+        # the ancestors' entries BRANCH_CHUNK at a time, all loaded before any is written back: one at a time, a
+        # GPU thread waited a memory latency per entry (a leg's column ~45), since each load might alias the
+        # previous store for the compiler. Different entries, so the same operations and bits in any order.
+        p0 = int(1)
+        while p0 < nb:
+            at = _branch_index()
+            x = _branch_chunk()
+            lk = _branch_chunk()
+            for j in range(BRANCH_CHUNK):
+                if p0 + j < nb:
+                    i = m.dof_ancestor[adrk + p0 + j]
+                    at[j] = m.dof_madr[i] + m.dof_depth[i] - df + c
+                    x[j] = s.qLD[at[j], w]
+                    lk[j] = s.qLD[adrk + p0 + j, w]
+            for j in range(BRANCH_CHUNK):
+                if p0 + j < nb:
+                    s.qLD[at[j], w] = x[j] - h * lk[j]
+            p0 += BRANCH_CHUNK
+        s.qLD[adrk + nb + c, w] = h / dk
 
 
 TRUNK_CHUNK = 16
