@@ -151,7 +151,24 @@ const size_t sx = x.strides[0];
 const int* ak = anc.data + madr.data[k];
 const int nk = depth.data[k];
 float acc = *reinterpret_cast<const float*>(xb + size_t(k) * sx);
-for (int p = 1; p <= nk; ++p)
+int p = 1;
+#if defined(__CUDA_ARCH__)
+// a GPU: four ancestors' loads issued before their terms (in a loop the compiler does not unroll, each term
+// waited for its own two loads, a memory latency per ancestor); the terms in the same order, so the same bits.
+// CUDA only, as in factor_dof_rows; the CUDA tests cover it.
+for (; p + 4 <= nk + 1; p += 4) {
+    float lv[4], xv[4];
+#pragma unroll
+    for (int j = 0; j < 4; ++j) {
+        lv[j] = *reinterpret_cast<const float*>(lk + (p + j) * sl);
+        xv[j] = *reinterpret_cast<const float*>(xb + size_t(ak[p + j]) * sx);
+    }
+#pragma unroll
+    for (int j = 0; j < 4; ++j)
+        acc = acc - lv[j] * xv[j];
+}
+#endif
+for (; p <= nk; ++p)
     acc = acc - *reinterpret_cast<const float*>(lk + p * sl) * *reinterpret_cast<const float*>(xb + size_t(ak[p]) * sx);
 return acc;
 """)
