@@ -281,7 +281,7 @@ for (int t = 0; t <= n0; ++t) {
 #if defined(__CUDA_ARCH__)
     // a GPU, a contact's three rows: four ancestors' entries loaded before any is stored (one at a time, each
     // load waited behind the store before it, which may alias it for the compiler: a memory latency per
-    // ancestor, ~190 for a foot's chain); different entries, the same operations on each. CUDA only, as
+    // ancestor, ~105 along a foot's 15-dof chain); different entries, the same operations on each. CUDA only, as
     // factor_dof_rows; the CUDA tests cover it.
     if (nb == 3) {
         for (; p + 4 <= nk + 1; p += 4) {
