@@ -596,8 +596,9 @@ def _span3_chunks(size: int) -> str:
 
 # The projected step of a contact's three rows (normal, then the two friction rows), from its Delassus entries
 # a00 a11 a22 a01 a02, row velocities v0 vr1 vr2, impulses l0 l1 l2, bias b0, friction mu1 and the sweep's change
-# so far: new impulses n0 n1 n2, their changes d0 d1 d2 and the change ch (`pgs_contact_step`).
-_CONTACT_STEP = """// the normal row: a unilateral projection
+# so far: new impulses n0 n1 n2, their changes d0 d1 d2 and the change ch (`pgs_contact_step`, and the sweeps of
+# `kernels.pgs_shared`).
+CONTACT_STEP = """// the normal row: a unilateral projection
 const float eps = 1e-09;  // as Warp writes the constant
 const float arr = wp::add(a00, eps);
 const float n0 = wp::max(0.0f, wp::sub(l0, wp::div(wp::sub(v0, b0), arr)));
@@ -622,9 +623,6 @@ const float d1 = wp::sub(n1, l1), d2 = wp::sub(n2, l2);
 ch = wp::max(ch, wp::mul(aiso, wp::max(wp::abs(d1), wp::abs(d2))));
 """
 
-CONTACT_STEP = _CONTACT_STEP
-"""The contact step's C snippet, for the other PGS sweeps (`kernels.pgs_shared`)."""
-
 
 @wp.func_native("""
 const size_t s0 = a.strides[0], s1 = a.strides[1];
@@ -637,7 +635,7 @@ const int r1 = r + 1, r2 = r + 2;
 const float a00 = A_(r, r), a11 = A_(r1, r1), a22 = A_(r2, r2), a01 = A_(r, r1), a02 = A_(r, r2);
 const float v0 = ROW_(v, r), vr1 = ROW_(v, r1), vr2 = ROW_(v, r2), b0 = ROW_(bias, r), mu1 = ROW_(mu, r1);
 const float l0 = ROW_(lam, r), l1 = ROW_(lam, r1), l2 = ROW_(lam, r2);
-""" + _CONTACT_STEP + """ROW_(lam, r) = n0;
+""" + CONTACT_STEP + """ROW_(lam, r) = n0;
 ROW_(lam, r1) = n1;
 ROW_(lam, r2) = n2;
 #undef A_

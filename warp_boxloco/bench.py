@@ -69,8 +69,8 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
     options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
-                            branch_factor=branch_factor,
-                            concurrent_contacts=concurrent_contacts, cpu_threads=cpu_threads, block_dim=block_dim)
+                            branch_factor=branch_factor, concurrent_contacts=concurrent_contacts,
+                            cpu_threads=cpu_threads, block_dim=block_dim)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
