@@ -277,34 +277,7 @@ for (int t = 0; t <= n0; ++t) {
     const char* lk = lb + size_t(adr) * sl;
     const int* ak = anc.data + adr;
     const int nk = n0 - t;  // kk's depth: kk is k's t-th ancestor
-    int p = 1;
-#if defined(__CUDA_ARCH__)
-    // a GPU, a contact's three rows: four ancestors' entries loaded before any is stored (one at a time, each
-    // load waited behind the store before it, which may alias it for the compiler: a memory latency per
-    // ancestor, ~105 along a foot's 15-dof chain); different entries, the same operations on each. CUDA only, as
-    // factor_dof_rows; the CUDA tests cover it.
-    if (nb == 3) {
-        for (; p + 4 <= nk + 1; p += 4) {
-            float lv[4], e0[4], e1[4], e2[4];
-            size_t oq[4];
-#pragma unroll
-            for (int j = 0; j < 4; ++j) {
-                lv[j] = *reinterpret_cast<const float*>(lk + (p + j) * sl);
-                oq[j] = size_t(ak[p + j]) * si;
-                e0[j] = *reinterpret_cast<const float*>(yb + oq[j]);
-                e1[j] = *reinterpret_cast<const float*>(yb + sr + oq[j]);
-                e2[j] = *reinterpret_cast<const float*>(yb + 2 * sr + oq[j]);
-            }
-#pragma unroll
-            for (int j = 0; j < 4; ++j) {
-                *reinterpret_cast<float*>(yb + oq[j]) = e0[j] - lv[j] * x0;
-                *reinterpret_cast<float*>(yb + sr + oq[j]) = e1[j] - lv[j] * x1;
-                *reinterpret_cast<float*>(yb + 2 * sr + oq[j]) = e2[j] - lv[j] * x2;
-            }
-        }
-    }
-#endif
-    for (; p <= nk; ++p) {
+    for (int p = 1; p <= nk; ++p) {
         const float lki = *reinterpret_cast<const float*>(lk + p * sl);
         const size_t oi = size_t(ak[p]) * si;
         float* y0 = reinterpret_cast<float*>(yb + oi);
@@ -344,31 +317,7 @@ if (d >= 0) {  // from the first dof whose body is an ancestor of body d (the ot
 float a00 = acc.data[0][0], a01 = acc.data[0][1], a02 = acc.data[0][2];
 float a10 = acc.data[1][0], a11 = acc.data[1][1], a12 = acc.data[1][2];
 float a20 = acc.data[2][0], a21 = acc.data[2][1], a22 = acc.data[2][2];
-int p = p0;
-#if defined(__CUDA_ARCH__)
-// a GPU: four dofs' six and six entries loaded before their terms (in the loop below each term waited for its
-// own loads, a memory latency per dof of the chain); the same terms in the same order. CUDA only, as
-// factor_dof_rows; the CUDA tests cover it.
-for (; p + 4 <= ni + 1; p += 4) {
-    float rv[4][3], cv[4][3];
-#pragma unroll
-    for (int j = 0; j < 4; ++j) {
-        const size_t o = size_t(ai[p + j]) * si;
-#pragma unroll
-        for (int q = 0; q < 3; ++q) {
-            rv[j][q] = *reinterpret_cast<const float*>(rb + q * sr + o);
-            cv[j][q] = *reinterpret_cast<const float*>(cb + q * sr + o);
-        }
-    }
-#pragma unroll
-    for (int j = 0; j < 4; ++j) {
-        a00 = a00 + rv[j][0] * cv[j][0]; a01 = a01 + rv[j][0] * cv[j][1]; a02 = a02 + rv[j][0] * cv[j][2];
-        a10 = a10 + rv[j][1] * cv[j][0]; a11 = a11 + rv[j][1] * cv[j][1]; a12 = a12 + rv[j][1] * cv[j][2];
-        a20 = a20 + rv[j][2] * cv[j][0]; a21 = a21 + rv[j][2] * cv[j][1]; a22 = a22 + rv[j][2] * cv[j][2];
-    }
-}
-#endif
-for (; p <= ni; ++p) {
+for (int p = p0; p <= ni; ++p) {
     const size_t o = size_t(ai[p]) * si;
     const float r0 = *reinterpret_cast<const float*>(rb + o);
     const float r1 = *reinterpret_cast<const float*>(rb + sr + o);

@@ -204,13 +204,6 @@ def branch_factor_kernel(m: ModelArrays, s: StateArrays):
         solve_up_dof(m, s.qLD, w, s.tmp_v, w, span[1] - kk, first)
 
 
-BRANCH_CHUNK = 8
-"""Entries `branch_columns_kernel` loads before writing any back."""
-
-_branch_chunk = wp.types.vector(length=BRANCH_CHUNK, dtype=float)
-_branch_index = wp.types.vector(length=BRANCH_CHUNK, dtype=int)
-
-
 @wp.kernel
 def branch_columns_kernel(m: ModelArrays, s: StateArrays):
     """Per (branch, trunk column, world): the LTDL of the branch rows' entries in one column j of the trunk
@@ -232,71 +225,11 @@ def branch_columns_kernel(m: ModelArrays, s: StateArrays):
         adrk = m.dof_madr[k]
         nb = m.dof_depth[k] - df  # row k's entries in the branch (k and its branch ancestors)
         h = s.qLD[adrk + nb + c, w]
-        dk = s.qLD[adrk, w]
-        # the ancestors' entries BRANCH_CHUNK at a time, all loaded before any is written back: one at a time, a
-        # GPU thread waited a memory latency per entry (a leg's column ~45), since each load might alias the
-        # previous store for the compiler. Different entries, so the same operations and bits in any order.
-        p0 = int(1)
-        while p0 < nb:
-            at = _branch_index()
-            x = _branch_chunk()
-            lk = _branch_chunk()
-            for j in range(BRANCH_CHUNK):
-                if p0 + j < nb:
-                    i = m.dof_ancestor[adrk + p0 + j]
-                    at[j] = m.dof_madr[i] + m.dof_depth[i] - df + c
-                    x[j] = s.qLD[at[j], w]
-                    lk[j] = s.qLD[adrk + p0 + j, w]
-            for j in range(BRANCH_CHUNK):
-                if p0 + j < nb:
-                    s.qLD[at[j], w] = x[j] - h * lk[j]
-            p0 += BRANCH_CHUNK
-        s.qLD[adrk + nb + c, w] = h / dk
-
-
-TRUNK_CHUNK = 16
-"""Entries of a trunk row `trunk_rows_kernel` holds in registers at a time (one pass for trunks up to 16 deep)."""
-
-_trunk_chunk = wp.types.vector(length=TRUNK_CHUNK, dtype=float)
-
-
-@wp.func
-def _next_branch_dof(m: ModelArrays, k: int, end: int) -> int:
-    """The first branch dof (not the trunk's) from k on, or `end` where none is left below it."""
-    j = k
-    while j < end:
-        if m.dof_branch[j] >= 0:
-            break
-        j += 1
-    return wp.min(j, end)
-
-
-@wp.func
-def _branch_row_terms(m: ModelArrays, s: StateArrays, w: int, k: int, di: int, q0: int):
-    """What branch dof k takes from trunk row i (depth di), entries q0 .. q0 + TRUNK_CHUNK - 1: L_ki, D_k, the
-    entries of row k there, and z_k (for the first chunk only)."""
-    adrk = m.dof_madr[k]
-    off = adrk + m.dof_depth[k] - di  # L_ki: i is the (depth_k - depth_i)-th entry of row k
-    x = _trunk_chunk()
-    for j in range(TRUNK_CHUNK):
-        if q0 + j <= di:
-            x[j] = s.qLD[off + q0 + j, w]
-    z = float(0.0)
-    if q0 == 0:
-        z = s.tmp_v[k, w]
-    return s.qLD[off, w], s.qLD[adrk, w], x, z
-
-
-@wp.func
-def _take_branch_row(a: _trunk_chunk, b: float, lki: float, dk: float, x: _trunk_chunk, z: float, di: int, q0: int):
-    """Row i's chunk `a` and b_i less branch dof k's share (the operations of one k, in the serial order)."""
-    dl = dk * lki
-    for j in range(TRUNK_CHUNK):
-        if q0 + j <= di:
-            a[j] = a[j] - dl * x[j]
-    if q0 == 0:
-        b -= lki * z
-    return a, b
+        for pk in range(1, nb):
+            i = m.dof_ancestor[adrk + pk]
+            at = m.dof_madr[i] + m.dof_depth[i] - df + c
+            s.qLD[at, w] = s.qLD[at, w] - h * s.qLD[adrk + pk, w]
+        s.qLD[adrk + nb + c, w] = h / s.qLD[adrk, w]
 
 
 @wp.kernel
@@ -309,40 +242,46 @@ def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
     i = m.trunk_dof[t]
     adri = m.dof_madr[i]
     di = m.dof_depth[i]
-    end = m.dof_treeend[i]
     b = s.qfrc_smooth[i, w]
-    # row i's entries TRUNK_CHUNK at a time in registers, each updated by the branch dofs k in order as when row
-    # i was read, changed and written back per k (the same operations per entry, so the same bits). The loads of
-    # four k's are issued before any of their updates: one k at a time, a GPU thread waited a memory latency per
-    # k and chunk (the deepest trunk row of the humanoid, 26 branch dofs in four chunks of 4, ~100 in a row).
+    # row i's entries four at a time in registers, each updated by the branch dofs k in order as when row i was
+    # read, changed and written back per k (the same operations per entry, so the same bits): written in place,
+    # every k waited for the previous k's stores, since row k's loads may alias them for the compiler
     q0 = int(0)
     while q0 <= di:
-        a = _trunk_chunk()
-        for j in range(TRUNK_CHUNK):
-            if q0 + j <= di:
-                a[j] = s.qLD[adri + q0 + j, w]
-        k0 = _next_branch_dof(m, i + 1, end)
-        while k0 < end:
-            k1 = _next_branch_dof(m, k0 + 1, end)
-            k2 = _next_branch_dof(m, k1 + 1, end)
-            k3 = _next_branch_dof(m, k2 + 1, end)
-            # past the end, k0's terms stand in for the loads (never applied)
-            l0, d0, x0, z0 = _branch_row_terms(m, s, w, k0, di, q0)
-            l1, d1, x1, z1 = _branch_row_terms(m, s, w, wp.where(k1 < end, k1, k0), di, q0)
-            l2, d2, x2, z2 = _branch_row_terms(m, s, w, wp.where(k2 < end, k2, k0), di, q0)
-            l3, d3, x3, z3 = _branch_row_terms(m, s, w, wp.where(k3 < end, k3, k0), di, q0)
-            a, b = _take_branch_row(a, b, l0, d0, x0, z0, di, q0)
-            if k1 < end:
-                a, b = _take_branch_row(a, b, l1, d1, x1, z1, di, q0)
-            if k2 < end:
-                a, b = _take_branch_row(a, b, l2, d2, x2, z2, di, q0)
-            if k3 < end:
-                a, b = _take_branch_row(a, b, l3, d3, x3, z3, di, q0)
-            k0 = _next_branch_dof(m, k3 + 1, end)
-        for j in range(TRUNK_CHUNK):
-            if q0 + j <= di:
-                s.qLD[adri + q0 + j, w] = a[j]
-        q0 += TRUNK_CHUNK
+        a0 = s.qLD[adri + q0, w]
+        a1 = float(0.0)
+        a2 = float(0.0)
+        a3 = float(0.0)
+        if q0 + 1 <= di:
+            a1 = s.qLD[adri + q0 + 1, w]
+        if q0 + 2 <= di:
+            a2 = s.qLD[adri + q0 + 2, w]
+        if q0 + 3 <= di:
+            a3 = s.qLD[adri + q0 + 3, w]
+        for k in range(i + 1, m.dof_treeend[i]):
+            if m.dof_branch[k] < 0:
+                continue
+            adrk = m.dof_madr[k]
+            off = adrk + m.dof_depth[k] - di  # L_ki: i is the (depth_k - depth_i)-th entry of row k
+            lki = s.qLD[off, w]
+            dl = s.qLD[adrk, w] * lki
+            a0 = a0 - dl * s.qLD[off + q0, w]
+            if q0 + 1 <= di:
+                a1 = a1 - dl * s.qLD[off + q0 + 1, w]
+            if q0 + 2 <= di:
+                a2 = a2 - dl * s.qLD[off + q0 + 2, w]
+            if q0 + 3 <= di:
+                a3 = a3 - dl * s.qLD[off + q0 + 3, w]
+            if q0 == 0:
+                b -= lki * s.tmp_v[k, w]
+        s.qLD[adri + q0, w] = a0
+        if q0 + 1 <= di:
+            s.qLD[adri + q0 + 1, w] = a1
+        if q0 + 2 <= di:
+            s.qLD[adri + q0 + 2, w] = a2
+        if q0 + 3 <= di:
+            s.qLD[adri + q0 + 3, w] = a3
+        q0 += 4
     s.tmp_v[i, w] = b
 
 
