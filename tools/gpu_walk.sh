@@ -14,9 +14,16 @@
 # Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8 --eval-iterations 1"
 #   RESUME=path (on CPU the in-training evaluation is off unless EXTRA asks for it)
 #   EVAL_EXTRA="--corpus-minutes 30": walk.json on the shipped report's sets (training.eval options)
+#   CALL_LIMIT=600: the device call's limit [s]; training gets a SIGTERM (it saves after its iteration) and the
+#   evaluation is skipped where they would pass it, so the files always come back (timeout then reports 124)
 # 16384 worlds from the shipped policy file (a warm start: a resume must keep its world count):
 #   NWORLD=16384 MINIBATCHES=16 INIT=policies/walk/policy.pt bash tools/gpu_walk.sh 6
 set -u
+t0=$SECONDS
+# the device call's own limit: training stops (SIGTERM: it saves after its iteration) and the evaluation is
+# skipped where they would run past it, so the call always brings its checkpoint back (session 24 lost a whole
+# 8.9-minute call whose start-up plus training ran past the 600 s before anything was copied to $OUT)
+call_limit=${CALL_LIMIT:-600}
 minutes=${1:-6}
 device=${DEVICE:-cuda}
 nworld=${NWORLD:-4096}
@@ -79,7 +86,15 @@ if [ "${BENCH:-0}" = 1 ]; then
 fi
 prev_rows=0  # iterations already in the log (a resumed or warm-started run's): this call's fps come after them
 [ -f "$work/log.csv" ] && prev_rows=$(( $(wc -l < "$work/log.csv") - 1 ))
-timeout $(( ${minutes%.*} * 60 + 240 )) python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
+train_limit=$(( ${minutes%.*} * 60 + 240 ))
+left=$(( call_limit - (SECONDS - t0) - 45 ))  # 45 s kept for the last iteration, the save and the copy
+if [ $left -lt $train_limit ]; then
+  train_limit=$left
+  if [ $(( ${minutes%.*} * 60 + 90 )) -gt $left ]; then  # ~90 s of start-up at 16384 worlds (corpus, graphs)
+    echo "gpu_walk: $minutes min of training and its start-up may not fit the call's ${call_limit} s: it is stopped at $left s and saved" >> "$log"
+  fi
+fi
+timeout -s TERM -k 30 $train_limit python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
 train_rc=$?
 cat "$work/train.out" >> "$log"
 for f in checkpoint.pt policy.pt policy_best.pt log.csv config.json; do
@@ -90,8 +105,12 @@ diff_args=()
 eval_rc=1
 eval_policy=$work/policy_best.pt
 [ -f "$eval_policy" ] || eval_policy=$work/policy.pt
-if [ -f "$eval_policy" ]; then
-  timeout 300 python3 -m training.eval --task walk --checkpoint "$eval_policy" --device "$device" \
+eval_left=$(( call_limit - (SECONDS - t0) - 20 ))
+[ $eval_left -gt 300 ] && eval_left=300
+if [ -f "$eval_policy" ] && [ $eval_left -lt 60 ]; then
+  echo "gpu_walk: ${eval_left} s left in the call: no evaluation here (run training.eval on the copied policy)" >> "$log"
+elif [ -f "$eval_policy" ]; then
+  timeout $eval_left python3 -m training.eval --task walk --checkpoint "$eval_policy" --device "$device" \
     --nworld "$eval_nworld" --out "$OUT/walk.json" "${diff_args[@]}" ${EVAL_EXTRA:-} --json > "$work/eval.out" 2>>"$log"
   eval_rc=$?
   tail -c 4000 "$work/eval.out" >> "$log"

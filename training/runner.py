@@ -486,6 +486,47 @@ def _keep_best_file(tr: Trainer, path: pathlib.Path, resume: str | None) -> None
         path.unlink()
 
 
+class _StopSignal:
+    """SIGTERM or SIGINT while training: note it, so the loop stops after its iteration and saves.
+
+    A job scheduler's (or `timeout`'s) SIGTERM would otherwise end the process where it stands and lose the
+    iterations since the last periodic checkpoint. A second signal gets the default behaviour. Handlers can only
+    be set from the main thread; elsewhere (or where signals are unsupported) nothing is installed.
+    """
+
+    SIGNALS = ("SIGTERM", "SIGINT")
+
+    def __init__(self) -> None:
+        import signal
+        import threading
+
+        self.received: str | None = None
+        self._old: dict[int, Any] = {}
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for name in self.SIGNALS:
+            num = getattr(signal, name, None)
+            if num is not None:
+                self._old[num] = signal.signal(num, self._handle)
+
+    def _handle(self, num: int, frame: Any) -> None:
+        import signal
+
+        if self.received is not None:  # the second: what the process would have done without us
+            self.restore()
+            signal.raise_signal(num)
+            return
+        self.received = signal.Signals(num).name
+        print(f"walk: {self.received}: stopping after this iteration (again to stop now)", file=sys.stderr, flush=True)
+
+    def restore(self) -> None:
+        import signal
+
+        for num, old in self._old.items():
+            signal.signal(num, old)
+        self._old = {}
+
+
 class _NoBar:
     """Stand-in for tqdm when it is not installed."""
 
@@ -596,11 +637,13 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         elapsed = time.perf_counter() - start
         if cfg.iterations is not None and done_iters >= cfg.iterations:
             return True
+        over = False
         if budget is not None:
-            # stop when the next iteration would overrun the budget (one decision for all ranks)
+            # stop when the next iteration would overrun the budget
             per_iter = elapsed / max(done_iters, 1)
-            return dist.any(elapsed + per_iter > budget and done_iters > 0 or elapsed > budget)
-        return False
+            over = elapsed + per_iter > budget and done_iters > 0 or elapsed > budget
+        # one decision for all ranks; a SIGTERM or Ctrl-C ends the run after this iteration, with its checkpoint
+        return dist.any(over or stop_signal.received is not None)
 
     def eval_due(last: bool) -> bool:
         if not evaluating:
@@ -632,6 +675,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         return size
 
     size = 0
+    stop_signal = _StopSignal()
     try:
         stop = should_stop()
         while not stop:
@@ -665,7 +709,14 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         bar.close()
         if lead:
             log_file.close()
-    size = save() or size
+        if sys.exc_info()[1] is not None:
+            stop_signal.restore()
+    try:
+        size = save() or size
+    finally:
+        stop_signal.restore()
+    if stop_signal.received and lead:
+        print(f"walk: stopped by {stop_signal.received} at iteration {tr.iteration}; checkpoint saved", file=sys.stderr)
     summary = {
         "task": "walk",
         "iterations": tr.iteration,

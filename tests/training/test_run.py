@@ -182,6 +182,37 @@ def test_smoke_subprocess(tmp_path):
     assert summary["checkpoint_bytes"] == (out / "checkpoint.pt").stat().st_size
 
 
+def test_sigterm_stops_after_the_iteration_and_saves(tmp_path):
+    """A SIGTERM (a scheduler's, `timeout`'s) mid-run: exit 0 with a checkpoint of the last logged iteration."""
+    import signal
+    import time
+
+    out = tmp_path / "term"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "training.run", *TINY, "--iterations", "100000", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))),
+    )
+    log = out / "log.csv"
+    deadline = time.monotonic() + 240
+    try:
+        while not (log.is_file() and len(log.read_text().splitlines()) >= 3):  # header + 2 iterations
+            assert proc.poll() is None and time.monotonic() < deadline, "the run did not start"
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr[-2000:]
+    assert "stopped by SIGTERM" in stderr
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    last = int(log.read_text().strip().splitlines()[-1].split(",")[0])
+    saved = ckpt.load(out / "checkpoint.pt", "walk")["iteration"]
+    assert summary["iterations"] == saved == last and 2 <= last < 100000
+
+
 def test_argparse_fallback_parses_like_tyro():
     """Without tyro (the GPU box) the argparse fallback builds the same config tyro does from the same flags."""
     import tyro
