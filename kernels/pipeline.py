@@ -283,6 +283,21 @@ def collide_pairs_kernel(m: ModelArrays, s: StateArrays):
     collide_pair(m, s, w, p, s.ncon, s.con_overflow, s.scon_pos, s.scon_normal, s.scon_depth, s.scon_pair)
 
 
+# At most REGISTER_CAP registers a thread (SimOptions.register_cap): ptxas gives efc_a_kernel 240 and the narrow
+# phase 246, so an SM holds 4 of their 64-thread blocks (8 warps), while they run 8-12 threads a world (~4000
+# warps at 16384 worlds, standing). At 128 it holds 8 blocks, at the price of ~400 bytes of spills (local
+# memory, cached) a thread in efc_a and ~270 in the narrow phase (ptxas 12.9 -v on the module's PTX). The same
+# code, so the same operations; which side wins is for the GPU A/B (tools/gpu_ab.sh, side R).
+REGISTER_CAP = 128
+
+
+@wp.kernel(cuda_max_registers=REGISTER_CAP)
+def collide_pairs_capped_kernel(m: ModelArrays, s: StateArrays):
+    """`collide_pairs_kernel` compiled with at most REGISTER_CAP registers a thread."""
+    p, w = wp.tid()
+    collide_pair(m, s, w, p, s.ncon, s.con_overflow, s.scon_pos, s.scon_normal, s.scon_depth, s.scon_pair)
+
+
 @wp.kernel
 def order_contacts_kernel(m: ModelArrays, s: StateArrays):
     """One thread per (contact slot, world): staged contacts into (pair, slot) order, deterministic."""
@@ -325,6 +340,15 @@ def efc_x_kernel(m: ModelArrays, s: StateArrays):
 @wp.kernel
 def efc_a_kernel(m: ModelArrays, s: StateArrays):
     """One thread per (row block, world): the block's Delassus entries (r, c >= r) and free velocities."""
+    b, w = wp.tid()
+    r = block_row(s, w, b)
+    if r >= 0:
+        efc_a_row(m, s, w, r)
+
+
+@wp.kernel(cuda_max_registers=REGISTER_CAP)
+def efc_a_capped_kernel(m: ModelArrays, s: StateArrays):
+    """`efc_a_kernel` compiled with at most REGISTER_CAP registers a thread."""
     b, w = wp.tid()
     r = block_row(s, w, b)
     if r >= 0:

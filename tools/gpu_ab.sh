@@ -12,6 +12,8 @@
 #   SIDES="B P": P is the working tree with --pgs shared (each row group's PGS sweeps in shared memory)
 #   SIDES="B K": K is the working tree with --block-dim $K_BLOCK (default 256, Warp's, against the modules' 64;
 #                 needs that build: BLOCK_DIM=$K_BLOCK MODULES="pipeline tree" PTX=0 bash tools/gpu_aot.sh)
+#   SIDES="B R": R is the working tree with --register-cap on (efc_a and the narrow phase at most
+#                 kernels.pipeline.REGISTER_CAP registers a thread)
 #   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
 #                 (BOXLOCO_WORLD_MAJOR=contacts,state; B stores them world-fastest on a GPU), and S: the
 #                 same with only the state and control arrays world-major (B - S: their share; S - L: the
@@ -42,6 +44,7 @@ for ((r = 0; r < rounds; r++)); do
     [ $side = C ] && extra="--concurrent off"
     [ $side = P ] && extra="--pgs shared"
     [ $side = K ] && extra="--block-dim ${K_BLOCK:-256}"
+    [ $side = R ] && extra="--register-cap on"
     major=""
     [ $side = L ] && major=contacts,state
     [ $side = S ] && major=state
@@ -71,8 +74,9 @@ for (bench, side), ds in sorted(runs.items()):
 for bench in sorted({b for b, _ in runs}):
     # X - Y per stage, ns per world-step: negative where X is faster. B - A: the working tree against the old
     # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes;
-    # P - B: the PGS sweeps in shared memory; K - B: the step's launches in blocks of K_BLOCK threads
-    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("K", "B")):
+    # P - B: the PGS sweeps in shared memory; K - B: the step's launches in blocks of K_BLOCK threads; R - B:
+    # the register-capped efc_a and narrow phase
+    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("K", "B"), ("R", "B")):
         sx, sy = summary.get(f"{bench}_{x}"), summary.get(f"{bench}_{y}")
         if sx and sy:
             summary[f"{bench}_{x}_minus_{y}"] = {k: round(sx["prof"][k] - sy["prof"].get(k, 0.0), 1) for k in sx["prof"]}

@@ -50,6 +50,11 @@ class SimOptions:
     24 rows, larger ones from memory as before). The same sweeps and operations as one thread from memory, so the
     same results up to the compiler's contraction; on the CPU the same kernel sweeps from memory. Off until timed
     against it on a GPU (`python -m warp_boxloco.bench physics --pgs shared`)."""
+    register_cap: bool = False
+    """On a GPU (tree-parallel path): the Delassus-block stage (efc_a) and the narrow phase from kernels compiled
+    with at most `kernels.pipeline.REGISTER_CAP` registers a thread (their own builds take ~240, which leaves an
+    SM a quarter of the warps these stages have), spilling the rest to cached local memory. The same code; off
+    until timed on a GPU (`python -m warp_boxloco.bench physics --register-cap on`). The CPU ignores the cap."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
@@ -319,7 +324,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   dt=float(spec.timestep), arrays=m, pair_geom=pairs,
                   tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
                   integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
-                  pgs_shared=bool(opt.pgs_shared and opt.pgs_groups),
+                  pgs_shared=bool(opt.pgs_shared and opt.pgs_groups), register_cap=bool(opt.register_cap),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),

@@ -179,7 +179,8 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
     rows = (model.nefc_max, nw)  # row-parallel stages (tree-parallel path): one thread per (constraint row, world)
     if model.tree_parallel:
         contacts = (model.ncon_max, nw)
-        narrow = [("collide", pipeline.collide_pairs_kernel, (model.npair, nw), args)] if model.npair > 0 else []
+        collide = pipeline.collide_pairs_capped_kernel if model.register_cap else pipeline.collide_pairs_kernel
+        narrow = [("collide", collide, (model.npair, nw), args)] if model.npair > 0 else []
         narrow += [("order_contacts", pipeline.order_contacts_kernel, contacts, args),
                    ("contact_rows", pipeline.contact_rows_kernel, contacts, args)]
         if rk4:
@@ -222,7 +223,8 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
         # a contact's three rows are one thread's (kernels.constraint.block_row); a Model made without the block
         # count launches one thread per row, which block_row also covers (the blocks past the last are idle)
         blocks = (model.nblock_max if model.nblock_max > 0 else model.nefc_max, nw)
-        out += [("efc_x", pipeline.efc_x_kernel, blocks, args), ("efc_a", pipeline.efc_a_kernel, blocks, args),
+        efc_a = pipeline.efc_a_capped_kernel if model.register_cap else pipeline.efc_a_kernel
+        out += [("efc_x", pipeline.efc_x_kernel, blocks, args), ("efc_a", efc_a, blocks, args),
                 ("efc_warm", pipeline.efc_warm_kernel, rows, args), ("pgs", pgs[0], pgs[1], args)]
         if model.nv > 0:
             out.append(("impulse", pipeline.impulse_kernel, (model.nv, nw), args))

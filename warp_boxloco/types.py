@@ -69,6 +69,8 @@ class Model:
     """PGS per independent row group (SimOptions.pgs_groups)."""
     pgs_shared: bool = False
     """Row groups' PGS sweeps in GPU shared memory (SimOptions.pgs_shared)."""
+    register_cap: bool = False
+    """efc_a and the narrow phase from their register-capped kernels (SimOptions.register_cap)."""
     nbranch: int = 0
     """Dof chains below the last fork of their tree (SimOptions.branch_factor; builder.dof_branches)."""
     ntrunk: int = 0

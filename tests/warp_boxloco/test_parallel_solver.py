@@ -227,6 +227,34 @@ def test_pgs_in_shared_memory_matches_one_thread_pgs(scene, device):
             np.testing.assert_array_equal(b, a)
 
 
+def test_register_cap_changes_the_kernels_not_the_results(device):
+    """SimOptions.register_cap launches efc_a and the narrow phase from their kernels compiled with at most
+    REGISTER_CAP registers a thread: the same code, so the same bits after a second of the humanoid with boxes on
+    the CPU (which ignores the cap), and on a GPU the same state to round-off (spilling may reorder nothing, but
+    the compiler is free to contract differently)."""
+    import warp as wp
+
+    from kernels import pipeline
+
+    out = {}
+    for on in (False, True):
+        model = _model(contact_scene_xml(), device, tree_parallel=True, register_cap=on)
+        state, control = _dropped(model, seed=3)
+        launches = {name: k for name, k, *_ in step_launches(model, state, control)}
+        assert launches["efc_a"] is (pipeline.efc_a_capped_kernel if on else pipeline.efc_a_kernel)
+        assert launches["collide"] is (pipeline.collide_pairs_capped_kernel if on else pipeline.collide_pairs_kernel)
+        wb.step(model, state, control, nstep=120)
+        out[on] = (state.qpos.numpy(), state.qvel.numpy(), state.ncon.numpy())
+    assert out[False][2].min() > 8  # the boxes rest on each other and the platform: pairs beyond the feet
+    if wp.get_device(device).is_cuda:
+        for a, b in zip(out[False][:2], out[True][:2], strict=True):
+            np.testing.assert_allclose(b, a, atol=1e-4)
+        np.testing.assert_array_equal(out[True][2], out[False][2])
+    else:
+        for a, b in zip(out[False], out[True], strict=True):
+            np.testing.assert_array_equal(b, a)
+
+
 def test_block_dim_changes_the_launch_not_the_results(device):
     """SimOptions.block_dim (threads per block of the step's launches) leaves every thread's work as it was: the
     same bits after a second of the humanoid with boxes in the modules' own blocks of 64 and in Warp's 256, which
