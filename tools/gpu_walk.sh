@@ -94,6 +94,7 @@ if [ $left -lt $train_limit ]; then
     echo "gpu_walk: $minutes min of training and its start-up may not fit the call's ${call_limit} s: it is stopped at $left s and saved" >> "$log"
   fi
 fi
+[ $train_limit -lt 1 ] && train_limit=1  # (timeout 0 would mean no limit)
 timeout -s TERM -k 30 $train_limit python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
 train_rc=$?
 cat "$work/train.out" >> "$log"
