@@ -284,10 +284,11 @@ def collide_pairs_kernel(m: ModelArrays, s: StateArrays):
 
 
 # At most REGISTER_CAP registers a thread (SimOptions.register_cap): ptxas gives efc_a_kernel 240 and the narrow
-# phase 246, so an SM holds 4 of their 64-thread blocks (8 warps), while they run 8-12 threads a world (~4000
-# warps at 16384 worlds, standing). At 128 it holds 8 blocks, at the price of ~400 bytes of spills (local
-# memory, cached) a thread in efc_a and ~270 in the narrow phase (ptxas 12.9 -v on the module's PTX). The same
-# code, so the same operations; which side wins is for the GPU A/B (tools/gpu_ab.sh, side R).
+# phase 246, so an SM holds 4 of their 64-thread blocks (8 warps), while at 16384 worlds they have ~4000 busy
+# warps (efc_a: ~8 of its 84 row blocks a world hold a contact, standing) and ~10000 (20 contact pairs a world,
+# 134 with the boxes). At 128 an SM holds 8 blocks, at the price of ~450 bytes of spills (local memory, cached)
+# a thread in efc_a and ~270 in the narrow phase (ptxas 12.9 -v on the module's PTX). The same code, so the same
+# operations; which side wins is for the GPU A/B (tools/gpu_ab.sh, side R).
 REGISTER_CAP = 128
 
 

@@ -52,8 +52,8 @@ class SimOptions:
     against it on a GPU (`python -m warp_boxloco.bench physics --pgs shared`)."""
     register_cap: bool = False
     """On a GPU (tree-parallel path): the Delassus-block stage (efc_a) and the narrow phase from kernels compiled
-    with at most `kernels.pipeline.REGISTER_CAP` registers a thread (their own builds take ~240, which leaves an
-    SM a quarter of the warps these stages have), spilling the rest to cached local memory. The same code; off
+    with at most `kernels.pipeline.REGISTER_CAP` registers a thread (their own builds take 240-246, which lets
+    an SM hold 8 warps of a stage that has thousands busy), spilling the rest to cached local memory. The same code; off
     until timed on a GPU (`python -m warp_boxloco.bench physics --register-cap on`). The CPU ignores the cap."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per

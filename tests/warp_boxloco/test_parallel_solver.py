@@ -230,8 +230,8 @@ def test_pgs_in_shared_memory_matches_one_thread_pgs(scene, device):
 def test_register_cap_changes_the_kernels_not_the_results(device):
     """SimOptions.register_cap launches efc_a and the narrow phase from their kernels compiled with at most
     REGISTER_CAP registers a thread: the same code, so the same bits after a second of the humanoid with boxes on
-    the CPU (which ignores the cap), and on a GPU the same state to round-off (spilling may reorder nothing, but
-    the compiler is free to contract differently)."""
+    the CPU (which ignores the cap), and on a GPU the same state to round-off (register allocation changes no
+    arithmetic, but the compiler may schedule and contract differently under the cap)."""
     import warp as wp
 
     from kernels import pipeline
