@@ -86,11 +86,12 @@ if [ "${BENCH:-0}" = 1 ]; then
 fi
 prev_rows=0  # iterations already in the log (a resumed or warm-started run's): this call's fps come after them
 [ -f "$work/log.csv" ] && prev_rows=$(( $(wc -l < "$work/log.csv") - 1 ))
-train_limit=$(( ${minutes%.*} * 60 + 240 ))
+train_s=$(( ${minutes%.*} * 60 ))
+train_limit=$(( train_s + 240 ))
 left=$(( call_limit - (SECONDS - t0) - 45 ))  # 45 s kept for the last iteration, the save and the copy
 if [ $left -lt $train_limit ]; then
   train_limit=$left
-  if [ $(( ${minutes%.*} * 60 + 90 )) -gt $left ]; then  # ~90 s of start-up at 16384 worlds (corpus, graphs)
+  if [ $(( train_s + 90 )) -gt $left ]; then  # ~90 s of start-up at 16384 worlds (corpus, graphs)
     echo "gpu_walk: $minutes min of training and its start-up may not fit the call's ${call_limit} s: it is stopped at $left s and saved" >> "$log"
   fi
 fi

@@ -19,7 +19,9 @@ import dataclasses
 import os
 import pathlib
 import shutil
+import signal
 import sys
+import threading
 import time
 from typing import Any
 
@@ -497,9 +499,6 @@ class _StopSignal:
     SIGNALS = ("SIGTERM", "SIGINT")
 
     def __init__(self) -> None:
-        import signal
-        import threading
-
         self.received: str | None = None
         self._old: dict[int, Any] = {}
         if threading.current_thread() is not threading.main_thread():
@@ -510,8 +509,6 @@ class _StopSignal:
                 self._old[num] = signal.signal(num, self._handle)
 
     def _handle(self, num: int, frame: Any) -> None:
-        import signal
-
         if self.received is not None:  # the second: what the process would have done without us
             self.restore()
             signal.raise_signal(num)
@@ -520,11 +517,15 @@ class _StopSignal:
         print(f"walk: {self.received}: stopping after this iteration (again to stop now)", file=sys.stderr, flush=True)
 
     def restore(self) -> None:
-        import signal
-
         for num, old in self._old.items():
             signal.signal(num, old)
         self._old = {}
+
+    def __enter__(self) -> _StopSignal:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.restore()
 
 
 class _NoBar:
@@ -675,46 +676,41 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         return size
 
     size = 0
-    stop_signal = _StopSignal()
-    try:
-        stop = should_stop()
-        while not stop:
-            row = tr.iterate()
-            done_iters += 1
-            maybe_die(dist.rank, done_iters)
-            first_reward = row["reward"] if first_reward is None else first_reward
+    with _StopSignal() as stop_signal:  # its handlers stay until the last checkpoint is saved
+        try:
             stop = should_stop()
-            if eval_due(stop):
-                # the other ranks go on to the next iteration's first collective and wait there
+            while not stop:
+                row = tr.iterate()
+                done_iters += 1
+                maybe_die(dist.rank, done_iters)
+                first_reward = row["reward"] if first_reward is None else first_reward
+                stop = should_stop()
+                if eval_due(stop):
+                    # the other ranks go on to the next iteration's first collective and wait there
+                    if lead:
+                        row.update(evaluate())
+                    last_eval = time.perf_counter()
                 if lead:
-                    row.update(evaluate())
-                last_eval = time.perf_counter()
+                    log.writerow(row)
+                    log_file.flush()
+                    bar.set_postfix(
+                        it=row["iteration"],
+                        reward=f"{row['reward']:.3f}",
+                        ret=f"{row['ep_return_uniform']:.1f}",
+                        ep=f"{row['ep_len']:.2f}s",
+                        ev=f"{row['value/explained_variance']:.2f}",  # the critic's health: near 1, not drifting down
+                        fps=f"{row['fps']:.0f}",
+                    )
+                    bar.n = done_iters if budget is None else min(int(time.perf_counter() - start), int(budget))
+                    bar.refresh()
+                if not stop and dist.any(lead and time.perf_counter() - last_ckpt > 60.0 * cfg.checkpoint_minutes):
+                    size = save() or size
+                    last_ckpt = time.perf_counter()
+        finally:
+            bar.close()
             if lead:
-                log.writerow(row)
-                log_file.flush()
-                bar.set_postfix(
-                    it=row["iteration"],
-                    reward=f"{row['reward']:.3f}",
-                    ret=f"{row['ep_return_uniform']:.1f}",
-                    ep=f"{row['ep_len']:.2f}s",
-                    ev=f"{row['value/explained_variance']:.2f}",  # the critic's health: near 1, not drifting down
-                    fps=f"{row['fps']:.0f}",
-                )
-                bar.n = done_iters if budget is None else min(int(time.perf_counter() - start), int(budget))
-                bar.refresh()
-            if not stop and dist.any(lead and time.perf_counter() - last_ckpt > 60.0 * cfg.checkpoint_minutes):
-                size = save() or size
-                last_ckpt = time.perf_counter()
-    finally:
-        bar.close()
-        if lead:
-            log_file.close()
-        if sys.exc_info()[1] is not None:
-            stop_signal.restore()
-    try:
+                log_file.close()
         size = save() or size
-    finally:
-        stop_signal.restore()
     if stop_signal.received and lead:
         print(f"walk: stopped by {stop_signal.received} at iteration {tr.iteration}; checkpoint saved", file=sys.stderr)
     summary = {
