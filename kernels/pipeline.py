@@ -288,7 +288,8 @@ def collide_pairs_kernel(m: ModelArrays, s: StateArrays):
 # warps (efc_a: ~8 of its 84 row blocks a world hold a contact, standing) and ~10000 (20 contact pairs a world,
 # 134 with the boxes). At 128 an SM holds 8 blocks, at the price of ~450 bytes of spills (local memory, cached)
 # a thread in efc_a and ~270 in the narrow phase (ptxas 12.9 -v on the module's PTX). The same code, so the same
-# operations; which side wins is for the GPU A/B (tools/gpu_ab.sh, side R).
+# operations. Session 25's A/B on an H100 (16384 worlds): efc_a 2.2 / 4.3 ns faster (standing / boxes), the narrow
+# phase 0.5 / 1.6: on by default since (docs/benchmarks.md "Session 25").
 REGISTER_CAP = 128
 
 

@@ -9,11 +9,14 @@
 # Then on the device (wheels in /tmp/site; carry ".old" and ".gpucache"):
 #   bash tools/gpu_ab.sh [ROUNDS]             -> $OUT/ab.jsonl: one line per run, {"side": "A"|"B", ...}
 #   SIDES="A B C" adds C: the working tree with --concurrent off (its contact stages in line, one stream)
-#   SIDES="B P": P is the working tree with --pgs shared (each row group's PGS sweeps in shared memory)
+#   B runs each benchmark on its defaults: since session 25 the register cap on and the PGS in shared memory
+#   where a world is one row-group tree (the standing humanoid; `SimOptions`); A on its commit's own defaults
+#   SIDES="B P": P is the working tree with --pgs shared (every row group's PGS sweeps in shared memory)
+#   SIDES="B G": G is the working tree with --pgs groups (never in shared memory: B's standing run before session 25)
 #   SIDES="B K": K is the working tree with --block-dim $K_BLOCK (default 256, Warp's, against the modules' 64;
 #                 needs that build: BLOCK_DIM=$K_BLOCK MODULES="pipeline tree" PTX=0 bash tools/gpu_aot.sh)
-#   SIDES="B R": R is the working tree with --register-cap on (efc_a and the narrow phase at most
-#                 kernels.pipeline.REGISTER_CAP registers a thread)
+#   SIDES="B N": N is the working tree with --register-cap off (efc_a and the narrow phase from their own builds,
+#                 not capped at kernels.pipeline.REGISTER_CAP registers a thread: B before session 25)
 #   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
 #                 (BOXLOCO_WORLD_MAJOR=contacts,state; B stores them world-fastest on a GPU), and S: the
 #                 same with only the state and control arrays world-major (B - S: their share; S - L: the
@@ -35,7 +38,7 @@ fi
 : "${OUT:?set OUT to the output folder}"
 rounds=${1:-2}
 export PYTHONUNBUFFERED=1
-args="--nworld ${NWORLD:-16384} --tree-parallel on --pgs groups --factor branch --profile --no-baseline --device ${DEVICE:-cuda} --json"
+args="--nworld ${NWORLD:-16384} --tree-parallel on --factor branch --profile --no-baseline --device ${DEVICE:-cuda} --json"
 for ((r = 0; r < rounds; r++)); do
   for side in ${SIDES:-A B}; do
     # C: the working tree with its contact stages in line (--concurrent off), to tell the overlap apart
@@ -44,7 +47,8 @@ for ((r = 0; r < rounds; r++)); do
     [ $side = C ] && extra="--concurrent off"
     [ $side = P ] && extra="--pgs shared"
     [ $side = K ] && extra="--block-dim ${K_BLOCK:-256}"
-    [ $side = R ] && extra="--register-cap on"
+    [ $side = G ] && extra="--pgs groups"
+    [ $side = N ] && extra="--register-cap off"
     major=""
     [ $side = L ] && major=contacts,state
     [ $side = S ] && major=state
@@ -74,9 +78,9 @@ for (bench, side), ds in sorted(runs.items()):
 for bench in sorted({b for b, _ in runs}):
     # X - Y per stage, ns per world-step: negative where X is faster. B - A: the working tree against the old
     # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes;
-    # P - B: the PGS sweeps in shared memory; K - B: the step's launches in blocks of K_BLOCK threads; R - B:
-    # the register-capped efc_a and narrow phase
-    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("K", "B"), ("R", "B")):
+    # P - B: the PGS sweeps in shared memory for every model; B - G: for one-tree models (standing); K - B: the
+    # step's launches in blocks of K_BLOCK threads; B - N: the register-capped efc_a and narrow phase
+    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("B", "G"), ("K", "B"), ("B", "N")):
         sx, sy = summary.get(f"{bench}_{x}"), summary.get(f"{bench}_{y}")
         if sx and sy:
             summary[f"{bench}_{x}_minus_{y}"] = {k: round(sx["prof"][k] - sy["prof"].get(k, 0.0), 1) for k in sx["prof"]}

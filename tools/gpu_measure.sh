@@ -20,7 +20,7 @@ case ${1:-sim} in
     # NWORLDS="1024 4096 16384": issue 2's table of world counts (each size ~30 s more; default the 16384 alone)
     for nworld in ${NWORLDS:-16384}; do
       for bench in physics contact; do
-        timeout $first python3 -m warp_boxloco.bench $bench --nworld $nworld --tree-parallel on --pgs groups \
+        timeout $first python3 -m warp_boxloco.bench $bench --nworld $nworld --tree-parallel on \
           --factor branch --profile --device cuda --json 2>>"$log" | tee -a "$log" | grep '^{' | tail -1 | tee -a "$OUT/bench.jsonl"
         first=150
       done

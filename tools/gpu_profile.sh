@@ -7,7 +7,7 @@
 # Writes $OUT/bench.jsonl and $OUT/log; prints one summary line per benchmark. BENCHES="args;args" overrides the list.
 set -u
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warp_cache
-new="--tree-parallel on --pgs groups --factor branch --profile"
+new="--tree-parallel on --factor branch --profile"  # the defaults (PGS per row group, branch-parallel LTDL)
 old="--tree-parallel on --pgs world --factor serial --profile --no-baseline"
 runs=${BENCHES:-"physics --nworld 16384 $new;physics --nworld 16384 $old;contact --nworld 16384 $new;contact --nworld 16384 $old"}
 mixed=${MIXED:-"physics --nworld 16384 --tree-parallel on --pgs world --factor branch --no-baseline;contact --nworld 16384 --tree-parallel on --pgs groups --factor serial --no-baseline;physics --nworld 16384 --tree-parallel off --profile --no-baseline"}

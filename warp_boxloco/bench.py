@@ -65,7 +65,7 @@ def baseline_xml(path: str | None = None) -> str:
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
                concurrent_contacts: bool = True, cpu_threads: int = 1, block_dim: int = 0,
-               pgs_shared: bool = False, register_cap: bool = False) -> dict:
+               pgs_shared: bool | None = None, register_cap: bool = True) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
     options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
@@ -210,7 +210,7 @@ def _run(args, scene: str | None) -> dict:
     runs = []
     for k in range(max(args.repeat, 1)):
         ours = bench_ours(args.device, args.nworld, args.nstep, scene, tree_parallel, args.profile and k == 0,
-                          pgs_groups=args.pgs != "world", pgs_shared=args.pgs == "shared",
+                          pgs_groups=args.pgs != "world", pgs_shared={"auto": None, "shared": True}.get(args.pgs, False),
                           branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads,
                           block_dim=args.block_dim, register_cap=args.register_cap == "on")
@@ -256,9 +256,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print only the JSON line")
     parser.add_argument("--tree-parallel", choices=["auto", "on", "off"], default="auto",
                         help="smooth dynamics one thread per body/dof and world (auto: on for CUDA)")
-    parser.add_argument("--pgs", choices=["groups", "shared", "world"], default="groups",
+    parser.add_argument("--pgs", choices=["auto", "groups", "shared", "world"], default="auto",
                         help="PGS per independent row group (one thread each on the tree-parallel path; shared: "
-                             "sweeping in GPU shared memory, SimOptions.pgs_shared) or per world")
+                             "sweeping in GPU shared memory, SimOptions.pgs_shared; auto: shared on a GPU where a "
+                             "world holds one row-group tree, as the standing humanoid) or per world")
     parser.add_argument("--factor", choices=["branch", "serial"], default="branch",
                         help="tree-parallel path: branch-parallel LTDL of the system matrix, or one thread per world")
     parser.add_argument("--concurrent", choices=["on", "off"], default="on",
@@ -273,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block-dim", type=int, default=0,
                         help="GPU threads per block of the step's launches (SimOptions.block_dim; 0: the kernel "
                              "modules' own, 64)")
-    parser.add_argument("--register-cap", choices=["on", "off"], default="off",
+    parser.add_argument("--register-cap", choices=["on", "off"], default="on",
                         help="GPU: efc_a and the narrow phase from kernels capped at kernels.pipeline.REGISTER_CAP "
                              "registers a thread (SimOptions.register_cap)")
     args = parser.parse_args(argv)

@@ -44,17 +44,21 @@ class SimOptions:
     """Solve independent groups of constraint rows (kinematic trees linked by rows: the humanoid, a box stack,
     a lone box) as separate PGS problems, each stopping when its own impulses settle; on the tree-parallel
     path one thread per (group, world). False: one PGS over all rows of a world, stopped together."""
-    pgs_shared: bool = False
+    pgs_shared: bool | None = None
     """With pgs_groups, on a GPU: each group's sweeps run in shared memory (`kernels/pgs_shared.py`: the thread
     copies its group's Delassus block, row velocities, impulses, biases and friction there first; groups of up to
     24 rows, larger ones from memory as before). The same sweeps and operations as one thread from memory, so the
-    same results up to the compiler's contraction; on the CPU the same kernel sweeps from memory. Off until timed
-    against it on a GPU (`python -m warp_boxloco.bench physics --pgs shared`)."""
-    register_cap: bool = False
+    same results up to the compiler's contraction; on the CPU the same kernel sweeps from memory. None: on where
+    a world holds one row-group tree (`Model.ntree == 1`: a character alone, as the walk task) on a GPU, off
+    otherwise: its 48.5 KB a 32-thread block let an SM hold 4 blocks, one wave at one group a world but five with
+    the benchmark's boxes (H100, session 25, 16384 worlds: standing 1.010x, boxes 0.982x; H200, session 24:
+    1.049x, 0.971x; `docs/benchmarks.md`)."""
+    register_cap: bool = True
     """On a GPU (tree-parallel path): the Delassus-block stage (efc_a) and the narrow phase from kernels compiled
     with at most `kernels.pipeline.REGISTER_CAP` registers a thread (their own builds take 240-246, which lets
-    an SM hold 8 warps of a stage that has thousands busy), spilling the rest to cached local memory. The same code; off
-    until timed on a GPU (`python -m warp_boxloco.bench physics --register-cap on`). The CPU ignores the cap."""
+    an SM hold 8 warps of a stage that has thousands busy), spilling the rest to cached local memory. The same
+    code. On since session 25's A/B on an H100 (16384 worlds, medians of two runs: standing 1.005x, efc_a -2.2 ns
+    a world-step; boxes 1.028x, efc_a -4.3 ns, narrow phase -1.6 ns; `docs/benchmarks.md`). The CPU ignores it."""
     branch_factor: bool = True
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
@@ -318,18 +322,20 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     m.actuator_gear = arr((spec.actuator_gear if len(spec.actuator_name) else np.zeros(nu)).astype(f32))
     cr = spec.actuator_ctrlrange if len(spec.actuator_name) else np.zeros((nu, 2))
     m.actuator_ctrlrange = arr(np.clip(cr, -1e30, 1e30).astype(f32), wp.vec2)
+    ntree = _ntree(spec, lastdof)
+    is_cuda = wp.get_device(device).is_cuda
     model = Model(spec=spec, nworld=nworld, device=device, nq=spec.nq, nv=spec.nv, nbody=spec.nbody - 1,
                   njnt=spec.njnt, ngeom=spec.ngeom, nu=len(spec.actuator_name), npair=len(pairs), ncon_max=ncon_max,
                   nefc_max=nefc_max, nblock_max=_block_max(spec, ncon_max, nefc_max), nM=int(madr[-1]),
                   dt=float(spec.timestep), arrays=m, pair_geom=pairs,
-                  tree_parallel=wp.get_device(device).is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
-                  integrator=integrator, ntree=_ntree(spec, lastdof), pgs_groups=bool(opt.pgs_groups),
-                  pgs_shared=bool(opt.pgs_shared and opt.pgs_groups), register_cap=bool(opt.register_cap),
+                  tree_parallel=is_cuda if opt.tree_parallel is None else bool(opt.tree_parallel),
+                  integrator=integrator, ntree=ntree, pgs_groups=bool(opt.pgs_groups),
+                  pgs_shared=resolve_pgs_shared(opt, is_cuda, ntree), register_cap=bool(opt.register_cap),
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),
                   block_dim=_block_dim(opt.block_dim))
-    if model.concurrent_contacts and wp.get_device(device).is_cuda:
+    if model.concurrent_contacts and is_cuda:
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
         model.__dict__["_contact_stream"] = wp.Stream(device)
     return model
@@ -385,6 +391,16 @@ def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:
             ranges.append((i, treeend[i] - 1))
     return {"branch": branch, "range": np.array(ranges, dtype=np.int64).reshape(-1, 2),
             "trunk": np.where(branch < 0)[0], "treeend": treeend}
+
+
+def resolve_pgs_shared(opt: SimOptions, is_cuda: bool, ntree: int) -> bool:
+    """SimOptions.pgs_shared resolved for a model of `ntree` row-group trees a world: as asked, or (None) on a
+    GPU where a world holds one; never without pgs_groups."""
+    if not opt.pgs_groups:
+        return False
+    if opt.pgs_shared is None:
+        return bool(is_cuda and ntree == 1)
+    return bool(opt.pgs_shared)
 
 
 def _ntree(spec: ModelSpec, lastdof: np.ndarray) -> int:

@@ -10,7 +10,7 @@ import warp_boxloco as wb
 from warp_boxloco.bench import contact_scene_xml
 from warp_boxloco.builder import dof_branches, finalize
 from warp_boxloco.mjcf import spec_from_string
-from warp_boxloco.physics import step_launches
+from warp_boxloco.physics import launch_stage, step_launches
 
 NWORLD = 3
 
@@ -139,8 +139,6 @@ def test_delassus_blocks_all_written_and_symmetric(scene, tree_parallel, device)
     """`efc_a` writes each coupled pair of row blocks from one of the two blocks (half the span's pairs each):
     with A filled with NaN before that stage, every entry of a row's span comes out finite, coupled entries are
     symmetric bit for bit with a positive diagonal, and the rest of the step gives the bits of an ordinary step."""
-    import warp as wp
-
     xml = contact_scene_xml() if scene == "humanoid_stack" else GRIP_STACK
     runs = []
     for poisoned in (False, True):
@@ -150,7 +148,9 @@ def test_delassus_blocks_all_written_and_symmetric(scene, tree_parallel, device)
         for name, kernel, dim, inputs in step_launches(model, state, control):
             if name == "efc_a" and poisoned:
                 state.arrays.efc_a.fill_(float("nan"))
-            wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
+            # with the modules' own threads a block, as `step` launches them: Warp's default 256 would build a
+            # second variant of each module on a GPU (minutes of NVRTC there; session 25's CUDA run stalled on it)
+            launch_stage(kernel, dim, inputs, model.device, block_dim=model.block_dim)
             if name == "efc_a" and poisoned:
                 a = state.arrays
                 for w in range(NWORLD):
@@ -253,6 +253,25 @@ def test_register_cap_changes_the_kernels_not_the_results(device):
     else:
         for a, b in zip(out[False], out[True], strict=True):
             np.testing.assert_array_equal(b, a)
+
+
+def test_default_options_cap_registers_and_share_pgs_memory_for_one_tree():
+    """Session 25's defaults: the register cap on everywhere (the CPU ignores it), the shared-memory PGS on a GPU
+    only for a world of one row-group tree (the standing humanoid: one group, one wave of blocks), not for the
+    benchmark's humanoid with boxes (five trees) nor on the CPU; an explicit choice stands; no row groups, none."""
+    from warp_boxloco.builder import resolve_pgs_shared
+
+    alone, boxes = _model(None, "cpu"), _model(contact_scene_xml(), "cpu")
+    assert (alone.ntree, boxes.ntree) == (1, 5)
+    assert alone.register_cap and boxes.register_cap and not alone.pgs_shared
+    auto = wb.SimOptions()
+    assert auto.pgs_shared is None
+    assert resolve_pgs_shared(auto, True, alone.ntree)
+    assert not resolve_pgs_shared(auto, True, boxes.ntree)
+    assert not resolve_pgs_shared(auto, False, alone.ntree)
+    assert resolve_pgs_shared(wb.SimOptions(pgs_shared=True), False, boxes.ntree)
+    assert not resolve_pgs_shared(wb.SimOptions(pgs_shared=False), True, alone.ntree)
+    assert not resolve_pgs_shared(wb.SimOptions(pgs_groups=False), True, alone.ntree)
 
 
 def test_block_dim_changes_the_launch_not_the_results(device):
