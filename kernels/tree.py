@@ -232,13 +232,10 @@ def branch_columns_kernel(m: ModelArrays, s: StateArrays):
         s.qLD[adrk + nb + c, w] = h / s.qLD[adrk, w]
 
 
-@wp.kernel
-def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
-    """Per (trunk dof i, world): row i of qLD and b_i less the branches' share, sum over branch dofs k below i
+@wp.func
+def trunk_row(m: ModelArrays, s: StateArrays, t: int, w: int):
+    """Row i = trunk_dof[t] of qLD and b_i of world w less the branches' share, sum over branch dofs k below i
     of D_k L_ki L_k(i's row) and L_ki z_k."""
-    t, w = wp.tid()
-    if t >= m.ntrunk:
-        return
     i = m.trunk_dof[t]
     adri = m.dof_madr[i]
     di = m.dof_depth[i]
@@ -283,6 +280,107 @@ def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
             s.qLD[adri + q0 + 3, w] = a3
         q0 += 4
     s.tmp_v[i, w] = b
+
+
+@wp.kernel
+def trunk_rows_kernel(m: ModelArrays, s: StateArrays):
+    """Per (trunk dof, world): `trunk_row`."""
+    t, w = wp.tid()
+    if t < m.ntrunk:
+        trunk_row(m, s, t, w)
+
+
+TRUNK_ENTRIES = 160
+"""The most trunk-row entries (sum over trunk dofs of depth + 1) `trunk_rows_world_kernel` holds a world's
+accumulators for: the humanoid's fifteen trunk dofs (the root's six and three spine balls) take 120."""
+TRUNK_DOFS = 32
+"""The most trunk dofs it holds (also bounds a trunk ancestor's depth + 1)."""
+
+_trunk_entries = wp.types.vector(length=TRUNK_ENTRIES, dtype=float)
+_trunk_dofs = wp.types.vector(length=TRUNK_DOFS, dtype=float)
+
+
+@wp.func
+def _load_row_4(src: wp.array2d(dtype=float), adr: int, w: int, q: int, hi: int) -> wp.vec4:
+    """src[adr + q .. adr + q + 3, w], entries past hi read as entry hi: four loads in flight at once."""
+    return wp.vec4(src[adr + q, w], src[adr + wp.min(q + 1, hi), w], src[adr + wp.min(q + 2, hi), w],
+                   src[adr + wp.min(q + 3, hi), w])
+
+
+@wp.kernel
+def trunk_rows_world_kernel(m: ModelArrays, s: StateArrays, dof_trunk: wp.array(dtype=wp.vec2i)):
+    """`trunk_rows_kernel`'s rows by one thread per world, branch dof k outer: each branch row's trunk entries
+    are loaded once and applied to every trunk row above it, where the row-parallel kernel has each of the ~15
+    trunk rows reload them (its ~6 loads per (row, k) made the stage the step's second largest, 10.9 ns a
+    world-step on an H100: mostly L2 traffic of the same entries). The rows and b accumulate in the thread's
+    own local arrays (`dof_trunk[i]`: trunk dof i's first entry there and its trunk position; (-1, -1) for a
+    branch dof), kept in L1; loads go four at a time before their stores, since one thread a world leaves the
+    GPU few warps to hide a load's latency behind. Every entry takes the same operations in the same order of k
+    as there (each entry sums over the branch dofs below it, ascending), so the same bits. Needs the trunk to fit
+    TRUNK_ENTRIES and TRUNK_DOFS (`Model.dof_trunk` is None otherwise and the row-parallel kernel runs)."""
+    w = wp.tid()
+    acc = _trunk_entries()
+    bt = _trunk_dofs()
+    lk = _trunk_dofs()
+    for t in range(m.ntrunk):
+        i = m.trunk_dof[t]
+        e0 = dof_trunk[i][0]
+        adri = m.dof_madr[i]
+        di = m.dof_depth[i]
+        q = int(0)
+        while q <= di:
+            x = _load_row_4(s.qLD, adri, w, q, di)
+            for j in range(4):
+                if q + j <= di:
+                    acc[e0 + q + j] = x[j]
+            q += 4
+        bt[t] = s.qfrc_smooth[i, w]
+    for k in range(m.nv):
+        bk = m.dof_branch[k]
+        if bk < 0:
+            continue
+        top = m.dof_parentid[m.branch_dofs[bk][0]]  # the trunk dof the branch hangs from (-1: a whole tree)
+        if top < 0:
+            continue
+        adrk = m.dof_madr[k]
+        dk = m.dof_depth[k]
+        d_k = s.qLD[adrk, w]
+        z_k = s.tmp_v[k, w]
+        # L_k at its ancestors of depth 0 .. depth(top): row k's entries dk - depth(top) .. dk, ending at L_kk
+        dtop = m.dof_depth[top]
+        lo = adrk + dk - dtop
+        d = int(0)
+        while d <= dtop:
+            x = _load_row_4(s.qLD, lo, w, d, dtop)
+            for j in range(4):
+                if d + j <= dtop:
+                    lk[dtop - d - j] = x[j]
+            d += 4
+        i = top
+        while i >= 0:  # the trunk is closed upwards: every ancestor of a trunk dof is one
+            di = m.dof_depth[i]
+            e = dof_trunk[i]
+            lki = lk[di]
+            dl = d_k * lki
+            q = int(0)
+            while q <= di:  # row i's q-th entry is its ancestor of depth di - q
+                a = wp.vec4(acc[e[0] + q], acc[e[0] + wp.min(q + 1, di)], acc[e[0] + wp.min(q + 2, di)],
+                            acc[e[0] + wp.min(q + 3, di)])
+                y = wp.vec4(lk[di - q], lk[wp.max(di - q - 1, 0)], lk[wp.max(di - q - 2, 0)],
+                            lk[wp.max(di - q - 3, 0)])
+                for j in range(4):
+                    if q + j <= di:
+                        acc[e[0] + q + j] = a[j] - dl * y[j]
+                q += 4
+            bt[e[1]] = bt[e[1]] - lki * z_k
+            i = m.dof_parentid[i]
+    for t in range(m.ntrunk):
+        i = m.trunk_dof[t]
+        e0 = dof_trunk[i][0]
+        adri = m.dof_madr[i]
+        for q in range(m.dof_depth[i] + 1):
+            s.qLD[adri + q, w] = acc[e0 + q]
+        s.tmp_v[i, w] = bt[t]
 
 
 @wp.kernel

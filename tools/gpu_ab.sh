@@ -17,6 +17,9 @@
 #                 needs that build: BLOCK_DIM=$K_BLOCK MODULES="pipeline tree" PTX=0 bash tools/gpu_aot.sh)
 #   SIDES="B N": N is the working tree with --register-cap off (efc_a and the narrow phase from their own builds,
 #                 not capped at kernels.pipeline.REGISTER_CAP registers a thread: B before session 25)
+#   SIDES="B U T": U is the working tree with --trunk grouped (the trunk row threads in blocks of every trunk row
+#                 of 32 worlds), T with --trunk world (one thread per world, each branch row loaded once;
+#                 SimOptions.trunk_rows)
 #   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
 #                 (BOXLOCO_WORLD_MAJOR=contacts,state; B stores them world-fastest on a GPU), and S: the
 #                 same with only the state and control arrays world-major (B - S: their share; S - L: the
@@ -49,6 +52,8 @@ for ((r = 0; r < rounds; r++)); do
     [ $side = K ] && extra="--block-dim ${K_BLOCK:-256}"
     [ $side = G ] && extra="--pgs groups"
     [ $side = N ] && extra="--register-cap off"
+    [ $side = T ] && extra="--trunk world"
+    [ $side = U ] && extra="--trunk grouped"
     major=""
     [ $side = L ] && major=contacts,state
     [ $side = S ] && major=state
@@ -79,8 +84,10 @@ for bench in sorted({b for b, _ in runs}):
     # X - Y per stage, ns per world-step: negative where X is faster. B - A: the working tree against the old
     # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes;
     # P - B: the PGS sweeps in shared memory for every model; B - G: for one-tree models (standing); K - B: the
-    # step's launches in blocks of K_BLOCK threads; B - N: the register-capped efc_a and narrow phase
-    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("B", "G"), ("K", "B"), ("B", "N")):
+    # step's launches in blocks of K_BLOCK threads; B - N: the register-capped efc_a and narrow phase; T - B: the
+    # per-world trunk rows; U - B: the grouped ones
+    for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("B", "G"), ("K", "B"), ("B", "N"),
+                 ("T", "B"), ("U", "B")):
         sx, sy = summary.get(f"{bench}_{x}"), summary.get(f"{bench}_{y}")
         if sx and sy:
             summary[f"{bench}_{x}_minus_{y}"] = {k: round(sx["prof"][k] - sy["prof"].get(k, 0.0), 1) for k in sx["prof"]}

@@ -65,12 +65,13 @@ def baseline_xml(path: str | None = None) -> str:
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
                concurrent_contacts: bool = True, cpu_threads: int = 1, block_dim: int = 0,
-               pgs_shared: bool | None = None, register_cap: bool = True) -> dict:
+               pgs_shared: bool | None = None, register_cap: bool = True, trunk_rows: str = "rows") -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
     options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
                             branch_factor=branch_factor, concurrent_contacts=concurrent_contacts,
-                            cpu_threads=cpu_threads, block_dim=block_dim, register_cap=register_cap)
+                            cpu_threads=cpu_threads, block_dim=block_dim, register_cap=register_cap,
+                            trunk_rows=trunk_rows)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
@@ -115,7 +116,8 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "pgs": "shared" if model.pgs_shared else "groups" if model.pgs_groups else "world",
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
            "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads,
-           "block_dim": model.block_dim, "register_cap": model.register_cap}
+           "block_dim": model.block_dim, "register_cap": model.register_cap,
+           "trunk": "rows" if model.trunk_rows == "world" and model.dof_trunk is None else model.trunk_rows}
     if profile:
         out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
     return out
@@ -213,7 +215,8 @@ def _run(args, scene: str | None) -> dict:
                           pgs_groups=args.pgs != "world", pgs_shared={"auto": None, "shared": True}.get(args.pgs, False),
                           branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads,
-                          block_dim=args.block_dim, register_cap=args.register_cap == "on")
+                          block_dim=args.block_dim, register_cap=args.register_cap == "on",
+                          trunk_rows=args.trunk)
         base = None
         if not args.no_baseline:
             if wp.get_device(args.device).is_cuda:
@@ -274,6 +277,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block-dim", type=int, default=0,
                         help="GPU threads per block of the step's launches (SimOptions.block_dim; 0: the kernel "
                              "modules' own, 64)")
+    parser.add_argument("--trunk", choices=["rows", "grouped", "world"], default="rows",
+                        help="tree-parallel branch factor: the trunk rows one thread per (trunk dof, world), the same "
+                             "in blocks of every trunk row of 32 worlds, or one thread per world loading each branch "
+                             "row once (SimOptions.trunk_rows)")
     parser.add_argument("--register-cap", choices=["on", "off"], default="on",
                         help="GPU: efc_a and the narrow phase from kernels capped at kernels.pipeline.REGISTER_CAP "
                              "registers a thread (SimOptions.register_cap)")

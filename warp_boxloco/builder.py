@@ -8,6 +8,7 @@ import os
 import numpy as np
 import warp as wp
 
+from kernels import tree
 from kernels.geometry import PAIR_MAX_CONTACTS
 from kernels.layout import ControlArrays, ModelArrays, StateArrays
 from warp_boxloco.spec import GeomType, JointType, ModelSpec
@@ -63,6 +64,14 @@ class SimOptions:
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
     thread per world walks every dof. The per-world path always factorises serially."""
+    trunk_rows: str = "rows"
+    """On the tree-parallel path with branch_factor, how the trunk rows (the branches' share of the trunk's rows of
+    the system matrix) run: "rows", one thread per (trunk dof, world) (`kernels.tree.trunk_rows_kernel`);
+    "grouped", the same threads in blocks that hold every trunk row of 32 worlds, so the branch rows they all read
+    come from L2 once a block (`kernels.trunk_grouped`); "world", one thread per world that loads each branch row
+    once and applies it to every trunk row above (`kernels.tree.trunk_rows_world_kernel`; a trunk of more than
+    `kernels.tree.TRUNK_ENTRIES` entries or TRUNK_DOFS dofs runs "rows"). The same bits; "rows" until the others
+    are timed on a GPU (`python -m warp_boxloco.bench physics --trunk grouped`)."""
     block_dim: int = 0
     """CUDA threads per block of the step's launches; 0: the kernel modules' own, 64 (`kernels.pipeline`,
     `kernels.tree`: at 16384 worlds a per-world stage's 16384 threads in blocks of 256 fill 64 of an H100's 132
@@ -334,7 +343,9 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   nbranch=len(branches["range"]), ntrunk=m.ntrunk, nbranch_column=m.nbranch_column,
                   branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),
-                  block_dim=_block_dim(opt.block_dim))
+                  block_dim=_block_dim(opt.block_dim),
+                  trunk_rows=_trunk_rows(opt.trunk_rows),
+                  dof_trunk=_dof_trunk(m, depth, device) if opt.trunk_rows == "world" else None)
     if model.concurrent_contacts and is_cuda:
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
         model.__dict__["_contact_stream"] = wp.Stream(device)
@@ -391,6 +402,25 @@ def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:
             ranges.append((i, treeend[i] - 1))
     return {"branch": branch, "range": np.array(ranges, dtype=np.int64).reshape(-1, 2),
             "trunk": np.where(branch < 0)[0], "treeend": treeend}
+
+
+def _trunk_rows(kind: str) -> str:
+    if kind not in ("rows", "grouped", "world"):
+        raise ValueError(f"SimOptions.trunk_rows must be 'rows', 'grouped' or 'world', got {kind!r}")
+    return kind
+
+
+def _dof_trunk(m: ModelArrays, depth: np.ndarray, device) -> wp.array | None:
+    """Per dof: its trunk row's first entry in `kernels.tree.trunk_rows_world_kernel`'s accumulators and its trunk
+    position, (-1, -1) for a branch dof; None where the trunk does not fit them (or there is none)."""
+    trunk = m.trunk_dof.numpy()[: m.ntrunk]
+    size = depth[trunk] + 1
+    if m.ntrunk == 0 or m.ntrunk > tree.TRUNK_DOFS or size.sum() > tree.TRUNK_ENTRIES:
+        return None
+    out = np.full((len(depth), 2), -1, np.int32)
+    out[trunk, 0] = np.concatenate([[0], np.cumsum(size)[:-1]])
+    out[trunk, 1] = np.arange(m.ntrunk)
+    return wp.array(out, dtype=wp.vec2i, device=device)
 
 
 def resolve_pgs_shared(opt: SimOptions, is_cuda: bool, ntree: int) -> bool:

@@ -274,6 +274,76 @@ def test_default_options_cap_registers_and_share_pgs_memory_for_one_tree():
     assert not resolve_pgs_shared(wb.SimOptions(pgs_groups=False), True, alone.ntree)
 
 
+# A trunk that forks three times (a torso with two arms, each arm's hand with two fingers, hinges and balls mixed):
+# the forearms above the hands are trunk too, so trunk rows lie on different chains and branches hang at depths
+# 3 to 11. A free box beside is a branch of its own with no trunk above it.
+FORKED = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" size="10 10 0.1"/>
+  <body name="torso" pos="0 0 1.2"><freejoint/><geom type="capsule" fromto="0 0 -0.2 0 0 0.2" size="0.1"/>
+    <body name="uarm_l" pos="0 0.2 0.2"><joint type="ball"/><geom type="capsule" fromto="0 0 0 0 0.3 0" size="0.04"/>
+      <body name="farm_l" pos="0 0.3 0"><joint type="hinge" axis="0 0 1"/>
+        <geom type="capsule" fromto="0 0 0 0 0.25 0" size="0.035"/>
+        <body name="f1_l" pos="0 0.25 0.02"><joint type="hinge" axis="1 0 0"/><joint type="hinge" axis="0 0 1"/>
+          <geom type="capsule" fromto="0 0 0 0 0.08 0" size="0.01"/></body>
+        <body name="f2_l" pos="0 0.25 -0.02"><joint type="ball"/><geom type="sphere" size="0.02"/></body>
+      </body></body>
+    <body name="uarm_r" pos="0 -0.2 0.2"><joint type="hinge" axis="1 0 0"/>
+      <geom type="capsule" fromto="0 0 0 0 -0.3 0" size="0.04"/>
+      <body name="hand_r" pos="0 -0.3 0"><joint type="ball"/><geom type="sphere" size="0.04"/>
+        <body name="f1_r" pos="0 -0.05 0"><joint type="hinge" axis="1 0 0"/><geom type="sphere" size="0.02"/></body>
+        <body name="f2_r" pos="0 -0.05 0.03"><joint type="hinge" axis="0 1 0"/><geom type="sphere" size="0.02"/></body>
+      </body></body>
+  </body>
+  <body name="box" pos="1 0 0.2"><freejoint/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
+  </worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize("scene", ["humanoid_boxes", "forked"])
+def test_trunk_rows_grouped_and_per_world_give_the_same_bits(scene, device):
+    """SimOptions.trunk_rows: the trunk rows of the system matrix by the row kernel's threads in blocks of 32
+    worlds' every trunk row ("grouped"), and by one thread per world that applies each branch row to every trunk
+    row above it ("world"), give the row kernel's bits (each entry the same operations in the same order) over
+    half a second of the humanoid with boxes dropped on the ground and of a torso whose trunk forks three times,
+    with random torques in its joints; a trunk too large for the per-world accumulators keeps the row kernel."""
+    from kernels import tree, trunk_grouped
+
+    xml = contact_scene_xml() if scene == "humanoid_boxes" else FORKED
+    kernels = {"rows": tree.trunk_rows_kernel, "grouped": trunk_grouped.trunk_rows_grouped_kernel,
+               "world": tree.trunk_rows_world_kernel}
+    out = {}
+    for kind, kernel in kernels.items():
+        model = _model(xml, device, tree_parallel=True, trunk_rows=kind)
+        launches = {name: k for name, k, *_ in step_launches(model, model.state(), model.control())}
+        assert launches["trunk_rows"] is kernel
+        if scene == "humanoid_boxes":
+            state, control = _dropped(model, seed=4)
+        else:
+            state, control = model.state(), model.control()
+            frc = np.random.default_rng(5).normal(0.0, 2.0, (NWORLD, model.nv)).astype(np.float32)
+            frc[:, :6] = 0.0
+            control.qfrc_applied.assign(frc)
+        wb.step(model, state, control, nstep=60)
+        out[kind] = (state.qpos.numpy(), state.qvel.numpy(), state.arrays.qLD.numpy())
+    if scene == "forked":
+        trunk = np.flatnonzero(model.dof_trunk.numpy()[:, 0] >= 0)
+        # the root, the left arm down to the forearm, the right arm and its hand
+        assert trunk.tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 15, 16, 17, 18]
+        assert np.abs(out["rows"][1]).max() > 0.1  # the joints moved
+    for kind in ("grouped", "world"):
+        for a, b in zip(out["rows"], out[kind], strict=True):
+            np.testing.assert_array_equal(b, a)
+    chain = "".join('<body pos="0 0 0.1"><joint type="ball"/><geom type="sphere" size="0.02"/>' for _ in range(12))
+    long_trunk = (f'<mujoco><worldbody><body pos="0 0 1"><freejoint/><geom type="sphere" size="0.05"/>{chain}'
+                  '<body><joint type="hinge"/><geom type="sphere" size="0.02"/></body>'
+                  '<body><joint type="hinge"/><geom type="sphere" size="0.02"/></body>'
+                  f'{"</body>" * 12}</body></worldbody></mujoco>')
+    big = _model(long_trunk, device, tree_parallel=True, trunk_rows="world")
+    assert big.ntrunk == 42 and big.dof_trunk is None  # 42 trunk dofs: past TRUNK_DOFS
+    launches = {name: k for name, k, *_ in step_launches(big, big.state(), big.control())}
+    assert launches["trunk_rows"] is tree.trunk_rows_kernel
+    with pytest.raises(ValueError, match="trunk_rows"):
+        _model(xml, device, trunk_rows="columns")
+
+
 def test_block_dim_changes_the_launch_not_the_results(device):
     """SimOptions.block_dim (threads per block of the step's launches) leaves every thread's work as it was: the
     same bits after a second of the humanoid with boxes in the modules' own blocks of 64 and in Warp's 256, which
