@@ -204,18 +204,15 @@ def branch_factor_kernel(m: ModelArrays, s: StateArrays):
         solve_up_dof(m, s.qLD, w, s.tmp_v, w, span[1] - kk, first)
 
 
-@wp.kernel
-def branch_columns_kernel(m: ModelArrays, s: StateArrays):
-    """Per (branch, trunk column, world): the LTDL of the branch rows' entries in one column j of the trunk
-    (the branch's c-th trunk ancestor), after `branch_factor_kernel` has done the branch's own columns.
+@wp.func
+def branch_column(m: ModelArrays, s: StateArrays, e: int, w: int):
+    """Branch column e of world w (`branch_column[e]`: a branch and its c-th trunk ancestor j): the LTDL of the
+    branch rows' entries in column j, after `branch_factor_kernel` has done the branch's own columns.
 
     Those entries take no part in the branch's own columns, and each depends only on the branch's L and D and
     its own column: for k from the branch's last dof up, each branch ancestor i of k loses H_kj L_ki, then
     H_kj becomes L_kj = H_kj / D_k -- the serial factor's operations on them, in its order. A leg's rows carry
     6 such columns, an arm's 15 of their up to 25 entries: one thread per column instead of the branch's one."""
-    e, w = wp.tid()
-    if e >= m.nbranch_column:
-        return
     bc = m.branch_column[e]
     span = m.branch_dofs[bc[0]]
     c = bc[1]
@@ -230,6 +227,14 @@ def branch_columns_kernel(m: ModelArrays, s: StateArrays):
             at = m.dof_madr[i] + m.dof_depth[i] - df + c
             s.qLD[at, w] = s.qLD[at, w] - h * s.qLD[adrk + pk, w]
         s.qLD[adrk + nb + c, w] = h / s.qLD[adrk, w]
+
+
+@wp.kernel
+def branch_columns_kernel(m: ModelArrays, s: StateArrays):
+    """Per (branch column, world): `branch_column`."""
+    e, w = wp.tid()
+    if e < m.nbranch_column:
+        branch_column(m, s, e, w)
 
 
 @wp.func

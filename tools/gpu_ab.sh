@@ -17,9 +17,10 @@
 #                 needs that build: BLOCK_DIM=$K_BLOCK MODULES="pipeline tree" PTX=0 bash tools/gpu_aot.sh)
 #   SIDES="B N": N is the working tree with --register-cap off (efc_a and the narrow phase from their own builds,
 #                 not capped at kernels.pipeline.REGISTER_CAP registers a thread: B before session 25)
-#   SIDES="B U T": U is the working tree with --trunk grouped (the trunk row threads in blocks of every trunk row
-#                 of 32 worlds), T with --trunk world (one thread per world, each branch row loaded once;
-#                 SimOptions.trunk_rows)
+#   SIDES="B U T": U is the working tree with --trunk grouped --columns grouped (the trunk rows' and the branch
+#                 columns' threads in blocks of one group of 32 worlds: kernels/factor_grouped.py; the profile
+#                 tells the two stages apart), T with --trunk world (one thread per world, each branch row loaded
+#                 once; SimOptions.trunk_rows)
 #   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
 #                 (BOXLOCO_WORLD_MAJOR=contacts,state; B stores them world-fastest on a GPU), and S: the
 #                 same with only the state and control arrays world-major (B - S: their share; S - L: the
@@ -53,7 +54,7 @@ for ((r = 0; r < rounds; r++)); do
     [ $side = G ] && extra="--pgs groups"
     [ $side = N ] && extra="--register-cap off"
     [ $side = T ] && extra="--trunk world"
-    [ $side = U ] && extra="--trunk grouped"
+    [ $side = U ] && extra="--trunk grouped --columns grouped"
     major=""
     [ $side = L ] && major=contacts,state
     [ $side = S ] && major=state

@@ -65,13 +65,14 @@ def baseline_xml(path: str | None = None) -> str:
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
                concurrent_contacts: bool = True, cpu_threads: int = 1, block_dim: int = 0,
-               pgs_shared: bool | None = None, register_cap: bool = True, trunk_rows: str = "rows") -> dict:
+               pgs_shared: bool | None = None, register_cap: bool = True, trunk_rows: str = "rows",
+               branch_columns: str = "columns") -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
     options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
                             branch_factor=branch_factor, concurrent_contacts=concurrent_contacts,
                             cpu_threads=cpu_threads, block_dim=block_dim, register_cap=register_cap,
-                            trunk_rows=trunk_rows)
+                            trunk_rows=trunk_rows, branch_columns=branch_columns)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
@@ -117,7 +118,8 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
            "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads,
            "block_dim": model.block_dim, "register_cap": model.register_cap,
-           "trunk": "rows" if model.trunk_rows == "world" and model.dof_trunk is None else model.trunk_rows}
+           "trunk": "rows" if model.trunk_rows == "world" and model.dof_trunk is None else model.trunk_rows,
+           "columns": model.branch_columns}
     if profile:
         out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
     return out
@@ -216,7 +218,7 @@ def _run(args, scene: str | None) -> dict:
                           branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads,
                           block_dim=args.block_dim, register_cap=args.register_cap == "on",
-                          trunk_rows=args.trunk)
+                          trunk_rows=args.trunk, branch_columns=args.columns)
         base = None
         if not args.no_baseline:
             if wp.get_device(args.device).is_cuda:
@@ -281,6 +283,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="tree-parallel branch factor: the trunk rows one thread per (trunk dof, world), the same "
                              "in blocks of every trunk row of 32 worlds, or one thread per world loading each branch "
                              "row once (SimOptions.trunk_rows)")
+    parser.add_argument("--columns", choices=["columns", "grouped"], default="columns",
+                        help="tree-parallel branch factor: the branch rows' trunk columns one thread per (column, "
+                             "world), or the same in blocks of all of 32 worlds' columns (SimOptions.branch_columns)")
     parser.add_argument("--register-cap", choices=["on", "off"], default="on",
                         help="GPU: efc_a and the narrow phase from kernels capped at kernels.pipeline.REGISTER_CAP "
                              "registers a thread (SimOptions.register_cap)")

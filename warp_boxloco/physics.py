@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import warp as wp
 
-from kernels import pgs_shared, pipeline, tree, trunk_grouped
+from kernels import factor_grouped, pgs_shared, pipeline, tree
 from kernels.layout import FRC_FORWARD, FRC_PD, FRC_STAGE, FRC_STEP
 from warp_boxloco.builder import SimOptions, finalize
 from warp_boxloco.mjcf import load_spec
@@ -203,12 +203,16 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
                 trunk_rows = ("trunk_rows", tree.trunk_rows_kernel, (max(model.ntrunk, 1), nw), args)
                 if model.dof_trunk is not None:
                     trunk_rows = ("trunk_rows", tree.trunk_rows_world_kernel, (nw,), args + [model.dof_trunk])
-                elif model.trunk_rows == "grouped":
-                    groups = (nw + trunk_grouped.LANES - 1) // trunk_grouped.LANES
-                    trunk_rows = ("trunk_rows", trunk_grouped.trunk_rows_grouped_kernel,
-                                  (groups, trunk_grouped.ROWS, trunk_grouped.LANES), args)
+                # (world groups, ROWS, LANES): a block of factor_grouped's is one group of 32 worlds
+                grouped = ((nw + factor_grouped.LANES - 1) // factor_grouped.LANES, factor_grouped.ROWS,
+                           factor_grouped.LANES)
+                if model.trunk_rows == "grouped":
+                    trunk_rows = ("trunk_rows", factor_grouped.trunk_rows_grouped_kernel, grouped, args)
+                columns = ("branch_columns", tree.branch_columns_kernel, (max(model.nbranch_column, 1), nw), args)
+                if model.branch_columns == "grouped":
+                    columns = ("branch_columns", factor_grouped.branch_columns_grouped_kernel, grouped, args)
                 out += [("branch_factor", tree.branch_factor_kernel, per_branch, args),
-                        ("branch_columns", tree.branch_columns_kernel, (max(model.nbranch_column, 1), nw), args),
+                        columns,
                         trunk_rows,
                         ("trunk_factor", tree.trunk_factor_kernel, (nw,), args),
                         ("branch_solve", tree.branch_solve_kernel, per_branch, args)]
@@ -343,11 +347,11 @@ def step(model: Model, state: State, control: Control, nstep: int = 1) -> None:
 def module_block_dim(module, block_dim: int = 0) -> int:
     """CUDA threads per block with which the stages of Warp module `module` launch: `block_dim` > 0
     (SimOptions.block_dim), else the module's own (64 for `kernels.pipeline` and `kernels.tree`, Warp's 256 for
-    the rest); `kernels.pgs_shared` keeps its 32 always, which size its shared memory, and `kernels.trunk_grouped`
+    the rest); `kernels.pgs_shared` keeps its 32 always, which size its shared memory, and `kernels.factor_grouped`
     its ROWS * LANES, which its launch's shape assumes. A module runs compiled for that size, so
     `tools/gpu_aot.sh` and `tools/gpu_cache_check.sh` build and look up the variant this names."""
     own = module.options.get("block_dim", 256)
-    fixed = (pgs_shared.__name__, trunk_grouped.__name__)
+    fixed = (pgs_shared.__name__, factor_grouped.__name__)
     return block_dim if block_dim > 0 and module.name not in fixed else own
 
 

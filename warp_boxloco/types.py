@@ -89,6 +89,8 @@ class Model:
     trunk_rows: str = "rows"
     """How the trunk rows of the branch-parallel LTDL run: "rows", "grouped" or "world" (SimOptions.trunk_rows;
     "world" runs as "rows" where `dof_trunk` is None)."""
+    branch_columns: str = "columns"
+    """How the branch rows' trunk columns run: "columns" or "grouped" (SimOptions.branch_columns)."""
     dof_trunk: wp.array | None = None
     """(nv,) vec2i: each trunk dof's first accumulator entry and trunk position for trunk_rows "world" (where the
     trunk fits `kernels.tree.TRUNK_ENTRIES` and TRUNK_DOFS), else None."""

@@ -298,22 +298,25 @@ FORKED = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" s
 
 
 @pytest.mark.parametrize("scene", ["humanoid_boxes", "forked"])
-def test_trunk_rows_grouped_and_per_world_give_the_same_bits(scene, device):
-    """SimOptions.trunk_rows: the trunk rows of the system matrix by the row kernel's threads in blocks of 32
-    worlds' every trunk row ("grouped"), and by one thread per world that applies each branch row to every trunk
-    row above it ("world"), give the row kernel's bits (each entry the same operations in the same order) over
-    half a second of the humanoid with boxes dropped on the ground and of a torso whose trunk forks three times,
-    with random torques in its joints; a trunk too large for the per-world accumulators keeps the row kernel."""
-    from kernels import tree, trunk_grouped
+def test_factor_stages_grouped_and_per_world_give_the_same_bits(scene, device):
+    """SimOptions.trunk_rows and branch_columns: the trunk rows of the system matrix and the branch rows' trunk
+    columns by the row kernels' threads in blocks of one group of 32 worlds ("grouped"), and the trunk rows by one
+    thread per world that applies each branch row to every trunk row above it ("world"), give the row kernels'
+    bits (each entry the same operations in the same order) over half a second of the humanoid with boxes dropped
+    on the ground and of a torso whose trunk forks three times, with random torques in its joints; a trunk too
+    large for the per-world accumulators keeps the row kernel; an unknown form is refused."""
+    from kernels import factor_grouped, tree
 
     xml = contact_scene_xml() if scene == "humanoid_boxes" else FORKED
-    kernels = {"rows": tree.trunk_rows_kernel, "grouped": trunk_grouped.trunk_rows_grouped_kernel,
-               "world": tree.trunk_rows_world_kernel}
+    kernels = {"rows": (tree.trunk_rows_kernel, tree.branch_columns_kernel),
+               "grouped": (factor_grouped.trunk_rows_grouped_kernel, factor_grouped.branch_columns_grouped_kernel),
+               "world": (tree.trunk_rows_world_kernel, tree.branch_columns_kernel)}
     out = {}
-    for kind, kernel in kernels.items():
-        model = _model(xml, device, tree_parallel=True, trunk_rows=kind)
+    for kind, (trunk_kernel, columns_kernel) in kernels.items():
+        model = _model(xml, device, tree_parallel=True, trunk_rows=kind,
+                       branch_columns="grouped" if kind == "grouped" else "columns")
         launches = {name: k for name, k, *_ in step_launches(model, model.state(), model.control())}
-        assert launches["trunk_rows"] is kernel
+        assert launches["trunk_rows"] is trunk_kernel and launches["branch_columns"] is columns_kernel
         if scene == "humanoid_boxes":
             state, control = _dropped(model, seed=4)
         else:
@@ -342,6 +345,8 @@ def test_trunk_rows_grouped_and_per_world_give_the_same_bits(scene, device):
     assert launches["trunk_rows"] is tree.trunk_rows_kernel
     with pytest.raises(ValueError, match="trunk_rows"):
         _model(xml, device, trunk_rows="columns")
+    with pytest.raises(ValueError, match="branch_columns"):
+        _model(xml, device, branch_columns="rows")
 
 
 def test_block_dim_changes_the_launch_not_the_results(device):
