@@ -163,17 +163,23 @@ def subtree_force_kernel(m: ModelArrays, s: StateArrays):
     s.cfrc[b, w] = fsub
 
 
-@wp.kernel
-def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
+@wp.func
+def dof_row(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int, i: int, w: int):
     """Dof i's bias force, mass-matrix row, smooth force of kind `mode` (FRC_*) and system-matrix row
     (factorised per world next)."""
-    i, w = wp.tid()
     cd = s.cdof[i, w]
     bias = spatial_dot(cd, s.cfrc[m.dof_bodyid[i], w])
     s.qfrc_bias[w, i] = bias
     s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, bias, mode)
     mass_matrix_row(m, s, w, i)
     system_row(m, s, w, i, mode)
+
+
+@wp.kernel
+def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
+    """Per (dof, world): `dof_row`."""
+    i, w = wp.tid()
+    dof_row(m, s, c, mode, i, w)
 
 
 # ---- branch-parallel LTDL factor and solve of the system matrix (the Euler step's "factor_solve") ----

@@ -17,10 +17,9 @@
 #                 needs that build: BLOCK_DIM=$K_BLOCK MODULES="pipeline tree" PTX=0 bash tools/gpu_aot.sh)
 #   SIDES="B N": N is the working tree with --register-cap off (efc_a and the narrow phase from their own builds,
 #                 not capped at kernels.pipeline.REGISTER_CAP registers a thread: B before session 25)
-#   SIDES="B U T": U is the working tree with --trunk grouped --columns grouped (the trunk rows' and the branch
-#                 columns' threads in blocks of one group of 32 worlds: kernels/factor_grouped.py; the profile
-#                 tells the two stages apart), T with --trunk world (one thread per world, each branch row loaded
-#                 once; SimOptions.trunk_rows)
+#   SIDES="B U T": U is the working tree with --grouped dof,branch_columns,trunk_rows (those stages' threads in
+#                 blocks of one group of 32 worlds: kernels/factor_grouped.py; the profile tells the stages apart),
+#                 T with --trunk world (the trunk rows one thread per world, each branch row loaded once)
 #   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
 #                 (BOXLOCO_WORLD_MAJOR=contacts,state; B stores them world-fastest on a GPU), and S: the
 #                 same with only the state and control arrays world-major (B - S: their share; S - L: the
@@ -54,7 +53,7 @@ for ((r = 0; r < rounds; r++)); do
     [ $side = G ] && extra="--pgs groups"
     [ $side = N ] && extra="--register-cap off"
     [ $side = T ] && extra="--trunk world"
-    [ $side = U ] && extra="--trunk grouped --columns grouped"
+    [ $side = U ] && extra="--grouped dof,branch_columns,trunk_rows"
     major=""
     [ $side = L ] && major=contacts,state
     [ $side = S ] && major=state
@@ -86,7 +85,7 @@ for bench in sorted({b for b, _ in runs}):
     # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes;
     # P - B: the PGS sweeps in shared memory for every model; B - G: for one-tree models (standing); K - B: the
     # step's launches in blocks of K_BLOCK threads; B - N: the register-capped efc_a and narrow phase; T - B: the
-    # per-world trunk rows; U - B: the grouped ones
+    # per-world trunk rows; U - B: the grouped stages
     for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("B", "G"), ("K", "B"), ("B", "N"),
                  ("T", "B"), ("U", "B")):
         sx, sy = summary.get(f"{bench}_{x}"), summary.get(f"{bench}_{y}")

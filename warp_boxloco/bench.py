@@ -24,6 +24,7 @@ import numpy as np
 import warp as wp
 
 import warp_boxloco as wb
+from warp_boxloco.builder import GROUPED_STAGES
 from warp_boxloco.mjcf import MJCFError
 
 DROP = 0.02
@@ -66,13 +67,13 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
                concurrent_contacts: bool = True, cpu_threads: int = 1, block_dim: int = 0,
                pgs_shared: bool | None = None, register_cap: bool = True, trunk_rows: str = "rows",
-               branch_columns: str = "columns") -> dict:
+               grouped_stages: tuple[str, ...] = ()) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
     options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
                             branch_factor=branch_factor, concurrent_contacts=concurrent_contacts,
                             cpu_threads=cpu_threads, block_dim=block_dim, register_cap=register_cap,
-                            trunk_rows=trunk_rows, branch_columns=branch_columns)
+                            trunk_rows=trunk_rows, grouped_stages=grouped_stages)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
@@ -118,8 +119,8 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
            "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads,
            "block_dim": model.block_dim, "register_cap": model.register_cap,
-           "trunk": "rows" if model.trunk_rows == "world" and model.dof_trunk is None else model.trunk_rows,
-           "columns": model.branch_columns}
+           "trunk": "world" if model.dof_trunk is not None else "rows",
+           "grouped": ",".join(model.grouped_stages)}
     if profile:
         out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
     return out
@@ -207,6 +208,15 @@ def bench_mujoco_warp(nworld: int, nstep: int, path: str | None = None) -> dict:
     return {"steps_per_second": nworld * nstep / wall, "wall_s": wall}
 
 
+def _stage_list(text: str) -> tuple[str, ...]:
+    """--grouped's comma list, checked against builder.GROUPED_STAGES (argparse reports a bad name)."""
+    stages = tuple(x.strip() for x in text.split(",") if x.strip())
+    unknown = [x for x in stages if x not in GROUPED_STAGES]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown stage {unknown[0]!r} (choose from {', '.join(GROUPED_STAGES)})")
+    return stages
+
+
 def _run(args, scene: str | None) -> dict:
     """Ours and the baseline `args.repeat` times, one after the other (noise on a shared machine hits both
     alike); the figures are the medians, the ratio the median of the runs' ratios."""
@@ -218,7 +228,7 @@ def _run(args, scene: str | None) -> dict:
                           branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads,
                           block_dim=args.block_dim, register_cap=args.register_cap == "on",
-                          trunk_rows=args.trunk, branch_columns=args.columns)
+                          trunk_rows=args.trunk, grouped_stages=args.grouped)
         base = None
         if not args.no_baseline:
             if wp.get_device(args.device).is_cuda:
@@ -279,13 +289,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block-dim", type=int, default=0,
                         help="GPU threads per block of the step's launches (SimOptions.block_dim; 0: the kernel "
                              "modules' own, 64)")
-    parser.add_argument("--trunk", choices=["rows", "grouped", "world"], default="rows",
-                        help="tree-parallel branch factor: the trunk rows one thread per (trunk dof, world), the same "
-                             "in blocks of every trunk row of 32 worlds, or one thread per world loading each branch "
-                             "row once (SimOptions.trunk_rows)")
-    parser.add_argument("--columns", choices=["columns", "grouped"], default="columns",
-                        help="tree-parallel branch factor: the branch rows' trunk columns one thread per (column, "
-                             "world), or the same in blocks of all of 32 worlds' columns (SimOptions.branch_columns)")
+    parser.add_argument("--trunk", choices=["rows", "world"], default="rows",
+                        help="tree-parallel branch factor: the trunk rows one thread per (trunk dof, world), or one "
+                             "per world loading each branch row once (SimOptions.trunk_rows)")
+    parser.add_argument("--grouped", default=(), type=_stage_list,
+                        help="comma list of stages (dof, branch_columns, trunk_rows) launched in blocks of one group "
+                             "of 32 worlds' threads (SimOptions.grouped_stages)")
     parser.add_argument("--register-cap", choices=["on", "off"], default="on",
                         help="GPU: efc_a and the narrow phase from kernels capped at kernels.pipeline.REGISTER_CAP "
                              "registers a thread (SimOptions.register_cap)")

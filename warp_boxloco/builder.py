@@ -64,19 +64,19 @@ class SimOptions:
     """On the tree-parallel path (Euler), factorise and solve the system matrix branch-parallel: one thread per
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
     thread per world walks every dof. The per-world path always factorises serially."""
+    grouped_stages: tuple[str, ...] = ()
+    """On the tree-parallel path, stages (of GROUPED_STAGES: "dof", and with branch_factor "branch_columns" and
+    "trunk_rows") whose threads are launched in blocks of one group of 32 worlds' elements instead of the row
+    kernels' (element, world) order (`kernels.factor_grouped`): what a world's elements all read (its ancestors'
+    axes and inertias, a branch's L entries, the branch rows every trunk row sums) then comes from L2 once a block.
+    The same thread code and bits; none until timed on a GPU (`python -m warp_boxloco.bench physics --grouped
+    dof,branch_columns,trunk_rows`)."""
     trunk_rows: str = "rows"
-    """On the tree-parallel path with branch_factor, how the trunk rows (the branches' share of the trunk's rows of
-    the system matrix) run: "rows", one thread per (trunk dof, world) (`kernels.tree.trunk_rows_kernel`);
-    "grouped", the same threads in blocks that hold every trunk row of 32 worlds, so the branch rows they all read
-    come from L2 once a block (`kernels.factor_grouped`); "world", one thread per world that loads each branch row
-    once and applies it to every trunk row above (`kernels.tree.trunk_rows_world_kernel`; a trunk of more than
-    `kernels.tree.TRUNK_ENTRIES` entries or TRUNK_DOFS dofs runs "rows"). The same bits; "rows" until the others
-    are timed on a GPU (`python -m warp_boxloco.bench physics --trunk grouped`)."""
-    branch_columns: str = "columns"
-    """Likewise for the branch rows' trunk columns: "columns", one thread per (branch column, world)
-    (`kernels.tree.branch_columns_kernel`); "grouped", the same threads in blocks that hold all of 32 worlds'
-    columns, so a branch's L entries, which each of its 6-15 columns reads, come from L2 once a block
-    (`kernels.factor_grouped`). The same bits; "columns" until timed on a GPU (`bench --columns grouped`)."""
+    """With branch_factor, the trunk rows (the branches' share of the trunk's rows of the system matrix) by "rows",
+    one thread per (trunk dof, world) (`kernels.tree.trunk_rows_kernel`, or grouped), or "world", one thread per
+    world that loads each branch row once and applies it to every trunk row above (`kernels.tree.
+    trunk_rows_world_kernel`; a trunk of more than `kernels.tree.TRUNK_ENTRIES` entries or TRUNK_DOFS dofs runs
+    "rows"). The same bits; "rows" until timed on a GPU (`python -m warp_boxloco.bench physics --trunk world`)."""
     block_dim: int = 0
     """CUDA threads per block of the step's launches; 0: the kernel modules' own, 64 (`kernels.pipeline`,
     `kernels.tree`: at 16384 worlds a per-world stage's 16384 threads in blocks of 256 fill 64 of an H100's 132
@@ -349,8 +349,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),
                   block_dim=_block_dim(opt.block_dim),
-                  trunk_rows=_choice("trunk_rows", opt.trunk_rows, ("rows", "grouped", "world")),
-                  branch_columns=_choice("branch_columns", opt.branch_columns, ("columns", "grouped")),
+                  trunk_rows=_choice("trunk_rows", opt.trunk_rows, ("rows", "world")),
+                  grouped_stages=_grouped_stages(opt.grouped_stages),
                   dof_trunk=_dof_trunk(m, depth, device) if opt.trunk_rows == "world" else None)
     if model.concurrent_contacts and is_cuda:
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
@@ -410,10 +410,23 @@ def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:
             "trunk": np.where(branch < 0)[0], "treeend": treeend}
 
 
+GROUPED_STAGES = ("dof", "branch_columns", "trunk_rows")
+"""The stages SimOptions.grouped_stages may name."""
+
+
 def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
         raise ValueError(f"SimOptions.{name} must be one of {', '.join(allowed)}, got {value!r}")
     return value
+
+
+def _grouped_stages(stages) -> tuple[str, ...]:
+    stages = (stages,) if isinstance(stages, str) else tuple(stages)
+    unknown = [x for x in stages if x not in GROUPED_STAGES]
+    if unknown:
+        raise ValueError(f"SimOptions.grouped_stages: unknown stage(s) {', '.join(map(repr, unknown))} "
+                         f"(choose from {', '.join(GROUPED_STAGES)})")
+    return tuple(x for x in GROUPED_STAGES if x in stages)
 
 
 def _dof_trunk(m: ModelArrays, depth: np.ndarray, device) -> wp.array | None:

@@ -166,8 +166,17 @@ def _tree_launches(model: Model, state: State, control: Control, mode: int, pref
                                 ("inertia", tree.inertia_kernel), ("velocity", tree.velocity_kernel),
                                 ("body_force", tree.body_force_kernel), ("subtree_force", tree.subtree_force_kernel))]
     if model.nv > 0:
-        out.append((prefix + "dof", tree.dof_kernel, (model.nv, model.nworld), args + [control.arrays, mode]))
+        dof = (tree.dof_kernel, (model.nv, model.nworld))
+        if "dof" in model.grouped_stages:
+            dof = (factor_grouped.dof_grouped_kernel, _grouped_dim(model))
+        out.append((prefix + "dof", *dof, args + [control.arrays, mode]))
     return out
+
+
+def _grouped_dim(model: Model) -> tuple[int, int, int]:
+    """Launch shape of `kernels.factor_grouped`: (world groups, ROWS, LANES), a block being one group's threads."""
+    lanes = factor_grouped.LANES
+    return ((model.nworld + lanes - 1) // lanes, factor_grouped.ROWS, lanes)
 
 
 def step_launches(model: Model, state: State, control: Control) -> list[tuple[str, object, tuple, list]]:
@@ -203,14 +212,12 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
                 trunk_rows = ("trunk_rows", tree.trunk_rows_kernel, (max(model.ntrunk, 1), nw), args)
                 if model.dof_trunk is not None:
                     trunk_rows = ("trunk_rows", tree.trunk_rows_world_kernel, (nw,), args + [model.dof_trunk])
-                # (world groups, ROWS, LANES): a block of factor_grouped's is one group of 32 worlds
-                grouped = ((nw + factor_grouped.LANES - 1) // factor_grouped.LANES, factor_grouped.ROWS,
-                           factor_grouped.LANES)
-                if model.trunk_rows == "grouped":
-                    trunk_rows = ("trunk_rows", factor_grouped.trunk_rows_grouped_kernel, grouped, args)
+                elif "trunk_rows" in model.grouped_stages:
+                    trunk_rows = ("trunk_rows", factor_grouped.trunk_rows_grouped_kernel, _grouped_dim(model), args)
                 columns = ("branch_columns", tree.branch_columns_kernel, (max(model.nbranch_column, 1), nw), args)
-                if model.branch_columns == "grouped":
-                    columns = ("branch_columns", factor_grouped.branch_columns_grouped_kernel, grouped, args)
+                if "branch_columns" in model.grouped_stages:
+                    columns = ("branch_columns", factor_grouped.branch_columns_grouped_kernel, _grouped_dim(model),
+                               args)
                 out += [("branch_factor", tree.branch_factor_kernel, per_branch, args),
                         columns,
                         trunk_rows,

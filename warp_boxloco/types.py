@@ -86,11 +86,11 @@ class Model:
     """Contact stages on a second stream beside the smooth stages, on a GPU (SimOptions.concurrent_contacts)."""
     block_dim: int = 0
     """CUDA threads per block of the step's launches, 0: each kernel module's own (SimOptions.block_dim)."""
+    grouped_stages: tuple[str, ...] = ()
+    """Stages launched in blocks of one group of 32 worlds (SimOptions.grouped_stages)."""
     trunk_rows: str = "rows"
-    """How the trunk rows of the branch-parallel LTDL run: "rows", "grouped" or "world" (SimOptions.trunk_rows;
-    "world" runs as "rows" where `dof_trunk` is None)."""
-    branch_columns: str = "columns"
-    """How the branch rows' trunk columns run: "columns" or "grouped" (SimOptions.branch_columns)."""
+    """How the trunk rows of the branch-parallel LTDL run: "rows" or "world" (SimOptions.trunk_rows; "world" runs
+    as "rows" where `dof_trunk` is None)."""
     dof_trunk: wp.array | None = None
     """(nv,) vec2i: each trunk dof's first accumulator entry and trunk position for trunk_rows "world" (where the
     trunk fits `kernels.tree.TRUNK_ENTRIES` and TRUNK_DOFS), else None."""

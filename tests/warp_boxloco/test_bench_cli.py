@@ -6,6 +6,7 @@ import os
 import tempfile
 
 import numpy as np
+import pytest
 
 from warp_boxloco import bench
 
@@ -33,3 +34,12 @@ def test_bench_bad_model_is_a_clear_error(tmp_path, capsys):
     missing = tmp_path / "missing.xml"
     assert bench.main(["physics", "--device", "cpu", "--nworld", "2", "--model", str(missing)]) == 2
     assert f"error: {missing}: cannot read MJCF file" in capsys.readouterr().err
+
+
+def test_bench_unknown_grouped_stage_is_a_usage_error(capsys):
+    """--grouped names stages of SimOptions.grouped_stages: another name is argparse's error, naming it."""
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["physics", "--device", "cpu", "--nworld", "2", "--grouped", "dof,pgs"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --grouped: unknown stage 'pgs'" in err and "Traceback" not in err

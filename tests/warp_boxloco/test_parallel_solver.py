@@ -298,25 +298,28 @@ FORKED = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" s
 
 
 @pytest.mark.parametrize("scene", ["humanoid_boxes", "forked"])
-def test_factor_stages_grouped_and_per_world_give_the_same_bits(scene, device):
-    """SimOptions.trunk_rows and branch_columns: the trunk rows of the system matrix and the branch rows' trunk
-    columns by the row kernels' threads in blocks of one group of 32 worlds ("grouped"), and the trunk rows by one
-    thread per world that applies each branch row to every trunk row above it ("world"), give the row kernels'
-    bits (each entry the same operations in the same order) over half a second of the humanoid with boxes dropped
-    on the ground and of a torso whose trunk forks three times, with random torques in its joints; a trunk too
-    large for the per-world accumulators keeps the row kernel; an unknown form is refused."""
+def test_grouped_stages_and_per_world_trunk_rows_give_the_same_bits(scene, device):
+    """SimOptions.grouped_stages: the dof rows, the branch rows' trunk columns and the trunk rows of the system
+    matrix by the row kernels' threads in blocks of one group of 32 worlds, and SimOptions.trunk_rows "world": the
+    trunk rows by one thread per world that applies each branch row to every trunk row above it, give the row
+    kernels' bits (each entry the same operations in the same order) over half a second of the humanoid with boxes
+    dropped on the ground and of a torso whose trunk forks three times, with random torques in its joints; a trunk
+    too large for the per-world accumulators keeps the row kernel; an unknown stage or form is refused."""
     from kernels import factor_grouped, tree
 
     xml = contact_scene_xml() if scene == "humanoid_boxes" else FORKED
-    kernels = {"rows": (tree.trunk_rows_kernel, tree.branch_columns_kernel),
-               "grouped": (factor_grouped.trunk_rows_grouped_kernel, factor_grouped.branch_columns_grouped_kernel),
-               "world": (tree.trunk_rows_world_kernel, tree.branch_columns_kernel)}
+    grouped = ("dof", "branch_columns", "trunk_rows")
+    sides = {"rows": ({}, (tree.dof_kernel, tree.branch_columns_kernel, tree.trunk_rows_kernel)),
+             "grouped": ({"grouped_stages": grouped}, (factor_grouped.dof_grouped_kernel,
+                                                       factor_grouped.branch_columns_grouped_kernel,
+                                                       factor_grouped.trunk_rows_grouped_kernel)),
+             "world": ({"trunk_rows": "world"}, (tree.dof_kernel, tree.branch_columns_kernel,
+                                                 tree.trunk_rows_world_kernel))}
     out = {}
-    for kind, (trunk_kernel, columns_kernel) in kernels.items():
-        model = _model(xml, device, tree_parallel=True, trunk_rows=kind,
-                       branch_columns="grouped" if kind == "grouped" else "columns")
+    for side, (options, kernels) in sides.items():
+        model = _model(xml, device, tree_parallel=True, **options)
         launches = {name: k for name, k, *_ in step_launches(model, model.state(), model.control())}
-        assert launches["trunk_rows"] is trunk_kernel and launches["branch_columns"] is columns_kernel
+        assert tuple(launches[name] for name in grouped) == kernels
         if scene == "humanoid_boxes":
             state, control = _dropped(model, seed=4)
         else:
@@ -325,14 +328,14 @@ def test_factor_stages_grouped_and_per_world_give_the_same_bits(scene, device):
             frc[:, :6] = 0.0
             control.qfrc_applied.assign(frc)
         wb.step(model, state, control, nstep=60)
-        out[kind] = (state.qpos.numpy(), state.qvel.numpy(), state.arrays.qLD.numpy())
+        out[side] = (state.qpos.numpy(), state.qvel.numpy(), state.arrays.qLD.numpy())
     if scene == "forked":
         trunk = np.flatnonzero(model.dof_trunk.numpy()[:, 0] >= 0)
         # the root, the left arm down to the forearm, the right arm and its hand
         assert trunk.tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 15, 16, 17, 18]
         assert np.abs(out["rows"][1]).max() > 0.1  # the joints moved
-    for kind in ("grouped", "world"):
-        for a, b in zip(out["rows"], out[kind], strict=True):
+    for side in ("grouped", "world"):
+        for a, b in zip(out["rows"], out[side], strict=True):
             np.testing.assert_array_equal(b, a)
     chain = "".join('<body pos="0 0 0.1"><joint type="ball"/><geom type="sphere" size="0.02"/>' for _ in range(12))
     long_trunk = (f'<mujoco><worldbody><body pos="0 0 1"><freejoint/><geom type="sphere" size="0.05"/>{chain}'
@@ -344,9 +347,9 @@ def test_factor_stages_grouped_and_per_world_give_the_same_bits(scene, device):
     launches = {name: k for name, k, *_ in step_launches(big, big.state(), big.control())}
     assert launches["trunk_rows"] is tree.trunk_rows_kernel
     with pytest.raises(ValueError, match="trunk_rows"):
-        _model(xml, device, trunk_rows="columns")
-    with pytest.raises(ValueError, match="branch_columns"):
-        _model(xml, device, branch_columns="rows")
+        _model(xml, device, trunk_rows="grouped")
+    with pytest.raises(ValueError, match="grouped_stages.*'pgs'"):
+        _model(xml, device, grouped_stages=("dof", "pgs"))
 
 
 def test_block_dim_changes_the_launch_not_the_results(device):
