@@ -322,8 +322,8 @@ def _load_row_4(src: wp.array2d(dtype=float), adr: int, w: int, q: int, hi: int)
 def trunk_rows_world_kernel(m: ModelArrays, s: StateArrays, dof_trunk: wp.array(dtype=wp.vec2i)):
     """`trunk_rows_kernel`'s rows by one thread per world, branch dof k outer: each branch row's trunk entries
     are loaded once and applied to every trunk row above it, where the row-parallel kernel has each of the ~15
-    trunk rows reload them (its ~6 loads per (row, k) made the stage the step's second largest, 10.9 ns a
-    world-step on an H100: mostly L2 traffic of the same entries). The rows and b accumulate in the thread's
+    trunk rows reload them (~6 loads per (row, k): by their count most of the stage's 10.9 ns a world-step on an
+    H100, the step's second largest, is L2 traffic of the same entries). The rows and b accumulate in the thread's
     own local arrays (`dof_trunk[i]`: trunk dof i's first entry there and its trunk position; (-1, -1) for a
     branch dof), kept in L1; loads go four at a time before their stores, since one thread a world leaves the
     GPU few warps to hide a load's latency behind. Every entry takes the same operations in the same order of k
