@@ -24,7 +24,7 @@ import numpy as np
 import warp as wp
 
 import warp_boxloco as wb
-from warp_boxloco.builder import GROUPED_STAGES
+from warp_boxloco.builder import check_grouped_stages
 from warp_boxloco.mjcf import MJCFError
 
 DROP = 0.02
@@ -209,12 +209,11 @@ def bench_mujoco_warp(nworld: int, nstep: int, path: str | None = None) -> dict:
 
 
 def _stage_list(text: str) -> tuple[str, ...]:
-    """--grouped's comma list, checked against builder.GROUPED_STAGES (argparse reports a bad name)."""
-    stages = tuple(x.strip() for x in text.split(",") if x.strip())
-    unknown = [x for x in stages if x not in GROUPED_STAGES]
-    if unknown:
-        raise argparse.ArgumentTypeError(f"unknown stage {unknown[0]!r} (choose from {', '.join(GROUPED_STAGES)})")
-    return stages
+    """--grouped's comma list, checked by builder.check_grouped_stages (argparse reports a bad name)."""
+    try:
+        return check_grouped_stages([x.strip() for x in text.split(",") if x.strip()])
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _run(args, scene: str | None) -> dict:

@@ -420,13 +420,22 @@ def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
     return value
 
 
-def _grouped_stages(stages) -> tuple[str, ...]:
+def check_grouped_stages(stages) -> tuple[str, ...]:
+    """Stage names for SimOptions.grouped_stages (one name or several), in GROUPED_STAGES' order; a ValueError
+    names any that is not one of them."""
     stages = (stages,) if isinstance(stages, str) else tuple(stages)
     unknown = [x for x in stages if x not in GROUPED_STAGES]
     if unknown:
-        raise ValueError(f"SimOptions.grouped_stages: unknown stage(s) {', '.join(map(repr, unknown))} "
+        raise ValueError(f"unknown stage{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} "
                          f"(choose from {', '.join(GROUPED_STAGES)})")
     return tuple(x for x in GROUPED_STAGES if x in stages)
+
+
+def _grouped_stages(stages) -> tuple[str, ...]:
+    try:
+        return check_grouped_stages(stages)
+    except ValueError as exc:
+        raise ValueError(f"SimOptions.grouped_stages: {exc}") from None
 
 
 def _dof_trunk(m: ModelArrays, depth: np.ndarray, device) -> wp.array | None:
