@@ -7,13 +7,15 @@
 # report (its "checkpoint" field names the iteration), or policy.pt's where there is no policy_best.pt.
 # Warp must be importable from /tmp/site (tools/gpu_session.sh installs .whl/*.whl there).
 # Writes at most 8 files to $OUT (a device call brings back 8): checkpoint.pt policy.pt policy_best.pt
-# log.csv config.json walk.json run.log (+ train_bench.json with BENCH=1). The last line printed is one
+# policy_ema.pt (with --policy-ema) log.csv config.json walk.json run.log (train_bench.json with BENCH=1
+# instead of policy_ema.pt). The last line printed is one
 # JSON summary. Afterwards copy $OUT/checkpoint.pt, log.csv, config.json beside the resumed checkpoint
 # (policies/walk_scratch/), and a policy that ships (policy_best.pt or policy.pt, its config and log) to
 # policies/walk/, its walk.json to reports/. Usage: bash tools/gpu_walk.sh [MINUTES]   (default 6)
 # Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8 --eval-iterations 1"
 #   RESUME=path (on CPU the in-training evaluation is off unless EXTRA asks for it)
 #   EVAL_EXTRA="--corpus-minutes 30": walk.json on the shipped report's sets (training.eval options)
+#   EVAL_POLICY=best|last|ema: which policy walk.json reports (default best; ema: the weights' average)
 #   CALL_LIMIT=600: the device call's limit [s]; training gets a SIGTERM (it saves after its iteration) and the
 #   evaluation is skipped where they would pass it, so the files always come back (timeout then reports 124)
 # 16384 worlds from the shipped policy file (a warm start: a resume must keep its world count):
@@ -99,13 +101,19 @@ fi
 timeout -s TERM -k 30 $train_limit python3 -m training.run --task walk "${args[@]}" > "$work/train.out" 2>>"$log"
 train_rc=$?
 cat "$work/train.out" >> "$log"
-for f in checkpoint.pt policy.pt policy_best.pt log.csv config.json; do
+keep=(checkpoint.pt policy.pt policy_best.pt log.csv config.json)
+[ "${BENCH:-0}" = 1 ] || keep+=(policy_ema.pt)  # eight files at most come back
+for f in "${keep[@]}"; do
   [ -f "$work/$f" ] && cp "$work/$f" "$OUT/$f"
 done
 diff_args=()
 [ -f training/diffusion/checkpoints/diffusion.pt ] && diff_args=(--diffusion-checkpoint training/diffusion/checkpoints/diffusion.pt)
 eval_rc=1
-eval_policy=$work/policy_best.pt
+case "${EVAL_POLICY:-best}" in
+  ema) eval_policy=$work/policy_ema.pt ;;
+  last) eval_policy=$work/policy.pt ;;
+  *) eval_policy=$work/policy_best.pt ;;
+esac
 [ -f "$eval_policy" ] || eval_policy=$work/policy.pt
 eval_left=$(( call_limit - (SECONDS - t0) - 20 ))
 [ $eval_left -gt 300 ] && eval_left=300
@@ -152,6 +160,11 @@ try:
             "return_mean_max": round(max(float(r["return/mean"]) for r in new), 1)}
     summary["held_out_evals"] = [
         [int(r["iteration"])] + [round(float(r[k]), 4) for k in ev[1:]] for r in rows if r.get("eval_score")
+    ]
+    # the same of the weights' average (--policy-ema), where the log has it
+    ema = [k.replace("eval_", "eval_ema_") for k in ev[1:]]
+    summary["held_out_evals_ema"] = [
+        [int(r["iteration"])] + [round(float(r[k]), 4) for k in ema] for r in rows if r.get("eval_ema_score")
     ]
 except (OSError, KeyError, ValueError):
     summary["curve"] = None

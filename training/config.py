@@ -42,7 +42,7 @@ class RunConfig:
     (fresh episodes; another world count, minibatch count or PPO setting allowed). Settings the command line
     does not name come from the checkpoint; the counters (iterations, env steps, training time) continue."""
     out: str = "runs/walk"
-    """Output folder: checkpoint.pt, policy.pt, log.csv, config.json, rollout.usd."""
+    """Output folder: checkpoint.pt, policy.pt (policy_ema.pt, policy_best.pt), log.csv, config.json, rollout.usd."""
     seed: int = 0
     """Seed of every random generator of the run."""
     checkpoint_minutes: float = 3.0
@@ -92,6 +92,13 @@ class RunConfig:
     """Held-out trajectories of that evaluation (training.eval's --nworld: same clips, same numbers)."""
     eval_seconds: float = 10.0
     """Horizon of each held-out trajectory [s] (training.eval's --seconds)."""
+    policy_ema: float = 0.0
+    """Keep an exponential moving average of the policy's weights with this decay per iteration (0: off;
+    0.995 averages over ~200 iterations), saved as policy_ema.pt beside policy.pt and evaluated on the held-out
+    clips beside it (the log's eval_ema_* columns). Training itself uses the live weights only. Warm-up as
+    TensorFlow's: the decay is min(policy_ema, (1 + n) / (10 + n)) at the n-th average. Why: a policy that has
+    stopped improving on average still moves with every update, and a few hard held-out starts decide whether
+    one iterate falls or not; the average of the iterates sits nearer their centre (Polyak averaging)."""
     strict_corpus: bool = True
     """Refuse to resume on a motion corpus other than the checkpoint's (--no-strict-corpus: allow, fresh sampler)."""
     env: WalkEnvConfig = dataclasses.field(default_factory=WalkEnvConfig)
@@ -115,6 +122,8 @@ class RunConfig:
             raise ValueError("--init and --resume exclude each other (--resume continues the same schedule)")
         if self.eval_minutes is not None and self.eval_minutes < 0:
             raise ValueError(f"--eval-minutes must be >= 0 (0: off), got {self.eval_minutes}")
+        if not 0.0 <= self.policy_ema < 1.0:
+            raise ValueError(f"--policy-ema must be in [0, 1) (0: off), got {self.policy_ema}")
         if self.eval_iterations < 0 or self.eval_nworld < 1 or self.eval_seconds <= 0:
             raise ValueError("--eval-iterations must be >= 0, --eval-nworld >= 1 and --eval-seconds > 0")
 

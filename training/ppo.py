@@ -80,6 +80,17 @@ class PPOConfig:
     (0.89 -> 0.83 in the 8-minute CPU run); adaptive kept it at 0.88 with longer episodes."""
     desired_kl: float = 0.02
     """Target KL divergence per minibatch of the adaptive schedule."""
+    desired_kl_final: float | None = None
+    """Where the adaptive schedule's KL target ends (None: desired_kl throughout). From iteration
+    kl_anneal_start to kl_anneal_end the target falls geometrically from desired_kl to this, then stays: the
+    trust region narrows once the reward has flattened, as a decayed step size does in SGD. The walk run from
+    scratch plateaued at ~1500 iterations with the policy still moving by a KL of 0.02 per minibatch, its
+    held-out score swinging 0.88-0.94 between evaluations a minute apart (`docs/walk_gpu.md` "Session 25");
+    the rate is floored at ADAPTIVE_LR_MIN either way."""
+    kl_anneal_start: int = 0
+    """Iteration where the KL target starts to fall (see desired_kl_final)."""
+    kl_anneal_end: int = 0
+    """Iteration where it reaches desired_kl_final."""
     std_lr: float | None = None
     """Own fixed learning rate of a learned log-std (None: in the actor's group, under its schedule); the CPU
     profile (training/config.py) sets 3e-3."""
@@ -107,6 +118,22 @@ class PPOConfig:
         for name in ("num_steps", "num_epochs", "num_minibatches"):
             if getattr(self, name) < 1:
                 raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.desired_kl_final is not None:
+            if not self.desired_kl_final > 0.0:
+                raise ValueError(f"PPOConfig.desired_kl_final must be > 0, got {self.desired_kl_final}")
+            if not 0 <= self.kl_anneal_start < self.kl_anneal_end:
+                raise ValueError("PPOConfig.desired_kl_final needs 0 <= kl_anneal_start < kl_anneal_end, got "
+                                 f"{self.kl_anneal_start} and {self.kl_anneal_end}")
+
+    def desired_kl_at(self, iteration: int) -> float:
+        """The adaptive schedule's KL target in (1-based) `iteration`: desired_kl, falling geometrically to
+        desired_kl_final between kl_anneal_start and kl_anneal_end where that is set."""
+        if self.desired_kl_final is None or iteration <= self.kl_anneal_start:
+            return self.desired_kl
+        if iteration >= self.kl_anneal_end:
+            return self.desired_kl_final
+        f = (iteration - self.kl_anneal_start) / (self.kl_anneal_end - self.kl_anneal_start)
+        return self.desired_kl * (self.desired_kl_final / self.desired_kl) ** f
 
 
 def compute_gae(
@@ -279,6 +306,9 @@ class PPO:
             self.critic_params, lr=cfg.value_lr or cfg.lr, weight_decay=cfg.weight_decay, eps=cfg.adam_eps
         )
         self._fit_optimizers()
+        # the KL target: a float for the eager rule, a device tensor that a captured update reads at its address
+        self.kl_target = cfg.desired_kl
+        self._kl_target = torch.tensor(cfg.desired_kl, dtype=torch.float32, device=self.device)
         self.storage = RolloutStorage(cfg.num_steps, nworld, policy.nobs, policy.nact, self.device)
         self.generator = torch.Generator(device=self.device)
         # set by distributed runs: average the gradients over ranks and sum the optional (K,) extra values
@@ -417,9 +447,9 @@ class PPO:
     def _adapt_lr(self, kl: float) -> None:
         """rsl_rl-style KL-adaptive step size from the (rank-averaged) KL of this minibatch."""
         lr = self.actor_opt.param_groups[0]["lr"]
-        if kl > 2.0 * self.cfg.desired_kl:
+        if kl > 2.0 * self.kl_target:
             new = max(ADAPTIVE_LR_MIN, lr / 1.5)
-        elif kl < 0.5 * self.cfg.desired_kl:
+        elif kl < 0.5 * self.kl_target:
             new = min(ADAPTIVE_LR_MAX, lr * 1.5)
         else:
             return
@@ -431,7 +461,7 @@ class PPO:
     @torch.no_grad()
     def _adapt_lr_on_device(self, kl: torch.Tensor) -> None:
         """`_adapt_lr` on the device, without reading the KL back (the rates are float32 tensors there)."""
-        d = self.cfg.desired_kl
+        d = self._kl_target
         lr = self.actor_opt.param_groups[0]["lr"].clone()
         new = torch.where(kl > 2.0 * d, (lr / 1.5).clamp(min=ADAPTIVE_LR_MIN),
                           torch.where(kl < 0.5 * d, (lr * 1.5).clamp(max=ADAPTIVE_LR_MAX), lr))
@@ -454,6 +484,12 @@ class PPO:
             for st in opt.state.values():
                 if isinstance(st.get("step"), torch.Tensor):
                     st["step"] = st["step"].to(self.device if self.graphed else "cpu", torch.float32)
+
+    def set_kl_target(self, kl: float) -> None:
+        """Set the adaptive schedule's KL target (`PPOConfig.desired_kl_at`) for the next update."""
+        if kl != self.kl_target:
+            self.kl_target = float(kl)
+            self._kl_target.fill_(self.kl_target)  # in place: a captured update reads it at its address
 
     def set_actor_lr(self, lr: float) -> None:
         """Set the actor's scheduled learning rate (its fixed-rate groups, a learned std's, keep theirs)."""

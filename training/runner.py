@@ -14,6 +14,7 @@ score (`training.eval.held_out_score`) beats the best so far; the checkpoint kee
 
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import os
@@ -56,6 +57,7 @@ LOG_FIELDS = [
     "loss/mean_penalty",
     "approx_kl",
     "lr",
+    "kl_target",
     "value/explained_variance",
     "value/mean",
     "return/mean",
@@ -68,7 +70,9 @@ EVAL_FIELDS = {
     "eval_score": "score",
 }
 """Log columns of the held-out evaluation (empty in iterations without one) and their result keys."""
-LOG_FIELDS += list(EVAL_FIELDS)
+EMA_EVAL_FIELDS = {"eval_ema_" + col.removeprefix("eval_"): key for col, key in EVAL_FIELDS.items()}
+"""The same columns of the weights' moving average (`RunConfig.policy_ema`; empty without one)."""
+LOG_FIELDS += list(EVAL_FIELDS) + list(EMA_EVAL_FIELDS)
 
 
 def _on_cpu(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -174,6 +178,9 @@ class Trainer:
             self.ppo.world_size = self.dist.world_size
         self.iteration, self.env_steps, self.wall = 0, 0, 0.0
         self.best: dict[str, Any] | None = None  # held-out result of policy_best.pt (rank 0 decides)
+        # the weights' moving average (RunConfig.policy_ema): a second ActorCritic that only inference reads
+        self.ema_policy = copy.deepcopy(self.policy) if cfg.policy_ema > 0 else None
+        self.ema_updates = 0
         self._held_out: Any = None  # training.eval.HeldOutTracking, built at the first evaluation
         self.dist.broadcast_params(self.policy)
         self.env.reset()
@@ -219,7 +226,9 @@ class Trainer:
         mark("gae")
         self._normalize_update(acc)
         mark("normalizer")
+        ppo.set_kl_target(self.cfg.ppo.desired_kl_at(self.iteration + 1))
         losses = ppo.update()
+        self._update_ema()
         mark("update")
         env.update_sampler()
         stats = env.pop_stats()
@@ -253,12 +262,26 @@ class Trainer:
             "timeouts": int(stats["timeouts"]),
             "nonfinite": int(stats["nonfinite"]),
             **losses,
+            "kl_target": ppo.kl_target,
         }
+
+    @torch.no_grad()
+    def _update_ema(self) -> None:
+        """Move the weights' average toward the updated weights (every float tensor of the policy's state)."""
+        if self.ema_policy is None:
+            return
+        n = self.ema_updates
+        decay = min(self.cfg.policy_ema, (1.0 + n) / (10.0 + n))
+        avg = [v for v in self.ema_policy.state_dict().values() if v.is_floating_point()]
+        live = [v for v in self.policy.state_dict().values() if v.is_floating_point()]
+        torch._foreach_lerp_(avg, live, 1.0 - decay)
+        self.ema_updates = n + 1
 
     # ------------------------------------------------------------------ held-out evaluation
     @torch.no_grad()
-    def evaluate_held_out(self) -> dict[str, Any]:
-        """Track the held-out clip set with the current policy mean; returns r_*, falls, trajectories, score.
+    def evaluate_held_out(self, policy: ActorCritic | None = None) -> dict[str, Any]:
+        """Track the held-out clip set with the mean of `policy` (default: the live one; `ema_policy`: the
+        weights' average); returns r_*, falls, trajectories, score.
 
         Runs on its own environment and restores the torch RNG states and the matmul precision afterwards, so
         training continues exactly as without it. Full-precision matmuls (no TF32) as in training.eval.
@@ -275,7 +298,7 @@ class Trainer:
         try:
             with torch.random.fork_rng(devices=devices):
                 torch.set_float32_matmul_precision("highest")
-                res = self._held_out(self.policy, self.normalizer)
+                res = self._held_out(self.policy if policy is None else policy, self.normalizer)
         finally:
             torch.set_float32_matmul_precision(precision)
         return held_out_clips(res) | {
@@ -287,15 +310,17 @@ class Trainer:
         }
 
     # ------------------------------------------------------------------ checkpoints
-    def policy_dict(self) -> dict[str, Any]:
+    def policy_dict(self, ema: bool = False) -> dict[str, Any]:
         """What inference needs: config, sizes, weights, normaliser, provenance; tensors on the CPU, so that
-        `torch.load` reads a policy trained on a GPU on a machine without one."""
-        return {
+        `torch.load` reads a policy trained on a GPU on a machine without one. `ema`: the weights' moving
+        average instead of the live weights (an ``ema`` entry says its decay and number of averages)."""
+        extra = {"ema": {"decay": self.cfg.policy_ema, "updates": self.ema_updates}} if ema else {}
+        return extra | {
             "task": "walk",
             "config": ckpt.config_dict(self.cfg),
             "nobs": self.env.nobs,
             "nact": self.env.nact,
-            "policy": _on_cpu(self.policy.state_dict()),
+            "policy": _on_cpu((self.ema_policy if ema else self.policy).state_dict()),
             "normalizer": _on_cpu(self.normalizer.state_dict()),
             "iteration": self.iteration,
             "env_steps": self.env_steps,
@@ -349,6 +374,20 @@ class Trainer:
         )
         return out
 
+    def _load_ema(self, state: dict[str, Any], path: str, warm: bool) -> None:
+        """A resume continues the weights' average of the policy_ema.pt beside `path` (its own file, as the
+        worlds': a checkpoint of 16384 worlds is 15 MB and a device call brings back files of 16 MiB at most);
+        a warm start, or a resume without that file of the same iteration, starts it at the loaded weights."""
+        side = pathlib.Path(path).with_name("policy_ema.pt")
+        saved = ckpt.load(side, task="walk") if not warm and side.is_file() else None
+        if saved is not None and (saved.get("iteration") != state["iteration"] or "ema" not in saved):
+            saved = None
+        if saved is None and not warm and self.dist.rank == 0:
+            print(f"walk: no policy_ema.pt of iteration {state['iteration']} beside {path}: the weights' average "
+                  "starts at the checkpoint's weights", file=sys.stderr)
+        self.ema_policy.load_state_dict(saved["policy"] if saved else self.policy.state_dict())
+        self.ema_updates = int(saved["ema"]["updates"]) if saved else 0
+
     def load_state_dict(self, state: dict[str, Any], path: str, warm: bool = False) -> None:
         """Continue from `state_dict()` output (`warm`: a warm start, ``--init``: the same weights, optimisers
         and sampler counts, fresh episodes and noise streams, whatever the world count).
@@ -384,6 +423,8 @@ class Trainer:
             ) from None
         self.normalizer.load_state_dict(state["normalizer"])
         self.iteration, self.env_steps, self.wall = state["iteration"], state["env_steps"], state["wall_seconds"]
+        if self.ema_policy is not None:
+            self._load_ema(state, path, warm)
         best = state.get("best_held_out")
         # a best measured on another held-out set size is not comparable: the next evaluation starts afresh
         eval_set = (self.cfg.eval_nworld, self.cfg.eval_seconds)
@@ -633,6 +674,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
     row: dict[str, Any] = {}
     first_reward = None
     evals: list[dict[str, Any]] = []
+    ema_evals: list[dict[str, Any]] = []
 
     def should_stop() -> bool:
         elapsed = time.perf_counter() - start
@@ -661,7 +703,12 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         if tr.best is None or res["score"] > tr.best["score"]:
             tr.best = res
             ckpt.save_atomic(tr.policy_dict() | {"held_out_eval": res}, best_path)
-        return {col: res[key] for col, key in EVAL_FIELDS.items()}
+        cols = {col: res[key] for col, key in EVAL_FIELDS.items()}
+        if tr.ema_policy is not None:
+            avg = tr.evaluate_held_out(tr.ema_policy)
+            ema_evals.append(avg)
+            cols |= {col: avg[key] for col, key in EMA_EVAL_FIELDS.items()}
+        return cols
 
     def save() -> int:
         ranks = dist.gather(tr.rank_state())  # collective: every rank calls save()
@@ -673,6 +720,8 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
             ckpt.save_atomic({"task": "walk", "iteration": tr.iteration, "worlds": worlds}, out / "worlds.pt")
         size = ckpt.save_atomic(tr.state_dict(ranks), out / "checkpoint.pt")
         ckpt.save_atomic(tr.policy_dict(), out / "policy.pt")
+        if tr.ema_policy is not None:
+            ckpt.save_atomic(tr.policy_dict(ema=True), out / "policy_ema.pt")
         return size
 
     size = 0
@@ -732,6 +781,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         "held_out_evaluations": len(evals),
         "eval_seconds_each": round(sum(e["seconds_taken"] for e in evals) / len(evals), 2) if evals else None,
         "last_held_out": evals[-1] if evals else None,
+        "last_held_out_ema": ema_evals[-1] if ema_evals else None,
         "best_held_out": tr.best,
         "policy_best": str(best_path) if tr.best is not None else None,
     }

@@ -125,10 +125,13 @@ def test_graphed_update_matches_the_eager_update_on_cuda():
     for it in range(3):  # 12 minibatches per update: the capture happens in the first
         for ppo in (eager, graphed):
             _fill(ppo, 10 + it)
+            if it == 2:  # a new KL target after the capture: the replays must read it, not a baked constant
+                ppo.set_kl_target(1e-7)
         le, lg = eager.update(), graphed.update()
         for k in le:
             assert lg[k] == pytest.approx(le[k], rel=1e-3, abs=1e-6), k
     assert graphed._graph.graph is not None and graphed._graph.eager_steps == 3
+    assert graphed.lr == pytest.approx(eager.lr, rel=1e-5)
     for pe, pg in zip(eager.policy.parameters(), graphed.policy.parameters(), strict=True):
         torch.testing.assert_close(pg, pe, rtol=1e-4, atol=1e-6)
     # and the graphed state resumes eagerly, the eager state graphed
@@ -140,3 +143,26 @@ def test_graphed_update_matches_the_eager_update_on_cuda():
     with pytest.warns(UserWarning, match="do not divide"):
         odd = _learner("cuda", num_minibatches=3, update_graph=True)  # 4 x 64 samples
     assert not odd.graphed
+
+
+def test_kl_target_falls_geometrically_and_both_rules_follow_it():
+    """desired_kl_at: 0.02 up to the anneal's start, 0.02 * 0.1^(1/2) half way, 0.002 from its end (hand
+    values); a KL of 0.005 raises the rate under the 0.02 target and cuts it under 0.002, host and device alike."""
+    cfg = PPOConfig(desired_kl=0.02, desired_kl_final=0.002, kl_anneal_start=100, kl_anneal_end=300)
+    for it, want in ((1, 0.02), (100, 0.02), (200, 0.006324555320336759), (300, 0.002), (5000, 0.002)):
+        assert cfg.desired_kl_at(it) == pytest.approx(want, rel=1e-12), it
+    assert PPOConfig().desired_kl_at(10**6) == 0.02  # no anneal by default
+    for bad in ({"desired_kl_final": 0.0, "kl_anneal_end": 1}, {"desired_kl_final": 1e-3},
+                {"desired_kl_final": 1e-3, "kl_anneal_start": 5, "kl_anneal_end": 5}):
+        with pytest.raises(ValueError, match="desired_kl_final"):
+            PPOConfig(**bad)
+    for target, expected in ((0.02, 4.5e-4), (0.002, 2e-4)):
+        host, dev = _learner("cpu"), _learner("cpu")
+        for g in dev.actor_opt.param_groups:
+            g["lr"] = torch.tensor(g["lr"], dtype=torch.float32)
+        host.set_kl_target(target)
+        dev.set_kl_target(target)
+        host._adapt_lr(0.005)
+        dev._adapt_lr_on_device(torch.tensor(0.005))
+        assert host.lr == pytest.approx(expected, rel=1e-12)
+        assert float(dev.actor_opt.param_groups[0]["lr"]) == pytest.approx(expected, rel=1e-6)

@@ -46,6 +46,40 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert len(rows) == 5 and rows[-1].startswith("4,")  # header + 4 iterations, appended on resume
 
 
+def test_policy_average_follows_its_warm_up_rule_resumes_and_loads(tmp_path, capsys):
+    """--policy-ema 0.9: after update n the average is d_n * average + (1 - d_n) * weights with d_n =
+    min(0.9, n / (9 + n)) (hand rule), from the initial weights; a resume continues the policy_ema.pt beside its
+    checkpoint and one without it starts anew; the log's kl_target column follows the annealed target (0.02 at
+    iteration 1, 0.002 from 2 on)."""
+    ema = ["--policy-ema", "0.9", "--ppo.desired-kl-final", "0.002", "--ppo.kl-anneal-start", "1",
+           "--ppo.kl-anneal-end", "2"]
+    out = tmp_path / "r"
+    resume = ["--iterations", "1", "--out", str(out), "--resume", str(out / "checkpoint.pt")]
+    _run([*ema, "--iterations", "0", "--out", str(out)])
+    w0 = ckpt.load(out / "checkpoint.pt", "walk")["policy"]
+    _run([*ema, "--iterations", "1", "--out", str(out)])
+    w1, e1 = ckpt.load(out / "checkpoint.pt", "walk")["policy"], ckpt.load(out / "policy_ema.pt", "walk")
+    _run(resume)
+    w2, e2 = ckpt.load(out / "checkpoint.pt", "walk")["policy"], ckpt.load(out / "policy_ema.pt", "walk")
+    (out / "policy_ema.pt").unlink()
+    _run(resume)
+    w3, e3 = ckpt.load(out / "checkpoint.pt", "walk")["policy"], ckpt.load(out / "policy_ema.pt", "walk")
+    assert "no policy_ema.pt of iteration 2" in capsys.readouterr().err
+    assert [e["ema"] for e in (e1, e2, e3)] == [{"decay": 0.9, "updates": n} for n in (1, 2, 1)]
+    assert [e["iteration"] for e in (e1, e2, e3)] == [1, 2, 3]
+    d1, d2 = 1.0 / 10.0, 2.0 / 11.0
+    for k, v in w0.items():
+        a1 = d1 * v.double() + (1 - d1) * w1[k].double()
+        a2 = d2 * a1 + (1 - d2) * w2[k].double()
+        a3 = d1 * w2[k].double() + (1 - d1) * w3[k].double()  # started anew at the resumed weights
+        for avg, e in ((a1, e1), (a2, e2), (a3, e3)):
+            torch.testing.assert_close(e["policy"][k].double(), avg, rtol=1e-5, atol=1e-7, msg=k)
+    assert not torch.equal(e2["policy"]["actor.layers.0.weight"], w2["actor.layers.0.weight"])
+    rows = (out / "log.csv").read_text().strip().splitlines()
+    col = rows[0].split(",").index("kl_target")
+    assert [float(r.split(",")[col]) for r in rows[1:]] == pytest.approx([0.02, 0.002, 0.002], rel=1e-12)
+
+
 def test_init_warm_starts_another_world_count(tmp_path, capsys):
     """--init: a new schedule at another world count from a checkpoint's weights, optimisers and sampler;
     settings the command line leaves unset come from the checkpoint; the counters continue."""
