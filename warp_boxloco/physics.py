@@ -67,7 +67,7 @@ def _tree_stages(model: Model, state: State, control: Control | None, mode: int,
     if control is None:
         control = _zero_control(model)
     for _name, kernel, dim, inputs in _tree_launches(model, state, control, mode)[:last]:
-        wp.launch(kernel, dim=dim, inputs=inputs, device=model.device)
+        launch_stage(kernel, dim, inputs, model.device, block_dim=model.block_dim)
 
 
 def _zero_control(model: Model) -> Control:
@@ -84,7 +84,7 @@ def kinematics(model: Model, state: State) -> None:
     if model.tree_parallel:
         _tree_stages(model, state, None, FRC_FORWARD, last=3)
     else:
-        wp.launch(pipeline.kinematics_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+        _launch_worlds(model, pipeline.kinematics_kernel, [model.arrays, state.arrays])
 
 
 def mass_matrix(model: Model, state: State, out: wp.array | None = None) -> wp.array:
@@ -94,11 +94,9 @@ def mass_matrix(model: Model, state: State, out: wp.array | None = None) -> wp.a
         out = wp.zeros((model.nworld, model.nv, model.nv), dtype=float, device=model.device)
     if model.tree_parallel:
         _tree_stages(model, state, None, FRC_FORWARD)
-        wp.launch(pipeline.dense_mass_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, out],
-                  device=model.device)
+        _launch_worlds(model, pipeline.dense_mass_kernel, [model.arrays, state.arrays, out])
     else:
-        wp.launch(pipeline.mass_matrix_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, out],
-                  device=model.device)
+        _launch_worlds(model, pipeline.mass_matrix_kernel, [model.arrays, state.arrays, out])
     return out
 
 
@@ -109,7 +107,7 @@ def find_overlaps(model: Model, state: State, tolerance: float = 0.005) -> list[
     overlapping initial geometry can be reported with the bodies named before it is simulated.
     """
     _check_shapes(model, state)
-    wp.launch(pipeline.collide_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+    _launch_worlds(model, pipeline.collide_kernel, [model.arrays, state.arrays])
     ncon, depth, pair = state.ncon.numpy(), state.con_depth.numpy(), state.con_pair.numpy()
     names = model.spec.body_name
     found: dict[tuple[int, int], float] = {}
@@ -139,7 +137,7 @@ def bias_forces(model: Model, state: State) -> wp.array:
     if model.tree_parallel:
         _tree_stages(model, state, None, FRC_FORWARD)
     else:
-        wp.launch(pipeline.bias_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays], device=model.device)
+        _launch_worlds(model, pipeline.bias_kernel, [model.arrays, state.arrays])
     return state.qfrc_bias
 
 
@@ -149,11 +147,9 @@ def forward(model: Model, state: State, control: Control) -> wp.array:
     _check_shapes(model, state)
     if model.tree_parallel:
         _tree_stages(model, state, control, FRC_FORWARD)
-        wp.launch(pipeline.forward_solve_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays],
-                  device=model.device)
+        _launch_worlds(model, pipeline.forward_solve_kernel, [model.arrays, state.arrays])
     else:
-        wp.launch(pipeline.forward_kernel, dim=model.nworld, inputs=[model.arrays, state.arrays, control.arrays],
-                  device=model.device)
+        _launch_worlds(model, pipeline.forward_kernel, [model.arrays, state.arrays, control.arrays])
     return state.qacc
 
 
@@ -298,14 +294,14 @@ def _fused_step(model: Model, state: State, control: Control, nstep: int) -> Non
     chunks = world_chunks(model.nworld, model.cpu_threads)
     # a graph capture (Warp's CPU capture) records the launches of its own thread only
     if len(chunks) == 1 or wp.get_device(model.device).is_capturing:
-        wp.launch(pipeline.step_world_kernel, dim=model.nworld, inputs=args + [0], device=model.device)
+        launch_stage(pipeline.step_world_kernel, model.nworld, args + [0], model.device, block_dim=model.block_dim)
         return
     pool = _POOLS.get(len(chunks))
     if pool is None:
         pool = _POOLS[len(chunks)] = ThreadPoolExecutor(len(chunks), thread_name_prefix="boxloco-step")
 
     def run(chunk: tuple[int, int]) -> None:
-        wp.launch(pipeline.step_world_kernel, dim=chunk[1], inputs=args + [chunk[0]], device=model.device)
+        launch_stage(pipeline.step_world_kernel, chunk[1], args + [chunk[0]], model.device, block_dim=model.block_dim)
 
     for f in [pool.submit(run, c) for c in chunks]:
         f.result()
@@ -360,6 +356,13 @@ def module_block_dim(module, block_dim: int = 0) -> int:
     own = module.options.get("block_dim", 256)
     fixed = (pgs_shared.__name__, factor_grouped.__name__)
     return block_dim if block_dim > 0 and module.name not in fixed else own
+
+
+def _launch_worlds(model: Model, kernel, inputs: list) -> None:
+    """One thread per world, in the blocks `step` launches the kernel's module with: on a GPU a module is
+    compiled per block size, and Warp's default of 256 would build (minutes of NVRTC) and load a second copy of
+    `kernels.pipeline` for the diagnostics (session 26: the first CUDA test of them stood for minutes)."""
+    launch_stage(kernel, model.nworld, inputs, model.device, block_dim=model.block_dim)
 
 
 def launch_stage(kernel, dim, inputs, device, stream=None, block_dim: int = 0) -> None:
