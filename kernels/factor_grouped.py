@@ -1,25 +1,23 @@
-"""Stages of the smooth dynamics whose threads reread each other's inputs, launched so that a block holds one
-group of 32 worlds' threads: the dof rows (`kernels.tree.dof_row`), the branch columns
-(`kernels.tree.branch_column`) and the trunk rows (`kernels.tree.trunk_row`) of the branch-parallel LTDL.
+"""The trunk rows of the branch-parallel LTDL (`kernels.tree.trunk_row`) launched so that a block holds one group
+of 32 worlds' threads.
 
-Their row kernels run one thread per (element, world) with the world fastest, so a warp is 32 worlds of one
-element and a block of 64 two such warps; the warps of one world group's elements lie nworld / 64 blocks apart, on
-other SMs. But the elements of a world read much the same data: every trunk row the same branch rows (D_k, L_k
-at the trunk dofs above k; the trunk rows are 10.9 ns a world-step on an H100, the step's second largest stage),
-every trunk column of a branch the branch's own L entries (7.8 ns), every dof its ancestors' motion axes and
-composite inertias (6.9 ns) — each from L2 again. Here a block is ROWS warps of one group of 32 worlds (a warp per
-element, those past ROWS taken by the same warps in turn), on one SM, so what they share comes from L2 once a block
-and the other reads hit L1. The same thread code as the row kernels, so the same bits.
+The row kernel runs one thread per (trunk dof, world) with the world fastest, so a warp is 32 worlds of one trunk
+row and a block of 64 two such warps; the warps of one world group's trunk rows lie nworld / 64 blocks apart, on
+other SMs. But every trunk row of a world reads the same branch rows (D_k, L_k at the trunk dofs above k), each
+from L2 again (the trunk rows are ~10.4-10.9 ns a world-step, the step's second largest stage). Here a block is
+ROWS warps of one group of 32 worlds (a warp per trunk row, those past ROWS taken by the same warps in turn), on
+one SM, so what they share comes from L2 once a block and the other reads hit L1. The same thread code as the row
+kernel. Session 26's A/B (an H200, 16384 worlds) timed this stage 2.2 ns faster; the dof rows and the branch
+columns launched alike were slower (1.6-1.9 and 0.6-0.7 ns) and went.
 """
 
 import warp as wp
 
-from kernels.layout import ControlArrays, ModelArrays, StateArrays
-from kernels.tree import branch_column, dof_row, trunk_row
+from kernels.layout import ModelArrays, StateArrays
+from kernels.tree import trunk_row
 
 ROWS = 16
-"""Warps a block: the elements of one world group taken at once (the humanoid has 15 trunk rows, 57 branch columns
-and 59 dofs: one, four and four rounds)."""
+"""Warps a block: the trunk rows of one world group taken at once (the humanoid has 15)."""
 
 LANES = 32
 """Worlds a block: one warp's lanes."""
@@ -28,36 +26,9 @@ wp.set_module_options({"enable_backward": False, "block_dim": ROWS * LANES})
 
 
 @wp.kernel
-def dof_grouped_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
-    """Per (world group, element lane, world lane), dim (ceil(nworld / LANES), ROWS, LANES), launched in blocks of
-    ROWS * LANES threads (this module's block_dim): dofs r, r + ROWS, ... of world g * LANES + lane."""
-    g, r, lane = wp.tid()
-    w = g * LANES + lane
-    if w >= s.qLD.shape[1]:
-        return
-    i = r
-    while i < m.nv:
-        dof_row(m, s, c, mode, i, w)
-        i += ROWS
-
-
-@wp.kernel
-def branch_columns_grouped_kernel(m: ModelArrays, s: StateArrays):
-    """As `dof_grouped_kernel`, for the branch columns (a leg's 6, an arm's or the head's 15, numbered branch by
-    branch)."""
-    g, r, lane = wp.tid()
-    w = g * LANES + lane
-    if w >= s.qLD.shape[1]:
-        return
-    e = r
-    while e < m.nbranch_column:
-        branch_column(m, s, e, w)
-        e += ROWS
-
-
-@wp.kernel
 def trunk_rows_grouped_kernel(m: ModelArrays, s: StateArrays):
-    """As `dof_grouped_kernel`, for the trunk rows."""
+    """Per (world group, row lane, world lane), dim (ceil(nworld / LANES), ROWS, LANES), launched in blocks of
+    ROWS * LANES threads (this module's block_dim): trunk rows r, r + ROWS, ... of world g * LANES + lane."""
     g, r, lane = wp.tid()
     w = g * LANES + lane
     if w >= s.qLD.shape[1]:

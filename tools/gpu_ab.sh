@@ -17,9 +17,8 @@
 #                 needs that build: BLOCK_DIM=$K_BLOCK MODULES="pipeline tree" PTX=0 bash tools/gpu_aot.sh)
 #   SIDES="B N": N is the working tree with --register-cap off (efc_a and the narrow phase from their own builds,
 #                 not capped at kernels.pipeline.REGISTER_CAP registers a thread: B before session 25)
-#   SIDES="B U T": U is the working tree with --grouped dof,branch_columns,trunk_rows (those stages' threads in
-#                 blocks of one group of 32 worlds: kernels/factor_grouped.py; the profile tells the stages apart),
-#                 T with --trunk world (the trunk rows one thread per world, each branch row loaded once)
+#   SIDES="B U": U is the working tree with --grouped trunk_rows (the trunk rows' threads in blocks of one group
+#                 of 32 worlds: kernels/factor_grouped.py)
 #   SIDES="A B L S" adds L: the working tree with its per-world arrays stored world-major, as before session 19
 #                 (BOXLOCO_WORLD_MAJOR=contacts,state; B stores them world-fastest on a GPU), and S: the
 #                 same with only the state and control arrays world-major (B - S: their share; S - L: the
@@ -52,8 +51,7 @@ for ((r = 0; r < rounds; r++)); do
     [ $side = K ] && extra="--block-dim ${K_BLOCK:-256}"
     [ $side = G ] && extra="--pgs groups"
     [ $side = N ] && extra="--register-cap off"
-    [ $side = T ] && extra="--trunk world"
-    [ $side = U ] && extra="--grouped dof,branch_columns,trunk_rows"
+    [ $side = U ] && extra="--grouped trunk_rows"
     major=""
     [ $side = L ] && major=contacts,state
     [ $side = S ] && major=state

@@ -66,14 +66,14 @@ def baseline_xml(path: str | None = None) -> str:
 def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tree_parallel: bool | None = None,
                profile: bool = False, pgs_groups: bool = True, branch_factor: bool = True,
                concurrent_contacts: bool = True, cpu_threads: int = 1, block_dim: int = 0,
-               pgs_shared: bool | None = None, register_cap: bool = True, trunk_rows: str = "rows",
+               pgs_shared: bool | None = None, register_cap: bool = True,
                grouped_stages: tuple[str, ...] = ()) -> dict:
     """Steps/s of our simulator (CUDA graph on GPU); with `profile`, ns per world-step of every stage (timed one
     at a time, in one stream: the stages that `step` overlaps on a GPU are each counted whole)."""
     options = wb.SimOptions(tree_parallel=tree_parallel, pgs_groups=pgs_groups, pgs_shared=pgs_shared,
                             branch_factor=branch_factor, concurrent_contacts=concurrent_contacts,
                             cpu_threads=cpu_threads, block_dim=block_dim, register_cap=register_cap,
-                            trunk_rows=trunk_rows, grouped_stages=grouped_stages)
+                            grouped_stages=grouped_stages)
     model = wb.load_model(path, nworld=nworld, device=device, options=options)
     state, control = model.state(), model.control()
     q0 = np.tile(model.spec.qpos0, (nworld, 1)).astype(np.float32)
@@ -119,7 +119,6 @@ def bench_ours(device: str, nworld: int, nstep: int, path: str | None = None, tr
            "factor": "branch" if model.tree_parallel and model.branch_factor else "serial",
            "concurrent_contacts": model.concurrent_contacts, "cpu_threads": model.cpu_threads,
            "block_dim": model.block_dim, "register_cap": model.register_cap,
-           "trunk": "world" if model.dof_trunk is not None else "rows",
            "grouped": ",".join(model.grouped_stages)}
     if profile:
         out["profile_ns_per_world_step"] = profile_stages(model, state, control, nstep)
@@ -227,7 +226,7 @@ def _run(args, scene: str | None) -> dict:
                           branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads,
                           block_dim=args.block_dim, register_cap=args.register_cap == "on",
-                          trunk_rows=args.trunk, grouped_stages=args.grouped)
+                          grouped_stages=args.grouped)
         base = None
         if not args.no_baseline:
             if wp.get_device(args.device).is_cuda:
@@ -288,11 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block-dim", type=int, default=0,
                         help="GPU threads per block of the step's launches (SimOptions.block_dim; 0: the kernel "
                              "modules' own, 64)")
-    parser.add_argument("--trunk", choices=["rows", "world"], default="rows",
-                        help="tree-parallel branch factor: the trunk rows one thread per (trunk dof, world), or one "
-                             "per world loading each branch row once (SimOptions.trunk_rows)")
     parser.add_argument("--grouped", default=(), type=_stage_list,
-                        help="comma list of stages (dof, branch_columns, trunk_rows) launched in blocks of one group "
+                        help="comma list of stages (trunk_rows) launched in blocks of one group "
                              "of 32 worlds' threads (SimOptions.grouped_stages)")
     parser.add_argument("--register-cap", choices=["on", "off"], default="on",
                         help="GPU: efc_a and the narrow phase from kernels capped at kernels.pipeline.REGISTER_CAP "

@@ -8,7 +8,6 @@ import os
 import numpy as np
 import warp as wp
 
-from kernels import tree
 from kernels.geometry import PAIR_MAX_CONTACTS
 from kernels.layout import ControlArrays, ModelArrays, StateArrays
 from warp_boxloco.spec import GeomType, JointType, ModelSpec
@@ -65,18 +64,13 @@ class SimOptions:
     (branch, world) for the legs, arms, head and objects, then the trunk (`kernels/tree.py`); False: one
     thread per world walks every dof. The per-world path always factorises serially."""
     grouped_stages: tuple[str, ...] = ()
-    """On the tree-parallel path, stages (of GROUPED_STAGES: "dof", and with branch_factor "branch_columns" and
-    "trunk_rows") whose threads are launched in blocks of one group of 32 worlds' elements instead of the row
-    kernels' (element, world) order (`kernels.factor_grouped`): what a world's elements all read (its ancestors'
-    axes and inertias, a branch's L entries, the branch rows every trunk row sums) then comes from L2 once a block.
-    The same thread code and bits; none until timed on a GPU (`python -m warp_boxloco.bench physics --grouped
-    dof,branch_columns,trunk_rows`)."""
-    trunk_rows: str = "rows"
-    """With branch_factor, the trunk rows (the branches' share of the trunk's rows of the system matrix) by "rows",
-    one thread per (trunk dof, world) (`kernels.tree.trunk_rows_kernel`, or grouped), or "world", one thread per
-    world that loads each branch row once and applies it to every trunk row above (`kernels.tree.
-    trunk_rows_world_kernel`; a trunk of more than `kernels.tree.TRUNK_ENTRIES` entries or TRUNK_DOFS dofs runs
-    "rows"). The same bits; "rows" until timed on a GPU (`python -m warp_boxloco.bench physics --trunk world`)."""
+    """On the tree-parallel path with branch_factor, stages (of GROUPED_STAGES: "trunk_rows") whose threads are
+    launched in blocks of one group of 32 worlds' elements instead of the row kernels' (element, world) order
+    (`kernels.factor_grouped`): the branch rows that every trunk row of a world sums then come from L2 once a block.
+    The same thread code. Session 26's A/B on an H200 (one run a side, 16384 worlds) had the trunk rows so 2.2 ns a
+    world-step faster (of 10.4), the dof rows and branch columns so 1.6-1.9 and 0.6-0.7 ns slower (removed, with
+    the trunk rows one thread per world: 8 ns slower); off until the trunk rows alone are timed (`python -m
+    warp_boxloco.bench physics --grouped trunk_rows`)."""
     block_dim: int = 0
     """CUDA threads per block of the step's launches; 0: the kernel modules' own, 64 (`kernels.pipeline`,
     `kernels.tree`: at 16384 worlds a per-world stage's 16384 threads in blocks of 256 fill 64 of an H100's 132
@@ -349,9 +343,7 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
                   branch_factor=bool(opt.branch_factor),
                   concurrent_contacts=bool(opt.concurrent_contacts), cpu_threads=_cpu_threads(opt.cpu_threads),
                   block_dim=_block_dim(opt.block_dim),
-                  trunk_rows=_choice("trunk_rows", opt.trunk_rows, ("rows", "world")),
-                  grouped_stages=_grouped_stages(opt.grouped_stages),
-                  dof_trunk=_dof_trunk(m, depth, device) if opt.trunk_rows == "world" else None)
+                  grouped_stages=_grouped_stages(opt.grouped_stages))
     if model.concurrent_contacts and is_cuda:
         # the second stream of physics.step, made here: a stream created inside a graph capture could fail it
         model.__dict__["_contact_stream"] = wp.Stream(device)
@@ -410,14 +402,8 @@ def dof_branches(parent: np.ndarray) -> dict[str, np.ndarray]:
             "trunk": np.where(branch < 0)[0], "treeend": treeend}
 
 
-GROUPED_STAGES = ("dof", "branch_columns", "trunk_rows")
+GROUPED_STAGES = ("trunk_rows",)
 """The stages SimOptions.grouped_stages may name."""
-
-
-def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
-        raise ValueError(f"SimOptions.{name} must be one of {', '.join(allowed)}, got {value!r}")
-    return value
 
 
 def check_grouped_stages(stages) -> tuple[str, ...]:
@@ -436,19 +422,6 @@ def _grouped_stages(stages) -> tuple[str, ...]:
         return check_grouped_stages(stages)
     except ValueError as exc:
         raise ValueError(f"SimOptions.grouped_stages: {exc}") from None
-
-
-def _dof_trunk(m: ModelArrays, depth: np.ndarray, device) -> wp.array | None:
-    """Per dof: its trunk row's first entry in `kernels.tree.trunk_rows_world_kernel`'s accumulators and its trunk
-    position, (-1, -1) for a branch dof; None where the trunk does not fit them (or there is none)."""
-    trunk = m.trunk_dof.numpy()[: m.ntrunk]
-    size = depth[trunk] + 1
-    if m.ntrunk == 0 or m.ntrunk > tree.TRUNK_DOFS or size.sum() > tree.TRUNK_ENTRIES:
-        return None
-    out = np.full((len(depth), 2), -1, np.int32)
-    out[trunk, 0] = np.concatenate([[0], np.cumsum(size)[:-1]])
-    out[trunk, 1] = np.arange(m.ntrunk)
-    return wp.array(out, dtype=wp.vec2i, device=device)
 
 
 def resolve_pgs_shared(opt: SimOptions, is_cuda: bool, ntree: int) -> bool:

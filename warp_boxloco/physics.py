@@ -162,10 +162,7 @@ def _tree_launches(model: Model, state: State, control: Control, mode: int, pref
                                 ("inertia", tree.inertia_kernel), ("velocity", tree.velocity_kernel),
                                 ("body_force", tree.body_force_kernel), ("subtree_force", tree.subtree_force_kernel))]
     if model.nv > 0:
-        dof = (tree.dof_kernel, (model.nv, model.nworld))
-        if "dof" in model.grouped_stages:
-            dof = (factor_grouped.dof_grouped_kernel, _grouped_dim(model))
-        out.append((prefix + "dof", *dof, args + [control.arrays, mode]))
+        out.append((prefix + "dof", tree.dof_kernel, (model.nv, model.nworld), args + [control.arrays, mode]))
     return out
 
 
@@ -206,14 +203,9 @@ def step_launches(model: Model, state: State, control: Control) -> list[tuple[st
             if model.branch_factor and model.nbranch > 0:
                 per_branch = (model.nbranch, nw)
                 trunk_rows = ("trunk_rows", tree.trunk_rows_kernel, (max(model.ntrunk, 1), nw), args)
-                if model.dof_trunk is not None:
-                    trunk_rows = ("trunk_rows", tree.trunk_rows_world_kernel, (nw,), args + [model.dof_trunk])
-                elif "trunk_rows" in model.grouped_stages:
+                if "trunk_rows" in model.grouped_stages:
                     trunk_rows = ("trunk_rows", factor_grouped.trunk_rows_grouped_kernel, _grouped_dim(model), args)
                 columns = ("branch_columns", tree.branch_columns_kernel, (max(model.nbranch_column, 1), nw), args)
-                if "branch_columns" in model.grouped_stages:
-                    columns = ("branch_columns", factor_grouped.branch_columns_grouped_kernel, _grouped_dim(model),
-                               args)
                 out += [("branch_factor", tree.branch_factor_kernel, per_branch, args),
                         columns,
                         trunk_rows,

@@ -88,12 +88,6 @@ class Model:
     """CUDA threads per block of the step's launches, 0: each kernel module's own (SimOptions.block_dim)."""
     grouped_stages: tuple[str, ...] = ()
     """Stages launched in blocks of one group of 32 worlds (SimOptions.grouped_stages)."""
-    trunk_rows: str = "rows"
-    """How the trunk rows of the branch-parallel LTDL run: "rows" or "world" (SimOptions.trunk_rows; "world" runs
-    as "rows" where `dof_trunk` is None)."""
-    dof_trunk: wp.array | None = None
-    """(nv,) vec2i: each trunk dof's first accumulator entry and trunk position for trunk_rows "world" (where the
-    trunk fits `kernels.tree.TRUNK_ENTRIES` and TRUNK_DOFS), else None."""
     cpu_threads: int = 1
     """CPU threads the per-world step splits the worlds over (SimOptions.cpu_threads, resolved)."""
 

@@ -39,7 +39,7 @@ def test_bench_bad_model_is_a_clear_error(tmp_path, capsys):
 def test_bench_unknown_grouped_stage_is_a_usage_error(capsys):
     """--grouped names stages of SimOptions.grouped_stages: another name is argparse's error, naming it."""
     with pytest.raises(SystemExit) as exc:
-        bench.main(["physics", "--device", "cpu", "--nworld", "2", "--grouped", "dof,pgs"])
+        bench.main(["physics", "--device", "cpu", "--nworld", "2", "--grouped", "trunk_rows,pgs"])
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert "argument --grouped: unknown stage 'pgs'" in err and "Traceback" not in err

@@ -298,28 +298,22 @@ FORKED = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" s
 
 
 @pytest.mark.parametrize("scene", ["humanoid_boxes", "forked"])
-def test_grouped_stages_and_per_world_trunk_rows_give_the_same_bits(scene, device):
-    """SimOptions.grouped_stages: the dof rows, the branch rows' trunk columns and the trunk rows of the system
-    matrix by the row kernels' threads in blocks of one group of 32 worlds, and SimOptions.trunk_rows "world": the
-    trunk rows by one thread per world that applies each branch row to every trunk row above it, give the row
-    kernels' bits (each entry the same operations in the same order) over half a second of the humanoid with boxes
-    dropped on the ground and of a torso whose trunk forks three times, with random torques in its joints; a trunk
-    too large for the per-world accumulators keeps the row kernel; an unknown stage or form is refused."""
+def test_grouped_trunk_rows_give_the_row_kernels_bits(scene, device):
+    """SimOptions.grouped_stages ("trunk_rows"): the trunk rows of the system matrix by the row kernel's thread
+    code in blocks of one group of 32 worlds give the row kernel's bits on the CPU over half a second of the
+    humanoid with boxes dropped on the ground and of a torso whose trunk forks three times, with random torques in
+    its joints; on a GPU the same to float32 rounding (NVRTC may fuse a multiply-add differently in another
+    kernel: session 26's H200 run differed by <= 2.2e-7 in qpos). An unknown stage is refused."""
     from kernels import factor_grouped, tree
 
     xml = contact_scene_xml() if scene == "humanoid_boxes" else FORKED
-    grouped = ("dof", "branch_columns", "trunk_rows")
-    sides = {"rows": ({}, (tree.dof_kernel, tree.branch_columns_kernel, tree.trunk_rows_kernel)),
-             "grouped": ({"grouped_stages": grouped}, (factor_grouped.dof_grouped_kernel,
-                                                       factor_grouped.branch_columns_grouped_kernel,
-                                                       factor_grouped.trunk_rows_grouped_kernel)),
-             "world": ({"trunk_rows": "world"}, (tree.dof_kernel, tree.branch_columns_kernel,
-                                                 tree.trunk_rows_world_kernel))}
+    sides = {"rows": ({}, tree.trunk_rows_kernel),
+             "grouped": ({"grouped_stages": ("trunk_rows",)}, factor_grouped.trunk_rows_grouped_kernel)}
     out = {}
-    for side, (options, kernels) in sides.items():
+    for side, (options, kernel) in sides.items():
         model = _model(xml, device, tree_parallel=True, **options)
         launches = {name: k for name, k, *_ in step_launches(model, model.state(), model.control())}
-        assert tuple(launches[name] for name in grouped) == kernels
+        assert launches["trunk_rows"] is kernel and launches["dof"] is tree.dof_kernel
         if scene == "humanoid_boxes":
             state, control = _dropped(model, seed=4)
         else:
@@ -330,26 +324,17 @@ def test_grouped_stages_and_per_world_trunk_rows_give_the_same_bits(scene, devic
         wb.step(model, state, control, nstep=60)
         out[side] = (state.qpos.numpy(), state.qvel.numpy(), state.arrays.qLD.numpy())
     if scene == "forked":
-        trunk = np.flatnonzero(model.dof_trunk.numpy()[:, 0] >= 0)
+        trunk = sorted(model.arrays.trunk_dof.numpy()[: model.ntrunk].tolist())
         # the root, the left arm down to the forearm, the right arm and its hand
-        assert trunk.tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 15, 16, 17, 18]
+        assert trunk == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 15, 16, 17, 18]
         assert np.abs(out["rows"][1]).max() > 0.1  # the joints moved
-    for side in ("grouped", "world"):
-        for a, b in zip(out["rows"], out[side], strict=True):
+    for a, b in zip(out["rows"], out["grouped"], strict=True):
+        if device == "cpu":
             np.testing.assert_array_equal(b, a)
-    chain = "".join('<body pos="0 0 0.1"><joint type="ball"/><geom type="sphere" size="0.02"/>' for _ in range(12))
-    long_trunk = (f'<mujoco><worldbody><body pos="0 0 1"><freejoint/><geom type="sphere" size="0.05"/>{chain}'
-                  '<body><joint type="hinge"/><geom type="sphere" size="0.02"/></body>'
-                  '<body><joint type="hinge"/><geom type="sphere" size="0.02"/></body>'
-                  f'{"</body>" * 12}</body></worldbody></mujoco>')
-    big = _model(long_trunk, device, tree_parallel=True, trunk_rows="world")
-    assert big.ntrunk == 42 and big.dof_trunk is None  # 42 trunk dofs: past TRUNK_DOFS
-    launches = {name: k for name, k, *_ in step_launches(big, big.state(), big.control())}
-    assert launches["trunk_rows"] is tree.trunk_rows_kernel
-    with pytest.raises(ValueError, match="trunk_rows"):
-        _model(xml, device, trunk_rows="grouped")
-    with pytest.raises(ValueError, match="grouped_stages.*'pgs'"):
-        _model(xml, device, grouped_stages=("dof", "pgs"))
+        else:
+            np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="grouped_stages.*'dof'"):
+        _model(xml, device, grouped_stages=("dof", "trunk_rows"))
 
 
 def test_block_dim_changes_the_launch_not_the_results(device):
