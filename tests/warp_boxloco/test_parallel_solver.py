@@ -297,16 +297,29 @@ FORKED = """<mujoco><option timestep="0.008333"/><worldbody><geom type="plane" s
   </worldbody></mujoco>"""
 
 
-@pytest.mark.parametrize("scene", ["humanoid_boxes", "forked"])
+# A trunk longer than a block's ROWS warps (kernels.factor_grouped): a free sphere under a chain of 12 balls whose
+# last holds two hinged leaves, so 6 + 36 = 42 trunk dofs and two one-dof branches.
+LONG_TRUNK = (
+    '<mujoco><option timestep="0.008333"/><default><joint armature="0.05" damping="1"/></default><worldbody>'
+    '<geom type="plane" size="10 10 0.1"/><body pos="0 0 1"><freejoint/><geom type="sphere" size="0.08"/>'
+    + "".join('<body pos="0 0 0.1"><joint type="ball"/><geom type="sphere" size="0.04"/>' for _ in range(12))
+    + '<body pos="0.05 0 0"><joint type="hinge"/><geom type="sphere" size="0.03"/></body>'
+    '<body pos="-0.05 0 0"><joint type="hinge" axis="1 0 0"/><geom type="sphere" size="0.03"/></body>'
+    + "</body>" * 12 + "</body></worldbody></mujoco>"
+)
+
+
+@pytest.mark.parametrize("scene", ["humanoid_boxes", "forked", "long_trunk"])
 def test_grouped_trunk_rows_give_the_row_kernels_bits(scene, device):
     """SimOptions.grouped_stages ("trunk_rows"): the trunk rows of the system matrix by the row kernel's thread
     code in blocks of one group of 32 worlds give the row kernel's bits on the CPU over half a second of the
-    humanoid with boxes dropped on the ground and of a torso whose trunk forks three times, with random torques in
-    its joints; on a GPU the same to float32 rounding (NVRTC may fuse a multiply-add differently in another
-    kernel: session 26's H200 run differed by <= 2.2e-7 in qpos). An unknown stage is refused."""
+    humanoid with boxes dropped on the ground, of a torso whose trunk forks three times and of a 42-dof trunk (more
+    rows than a block's warps: each takes several in turn), with random torques in their joints; on a GPU the same
+    to float32 rounding (NVRTC may fuse a multiply-add differently in another kernel: session 26's H200 run
+    differed by <= 2.2e-7 in qpos). An unknown stage is refused."""
     from kernels import factor_grouped, tree
 
-    xml = contact_scene_xml() if scene == "humanoid_boxes" else FORKED
+    xml = {"humanoid_boxes": contact_scene_xml(), "forked": FORKED, "long_trunk": LONG_TRUNK}[scene]
     sides = {"rows": ({}, tree.trunk_rows_kernel),
              "grouped": ({"grouped_stages": ("trunk_rows",)}, factor_grouped.trunk_rows_grouped_kernel)}
     out = {}
@@ -327,6 +340,10 @@ def test_grouped_trunk_rows_give_the_row_kernels_bits(scene, device):
         trunk = sorted(model.arrays.trunk_dof.numpy()[: model.ntrunk].tolist())
         # the root, the left arm down to the forearm, the right arm and its hand
         assert trunk == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 15, 16, 17, 18]
+    if scene == "long_trunk":
+        assert model.ntrunk == 42 > factor_grouped.ROWS and model.nbranch == 2
+    assert np.isfinite(out["rows"][1]).all()
+    if scene != "humanoid_boxes":
         assert np.abs(out["rows"][1]).max() > 0.1  # the joints moved
     for a, b in zip(out["rows"], out["grouped"], strict=True):
         if device == "cpu":
