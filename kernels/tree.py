@@ -163,23 +163,17 @@ def subtree_force_kernel(m: ModelArrays, s: StateArrays):
     s.cfrc[b, w] = fsub
 
 
-@wp.func
-def dof_row(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int, i: int, w: int):
-    """Dof i's bias force, mass-matrix row, smooth force of kind `mode` (FRC_*) and system-matrix row
-    (factorised per world next)."""
+@wp.kernel
+def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
+    """Per (dof, world): dof i's bias force, mass-matrix row, smooth force of kind `mode` (FRC_*) and
+    system-matrix row (factorised per world next)."""
+    i, w = wp.tid()
     cd = s.cdof[i, w]
     bias = spatial_dot(cd, s.cfrc[m.dof_bodyid[i], w])
     s.qfrc_bias[w, i] = bias
     s.qfrc_smooth[i, w] = dof_smooth_force(m, s, c, w, i, bias, mode)
     mass_matrix_row(m, s, w, i)
     system_row(m, s, w, i, mode)
-
-
-@wp.kernel
-def dof_kernel(m: ModelArrays, s: StateArrays, c: ControlArrays, mode: int):
-    """Per (dof, world): `dof_row`."""
-    i, w = wp.tid()
-    dof_row(m, s, c, mode, i, w)
 
 
 # ---- branch-parallel LTDL factor and solve of the system matrix (the Euler step's "factor_solve") ----
@@ -210,15 +204,18 @@ def branch_factor_kernel(m: ModelArrays, s: StateArrays):
         solve_up_dof(m, s.qLD, w, s.tmp_v, w, span[1] - kk, first)
 
 
-@wp.func
-def branch_column(m: ModelArrays, s: StateArrays, e: int, w: int):
-    """Branch column e of world w (`branch_column[e]`: a branch and its c-th trunk ancestor j): the LTDL of the
+@wp.kernel
+def branch_columns_kernel(m: ModelArrays, s: StateArrays):
+    """Per (branch column e, world) (`branch_column[e]`: a branch and its c-th trunk ancestor j): the LTDL of the
     branch rows' entries in column j, after `branch_factor_kernel` has done the branch's own columns.
 
     Those entries take no part in the branch's own columns, and each depends only on the branch's L and D and
     its own column: for k from the branch's last dof up, each branch ancestor i of k loses H_kj L_ki, then
     H_kj becomes L_kj = H_kj / D_k -- the serial factor's operations on them, in its order. A leg's rows carry
     6 such columns, an arm's 15 of their up to 25 entries: one thread per column instead of the branch's one."""
+    e, w = wp.tid()
+    if e >= m.nbranch_column:
+        return
     bc = m.branch_column[e]
     span = m.branch_dofs[bc[0]]
     c = bc[1]
@@ -233,14 +230,6 @@ def branch_column(m: ModelArrays, s: StateArrays, e: int, w: int):
             at = m.dof_madr[i] + m.dof_depth[i] - df + c
             s.qLD[at, w] = s.qLD[at, w] - h * s.qLD[adrk + pk, w]
         s.qLD[adrk + nb + c, w] = h / s.qLD[adrk, w]
-
-
-@wp.kernel
-def branch_columns_kernel(m: ModelArrays, s: StateArrays):
-    """Per (branch column, world): `branch_column`."""
-    e, w = wp.tid()
-    if e < m.nbranch_column:
-        branch_column(m, s, e, w)
 
 
 @wp.func
