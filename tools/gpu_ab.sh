@@ -82,10 +82,10 @@ for bench in sorted({b for b, _ in runs}):
     # X - Y per stage, ns per world-step: negative where X is faster. B - A: the working tree against the old
     # commit; B - L: the world-fastest layouts; B - S: the state's share of them; L - A: the kernel changes;
     # P - B: the PGS sweeps in shared memory for every model; B - G: for one-tree models (standing); K - B: the
-    # step's launches in blocks of K_BLOCK threads; B - N: the register-capped efc_a and narrow phase; T - B: the
-    # per-world trunk rows; U - B: the grouped stages
+    # step's launches in blocks of K_BLOCK threads; B - N: the register-capped efc_a and narrow phase; U - B: the
+    # grouped trunk rows
     for x, y in (("B", "A"), ("B", "L"), ("B", "S"), ("L", "A"), ("P", "B"), ("B", "G"), ("K", "B"), ("B", "N"),
-                 ("T", "B"), ("U", "B")):
+                 ("U", "B")):
         sx, sy = summary.get(f"{bench}_{x}"), summary.get(f"{bench}_{y}")
         if sx and sy:
             summary[f"{bench}_{x}_minus_{y}"] = {k: round(sx["prof"][k] - sy["prof"].get(k, 0.0), 1) for k in sx["prof"]}

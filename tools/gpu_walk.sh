@@ -9,8 +9,8 @@
 # Writes at most 8 files to $OUT (a device call brings back 8): checkpoint.pt policy.pt policy_best.pt
 # policy_ema.pt (with --policy-ema) log.csv config.json walk.json run.log (train_bench.json with BENCH=1
 # instead of policy_ema.pt). The last line printed is one
-# JSON summary. Afterwards copy $OUT/checkpoint.pt, log.csv, config.json beside the resumed checkpoint
-# (policies/walk_scratch/), and a policy that ships (policy_best.pt or policy.pt, its config and log) to
+# JSON summary. Afterwards copy $OUT/checkpoint.pt, policy_ema.pt, log.csv, config.json beside the resumed
+# checkpoint (policies/walk_anneal/), and a policy that ships (policy_best.pt or policy.pt, its config and log) to
 # policies/walk/, its walk.json to reports/. Usage: bash tools/gpu_walk.sh [MINUTES]   (default 6)
 # Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8 --eval-iterations 1"
 #   RESUME=path (on CPU the in-training evaluation is off unless EXTRA asks for it)
