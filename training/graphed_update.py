@@ -3,7 +3,8 @@
 Eagerly, a minibatch of the MoE actor-critic issues a few hundred torch ops from Python (forward, backward, two
 gradient clips, two AdamW steps) and reads the KL back for the adaptive rate; at 16384 worlds on an H200 the
 update took 490 of an iteration's 867 ms, with the host's time above the device's (docs/walk_gpu.md, session 11),
-so the host, not the GPU, set its pace. Captured once, a minibatch becomes one graph launch plus the copy of its indices.
+so the host, not the GPU, set its pace. Captured once, a minibatch becomes one graph launch plus the copy of its
+indices.
 
 What makes the minibatch capturable: the gather reads the rollout storage's own tensors (`RolloutStorage.flat`,
 fixed addresses: `PPO.compute_returns` writes into them), the indices go into a fixed buffer, AdamW runs with

@@ -18,7 +18,6 @@ from torch import nn
 from training.moe import ActorCritic
 from training.storage import RolloutStorage
 
-
 ADAPTIVE_LR_MIN, ADAPTIVE_LR_MAX = 1e-5, 1e-2
 """Bounds of the KL-adaptive learning rate (rsl_rl's)."""
 

@@ -294,7 +294,9 @@ def test_lookahead_slots_follow_the_reference_after_resets_and_steps(env):
         root = wp.to_torch(look.state.qpos)[:, :7].numpy().astype(np.float64)
         out = []
         for w, f in enumerate(frames):
-            fw = np.array([1 - 2 * (root[w, 5] ** 2 + root[w, 6] ** 2), 2 * (root[w, 4] * root[w, 5] + root[w, 3] * root[w, 6])])
+            fw = np.array(
+                [1 - 2 * (root[w, 5] ** 2 + root[w, 6] ** 2), 2 * (root[w, 4] * root[w, 5] + root[w, 3] * root[w, 6])]
+            )
             yaw = np.arctan2(fw[1], fw[0])
             row = []
             for k in (1, 2):

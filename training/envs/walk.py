@@ -29,8 +29,7 @@ import torch
 import warp as wp
 
 from kernels.episode import NSTAT, action_filter, episode_stats, rng_init, sample_starts
-from kernels.observation import (observation_lookahead, observation_walk, observation_walk_after_reset,
-                                 reference_frames)
+from kernels.observation import observation_lookahead, observation_walk, observation_walk_after_reset, reference_frames
 from kernels.reset import reset_worlds
 from kernels.reward import reward_walk
 from training.envs.reference import ReferenceLibrary, Topology
