@@ -178,6 +178,7 @@ class Trainer:
             self.ppo.world_size = self.dist.world_size
         self.iteration, self.env_steps, self.wall = 0, 0, 0.0
         self.best: dict[str, Any] | None = None  # held-out result of policy_best.pt (rank 0 decides)
+        self.branches: list[dict[str, Any]] = []  # training.branch's records: where the schedule changed
         # the weights' moving average (RunConfig.policy_ema): a second ActorCritic that only inference reads
         self.ema_policy = copy.deepcopy(self.policy) if cfg.policy_ema > 0 else None
         self.ema_updates = 0
@@ -332,6 +333,7 @@ class Trainer:
                 **corpus_signature(self.library),
             },
             "device": torch.cuda.get_device_name(0) if self.device.startswith("cuda") else "cpu",
+            "branches": self.branches,
         }
 
     def rank_state(self) -> dict[str, Any]:
@@ -423,6 +425,7 @@ class Trainer:
             ) from None
         self.normalizer.load_state_dict(state["normalizer"])
         self.iteration, self.env_steps, self.wall = state["iteration"], state["env_steps"], state["wall_seconds"]
+        self.branches = list(state.get("branches", []))
         if self.ema_policy is not None:
             self._load_ema(state, path, warm)
         best = state.get("best_held_out")
