@@ -5,7 +5,7 @@
 # Warp must be importable from /tmp/site (tools/gpu_session.sh installs .whl/*.whl there), as for gpu_walk.sh.
 # Writes $OUT/train_bench.jsonl and $OUT/train_bench.log; prints one JSON line per size.
 # Usage: bash tools/gpu_train_bench.sh
-# Starts from a training state (CHECKPOINT, default policies/walk_anneal/checkpoint.pt, the run in progress with
+# Starts from a training state (CHECKPOINT, default policies/walk_hold/checkpoint.pt, the run in progress with
 # the final recipe: its weights, normaliser and sampler, fresh episodes), so the states timed are those continued
 # training sees; CHECKPOINT=none: a fresh policy.
 # Overrides: SIZES="4096:8 16384:16" (worlds:minibatches), NUM_STEPS=32, DEVICE=cuda, EXTRA="--no-profile",
@@ -17,7 +17,7 @@ if [ -d .whl ] && ! PYTHONPATH=/tmp/site python3 -c "import warp" 2>/dev/null; t
 fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warp_cache}
 device=${DEVICE:-cuda}
-checkpoint=${CHECKPOINT:-policies/walk_anneal/checkpoint.pt}
+checkpoint=${CHECKPOINT:-policies/walk_hold/checkpoint.pt}
 ck_args=()
 [ -f "$checkpoint" ] && ck_args=(--checkpoint "$checkpoint")
 log=$OUT/train_bench.log

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device call: train the walk-only tracking policy on CUDA for MINUTES (resuming RESUME, default
-# policies/walk_anneal/checkpoint.pt, when it exists; a missing one starts a fresh run), then evaluate its
+# policies/walk_hold/checkpoint.pt, when it exists; a missing one starts a fresh run), then evaluate its
 # best policy into $OUT/walk.json (issue 7).
 # training.run evaluates the held-out clips every 2 minutes and at the end of the call and keeps the best
 # as policy_best.pt (the resumed run's best is carried over from beside RESUME); walk.json is that policy's
@@ -10,7 +10,7 @@
 # policy_ema.pt (with --policy-ema) log.csv config.json walk.json run.log (train_bench.json with BENCH=1
 # instead of policy_ema.pt). The last line printed is one
 # JSON summary. Afterwards copy $OUT/checkpoint.pt, policy_ema.pt, log.csv, config.json beside the resumed
-# checkpoint (policies/walk_anneal/), and a policy that ships (policy_best.pt or policy.pt, its config and log) to
+# checkpoint (policies/walk_hold/), and a policy that ships (policy_best.pt or policy.pt, its config and log) to
 # policies/walk/, its walk.json to reports/. Usage: bash tools/gpu_walk.sh [MINUTES]   (default 6)
 # Overrides (for a CPU smoke test): DEVICE=cpu NWORLD=8 EVAL_NWORLD=4 EXTRA="--ppo.num-steps 8 --eval-iterations 1"
 #   RESUME=path (on CPU the in-training evaluation is off unless EXTRA asks for it)
@@ -34,7 +34,7 @@ minutes=${1:-6}
 device=${DEVICE:-cuda}
 nworld=${NWORLD:-4096}
 eval_nworld=${EVAL_NWORLD:-32}
-resume_from=${RESUME:-policies/walk_anneal/checkpoint.pt}
+resume_from=${RESUME:-policies/walk_hold/checkpoint.pt}
 state_dir=${STATE-/tmp/walk_state}
 : "${OUT:?set OUT to the output folder}"
 if [ -d .whl ] && ! PYTHONPATH=/tmp/site python3 -c "import warp" 2>/dev/null; then

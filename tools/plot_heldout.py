@@ -1,9 +1,11 @@
 """The in-training held-out evaluations of walk runs against their training time, one line per log.
 
     PYTHONPATH=. python tools/plot_heldout.py --out reports/walk_anneal_heldout.png \
-        policies/walk_scratch/log.csv:"KL 0.02 throughout" policies/walk_anneal/log.csv:"KL annealed from 1020"
+        policies/walk_scratch/log.csv:"KL 0.02 throughout (from scratch)" \
+        policies/walk_hold/log.csv+policies/walk_anneal/log_1521_2006.csv.gz:"KL annealed 0.02 -> 0.002 over 1020-2400"
 
-Each argument is LOG[:LABEL]; a log of a branch may hold only its own rows (its clock continues the parent's).
+Each argument is LOG[+LOG...][:LABEL]: the logs joined in order are one line (a run whose later rows are kept
+apart, gzipped or not); a log of a branch may hold only its own rows (its clock continues the parent's).
 Plots r_joint of the held-out clips (live weights; the weights' average dashed where the log has it) with the
 falls marked, and the 0.94 line the issue asks for. Prints one JSON object: per log, its best r_joint without falls.
 """
@@ -12,12 +14,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gzip
 import json
 
 
 def read(path: str) -> list[dict[str, float]]:
     out = []
-    with open(path, newline="") as f:
+    with (gzip.open if path.endswith(".gz") else open)(path, "rt", newline="") as f:
         for r in csv.DictReader(f):
             if r.get("eval_score"):
                 row = {"minutes": float(r["wall_s"]) / 60.0, "iteration": int(r["iteration"]),
@@ -30,7 +33,7 @@ def read(path: str) -> list[dict[str, float]]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("logs", nargs="+", help="LOG[:LABEL]")
+    p.add_argument("logs", nargs="+", help="LOG[+LOG...][:LABEL]")
     p.add_argument("--out", required=True, help="PNG to write")
     a = p.parse_args()
     import matplotlib
@@ -42,7 +45,7 @@ def main() -> None:
     summary = {}
     for spec in a.logs:
         path, _, label = spec.partition(":")
-        rows = read(path)
+        rows = [r for p in path.split("+") for r in read(p)]
         label = label or path
         t = [r["minutes"] for r in rows]
         line, = ax.plot(t, [r["r_joint"] for r in rows], marker=".", lw=1, label=label)

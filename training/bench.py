@@ -66,7 +66,7 @@ class BenchConfig:
     compare_update_graph: bool = False
     """Also time the loop with the other update (eager against graphed), interleaved, same weights and worlds."""
     checkpoint: str | None = None
-    """Start from this training checkpoint (e.g. policies/walk_anneal/checkpoint.pt): its network, config, weights,
+    """Start from this training checkpoint (e.g. policies/walk_hold/checkpoint.pt): its network, config, weights,
     normaliser and sampler, with this benchmark's worlds, rollout length and minibatches, so the states
     timed are those a continued training run sees (None: a fresh policy on a 2-minute corpus)."""
 
