@@ -19,7 +19,10 @@
 #   run than RESUME (session 26 resumed a stale RESUME: the files of the call before were not yet copied here).
 #   STATE="" turns it off.
 #   EVAL_EXTRA="--corpus-minutes 30": walk.json on the shipped report's sets (training.eval options)
-#   EVAL_POLICY=best|last|ema: which policy walk.json reports (default best; ema: the weights' average)
+#   EVAL_POLICY=best|last|ema|report: which policy walk.json reports (default best; ema: the weights' average;
+#   report: policy_report.pt, with REPORT=1)
+#   REPORT=1: --eval-report --eval-corpus-minutes ${REPORT_CORPUS_MINUTES:-30}: each evaluation also tracks the
+#   report's sets and policy_report.pt (fewest falls over them, then held-out score) replaces policy.pt in $OUT
 #   CALL_LIMIT=600: the device call's limit [s]; training gets a SIGTERM (it saves after its iteration) and the
 #   evaluation is skipped where they would pass it, so the files always come back (timeout then reports 124)
 # 16384 worlds from the shipped policy file (a warm start: a resume must keep its world count):
@@ -52,6 +55,9 @@ args=(--device "$device" --nworld "$nworld" --minutes "$minutes" --out "$work" -
 # before session 14 saved the eager update: name the graphed one (1.45x the loop on an H100) unless EXTRA does
 # (a RESUME keeps its checkpoint's update either way: same schedule)
 case "${EXTRA:-}" in *update-graph*) ;; *) [ "$device" = cpu ] || args+=(--ppo.update-graph) ;; esac
+# REPORT=1: every evaluation also tracks the report's sets (training.run --eval-report) and keeps the best by
+# them as policy_report.pt, which comes back instead of policy.pt (the live weights are in checkpoint.pt)
+[ "${REPORT:-0}" = 1 ] && args+=(--eval-report --eval-corpus-minutes "${REPORT_CORPUS_MINUTES:-30}")
 if [ -z "${INIT:-}" ] && [ -n "$state_dir" ] && [ -f "$state_dir/checkpoint.pt" ] && [ -f "$resume_from" ]; then
   # the same run (its first logged row equal) at a later iteration: the previous call's state on this machine
   later=$(python3 - "$state_dir" "$resume_from" <<'PY' 2>>"$log"
@@ -137,6 +143,7 @@ timeout -s TERM -k 30 $train_limit python3 -m training.run --task walk "${args[@
 train_rc=$?
 cat "$work/train.out" >> "$log"
 keep=(checkpoint.pt policy.pt policy_best.pt log.csv config.json)
+[ "${REPORT:-0}" = 1 ] && keep[1]=policy_report.pt
 [ "${BENCH:-0}" = 1 ] || keep+=(policy_ema.pt)  # eight files at most come back
 for f in "${keep[@]}"; do
   [ -f "$work/$f" ] && cp "$work/$f" "$OUT/$f"
@@ -153,6 +160,7 @@ eval_rc=1
 case "${EVAL_POLICY:-best}" in
   ema) eval_policy=$work/policy_ema.pt ;;
   last) eval_policy=$work/policy.pt ;;
+  report) eval_policy=$work/policy_report.pt ;;
   *) eval_policy=$work/policy_best.pt ;;
 esac
 [ -f "$eval_policy" ] || eval_policy=$work/policy.pt
@@ -206,6 +214,12 @@ try:
     ema = [k.replace("eval_", "eval_ema_") for k in ev[1:]]
     summary["held_out_evals_ema"] = [
         [int(r["iteration"])] + [round(float(r[k]), 4) for k in ema] for r in rows if r.get("eval_ema_score")
+    ]
+    # REPORT=1: iteration, falls over the report's sets and its held-out r_joint, live then average
+    summary["report_evals"] = [
+        [int(r["iteration"]), int(r["report_falls"]), round(float(r["report_r_joint"]), 4)]
+        + ([int(r["report_ema_falls"]), round(float(r["report_ema_r_joint"]), 4)] if r.get("report_ema_falls") else [])
+        for r in rows if r.get("report_falls")
     ]
 except (OSError, KeyError, ValueError):
     summary["curve"] = None

@@ -92,6 +92,14 @@ class RunConfig:
     """Held-out trajectories of that evaluation (training.eval's --nworld: same clips, same numbers)."""
     eval_seconds: float = 10.0
     """Horizon of each held-out trajectory [s] (training.eval's --seconds)."""
+    eval_report: bool = False
+    """At each held-out evaluation also track the report's sets (`training.eval.ReportSets`, as
+    ``python -m training.eval --diffusion-checkpoint`` reads them: the diffusion straight walks and random-waypoint
+    trajectories, the held-out clips of --eval-corpus-minutes' corpus) with the live weights and the weights'
+    average, and keep the better by (fewest falls over those sets, then held-out score) as policy_report.pt with
+    its report; costs ~4 tracked sets an evaluation."""
+    eval_corpus_minutes: float | None = None
+    """Corpus length of the report's sets (training.eval's --corpus-minutes; None: the run's)."""
     policy_ema: float = 0.0
     """Keep an exponential moving average of the policy's weights with this decay per iteration (0: off;
     0.995 averages over ~200 iterations), saved as policy_ema.pt beside policy.pt and evaluated on the held-out
@@ -257,6 +265,8 @@ BUDGET_FIELDS = frozenset(
         "eval_iterations",
         "eval_nworld",
         "eval_seconds",
+        "eval_report",
+        "eval_corpus_minutes",
     }
 )
 """Fields a resumed run may change; all others must match the checkpoint (they define the schedule)."""

@@ -224,6 +224,120 @@ def held_out_clips(res: dict[str, Any]) -> dict[str, Any]:
     keys = ("r_joint", "r_translation", "r_orientation", "falls", "trajectories", "score")
     return {k: res[k] for k in keys}
 
+class ReportSets:
+    """The report's trajectory sets of a run, built once: the held-out clips (`HeldOutTracking`), the 10 fall
+    trajectories (diffusion walks from random waypoints of the corpus with a diffusion model, else held-out
+    corpus segments), the diffusion straight walks and the motion-matching walk. Each call tracks a policy's
+    mean on every set from its environments' as-built states, so it returns what `evaluate_walk` reports for
+    that policy (the keys ``held_out_clips`` ... ``env_steps_per_second``), also from inside a training run.
+    `motion_matching` False leaves that set out (its key None; its straight walk is the fallback without `gen`).
+
+    Args:
+        cfg: the run's RunConfig (its corpus, with ``corpus_minutes`` as the report should read it).
+        gen: a `MotionGenerator`, or None (no diffusion sets).
+    """
+
+    def __init__(self, cfg: Any, device: str, *, nworld: int = 32, seconds: float = 10.0,
+                 falls_trajectories: int = 10, seed: int = 0, gen: Any = None, motion_matching: bool = True) -> None:
+        from training.runner import make_library
+
+        self.cfg, self.seconds = cfg, seconds
+        topo, lib = make_library(cfg, generated=False)  # the corpus clips: held-out set and fall segments
+        rng = np.random.default_rng(seed)
+        self.held = HeldOutTracking(cfg, lib, nworld, seconds, device) if lib.heldout.any() else None
+        self.heldout_names = [lib.names[i] for i in np.nonzero(lib.heldout)[0]]
+        self.sets: dict[str, tuple[Any, np.ndarray, float, dict]] = {}  # name: env, starts, seconds, fresh state
+
+        def add(name: str, env: Any, starts: np.ndarray, horizon: float) -> None:
+            self.sets[name] = (env, starts, horizon, env.state_dict())
+
+        self.falls_source = None
+        if self.held is not None:
+            pool = self.held.pool
+            starts = rng.choice(pool, size=falls_trajectories, replace=len(pool) < falls_trajectories)
+            add("falls", _make_env(cfg, lib, falls_trajectories, device), starts, seconds)
+            self.falls_source = "held-out corpus segments"
+        self.straight_start = None
+        if gen is not None:
+            from training.diffusion.evaluate import reference_trajectories
+
+            clips = straight_walk_clips(gen, nworld, seconds, seed)
+            env = _make_env(cfg, _library_from_clips(clips, topo), nworld, device)
+            add("diffusion", env, env.library.clip_start.copy(), seconds)
+            self.straight_start = np.stack([c.root_pos[0] for c in clips])
+            # falls on random waypoints taken from held-out (or all) corpus clips
+            k = int(round(seconds / 0.5))
+            st, wp_, _ = reference_trajectories(_all_corpus_clips(cfg), falls_trajectories, k=k, seed=seed)
+            g2 = gen.generate(st, wp_, generator=torch.Generator().manual_seed(seed + 1))
+            env2 = _make_env(cfg, _library_from_clips([g2.clip(i) for i in range(falls_trajectories)], topo),
+                             falls_trajectories, device)
+            add("falls", env2, env2.library.clip_start.copy(), seconds)
+            self.falls_source = "diffusion trajectories from random waypoints"
+        self.mm_start = None
+        if motion_matching or gen is None:
+            mm = motion_matching_straight_walk(cfg, seconds)
+            env = _make_env(cfg, _library_from_clips([mm], topo), 1, device)
+            add("motion_matching", env, env.library.clip_start.copy(), seconds + 1.0)
+            self.mm_start = mm.root_pos[:1]
+        self.motion_matching = motion_matching
+
+    def _track(self, name: str, policy: Any, norm: Any) -> dict[str, Any]:
+        env, starts, horizon, fresh = self.sets[name]
+        env.load_state_dict(fresh)
+        return track(env, policy, norm, starts, horizon)
+
+    def __call__(self, policy: Any, norm: Any) -> dict[str, Any]:
+        cfg, keys = self.cfg, ("r_joint", "r_translation", "r_orientation")
+        report: dict[str, Any] = {"held_out_clips": None}
+        fps = None
+        if self.held is not None:
+            res = self.held(policy, norm)
+            report["held_out_clips"] = held_out_clips(res) | {
+                "clips": self.heldout_names,
+                "corpus_minutes": cfg.corpus_minutes if cfg.corpus is None else None,
+            }
+            fps = res["env_steps_per_second"]
+        report["diffusion"], straight = None, None
+        if "diffusion" in self.sets:
+            res = self._track("diffusion", policy, norm)
+            report["diffusion"] = {k: res[k] for k in keys} | {
+                "falls": res["falls"],
+                "trajectories": res["trajectories"],
+                "fall_seconds": res["fall_seconds"],
+            }
+            straight = straight_walk_error(res, self.straight_start) | {"falls": res["falls"], "source": "diffusion"}
+        falls = self._track("falls", policy, norm) if "falls" in self.sets else None
+        report["motion_matching"] = None
+        if "motion_matching" in self.sets:
+            res = self._track("motion_matching", policy, norm)
+            if self.motion_matching:
+                report["motion_matching"] = {k: res[k] for k in keys} | {"falls": res["falls"], "trajectories": 1}
+            if straight is None:
+                straight = straight_walk_error(res, self.mm_start) | {
+                    "source": "motion matching (no diffusion model given)",
+                    "falls": res["falls"],
+                }
+        report["falls"] = (
+            None
+            if falls is None
+            else {"falls": falls["falls"], "trajectories": falls["trajectories"], "source": self.falls_source,
+                  "fall_seconds": falls["fall_seconds"],
+                  # the trajectories are drawn from this corpus, so reports of policies trained on different
+                  # corpora compare only when evaluated with the same --corpus-minutes
+                  "corpus_minutes": cfg.corpus_minutes if cfg.corpus is None else None}
+        )
+        report["straight_walk_error_m"] = straight
+        report["env_steps_per_second"] = fps
+        return report
+
+
+def report_falls(report: dict[str, Any]) -> int:
+    """Falls over a report's held-out clips, diffusion straight walks and fall trajectories (its sets that
+    issue 7 asks to stay up)."""
+    sets = (report.get("held_out_clips"), report.get("diffusion"), report.get("falls"))
+    return int(sum(s["falls"] for s in sets if s is not None))
+
+
 
 def _library_from_clips(clips: list, topo: Any) -> Any:
     from training.envs.reference import ReferenceLibrary
@@ -301,7 +415,7 @@ def _git_commit() -> str | None:
 def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
     """Compute the report of `e.checkpoint` (see the module docstring)."""
     from training.checkpoint import write_json_atomic
-    from training.runner import make_library, resolve_device
+    from training.runner import resolve_device
 
     device = resolve_device(e.device)
     if device == "cpu":
@@ -326,76 +440,9 @@ def evaluate_walk(e: EvalConfig) -> dict[str, Any]:
             raise ValueError(f"{e.checkpoint}: trained on the corpus folder {cfg.corpus}; --corpus-minutes only "
                              "changes a synthesized corpus")
         cfg = dataclasses.replace(cfg, corpus_minutes=e.corpus_minutes)
-    topo, lib = make_library(cfg, generated=False)  # the corpus clips: held-out set and fall segments
-    rng = np.random.default_rng(e.seed)
-    keys = ("r_joint", "r_translation", "r_orientation")
-    report: dict[str, Any] = {}
-
-    # (a) held-out corpus clips: evenly spaced start frames with a full horizon where possible
-    if lib.heldout.any():
-        held = HeldOutTracking(cfg, lib, e.nworld, e.seconds, device)
-        res = held(policy, norm)
-        report["held_out_clips"] = held_out_clips(res) | {
-            "clips": [lib.names[i] for i in np.nonzero(lib.heldout)[0]],
-            "corpus_minutes": cfg.corpus_minutes if cfg.corpus is None else None,
-        }
-        fps = res["env_steps_per_second"]
-        pool = held.pool
-        fall_starts = rng.choice(pool, size=e.falls_trajectories, replace=len(pool) < e.falls_trajectories)
-        fall_env = _make_env(cfg, lib, e.falls_trajectories, device)
-        falls = track(fall_env, policy, norm, fall_starts, e.seconds)
-        falls_source = "held-out corpus segments"
-    else:
-        report["held_out_clips"] = None
-        falls, fps, falls_source = None, None, None
-
-    # (b) diffusion trajectories; straight walk at 0.8 m/s and random-waypoint falls
-    report["diffusion"] = None
-    straight = None
-    if gen is not None:
-        from training.diffusion.evaluate import reference_trajectories
-
-        k = int(round(e.seconds / 0.5))
-        clips = straight_walk_clips(gen, e.nworld, e.seconds, e.seed)
-        env = _make_env(cfg, _library_from_clips(clips, topo), e.nworld, device)
-        res = track(env, policy, norm, env.library.clip_start.copy(), e.seconds)
-        report["diffusion"] = {k2: res[k2] for k2 in keys} | {
-            "falls": res["falls"],
-            "trajectories": res["trajectories"],
-            "fall_seconds": res["fall_seconds"],
-        }
-        straight = straight_walk_error(res, np.stack([c.root_pos[0] for c in clips])) | {"falls": res["falls"]}
-        # falls on random waypoints taken from held-out (or all) corpus clips
-        st, wp_, _ = reference_trajectories(_all_corpus_clips(cfg), e.falls_trajectories, k=k, seed=e.seed)
-        g2 = gen.generate(st, wp_, generator=torch.Generator().manual_seed(e.seed + 1))
-        clips2 = [g2.clip(i) for i in range(e.falls_trajectories)]
-        env2 = _make_env(cfg, _library_from_clips(clips2, topo), e.falls_trajectories, device)
-        falls = track(env2, policy, norm, env2.library.clip_start.copy(), e.seconds)
-        falls_source = "diffusion trajectories from random waypoints"
-
-    # (c) motion matching (the baseline of paper Table 3); its straight walk stands in without diffusion
-    mm = motion_matching_straight_walk(cfg, e.seconds)
-    env = _make_env(cfg, _library_from_clips([mm], topo), 1, device)
-    res = track(env, policy, norm, env.library.clip_start.copy(), e.seconds + 1.0)
-    report["motion_matching"] = {k: res[k] for k in keys} | {"falls": res["falls"], "trajectories": 1}
-    if straight is None:
-        straight = straight_walk_error(res, mm.root_pos[:1]) | {
-            "source": "motion matching (no diffusion model given)",
-            "falls": res["falls"],
-        }
-    else:
-        straight["source"] = "diffusion"
-    report["falls"] = (
-        None
-        if falls is None
-        else {"falls": falls["falls"], "trajectories": falls["trajectories"], "source": falls_source,
-              "fall_seconds": falls["fall_seconds"],
-              # the trajectories are drawn from this corpus, so reports of policies trained on different corpora
-              # compare only when evaluated with the same --corpus-minutes
-              "corpus_minutes": cfg.corpus_minutes if cfg.corpus is None else None}
-    )
-    report["straight_walk_error_m"] = straight
-    report["env_steps_per_second"] = fps
+    sets = ReportSets(cfg, device, nworld=e.nworld, seconds=e.seconds, falls_trajectories=e.falls_trajectories,
+                      seed=e.seed, gen=gen)
+    report = sets(policy, norm)
     report["command"] = "python -m training.eval " + " ".join(sys.argv[1:])
     report["commit"] = _git_commit()
     report["device"] = torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"

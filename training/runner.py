@@ -72,7 +72,10 @@ EVAL_FIELDS = {
 """Log columns of the held-out evaluation (empty in iterations without one) and their result keys."""
 EMA_EVAL_FIELDS = {"eval_ema_" + col.removeprefix("eval_"): key for col, key in EVAL_FIELDS.items()}
 """The same columns of the weights' moving average (`RunConfig.policy_ema`; empty without one)."""
-LOG_FIELDS += list(EVAL_FIELDS) + list(EMA_EVAL_FIELDS)
+REPORT_FIELDS = ["report_falls", "report_r_joint", "report_ema_falls", "report_ema_r_joint"]
+"""Log columns of `RunConfig.eval_report`: falls over the report's sets (`training.eval.report_falls`) and the
+report's held-out r_joint, of the live weights and of their average."""
+LOG_FIELDS += list(EVAL_FIELDS) + list(EMA_EVAL_FIELDS) + REPORT_FIELDS
 
 
 def _on_cpu(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -183,6 +186,8 @@ class Trainer:
         self.ema_policy = copy.deepcopy(self.policy) if cfg.policy_ema > 0 else None
         self.ema_updates = 0
         self._held_out: Any = None  # training.eval.HeldOutTracking, built at the first evaluation
+        self._report: Any = None  # training.eval.ReportSets (RunConfig.eval_report), built at the first evaluation
+        self.report_best: dict[str, Any] | None = None  # this call's best report (policy_report.pt)
         self.dist.broadcast_params(self.policy)
         self.env.reset()
 
@@ -280,6 +285,54 @@ class Trainer:
 
     # ------------------------------------------------------------------ held-out evaluation
     @torch.no_grad()
+    def report_sets(self) -> Any:
+        """`RunConfig.eval_report`'s `training.eval.ReportSets`, built at the first call (the diffusion walks
+        generated then) without touching training's RNG.
+
+        Raises:
+            ValueError: the report's corpus has no held-out clips.
+        """
+        if self._report is None:
+            from training.diffusion.longform import MotionGenerator
+            from training.eval import ReportSets
+
+            cfg = self.cfg
+            if cfg.eval_corpus_minutes is not None and cfg.corpus is None:
+                cfg = dataclasses.replace(cfg, corpus_minutes=cfg.eval_corpus_minutes)
+            devices = [torch.device(self.device)] if self.device.startswith("cuda") else []
+            with torch.random.fork_rng(devices=devices):
+                gen = MotionGenerator.load(report_diffusion_checkpoint(cfg), device=self.device)
+                sets = ReportSets(cfg, self.device, nworld=cfg.eval_nworld, seconds=cfg.eval_seconds, gen=gen,
+                                  motion_matching=False)
+            if sets.held is None:
+                raise ValueError(f"--eval-report: the report's corpus ({cfg.corpus_minutes} min, "
+                                 "--eval-corpus-minutes) has no held-out clips")
+            self._report = sets
+        return self._report
+
+    def evaluate_report(self, policy: ActorCritic) -> dict[str, Any]:
+        """The report's sets (`RunConfig.eval_report`) tracked by the mean of `policy`: `training.eval.ReportSets`
+        output with ``falls_total`` (`report_falls`), iteration and timing; leaves training's RNG and matmul
+        precision as they were, like `evaluate_held_out`."""
+        from training.eval import report_falls
+
+        t0 = time.perf_counter()
+        sets = self.report_sets()
+        precision = torch.get_float32_matmul_precision()
+        devices = [torch.device(self.device)] if self.device.startswith("cuda") else []
+        try:
+            with torch.random.fork_rng(devices=devices):
+                torch.set_float32_matmul_precision("highest")
+                rep = sets(policy, self.normalizer)
+        finally:
+            torch.set_float32_matmul_precision(precision)
+        return rep | {
+            "falls_total": report_falls(rep),
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "seconds_taken": round(time.perf_counter() - t0, 3),
+        }
+
     def evaluate_held_out(self, policy: ActorCritic | None = None) -> dict[str, Any]:
         """Track the held-out clip set with the mean of `policy` (default: the live one; `ema_policy`: the
         weights' average); returns r_*, falls, trajectories, score.
@@ -501,6 +554,40 @@ def _widen_observations(state: dict[str, Any], tr: Trainer) -> dict[str, Any]:
     return state
 
 
+def report_rank(rep: dict[str, Any]) -> tuple[int, float]:
+    """Order of `Trainer.evaluate_report` results, higher is better: fewer falls over the report's sets, then
+    the higher held-out score."""
+    return (-rep["falls_total"], rep["held_out_clips"]["score"])
+
+
+def report_diffusion_checkpoint(cfg: RunConfig) -> pathlib.Path:
+    """The motion-diffusion checkpoint of `RunConfig.eval_report`'s sets: --diffusion-checkpoint, else the
+    shipped one."""
+    from training.diffusion.longform import DEFAULT_CHECKPOINT
+
+    return pathlib.Path(cfg.diffusion_checkpoint if cfg.diffusion_checkpoint is not None else DEFAULT_CHECKPOINT)
+
+
+def _keep_report_file(tr: Trainer, path: pathlib.Path) -> None:
+    """A policy_report.pt of this run in --out (an earlier call into the same folder, at an iteration up to the
+    resumed one, measured on the same sets) stays the best to beat; any other is removed."""
+    if not path.is_file():
+        return
+    try:
+        old = ckpt.load(path, task="walk")
+        rep, cfg = old["report"], old["config"]
+        same = (old["iteration"] <= tr.iteration and cfg["eval_nworld"] == tr.cfg.eval_nworld
+                and cfg["eval_seconds"] == tr.cfg.eval_seconds
+                and cfg.get("eval_corpus_minutes") == tr.cfg.eval_corpus_minutes and cfg["seed"] == tr.cfg.seed)
+    except (ckpt.CheckpointError, KeyError):
+        same = False
+    if same:
+        tr.report_best = rep
+    else:
+        path.unlink()
+        print(f"walk: removed {path} of another run or evaluation set", file=sys.stderr)
+
+
 def _keep_best_file(tr: Trainer, path: pathlib.Path, resume: str | None) -> None:
     """Make `path` (policy_best.pt in --out) the file of `tr.best` before training starts.
 
@@ -642,6 +729,9 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
     if lead:
         out.mkdir(parents=True, exist_ok=True)
         ckpt.write_json_atomic(ckpt.config_dict(cfg), out / "config.json")
+    if cfg.eval_report and not report_diffusion_checkpoint(cfg).is_file():
+        raise ValueError(f"--eval-report: no motion-diffusion checkpoint {report_diffusion_checkpoint(cfg)} "
+                         "(--diffusion-checkpoint names another)")
     tr = Trainer(cfg, device, dist)
     if resume_state is not None:
         tr.load_state_dict(resume_state, cfg.resume or cfg.init or "checkpoint", warm=cfg.init is not None)
@@ -661,6 +751,9 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
             "walk: no held-out clips (--heldout-every 0?): no held-out evaluation, no policy_best.pt", file=sys.stderr
         )
     best_path = out / "policy_best.pt"
+    if lead and cfg.eval_report and evaluating:
+        tr.report_sets()  # at the start: a corpus without held-out clips stops the run before it trains
+        _keep_report_file(tr, out / "policy_report.pt")
     if lead:
         _keep_best_file(tr, best_path, cfg.resume or cfg.init)
     log_file, log = _log_writer(out / "log.csv") if lead else (None, None)
@@ -700,7 +793,8 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         return dist.any(lead and (last or by_count or by_time))
 
     def evaluate() -> dict[str, Any]:
-        """Rank 0: the held-out result as log columns; writes policy_best.pt when it is the best so far."""
+        """Rank 0: the held-out result as log columns; writes policy_best.pt when it is the best so far (and
+        policy_report.pt when the report's sets rank the live weights or their average above this call's best)."""
         res = tr.evaluate_held_out()
         evals.append(res)
         if tr.best is None or res["score"] > tr.best["score"]:
@@ -711,6 +805,16 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
             avg = tr.evaluate_held_out(tr.ema_policy)
             ema_evals.append(avg)
             cols |= {col: avg[key] for col, key in EMA_EVAL_FIELDS.items()}
+        if cfg.eval_report:
+            for ema, prefix in ((False, "report_"), (True, "report_ema_")):
+                if ema and tr.ema_policy is None:
+                    continue
+                rep = tr.evaluate_report(tr.ema_policy if ema else tr.policy)
+                rep["weights"] = "average" if ema else "live"
+                cols |= {prefix + "falls": rep["falls_total"], prefix + "r_joint": rep["held_out_clips"]["r_joint"]}
+                if tr.report_best is None or report_rank(rep) > report_rank(tr.report_best):
+                    tr.report_best = rep
+                    ckpt.save_atomic(tr.policy_dict(ema=ema) | {"report": rep}, out / "policy_report.pt")
         return cols
 
     def save() -> int:
@@ -787,6 +891,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
         "last_held_out_ema": ema_evals[-1] if ema_evals else None,
         "best_held_out": tr.best,
         "policy_best": str(best_path) if tr.best is not None else None,
+        "report_best": tr.report_best,
     }
     if lead and cfg.usd:
         summary["usd"] = write_rollout_usd(tr, out / "rollout.usd", cfg.usd_seconds)

@@ -132,3 +132,45 @@ def test_two_ranks_evaluate_on_rank_0_without_hanging(tmp_path):
     assert ckpt.load(out / "checkpoint.pt", "walk")["world_size"] == 2
     rep = _held_out(out / "policy_best.pt", tmp_path / "best.json")["held_out_clips"]
     assert rep["score"] == best["score"] == max(float(r["eval_score"]) for r in rows)
+
+
+def test_report_sets_in_training_match_training_eval_and_keep_the_fewest_falls(tmp_path):
+    """--eval-report tracks the report's sets at each evaluation (live weights and their average) without
+    changing training; policy_report.pt holds the best by (fewest falls over held-out, straight and fall sets,
+    then held-out score), and its recorded report is what a fresh training.eval computes for that file."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    extra = ["--iterations", "2", "--eval-iterations", "1", "--policy-ema", "0.9"]
+    report = ["--eval-report", "--eval-corpus-minutes", "2.0"]
+    assert run_main([*TINY, *extra, *report, "--out", str(a)]) == 0
+    assert run_main([*TINY, *extra, "--out", str(b)]) == 0
+    sa, sb = ckpt.load(a / "checkpoint.pt", "walk"), ckpt.load(b / "checkpoint.pt", "walk")
+    for k, v in sa["policy"].items():
+        assert torch.equal(v, sb["policy"][k]), k
+    assert torch.equal(sa["ranks"][0]["torch_rng"], sb["ranks"][0]["torch_rng"])
+    rows = _rows(a / "log.csv")
+    falls = [int(r[c]) for r in rows for c in ("report_falls", "report_ema_falls")]
+    assert len(falls) == 4 and all(r["report_falls"] == "" for r in _rows(b / "log.csv"))
+    kept = ckpt.load(a / "policy_report.pt", "walk")
+    rep = kept["report"]
+    assert rep["falls_total"] == min(falls) and rep["weights"] in ("live", "average")
+    assert ("ema" in kept) == (rep["weights"] == "average")
+    out = tmp_path / "rep.json"
+    args = ["--task", "walk", "--checkpoint", str(a / "policy_report.pt"), "--nworld", "3", "--seconds", "1.0",
+            "--corpus-minutes", "2.0", "--diffusion-checkpoint", "training/diffusion/checkpoints/diffusion.pt",
+            "--out", str(out), "--json"]
+    assert eval_main(args) == 0
+    fresh = json.loads(out.read_text())
+    for key in ("held_out_clips", "diffusion", "falls", "straight_walk_error_m"):
+        assert fresh[key] == rep[key], key
+    assert rep["falls_total"] == sum(fresh[k]["falls"] for k in ("held_out_clips", "diffusion", "falls"))
+    assert fresh["diffusion"]["trajectories"] == 3 and fresh["falls"]["trajectories"] == 10
+
+
+def test_report_sets_in_training_refuse_a_missing_model_or_held_out_set(tmp_path, capsys):
+    base = [*TINY, "--iterations", "1", "--eval-iterations", "1", "--eval-report"]
+    missing = tmp_path / "none.pt"
+    assert run_main([*base, "--diffusion-checkpoint", str(missing), "--out", str(tmp_path / "a")]) == 2
+    assert f"no motion-diffusion checkpoint {missing}" in capsys.readouterr().err
+    assert run_main([*base, "--eval-corpus-minutes", "0.5", "--out", str(tmp_path / "b")]) == 2
+    assert "has no held-out clips" in capsys.readouterr().err
+    assert not (tmp_path / "b" / "checkpoint.pt").exists()
