@@ -300,10 +300,15 @@ class Trainer:
             if cfg.eval_corpus_minutes is not None and cfg.corpus is None:
                 cfg = dataclasses.replace(cfg, corpus_minutes=cfg.eval_corpus_minutes)
             devices = [torch.device(self.device)] if self.device.startswith("cuda") else []
-            with torch.random.fork_rng(devices=devices):
-                gen = MotionGenerator.load(report_diffusion_checkpoint(cfg), device=self.device)
-                sets = ReportSets(cfg, self.device, nworld=cfg.eval_nworld, seconds=cfg.eval_seconds, gen=gen,
-                                  motion_matching=False)
+            precision = torch.get_float32_matmul_precision()
+            try:  # the walks generated as training.eval generates them: full-precision matmuls
+                with torch.random.fork_rng(devices=devices):
+                    torch.set_float32_matmul_precision("highest")
+                    gen = MotionGenerator.load(report_diffusion_checkpoint(cfg), device=self.device)
+                    sets = ReportSets(cfg, self.device, nworld=cfg.eval_nworld, seconds=cfg.eval_seconds, gen=gen,
+                                      motion_matching=False)
+            finally:
+                torch.set_float32_matmul_precision(precision)
             if sets.held is None:
                 raise ValueError(f"--eval-report: the report's corpus ({cfg.corpus_minutes} min, "
                                  "--eval-corpus-minutes) has no held-out clips")
