@@ -132,6 +132,9 @@ class RunConfig:
             raise ValueError(f"--eval-minutes must be >= 0 (0: off), got {self.eval_minutes}")
         if not 0.0 <= self.policy_ema < 1.0:
             raise ValueError(f"--policy-ema must be in [0, 1) (0: off), got {self.policy_ema}")
+        if self.eval_corpus_minutes is not None and (self.corpus is not None or not self.eval_corpus_minutes > 0):
+            raise ValueError("--eval-corpus-minutes must be > 0 and changes only a synthesized corpus (not --corpus "
+                             f"{self.corpus}), got {self.eval_corpus_minutes}")
         if self.eval_iterations < 0 or self.eval_nworld < 1 or self.eval_seconds <= 0:
             raise ValueError("--eval-iterations must be >= 0, --eval-nworld >= 1 and --eval-seconds > 0")
 

@@ -284,7 +284,6 @@ class Trainer:
         self.ema_updates = n + 1
 
     # ------------------------------------------------------------------ held-out evaluation
-    @torch.no_grad()
     def report_sets(self) -> Any:
         """`RunConfig.eval_report`'s `training.eval.ReportSets`, built at the first call (the diffusion walks
         generated then) without touching training's RNG.
@@ -315,6 +314,7 @@ class Trainer:
             self._report = sets
         return self._report
 
+    @torch.no_grad()
     def evaluate_report(self, policy: ActorCritic) -> dict[str, Any]:
         """The report's sets (`RunConfig.eval_report`) tracked by the mean of `policy`: `training.eval.ReportSets`
         output with ``falls_total`` (`report_falls`), iteration and timing; leaves training's RNG and matmul
@@ -338,6 +338,7 @@ class Trainer:
             "seconds_taken": round(time.perf_counter() - t0, 3),
         }
 
+    @torch.no_grad()
     def evaluate_held_out(self, policy: ActorCritic | None = None) -> dict[str, Any]:
         """Track the held-out clip set with the mean of `policy` (default: the live one; `ema_policy`: the
         weights' average); returns r_*, falls, trajectories, score.

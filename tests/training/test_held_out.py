@@ -174,3 +174,6 @@ def test_report_sets_in_training_refuse_a_missing_model_or_held_out_set(tmp_path
     assert run_main([*base, "--eval-corpus-minutes", "0.5", "--out", str(tmp_path / "b")]) == 2
     assert "has no held-out clips" in capsys.readouterr().err
     assert not (tmp_path / "b" / "checkpoint.pt").exists()
+    with pytest.raises(SystemExit):  # the config parser's error
+        run_main([*base, "--eval-corpus-minutes", "0", "--out", str(tmp_path / "c")])
+    assert "--eval-corpus-minutes must be > 0" in capsys.readouterr().err
