@@ -14,7 +14,8 @@ r_translation, r_orientation) on
 then ``falls`` over 10 random 10-s trajectories (paper 7.3: diffusion trajectories from random
 waypoints when a diffusion model is given, else held-out corpus segments),
 ``straight_walk_error_m`` (final root error after 10 s of straight walking, paper 7.6),
-``env_steps_per_second`` of the evaluation rollouts, and the command, commit and device.
+``env_steps_per_second`` of the evaluation rollouts, and the command, commit and device. `ReportSets` holds
+these sets; ``training.run --eval-report`` tracks them while it trains and keeps the best as ``policy_report.pt``.
 
 Tracking metrics average over each trajectory's full horizon; after a fall the remaining steps
 count as zero, so falls are not hidden by averaging only the steps that were still standing.
