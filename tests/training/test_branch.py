@@ -78,3 +78,19 @@ def test_a_branch_that_would_change_the_past_or_other_fields_is_refused(tmp_path
     assert "no such checkpoint file" in capsys.readouterr().err
     with pytest.raises(ValueError, match="may change only .*; not lr"):
         branch(src, tmp_path / "g", {"lr": 1e-4})
+
+
+def test_the_past_check_by_hand():
+    """check_same_past on hand cases: an anneal added from the checkpoint's iteration on keeps the past (the
+    target is desired_kl up to its start); one starting a step earlier, or a new first target, does not."""
+    from training.branch import check_same_past
+
+    plain = PPOConfig(desired_kl=0.02)
+    check_same_past(plain, PPOConfig(desired_kl=0.02, desired_kl_final=0.002, kl_anneal_start=100,
+                                     kl_anneal_end=200), 100)
+    with pytest.raises(ValueError, match="iteration 100's target"):
+        check_same_past(plain, PPOConfig(desired_kl=0.02, desired_kl_final=0.002, kl_anneal_start=99,
+                                         kl_anneal_end=200), 100)
+    with pytest.raises(ValueError, match="iteration 1's target"):
+        check_same_past(plain, PPOConfig(desired_kl=0.03), 100)
+    check_same_past(plain, PPOConfig(desired_kl=0.03), 0)  # nothing trained yet: any schedule
