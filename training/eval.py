@@ -225,6 +225,7 @@ def held_out_clips(res: dict[str, Any]) -> dict[str, Any]:
     keys = ("r_joint", "r_translation", "r_orientation", "falls", "trajectories", "score")
     return {k: res[k] for k in keys}
 
+
 class ReportSets:
     """The report's trajectory sets of a run, built once: the held-out clips (`HeldOutTracking`), the 10 fall
     trajectories (diffusion walks from random waypoints of the corpus with a diffusion model, else held-out
@@ -242,7 +243,7 @@ class ReportSets:
                  falls_trajectories: int = 10, seed: int = 0, gen: Any = None, motion_matching: bool = True) -> None:
         from training.runner import make_library
 
-        self.cfg, self.seconds = cfg, seconds
+        self.cfg = cfg
         topo, lib = make_library(cfg, generated=False)  # the corpus clips: held-out set and fall segments
         rng = np.random.default_rng(seed)
         self.held = HeldOutTracking(cfg, lib, nworld, seconds, device) if lib.heldout.any() else None
@@ -253,7 +254,7 @@ class ReportSets:
             self.sets[name] = (env, starts, horizon, env.state_dict())
 
         self.falls_source = None
-        if self.held is not None:
+        if self.held is not None and gen is None:  # with a model the fall set is its walks (below)
             pool = self.held.pool
             starts = rng.choice(pool, size=falls_trajectories, replace=len(pool) < falls_trajectories)
             add("falls", _make_env(cfg, lib, falls_trajectories, device), starts, seconds)
@@ -337,7 +338,6 @@ def report_falls(report: dict[str, Any]) -> int:
     issue 7 asks to stay up)."""
     sets = (report.get("held_out_clips"), report.get("diffusion"), report.get("falls"))
     return int(sum(s["falls"] for s in sets if s is not None))
-
 
 
 def _library_from_clips(clips: list, topo: Any) -> Any:
