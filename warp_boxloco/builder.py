@@ -124,7 +124,7 @@ def _collision_type(t: int) -> int:
 def geom_rbound(types: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     """Bounding-sphere radius of each geom about its centre (0 for planes, which bound nothing)."""
     out = np.zeros(len(types))
-    for g, (t, s) in enumerate(zip(types, sizes)):
+    for g, (t, s) in enumerate(zip(types, sizes, strict=True)):
         if t == GeomType.SPHERE:
             out[g] = s[0]
         elif t == GeomType.ELLIPSOID:

@@ -34,7 +34,7 @@ import xml.parsers.expat
 
 import numpy as np
 
-from warp_boxloco.spec import JNT_NQ, JNT_NV, GeomType, JointType, ModelSpec
+from warp_boxloco.spec import JNT_NV, GeomType, JointType, ModelSpec
 
 HUMANOID_PATH = os.path.join(os.path.dirname(__file__), "assets", "humanoid.xml")
 
@@ -336,7 +336,7 @@ class _Compiler:
         if "euler" in node.attrib:
             e = _floats(node, "euler", a["euler"], 3) * self.angle_scale
             q = np.array([1.0, 0, 0, 0])
-            for ax, ang in zip(self.eulerseq, e):
+            for ax, ang in zip(self.eulerseq, e, strict=True):
                 unit = {"x": [1.0, 0, 0], "y": [0, 1.0, 0], "z": [0, 0, 1.0]}[ax.lower()]
                 r = _axis_angle_quat(np.array(unit), ang)
                 q = _quat_mul(q, r) if ax.islower() else _quat_mul(r, q)

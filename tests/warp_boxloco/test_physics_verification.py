@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import warp_boxloco as wb
+from warp_boxloco.builder import finalize
 from warp_boxloco.demo import run_standing
 from warp_boxloco.mjcf import MJCFError, spec_from_string
-from warp_boxloco.builder import finalize
 
 DT = 1.0 / 120.0
 
@@ -217,14 +217,14 @@ def test_implicitfast_mjcf_matches_mujoco_implicitfast(device):
     """A damped, sprung hinge + ball chain with a motor, integrator="implicitfast": our Euler step (damping
     implicit) follows MuJoCo's implicitfast to 1e-5 over 2 s (1.6e-7 measured)."""
     mujoco = pytest.importorskip("mujoco")
-    xml = """
-<mujoco><option timestep="{dt}" integrator="implicitfast"/>
+    xml = f"""
+<mujoco><option timestep="{DT}" integrator="implicitfast"/>
   <worldbody><body name="a" pos="0 0 3"><joint name="a" type="hinge" axis="0 1 0" damping="2" stiffness="5"/>
     <geom type="capsule" fromto="0 0 0 0 0 -1.0" size="0.04" mass="1"/>
     <body name="b" pos="0 0 -1.0"><joint type="ball" damping="1"/>
       <geom type="capsule" fromto="0 0 0 0.1 0 -0.8" size="0.03" mass="0.6"/></body></body>
   </worldbody>
-  <actuator><motor joint="a" gear="2" ctrlrange="-1 1"/></actuator></mujoco>""".format(dt=DT)
+  <actuator><motor joint="a" gear="2" ctrlrange="-1 1"/></actuator></mujoco>"""
     m = _model(xml, device=device)
     mjm = mujoco.MjModel.from_xml_string(xml)
     assert m.integrator == "Euler" and mjm.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST

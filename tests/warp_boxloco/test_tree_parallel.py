@@ -177,7 +177,7 @@ def test_row_spans_and_groups_match_a_union_find_over_the_rows(tree_parallel, de
         trees = efc_tree[:n, w]
         parent = {}
 
-        def find(t):
+        def find(t, parent=parent):
             while parent.setdefault(t, t) != t:
                 t = parent[t]
             return t

@@ -145,9 +145,9 @@ def build_corpus(out: str | pathlib.Path, minutes: float = 30.0, seed: int = 0, 
         carry_widths: box widths [m]; each chunk is also written with the arms in the carry pose for each
             (`clip_XXXX_carryWW.npz`, index entries with "box_width"), the walk-and-carry data.
     """
-    from .carry import carry_augment
-
     from tqdm import tqdm
+
+    from .carry import carry_augment
 
     cfg = cfg or GaitConfig()
     out = pathlib.Path(out)

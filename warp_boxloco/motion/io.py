@@ -35,7 +35,6 @@ def read_clip(path: str | pathlib.Path, fps: float | None = None, retarget: bool
     rmap = None
     if name.endswith(".bvh"):
         from .bvh import read_bvh
-
         from .skeleton import humanoid_skeleton
 
         clip = read_bvh(path)

@@ -35,7 +35,7 @@ def foot_metrics(clip: MotionClip, feet: tuple[str, ...] = ("lankle", "rankle"),
     xpos, xquat = clip.fk()
     skel = clip.skeleton
     total, count, pen = 0.0, 0, 0.0
-    for ci, foot in enumerate(feet):
+    for foot in feet:
         b = skel.index(foot) + 1
         if b not in skel.boxes:
             continue

@@ -11,8 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from warp_boxloco.motion import quat as Q
-from warp_boxloco.motion.amass import (AMASS_MAP_TEXT, SMPL_OFFSETS, SMPL_PARENTS, SMPL_PELVIS, AmassError,
-                                       read_amass)
+from warp_boxloco.motion.amass import AMASS_MAP_TEXT, SMPL_OFFSETS, SMPL_PARENTS, SMPL_PELVIS, AmassError, read_amass
 from warp_boxloco.motion.io import read_clip, write_clip
 from warp_boxloco.motion.retarget import RetargetMap, retarget
 from warp_boxloco.motion.synth import synthesize_clip

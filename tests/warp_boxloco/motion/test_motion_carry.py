@@ -17,7 +17,7 @@ def _palms(clip):
     xpos, xquat = clip.fk()
     skel = clip.skeleton
     out, normals = [], []
-    for name, sgn in (("lwrist", 1.0), ("rwrist", -1.0)):
+    for name in ("lwrist", "rwrist"):
         b = skel.index(name) + 1
         centre = xpos[:, b] + Q.rotate(xquat[:, b], skel.boxes[b][0])
         # the palm is the hand box's -z face (palms down in the T-pose)

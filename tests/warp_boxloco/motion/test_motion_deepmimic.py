@@ -9,8 +9,13 @@ import numpy as np
 import pytest
 
 from warp_boxloco.motion import quat as Q
-from warp_boxloco.motion.deepmimic import (DeepMimicError, deepmimic_skeleton, pybullet_motion_dir, read_deepmimic,
-                                           write_deepmimic)
+from warp_boxloco.motion.deepmimic import (
+    DeepMimicError,
+    deepmimic_skeleton,
+    pybullet_motion_dir,
+    read_deepmimic,
+    write_deepmimic,
+)
 from warp_boxloco.motion.metrics import joint_limit_violations
 from warp_boxloco.motion.retarget import DEEPMIMIC_MAP, retarget
 

@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from warp_boxloco.motion.corpus import (CorpusError, build_corpus, load_corpus, load_corpus_qpos, synthesize_corpus)
 from warp_boxloco.motion import MotionClip
 from warp_boxloco.motion import quat as Q
+from warp_boxloco.motion.corpus import CorpusError, build_corpus, load_corpus, load_corpus_qpos, synthesize_corpus
 from warp_boxloco.motion.footsteps import FootGeometry, footprint_overlap
 from warp_boxloco.motion.metrics import feet_overlap_frames, foot_metrics, joint_limit_violations
 from warp_boxloco.motion.skeleton import HUMANOID_XML
