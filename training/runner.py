@@ -14,6 +14,7 @@ score (`training.eval.held_out_score`) beats the best so far; the checkpoint kee
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
 import dataclasses
@@ -24,6 +25,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import torch
@@ -284,6 +286,19 @@ class Trainer:
         self.ema_updates = n + 1
 
     # ------------------------------------------------------------------ held-out evaluation
+    @contextlib.contextmanager
+    def _as_in_eval(self) -> Iterator[None]:
+        """Run the body as training.eval runs it (full-precision matmuls, no TF32) and leave training's torch RNG
+        states and matmul precision as they were, so training continues exactly as without it."""
+        precision = torch.get_float32_matmul_precision()
+        devices = [torch.device(self.device)] if self.device.startswith("cuda") else []
+        try:
+            with torch.random.fork_rng(devices=devices):
+                torch.set_float32_matmul_precision("highest")
+                yield
+        finally:
+            torch.set_float32_matmul_precision(precision)
+
     def report_sets(self) -> Any:
         """`RunConfig.eval_report`'s `training.eval.ReportSets`, built at the first call (the diffusion walks
         generated then) without touching training's RNG.
@@ -296,18 +311,12 @@ class Trainer:
             from training.eval import ReportSets
 
             cfg = self.cfg
-            if cfg.eval_corpus_minutes is not None and cfg.corpus is None:
+            if cfg.eval_corpus_minutes is not None:  # (RunConfig allows it only for a synthesized corpus)
                 cfg = dataclasses.replace(cfg, corpus_minutes=cfg.eval_corpus_minutes)
-            devices = [torch.device(self.device)] if self.device.startswith("cuda") else []
-            precision = torch.get_float32_matmul_precision()
-            try:  # the walks generated as training.eval generates them: full-precision matmuls
-                with torch.random.fork_rng(devices=devices):
-                    torch.set_float32_matmul_precision("highest")
-                    gen = MotionGenerator.load(report_diffusion_checkpoint(cfg), device=self.device)
-                    sets = ReportSets(cfg, self.device, nworld=cfg.eval_nworld, seconds=cfg.eval_seconds, gen=gen,
-                                      motion_matching=False)
-            finally:
-                torch.set_float32_matmul_precision(precision)
+            with self._as_in_eval():  # the walks generated as training.eval generates them
+                gen = MotionGenerator.load(report_diffusion_checkpoint(cfg), device=self.device)
+                sets = ReportSets(cfg, self.device, nworld=cfg.eval_nworld, seconds=cfg.eval_seconds, gen=gen,
+                                  motion_matching=False)
             if sets.held is None:
                 raise ValueError(f"--eval-report: the report's corpus ({cfg.corpus_minutes} min, "
                                  "--eval-corpus-minutes) has no held-out clips")
@@ -323,14 +332,8 @@ class Trainer:
 
         t0 = time.perf_counter()
         sets = self.report_sets()
-        precision = torch.get_float32_matmul_precision()
-        devices = [torch.device(self.device)] if self.device.startswith("cuda") else []
-        try:
-            with torch.random.fork_rng(devices=devices):
-                torch.set_float32_matmul_precision("highest")
-                rep = sets(policy, self.normalizer)
-        finally:
-            torch.set_float32_matmul_precision(precision)
+        with self._as_in_eval():
+            rep = sets(policy, self.normalizer)
         return rep | {
             "falls_total": report_falls(rep),
             "iteration": self.iteration,
@@ -353,14 +356,8 @@ class Trainer:
                 self.cfg, self.library, self.cfg.eval_nworld, self.cfg.eval_seconds, self.device
             )
         t0 = time.perf_counter()
-        precision = torch.get_float32_matmul_precision()
-        devices = [torch.device(self.device)] if self.device.startswith("cuda") else []
-        try:
-            with torch.random.fork_rng(devices=devices):
-                torch.set_float32_matmul_precision("highest")
-                res = self._held_out(self.policy if policy is None else policy, self.normalizer)
-        finally:
-            torch.set_float32_matmul_precision(precision)
+        with self._as_in_eval():
+            res = self._held_out(self.policy if policy is None else policy, self.normalizer)
         return held_out_clips(res) | {
             "iteration": self.iteration,
             "env_steps": self.env_steps,
