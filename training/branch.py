@@ -29,6 +29,7 @@ import numpy as np
 
 from training import checkpoint as ckpt
 from training.config import PPOConfig
+from training.runner import config_from_dict
 
 __all__ = ["SCHEDULE_FIELDS", "branch", "check_same_past", "main"]
 
@@ -36,11 +37,6 @@ SCHEDULE_FIELDS = ("desired_kl", "desired_kl_final", "kl_anneal_start", "kl_anne
 """The PPOConfig fields a branch may change."""
 
 _BESIDE = ("policy_ema.pt", "policy_best.pt", "worlds.pt", "log.csv")
-
-
-def _ppo(saved: dict[str, Any]) -> PPOConfig:
-    fields = {f.name for f in dataclasses.fields(PPOConfig)}
-    return PPOConfig(**{k: v for k, v in saved.items() if k in fields})
 
 
 def check_same_past(old: PPOConfig, new: PPOConfig, iteration: int) -> None:
@@ -54,13 +50,27 @@ def check_same_past(old: PPOConfig, new: PPOConfig, iteration: int) -> None:
             )
 
 
-def branch(source: str | pathlib.Path, out: str | pathlib.Path, changes: dict[str, Any]) -> dict[str, Any]:
-    """Write the branch of checkpoint `source` with PPOConfig `changes` into folder `out`; returns its config.
+def hold_changes(ppo: PPOConfig, iteration: int) -> dict[str, Any]:
+    """The changes of ``--hold``: the same geometric curve up to `iteration`, ending there at its value there.
+
+    Raises:
+        ValueError: the target is not annealing at `iteration`.
+    """
+    if ppo.desired_kl_final is None or not ppo.kl_anneal_start < iteration < ppo.kl_anneal_end:
+        raise ValueError(f"its KL target is not annealing at iteration {iteration}: nothing to hold")
+    return {"desired_kl_final": ppo.desired_kl_at(iteration), "kl_anneal_end": iteration}
+
+
+def branch(
+    source: str | pathlib.Path, out: str | pathlib.Path, changes: dict[str, Any], hold: bool = False
+) -> dict[str, Any]:
+    """Write the branch of checkpoint `source` with PPOConfig `changes` (`hold`: `hold_changes` at its
+    iteration) into folder `out`; returns its config.
 
     Raises:
         CheckpointError: unreadable checkpoint.
-        ValueError: a field outside SCHEDULE_FIELDS, an invalid schedule, a changed past, `out` = the source's
-            folder.
+        ValueError: a field outside SCHEDULE_FIELDS, an invalid schedule, a changed past, nothing to hold,
+            `out` = the source's folder.
     """
     source, out = pathlib.Path(source), pathlib.Path(out)
     bad = sorted(set(changes) - set(SCHEDULE_FIELDS))
@@ -70,12 +80,11 @@ def branch(source: str | pathlib.Path, out: str | pathlib.Path, changes: dict[st
         raise ValueError(f"{out}: the branch needs a folder of its own (it holds {source.name})")
     state = ckpt.load(source, task="walk")
     n = int(state["iteration"])
-    old = _ppo(state["config"]["ppo"])
+    old = config_from_dict(state["config"]).ppo
     try:
+        if hold:
+            changes = hold_changes(old, n)
         new = dataclasses.replace(old, **changes)  # __post_init__ checks the schedule
-    except ValueError as exc:
-        raise ValueError(f"{source}: {exc}") from None
-    try:
         check_same_past(old, new, n)
     except ValueError as exc:
         raise ValueError(f"{source}: {exc}") from None
@@ -111,18 +120,11 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     changes = {k: getattr(a, k) for k in SCHEDULE_FIELDS if getattr(a, k) is not None}
     try:
-        if a.hold:
-            if changes:
-                raise ValueError("--hold sets the schedule itself: name no --ppo flag beside it")
-            state = ckpt.load(a.checkpoint, task="walk")
-            ppo, n = _ppo(state["config"]["ppo"]), int(state["iteration"])
-            if ppo.desired_kl_final is None or n <= ppo.kl_anneal_start or n >= ppo.kl_anneal_end:
-                raise ValueError(f"{a.checkpoint}: its KL target is not annealing at iteration {n}: nothing to hold")
-            # the same geometric curve up to n, ending there at its value of n
-            changes = {"desired_kl_final": ppo.desired_kl_at(n), "kl_anneal_end": n}
-        if not changes:
+        if a.hold and changes:
+            raise ValueError("--hold sets the schedule itself: name no --ppo flag beside it")
+        if not (a.hold or changes):
             raise ValueError("nothing to change: give --hold or a --ppo flag")
-        config = branch(a.checkpoint, a.out, changes)
+        config = branch(a.checkpoint, a.out, changes, hold=a.hold)
     except ValueError as exc:  # CheckpointError is one
         print(f"error: {exc}", file=sys.stderr)
         return 2
