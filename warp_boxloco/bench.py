@@ -59,7 +59,8 @@ def baseline_xml(path: str | None = None) -> str:
         d = spec.jnt_dofadr[j]
         if spec.dof_kp[d] <= 0:
             continue
-        xml = re.sub(rf'(<joint name="{name}")', rf'\1 stiffness="{spec.dof_kp[d]:g}" damping="{spec.dof_kd[d]:g}"', xml)
+        gains = rf'\1 stiffness="{spec.dof_kp[d]:g}" damping="{spec.dof_kd[d]:g}"'
+        xml = re.sub(rf'(<joint name="{name}")', gains, xml)
     return xml
 
 
@@ -222,7 +223,8 @@ def _run(args, scene: str | None) -> dict:
     runs = []
     for k in range(max(args.repeat, 1)):
         ours = bench_ours(args.device, args.nworld, args.nstep, scene, tree_parallel, args.profile and k == 0,
-                          pgs_groups=args.pgs != "world", pgs_shared={"auto": None, "shared": True}.get(args.pgs, False),
+                          pgs_groups=args.pgs != "world",
+                          pgs_shared={"auto": None, "shared": True}.get(args.pgs, False),
                           branch_factor=args.factor == "branch",
                           concurrent_contacts=args.concurrent == "on", cpu_threads=args.cpu_threads,
                           block_dim=args.block_dim, register_cap=args.register_cap == "on",
@@ -237,7 +239,8 @@ def _run(args, scene: str | None) -> dict:
     ours = dict(runs[0][0])
     ours["steps_per_second"] = float(np.median([o["steps_per_second"] for o, _ in runs]))
     ours["steps_per_cpu_second"] = float(np.median([o["steps_per_cpu_second"] for o, _ in runs]))
-    out = {"benchmark": args.what, "device": str(wp.get_device(args.device)), "device_name": wp.get_device(args.device).name,
+    dev = wp.get_device(args.device)
+    out = {"benchmark": args.what, "device": str(dev), "device_name": dev.name,
            "nworld": args.nworld, "nstep": args.nstep, "dt": 1.0 / 120.0, "steps_per_second": ours["steps_per_second"],
            "ns_per_world_step": 1e9 / ours["steps_per_second"], "repeat": len(runs), "ours": ours}
     if args.no_baseline:
@@ -253,14 +256,16 @@ def _run(args, scene: str | None) -> dict:
         out["ratios"] = [o["steps_per_second"] / b["steps_per_second"] for o, b in runs]
     if "steps_per_cpu_second" in base:
         # process CPU time: robust to other jobs sharing the cores, since both sides run on one thread
-        out["ratio_cpu_time"] = float(np.median([o["steps_per_cpu_second"] / b["steps_per_cpu_second"] for o, b in runs]))
+        cpu_ratios = [o["steps_per_cpu_second"] / b["steps_per_cpu_second"] for o, b in runs]
+        out["ratio_cpu_time"] = float(np.median(cpu_ratios))
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m warp_boxloco.bench", description=__doc__.splitlines()[0])
     parser.add_argument("what", choices=["physics", "contact"],
-                        help="physics: humanoid standing; contact: humanoid + 4 resting boxes (stack of 3 on a platform)")
+                        help="physics: humanoid standing; "
+                             "contact: humanoid + 4 resting boxes (stack of 3 on a platform)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--nworld", type=int, default=64)
     parser.add_argument("--nstep", type=int, default=120)

@@ -165,14 +165,16 @@ def contact_pairs(spec: ModelSpec, self_collision: bool = False) -> np.ndarray:
             b1, b2 = spec.geom_bodyid[g1], spec.geom_bodyid[g2]
             if b1 == b2 or (static[b1] and static[b2]):
                 continue
-            if not ((spec.geom_contype[g1] & spec.geom_conaffinity[g2]) or (spec.geom_contype[g2] & spec.geom_conaffinity[g1])):
+            if not ((spec.geom_contype[g1] & spec.geom_conaffinity[g2])
+                    or (spec.geom_contype[g2] & spec.geom_conaffinity[g1])):
                 continue
             if tuple(sorted((b1, b2))) in excl:
                 continue
             p1, p2 = spec.body_parentid[b1], spec.body_parentid[b2]
             if (p1 == b2 and b2 != 0) or (p2 == b1 and b1 != 0):
                 continue
-            if not self_collision and not static[b1] and not static[b2] and spec.body_rootid[b1] == spec.body_rootid[b2]:
+            same_tree = spec.body_rootid[b1] == spec.body_rootid[b2]
+            if not self_collision and not static[b1] and not static[b2] and same_tree:
                 continue
             a, b = (g1, g2) if ctype[g1] <= ctype[g2] else (g2, g1)
             if (GeomType(ctype[a]), GeomType(ctype[b])) not in _SUPPORTED:
@@ -202,7 +204,10 @@ def _dof_tree(spec: ModelSpec) -> tuple[np.ndarray, np.ndarray]:
     madr = np.concatenate([[0], np.cumsum(depth + 1)]).astype(np.int64)
     lastdof = np.full(spec.nbody, -1, dtype=np.int64)
     for b in range(1, spec.nbody):
-        lastdof[b] = spec.body_dofadr[b] + spec.body_dofnum[b] - 1 if spec.body_dofnum[b] > 0 else lastdof[spec.body_parentid[b]]
+        if spec.body_dofnum[b] > 0:
+            lastdof[b] = spec.body_dofadr[b] + spec.body_dofnum[b] - 1
+        else:
+            lastdof[b] = lastdof[spec.body_parentid[b]]
     return madr, lastdof
 
 
@@ -260,7 +265,8 @@ def finalize(spec: ModelSpec, nworld: int = 1, device: str | None = None, option
     nefc_max = opt.nefc_max if opt.nefc_max is not None else 3 * ncon_max + min(2 * nlimited, 32)
 
     m = ModelArrays()
-    m.nbody, m.nv, m.nq, m.njnt, m.npair, m.nu = spec.nbody, spec.nv, spec.nq, spec.njnt, len(pairs), len(spec.actuator_name)
+    m.nbody, m.nv, m.nq, m.njnt = spec.nbody, spec.nv, spec.nq, spec.njnt
+    m.npair, m.nu = len(pairs), len(spec.actuator_name)
     m.dt = float(spec.timestep)
     m.gravity = wp.vec3(*spec.gravity.astype(f32))
     m.spd_kp_implicit = int(opt.spd_kp_implicit)

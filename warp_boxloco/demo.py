@@ -101,11 +101,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     wp.config.quiet = True
     out = run_standing(args.nworld, args.seconds, device=args.device, gain_scale=args.gain_scale)
-    print(f"humanoid dropped from 2 cm, {args.seconds:.0f} s at dt = 1/120 s on {args.device}, gains x{args.gain_scale:g}:")
+    print(f"humanoid dropped from 2 cm, {args.seconds:.0f} s at dt = 1/120 s on {args.device}, "
+          f"gains x{args.gain_scale:g}:")
     print(f"  {'fell over' if out['fell'] else 'stood'}; root height {out['root_height_m']:.3f} m, "
           f"drift after 1 s {100 * out['root_drift_after_1s_m']:.2f} cm, "
           f"max root speed after 1 s {100 * out['root_speed_max_after_1s_m_s']:.2f} cm/s")
-    print(f"  foot penetration max {1000 * out['foot_penetration_max_m']:.2f} mm, {out['contacts_mean']:.1f} contacts on "
+    print(f"  foot penetration max {1000 * out['foot_penetration_max_m']:.2f} mm, "
+          f"{out['contacts_mean']:.1f} contacts on "
           f"average, {out['world_steps_per_second']:.0f} world-steps/s (including per-step host readback)")
     print(json.dumps(out))
     return 0

@@ -62,7 +62,8 @@ _INERT_ATTRS = {
     "ctrllimited", "forcelimited", "forcerange", "actuatorfrclimited", "actuatorfrcrange", "hfield", "mesh",
     "fitscale", "texture", "springdamper", "limited", "mocap", "gravcomp", "dclass", "align", "actuatorgravcomp",
 }
-_IGNORED_ELEMENTS = {"visual", "asset", "statistic", "size", "light", "camera", "site", "sensor", "keyframe", "extension"}
+_IGNORED_ELEMENTS = {"visual", "asset", "statistic", "size", "light", "camera", "site", "sensor", "keyframe",
+                     "extension"}
 _ORIENT = ("quat", "euler", "axisangle", "xyaxes", "zaxis")
 _ALLOWED = {
     "compiler": {"angle", "eulerseq", "inertiafromgeom", "autolimits", "coordinate", "meshdir", "texturedir",
@@ -529,8 +530,8 @@ class _Builder:
 
     def __init__(self, comp: _Compiler):
         self.c = comp
-        self.body: dict[str, list] = {k: [] for k in ("name", "parent", "root", "pos", "quat", "mass", "ipos", "inertia",
-                                                      "jntadr", "jntnum", "dofadr", "dofnum")}
+        self.body: dict[str, list] = {k: [] for k in ("name", "parent", "root", "pos", "quat", "mass", "ipos",
+                                                      "inertia", "jntadr", "jntnum", "dofadr", "dofnum")}
         self.jnt: dict[str, list] = {k: [] for k in ("name", "type", "body", "qposadr", "dofadr", "pos", "axis",
                                                      "limited", "range", "stiffness", "armature", "damping", "ref")}
         self.geom: dict[str, list] = {k: [] for k in ("name", "type", "body", "size", "pos", "quat", "friction",
@@ -682,7 +683,8 @@ class _Builder:
         a = self.c._attrs(node, "geom", self._cls(node, childclass))
         tname = a.get("type", "sphere")
         if tname not in _GEOM_TYPES:
-            raise MJCFError(f"{node.where()}: unsupported geom type '{tname}' (plane, sphere, capsule, ellipsoid, cylinder, box)")
+            raise MJCFError(f"{node.where()}: unsupported geom type '{tname}' "
+                            "(plane, sphere, capsule, ellipsoid, cylinder, box)")
         gtype = _GEOM_TYPES[tname]
         size = np.zeros(3)
         if "size" in a:
@@ -703,7 +705,8 @@ class _Builder:
                 size[2] = 0.5 * np.linalg.norm(vec)
             else:
                 size[1] = 0.5 * np.linalg.norm(vec)
-        need = {GeomType.SPHERE: 1, GeomType.CAPSULE: 2, GeomType.CYLINDER: 2, GeomType.BOX: 3, GeomType.ELLIPSOID: 3}.get(gtype, 0)
+        need = {GeomType.SPHERE: 1, GeomType.CAPSULE: 2, GeomType.CYLINDER: 2, GeomType.BOX: 3,
+                GeomType.ELLIPSOID: 3}.get(gtype, 0)
         if gtype != GeomType.PLANE and np.any(size[:need] <= 0):
             raise MJCFError(f"{node.where()}: geom size must be positive, got {size[:need].tolist()}")
         if gtype == GeomType.PLANE and bid != 0:

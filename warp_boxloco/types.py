@@ -22,8 +22,8 @@ FLAG_CONTACT_OVERFLOW = 2  # more contacts than ncon_max: the extra ones were co
 FLAG_CONSTRAINT_OVERFLOW = 4  # more constraint rows than nefc_max
 FLAG_FELL_THROUGH = 8  # a body fell below Model.fall_height
 
-PER_WORLD_FIELDS = ("body_mass", "body_ipos", "body_inertia", "body_frozen", "dof_kp", "dof_kd", "dof_taumax", "geom_size",
-                    "geom_pos", "geom_friction", "geom_active", "geom_rbound")
+PER_WORLD_FIELDS = ("body_mass", "body_ipos", "body_inertia", "body_frozen", "dof_kp", "dof_kd", "dof_taumax",
+                    "geom_size", "geom_pos", "geom_friction", "geom_active", "geom_rbound")
 
 
 @dataclasses.dataclass
@@ -114,8 +114,8 @@ class Model:
             values = values[None]
         if values.shape[0] not in (1, self.nworld) or values.shape[1] != old.shape[1]:
             raise ValueError(f"{name}: expected shape (1 or {self.nworld}, {old.shape[1]}, ...), got {values.shape}")
-        arr = wp.array(values.astype(np.int32 if name in ("geom_active", "body_frozen") else np.float32), dtype=old.dtype,
-                       device=self.device)
+        host_dtype = np.int32 if name in ("geom_active", "body_frozen") else np.float32
+        arr = wp.array(values.astype(host_dtype), dtype=old.dtype, device=self.device)
         setattr(self.arrays, name, arr)
         if name == "geom_size":
             from warp_boxloco.builder import geom_rbound

@@ -266,7 +266,8 @@ def test_humanoid_and_boxes_share_one_solve(device):
 
 @pytest.mark.parametrize("lying", [False, True])
 def test_cylinder_rests_on_ground_and_box(lying, device):
-    """A cylinder (r 0.1, h 0.3) rests upright at h/2 or on its side at r, on the floor and on a box, still after 1 s."""
+    """A cylinder (r 0.1, h 0.3) rests upright at h/2 or on its side at r, on the floor and on a box, still after
+    1 s."""
     roll = 'quat="0.7071068 0.7071068 0 0"' if lying else ""
     xml = ('<mujoco><option timestep="0.008333333333333333"/><worldbody>'
            '<geom type="plane" size="10 10 0.1"/><geom type="box" size="0.3 0.3 0.1" pos="2 0 0.1"/>'

@@ -27,7 +27,8 @@ def _model(xml: str, nworld: int = 1, device: str = "cpu", **opts) -> wb.Model:
 
 
 def test_free_fall_follows_g_t2(device):
-    """A body in free fall: z_n = z0 - g dt^2 n (n + 1) / 2 exactly (semi-implicit Euler), within g dt t of g t^2 / 2."""
+    """A body in free fall: z_n = z0 - g dt^2 n (n + 1) / 2 exactly (semi-implicit Euler), within g dt t of
+    g t^2 / 2."""
     m = _model(FREE_BOX.format(dt=DT, g="0 0 -9.81", floor="", z=10, orient="", size="0.1 0.1 0.1", mass=1, mu=1),
                device=device)
     s, c = m.state(), m.control()

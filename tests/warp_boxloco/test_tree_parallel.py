@@ -75,7 +75,8 @@ def test_staged_contacts_are_sorted_by_pair_then_slot():
     state.arrays.scon_pair.assign(spair)
     state.arrays.scon_depth.assign(depth)
     state.ncon.assign(np.array([n, n], np.int32))
-    wp.launch(pipeline.order_contacts_kernel, dim=(model.ncon_max, 2), inputs=[model.arrays, state.arrays], device="cpu")
+    wp.launch(pipeline.order_contacts_kernel, dim=(model.ncon_max, 2), inputs=[model.arrays, state.arrays],
+              device="cpu")
     for w in range(2):
         expect = sorted(range(n), key=lambda k: (pairs[w, k], k))
         np.testing.assert_array_equal(state.con_pair.numpy()[w, :n], pairs[w, expect])
