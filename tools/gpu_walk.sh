@@ -23,6 +23,7 @@
 #   report: policy_report.pt, with REPORT=1)
 #   REPORT=1: --eval-report --eval-corpus-minutes ${REPORT_CORPUS_MINUTES:-30}: each evaluation also tracks the
 #   report's sets and policy_report.pt (fewest falls over them, then held-out score) replaces policy.pt in $OUT
+#   EVAL=0: skip walk.json (the device's seconds go to training; CPU-evaluate the copied policy instead)
 #   CALL_LIMIT=600: the device call's limit [s]; training gets a SIGTERM (it saves after its iteration) and the
 #   evaluation is skipped where they would pass it, so the files always come back (timeout then reports 124)
 # 16384 worlds from the shipped policy file (a warm start: a resume must keep its world count):
@@ -166,6 +167,9 @@ esac
 [ -f "$eval_policy" ] || eval_policy=$work/policy.pt
 eval_left=$(( call_limit - (SECONDS - t0) - 20 ))
 [ $eval_left -gt 300 ] && eval_left=300
+# EVAL=0: no evaluation on the device (with REPORT=1 the log already holds the report's sets for every evaluation,
+# and a CPU training.eval of the copied policy gives the same report; the call's seconds go to training)
+[ "${EVAL:-1}" = 0 ] && eval_left=0
 if [ -f "$eval_policy" ] && [ $eval_left -lt 60 ]; then
   echo "gpu_walk: ${eval_left} s left in the call: no evaluation here (run training.eval on the copied policy)" >> "$log"
 elif [ -f "$eval_policy" ]; then
