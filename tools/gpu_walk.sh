@@ -169,8 +169,9 @@ eval_left=$(( call_limit - (SECONDS - t0) - 20 ))
 [ $eval_left -gt 300 ] && eval_left=300
 # EVAL=0: no evaluation on the device (with REPORT=1 the log already holds the report's sets for every evaluation,
 # and a CPU training.eval of the copied policy gives the same report; the call's seconds go to training)
-[ "${EVAL:-1}" = 0 ] && eval_left=0
-if [ -f "$eval_policy" ] && [ $eval_left -lt 60 ]; then
+if [ "${EVAL:-1}" = 0 ]; then
+  echo "gpu_walk: EVAL=0: no evaluation here (run training.eval on the copied policy)" >> "$log"
+elif [ -f "$eval_policy" ] && [ $eval_left -lt 60 ]; then
   echo "gpu_walk: ${eval_left} s left in the call: no evaluation here (run training.eval on the copied policy)" >> "$log"
 elif [ -f "$eval_policy" ]; then
   timeout $eval_left python3 -m training.eval --task walk --checkpoint "$eval_policy" --device "$device" \
