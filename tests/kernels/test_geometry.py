@@ -119,7 +119,7 @@ def _mujoco_model(c):
     t1, p1, q1, s1, t2, p2, q2, s2, margin = c
     xml = (f"<mujoco><worldbody><geom name='a' type='{MJ_NAME[t1]}' pos='{f(p1)}' quat='{f(q1)}' size='{f(s1)}'/>"
            f"<body mocap='true' pos='{f(p2)}' quat='{f(q2)}'><geom name='b' type='{MJ_NAME[t2]}' size='{f(s2)}'/>"
-           f"</body></worldbody><contact><pair geom1='a' geom2='b' margin='{margin:.17g}'/></contact></mujoco>")  # fmt: skip
+           f"</body></worldbody><contact><pair geom1='a' geom2='b' margin='{margin:.17g}'/></contact></mujoco>")
     m = mujoco.MjModel.from_xml_string(xml)
     return m, mujoco.MjData(m)
 
@@ -204,7 +204,7 @@ def test_plane_pairs_analytic():
     cases.append(case(PLANE, p0, qp, [1, 1, 1], CYLINDER, p0 + 0.098 * n, qcap_lying, [0.1, 0.15, 0]))
     res, _, ovf = collide(cases)
     assert not ovf.any()
-    (sp, sn, sd), (mp, mn, md), (np_, _, _) = res[0], res[1], res[2]
+    (sp, sn, sd), (mp, _, md), (np_, _, _) = res[0], res[1], res[2]
     np.testing.assert_allclose(sd, [0.01], atol=DEPTH_TOL)
     assert_normals(sn, n)
     np.testing.assert_allclose(sp[0], p0 + 0.5 * t1 - 0.005 * n, atol=DEPTH_TOL)  # midway of the 1 cm overlap
@@ -250,8 +250,10 @@ def _quat_from_z(z):
 def _random_plane_cases(rng, n):
     """Random tilted planes with a random geom 2 from 2 cm deep to 4 mm apart (margin 5 mm)."""
     cases = []
-    sizes = {SPHERE: lambda: [rng.uniform(0.05, 0.3), 0, 0], CAPSULE: lambda: [rng.uniform(0.03, 0.1), rng.uniform(0.05, 0.3), 0],
-             BOX: lambda: rng.uniform(0.05, 0.4, 3), CYLINDER: lambda: [rng.uniform(0.05, 0.3), rng.uniform(0.05, 0.3), 0]}  # fmt: skip
+    sizes = {SPHERE: lambda: [rng.uniform(0.05, 0.3), 0, 0],
+             CAPSULE: lambda: [rng.uniform(0.03, 0.1), rng.uniform(0.05, 0.3), 0],
+             BOX: lambda: rng.uniform(0.05, 0.4, 3),
+             CYLINDER: lambda: [rng.uniform(0.05, 0.3), rng.uniform(0.05, 0.3), 0]}
     for i in range(n):
         t2 = [SPHERE, CAPSULE, BOX, CYLINDER][i % 4]
         qp = quat_axis_angle(rng.normal(size=3), rng.uniform(0, 0.5))
@@ -281,13 +283,13 @@ def test_plane_pairs_vs_mujoco():
     rng = np.random.default_rng(7)
     cases = _random_plane_cases(rng, 48)
     res, _, _ = collide(cases)
-    for c, (p, nrm, d) in zip(cases, res):
+    for c, (p, nrm, d) in zip(cases, res, strict=True):
         mp, mn, md = mujoco_contacts(c)
         assert len(md) > 0 and len(d) > 0, c
         np.testing.assert_allclose(d.max(), md.max(), atol=DEPTH_TOL, err_msg=str(c))
         assert_normals(nrm, mn[0])
         # every MuJoCo contact deeper than ours-minus-tolerance is matched by one of ours at the same point
-        for q, dd in zip(mp, md):
+        for q in mp:
             assert np.min(np.linalg.norm(p - q, axis=1)) < 1e-4 or c[4] == CYLINDER, (c, q, p)
 
 
@@ -365,7 +367,7 @@ def test_box_stack_on_platform():
     cases.append(case(BOX, *tops[0], BOX, *plat))  # platform as geom 2: normals flip to -z
     res, _, ovf = collide(cases)
     assert not ovf.any()
-    for (p, n, d), (bp, bq, bs) in zip(res[:3], tops):
+    for (p, n, d), (bp, bq, bs) in zip(res[:3], tops, strict=True):
         np.testing.assert_allclose(d, [0.001] * 4, atol=DEPTH_TOL)
         assert_normals(n, [0, 0, 1])
         local = (p - bp) @ quat_mat(bq)  # contact points in the upper box's frame: its bottom corners
@@ -431,7 +433,7 @@ def test_box_box_vs_mujoco():
         cases.append(case(BOX, p1, q1, s1, BOX, p2, q2, s2, margin))
     res, nc, ovf = collide(cases)
     assert not ovf.any() and nc.max() <= 8
-    for c, (p, n, d) in zip(cases, res):
+    for c, (p, n, d) in zip(cases, res, strict=True):
         mp, mn, md = mujoco_contacts(c)
         assert len(d) > 0 and len(md) > 0, c
         np.testing.assert_allclose(d.max(), md.max(), atol=DEPTH_TOL, err_msg=str(c))
@@ -471,7 +473,7 @@ def test_sphere_pairs_analytic():
         (0.01, rb @ [0, -1, 0], c0 + rb @ [0, 0.095, 0.1]),
         (0.05 - np.hypot(0.03, 0.04), rb @ -np.array([0.6, 0, 0.8]), None),
     ]
-    for (p, nn, d), (de, ne, pe) in zip(res, expect):
+    for (p, nn, d), (de, ne, pe) in zip(res, expect, strict=True):
         np.testing.assert_allclose(d, [de], atol=DEPTH_TOL)
         assert_normals(nn, ne)
         if pe is not None:
@@ -546,7 +548,7 @@ def test_sphere_capsule_pairs_vs_mujoco(t1, t2):
     rng = np.random.default_rng(11 + 7 * t1 + t2)
     cases = random_pair_cases(rng, t1, t2, 24)
     res, _, _ = collide(cases)
-    for c, (p, n, d) in zip(cases, res):
+    for c, (p, n, d) in zip(cases, res, strict=True):
         mp, mn, md = mujoco_contacts(c)
         assert len(d) > 0 and len(md) > 0, c
         np.testing.assert_allclose(d.max(), md.max(), atol=DEPTH_TOL, err_msg=str(c))
@@ -592,7 +594,7 @@ def test_cylinder_box_vs_brute_force_and_mujoco():
     res, nc, _ = collide(cases)
     assert nc.max() <= 8
     n_mj = 0
-    for c, (p, n, d) in zip(cases, res):
+    for c, (_, n, d) in zip(cases, res, strict=True):
         assert len(d) > 0, c
         i = np.argmax(d)
         depth, normal = brute_penetration(c, rng)
@@ -660,7 +662,8 @@ ALL_PAIRS = sorted(geo.PAIR_MAX_CONTACTS)
 
 def test_degenerate_configurations_stay_finite():
     """Coincident, half-overlapping and touching axis-aligned geoms: finite unit normals, at most the declared count."""
-    size = {PLANE: [1, 1, 1], SPHERE: [0.1, 0, 0], CAPSULE: [0.1, 0.2, 0], CYLINDER: [0.1, 0.2, 0], BOX: [0.1, 0.2, 0.3]}
+    size = {PLANE: [1, 1, 1], SPHERE: [0.1, 0, 0], CAPSULE: [0.1, 0.2, 0], CYLINDER: [0.1, 0.2, 0],
+            BOX: [0.1, 0.2, 0.3]}
     cases = []
     for t1, t2 in ALL_PAIRS:
         for offset in ([0, 0, 0], [0, 0, 0.2], [0, 0, 0.4], [0.2, 0, 0]):  # inside, half, touching, sideways
@@ -668,9 +671,9 @@ def test_degenerate_configurations_stay_finite():
                 cases.append(case(t1, [0, 0, 0], ID, size[t1], t2, offset, q2, size[t1 if t1 == t2 else t2], 0.01))
     res, nc, ovf = collide(cases)
     assert not ovf.any()
-    assert all(k <= geo.PAIR_MAX_CONTACTS[(c[0], c[4])] for k, c in zip(nc, cases))
+    assert all(k <= geo.PAIR_MAX_CONTACTS[(c[0], c[4])] for k, c in zip(nc, cases, strict=True))
     assert (nc[0::8] > 0).all() and (nc[1::8] > 0).all()  # coincident centres always overlap
-    for c, (p, n, d) in zip(cases, res):
+    for c, (p, n, d) in zip(cases, res, strict=True):
         assert np.isfinite(p).all() and np.isfinite(d).all(), c
         np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5, err_msg=str(c))
 
@@ -688,7 +691,7 @@ def test_resting_box_keeps_reference_face_under_small_tilts():
         cases.append(case(BOX, *plat, BOX, [*rng.uniform(-0.2, 0.2, 2), 0.5 + low - 0.001], q, [0.2] * 3, 0.005))
         tilts.append(tilt)
     res, _, _ = collide(cases)
-    for (p, n, d), tilt in zip(res, tilts):
+    for (_, n, d), tilt in zip(res, tilts, strict=True):
         assert len(d) == 4
         assert_normals(n, [0, 0, 1])
         np.testing.assert_allclose(d.max(), 0.001, atol=DEPTH_TOL)
@@ -708,7 +711,7 @@ def test_overlapping_boxes_always_give_a_contact():
                                                                  seps[-1]), q2, s2))  # fmt: skip
     res, nc, _ = collide(cases)
     assert (nc > 0).all()
-    for (p, n, d), sep in zip(res, seps):
+    for (_, _, d), sep in zip(res, seps, strict=True):
         # a face axis is kept over an edge axis up to 1e-4 m + 5 % smaller (collide_box_box's hysteresis)
         assert d.max() <= -sep * 1.05 + 1e-4 + DEPTH_TOL
 
@@ -722,7 +725,7 @@ def test_identical_boxes_stacked_give_their_four_corners():
         s = rng.uniform(0.1, 0.4, 3)
         cases.append(case(BOX, [0.1, 0.2, s[2]], q, s, BOX, [0.1, 0.2, 3 * s[2] - 0.001], q, s))
     res, _, _ = collide(cases)
-    for c, (p, n, d) in zip(cases, res):
+    for c, (p, _, d) in zip(cases, res, strict=True):
         assert len(d) == 4, (c, p)
         np.testing.assert_allclose(d, [0.001] * 4, atol=DEPTH_TOL)
         np.testing.assert_allclose(hull_area(p, [0, 0, 1]), 4 * c[3][0] * c[3][1], rtol=1e-5)
@@ -740,7 +743,7 @@ def test_capsule_cylinder_vs_dense_sampling():
     cases = random_pair_cases(rng, CAPSULE, CYLINDER, 40, deepest=0.03)
     res, _, _ = collide(cases)
     t = np.linspace(-1.0, 1.0, 200001)[:, None]
-    for c, (_, _, d) in zip(cases, res):
+    for c, (_, _, d) in zip(cases, res, strict=True):
         axis = c[1] + t * quat_mat(c[2])[:, 2] * c[3][1]  # (200001, 3) world points on the capsule axis
         depth = c[3][0] - cyl_sdf((axis - c[5]) @ quat_mat(c[6]), c[7][0], c[7][1]).min()
         np.testing.assert_allclose(d.max(), depth, atol=DEPTH_TOL, err_msg=str(c))
