@@ -358,36 +358,30 @@ def test_grouped_trunk_rows_give_the_row_kernels_bits(scene, device):
 def test_branch_factor_on_forked_and_long_trunks(scene, device):
     """The branch-parallel factor and solve (SimOptions.branch_factor: branches, their trunk columns, the trunk
     rows, the trunk) against one thread per world walking every dof, on a torso whose trunk forks three times and
-    on a 42-dof trunk, with random torques in their joints: the trunk is where it should be and a quarter of a
-    second gives the same motion to float32 rounding (the two sum in different orders; 5e-7 rad/s apart on the
-    CPU). The forked torso's fingers weigh grams: armature keeps them from spinning up under the torques."""
+    on a 42-dof trunk (their trunk dofs: the grouped trunk rows' test above), with random torques in their joints:
+    a quarter of a second gives the same motion to float32 rounding (the two sum in different orders; 5e-7 rad/s
+    apart on the CPU). The forked torso's fingers weigh grams: armature keeps them from spinning up under the
+    torques."""
     from kernels import pipeline, tree
 
     soft = '<default><joint armature="0.01" damping="0.1"/></default><worldbody>'
     xml = {"forked": FORKED.replace("<worldbody>", soft, 1), "long_trunk": LONG_TRUNK}[scene]
     torque = {"forked": 0.2, "long_trunk": 2.0}[scene]
-    frc = None
+    models = {side: _model(xml, device, tree_parallel=True, branch_factor=side == "branch")
+              for side in ("branch", "serial")}
+    frc = np.random.default_rng(5).normal(0.0, torque, (NWORLD, models["branch"].nv)).astype(np.float32)
+    frc[:, :6] = 0.0
     out = {}
-    for side, branch in (("branch", True), ("serial", False)):
-        model = _model(xml, device, tree_parallel=True, branch_factor=branch)
+    for side, model in models.items():
         launches = {name: k for name, k, *_ in step_launches(model, model.state(), model.control())}
-        if branch:
+        if side == "branch":
             assert launches["trunk_rows"] is tree.trunk_rows_kernel and "factor_solve" not in launches
         else:
             assert launches["factor_solve"] is pipeline.step_solve_kernel and "trunk_rows" not in launches
         state, control = model.state(), model.control()
-        if frc is None:
-            frc = np.random.default_rng(5).normal(0.0, torque, (NWORLD, model.nv)).astype(np.float32)
-            frc[:, :6] = 0.0
         control.qfrc_applied.assign(frc)
         wb.step(model, state, control, nstep=30)
         out[side] = (state.qpos.numpy(), state.qvel.numpy())
-    if scene == "forked":
-        trunk = sorted(model.arrays.trunk_dof.numpy()[: model.ntrunk].tolist())
-        # the root, the left arm down to the forearm, the right arm and its hand
-        assert trunk == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 15, 16, 17, 18]
-    else:
-        assert model.ntrunk == 42 and model.nbranch == 2
     assert np.isfinite(out["branch"][1]).all()
     assert np.abs(out["branch"][1]).max() > 0.1  # the joints moved
     for a, b in zip(out["branch"], out["serial"], strict=True):
