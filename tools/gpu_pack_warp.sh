@@ -4,7 +4,7 @@
 # does: pack with gpu-pack.sh --with-mujoco for that), its wheel's files less examples/ and tests/, as one
 # tar.xz (98.5 MB against the wheel's 149.3 MB), cut into three parts that fill a call beside the tracked tree
 # and a small fourth that rides along with the first call that carries .gpucache (tree + .gpucache + part:
-# 64.8 of the 67.1 MB a call carries). Session 28 lost 990 of its 1800 device seconds to refused starts:
+# 64.8 of the 67.1 MB a call carries). Session 28 lost 1546 of its 1800 device seconds to refused starts:
 # every call saved counts.
 # Usage (repository root): bash tools/gpu_pack_warp.sh   -> .gpux/p0 .. p3 (git-ignored), p3/install.sh
 # Device calls, back to back (the machine goes back after 30 s idle):
