@@ -24,7 +24,8 @@ def _package_models() -> list[str]:
         d = os.path.join(os.path.dirname(gymnasium.__file__), "envs/mujoco/assets")
         # half_cheetah: compiler settotalmass; the others: slide/hinge roots, springs, damping, armature
         out += [os.path.join(d, f) for f in ("half_cheetah.xml", "hopper.xml", "walker2d.xml", "ant.xml",
-                                             "reacher.xml", "pusher.xml", "inverted_double_pendulum.xml")]
+                                             "reacher.xml", "pusher.xml", "inverted_double_pendulum.xml",
+                                             "inverted_pendulum.xml", "point.xml")]
     except ImportError:
         pass
     try:
@@ -142,6 +143,15 @@ BAD = [
     ("", "", '<flag gravity="off"/>', r"flag 'gravity' must be enable or disable, got 'off'"),
     ("", "", '<flag levitation="enable"/>', r"unknown flag 'levitation'"),
 ]
+
+
+def test_package_model_with_fluid_forces_is_a_clear_error():
+    """gymnasium's swimmer swims through MuJoCo's fluid model (option density/viscosity): refused up front with
+    its file and line rather than simulated without the forces that move it."""
+    gymnasium = pytest.importorskip("gymnasium")
+    path = os.path.join(os.path.dirname(gymnasium.__file__), "envs/mujoco/assets/swimmer.xml")
+    with pytest.raises(MJCFError, match=r"swimmer\.xml:\d+: <option>: attribute '(density|viscosity)' turns on"):
+        wb.load_spec(path)
 
 
 def test_unbalanced_inertia_is_refused_like_mujoco(tmp_path):
