@@ -219,9 +219,11 @@ def read_animation(path: str, prefix: str = "/World/Character") -> tuple[list[st
     Returns:
         names (B,), positions (T, B, 3), quaternions (T, B, 4) (w, x, y, z), at frames start..end.
     """
-    from pxr import Usd, UsdGeom
+    from pxr import UsdGeom
 
-    stage = Usd.Stage.Open(path)
+    from usd.stage_file import open_stage
+
+    stage = open_stage(path)
     start, end = int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode())
     prims = [p for p in stage.GetPrimAtPath(prefix).GetChildren() if p.IsA(UsdGeom.Xform)]
     names = [p.GetName() for p in prims]

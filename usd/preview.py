@@ -33,14 +33,11 @@ class PreviewError(ValueError):
 
 def _load(path: str):
     """Meshes (PolyData, colour, prim, animated?) and curves of an animation stage."""
-    from pxr import Usd, UsdGeom, UsdSkel
+    from pxr import UsdGeom, UsdSkel
 
-    if not os.path.exists(path):
-        raise PreviewError(f"{path}: no such file")
-    try:
-        stage = Usd.Stage.Open(path)
-    except Exception as e:  # noqa: BLE001 - pxr raises Tf.ErrorException
-        raise PreviewError(f"{path}: cannot open USD stage ({str(e).strip().splitlines()[-1]})") from None
+    from usd.stage_file import open_stage
+
+    stage = open_stage(path, PreviewError)
     import pyvista as pv
 
     meshes, curves, root = [], [], None

@@ -314,12 +314,9 @@ def _read_stage(path: str, convert: bool, objects_only: bool = False) -> tuple[S
     _pxr()
     from pxr import Usd, UsdGeom, UsdPhysics
 
-    try:
-        stage = Usd.Stage.Open(path)
-    except Exception as e:  # pxr raises Tf.ErrorException
-        raise UsdSceneError(f"{path}: cannot open USD stage ({str(e).strip().splitlines()[-1]})") from None
-    if stage is None:
-        raise UsdSceneError(f"{path}: cannot open USD stage")
+    from usd.stage_file import open_stage
+
+    stage = open_stage(path, UsdSceneError)
     root = stage.GetRootLayer()
     up = str(UsdGeom.GetStageUpAxis(stage))  # unauthored: USD's fallback "Y"
     mpu = float(UsdGeom.GetStageMetersPerUnit(stage))  # unauthored: 0.01 (centimetres)
@@ -600,7 +597,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "check":
         from usd.validate import check_scene_file
 
-        problems = check_scene_file(args.path)
+        try:
+            problems = check_scene_file(args.path)
+        except SceneError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         print(json.dumps({"path": args.path, "valid": not problems, "problems": problems}))
         return 0 if not problems else 1
     try:

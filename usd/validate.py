@@ -71,11 +71,10 @@ def check_scene_file(path: str) -> list[str]:
     Returns:
         Messages; empty when the scene is valid.
     """
-    from pxr import Usd
+    from usd.scene import UsdSceneError, read_scene
+    from usd.stage_file import open_stage
 
-    from usd.scene import read_scene
-
-    stage = Usd.Stage.Open(path)
+    stage = open_stage(path, UsdSceneError)
     problems = [f"usd: {m}" for m in usd_validation_errors(stage)]
     problems += [f"metadata: {m}" for m in metadata_problems(stage)]
     try:
