@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import pickle
 import warnings
 from typing import Literal
 
@@ -465,16 +464,21 @@ class MotionGenerator:
             raise FileNotFoundError(f"diffusion checkpoint {path} not found")
         try:
             ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        except (pickle.UnpicklingError, RuntimeError, EOFError) as exc:
+        except Exception as exc:  # noqa: BLE001 - torch.load of a foreign file raises almost anything
             raise ValueError(f"{path}: not a readable diffusion checkpoint ({type(exc).__name__}: {exc})") from None
         missing = [k for k in ("config", "model", "norm") if not isinstance(ckpt, dict) or k not in ckpt]
         if missing:
             raise ValueError(f"{path}: not a diffusion checkpoint (missing {', '.join(missing)})")
-        cfg = DiffusionConfig(**ckpt["config"])
-        model = MotionDenoiser(cfg)
-        model.load_state_dict(ckpt["model"])
-        limits = WaypointLimits(**ckpt["limits"]) if ckpt.get("limits") else None
-        return cls(model, Normalizer(**ckpt["norm"]), limits, device)
+        try:
+            cfg = DiffusionConfig(**ckpt["config"])
+            model = MotionDenoiser(cfg)
+            model.load_state_dict(ckpt["model"])
+            limits = WaypointLimits(**ckpt["limits"]) if ckpt.get("limits") else None
+            norm = Normalizer(**ckpt["norm"])
+        except (TypeError, RuntimeError, ValueError) as exc:  # another version's config or weights
+            raise ValueError(f"{path}: diffusion checkpoint does not match this model ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0]})") from None
+        return cls(model, norm, limits, device)
 
     @torch.no_grad()
     def sample_windows(

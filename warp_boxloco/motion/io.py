@@ -17,10 +17,23 @@ their built-in maps, any other BVH with `map_file`
 from __future__ import annotations
 
 import pathlib
+import zipfile
 
 import numpy as np
 
 from .clip import MotionClip
+
+
+def _np_load(path: pathlib.Path):
+    """`np.load` of a user's .npz/.npy, or a ValueError naming the file (never unpickles)."""
+    with open(path, "rb") as f:
+        magic = f.read(6)
+    if not magic.startswith((b"PK", b"\x93NUMPY")):  # numpy would try pickle and blame "pickled data"
+        raise ValueError(f"{path}: not a NumPy .npz/.npy file (neither a zip archive nor .npy data)")
+    try:
+        return np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise ValueError(f"{path}: not a NumPy .npz/.npy file ({e})") from None
 
 
 def read_clip(path: str | pathlib.Path, fps: float | None = None, retarget: bool = False,
@@ -48,7 +61,7 @@ def read_clip(path: str | pathlib.Path, fps: float | None = None, retarget: bool
         clip = read_deepmimic(path)
         rmap = rt.DEEPMIMIC_MAP
     elif name.endswith(".npz"):
-        with np.load(path) as z:
+        with _np_load(path) as z:
             keys = set(z.files)
         if "joint_quat" in keys:
             from .corpus import load_clip_npz
@@ -60,8 +73,11 @@ def read_clip(path: str | pathlib.Path, fps: float | None = None, retarget: bool
             clip = read_amass(path)
             rmap = rt.RetargetMap.parse(AMASS_MAP_TEXT, "AMASS_MAP")
     elif name.endswith(".npy"):
-        qpos = np.load(path)
-        clip = MotionClip.from_qpos(qpos, fps or 30.0, name=path.stem)
+        qpos = _np_load(path)
+        try:
+            clip = MotionClip.from_qpos(qpos, fps or 30.0, name=path.stem)
+        except ValueError as e:  # the wrong shape for the humanoid
+            raise ValueError(f"{path}: {e}") from None
     else:
         raise ValueError(f"{path}: unknown motion format (use .bvh, .txt/.json, .npz, .npy)")
     if retarget and rmap is not None:

@@ -113,6 +113,18 @@ def test_load_rejects_missing_and_foreign_checkpoints(tmp_path):
     torch.save({"actor": {}}, tmp_path / "policy.pt")
     with pytest.raises(ValueError, match="policy.pt: not a diffusion checkpoint"):
         MotionGenerator.load(str(tmp_path / "policy.pt"))
+    # a text file torch.load misreads as a legacy tar/zip (it raises a bare ValueError of its own)
+    (tmp_path / "notes.pt").write_text("garbage\n")
+    with pytest.raises(ValueError, match=r"notes\.pt: not a readable diffusion checkpoint"):
+        MotionGenerator.load(str(tmp_path / "notes.pt"))
+    # the right entries, another model's weights: named, not a state_dict traceback
+    from training.diffusion.longform import DEFAULT_CHECKPOINT
+
+    ckpt = torch.load(DEFAULT_CHECKPOINT, map_location="cpu", weights_only=False)
+    ckpt["model"] = {k: v[..., :1] if v.ndim else v for k, v in ckpt["model"].items()}
+    torch.save(ckpt, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match=r"other\.pt: diffusion checkpoint does not match this model \(RuntimeError"):
+        MotionGenerator.load(str(tmp_path / "other.pt"))
 
 
 def test_cli_reports_bad_corpus_and_documents_flags(tmp_path, capsys):

@@ -93,6 +93,21 @@ def test_write_read_by_extension(tmp_path, ext):
     np.testing.assert_allclose(back.to_qpos(), clip.to_qpos(), atol=2e-5)
 
 
+def test_read_clip_bad_numpy_files_name_the_file(tmp_path):
+    """A text file named .npz, a broken zip and .npy arrays of the wrong shape: one ValueError naming the file."""
+    cases = [("notes.npz", b"not an archive\n", "not a NumPy .npz/.npy file"),
+             ("cut.npz", b"PK\x03\x04cut short", "not a NumPy .npz/.npy file"),
+             ("flat.npy", None, r"qpos must have shape \(T, 77\)")]
+    for name, data, pattern in cases:
+        path = tmp_path / name
+        if data is None:
+            np.save(path, np.zeros(5))
+        else:
+            path.write_bytes(data)
+        with pytest.raises(ValueError, match=rf"{name.replace('.', '[.]')}: {pattern}"):
+            read_clip(path)
+
+
 def test_cli_convert_and_stats(tmp_path):
     """`motion convert` AMASS -> BVH with retargeting, then `motion stats` on it, print JSON."""
     f, _, _ = _amass_file(tmp_path, t=10)
