@@ -10,7 +10,8 @@ balanceinertia, settotalmass), option (timestep, gravity, the flags gravity, con
 spring, damper and passive; integrator: Euler, RK4, and implicitfast, which loads as Euler because for the elements read
 here MuJoCo's implicitfast makes implicit exactly the joint damping that our Euler step treats
 implicitly; implicit, which also linearises the Coriolis forces, raises MJCFError), default classes,
-worldbody/body (pos, quat, euler, axisangle, xyaxes, zaxis, childclass), joint/freejoint (free, ball,
+worldbody/body (pos, quat, euler, axisangle, xyaxes, zaxis, childclass), frame (pos, orientation, childclass:
+moves the bodies, joints, geoms and inertials inside it, nested frames composed), joint/freejoint (free, ball,
 hinge, slide; pos, axis, range, limited, armature, damping, stiffness, ref), geom (plane, sphere,
 capsule, ellipsoid, cylinder, box; size, fromto, pos, orientation, mass, density, friction, contype,
 conaffinity), inertial (pos, orientation, mass, diaginertia, fullinertia), motor actuators,
@@ -80,6 +81,7 @@ _ALLOWED = {
     "geom": {"type", "size", "fromto", "pos", "mass", "density", "friction", "contype", "conaffinity", "shellinertia",
              *_ORIENT},
     "inertial": {"pos", "mass", "diaginertia", "fullinertia", *_ORIENT},
+    "frame": {"pos", "childclass", *_ORIENT},
     "motor": {"joint", "gear", "ctrlrange"},
     "exclude": {"body1", "body2"},
     "fixed": {"range"},
@@ -190,6 +192,17 @@ def mat_to_quat(r: np.ndarray) -> np.ndarray:
         q = np.array([(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s])
     q /= np.linalg.norm(q)
     return q if q[0] >= 0 else -q
+
+
+_Frame = tuple[np.ndarray, np.ndarray]  # a <frame>'s pose in its body: pos (3,), quat (4,) w x y z
+
+
+def _in_frame(frame: _Frame | None, pos: np.ndarray, quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A pose given inside `frame`, expressed in the frame's parent (the pose itself outside any frame)."""
+    if frame is None:
+        return pos, quat
+    q = _quat_mul(frame[1], quat)
+    return frame[0] + quat_to_mat(frame[1]) @ pos, q / np.linalg.norm(q)
 
 
 def _axis_angle_quat(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -556,36 +569,60 @@ class _Builder:
 
     def _body_contents(self, node: _Node, bid: int, childclass: str, is_world: bool = False) -> None:
         geoms_for_inertia: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
-        inertial = None
-        for child in node.children:
-            tag = child.tag
-            if tag == "body":
-                self._add_body(child, bid, childclass)
-            elif tag in ("joint", "freejoint"):
-                if is_world:
-                    raise MJCFError(f"{child.where()}: joints are not allowed in <worldbody>")
-                self._add_joint(child, bid, childclass)
-            elif tag == "geom":
-                g = self._add_geom(child, bid, childclass)
-                if g is not None:
-                    geoms_for_inertia.append(g)
-            elif tag == "inertial":
-                if is_world:
-                    raise MJCFError(f"{child.where()}: <inertial> is not allowed in <worldbody>")
-                inertial = child
-            elif tag in ("site", "camera", "light"):
-                continue
-            else:
-                raise MJCFError(f"{child.where()}: unsupported element in <{node.tag}>")
+        inertial = self._children(node, bid, childclass, is_world, None, geoms_for_inertia)
         if is_world:
             return
         use_geoms = self.c.inertiafromgeom == "true" or (self.c.inertiafromgeom == "auto" and inertial is None)
         if use_geoms:
             self._inertia_from_geoms(bid, geoms_for_inertia)
         elif inertial is not None:
-            self._read_inertial(inertial, bid)
+            self._read_inertial(*inertial, bid)
 
-    def _add_body(self, node: _Node, parent: int, childclass: str) -> None:
+    def _children(self, node: _Node, bid: int, childclass: str, is_world: bool, frame: _Frame | None,
+                  geoms: list) -> tuple[_Node, _Frame | None] | None:
+        """Add the bodies, joints and geoms under `node` (a body or a <frame> in it) to body `bid`; returns its
+        <inertial> and the frame it sits in. `frame`: pose (pos, quat) of the enclosing <frame>s in the body."""
+        inertial = None
+        for child in node.children:
+            tag = child.tag
+            if tag == "body":
+                self._add_body(child, bid, childclass, frame)
+            elif tag in ("joint", "freejoint"):
+                if is_world:
+                    raise MJCFError(f"{child.where()}: joints are not allowed in <worldbody>")
+                self._add_joint(child, bid, childclass, frame)
+            elif tag == "geom":
+                g = self._add_geom(child, bid, childclass, frame)
+                if g is not None:
+                    geoms.append(g)
+            elif tag == "inertial":
+                if is_world:
+                    raise MJCFError(f"{child.where()}: <inertial> is not allowed in <worldbody>")
+                inertial = (child, frame)
+            elif tag == "frame":
+                sub = self._children(child, bid, self._frame_class(child, childclass), is_world,
+                                     self._frame_pose(child, frame), geoms)
+                inertial = sub if sub is not None else inertial
+            elif tag in ("site", "camera", "light"):
+                continue
+            else:
+                raise MJCFError(f"{child.where()}: unsupported element in <{node.tag}>")
+        return inertial
+
+    def _frame_class(self, node: _Node, childclass: str) -> str:
+        self.c._check_attrs(node, "frame")
+        cc = node.attrib.get("childclass", childclass)
+        if cc not in self.c.defaults:
+            raise MJCFError(f"{node.where()}: attribute 'childclass' names unknown default class '{cc}'")
+        return cc
+
+    def _frame_pose(self, node: _Node, outer: _Frame | None) -> _Frame:
+        """A <frame>'s pose in its body: its own pos/orientation after those of the frames around it."""
+        a = node.attrib
+        pos = _floats(node, "pos", a["pos"], 3) if "pos" in a else np.zeros(3)
+        return _in_frame(outer, pos, self.c._orientation(node, a))
+
+    def _add_body(self, node: _Node, parent: int, childclass: str, frame: _Frame | None = None) -> None:
         a = node.attrib
         for key in a:
             if key not in _ALLOWED["body"] and key not in _INERT_ATTRS:
@@ -598,7 +635,7 @@ class _Builder:
         if cc not in self.c.defaults:
             raise MJCFError(f"{node.where()}: attribute 'childclass' names unknown default class '{cc}'")
         pos = _floats(node, "pos", a["pos"], 3) if "pos" in a else np.zeros(3)
-        quat = self.c._orientation(node, a)
+        pos, quat = _in_frame(frame, pos, self.c._orientation(node, a))
         name = a.get("name", f"body{len(self.body['name'])}")
         bid = self._new_body(name, parent, pos, quat)
         self.body["root"][bid] = bid if parent == 0 else self.body["root"][parent]
@@ -610,7 +647,7 @@ class _Builder:
             raise MJCFError(f"{node.where()}: attribute 'class' names unknown default class '{cls}'")
         return cls
 
-    def _add_joint(self, node: _Node, bid: int, childclass: str) -> None:
+    def _add_joint(self, node: _Node, bid: int, childclass: str, frame: _Frame | None = None) -> None:
         if node.tag == "freejoint":
             for key in node.attrib:
                 if key not in _INERT_ATTRS:
@@ -635,6 +672,9 @@ class _Builder:
         if np.linalg.norm(axis) < 1e-10:
             raise MJCFError(f"{node.where()}: attribute 'axis' has zero length")
         axis = axis / np.linalg.norm(axis)
+        jpos = _floats(node, "pos", a["pos"], 3) if "pos" in a else np.zeros(3)
+        if frame is not None:
+            jpos, axis = frame[0] + quat_to_mat(frame[1]) @ jpos, quat_to_mat(frame[1]) @ axis
         rng = _floats(node, "range", a["range"], 2) if "range" in a else np.zeros(2)
         limited_attr = a.get("limited", "auto")
         if limited_attr == "auto":
@@ -661,7 +701,7 @@ class _Builder:
                           "without it", stacklevel=2)
         for k, v in (("name", a.get("name", f"joint{jid}")), ("type", jtype), ("body", bid),
                      ("qposadr", len(self.qpos0)), ("dofadr", self.nv),
-                     ("pos", _floats(node, "pos", a["pos"], 3) if "pos" in a else np.zeros(3)), ("axis", axis),
+                     ("pos", jpos), ("axis", axis),
                      ("limited", limited), ("range", rng),
                      ("stiffness", float(a.get("stiffness", 0.0))), ("armature", float(a.get("armature", 0.0))),
                      ("damping", float(a.get("damping", 0.0))), ("ref", ref)):
@@ -678,7 +718,7 @@ class _Builder:
         self.nv += JNT_NV[jtype]
         self.jnt_nodes.append(node)
 
-    def _add_geom(self, node: _Node, bid: int, childclass: str):
+    def _add_geom(self, node: _Node, bid: int, childclass: str, frame: _Frame | None = None):
         self.c._check_attrs(node, "geom")
         a = self.c._attrs(node, "geom", self._cls(node, childclass))
         tname = a.get("type", "sphere")
@@ -705,6 +745,7 @@ class _Builder:
                 size[2] = 0.5 * np.linalg.norm(vec)
             else:
                 size[1] = 0.5 * np.linalg.norm(vec)
+        pos, quat = _in_frame(frame, pos, quat)
         need = {GeomType.SPHERE: 1, GeomType.CAPSULE: 2, GeomType.CYLINDER: 2, GeomType.BOX: 3,
                 GeomType.ELLIPSOID: 3}.get(gtype, 0)
         if gtype != GeomType.PLANE and np.any(size[:need] <= 0):
@@ -750,7 +791,7 @@ class _Builder:
         self.body["ipos"][bid] = com
         self.body["inertia"][bid] = inertia
 
-    def _read_inertial(self, node: _Node, bid: int) -> None:
+    def _read_inertial(self, node: _Node, frame: _Frame | None, bid: int) -> None:
         self.c._check_attrs(node, "inertial")
         a = node.attrib
         if "mass" not in a or "pos" not in a:
@@ -772,8 +813,12 @@ class _Builder:
         if ev[0] + ev[1] < ev[2] * (1 - 1e-9) and not self.c.mass_rules.get("balanceinertia"):
             raise MJCFError(f"{node.where()}: principal inertia {ev.tolist()} violates A + B >= C (as MuJoCo, "
                             "set <compiler balanceinertia=\"true\"/> to replace it by the mean)")
+        ipos = _floats(node, "pos", a["pos"], 3)
+        if frame is not None:
+            r = quat_to_mat(frame[1])
+            ipos, inertia = frame[0] + r @ ipos, r @ inertia @ r.T
         self.body["mass"][bid] = mass
-        self.body["ipos"][bid] = _floats(node, "pos", a["pos"], 3)
+        self.body["ipos"][bid] = ipos
         self.body["inertia"][bid] = inertia
 
     def finish(self, numerics: dict[str, np.ndarray]) -> ModelSpec:

@@ -145,6 +145,43 @@ BAD = [
 ]
 
 
+FRAMES_XML = """<mujoco><default><default class="f"><geom type="box" size="0.05 0.03 0.02" density="700"/>
+<joint damping="0.2"/></default></default>
+<worldbody><frame pos="0 0 0.2" euler="0 10 0"><geom type="box" size="1 1 0.1"/></frame>
+<frame name="outer" pos="0.1 0 1" axisangle="0 0 1 40"><frame pos="0 0.2 0" xyaxes="0 1 0 -1 0 1">
+<body pos="0.1 0 0" euler="10 0 0"><frame pos="0.05 0 0" quat="0.9 0.1 0.3 0">
+<joint type="hinge" axis="0 1 0" pos="0 0 0.03"/><geom type="capsule" fromto="0 0 0 0.3 0.05 0" size="0.03"/></frame>
+<frame childclass="f" zaxis="1 1 0"><geom pos="0.1 0 0"/><body pos="0.3 0 0"><joint type="ball" pos="0.01 0 0"/>
+<geom pos="0.1 0 0.02"/><frame pos="0 0 0.1" euler="0 0 45">
+<inertial pos="0.05 0.02 0" mass="0.7" diaginertia="0.01 0.02 0.025"/></frame></body></frame>
+</body></frame></frame></worldbody></mujoco>"""
+
+
+def test_frames_place_their_contents_like_mujoco(tmp_path):
+    """<frame> (nested, in bodies and in the worldbody, with every orientation form and a childclass) moves the
+    bodies, joints, geoms and inertials inside it as MuJoCo does: the same body, joint and geom poses and the same
+    dynamics."""
+    from warp_boxloco.mjcf import quat_to_mat
+
+    path = tmp_path / "frames.xml"
+    path.write_text(FRAMES_XML)
+    mjm = mujoco.MjModel.from_xml_path(str(path))
+    spec = wb.load_spec(path)
+    np.testing.assert_allclose(spec.body_pos, mjm.body_pos, atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.sum(spec.body_quat * mjm.body_quat, axis=1)), 1.0, atol=1e-12)
+    np.testing.assert_allclose(spec.jnt_pos, mjm.jnt_pos, atol=1e-12)
+    np.testing.assert_allclose(spec.jnt_axis, mjm.jnt_axis, atol=1e-12)
+    np.testing.assert_allclose(spec.geom_pos, mjm.geom_pos, atol=1e-12)
+    for g in range(mjm.ngeom):  # a capsule is symmetric about its axis and end to end (MuJoCo's frame differs
+        ours, theirs = quat_to_mat(spec.geom_quat[g]), quat_to_mat(mjm.geom_quat[g])  # so): the axis' line
+        if mjm.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            assert abs(ours[:, 2] @ theirs[:, 2]) == pytest.approx(1.0, abs=1e-12)
+        else:
+            np.testing.assert_allclose(ours, theirs, atol=1e-12)
+    np.testing.assert_allclose(spec.geom_size, mjm.geom_size, atol=1e-12)
+    _compare(FRAMES_XML, tmp_path)
+
+
 def test_package_model_with_fluid_forces_is_a_clear_error():
     """gymnasium's swimmer swims through MuJoCo's fluid model (option density/viscosity): refused up front with
     its file and line rather than simulated without the forces that move it."""
