@@ -254,6 +254,30 @@ def infer_supports(scene: Scene) -> None:
                 o.support = found
 
 
+def _check_finite(scene: Scene) -> None:
+    """NaN or infinite numbers anywhere in a scene: every comparison with them is false, so without this a NaN
+    goal would pass the geometric checks below and reach the planner."""
+    def bad(*values: object) -> bool:
+        return any(v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float))) for v in values)
+
+    if bad(scene.bounds):
+        raise SceneError(f"scene {scene.name!r}: bounds {np.asarray(scene.bounds).tolist()} are not finite")
+    for box in [*scene.platforms, *scene.obstacles]:
+        if bad(box.center, box.size, box.yaw):
+            raise SceneError(f"scene {scene.name!r}: collider {box.name!r} has a non-finite centre, size or yaw "
+                             f"({np.asarray(box.center).tolist()}, {np.asarray(box.size).tolist()}, {box.yaw})")
+    for o in scene.objects:
+        for what, value in (("position", o.position), ("orientation", o.quat), ("size", o.size), ("mass", o.mass),
+                            ("goal position", o.goal_position), ("goal orientation", o.goal_quat)):
+            if bad(value):
+                raise SceneError(f"scene {scene.name!r}: object {o.name!r} {what} {np.asarray(value).tolist()} "
+                                 "is not finite")
+    c = scene.character
+    if bad(c.position, c.heading, c.qpos):
+        raise SceneError(f"scene {scene.name!r}: character start (position {np.asarray(c.position).tolist()}, "
+                         f"heading {c.heading}, qpos) is not finite")
+
+
 def check_scene(scene: Scene) -> None:
     """Raise SceneError on the first physical inconsistency of a scene.
 
@@ -271,6 +295,7 @@ def check_scene(scene: Scene) -> None:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup or GROUND in names:
         raise SceneError(f"scene {scene.name!r}: duplicate or reserved names {dup or [GROUND]}")
+    _check_finite(scene)
     for o in scene.objects:
         if o.support is None or (o.has_goal and o.goal_support is None):
             raise SceneError(f"scene {scene.name!r}: object {o.name!r} has no support; call infer_supports first")

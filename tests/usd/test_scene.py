@@ -194,6 +194,26 @@ def test_goal_inside_obstacle_is_a_clear_error(tmp_path):
         read_scene(path)
 
 
+def test_non_finite_numbers_are_a_clear_error(tmp_path):
+    """A NaN goal height (every geometric check is false on it, so it used to reach the planner) or an infinite
+    obstacle is refused by read_scene naming the file and the object."""
+    from pxr import Gf, Usd
+
+    path = str(tmp_path / "s.usda")
+    write_scene(example_scene("rearrange"), path)
+    stage = Usd.Stage.Open(path)
+    goal = stage.GetPrimAtPath("/World/Objects/box_0").GetAttribute("boxloco:goalPosition")
+    x, y, _ = goal.Get()
+    goal.Set(Gf.Vec3d(x, y, float("nan")))
+    stage.GetRootLayer().Save()
+    with pytest.raises(UsdSceneError, match=r"s\.usda: .*object 'box_0' goal position \[.*nan\] is not finite"):
+        read_scene(path)
+    scene = example_scene("rearrange")
+    scene.obstacles[0].center = np.array([np.inf, 0.0, 0.5])
+    with pytest.raises(SceneError, match="collider 'shelf_0' has a non-finite centre"):
+        write_scene(scene, str(tmp_path / "x.usda"))
+
+
 def test_unreadable_file_is_a_clear_error(tmp_path):
     """A file that is not USD raises UsdSceneError naming it, not a pxr traceback."""
     bad = tmp_path / "junk.usda"
