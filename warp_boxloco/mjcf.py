@@ -160,6 +160,20 @@ def _floats(node: _Node, key: str, value: str, n: int | tuple[int, ...] | None =
     return arr
 
 
+def _scalar(node: _Node, a: dict[str, str], key: str, default: float) -> float:
+    """One finite number attribute of `a` (an element's attributes with its class defaults), or `default`."""
+    return float(_floats(node, key, a[key], 1)[0]) if key in a else default
+
+
+def _integer(node: _Node, a: dict[str, str], key: str, default: int) -> int:
+    if key not in a:
+        return default
+    try:
+        return int(a[key])
+    except ValueError:
+        raise MJCFError(f"{node.where()}: attribute '{key}' must be an integer, got '{a[key]}'") from None
+
+
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
@@ -703,8 +717,9 @@ class _Builder:
                      ("qposadr", len(self.qpos0)), ("dofadr", self.nv),
                      ("pos", jpos), ("axis", axis),
                      ("limited", limited), ("range", rng),
-                     ("stiffness", float(a.get("stiffness", 0.0))), ("armature", float(a.get("armature", 0.0))),
-                     ("damping", float(a.get("damping", 0.0))), ("ref", ref)):
+                     ("stiffness", _scalar(node, a, "stiffness", 0.0)),
+                     ("armature", _scalar(node, a, "armature", 0.0)),
+                     ("damping", _scalar(node, a, "damping", 0.0)), ("ref", ref)):
             self.jnt[k].append(v)
         if jtype == JointType.FREE:
             self.qpos0 += list(self.body["pos"][bid]) + list(self.body["quat"][bid])
@@ -761,15 +776,15 @@ class _Builder:
         rgba = _floats(node, "rgba", a["rgba"], 4) if "rgba" in a else np.array([0.5, 0.5, 0.5, 1.0])
         gid = len(self.geom["name"])
         for k, v in (("name", a.get("name", f"geom{gid}")), ("type", gtype), ("body", bid), ("size", size),
-                     ("pos", pos), ("quat", quat), ("friction", fr), ("contype", int(a.get("contype", 1))),
-                     ("conaffinity", int(a.get("conaffinity", 1))), ("rgba", rgba)):
+                     ("pos", pos), ("quat", quat), ("friction", fr), ("contype", _integer(node, a, "contype", 1)),
+                     ("conaffinity", _integer(node, a, "conaffinity", 1)), ("rgba", rgba)):
             self.geom[k].append(v)
         if bid == 0 or gtype == GeomType.PLANE:
             return None
-        density = float(a.get("density", 1000.0))
+        density = _scalar(node, a, "density", 1000.0)
         m_unit, inertia = _geom_mass_inertia(gtype, size, density)
         if "mass" in a:
-            mass = float(a["mass"])
+            mass = _scalar(node, a, "mass", 0.0)
             if mass < 0:
                 raise MJCFError(f"{node.where()}: attribute 'mass' must be non-negative")
             inertia = inertia * (mass / m_unit) if m_unit > 0 else inertia * 0

@@ -210,6 +210,23 @@ def test_unsimulated_settings_are_clear_errors(compiler, option, flag, pattern, 
         wb.load_spec(path)
 
 
+@pytest.mark.parametrize("old,new,pattern", [
+    ('damping="2"', 'damping="nan"', r"j\.xml:2: <joint>: attribute 'damping' has a non-finite value 'nan'"),
+    ('damping="2"', 'damping="lots"', r"<joint>: attribute 'damping' must be numbers, got 'lots'"),
+    ('stiffness="20"', 'stiffness="inf"', r"attribute 'stiffness' has a non-finite value"),
+    ('mass="0.5"', 'mass="nan"', r"<geom>: attribute 'mass' has a non-finite value 'nan'"),
+    ('mass="0.5"', 'density="inf"', r"<geom>: attribute 'density' has a non-finite value 'inf'"),
+    ('mass="0.5"', 'mass="0.5" contype="one"', r"<geom>: attribute 'contype' must be an integer, got 'one'"),
+])
+def test_bad_scalar_attributes_are_clear_errors(old, new, pattern):
+    """Single-number attributes are checked like the vector ones: NaN, infinity or text name the attribute (a NaN
+    damping or mass used to load and poison the dynamics)."""
+    xml = CHAIN.format().replace(old, new)
+    assert new in xml
+    with pytest.raises(MJCFError, match=pattern):
+        spec_from_string(xml, "j.xml")
+
+
 def test_unsimulated_joint_and_body_attributes(tmp_path):
     """gravcomp and springdamper are errors; frictionloss warns."""
     base = CHAIN.format(compiler="", option="", flag="")
