@@ -67,15 +67,28 @@ def load_clip_npz(path: str | pathlib.Path, name: str | None = None) -> MotionCl
         z = np.load(path)
     except (OSError, ValueError) as exc:
         raise CorpusError(f"{path}: cannot read clip: {exc}") from exc
+    missing = [k for k in ("fps", "root_pos", "root_quat", "joint_quat") if k not in z.files]
+    if missing:
+        raise CorpusError(f"{path}: not a clip file (missing {', '.join(missing)})")
     skel = humanoid_skeleton()
     names = [str(x) for x in z["joint_names"]] if "joint_names" in z else skel.joint_names
     if names != skel.joint_names:
         raise CorpusError(f"{path}: joint names {names} differ from the humanoid's {skel.joint_names}")
     labels = {k[len("label_"):]: z[k] for k in z.files if k.startswith("label_")}
-    return MotionClip(fps=float(z["fps"]), root_pos=z["root_pos"], root_quat=z["root_quat"], joint_quat=z["joint_quat"],
-                      skeleton=skel, contacts=z["contacts"] if "contacts" in z else None,
-                      contact_names=[str(x) for x in z["contact_names"]] if "contact_names" in z else [],
-                      labels=labels, name=name or path.stem)
+    try:
+        clip = MotionClip(fps=float(z["fps"]), root_pos=z["root_pos"], root_quat=z["root_quat"],
+                          joint_quat=z["joint_quat"], skeleton=skel,
+                          contacts=z["contacts"] if "contacts" in z else None,
+                          contact_names=[str(x) for x in z["contact_names"]] if "contact_names" in z else [],
+                          labels=labels, name=name or path.stem)
+    except (ValueError, TypeError) as exc:  # inconsistent shapes
+        raise CorpusError(f"{path}: {exc}") from None
+    finite = (np.isfinite(clip.root_pos).all(axis=1) & np.isfinite(clip.root_quat).all(axis=1)
+              & np.isfinite(clip.joint_quat).all(axis=(1, 2)))
+    if not finite.all() or not np.isfinite(clip.fps) or clip.fps <= 0:
+        raise CorpusError(f"{path}: frame {int(np.argmin(finite))} of {len(finite)} is not finite (NaN or infinity)"
+                          if not finite.all() else f"{path}: frame rate {clip.fps} is not positive")
+    return clip
 
 
 def _chunk(args: tuple[int, int, float, GaitConfig]) -> MotionClip:

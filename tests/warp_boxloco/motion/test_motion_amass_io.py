@@ -108,6 +108,23 @@ def test_read_clip_bad_numpy_files_name_the_file(tmp_path):
             read_clip(path)
 
 
+@pytest.mark.parametrize("ext", [".npy", ".npz", ".bvh"])
+def test_read_clip_refuses_non_finite_frames(tmp_path, ext):
+    """A clip with a NaN in one frame is refused naming the file and that frame (it used to load as a NaN
+    reference that the environments would track)."""
+    clip = synthesize_clip(1.0, 2)
+    clip.root_pos[7, 1] = np.nan
+    path = tmp_path / f"c{ext}"
+    if ext == ".npy":
+        np.save(path, clip.to_qpos())
+    else:
+        write_clip(clip, path)
+    # the BVH reader refuses the number itself, naming its line
+    pattern = r"line \d+: value 'nan'" if ext == ".bvh" else r"frame 7 of \d+ is not finite"
+    with pytest.raises(ValueError, match=rf"c[.]{ext[1:]}: .*{pattern}"):
+        read_clip(path)
+
+
 def test_cli_convert_and_stats(tmp_path):
     """`motion convert` AMASS -> BVH with retargeting, then `motion stats` on it, print JSON."""
     f, _, _ = _amass_file(tmp_path, t=10)

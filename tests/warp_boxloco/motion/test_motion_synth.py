@@ -118,6 +118,23 @@ def test_corpus_round_trip_and_resume(tmp_path):
         load_corpus(tmp_path / "missing")
 
 
+def test_corrupt_corpus_clips_name_the_file(tmp_path):
+    """A corpus clip with a NaN frame, or one missing its arrays, is a CorpusError naming the file (a NaN clip used
+    to load into the training library)."""
+    build_corpus(tmp_path, minutes=0.25, seed=3, clip_seconds=15.0, workers=1, progress=False)
+    path = tmp_path / "clip_0000.npz"
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["joint_quat"] = arrays["joint_quat"].copy()
+    arrays["joint_quat"][11, 4, 2] = np.nan
+    np.savez(path, **arrays)
+    with pytest.raises(CorpusError, match=r"clip_0000\.npz: frame 11 of \d+ is not finite"):
+        load_corpus(tmp_path)
+    np.savez(path, **{k: v for k, v in arrays.items() if k != "root_quat"})
+    with pytest.raises(CorpusError, match=r"clip_0000\.npz: not a clip file \(missing root_quat\)"):
+        load_corpus(tmp_path)
+
+
 def test_cli_corpus_prints_json(tmp_path):
     """`python -m warp_boxloco.motion corpus` prints the issue's keys as JSON on its last line."""
     out = subprocess.run([sys.executable, "-m", "warp_boxloco.motion", "corpus", "--minutes", "0.25", "--seed", "2",
