@@ -194,7 +194,10 @@ def read_bvh(path: str | pathlib.Path, units: str = "auto", up: str = "auto") ->
     rest_world = np.zeros_like(off)
     for j in range(1, len(names)):
         rest_world[j] = rest_world[parents[j]] + off[j]
-    span = np.ptp(rest_world, axis=0) if len(names) > 1 else np.ones(3)
+    # End Sites count too: they carry a short chain's (a spine and its head) whole length
+    tips = [rest_world[j] + o for j, o in end_sites.items()]
+    rest_points = np.vstack([rest_world, *tips]) if tips else rest_world
+    span = np.ptp(rest_points, axis=0) if len(rest_points) > 1 else np.ones(3)
     if units == "auto":
         units = "cm" if span.max() > 10.0 else "m"
     if up == "auto":

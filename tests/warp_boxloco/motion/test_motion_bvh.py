@@ -230,3 +230,38 @@ def test_non_finite_values_encodings_and_animated_offsets(tmp_path):
     with pytest.warns(UserWarning, match=r"moving\.bvh: joint 'RightUpLeg': animated position channels .* 40 mm"):
         clip = read_bvh(moving)
     np.testing.assert_allclose(clip.skeleton.offsets[3], read_bvh(f).skeleton.offsets[3])
+
+
+SHORT_CHAIN_CM = """HIERARCHY
+ROOT Hips
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Xrotation Yrotation Zrotation
+  JOINT Spine
+  {
+    OFFSET 0 10 0
+    CHANNELS 3 Xrotation Yrotation Zrotation
+    End Site
+    {
+      OFFSET 0 10 0
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.041667
+0 90 0 0 0 0 0 0 0
+0 90 2 0 0 0 0 0 0
+"""
+
+
+def test_units_auto_counts_end_sites(tmp_path):
+    """A short chain in centimetres (10 cm between its joints, 20 cm to the End Site) reads as centimetres: the
+    root 90 cm up is 0.9 m and 2 cm a frame at 24 fps is 0.48 m/s (read without the End Site it looked like 10 m)."""
+    path = tmp_path / "short.bvh"
+    path.write_text(SHORT_CHAIN_CM)
+    clip = read_bvh(path)
+    assert clip.fps == pytest.approx(24.0)
+    np.testing.assert_allclose(clip.root_pos[:, 2], 0.9, atol=1e-12)  # Y-up file, Z-up clip
+    assert np.linalg.norm(clip.root_pos[1] - clip.root_pos[0]) * clip.fps == pytest.approx(0.48, rel=1e-4)
+    np.testing.assert_allclose(read_bvh(path, units="m").root_pos[:, 2], 90.0, atol=1e-9)
