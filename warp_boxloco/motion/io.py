@@ -89,7 +89,12 @@ def read_clip(path: str | pathlib.Path, fps: float | None = None, retarget: bool
     if retarget and rmap is not None:
         if map_file and not name.endswith(".bvh"):
             rmap = rt.RetargetMap.parse(pathlib.Path(map_file).read_text(), str(map_file))
-        clip = rt.retarget(clip, rmap)
+        try:
+            clip = rt.retarget(clip, rmap)
+        except rt.RetargetError as e:
+            hint = "" if map_file else "; a skeleton with other joint names needs a map: --map FILE, lines of " \
+                "'target ... <- source'"
+            raise rt.RetargetError(f"{path}: {e}{hint}") from None
     if fps is not None and abs(clip.fps - fps) > 1e-9:
         clip = clip.resample(fps)
     return clip

@@ -265,3 +265,13 @@ def test_units_auto_counts_end_sites(tmp_path):
     np.testing.assert_allclose(clip.root_pos[:, 2], 0.9, atol=1e-12)  # Y-up file, Z-up clip
     assert np.linalg.norm(clip.root_pos[1] - clip.root_pos[0]) * clip.fps == pytest.approx(0.48, rel=1e-4)
     np.testing.assert_allclose(read_bvh(path, units="m").root_pos[:, 2], 90.0, atol=1e-9)
+
+
+def test_read_clip_retarget_without_a_map_names_file_and_the_fix(tmp_path):
+    """Retargeting a skeleton the default BVH map does not know names the file, the missing joint and --map."""
+    from warp_boxloco.motion.io import read_clip
+
+    path = tmp_path / "short.bvh"
+    path.write_text(SHORT_CHAIN_CM)
+    with pytest.raises(RetargetError, match=r"short\.bvh: BVH_MAP: unknown source joint .*needs a map: --map FILE"):
+        read_clip(path, retarget=True)
