@@ -281,7 +281,7 @@ def _check_finite(scene: Scene) -> None:
 def check_scene(scene: Scene) -> None:
     """Raise SceneError on the first physical inconsistency of a scene.
 
-    Checks: unique names, positive sizes and masses, upright objects, supports that match the geometry
+    Checks: unique names, finite numbers everywhere, positive sizes and masses, upright objects, supports that match the geometry
     (current and goal), goals not inside obstacles, goal supports resolving to a platform or the ground,
     at most one object on each object, and the character start inside the bounds and outside obstacles.
 
