@@ -42,7 +42,8 @@ class RunConfig:
     (fresh episodes; another world count, minibatch count or PPO setting allowed). Settings the command line
     does not name come from the checkpoint; the counters (iterations, env steps, training time) continue."""
     out: str = "runs/walk"
-    """Output folder: checkpoint.pt, policy.pt (policy_ema.pt, policy_best.pt), log.csv, config.json, rollout.usd."""
+    """Output folder: checkpoint.pt, policy.pt (policy_ema.pt, policy_best.pt), log.csv, config.json, rollout.usd.
+    A run that does not --resume moves a folder holding an earlier run to <out>.1 (.2, ...) first."""
     seed: int = 0
     """Seed of every random generator of the run."""
     checkpoint_minutes: float = 3.0

@@ -46,6 +46,24 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert len(rows) == 5 and rows[-1].startswith("4,")  # header + 4 iterations, appended on resume
 
 
+def test_new_run_into_an_earlier_runs_folder_keeps_that_run(tmp_path, capsys):
+    """A run without --resume into a folder that holds a run moves that run to <out>.1 untouched (it used to
+    overwrite its checkpoint and append rows from iteration 1 to its log), and says so."""
+    out = tmp_path / "walk"
+    _run(["--iterations", "2", "--out", str(out)])
+    log_before = (out / "log.csv").read_text()
+    _run(["--iterations", "1", "--out", str(out)])
+    assert "held an earlier run" in capsys.readouterr().err
+    earlier = tmp_path / "walk.1"
+    assert ckpt.load(earlier / "checkpoint.pt", "walk")["iteration"] == 2
+    assert (earlier / "log.csv").read_text() == log_before
+    assert ckpt.load(out / "checkpoint.pt", "walk")["iteration"] == 1
+    rows = (out / "log.csv").read_text().strip().splitlines()
+    assert len(rows) == 2 and rows[-1].startswith("1,")
+    _run(["--iterations", "1", "--out", str(out)])  # and again: the next free name
+    assert (tmp_path / "walk.2" / "checkpoint.pt").exists() and (tmp_path / "walk.1" / "checkpoint.pt").exists()
+
+
 def test_policy_average_follows_its_warm_up_rule_resumes_and_loads(tmp_path, capsys):
     """--policy-ema 0.9: after update n the average is d_n * average + (1 - d_n) * weights with d_n =
     min(0.9, n / (9 + n)) (hand rule), from the initial weights; a resume continues the policy_ema.pt beside its
