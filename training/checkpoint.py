@@ -23,6 +23,27 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be read or does not fit the requested run."""
 
 
+def set_aside_earlier_run(out: str | os.PathLike, markers: tuple[str, ...]) -> pathlib.Path | None:
+    """Rename a folder holding an earlier run (any of the files `markers`) to the first free `<out>.<k>`, so a
+    new run (not a resume) into it neither overwrites that run's checkpoint nor appends to its log; returns the
+    new name (None: nothing there).
+
+    Raises:
+        CheckpointError: `out` is the working directory (which cannot be renamed from inside).
+    """
+    out = pathlib.Path(out)
+    if not any((out / m).exists() for m in markers):
+        return None
+    if out.resolve() == pathlib.Path.cwd().resolve():
+        raise CheckpointError(f"{out}: holds an earlier run ({', '.join(markers)}); resume it or give another --out")
+    k = 1
+    while out.with_name(f"{out.name}.{k}").exists():
+        k += 1
+    moved = out.with_name(f"{out.name}.{k}")
+    os.replace(out, moved)
+    return moved
+
+
 def save_atomic(obj: dict[str, Any], path: str | os.PathLike) -> int:
     """Write `obj` with torch.save to `path` atomically; returns the file size in bytes."""
     path = pathlib.Path(path)

@@ -678,25 +678,6 @@ class _NoBar:
         pass
 
 
-def set_aside_earlier_run(out: pathlib.Path) -> pathlib.Path | None:
-    """Rename a folder holding an earlier run (its checkpoint or log) to the first free `<out>.<k>`, so a new run
-    (not a --resume) into it neither overwrites that checkpoint nor appends to that log; returns the new name.
-
-    Raises:
-        ValueError: `out` is the working directory (which cannot be renamed from inside).
-    """
-    if not ((out / "checkpoint.pt").exists() or (out / "log.csv").exists()):
-        return None
-    if out.resolve() == pathlib.Path.cwd().resolve():
-        raise ValueError(f"{out}: holds an earlier run (checkpoint.pt or log.csv); --resume it or give another --out")
-    k = 1
-    while out.with_name(f"{out.name}.{k}").exists():
-        k += 1
-    moved = out.with_name(f"{out.name}.{k}")
-    os.replace(out, moved)
-    return moved
-
-
 def _log_writer(path: pathlib.Path) -> tuple[Any, csv.DictWriter]:
     new = not path.exists()
     if not new:
@@ -749,7 +730,7 @@ def train(cfg: RunConfig, resume_state: dict[str, Any] | None = None, dist: Dist
     out = pathlib.Path(cfg.out)
     lead = dist.rank == 0
     if lead and cfg.resume is None:
-        earlier = set_aside_earlier_run(out)
+        earlier = ckpt.set_aside_earlier_run(out, ("checkpoint.pt", "log.csv"))
         if earlier is not None:
             print(f"walk: {out} held an earlier run and this one does not resume it: moved that to {earlier}",
                   file=sys.stderr)

@@ -64,6 +64,22 @@ def test_new_run_into_an_earlier_runs_folder_keeps_that_run(tmp_path, capsys):
     assert (tmp_path / "walk.2" / "checkpoint.pt").exists() and (tmp_path / "walk.1" / "checkpoint.pt").exists()
 
 
+def test_set_aside_earlier_run_markers_and_working_directory(tmp_path, monkeypatch):
+    """Only a folder holding one of the run's files moves (the diffusion trainer's are diffusion.pt,
+    train_state.pt, train_log.csv); the working directory itself is refused rather than renamed."""
+    out = tmp_path / "diffusion"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    markers = ("diffusion.pt", "train_state.pt", "train_log.csv")
+    assert ckpt.set_aside_earlier_run(out, markers) is None and (out / "notes.txt").exists()
+    (out / "train_log.csv").write_text("step\n1\n")
+    assert ckpt.set_aside_earlier_run(out, markers) == tmp_path / "diffusion.1"
+    assert not out.exists() and (tmp_path / "diffusion.1" / "notes.txt").read_text() == "mine"
+    monkeypatch.chdir(tmp_path / "diffusion.1")
+    with pytest.raises(ckpt.CheckpointError, match="holds an earlier run"):
+        ckpt.set_aside_earlier_run(".", markers)
+
+
 def test_policy_average_follows_its_warm_up_rule_resumes_and_loads(tmp_path, capsys):
     """--policy-ema 0.9: after update n the average is d_n * average + (1 - d_n) * weights with d_n =
     min(0.9, n / (9 + n)) (hand rule), from the initial weights; a resume continues the policy_ema.pt beside its

@@ -1,8 +1,9 @@
 """Train the waypoint motion diffusion model: `python -m training.run --task diffusion [options]`.
 
 Also runnable as `python -m training.diffusion.train` (same options). A run trains for `--minutes` of
-wall-clock time (or `--max-steps`), shows a tqdm bar, appends to `OUT/train_log.csv`, and writes two
-files atomically (temporary file, then `os.replace`) every `--checkpoint-every-s` seconds and at the end:
+wall-clock time (or `--max-steps`), shows a tqdm bar, appends to `OUT/train_log.csv` (a run without
+`--resume` first moves a folder holding an earlier run to `OUT.1`, `.2`, ...), and writes two files
+atomically (temporary file, then `os.replace`) every `--checkpoint-every-s` seconds and at the end:
 
 - `OUT/diffusion.pt`: the shippable checkpoint (EMA weights, config, normaliser, waypoint limits and
   metadata: exact command, corpus seed, commit), well under 16 MiB for the default size;
@@ -262,6 +263,13 @@ def train(cfg: TrainConfig, clips: list, command: str, reducer: Dist | None = No
     lead = red.rank == 0
     dev = torch.device(cfg.device)
     torch.manual_seed(cfg.seed)  # the same initial weights on every rank (broadcast below to be sure)
+    if lead and not cfg.resume:
+        from training.checkpoint import set_aside_earlier_run
+
+        earlier = set_aside_earlier_run(cfg.out, ("diffusion.pt", "train_state.pt", "train_log.csv"))
+        if earlier is not None:
+            print(f"diffusion: {cfg.out} held an earlier run and this one does not --resume it: moved that to "
+                  f"{earlier}", file=sys.stderr)
     os.makedirs(cfg.out, exist_ok=True)
     os.makedirs(cfg.state_dir or cfg.out, exist_ok=True)
     state_path = os.path.join(cfg.state_dir or cfg.out, "train_state.pt")
