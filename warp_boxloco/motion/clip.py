@@ -67,6 +67,12 @@ class MotionClip:
         """Number of frames T."""
         return int(self.root_pos.shape[0])
 
+    def first_non_finite_frame(self) -> int | None:
+        """Index of the first frame with a NaN or infinity in its root or joint rotations (None: all finite)."""
+        ok = (np.isfinite(self.root_pos).all(axis=1) & np.isfinite(self.root_quat).all(axis=1)
+              & np.isfinite(self.joint_quat).all(axis=(1, 2)))
+        return None if ok.all() else int(np.argmin(ok))
+
     @property
     def duration(self) -> float:
         """Length in seconds, (T - 1) / fps."""

@@ -83,11 +83,9 @@ def load_clip_npz(path: str | pathlib.Path, name: str | None = None) -> MotionCl
                           labels=labels, name=name or path.stem)
     except (ValueError, TypeError) as exc:  # inconsistent shapes
         raise CorpusError(f"{path}: {exc}") from None
-    finite = (np.isfinite(clip.root_pos).all(axis=1) & np.isfinite(clip.root_quat).all(axis=1)
-              & np.isfinite(clip.joint_quat).all(axis=(1, 2)))
-    if not finite.all() or not np.isfinite(clip.fps) or clip.fps <= 0:
-        raise CorpusError(f"{path}: frame {int(np.argmin(finite))} of {len(finite)} is not finite (NaN or infinity)"
-                          if not finite.all() else f"{path}: frame rate {clip.fps} is not positive")
+    bad = clip.first_non_finite_frame()
+    if bad is not None:
+        raise CorpusError(f"{path}: frame {bad} of {clip.num_frames} is not finite (NaN or infinity)")
     return clip
 
 

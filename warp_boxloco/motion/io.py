@@ -80,12 +80,9 @@ def read_clip(path: str | pathlib.Path, fps: float | None = None, retarget: bool
             raise ValueError(f"{path}: {e}") from None
     else:
         raise ValueError(f"{path}: unknown motion format (use .bvh, .txt/.json, .npz, .npy)")
-    bad = ~(np.isfinite(clip.root_pos).all(axis=1) & np.isfinite(clip.root_quat).all(axis=1)
-            & np.isfinite(clip.joint_quat).all(axis=(1, 2)))
-    if bad.any() or clip.fps <= 0 or not np.isfinite(clip.fps):
-        what = f"frame {int(np.argmax(bad))} of {len(bad)} is not finite (NaN or infinity)" if bad.any() else \
-            f"frame rate {clip.fps} is not positive"
-        raise ValueError(f"{path}: {what}")
+    bad = clip.first_non_finite_frame()
+    if bad is not None:
+        raise ValueError(f"{path}: frame {bad} of {clip.num_frames} is not finite (NaN or infinity)")
     if retarget and rmap is not None:
         if map_file and not name.endswith(".bvh"):
             rmap = rt.RetargetMap.parse(pathlib.Path(map_file).read_text(), str(map_file))
