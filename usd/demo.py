@@ -136,8 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scene = read_scene(args.scene, goals=args.goals) if args.scene else example_scene(args.kind)
         rec, steps = plan_recording(scene, args.fps)
-    except (SceneError, PlanningError) as e:
-        print(f"error: {e}", file=sys.stderr)
+    except (SceneError, PlanningError) as e:  # name the stage where the message does not (a planning error)
+        where = args.scene if args.scene and args.scene not in str(e) else None
+        print(f"error: {where}: {e}" if where else f"error: {e}", file=sys.stderr)
         return 2
     os.makedirs(args.out, exist_ok=True)
     write_scene(scene, os.path.join(args.out, "scene.usda"))

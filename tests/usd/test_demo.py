@@ -41,3 +41,23 @@ def test_demo_bad_scene_and_goals(tmp_path, capsys):
     assert "broken.usda" in err and "Traceback" not in err and not out.exists()
     with pytest.raises(SystemExit):
         main(["--goals", str(bad), "--out", str(out)])
+
+
+def test_demo_unreachable_goal_names_the_stage_and_the_object(tmp_path, capsys):
+    """A goal caged in by walls is a planning error: exit 2 naming the stage file and the box, nothing written."""
+    import dataclasses
+
+    from usd.examples import example_scene
+    from usd.scene import write_scene
+    from warp_boxloco.scene import StaticBox
+
+    scene = example_scene("rearrange")
+    x, y = scene.object("box_0").goal_position[:2]
+    walls = [StaticBox(f"cage_{i}", [x + dx, y + dy, 1.0], [sx, sy, 2.0]) for i, (dx, dy, sx, sy) in
+             enumerate([(0.4, 0, 0.05, 0.85), (-0.4, 0, 0.05, 0.85), (0, 0.4, 0.85, 0.05), (0, -0.4, 0.85, 0.05)])]
+    path = tmp_path / "caged.usda"
+    write_scene(dataclasses.replace(scene, obstacles=scene.obstacles + walls), str(path))
+    out = tmp_path / "out"
+    assert main(["--scene", str(path), "--out", str(out), "--no-video"]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {path}: " in err and "'box_0'" in err and "unreachable" in err and not out.exists()
