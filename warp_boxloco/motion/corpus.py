@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from .clip import MotionClip
+from .io import load_numpy
 from .metrics import feet_overlap_frames, foot_metrics, joint_limit_violations, root_rates
 from .skeleton import humanoid_skeleton
 from .synth import MODES, SYNTH_VERSION, GaitConfig, synthesize_clip
@@ -64,9 +65,9 @@ def load_clip_npz(path: str | pathlib.Path, name: str | None = None) -> MotionCl
     """Read a clip written by `save_clip_npz` (humanoid skeleton), as float64."""
     path = pathlib.Path(path)
     try:
-        z = np.load(path)
-    except (OSError, ValueError) as exc:
-        raise CorpusError(f"{path}: cannot read clip: {exc}") from exc
+        z = load_numpy(path)
+    except ValueError as exc:  # names the file
+        raise CorpusError(str(exc)) from None
     missing = [k for k in ("fps", "root_pos", "root_quat", "joint_quat") if k not in z.files]
     if missing:
         raise CorpusError(f"{path}: not a clip file (missing {', '.join(missing)})")

@@ -24,10 +24,13 @@ import numpy as np
 from .clip import MotionClip
 
 
-def _np_load(path: pathlib.Path):
-    """`np.load` of a user's .npz/.npy, or a ValueError naming the file (never unpickles)."""
-    with open(path, "rb") as f:
-        magic = f.read(6)
+def load_numpy(path: pathlib.Path):
+    """`np.load` of a user's .npz/.npy, or a ValueError naming the file (never unpickles); corpus clips too."""
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(6)
+    except OSError as e:
+        raise ValueError(f"{path}: cannot read ({e.strerror})") from None
     if not magic.startswith((b"PK", b"\x93NUMPY")):  # numpy would try pickle and blame "pickled data"
         raise ValueError(f"{path}: not a NumPy .npz/.npy file (neither a zip archive nor .npy data)")
     try:
@@ -61,7 +64,7 @@ def read_clip(path: str | pathlib.Path, fps: float | None = None, retarget: bool
         clip = read_deepmimic(path)
         rmap = rt.DEEPMIMIC_MAP
     elif name.endswith(".npz"):
-        with _np_load(path) as z:
+        with load_numpy(path) as z:
             keys = set(z.files)
         if "joint_quat" in keys:
             from .corpus import load_clip_npz
@@ -73,7 +76,7 @@ def read_clip(path: str | pathlib.Path, fps: float | None = None, retarget: bool
             clip = read_amass(path)
             rmap = rt.RetargetMap.parse(AMASS_MAP_TEXT, "AMASS_MAP")
     elif name.endswith(".npy"):
-        qpos = _np_load(path)
+        qpos = load_numpy(path)
         try:
             clip = MotionClip.from_qpos(qpos, fps or 30.0, name=path.stem)
         except ValueError as e:  # the wrong shape for the humanoid
