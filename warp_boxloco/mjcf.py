@@ -614,7 +614,8 @@ class _Builder:
                     raise MJCFError(f"{child.where()}: <inertial> is not allowed in <worldbody>")
                 inertial = (child, frame)
             elif tag == "frame":
-                sub = self._children(child, bid, self._frame_class(child, childclass), is_world,
+                self.c._check_attrs(child, "frame")
+                sub = self._children(child, bid, self._childclass(child, childclass), is_world,
                                      self._frame_pose(child, frame), geoms)
                 inertial = sub if sub is not None else inertial
             elif tag in ("site", "camera", "light"):
@@ -623,8 +624,8 @@ class _Builder:
                 raise MJCFError(f"{child.where()}: unsupported element in <{node.tag}>")
         return inertial
 
-    def _frame_class(self, node: _Node, childclass: str) -> str:
-        self.c._check_attrs(node, "frame")
+    def _childclass(self, node: _Node, childclass: str) -> str:
+        """The default class a body's or frame's children take: its own childclass, else the one around it."""
         cc = node.attrib.get("childclass", childclass)
         if cc not in self.c.defaults:
             raise MJCFError(f"{node.where()}: attribute 'childclass' names unknown default class '{cc}'")
@@ -645,9 +646,7 @@ class _Builder:
             raise MJCFError(f"{node.where()}: mocap bodies are not supported")
         if float(_floats(node, "gravcomp", a.get("gravcomp", "0"), 1)[0]) != 0:
             raise MJCFError(f"{node.where()}: attribute 'gravcomp' (gravity compensation) is not simulated")
-        cc = a.get("childclass", childclass)
-        if cc not in self.c.defaults:
-            raise MJCFError(f"{node.where()}: attribute 'childclass' names unknown default class '{cc}'")
+        cc = self._childclass(node, childclass)
         pos = _floats(node, "pos", a["pos"], 3) if "pos" in a else np.zeros(3)
         pos, quat = _in_frame(frame, pos, self.c._orientation(node, a))
         name = a.get("name", f"body{len(self.body['name'])}")
